@@ -1,0 +1,183 @@
+"""Gymnasium adapter: one centralised controller for all K robots (``SLASS-v0``)."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from .config import SLASSConfig
+from .core import SLASSCore
+from .render import Renderer
+
+
+class SLASSEnv(gym.Env):
+    """## Description
+
+    K robots without GNSS localise themselves and a stationary RF source from range
+    measurements alone (Xu, Zhang, Chen, "RF-Based Simultaneous Localization and Source
+    Seeking for Multi-Robot Systems"), and must reach the source. One agent controls all
+    robots. The robots' positions and the source are tracked by a belief (the paper's
+    Rao-Blackwellised particle filter, or the two-stage benchmark filter); the observation
+    is a summary of that belief and of the latest ranges, never the ground truth.
+
+    ## Action space
+
+    ``Box(-1, 1, (2K,), float32)``: a direction ``(dx_k, dy_k)`` per robot, flattened
+    robot by robot. Robot k moves ``step_length`` (1 m) along it, as the paper's
+    ||c|| = 1, with control error N(0, sigma_c^2 I); a direction of norm below 1e-8 means
+    stay (no move, no error). Stopped robots do not move whatever the action. NaN, inf or
+    wrong-shape actions raise ``ValueError`` and change nothing.
+
+    ## Observation space
+
+    ``Box(low, high, (7K + 3 + K(K-1)/2 + 1 + K,), float32)``, from the belief only.
+    Lengths are normalised by L = half the larger side of the area (75 m), positions are
+    relative to the area's centre, ranges are divided by the area's diagonal D (212 m);
+    every entry is clipped into its bounds.
+
+    | entries          | size     | bounds   | meaning                                             |
+    |------------------|----------|----------|-----------------------------------------------------|
+    | robot_estimates  | 2K       | [-2, 2]  | estimated (x, y) of each robot, (x - centre) / L    |
+    | robot_std        | 2K       | [0, 1]   | std of each robot estimate along x and y, / L       |
+    | source_relative  | 2K       | [-3, 3]  | source estimate minus each robot's estimate, / L    |
+    | source_cov       | 3        | [-1, 1]  | source estimate (std_x / L, std_y / L, correlation) |
+    | source_ranges    | K        | [-1, 2]  | latest measured source -> robot ranges, / D         |
+    | robot_ranges     | K(K-1)/2 | [-1, 2]  | latest measured pair ranges (0,1), (0,2), ..., / D  |
+    | stopped          | K        | [0, 1]   | 1 if the robot has stopped within the stop radius   |
+    | time_left        | 1        | [0, 1]   | remaining cycles / max_cycles                       |
+
+    (``env.unwrapped.observation_table()`` prints the same table with exact indices.)
+
+    ## Rewards
+
+    A team reward per cycle, from the ground truth:
+    ``reward_progress * mean_k(d_k(n-1) - d_k(n))`` (the mean decrease of the distances to
+    the source, in m) ``+ reward_success`` on the cycle every robot has stopped
+    ``- reward_separation * #pairs closer than d_min - reward_time``. Defaults 1, 10, 0, 0:
+    separations below ``d_min`` are counted in ``info`` and are not penalised unless
+    ``reward_separation > 0``.
+
+    ## Starting state
+
+    Robots at ``robot_starts`` (paper: (0,0), (5,0), (0,5)), the source at
+    ``source_position`` (100, 100); the belief starts with every robot particle on the true
+    starts and the source particles uniform on the area, and is updated with the first
+    cycle's ranges before the first observation.
+
+    ## Episode end
+
+    Terminated when every robot is within ``stop_radius`` (5 m) of the source (success).
+    Truncated after ``max_cycles`` (500) cycles; ``gym.make`` also sets
+    ``max_episode_steps=500``.
+
+    ## Info
+
+    ``cycle``, ``distances`` (K,) true distances to the source, ``source_error`` (m) of the
+    source estimate, ``robot_errors`` (K,), ``min_separation`` (m, inf for K = 1),
+    ``separation_violations`` (pairs closer than d_min this cycle),
+    ``separation_violations_total``, ``stopped`` (K,), ``success``, ``filter`` (the belief's
+    recovery record: gated outlier ranges, weight resets, resampling counts).
+    The unwrapped env exposes ``true_robot_positions`` (K, 2), ``true_source_position``
+    (2,) (read-only copies) and ``belief`` for evaluation and scripted policies.
+
+    ## Arguments
+
+    Every :class:`slass_env.SLASSConfig` field is a keyword argument (``num_robots``,
+    ``d_min``, ``num_robot_particles``, ``num_source_particles``, ``estimator``, the reward
+    weights, ...), or pass ``config=SLASSConfig(...)``; plus ``render_mode`` in
+    ``{None, "rgb_array", "human"}``::
+
+        env = gym.make("SLASS-v0", num_robots=3, estimator="two_stage")
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
+
+    def __init__(self, render_mode: str | None = None, config: SLASSConfig | None = None, **config_fields):
+        if config is not None and config_fields:
+            raise ValueError(f"pass either config or SLASSConfig fields, not both (got {sorted(config_fields)})")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        self.config = config if config is not None else SLASSConfig.from_kwargs(**config_fields)
+        self.render_mode = render_mode
+        self.core = SLASSCore(self.config)
+        k = self.config.num_robots
+        low, high = self.core.obs_builder.bounds(self.core.obs_builder.global_blocks)
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(2 * k,), dtype=np.float32)
+        self._renderer = Renderer(render_mode, self.metadata["render_fps"]) if render_mode else None
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self.core.reset(self.np_random)
+        if self.render_mode == "human":
+            self.render()
+        return self.core.centralised_observation(), self.core.info()
+
+    def step(self, action):
+        if self.core.world is None:
+            raise RuntimeError("call reset() before step()")
+        directions = self._check_action(action)
+        out = self.core.step(directions)
+        if self.render_mode == "human":
+            self.render()
+        return self.core.centralised_observation(), out.team_reward, out.terminated, out.truncated, self.core.info()
+
+    def _check_action(self, action) -> np.ndarray:
+        k = self.config.num_robots
+        a = np.asarray(action)
+        if a.dtype == object or not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)):
+            raise ValueError(f"action must be a numeric array of shape ({2 * k},), got dtype {a.dtype}")
+        if a.shape != (2 * k,):
+            raise ValueError(f"action must have shape ({2 * k},) (a direction per robot, flattened), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite, got {a.tolist()}")
+        return a.astype(float).reshape(k, 2)
+
+    def render(self):
+        if self._renderer is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        if self.core.world is None:
+            raise RuntimeError("call reset() before render()")
+        return self._renderer.draw(self.core)
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+
+    # ------------------------------------------------------------------ evaluation views
+    @property
+    def belief(self):
+        """The belief object (:class:`slass_env.RBPF` or :class:`slass_env.TwoStageFilter`)."""
+        return self.core.belief
+
+    @property
+    def true_robot_positions(self) -> np.ndarray:
+        """Ground truth (K, 2), a read-only copy: for evaluation, never for observations."""
+        return _frozen(self.core.world.robot_positions)
+
+    @property
+    def true_source_position(self) -> np.ndarray:
+        """Ground truth (2,), a read-only copy."""
+        return _frozen(self.core.world.source_position)
+
+    @property
+    def stopped(self) -> np.ndarray:
+        return _frozen(self.core.world.stopped)
+
+    def observation_table(self) -> str:
+        return self.core.obs_builder.table(self.core.obs_builder.global_blocks)
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        if self._renderer is not None:
+            state["_renderer"] = Renderer(self.render_mode, self.metadata["render_fps"])
+        return state
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    c = np.array(a, copy=True)
+    c.flags.writeable = False
+    return c

@@ -1,0 +1,129 @@
+"""Observation vectors built from the belief (never the ground truth), normalised and bounded.
+
+Lengths are normalised by ``L``, half the larger side of the explored area (75 m in the
+paper), positions are taken relative to the area's centre, and measured ranges by the
+area's diagonal ``D`` (212 m). Every entry is clipped into its block's bounds, so the
+bounds hold even when a robot wanders far outside the area.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import SLASSConfig
+from .models import pair_indices
+
+
+@dataclass(frozen=True)
+class Block:
+    name: str
+    size: int
+    low: float
+    high: float
+    doc: str
+
+
+def _blocks_global(k: int, p: int) -> list[Block]:
+    return [
+        Block("robot_estimates", 2 * k, -2.0, 2.0, "estimated (x, y) of each robot, (x - centre) / L"),
+        Block("robot_std", 2 * k, 0.0, 1.0, "std of each robot estimate along x and y, / L"),
+        Block("source_relative", 2 * k, -3.0, 3.0, "source estimate minus each robot's estimate, / L"),
+        Block("source_cov", 3, -1.0, 1.0, "source estimate (std_x / L, std_y / L, correlation)"),
+        Block("source_ranges", k, -1.0, 2.0, "latest measured source -> robot ranges, / D"),
+        Block("robot_ranges", p, -1.0, 2.0, "latest measured robot pair ranges (0,1), (0,2), ..., / D"),
+        Block("stopped", k, 0.0, 1.0, "1 if the robot has stopped within the stop radius"),
+        Block("time_left", 1, 0.0, 1.0, "remaining cycles / max_cycles"),
+    ]
+
+
+def _blocks_agent(k: int) -> list[Block]:
+    o = k - 1
+    return [
+        Block("own_estimate", 2, -2.0, 2.0, "own estimated (x, y), (x - centre) / L"),
+        Block("own_std", 2, 0.0, 1.0, "std of the own estimate along x and y, / L"),
+        Block("source_relative", 2, -3.0, 3.0, "source estimate minus own estimate, / L"),
+        Block("source_cov", 3, -1.0, 1.0, "source estimate (std_x / L, std_y / L, correlation)"),
+        Block("source_range", 1, -1.0, 2.0, "latest measured source range to this robot, / D"),
+        Block("robot_ranges", o, -1.0, 2.0, "latest measured ranges to the other robots (in index order), / D"),
+        Block("others_relative", 2 * o, -3.0, 3.0, "other robots' estimates minus own estimate, / L"),
+        Block("stopped", k, 0.0, 1.0, "stopped flags: own first, then the others in index order"),
+        Block("time_left", 1, 0.0, 1.0, "remaining cycles / max_cycles"),
+    ]
+
+
+class ObservationBuilder:
+    """Builds the centralised (Gymnasium) and per-robot (PettingZoo) observations."""
+
+    def __init__(self, config: SLASSConfig):
+        self.config = config
+        k = config.num_robots
+        self.k1, self.k2 = pair_indices(k)
+        x0, y0, x1, y1 = config.area
+        self.centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
+        self.scale = max(x1 - x0, y1 - y0) / 2
+        self.diag = config.area_diagonal
+        self.global_blocks = _blocks_global(k, len(self.k1))
+        self.agent_blocks = _blocks_agent(k)
+        self._bounds = {id(self.global_blocks): self.bounds(self.global_blocks),
+                        id(self.agent_blocks): self.bounds(self.agent_blocks)}
+
+    @staticmethod
+    def bounds(blocks: list[Block]) -> tuple[np.ndarray, np.ndarray]:
+        low = np.concatenate([np.full(b.size, b.low, dtype=np.float32) for b in blocks])
+        high = np.concatenate([np.full(b.size, b.high, dtype=np.float32) for b in blocks])
+        return low, high
+
+    @staticmethod
+    def table(blocks: list[Block]) -> str:
+        """A markdown table of the blocks (index range, name, bounds, meaning)."""
+        rows, i = ["| index | name | bounds | meaning |", "|---|---|---|---|"], 0
+        for b in blocks:
+            rows.append(f"| {i}..{i + b.size - 1} | {b.name} | [{b.low:g}, {b.high:g}] | {b.doc} |")
+            i += b.size
+        return "\n".join(rows)
+
+    def _summary(self, belief, source_ranges, robot_ranges, stopped, cycle):
+        """Belief statistics common to both layouts, normalised."""
+        cfg = self.config
+        r_mean, r_cov = belief.robot_estimate()
+        s_mean, s_cov = belief.source_estimate()
+        robots = (r_mean - self.centre) / self.scale
+        robot_std = np.sqrt(np.maximum(np.diagonal(r_cov, axis1=-2, axis2=-1), 0.0)) / self.scale
+        source_rel = (s_mean[None, :] - r_mean) / self.scale
+        sx, sy = np.sqrt(np.maximum(np.diag(s_cov), 0.0))
+        rho = s_cov[0, 1] / (sx * sy) if sx > 0 and sy > 0 else 0.0
+        source_cov = np.array([sx / self.scale, sy / self.scale, rho])
+        time_left = np.array([max(cfg.max_cycles - cycle, 0) / cfg.max_cycles])
+        return dict(robots=robots, robot_std=robot_std, source_rel=source_rel, source_cov=source_cov,
+                    src=np.asarray(source_ranges) / self.diag, rr=np.asarray(robot_ranges) / self.diag,
+                    stopped=np.asarray(stopped, dtype=float), time_left=time_left)
+
+    def centralised(self, belief, source_ranges, robot_ranges, stopped, cycle) -> np.ndarray:
+        s = self._summary(belief, source_ranges, robot_ranges, stopped, cycle)
+        parts = [s["robots"].ravel(), s["robot_std"].ravel(), s["source_rel"].ravel(), s["source_cov"],
+                 s["src"], s["rr"], s["stopped"], s["time_left"]]
+        return self._finish(parts, self.global_blocks)
+
+    def per_agent(self, belief, source_ranges, robot_ranges, stopped, cycle) -> list[np.ndarray]:
+        s = self._summary(belief, source_ranges, robot_ranges, stopped, cycle)
+        k = self.config.num_robots
+        # pair range matrix for "ranges to the other robots"
+        rr = np.zeros((k, k))
+        rr[self.k1, self.k2] = s["rr"]
+        rr[self.k2, self.k1] = s["rr"]
+        out = []
+        for i in range(k):
+            others = [j for j in range(k) if j != i]
+            parts = [s["robots"][i], s["robot_std"][i], s["source_rel"][i], s["source_cov"], s["src"][i:i + 1],
+                     rr[i, others], (s["robots"][others] - s["robots"][i]).ravel(),
+                     s["stopped"][[i] + others], s["time_left"]]
+            out.append(self._finish(parts, self.agent_blocks))
+        return out
+
+    def _finish(self, parts, blocks) -> np.ndarray:
+        v = np.concatenate([np.asarray(p, dtype=float).ravel() for p in parts])
+        low, high = self._bounds[id(blocks)]
+        v = np.nan_to_num(v, nan=0.0, posinf=1e6, neginf=-1e6)
+        return np.clip(v.astype(np.float32), low, high)

@@ -1,0 +1,204 @@
+"""PettingZoo adapter: one agent per robot (``slass_env.parallel_env`` and ``slass_env.env``)."""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from pettingzoo import ParallelEnv
+from pettingzoo.utils import parallel_to_aec
+
+from .config import SLASSConfig
+from .core import SLASSCore
+from .gym_env import _frozen
+from .render import Renderer
+
+
+class SLASSParallelEnv(ParallelEnv):
+    """## Description
+
+    The SLASS task of :class:`slass_env.SLASSEnv` with one agent per robot, agents
+    ``robot_0 ... robot_{K-1}``. The belief stays centralised (the paper's central robot
+    runs the filter); each agent observes its own view of it.
+
+    ## Action space (per agent)
+
+    ``Box(-1, 1, (2,), float32)``: the robot's direction; it moves ``step_length`` along
+    it (||c|| = 1) with control error; norm below 1e-8 means stay. A missing agent in the
+    action dict stays put. An unknown agent name, or a NaN, inf or wrong-shape action,
+    raises ``ValueError`` and changes nothing.
+
+    ## Observation space (per agent)
+
+    ``Box(low, high, (11 + 4(K-1) + K,), float32)``, from the belief only (L = 75 m, the
+    half side of the area; D = 212 m, its diagonal):
+
+    | entries          | size     | bounds   | meaning                                                 |
+    |------------------|----------|----------|---------------------------------------------------------|
+    | own_estimate     | 2        | [-2, 2]  | own estimated (x, y), (x - centre) / L                  |
+    | own_std          | 2        | [0, 1]   | std of the own estimate along x and y, / L              |
+    | source_relative  | 2        | [-3, 3]  | source estimate minus own estimate, / L                 |
+    | source_cov       | 3        | [-1, 1]  | source estimate (std_x / L, std_y / L, correlation)     |
+    | source_range     | 1        | [-1, 2]  | latest measured source range to this robot, / D         |
+    | robot_ranges     | K-1      | [-1, 2]  | latest measured ranges to the other robots, / D         |
+    | others_relative  | 2(K-1)   | [-3, 3]  | other robots' estimates minus own estimate, / L         |
+    | stopped          | K        | [0, 1]   | stopped flags: own first, then the others in order      |
+    | time_left        | 1        | [0, 1]   | remaining cycles / max_cycles                           |
+
+    ## Stopped robots
+
+    A robot within ``stop_radius`` stops moving but keeps measuring (section IV), so it
+    stays in ``env.agents`` until the episode ends: it keeps observing and receiving the
+    reward, its actions are ignored (its ``stopped`` flag tells a policy so). Every agent
+    is present from reset to the end, which is what SuperSuit's vector-env conversion for
+    shared-parameter training needs.
+
+    ## Rewards
+
+    ``reward_sharing="team"`` (default): every agent gets the team reward of
+    :class:`slass_env.SLASSEnv`. ``"individual"``: agent k gets
+    ``reward_progress * (d_k(n-1) - d_k(n)) + reward_success`` on the cycle it stops
+    ``- reward_separation * #its pairs closer than d_min - reward_time``. Python floats.
+
+    ## Episode end
+
+    All agents terminate together when every robot has stopped (success); all are
+    truncated after ``max_cycles`` cycles. ``agents`` is then empty.
+
+    ## Info (per agent)
+
+    The ground-truth metrics of :class:`slass_env.SLASSEnv` (one dict per agent), plus
+    ``distance``, the agent's own true distance to the source. The env exposes
+    ``true_robot_positions``, ``true_source_position`` and ``belief`` as the Gymnasium env.
+
+    ## Arguments
+
+    Every :class:`slass_env.SLASSConfig` field as a keyword (or ``config=``), and
+    ``render_mode`` in ``{None, "rgb_array", "human"}``.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10, "name": "slass_v0", "is_parallelizable": True}
+
+    def __init__(self, render_mode: str | None = None, config: SLASSConfig | None = None, **config_fields):
+        if config is not None and config_fields:
+            raise ValueError(f"pass either config or SLASSConfig fields, not both (got {sorted(config_fields)})")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        self.config = config if config is not None else SLASSConfig.from_kwargs(**config_fields)
+        self.render_mode = render_mode
+        self.core = SLASSCore(self.config)
+        k = self.config.num_robots
+        self.possible_agents = [f"robot_{i}" for i in range(k)]
+        self.agents: list[str] = []
+        low, high = self.core.obs_builder.bounds(self.core.obs_builder.agent_blocks)
+        self._observation_spaces = {a: spaces.Box(low, high, dtype=np.float32) for a in self.possible_agents}
+        self._action_spaces = {a: spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32) for a in self.possible_agents}
+        self._renderer = Renderer(render_mode, self.metadata["render_fps"]) if render_mode else None
+        self.np_random, _ = seeding.np_random(None)
+
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self._observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Box:
+        return self._action_spaces[agent]
+
+    # ------------------------------------------------------------------ API
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self.np_random, _ = seeding.np_random(seed)
+        self.core.reset(self.np_random)
+        self.agents = list(self.possible_agents)
+        if self.render_mode == "human":
+            self.render()
+        return self._observations(), self._infos()
+
+    def step(self, actions: dict):
+        if not self.agents:
+            raise RuntimeError("the episode is over (or reset() was never called): call reset()")
+        directions = self._check_actions(actions)
+        out = self.core.step(directions)
+        if self.config.reward_sharing == "team":
+            rewards = {a: out.team_reward for a in self.agents}
+        else:
+            rewards = {a: float(out.robot_rewards[i]) for i, a in enumerate(self.agents)}
+        terminations = {a: out.terminated for a in self.agents}
+        truncations = {a: out.truncated for a in self.agents}
+        observations, infos = self._observations(), self._infos()
+        if out.terminated or out.truncated:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return observations, rewards, terminations, truncations, infos
+
+    def _check_actions(self, actions) -> np.ndarray:
+        if not isinstance(actions, dict):
+            raise ValueError(f"actions must be a dict agent -> (2,) direction, got {type(actions).__name__}")
+        unknown = sorted(set(actions) - set(self.possible_agents))
+        if unknown:
+            raise ValueError(f"unknown agent(s) in actions: {unknown}; agents are {self.possible_agents}")
+        directions = np.zeros((self.config.num_robots, 2))
+        for i, agent in enumerate(self.possible_agents):
+            if agent not in actions or actions[agent] is None:
+                continue
+            a = np.asarray(actions[agent])
+            if a.dtype == object or not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)):
+                raise ValueError(f"action of {agent} must be numeric with shape (2,), got dtype {a.dtype}")
+            if a.shape != (2,):
+                raise ValueError(f"action of {agent} must have shape (2,), got {a.shape}")
+            if not np.all(np.isfinite(a)):
+                raise ValueError(f"action of {agent} must be finite, got {a.tolist()}")
+            directions[i] = a
+        return directions
+
+    def _observations(self) -> dict:
+        return dict(zip(self.possible_agents, self.core.agent_observations()))
+
+    def _infos(self) -> dict:
+        base = self.core.info()
+        infos = {}
+        for i, agent in enumerate(self.possible_agents):
+            info = {key: (v.copy() if isinstance(v, np.ndarray) else v) for key, v in base.items()}
+            info["filter"] = dict(base["filter"])
+            info["distance"] = float(base["distances"][i])
+            infos[agent] = info
+        return infos
+
+    def render(self):
+        if self._renderer is None:
+            return None
+        if self.core.world is None:
+            raise RuntimeError("call reset() before render()")
+        return self._renderer.draw(self.core)
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+
+    # ------------------------------------------------------------------ evaluation views
+    @property
+    def belief(self):
+        return self.core.belief
+
+    @property
+    def true_robot_positions(self) -> np.ndarray:
+        return _frozen(self.core.world.robot_positions)
+
+    @property
+    def true_source_position(self) -> np.ndarray:
+        return _frozen(self.core.world.source_position)
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        if self._renderer is not None:
+            state["_renderer"] = Renderer(self.render_mode, self.metadata["render_fps"])
+        return state
+
+
+def parallel_env(render_mode: str | None = None, **config_fields) -> SLASSParallelEnv:
+    """The PettingZoo parallel env; keywords are :class:`SLASSConfig` fields."""
+    return SLASSParallelEnv(render_mode=render_mode, **config_fields)
+
+
+def env(render_mode: str | None = None, **config_fields):
+    """The AEC form of :func:`parallel_env` (PettingZoo's ``parallel_to_aec``, order-enforcing)."""
+    return parallel_to_aec(parallel_env(render_mode=render_mode, **config_fields))
