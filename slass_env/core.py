@@ -110,7 +110,7 @@ class SLASSCore:
 
     def info(self) -> dict:
         """Ground-truth metrics for evaluation (never used in the observations)."""
-        w, cfg = self.world, self.config
+        w, _cfg = self.world, self.config
         s_mean, _ = self.belief.source_estimate()
         r_mean, _ = self.belief.robot_estimate()
         return {

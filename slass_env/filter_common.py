@@ -7,7 +7,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .models import num_pairs, range_mean_variance
+from .models import distances, num_pairs, range_mean_variance
+from .resampling import effective_sample_size
 
 
 @dataclass
@@ -109,19 +110,46 @@ def range_terms(z: np.ndarray, r: np.ndarray, cfg) -> tuple[np.ndarray, np.ndarr
     return np.log(var), resid * resid / var
 
 
-def gate_mask(d2: np.ndarray, gate_sigma: float) -> np.ndarray:
-    """Keep-mask over the measurements (last axis of ``d2``): False where no hypothesis explains z.
+def plausible_ranges(z: np.ndarray, r_max: np.ndarray | float, cfg, gate_sigma: float) -> np.ndarray:
+    """Keep-mask over ranges ``z``: False for a range no distance in ``[0, r_max]`` explains.
 
-    ``d2`` holds the squared standardised residuals with the measurement axis last. A range
-    is an outlier when every hypothesis puts it more than ``gate_sigma`` standard
-    deviations from its mean: it is then left out of this cycle's update (a range of
-    1e4 m in a 150 m area, say) instead of collapsing every weight onto whichever particle
-    is least wrong.
+    The outlier gate. A range is implausible when, even at the distance in [0, r_max] that
+    fits it best, it lies more than ``gate_sigma`` standard deviations from its mean
+    (eq. 1): a range of 1e4 m in a 150 m area, say. Such a range is left out of the
+    cycle's update instead of collapsing every weight onto whichever particle is least
+    wrong. ``r_max`` is physical (the farthest the nodes can be apart under the current
+    belief and area), not the particles' spread, so a belief that has drifted away from
+    the truth still receives the ranges that can pull it back.
     """
-    n = d2.shape[-1]
-    if n == 0:
+    if z.size == 0:
         return np.ones(0, dtype=bool)
-    return np.min(d2.reshape(-1, n), axis=0) <= gate_sigma * gate_sigma
+    r_fit = np.clip((z - cfg.alpha0) / cfg.alpha, 0.0, r_max)
+    mean, var = range_mean_variance(r_fit, cfg.alpha0, cfg.alpha, cfg.sigma_z2, cfg.range_variance_floor)
+    return (z - mean) ** 2 <= gate_sigma * gate_sigma * var
+
+
+def farthest_corner_distance(points: np.ndarray, area) -> np.ndarray:
+    """Largest distance from each point (..., 2) to a corner of ``area`` (x0, y0, x1, y1)."""
+    x0, y0, x1, y1 = area
+    dx = np.maximum(np.abs(points[..., 0] - x0), np.abs(points[..., 0] - x1))
+    dy = np.maximum(np.abs(points[..., 1] - y0), np.abs(points[..., 1] - y1))
+    return np.hypot(dx, dy)
+
+
+def gate_ranges(z_src, z_rr, robot_particles, pairs, cfg, gate_sigma, health) -> tuple[np.ndarray, np.ndarray]:
+    """Masks of the source and robot ranges to use this cycle (:func:`plausible_ranges`).
+
+    Source ranges may reach the farthest corner of the area from any robot particle; pair
+    ranges the largest particle pair distance plus the area's diagonal. Gated ranges are
+    recorded in ``health``.
+    """
+    keep_src = plausible_ranges(z_src, farthest_corner_distance(robot_particles, cfg.area).max(axis=0), cfg, gate_sigma)
+    k1, k2 = pairs
+    r_rr_max = distances(robot_particles[:, k1], robot_particles[:, k2]).max(axis=0) + cfg.area_diagonal if k1.size else 0.0
+    keep_rr = plausible_ranges(z_rr, r_rr_max, cfg, gate_sigma)
+    health.record_gated("source", keep_src)
+    health.record_gated("robot", keep_rr)
+    return keep_src, keep_rr
 
 
 def weighted_mean_cov(points: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -129,8 +157,45 @@ def weighted_mean_cov(points: np.ndarray, weights: np.ndarray) -> tuple[np.ndarr
 
     Returns ``mean (..., 2)`` and ``cov (..., 2, 2)``.
     """
-    w = weights.reshape((-1,) + (1,) * (points.ndim - 1))
-    mean = np.sum(w * points, axis=0)
-    d = points - mean
-    cov = np.einsum("n,n...i,n...j->...ij", weights, d, d)
-    return mean, cov
+    flat = points.reshape(points.shape[0], -1)
+    mean = weights @ flat
+    d = flat - mean
+    wd = d * weights[:, None]
+    lead = points.shape[1:-1]
+    dd = d.reshape((points.shape[0], -1, 2))
+    wdd = wd.reshape(dd.shape)
+    cov = np.einsum("nai,naj->aij", wdd, dd) if lead else wdd[:, 0].T @ dd[:, 0]
+    return mean.reshape(points.shape[1:]), cov.reshape(lead + (2, 2))
+
+
+class BeliefEstimates:
+    """Estimates shared by the two beliefs, cached until the particles next change.
+
+    Subclasses provide ``_robot_particles``, ``log_robot_weights``, ``log_source_weights``,
+    ``_source_points_and_weights()`` and clear ``self._estimates`` in predict/update.
+    Returned arrays are fresh copies.
+    """
+
+    robot_weights = property(lambda self: np.exp(self.log_robot_weights), doc="normalised w^(i), (M_r,)")
+    source_weights = property(lambda self: np.exp(self.log_source_weights), doc="normalised source weights")
+
+    def _cached(self, key, compute):
+        if key not in self._estimates:
+            self._estimates[key] = compute()
+        return tuple(a.copy() for a in self._estimates[key])
+
+    def robot_estimate(self) -> tuple[np.ndarray, np.ndarray]:
+        """Weighted mean (K, 2) and covariance (K, 2, 2) of the robot positions."""
+        return self._cached("robots", lambda: weighted_mean_cov(self._robot_particles, self.robot_weights))
+
+    def source_estimate(self) -> tuple[np.ndarray, np.ndarray]:
+        """Weighted mean (2,) and covariance (2, 2) of the source position."""
+        return self._cached("source", lambda: weighted_mean_cov(*self._source_points_and_weights()))
+
+    def robot_ess(self) -> float:
+        """Effective sample size of the robot level."""
+        return float(effective_sample_size(self.robot_weights))
+
+    def source_ess(self) -> np.ndarray:
+        """Effective sample size of each source set."""
+        return effective_sample_size(self.source_weights)

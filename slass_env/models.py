@@ -30,9 +30,26 @@ def num_pairs(num_robots: int) -> int:
 
 
 def distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Euclidean distances ``||a - b||`` over the last axis (size 2), broadcasting the rest."""
-    d = a - b
-    return np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])
+    """Euclidean distances ``||a - b||`` over the last axis (size 2), broadcasting the rest.
+
+    Works coordinate by coordinate, so the broadcast temporaries are contiguous.
+    """
+    dx = a[..., 0] - b[..., 0]
+    dy = a[..., 1] - b[..., 1]
+    dx *= dx
+    dy *= dy
+    dx += dy
+    return np.sqrt(dx, out=dx)
+
+
+def distances_xy(ax: np.ndarray, ay: np.ndarray, bx: np.ndarray, by: np.ndarray) -> np.ndarray:
+    """Euclidean distances from separate coordinate arrays (broadcasting)."""
+    dx = ax - bx
+    dy = ay - by
+    dx *= dx
+    dy *= dy
+    dx += dy
+    return np.sqrt(dx, out=dx)
 
 
 def range_mean_variance(

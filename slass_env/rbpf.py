@@ -16,20 +16,20 @@ import numpy as np
 
 from .config import SLASSConfig
 from .filter_common import (
+    BeliefEstimates,
     FilterHealth,
     as_rng,
     check_controls,
     check_ranges,
-    gate_mask,
+    gate_ranges,
     normalise_log,
     range_terms,
-    weighted_mean_cov,
 )
-from .models import LOG_2PI, distances, motion_step, pair_indices
+from .models import distances, distances_xy, motion_step, pair_indices
 from .resampling import effective_sample_size, systematic_resample, systematic_resample_rows
 
 
-class RBPF:
+class RBPF(BeliefEstimates):
     """Rao-Blackwellised particle filter over K robots and one source (eq. 6-9).
 
     State (all read-only views; copy before modifying):
@@ -58,8 +58,9 @@ class RBPF:
     Degeneracy and numerical faults, the documented answer:
         * weights live in the log domain and are normalised by their maximum, so a cycle
           in which every likelihood underflows in linear scale still has a valid posterior;
-        * outlier gating: a range that no particle explains within ``gate_sigma`` (8)
-          standard deviations is left out of the update (``health.gated_ranges``);
+        * outlier gating: a range that no physically possible distance explains within
+          ``gate_sigma`` (8) standard deviations is left out of the update
+          (:func:`~slass_env.filter_common.plausible_ranges`, ``health.gated_ranges``);
         * should a level's weights still be all zero or non-finite, they are reset to
           uniform and the cycle's update of that level is skipped (``health.weight_resets``);
         * resampling with the source jitter and the motion noise re-diversifies the
@@ -80,10 +81,13 @@ class RBPF:
         self._pairs = pair_indices(k)
         self._robot_particles = np.broadcast_to(config.starts_array, (m_r, k, 2)).copy()
         x0, y0, x1, y1 = config.area
-        self._source_particles = self.rng.uniform((x0, y0), (x1, y1), size=(m_r, m_s, 2))
+        # source particles are stored coordinate-major, (2, M_r, M_s), so that the per-robot
+        # likelihood passes run over contiguous (M_r, M_s) planes
+        self._source_xy = np.moveaxis(self.rng.uniform((x0, y0), (x1, y1), size=(m_r, m_s, 2)), -1, 0).copy()
         self.log_robot_weights = np.full(m_r, -np.log(m_r))
         self.log_source_weights = np.full((m_r, m_s), -np.log(m_s))
         self.health = FilterHealth()
+        self._estimates: dict = {}  # cache of the estimates, cleared whenever the particles change
 
     # ----------------------------------------------------------------- state views
     @property
@@ -92,26 +96,20 @@ class RBPF:
 
     @property
     def source_particles(self) -> np.ndarray:
-        return _readonly(self._source_particles)
+        return _readonly(np.moveaxis(self._source_xy, 0, -1))
 
-    @property
-    def robot_weights(self) -> np.ndarray:
-        return np.exp(self.log_robot_weights)
-
-    @property
-    def source_weights(self) -> np.ndarray:
-        return np.exp(self.log_source_weights)
 
     # ----------------------------------------------------------------- filtering
     def predict(self, controls) -> None:
         """Propagate the particles by the applied ``controls (K, 2)`` (eq. 4-5)."""
         c = check_controls(controls, self.num_robots)
         cfg = self.config
+        self._estimates = {}
         self._robot_particles = motion_step(self._robot_particles, c, cfg.sigma_c2, self.rng)
         if cfg.sigma_s2 > 0:
-            jitter = self.rng.standard_normal(self._source_particles.shape)
+            jitter = self.rng.standard_normal(self._source_xy.shape)
             jitter *= np.sqrt(cfg.sigma_s2)
-            self._source_particles += jitter
+            self._source_xy += jitter
 
     def update(self, source_ranges, robot_ranges=None) -> None:
         """Weight by the ranges of one cycle (eq. 2, 8-9), normalise and resample.
@@ -120,31 +118,30 @@ class RBPF:
         the order (0,1), (0,2), ..., (1,2), ... (may be omitted for K = 1).
         """
         z_src, z_rr = check_ranges(source_ranges, robot_ranges, self.num_robots)
+        self._estimates = {}
         self._weight(z_src, z_rr)
         self._resample()
 
     def _weight(self, z_src: np.ndarray, z_rr: np.ndarray) -> None:
         cfg = self.config
-        rp, sp = self._robot_particles, self._source_particles
+        rp = self._robot_particles
+        sx, sy = self._source_xy
         self.health.last_gated = []
-        # source -> robot ranges, (M_r, M_s, K)
-        r_src = distances(rp[:, None, :, :], sp[:, :, None, :])
-        log_var, d2 = range_terms(z_src, r_src, cfg)
-        keep = gate_mask(d2, self.gate_sigma)
-        if not keep.all():
-            self.health.record_gated("source", keep)
-            log_var, d2 = log_var[..., keep], d2[..., keep]
-        ll_src = -0.5 * (np.sum(log_var + d2, axis=-1) + LOG_2PI * log_var.shape[-1])  # (M_r, M_s)
+        keep_src, keep_rr = gate_ranges(z_src, z_rr, rp, self._pairs, cfg, self.gate_sigma, self.health)
+        # source -> robot k ranges, one contiguous (M_r, M_s) plane per robot
+        ll_src = np.zeros(sx.shape)
+        for k in np.flatnonzero(keep_src):
+            r = distances_xy(sx, sy, rp[:, k, 0:1], rp[:, k, 1:2])
+            log_var, d2 = range_terms(z_src[k], r, cfg)
+            log_var += d2
+            ll_src -= log_var
+        ll_src *= 0.5  # the -log(2 pi)/2 terms are the same for every particle: they cancel in the normalisation
         # robot -> robot ranges, (M_r, P)
         ll_rr = np.zeros(rp.shape[0])
-        if z_rr.size:
-            k1, k2 = self._pairs
-            r_rr = distances(rp[:, k1], rp[:, k2])
-            log_var_rr, d2_rr = range_terms(z_rr, r_rr, cfg)
-            keep_rr = gate_mask(d2_rr, self.gate_sigma)
-            if not keep_rr.all():
-                self.health.record_gated("robot", keep_rr)
-            ll_rr = -0.5 * np.sum((log_var_rr + d2_rr + LOG_2PI)[:, keep_rr], axis=-1)
+        if keep_rr.any():
+            k1, k2 = self._pairs[0][keep_rr], self._pairs[1][keep_rr]
+            log_var, d2 = range_terms(z_rr[keep_rr], distances(rp[:, k1], rp[:, k2]), cfg)
+            ll_rr = -0.5 * np.sum(log_var + d2, axis=-1)
         # eq. 9 (source level) and the robot level: log sum_j w_prev^(i,j) p(z | i, j)
         new_log_ws, log_marginal = normalise_log(self.log_source_weights + ll_src, axis=1)
         bad_rows = ~np.isfinite(log_marginal)
@@ -167,7 +164,7 @@ class RBPF:
         if thr >= 1.0 or effective_sample_size(w_r) < thr * m_r:
             idx = systematic_resample(w_r, self.rng)
             self._robot_particles = self._robot_particles[idx]
-            self._source_particles = self._source_particles[idx]
+            self._source_xy = self._source_xy[:, idx]
             self.log_source_weights = self.log_source_weights[idx]
             self.log_robot_weights = np.full(m_r, -np.log(m_r))
             self.health.robot_resamples += 1
@@ -176,27 +173,13 @@ class RBPF:
         sub = w_s[rows]
         if sub.shape[0]:
             idx = systematic_resample_rows(sub, self.rng)
-            self._source_particles[rows] = np.take_along_axis(self._source_particles[rows], idx[:, :, None], axis=1)
+            self._source_xy[:, rows] = np.take_along_axis(self._source_xy[:, rows], idx[None], axis=2)
             self.log_source_weights[rows] = -np.log(m_s)
             self.health.source_resamples += int(sub.shape[0])
 
-    # ----------------------------------------------------------------- estimates
-    def robot_estimate(self) -> tuple[np.ndarray, np.ndarray]:
-        """Weighted mean (K, 2) and covariance (K, 2, 2) of the robot positions."""
-        return weighted_mean_cov(self._robot_particles, self.robot_weights)
-
-    def source_estimate(self) -> tuple[np.ndarray, np.ndarray]:
-        """Weighted mean (2,) and covariance (2, 2) of the source position (the full mixture)."""
-        w = (self.robot_weights[:, None] * self.source_weights).ravel()
-        return weighted_mean_cov(self._source_particles.reshape(-1, 2), w)
-
-    def robot_ess(self) -> float:
-        """Effective sample size of the robot level."""
-        return float(effective_sample_size(self.robot_weights))
-
-    def source_ess(self) -> np.ndarray:
-        """Effective sample size of each robot particle's source set, (M_r,)."""
-        return effective_sample_size(self.source_weights)
+    def _source_points_and_weights(self) -> tuple[np.ndarray, np.ndarray]:
+        """All M_r * M_s source particles (N, 2) with their joint weights w^(i) w^(i,j)."""
+        return self._source_xy.reshape(2, -1).T, (self.robot_weights[:, None] * self.source_weights).ravel()
 
     def source_hypotheses(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The belief as the MI objective (eq. 10) reads it: ``(robot_positions (R,K,2),

@@ -22,15 +22,16 @@ def systematic_resample(weights: np.ndarray, rng: np.random.Generator) -> np.nda
 def systematic_resample_rows(weights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Row-wise systematic resampling of normalised weights ``(R, M)``: indices ``(R, M)``.
 
-    One uniform draw per row; all rows are resampled in a single ``searchsorted`` by
-    offsetting row r's cumulative weights and positions by r.
+    One uniform draw u_r per row. With the row's cumulative weights C_j, particle j is
+    copied ``floor(M C_j - u_r) - floor(M C_{j-1} - u_r)`` times, which is exactly what
+    the pointer sweep of systematic resampling gives; the copies of all rows are then laid
+    out with one ``np.repeat`` (no per-row loop, no search).
     """
     r, m = weights.shape
     cum = np.cumsum(weights, axis=1)
-    cum[:, -1] = 1.0
-    offsets = np.arange(r, dtype=float)[:, None]
-    cum += offsets
-    positions = (rng.random((r, 1)) + np.arange(m)[None, :]) / m + offsets
-    idx = np.searchsorted(cum.ravel(), positions.ravel(), side="right").reshape(r, m)
-    idx -= (np.arange(r) * m)[:, None]
-    return np.clip(idx, 0, m - 1)
+    cum[:, -1] = 1.0  # each row then yields exactly m copies
+    u = rng.random((r, 1))
+    edges = np.floor(cum * m - u)
+    counts = np.diff(edges, axis=1, prepend=np.floor(-u)).astype(np.intp).ravel()
+    flat = np.repeat(np.arange(r * m), counts)
+    return flat.reshape(r, m) - (np.arange(r) * m)[:, None]

@@ -6,21 +6,21 @@ import numpy as np
 
 from .config import SLASSConfig
 from .filter_common import (
+    BeliefEstimates,
     FilterHealth,
     as_rng,
     check_controls,
     check_ranges,
-    gate_mask,
+    gate_ranges,
     normalise_log,
     range_terms,
-    weighted_mean_cov,
 )
-from .models import LOG_2PI, distances, motion_step, pair_indices
+from .models import distances, motion_step, pair_indices
 from .rbpf import _readonly
 from .resampling import effective_sample_size, systematic_resample
 
 
-class TwoStageFilter:
+class TwoStageFilter(BeliefEstimates):
     """Two-stage belief: a conventional robot particle filter, then a source filter that
     takes the robot estimates as the true robot positions. Same interface as :class:`RBPF`.
 
@@ -60,16 +60,16 @@ class TwoStageFilter:
         self.log_robot_weights = np.full(m_r, -np.log(m_r))
         self.log_source_weights = np.full((1, n_s), -np.log(n_s))
         self.health = FilterHealth()
+        self._estimates: dict = {}  # cache of the estimates, cleared whenever the particles change
 
     robot_particles = property(lambda self: _readonly(self._robot_particles))
     source_particles = property(lambda self: _readonly(self._source_particles))
-    robot_weights = property(lambda self: np.exp(self.log_robot_weights))
-    source_weights = property(lambda self: np.exp(self.log_source_weights))
 
     def predict(self, controls) -> None:
         """Move the robot particles (eq. 4) and jitter the source particles."""
         c = check_controls(controls, self.num_robots)
         cfg = self.config
+        self._estimates = {}
         self._robot_particles = motion_step(self._robot_particles, c, cfg.sigma_c2, self.rng)
         if cfg.sigma_s2 > 0:
             jitter = self.rng.standard_normal(self._source_particles.shape)
@@ -79,33 +79,30 @@ class TwoStageFilter:
     def update(self, source_ranges, robot_ranges=None) -> None:
         """Stage 1 with ``robot_ranges``, then stage 2 with ``source_ranges`` from the stage-1 mean."""
         z_src, z_rr = check_ranges(source_ranges, robot_ranges, self.num_robots)
+        self._estimates = {}
         cfg = self.config
         self.health.last_gated = []
+        keep_src, keep_rr = gate_ranges(z_src, z_rr, self._robot_particles, self._pairs, cfg, self.gate_sigma, self.health)
         # stage 1: robots from the inter-robot ranges
-        if z_rr.size:
-            k1, k2 = self._pairs
+        if keep_rr.any():
+            k1, k2 = self._pairs[0][keep_rr], self._pairs[1][keep_rr]
             rp = self._robot_particles
-            log_var, d2 = range_terms(z_rr, distances(rp[:, k1], rp[:, k2]), cfg)
-            keep = gate_mask(d2, self.gate_sigma)
-            self.health.record_gated("robot", keep)
-            ll = -0.5 * np.sum((log_var + d2 + LOG_2PI)[:, keep], axis=-1)
-            logw, lse = normalise_log(self.log_robot_weights + ll)
+            log_var, d2 = range_terms(z_rr[keep_rr], distances(rp[:, k1], rp[:, k2]), cfg)
+            logw, lse = normalise_log(self.log_robot_weights - 0.5 * np.sum(log_var + d2, axis=-1))
             if np.isfinite(lse):
                 self.log_robot_weights = logw
             else:
                 self.health.weight_resets += 1
-        robots, _ = self.robot_estimate()
         # stage 2: the source, taking the stage-1 estimate as the truth
-        r = distances(robots[None, None, :, :], self._source_particles[:, :, None, :])  # (1, N, K)
-        log_var, d2 = range_terms(z_src, r, cfg)
-        keep = gate_mask(d2, self.gate_sigma)
-        self.health.record_gated("source", keep)
-        ll = -0.5 * np.sum((log_var + d2 + LOG_2PI)[..., keep], axis=-1)
-        logw, lse = normalise_log(self.log_source_weights + ll, axis=1)
-        if np.all(np.isfinite(lse)):
-            self.log_source_weights = logw
-        else:
-            self.health.weight_resets += 1
+        if keep_src.any():
+            robots, _ = self.robot_estimate()
+            r = distances(robots[None, None, keep_src, :], self._source_particles[:, :, None, :])  # (1, N, K')
+            log_var, d2 = range_terms(z_src[keep_src], r, cfg)
+            logw, lse = normalise_log(self.log_source_weights - 0.5 * np.sum(log_var + d2, axis=-1), axis=1)
+            if np.all(np.isfinite(lse)):
+                self.log_source_weights = logw
+            else:
+                self.health.weight_resets += 1
         self._resample()
 
     def _resample(self) -> None:
@@ -125,19 +122,8 @@ class TwoStageFilter:
                     self.log_source_weights = np.full((1, m), -np.log(m))
                     self.health.source_resamples += 1
 
-    def robot_estimate(self) -> tuple[np.ndarray, np.ndarray]:
-        """Stage-1 weighted mean (K, 2) and covariance (K, 2, 2)."""
-        return weighted_mean_cov(self._robot_particles, self.robot_weights)
-
-    def source_estimate(self) -> tuple[np.ndarray, np.ndarray]:
-        """Stage-2 weighted mean (2,) and covariance (2, 2)."""
-        return weighted_mean_cov(self._source_particles[0], self.source_weights[0])
-
-    def robot_ess(self) -> float:
-        return float(effective_sample_size(self.robot_weights))
-
-    def source_ess(self) -> np.ndarray:
-        return effective_sample_size(self.source_weights)
+    def _source_points_and_weights(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._source_particles[0], self.source_weights[0]
 
     def source_hypotheses(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """As :meth:`RBPF.source_hypotheses`, with the stage-1 estimate as the one robot
