@@ -1,0 +1,41 @@
+"""The flocking benchmark (section IV): every robot heads straight for the estimated source."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import Decision, Policy
+from .projection import project_controls
+
+
+class FlockingPolicy(Policy):
+    """Each robot steps toward the RBPF's source estimate, then the d_min projection (eq. 12)
+    with the MI policy's planning margin (``separation_margin``, 0.5 m).
+
+    The paper's text says the benchmark "maximizes" sum_k ||x_{N+1,k} - x_{N+1,0}||; that
+    is a typo: the flock approaches the estimate, i.e. minimises that sum, which for unit
+    steps means heading straight at the estimate. Same RBPF as the proposed scheme.
+    """
+
+    name = "flocking"
+    estimator = "rbpf"
+
+    def __init__(self, separation_margin: float = 0.5):
+        if not separation_margin >= 0:
+            raise ValueError(f"separation_margin must be >= 0, got {separation_margin!r}")
+        self.separation_margin = float(separation_margin)
+        self.last_feasible = True
+
+    def describe(self) -> dict:
+        return {"name": self.name, "separation_margin": self.separation_margin}
+
+    def act(self, decision: Decision) -> np.ndarray:
+        cfg = decision.config
+        robots, _ = decision.belief.robot_estimate()
+        source, _ = decision.belief.source_estimate()
+        heading = source[None, :] - robots
+        norm = np.linalg.norm(heading, axis=1, keepdims=True)
+        controls = cfg.step_length * heading / np.where(norm > 0, norm, 1.0)
+        controls, self.last_feasible = project_controls(
+            robots, controls, ~decision.stopped, cfg.d_min + self.separation_margin, cfg.step_length)
+        return controls / cfg.step_length

@@ -1,0 +1,130 @@
+"""The paper's information-theoretic controller (eq. 10-12, Algorithm 1, line 5)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import Decision, Policy
+from .mutual_information import mutual_information, mutual_information_and_gradient
+from .projection import project_controls
+
+
+class MIGradientPolicy(Policy):
+    """Projected gradient ascent of the predicted mutual information over the K controls.
+
+    Objective (eq. 10-11): I(c) = sum_i w^(i) I(x0; z_{N+1,0} | robots = x^(i) + c), the
+    belief read through ``belief.source_hypotheses()`` (for the RBPF every robot
+    particle with its own source set; for the two-stage belief the robot estimate with
+    its single source set), evaluated by :func:`policies.mutual_information`.
+
+    Variables: one heading per moving robot, c_k = step_length * u_k, ||u_k|| = 1
+    (stopped robots keep c_k = 0).
+
+    Algorithm, per decision:
+        1. start from the better (in I) of two feasible starts: the previous decision's
+           controls and the headings toward the source estimate;
+        2. ``iterations`` (default 6) ascent steps: c <- P(c + eta g), g = dI/dc =
+           sum_i dI/dx^(i) (the gradient with respect to the predicted robot positions);
+           eta is set so that the largest per-robot change of c is ``step_angle``
+           (default 0.5 rad at first, in chord length); P normalises each c_k to
+           ``step_length`` and then projects onto the d_min constraint (eq. 12,
+           :func:`policies.projection.project_controls`, on the estimated robot positions
+           plus ``separation_margin``, 0.5 m, so that the true robots also keep d_min
+           despite the localisation and control errors);
+        3. a step that does not increase I is rejected and eta halved; the best feasible
+           controls seen are returned.
+    When the constraint cannot be met (robots already closer than d_min - 2 m), the
+    projection takes the headings that maximise the smallest separation, and
+    ``last_feasible`` is False for that cycle.
+    """
+
+    name = "mi"
+    estimator = "rbpf"
+
+    def __init__(self, iterations: int = 6, step_angle: float = 0.5, separation_margin: float = 0.5, **mi_options):
+        if int(iterations) < 0:
+            raise ValueError(f"iterations must be >= 0, got {iterations!r}")
+        if not step_angle > 0:
+            raise ValueError(f"step_angle must be > 0, got {step_angle!r}")
+        if not separation_margin >= 0:
+            raise ValueError(f"separation_margin must be >= 0, got {separation_margin!r}")
+        self.iterations = int(iterations)
+        self.step_angle = float(step_angle)
+        self.separation_margin = float(separation_margin)
+        self.mi_options = mi_options
+        self.last_feasible = True
+        self.last_mi = float("nan")
+
+    def reset(self, config, seed=None) -> None:
+        super().reset(config, seed)
+        self._previous = None
+
+    def describe(self) -> dict:
+        return {"name": self.name, "iterations": self.iterations, "step_angle": self.step_angle,
+                "separation_margin": self.separation_margin, **self.mi_options}
+
+    def act(self, decision: Decision) -> np.ndarray:
+        cfg = decision.config
+        step = cfg.step_length
+        moving = ~decision.stopped
+        if not moving.any():
+            self.last_feasible = True
+            return np.zeros((cfg.num_robots, 2))
+        robots, _ = decision.belief.robot_estimate()
+        source, _ = decision.belief.source_estimate()
+        hyp_robots, hyp_w, src, src_w = decision.belief.source_hypotheses()
+        kw = dict(alpha0=cfg.alpha0, alpha=cfg.alpha, sigma2=cfg.sigma_z2, variance_floor=cfg.range_variance_floor,
+                  **self.mi_options)
+        d_plan = cfg.d_min + self.separation_margin
+
+        def project(c):
+            norm = np.linalg.norm(c, axis=1, keepdims=True)
+            c = step * c / np.where(norm > 0, norm, 1.0)
+            return project_controls(robots, c, moving, d_plan, step)
+
+        def objective(c, grad=True):
+            x = hyp_robots + c[None]
+            if grad:
+                value, g = mutual_information_and_gradient(x, hyp_w, src, src_w, **kw)
+                g = g.sum(axis=0)
+                g[~moving] = 0.0
+                return value, g
+            return mutual_information(x, hyp_w, src, src_w, **kw), None
+
+        toward = project(source[None, :] - robots)
+        starts = [toward]
+        if self._previous is not None:
+            starts.append(project(np.where(moving[:, None], self._previous, 0.0)))
+        best_c, best_feasible = starts[0]
+        best_val, best_g = objective(best_c)
+        if len(starts) > 1:
+            val, g = objective(starts[1][0])
+            if val > best_val:
+                (best_c, best_feasible), best_val, best_g = starts[1], val, g
+        cur_c, cur_val, cur_g, cur_feasible = best_c, best_val, best_g, best_feasible
+        chord = self.step_angle * step
+        for _ in range(self.iterations):
+            gmax = np.max(np.linalg.norm(cur_g, axis=1))
+            if not np.isfinite(gmax) or gmax <= 0:
+                break
+            cand, feasible = project(cur_c + (chord / gmax) * cur_g)
+            val, g = objective(cand)
+            if val > cur_val:
+                cur_c, cur_val, cur_g, cur_feasible = cand, val, g, feasible
+                if val > best_val:
+                    best_c, best_val, best_feasible = cand, val, feasible
+            else:
+                chord *= 0.5
+        self._previous = best_c.copy()
+        self.last_feasible = bool(best_feasible)
+        self.last_mi = float(best_val)
+        return best_c / step
+
+
+class TwoStagePolicy(MIGradientPolicy):
+    """The two-stage benchmark (section IV): the same information objective and ascent,
+    on the two-stage belief (:class:`slass_env.TwoStageFilter`), whose robot estimates are
+    taken as the known robot positions."""
+
+    name = "two-stage"
+    estimator = "two_stage"

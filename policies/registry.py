@@ -1,0 +1,57 @@
+"""``policies.make(name, **options)``: every policy by name."""
+
+from __future__ import annotations
+
+from .base import Policy
+
+
+def _mi(**kw):
+    from .mi import MIGradientPolicy
+
+    return MIGradientPolicy(**kw)
+
+
+def _two_stage(**kw):
+    from .mi import TwoStagePolicy
+
+    return TwoStagePolicy(**kw)
+
+
+def _flocking(**kw):
+    from .flocking import FlockingPolicy
+
+    return FlockingPolicy(**kw)
+
+
+def _random(**kw):
+    from .random_policy import RandomPolicy
+
+    return RandomPolicy(**kw)
+
+
+def _sb3(**kw):
+    from .sb3_policy import SB3Policy
+
+    return SB3Policy(**kw)
+
+
+_REGISTRY = {"mi": _mi, "flocking": _flocking, "two-stage": _two_stage, "random": _random, "sb3": _sb3}
+
+
+def available() -> list[str]:
+    """Names accepted by :func:`make`."""
+    return sorted(_REGISTRY)
+
+
+def make(name: str, **options) -> Policy:
+    """Build the policy called ``name`` ("mi", "flocking", "two-stage", "random", "sb3").
+
+    Unknown names raise ``ValueError`` listing the known ones; unknown options raise
+    ``ValueError`` naming them.
+    """
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown policy {name!r}; available: {available()}")
+    try:
+        return _REGISTRY[name](**options)
+    except TypeError as e:
+        raise ValueError(f"bad options for policy {name!r}: {e}") from None

@@ -1,0 +1,86 @@
+"""Run any policy for one seeded episode of the Gymnasium env and record what evaluation needs."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from slass_env.config import SLASSConfig
+from slass_env.gym_env import SLASSEnv
+
+from .base import Decision, Policy
+
+
+@dataclass
+class EpisodeRecord:
+    """Per-cycle ground-truth metrics of one episode (row n = after cycle n; row 0 = start)."""
+
+    seed: int
+    config: SLASSConfig
+    policy: dict
+    true_positions: list = field(default_factory=list)   # (K, 2) per row
+    estimated_positions: list = field(default_factory=list)
+    source_estimates: list = field(default_factory=list)
+    source_error: list = field(default_factory=list)
+    distances: list = field(default_factory=list)        # (K,) per row
+    min_separation: list = field(default_factory=list)
+    decision_time: list = field(default_factory=list)    # seconds, per cycle (row 1 on)
+    planned_feasible: list = field(default_factory=list)
+    rewards: list = field(default_factory=list)
+    success: bool = False
+    cycles: int = 0
+    filter_health: dict = field(default_factory=dict)
+
+    def _record(self, env: SLASSEnv, info: dict) -> None:
+        self.true_positions.append(np.array(env.true_robot_positions))
+        r_mean, _ = env.belief.robot_estimate()
+        s_mean, _ = env.belief.source_estimate()
+        self.estimated_positions.append(r_mean)
+        self.source_estimates.append(s_mean)
+        self.source_error.append(info["source_error"])
+        self.distances.append(np.array(info["distances"]))
+        self.min_separation.append(info["min_separation"])
+
+
+def make_env(config: SLASSConfig, policy: Policy, render_mode: str | None = None) -> SLASSEnv:
+    """The Gymnasium env of ``config`` with the belief the policy needs."""
+    if config.estimator != policy.estimator:
+        config = config.replace(estimator=policy.estimator)
+    return SLASSEnv(render_mode=render_mode, config=config)
+
+
+def run_episode(config: SLASSConfig, policy: Policy, seed: int, *, progress=None, env: SLASSEnv | None = None) -> EpisodeRecord:
+    """One episode of ``policy`` on ``config`` with world seed ``seed``.
+
+    The env is seeded with ``seed`` (world, measurement and control noise, filter); the
+    policy's own randomness with ``seed`` too, through an independent stream. ``progress``
+    is an optional callable called once per cycle (a tqdm ``update``).
+    """
+    env = env if env is not None else make_env(config, policy)
+    config = env.config
+    obs, info = env.reset(seed=int(seed))
+    policy.reset(config, seed=np.random.SeedSequence([int(seed), 1]).generate_state(1)[0])
+    rec = EpisodeRecord(seed=int(seed), config=config, policy=policy.describe())
+    rec._record(env, info)
+    done = False
+    while not done:
+        decision = Decision(observation=obs, agent_observations=tuple(env.core.agent_observations()),
+                            belief=env.belief, stopped=np.array(env.stopped), cycle=env.core.world.cycle,
+                            config=config)
+        t0 = time.perf_counter()
+        directions = np.asarray(policy.act(decision), dtype=float)
+        rec.decision_time.append(time.perf_counter() - t0)
+        rec.planned_feasible.append(bool(getattr(policy, "last_feasible", True)))
+        obs, reward, terminated, truncated, info = env.step(directions.reshape(-1))
+        rec.rewards.append(reward)
+        rec._record(env, info)
+        done = terminated or truncated
+        if progress is not None:
+            progress()
+    rec.success = bool(info["success"])
+    rec.cycles = int(info["cycle"])
+    rec.filter_health = info["filter"]
+    env.close()
+    return rec
