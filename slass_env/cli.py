@@ -49,11 +49,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", default="results/run", help="output directory (default: results/run)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
 
-    comp = sub.add_parser("compare", help="seeded policy x robots x trials grid (the paper's Fig. 1-2)", add_help=False)
-    comp.add_argument("args", nargs=argparse.REMAINDER)
-
-    train = sub.add_parser("train", help="train an RL baseline (ppo, sac, ppo-multi)", add_help=False)
-    train.add_argument("args", nargs=argparse.REMAINDER)
+    sub.add_parser("compare", help="seeded policy x robots x trials grid (the paper's Fig. 1-2); see slass compare --help",
+                   add_help=False)
+    sub.add_parser("train", help="train an RL baseline; see slass train --help", add_help=False)
 
     bench = sub.add_parser("bench", help="print filter, controller and env speed figures",
                            description="Benchmarks: RBPF update vs the reference, MI decision, env steps/s.")
@@ -129,20 +127,21 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    # compare and train own their flags: hand them everything after the subcommand
+    if argv and argv[0] == "compare":
+        from experiments.compare import main as compare_main
+
+        return compare_main(argv[1:])
+    if argv and argv[0] == "train":
+        from train.cli import main as train_main
+
+        return train_main(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command == "run":
         return cmd_run(args)
     if args.command == "bench":
         return cmd_bench(args)
-    if args.command == "compare":
-        from experiments.compare import main as compare_main
-
-        return compare_main(args.args)
-    if args.command == "train":
-        from train.cli import main as train_main
-
-        return train_main(args.args)
     parser.error(f"unknown command {args.command!r}")
     return 2
 
