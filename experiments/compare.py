@@ -91,7 +91,12 @@ def grid_cells(args: argparse.Namespace) -> list[tuple[str, int]]:
         raise ValueError(f"--robots: expected comma-separated integers, got {args.robots!r}") from None
     if not robots or min(robots) < 1:
         raise ValueError(f"--robots: expected positive integers, got {args.robots!r}")
-    return [(s, k) for s in specs for k in robots]
+    cells = [(s, k) for s in specs for k in robots]
+    from .trials import make_policy
+
+    for s, k in cells:  # fail before the sweep, not in every trial: a missing model file, bad options
+        make_policy(s, k)
+    return cells
 
 
 def trial_specs(cells, trials: int, cycles: int, seed: int) -> list[TrialSpec]:
@@ -181,7 +186,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         cells = grid_cells(args)
-    except ValueError as e:
+    except (ValueError, FileNotFoundError) as e:
         parser.error(str(e))
     trials = 5 if args.quick else args.trials
     cycles = 500 if args.paper else args.cycles
