@@ -12,7 +12,7 @@ install: $(STAMP)
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
-	$(BIN)/python -m pip install -q -c constraints.txt -e ".[rl,test]"
+	$(BIN)/python -m pip install -q -c constraints.txt -e ".[rl,test,ray]"
 	touch $(STAMP)
 
 demo: $(STAMP)
