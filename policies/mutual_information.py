@@ -109,13 +109,76 @@ _EPS_CACHE: dict[tuple[int, int, int, int], np.ndarray] = {}
 # --------------------------------------------------------------------------- helpers
 
 
+def _radical_inverse(n: np.ndarray, base: int) -> np.ndarray:
+    """Van der Corput radical inverse of the integers ``n`` in ``base``."""
+    n = n.copy()
+    out = np.zeros(n.shape)
+    f = 1.0 / base
+    while np.any(n > 0):
+        out += f * (n % base)
+        n //= base
+        f /= base
+    return out
+
+
 def _common_draws(n_outer: int, n_draws: int, num_robots: int, seed: int) -> np.ndarray:
-    """The fixed standard-normal table ``(n_outer, n_draws, K)``, antithetic in the draws."""
+    """The fixed standard-normal table ``(n_outer, n_draws, K)``, antithetic in the draws.
+
+    A stratified spherical-radial design of ``N = n_outer * n_draws / 2`` points
+    ``eps = rho * d``, each paired with ``-eps``:
+
+    * radii: the chi_K distribution is cut into ``N`` equal-probability strata and
+      stratum ``i`` is represented by the radius whose square is the conditional mean
+      of ``rho^2`` in it, so the table has ``mean(eps eps^T)`` trace exactly ``K``
+      and well-represented tails (plain inverse-CDF quasi-random points with few
+      points under-represent the tails and bias the estimate high);
+    * the strata are assigned to points in van der Corput (bit-reversal) order, so
+      any prefix of slots (used when a belief has fewer than ``n_outer`` merged
+      components) still spans the whole radial range;
+    * directions: a Halton sequence in bases 3, 5, 7, ... shifted modulo 1 by a
+      Cranley-Patterson rotation from ``numpy.random.default_rng(seed)``, mapped
+      through the normal quantile function and normalised (uniform on the sphere);
+      for K = 1 the direction is +1 (the antithetic pair gives -1);
+    * finally the K > 1 table is whitened (symmetric square root of its second-moment
+      matrix), so that ``mean(eps eps^T) = I`` exactly.
+    """
+    from scipy.special import chdtr, chdtri, ndtri
+
     key = (n_outer, n_draws, num_robots, seed)
     eps = _EPS_CACHE.get(key)
     if eps is None:
-        half = np.random.default_rng(seed).standard_normal((n_outer, n_draws // 2, num_robots))
-        eps = np.concatenate([half, -half], axis=1)
+        primes = [3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37, 41]
+        if num_robots > len(primes):
+            raise ValueError(f"at most {len(primes)} robots are supported, got {num_robots}")
+        half = n_draws // 2
+        n_pts = n_outer * half
+        k = num_robots
+        # radii: conditional mean of rho^2 ~ chi2_k in each of n_pts equal-probability strata;
+        # E[rho^2 1{rho^2 < c}] = k * F_{k+2}(c)
+        edges = chdtri(k, 1.0 - np.arange(n_pts + 1) / n_pts)  # upper-tail inverse: cdf^{-1}(i/N)
+        edges[0], edges[-1] = 0.0, np.inf
+        upper = np.where(np.isinf(edges[1:]), 1.0, chdtr(k + 2, np.where(np.isinf(edges[1:]), 0.0, edges[1:])))
+        lower = chdtr(k + 2, edges[:-1])
+        rho = np.sqrt(k * (upper - lower) * n_pts)
+        order = np.argsort(_radical_inverse(np.arange(n_pts), 2), kind="stable")
+        rank = np.empty(n_pts, dtype=np.intp)
+        rank[order] = np.arange(n_pts)
+        rho = rho[rank]
+        if k == 1:
+            d = np.ones((n_pts, 1))
+        else:
+            n = np.arange(1, n_pts + 1)
+            shift = np.random.default_rng(seed).random(k)
+            u = np.stack([(_radical_inverse(n, b) + sh) % 1.0 for b, sh in zip(primes, shift)], axis=-1)
+            g = ndtri(np.clip(u, 1e-12, 1.0 - 1e-12))
+            d = g / np.linalg.norm(g, axis=1, keepdims=True)
+        pts = rho[:, None] * d
+        if k > 1 and n_pts >= k:
+            # whiten (symmetric square root) so that mean(eps eps^T) = I exactly
+            evals, evecs = np.linalg.eigh(pts.T @ pts / n_pts)
+            pts = pts @ (evecs / np.sqrt(evals)) @ evecs.T
+        half_eps = pts.reshape(n_outer, half, k)
+        eps = np.concatenate([half_eps, -half_eps], axis=1)
         eps.setflags(write=False)
         _EPS_CACHE[key] = eps
     return eps
@@ -249,118 +312,132 @@ def _merge_sources(s: np.ndarray, ws: np.ndarray, merge: bool) -> tuple[np.ndarr
 # --------------------------------------------------------------------------- core
 
 
+def _points(
+    cw: np.ndarray, counts: np.ndarray, n_outer: int, n_draws: int, k: int, seed: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The outer sample design of each row: component index, weight and ``eps`` of every point.
+
+    Returns ``pidx (B, P)``, ``pw (B, P)`` (each row sums to 1; 0 = padding) and
+    ``eps (B, P, K)`` with ``P = n_outer * n_draws``. A row with more than ``n_outer``
+    merged components gets ``n_outer`` systematic picks with ``n_draws`` points each; a
+    row with ``c <= n_outer`` components gets every component with its exact weight
+    and ``n_draws * (n_outer // c)`` points each (the unused budget goes to more draws).
+    """
+    b = cw.shape[0]
+    p = n_outer * n_draws
+    pidx = np.zeros((b, p), dtype=np.intp)
+    pw = np.zeros((b, p))
+    eps = np.zeros((b, p, k))
+    many = counts > n_outer
+    if np.any(many):
+        picks = _systematic(cw[many], n_outer)  # (b', O)
+        pidx[many] = np.repeat(picks, n_draws, axis=1)
+        pw[many] = 1.0 / p
+        eps[many] = _common_draws(n_outer, n_draws, k, seed).reshape(p, k)
+    for c in np.unique(counts[~many]).tolist():
+        rows = np.flatnonzero(~many & (counts == c))
+        per = n_draws * (n_outer // c)
+        q = c * per
+        pidx[rows, :q] = np.repeat(np.arange(c), per)
+        pw[rows, :q] = np.repeat(cw[rows, :c] / per, per, axis=1)
+        eps[rows, :q] = _common_draws(c, per, k, seed).reshape(q, k)
+    return pidx, pw, eps
+
+
 def _batch(
     x: np.ndarray,
     comp: np.ndarray,
     cw: np.ndarray,
-    counts: np.ndarray,
+    pidx: np.ndarray,
+    pw: np.ndarray,
+    eps: np.ndarray,
     *,
     alpha0: float,
     alpha: float,
     sigma2: float,
     variance_floor: float,
-    n_outer: int,
-    eps_table: np.ndarray,
     want_grad: bool,
 ) -> tuple[np.ndarray, np.ndarray | None]:
-    """Per-row I_i (B,) and dI_i/dx (B, K, 2) for robot particles x (B, K, 2).
+    """Per-row I_i (B,) and dI_i/dx (B, K, 2) for the robot particles x (B, K, 2).
 
     ``comp`` (B, U, 2) are the merged source components, ``cw`` (B, U) their weights
-    (zero for padding), ``counts`` the number of real components per row.
+    (zero for padding); ``pidx``, ``pw``, ``eps`` the outer design from :func:`_points`.
     """
     b, k, _ = x.shape
     u = comp.shape[1]
-    n_draws = eps_table.shape[1]
+    p = pidx.shape[1]
 
     diff = x[:, None, :, :] - comp[:, :, None, :]  # (B, U, K, 2)
     r = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)  # (B, U, K)
     mu, var = range_mean_variance(r, alpha0, alpha, sigma2, variance_floor)
     valid = cw > 0
-    logw = np.where(valid, np.log(np.where(valid, cw, 1.0)), -np.inf)
-    h_w = -np.sum(np.where(valid, cw * np.where(valid, logw, 0.0), 0.0), axis=1)  # H(W_i)
-
-    # outer components and their weights (B, O)
-    if u <= n_outer:
-        n_o = u
-        oidx = np.broadcast_to(np.arange(u), (b, u))
-        ow = cw
-    else:
-        n_o = n_outer
-        exact = counts <= n_outer
-        oidx = np.empty((b, n_o), dtype=np.intp)
-        ow = np.empty((b, n_o))
-        if np.any(~exact):
-            oidx[~exact] = _systematic(cw[~exact], n_o)
-            ow[~exact] = 1.0 / n_o
-        if np.any(exact):
-            oidx[exact] = np.arange(n_o)
-            ow[exact] = np.where(np.arange(n_o) < counts[exact, None], cw[exact, :n_o], 0.0)
-    eps = eps_table[:n_o]  # (O, S, K)
-    mu_o = np.take_along_axis(mu, oidx[..., None], axis=1)  # (B, O, K)
-    var_o = np.take_along_axis(var, oidx[..., None], axis=1)
-    sd_o = np.sqrt(var_o)
-    centre = np.sum(cw[..., None] * mu, axis=1)  # (B, K), a constant shift for round-off
-    zc = (mu_o - centre[:, None, :])[:, :, None, :] + sd_o[:, :, None, :] * eps  # (B, O, S, K)
-    p = n_o * n_draws
-    zc = zc.reshape(b, p, k)
-    muc = mu - centre[:, None, :]  # (B, U, K)
+    logw = np.log(np.where(valid, cw, 1.0))  # 0 on padding; masked below
+    h_w = -np.sum(cw * logw, axis=1)  # H(W_i)
     inv_v = 1.0 / var
+    log_var = np.log(var)
+    centre = np.sum(cw[..., None] * mu, axis=1)  # (B, K), a constant shift against round-off
+    muc = mu - centre[:, None, :]  # (B, U, K)
 
-    # q_pj = sum_k (z_pk - mu_jk)^2 / v_jk as one batched product
+    # sample points z = mu_j + sqrt(v_j) eps, j = pidx
+    mu_p = np.take_along_axis(muc, pidx[..., None], axis=1)  # (B, P, K)
+    var_p = np.take_along_axis(var, pidx[..., None], axis=1)
+    sd_p = np.sqrt(var_p)
+    zc = mu_p + sd_p * eps  # (B, P, K), centred
+
+    # log(w_j N_j(z_p)) = lj - q_pj / 2, q_pj = sum_k (z_pk - mu_jk)^2 / v_jk, as one product
     feat_z = np.concatenate([zc * zc, zc], axis=2)  # (B, P, 2K)
     feat_c = np.concatenate([inv_v, -2.0 * muc * inv_v], axis=2)  # (B, U, 2K)
-    const = np.sum(muc * muc * inv_v, axis=2)  # (B, U)
-    logn_const = -0.5 * (np.sum(np.log(var), axis=2) + k * LOG_2PI)  # (B, U)
-    lj = logw + logn_const - 0.5 * const  # (B, U), -inf for padding
+    lj = np.where(
+        valid,
+        logw - 0.5 * (np.sum(log_var + muc * muc * inv_v, axis=2) + k * LOG_2PI),
+        -np.inf,
+    )  # (B, U)
     big = np.matmul(feat_z, feat_c.transpose(0, 2, 1))  # (B, P, U)
     big *= -0.5
     big += lj[:, None, :]
     mx = np.max(big, axis=2, keepdims=True)
     big -= mx
+    # exp(-700) ~ 1e-304 is already negligible against the max term (1); clipping keeps
+    # numpy's exp off its very slow underflow path (10x slower on broad beliefs)
+    np.maximum(big, -700.0, out=big)
     np.exp(big, out=big)
     tot = np.sum(big, axis=2)  # (B, P)
-    logp = mx[..., 0] + np.log(tot)
+    logp = mx[..., 0] + np.log(tot)  # log p_i(z_p)
 
-    eps_p = np.broadcast_to(eps, (b, n_o, n_draws, k)).reshape(b, p, k)
-    logn_own = -0.5 * (np.sum(np.log(var_o), axis=2)[:, :, None] + k * LOG_2PI + np.sum(eps * eps, axis=2)[None])
-    logw_o = np.take_along_axis(np.where(valid, logw, 0.0), oidx, axis=1)
-    neg_log_gamma = logp.reshape(b, n_o, n_draws) - logw_o[..., None] - logn_own  # (B, O, S)
-    uo = ow / n_draws  # weight of each point, (B, O)
-    t = np.sum(uo * np.sum(neg_log_gamma, axis=2), axis=1)
+    # -log gamma_j(z_p) for the point's own component, the own density in closed form
+    logn_own = -0.5 * (np.sum(np.log(var_p) + eps * eps, axis=2) + k * LOG_2PI)
+    logw_p = np.take_along_axis(logw, pidx, axis=1)
+    t = np.sum(pw * (logp - logw_p - logn_own), axis=1)  # (B,)
     mi = h_w - t
     if not want_grad:
         return mi, None
 
-    # responsibilities gamma_pj, weighted by the point weights
-    big /= tot[..., None]  # gamma (B, P, U)
-    up = np.repeat(uo, n_draws, axis=1)  # (B, P)
-    # g_pk = d log p / d z_pk = -sum_j gamma (z_pk - mu_jk) / v_jk
+    big /= tot[..., None]  # responsibilities gamma_pj (B, P, U)
+    # g_pk = d log p / d z_pk = -sum_j gamma_pj (z_pk - mu_jk) / v_jk
     a = np.matmul(big, np.concatenate([inv_v, muc * inv_v], axis=2))  # (B, P, 2K)
-    g = -(zc * a[..., :k] - a[..., k:])  # (B, P, K)
-    big *= up[..., None]  # Gamma (B, P, U)
+    g = a[..., k:] - zc * a[..., :k]  # (B, P, K)
+    big *= pw[..., None]  # Gamma_pj = pw_p gamma_pj
     ones = np.ones((b, p, 1))
     mom = np.matmul(big.transpose(0, 2, 1), np.concatenate([ones, zc, zc * zc], axis=2))  # (B, U, 1+2K)
     g1 = mom[..., :1]
     gz = mom[..., 1 : 1 + k]
     gzz = mom[..., 1 + k :]
-    # dT/dmu, dT/dvar through the mixture density (explicit dependence)
+    # dT/dmu, dT/dvar through the mixture density at fixed z ...
     dt_mu = (gz - muc * g1) * inv_v
-    dt_var = 0.5 * ((gzz - 2.0 * muc * gz + muc * muc * g1) * inv_v * inv_v - g1 * inv_v)
-    # ... and through the sample points z = mu_o + sd_o * eps and the own log-density
-    gu = (g * up[..., None]).reshape(b, n_o, n_draws, k)
-    o_mu = gu.sum(axis=2)  # (B, O, K)
-    o_var = np.sum(gu * eps, axis=2) / (2.0 * sd_o) + (0.5 * ow / 1.0)[..., None] / var_o
-    flat = (np.arange(b)[:, None] * u + oidx).ravel()
+    dt_var = 0.5 * ((gzz - 2.0 * muc * gz + muc * muc * g1) * inv_v - g1) * inv_v
+    # ... through the points z = mu_j + sqrt(v_j) eps, and the own log-density -log N_j(z(eps))
+    gw = g * pw[..., None]
+    p_mu = gw  # (B, P, K)
+    p_var = gw * eps / (2.0 * sd_p) + 0.5 * pw[..., None] / var_p
+    flat = (np.arange(b)[:, None] * u + pidx).ravel()
     for kk in range(k):
-        dt_mu[..., kk] += np.bincount(flat, weights=o_mu[..., kk].ravel(), minlength=b * u).reshape(b, u)
-        dt_var[..., kk] += np.bincount(flat, weights=o_var[..., kk].ravel(), minlength=b * u).reshape(b, u)
+        dt_mu[..., kk] += np.bincount(flat, weights=p_mu[..., kk].ravel(), minlength=b * u).reshape(b, u)
+        dt_var[..., kk] += np.bincount(flat, weights=p_var[..., kk].ravel(), minlength=b * u).reshape(b, u)
     # chain to r, then to x; I = H(W) - T
     floored = r * sigma2 <= variance_floor
     dr = -(alpha * dt_mu + np.where(floored, 0.0, sigma2) * dt_var)  # (B, U, K)
-    dr = np.where(valid[..., None], dr, 0.0)
-    safe_r = np.where(r > 0, r, 1.0)
-    unit = np.where((r > 0)[..., None], diff / safe_r[..., None], 0.0)  # (B, U, K, 2)
-    grad = np.einsum("buk,bukd->bkd", dr, unit)
+    dr = np.where(valid[..., None] & (r > 0), dr / np.where(r > 0, r, 1.0), 0.0)
+    grad = np.einsum("buk,bukd->bkd", dr, diff)
     return mi, grad
 
 
@@ -381,29 +458,30 @@ def _evaluate(
     n_outer, n_draws = int(opts["n_outer"]), int(opts["n_draws"])
     merge = bool(opts["merge_duplicates"])
     m_r, k, _ = x.shape
-    eps_table = _common_draws(n_outer, n_draws, k, int(opts["seed"]))
+    seed = int(opts["seed"])
     idx, wt = _select_robots(x, w, s, ws, int(opts["n_robot"]), merge)
     comp, cw, counts = _merge_sources(s[idx], ws[idx], merge)
 
     # chunks of robot particles so that points x components stays below chunk_elements
-    per_row = max(1, min(n_outer, comp.shape[1]) * n_draws * comp.shape[1])
+    per_row = max(1, n_outer * n_draws * comp.shape[1])
     rows = max(1, int(opts["chunk_elements"]) // per_row)
     total = 0.0
     grad = np.zeros_like(x) if want_grad else None
     for start in range(0, idx.size, rows):
         sl = slice(start, start + rows)
         nb = int(counts[sl].max())
+        pidx, pw, eps = _points(cw[sl, :nb], counts[sl], n_outer, n_draws, k, seed)
         mi_b, g_b = _batch(
             x[idx[sl]],
             comp[sl, :nb],
             cw[sl, :nb],
-            counts[sl],
+            pidx,
+            pw,
+            eps,
             alpha0=float(alpha0),
             alpha=float(alpha),
             sigma2=float(sigma2),
             variance_floor=float(variance_floor),
-            n_outer=n_outer,
-            eps_table=eps_table,
             want_grad=want_grad,
         )
         total += float(np.dot(wt[sl], mi_b))
