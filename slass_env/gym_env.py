@@ -102,7 +102,7 @@ class SLASSEnv(gym.Env):
         self.render_mode = render_mode
         self.core = SLASSCore(self.config)
         k = self.config.num_robots
-        low, high = self.core.obs_builder.bounds(self.core.obs_builder.global_blocks)
+        low, high = self.core.obs_builder.global_bounds
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2 * k,), dtype=np.float32)
         self._renderer = Renderer(render_mode, self.metadata["render_fps"]) if render_mode else None

@@ -66,8 +66,8 @@ class ObservationBuilder:
         self.diag = config.area_diagonal
         self.global_blocks = _blocks_global(k, len(self.k1))
         self.agent_blocks = _blocks_agent(k)
-        self._bounds = {id(self.global_blocks): self.bounds(self.global_blocks),
-                        id(self.agent_blocks): self.bounds(self.agent_blocks)}
+        self.global_bounds = self.bounds(self.global_blocks)
+        self.agent_bounds = self.bounds(self.agent_blocks)
 
     @staticmethod
     def bounds(blocks: list[Block]) -> tuple[np.ndarray, np.ndarray]:
@@ -104,7 +104,7 @@ class ObservationBuilder:
         s = self._summary(belief, source_ranges, robot_ranges, stopped, cycle)
         parts = [s["robots"].ravel(), s["robot_std"].ravel(), s["source_rel"].ravel(), s["source_cov"],
                  s["src"], s["rr"], s["stopped"], s["time_left"]]
-        return self._finish(parts, self.global_blocks)
+        return self._finish(parts, self.global_bounds)
 
     def per_agent(self, belief, source_ranges, robot_ranges, stopped, cycle) -> list[np.ndarray]:
         s = self._summary(belief, source_ranges, robot_ranges, stopped, cycle)
@@ -119,11 +119,11 @@ class ObservationBuilder:
             parts = [s["robots"][i], s["robot_std"][i], s["source_rel"][i], s["source_cov"], s["src"][i:i + 1],
                      rr[i, others], (s["robots"][others] - s["robots"][i]).ravel(),
                      s["stopped"][[i] + others], s["time_left"]]
-            out.append(self._finish(parts, self.agent_blocks))
+            out.append(self._finish(parts, self.agent_bounds))
         return out
 
-    def _finish(self, parts, blocks) -> np.ndarray:
+    def _finish(self, parts, bounds) -> np.ndarray:
         v = np.concatenate([np.asarray(p, dtype=float).ravel() for p in parts])
-        low, high = self._bounds[id(blocks)]
+        low, high = bounds
         v = np.nan_to_num(v, nan=0.0, posinf=1e6, neginf=-1e6)
         return np.clip(v.astype(np.float32), low, high)

@@ -30,7 +30,7 @@ class SLASSParallelEnv(ParallelEnv):
 
     ## Observation space (per agent)
 
-    ``Box(low, high, (11 + 4(K-1) + K,), float32)``, from the belief only (L = 75 m, the
+    ``Box(low, high, (11 + 3(K-1) + K,), float32)``, from the belief only (L = 75 m, the
     half side of the area; D = 212 m, its diagonal):
 
     | entries          | size     | bounds   | meaning                                                 |
@@ -90,11 +90,13 @@ class SLASSParallelEnv(ParallelEnv):
         k = self.config.num_robots
         self.possible_agents = [f"robot_{i}" for i in range(k)]
         self.agents: list[str] = []
-        low, high = self.core.obs_builder.bounds(self.core.obs_builder.agent_blocks)
+        low, high = self.core.obs_builder.agent_bounds
         self._observation_spaces = {a: spaces.Box(low, high, dtype=np.float32) for a in self.possible_agents}
         self._action_spaces = {a: spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32) for a in self.possible_agents}
         self._renderer = Renderer(render_mode, self.metadata["render_fps"]) if render_mode else None
-        self.np_random, _ = seeding.np_random(None)
+        # created at the first reset, as gymnasium.Env does: copies of a fresh env (SuperSuit
+        # clones one with cloudpickle) then draw independent episodes
+        self.np_random = None
 
     def observation_space(self, agent: str) -> spaces.Box:
         return self._observation_spaces[agent]
@@ -104,7 +106,7 @@ class SLASSParallelEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ API
     def reset(self, seed: int | None = None, options: dict | None = None):
-        if seed is not None:
+        if seed is not None or self.np_random is None:
             self.np_random, _ = seeding.np_random(seed)
         self.core.reset(self.np_random)
         self.agents = list(self.possible_agents)
@@ -158,7 +160,7 @@ class SLASSParallelEnv(ParallelEnv):
         infos = {}
         for i, agent in enumerate(self.possible_agents):
             info = {key: (v.copy() if isinstance(v, np.ndarray) else v) for key, v in base.items()}
-            info["filter"] = dict(base["filter"])
+            info["filter"] = {**base["filter"], "last_gated": list(base["filter"]["last_gated"])}
             info["distance"] = float(base["distances"][i])
             infos[agent] = info
         return infos
