@@ -18,7 +18,7 @@ class FilterHealth:
     Reported by the environments in ``info["filter"]``.
     ``gated_ranges``: ranges dropped as outliers (no particle within ``gate_sigma``
     standard deviations); ``weight_resets``: updates whose weights were all non-finite or
-    zero at a level and were reset to uniform; ``robot_resamples``/``source_resamples``:
+    zero at a level, whose update was skipped (previous weights kept); ``robot_resamples``/``source_resamples``:
     resampling events (source: rows resampled).
     """
 
@@ -94,10 +94,12 @@ def normalise_log(logw: np.ndarray, axis: int = -1) -> tuple[np.ndarray, np.ndar
     """
     m = np.max(logw, axis=axis, keepdims=True)
     m_safe = np.where(np.isfinite(m), m, 0.0)
+    shifted = logw - m_safe
     with np.errstate(divide="ignore", invalid="ignore"):
-        lse = np.log(np.sum(np.exp(logw - m_safe), axis=axis, keepdims=True)) + m_safe
-    lse = np.where(np.isfinite(m), lse, -np.inf)
-    return logw - np.where(np.isfinite(lse), lse, 0.0), np.squeeze(lse, axis=axis)
+        log_sum = np.log(np.sum(np.exp(shifted), axis=axis, keepdims=True))
+    finite = np.isfinite(m) & np.isfinite(log_sum)
+    lse = np.where(finite, log_sum + m_safe, -np.inf)
+    return shifted - np.where(finite, log_sum, 0.0), np.squeeze(lse, axis=axis)
 
 
 def range_terms(z: np.ndarray, r: np.ndarray, cfg) -> tuple[np.ndarray, np.ndarray]:

@@ -61,8 +61,8 @@ class RBPF(BeliefEstimates):
         * outlier gating: a range that no physically possible distance explains within
           ``gate_sigma`` (8) standard deviations is left out of the update
           (:func:`~slass_env.filter_common.plausible_ranges`, ``health.gated_ranges``);
-        * should a level's weights still be all zero or non-finite, they are reset to
-          uniform and the cycle's update of that level is skipped (``health.weight_resets``);
+        * should a level's weights still come out all zero or non-finite, the cycle's
+          update is skipped and the previous weights kept (``health.weight_resets``);
         * resampling with the source jitter and the motion noise re-diversifies the
           particles after each resampling.
     """

@@ -104,6 +104,7 @@ class TwoStageFilter(BeliefEstimates):
             else:
                 self.health.weight_resets += 1
         self._resample()
+        self._estimates = {}  # stage 2 read the pre-resampling robot estimate
 
     def _resample(self) -> None:
         thr = self.config.resample_threshold
