@@ -138,6 +138,33 @@ def farthest_corner_distance(points: np.ndarray, area) -> np.ndarray:
     return np.hypot(dx, dy)
 
 
+def accumulate_range_loglik(acc, sx, sy, rx, ry, z: float, cfg) -> None:
+    """``acc -= log var + (z - mean)^2 / var`` for one range z (eq. 1), without temporaries.
+
+    ``(sx, sy)`` are the hypothesised source coordinates, ``(rx, ry)`` the robot's,
+    broadcasting to ``acc``'s shape. The arithmetic of
+    :func:`slass_env.models.range_log_likelihood` (times -2, without the constant), written
+    with in-place ufuncs: the filters' hot loop.
+    """
+    r = sx - rx
+    dy = sy - ry
+    np.multiply(r, r, out=r)
+    np.multiply(dy, dy, out=dy)
+    r += dy
+    np.sqrt(r, out=r)
+    var = np.multiply(r, cfg.sigma_z2, out=dy)
+    np.maximum(var, cfg.range_variance_floor, out=var)
+    if cfg.alpha != 1.0:
+        r *= cfg.alpha
+    if cfg.alpha0 != 0.0:
+        r += cfg.alpha0
+    resid = np.subtract(z, r, out=r)
+    np.multiply(resid, resid, out=resid)
+    resid /= var
+    acc -= resid
+    acc -= np.log(var, out=var)
+
+
 def gate_ranges(z_src, z_rr, robot_particles, pairs, cfg, gate_sigma, health) -> tuple[np.ndarray, np.ndarray]:
     """Masks of the source and robot ranges to use this cycle (:func:`plausible_ranges`).
 

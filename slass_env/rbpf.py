@@ -17,6 +17,7 @@ import numpy as np
 from .config import SLASSConfig
 from .filter_common import (
     BeliefEstimates,
+    accumulate_range_loglik,
     FilterHealth,
     as_rng,
     check_controls,
@@ -25,7 +26,7 @@ from .filter_common import (
     normalise_log,
     range_terms,
 )
-from .models import distances, distances_xy, motion_step, pair_indices
+from .models import distances, motion_step, pair_indices
 from .resampling import effective_sample_size, systematic_resample, systematic_resample_rows
 
 
@@ -128,13 +129,10 @@ class RBPF(BeliefEstimates):
         sx, sy = self._source_xy
         self.health.last_gated = []
         keep_src, keep_rr = gate_ranges(z_src, z_rr, rp, self._pairs, cfg, self.gate_sigma, self.health)
-        # source -> robot k ranges, one contiguous (M_r, M_s) plane per robot
+        # source -> robot k ranges, one contiguous (M_r, M_s) plane per robot, in place
         ll_src = np.zeros(sx.shape)
         for k in np.flatnonzero(keep_src):
-            r = distances_xy(sx, sy, rp[:, k, 0:1], rp[:, k, 1:2])
-            log_var, d2 = range_terms(z_src[k], r, cfg)
-            log_var += d2
-            ll_src -= log_var
+            accumulate_range_loglik(ll_src, sx, sy, rp[:, k, 0:1], rp[:, k, 1:2], z_src[k], cfg)
         ll_src *= 0.5  # the -log(2 pi)/2 terms are the same for every particle: they cancel in the normalisation
         # robot -> robot ranges, (M_r, P)
         ll_rr = np.zeros(rp.shape[0])
@@ -158,24 +156,36 @@ class RBPF(BeliefEstimates):
         self.log_robot_weights = log_wr
 
     def _resample(self) -> None:
+        """Robot level, then source level within each (copied) robot particle.
+
+        Both levels' indices are composed into one flat index, so the source particles are
+        gathered once: source particle (i, j) after resampling is the old
+        (a_i, b_ij), with a the robot-level and b the row-level systematic indices.
+        """
         thr = self.config.resample_threshold
-        w_r = np.exp(self.log_robot_weights)
         m_r, m_s = self.log_source_weights.shape
+        w_r = np.exp(self.log_robot_weights)
+        a = None
         if thr >= 1.0 or effective_sample_size(w_r) < thr * m_r:
-            idx = systematic_resample(w_r, self.rng)
-            self._robot_particles = self._robot_particles[idx]
-            self._source_xy = self._source_xy[:, idx]
-            self.log_source_weights = self.log_source_weights[idx]
+            a = systematic_resample(w_r, self.rng)
+            self._robot_particles = self._robot_particles[a]
+            self.log_source_weights = self.log_source_weights[a]
             self.log_robot_weights = np.full(m_r, -np.log(m_r))
             self.health.robot_resamples += 1
         w_s = np.exp(self.log_source_weights)
-        rows = slice(None) if thr >= 1.0 else np.flatnonzero(effective_sample_size(w_s) < thr * m_s)
-        sub = w_s[rows]
-        if sub.shape[0]:
-            idx = systematic_resample_rows(sub, self.rng)
-            self._source_xy[:, rows] = np.take_along_axis(self._source_xy[:, rows], idx[None], axis=2)
+        if thr >= 1.0:
+            rows = np.arange(m_r)
+        else:
+            rows = np.flatnonzero(effective_sample_size(w_s) < thr * m_s)
+        flat = np.arange(m_r * m_s).reshape(m_r, m_s) if a is None else (a[:, None] * m_s + np.arange(m_s)[None, :])
+        if rows.size:
+            b = systematic_resample_rows(w_s[rows], self.rng)
+            base = (np.arange(m_r) if a is None else a)[rows]
+            flat[rows] = base[:, None] * m_s + b
             self.log_source_weights[rows] = -np.log(m_s)
-            self.health.source_resamples += int(sub.shape[0])
+            self.health.source_resamples += int(rows.size)
+        if a is not None or rows.size:
+            self._source_xy = self._source_xy.reshape(2, -1)[:, flat.ravel()].reshape(2, m_r, m_s)
 
     def _source_points_and_weights(self) -> tuple[np.ndarray, np.ndarray]:
         """All M_r * M_s source particles (N, 2) with their joint weights w^(i) w^(i,j)."""

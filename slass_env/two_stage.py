@@ -7,6 +7,7 @@ import numpy as np
 from .config import SLASSConfig
 from .filter_common import (
     BeliefEstimates,
+    accumulate_range_loglik,
     FilterHealth,
     as_rng,
     check_controls,
@@ -96,9 +97,11 @@ class TwoStageFilter(BeliefEstimates):
         # stage 2: the source, taking the stage-1 estimate as the truth
         if keep_src.any():
             robots, _ = self.robot_estimate()
-            r = distances(robots[None, None, keep_src, :], self._source_particles[:, :, None, :])  # (1, N, K')
-            log_var, d2 = range_terms(z_src[keep_src], r, cfg)
-            logw, lse = normalise_log(self.log_source_weights - 0.5 * np.sum(log_var + d2, axis=-1), axis=1)
+            ll = np.zeros(self.num_source_particles)
+            sx, sy = self._source_particles[0, :, 0], self._source_particles[0, :, 1]
+            for k in np.flatnonzero(keep_src):
+                accumulate_range_loglik(ll, sx, sy, robots[k, 0], robots[k, 1], z_src[k], cfg)
+            logw, lse = normalise_log(self.log_source_weights + 0.5 * ll[None, :], axis=1)
             if np.all(np.isfinite(lse)):
                 self.log_source_weights = logw
             else:

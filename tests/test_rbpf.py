@@ -526,7 +526,11 @@ def test_non_finite_likelihood_resets_and_is_recorded(cls, module, monkeypatch):
     def nan_terms(z, r, cfg):
         return np.full(np.shape(r), np.nan), np.full(np.shape(r), np.nan)
 
+    def nan_accumulate(acc, *args):
+        acc[...] = np.nan
+
     monkeypatch.setattr(module, "range_terms", nan_terms)
+    monkeypatch.setattr(module, "accumulate_range_loglik", nan_accumulate)
     f.update(np.linalg.norm(truth - src, axis=1), [np.linalg.norm(truth[0] - truth[1])])
     assert f.health.weight_resets >= 1
     assert f.health.as_dict()["weight_resets"] == f.health.weight_resets
@@ -540,16 +544,13 @@ def test_partially_non_finite_rows_get_zero_weight(monkeypatch):
     others are weighted normally."""
     cfg = small_config(2, 20, 10, resample_threshold=0.0)
     f, truth, src = warmed_up(cfg, n_cycles=3)
-    real = rbpf_module.range_terms
+    real = rbpf_module.accumulate_range_loglik
 
-    def some_nan(z, r, c):
-        lv, d2 = real(z, r, c)
-        if np.ndim(r) == 2 and r.shape[0] == 20 and r.shape[1] == 10:  # source pass (M_r, M_s)
-            d2 = d2.copy()
-            d2[:5] = np.nan
-        return lv, d2
+    def some_nan(acc, *args):  # the source pass, (M_r, M_s)
+        real(acc, *args)
+        acc[:5] = np.nan
 
-    monkeypatch.setattr(rbpf_module, "range_terms", some_nan)
+    monkeypatch.setattr(rbpf_module, "accumulate_range_loglik", some_nan)
     f.update(np.linalg.norm(truth - src, axis=1), [np.linalg.norm(truth[0] - truth[1])])
     assert_healthy(f)
     np.testing.assert_array_equal(f.robot_weights[:5], 0.0)
