@@ -48,6 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--cycles", type=_positive_int, default=None, help="max control cycles (default: the paper's 500)")
     run.add_argument("--out", default="results/run", help="output directory (default: results/run)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    run.set_defaults(subparser=run)
 
     sub.add_parser("compare", help="seeded policy x robots x trials grid (the paper's Fig. 1-2); see slass compare --help",
                    add_help=False)
@@ -59,7 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def cmd_run(args: argparse.Namespace) -> int:
+def cmd_run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     import numpy as np
     from tqdm import tqdm
 
@@ -70,15 +71,13 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     options = {"path": args.model} if args.policy == "sb3" else {}
     if args.policy == "sb3" and not args.model:
-        print("slass run: error: --policy sb3 needs --model PATH_OR_NAME", file=sys.stderr)
-        return 2
+        parser.error("--policy sb3 needs --model PATH_OR_NAME")
     try:
         policy = make(args.policy, **options)
         overrides = {} if args.cycles is None else {"max_cycles": args.cycles}
         config = SLASSConfig.paper(args.robots, **overrides) if args.robots <= 3 else SLASSConfig(num_robots=args.robots, **overrides)
     except (ValueError, FileNotFoundError) as e:
-        print(f"slass run: error: {e}", file=sys.stderr)
-        return 2
+        parser.error(str(e))
     out = Path(args.out)
     with tqdm(total=config.max_cycles, desc=f"{args.policy} K={args.robots} seed {args.seed}", unit="cycle",
               disable=args.no_progress) as bar:
@@ -139,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.command == "run":
-        return cmd_run(args)
+        return cmd_run(args, args.subparser)
     if args.command == "bench":
         return cmd_bench(args)
     parser.error(f"unknown command {args.command!r}")

@@ -16,8 +16,8 @@ class FilterHealth:
     """What the filter did about numerical trouble, cumulative since construction.
 
     Reported by the environments in ``info["filter"]``.
-    ``gated_ranges``: ranges dropped as outliers (no particle within ``gate_sigma``
-    standard deviations); ``weight_resets``: updates whose weights were all non-finite or
+    ``gated_ranges``: ranges dropped as outliers (no physically possible distance within
+    ``gate_sigma`` standard deviations, :func:`plausible_ranges`); ``weight_resets``: updates whose weights were all non-finite or
     zero at a level, whose update was skipped (previous weights kept); ``robot_resamples``/``source_resamples``:
     resampling events (source: rows resampled).
     """
@@ -127,7 +127,7 @@ def plausible_ranges(z: np.ndarray, r_max: np.ndarray | float, cfg, gate_sigma: 
         return np.ones(0, dtype=bool)
     r_fit = np.clip((z - cfg.alpha0) / cfg.alpha, 0.0, r_max)
     mean, var = range_mean_variance(r_fit, cfg.alpha0, cfg.alpha, cfg.sigma_z2, cfg.range_variance_floor)
-    return (z - mean) ** 2 <= gate_sigma * gate_sigma * var
+    return np.abs(z - mean) <= gate_sigma * np.sqrt(var)  # no overflow for a range of 1e300
 
 
 def farthest_corner_distance(points: np.ndarray, area) -> np.ndarray:

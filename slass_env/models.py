@@ -125,7 +125,7 @@ def unit_controls(directions: np.ndarray, step_length: float, eps: float = 1e-8)
     ``eps`` gives c = 0: the robot stays where it is.
     """
     d = np.asarray(directions, dtype=float)
-    norm = np.sqrt(np.sum(d * d, axis=-1, keepdims=True))
+    norm = np.hypot(d[..., 0], d[..., 1])[..., None]  # no overflow for huge finite components
     safe = np.where(norm > eps, norm, 1.0)
     return np.where(norm > eps, d / safe * step_length, 0.0)
 
