@@ -31,58 +31,81 @@ Gaussian self-term ``E[-log N_ij]`` integrated in closed form, so only the bound
 smooth quantity ``-log gamma`` (0 for a component that no other component overlaps)
 is left to Monte Carlo. That removes most of the variance of the plain estimator.
 
-Estimator (all defaults are keyword options of both public functions)
---------------------------------------------------------------------
-1. Robot particles, ``n_robot`` (default 16). If at most ``n_robot`` robot particles
-   have positive weight, all are used with their exact weights. Otherwise
-   ``n_robot`` of them are chosen by systematic selection on the normalised weights
-   (fixed offset 0.5, in the given particle order) and each pick counts
-   ``1/n_robot``; a particle picked several times is evaluated once. The selection
-   depends on the weights only, never on the positions, so the estimate is a smooth
-   function of ``robot_positions``. Unselected particles get a zero gradient.
-   Selected particles that are exact duplicates (same positions, source particles and
-   source weights, as a resampled belief has) are evaluated once; this is exact, not
-   an approximation (step 4 makes the per-particle estimate a function of that
-   particle's data only).
-2. Source particles. Within each selected robot particle, exact duplicate source
-   particles are merged (weights summed) and zero-weight ones dropped; the merged
-   components are ordered lexicographically by position. All of them enter the
-   mixture density ``p_i`` (no truncation of the inner sum) and ``H(W_i)``.
-3. Outer expectation, ``n_outer`` (default 24). If there are at most ``n_outer``
-   merged components, every component is used with its exact weight; otherwise
-   ``n_outer`` components are chosen by systematic selection on the merged weights
-   (fixed offset 0.5, in the lexicographic order, which stratifies them in space),
-   each counting ``1/n_outer``.
-4. Draws, ``n_draws`` (default 4, even). Each selected component gets ``n_draws``
-   reparameterised points ``z = mean + sqrt(var) * eps`` with standard-normal
-   ``eps`` in antithetic pairs (``eps``, ``-eps``). The ``eps`` table
-   ``(n_outer, n_draws, K)`` is drawn once from ``numpy.random.default_rng(seed)``
-   (``seed`` default 0) and shared by all robot particles and all calls: common random
-   numbers. The function is therefore deterministic (same inputs, same bits) and
-   smooth in the robot positions, and its gradient flows through the points.
-5. The log-sum-exp over the mixture and its derivatives are evaluated with batched
-   matrix products in chunks of robot particles of at most ``chunk_elements``
-   (default 2**20) point x component entries, so the pairwise terms
-   ``(points x components x K)`` are never materialised for the whole belief.
+Estimator
+---------
+Monte Carlo of the identity above with common random numbers (a fixed, stratified,
+quasi-random table of standard-normal draws), on a deterministic, position-independent
+subsample of the particles. The knobs are keyword options of both public functions
+(:data:`DEFAULT_ESTIMATOR_OPTIONS`):
 
-The gradient is analytic (differentiating the same estimator, including the sample
-points), so it matches central finite differences of :func:`mutual_information` to
-round-off. The only non-smooth points are those of the model itself (the variance
-floor, a robot exactly on a source particle).
+``n_robot`` (default 24): robot particles evaluated.
+    If at most ``n_robot`` robot particles have positive weight, all are used with their
+    exact weights. Otherwise ``n_robot`` systematic picks are made on the normalised
+    weights (fixed offset 1/2, in the given particle order), each counting
+    ``1/n_robot``; a particle picked several times (a heavy one) is evaluated once
+    with the summed weight. The selection depends on the weights only, never on
+    ``robot_positions``, so the estimate is a smooth function of the positions;
+    unselected particles get a zero gradient. Exact duplicate robot particles (copies
+    from resampling, with their whole source sets) are deliberately not merged by
+    content, which would make the estimate jump when a perturbation separates two
+    copies: the systematic picks already spread over the copies in proportion to their
+    total weight, and each pick has its own table of draws.
+``merge_duplicates`` (default True): source-particle merging.
+    Within each selected robot particle, exact duplicate source particles (a resampled
+    belief has many) are merged, their weights summed, and zero-weight ones dropped.
+    This only saves work: the identity holds for any split of a component. All merged
+    components enter the mixture density ``p_i`` (the inner sum is never truncated)
+    and ``H(W_i)``. They are ordered along a Z-order curve on the row's bounding box.
+``n_outer`` (default 48): components carrying sample points, per robot particle.
+    With more merged components than ``n_outer``, ``n_outer`` systematic picks on the
+    merged weights along the Z-order (stratified in 2-D; fixed offset 1/2) each count
+    ``1/n_outer``. With ``c <= n_outer`` components, every one is used with its exact
+    weight and gets ``n_outer // c`` times the draws.
+``n_draws`` (default 2, even): draws per pick.
+    Points ``z = mean + sqrt(var) * eps`` (reparameterised, so the gradient flows through
+    them), ``eps`` in antithetic pairs ``(+eps, -eps)``. The table of ``eps`` of each
+    robot slot (its rank in the selection) is fixed: stratified radii (conditional means
+    of the chi_K distribution in equal-probability strata, in van der Corput order),
+    Halton directions, whitened to unit second moments, rotated per slot by offsets from
+    ``numpy.random.default_rng([seed, slot])`` (``seed`` default 0). Same inputs, same
+    bits; distinct slots have distinct tables, so their small quadrature errors average
+    out over the robot particles.
+``chunk_elements`` (default 2**20): memory bound.
+    The log-sum-exp over the mixture and its derivatives are evaluated by batched matrix
+    products on at most ``chunk_elements`` (point, component) pairs at a time (chunks of
+    robot particles, and of points within one if needed). The K-fold pairwise terms
+    (e.g. 300 x 300 x 300 x 3 at K = 3) are never materialised; at the defaults a K = 3
+    (300, 300) call peaks at ~10 MB.
 
-Accuracy and cost (measured by ``tests/test_mutual_information.py`` and
-``benchmarks/bench_mi.py`` against brute-force Monte Carlo with >= 1e5 samples on
-broad, concentrated and multimodal beliefs at the paper's particle counts):
-within 5 % / 0.05 nats; one value-and-gradient call takes a few milliseconds at
-K = 3 with (M_r, M_s) = (300, 300). Larger ``n_robot``, ``n_outer`` and ``n_draws``
-trade time (linear in each) for accuracy. Results are in nats, float64 throughout.
+Cost is linear in ``n_robot * n_outer * n_draws`` times the number of merged source
+components (plus O(n_robot M_s K) for the components). The value is computed in float64;
+log-sum-exp terms below exp(-700) (~1e-304 of the largest) are clipped, which keeps
+numpy's exp off its slow underflow path.
+
+The gradient is analytic: the exact derivative of the returned estimate (points included),
+so it matches central finite differences of :func:`mutual_information` to round-off (about
+1e-7 relative). The only non-smooth points are the model's own (the variance floor, a
+robot exactly on a source particle).
+
+Accuracy and cost at the defaults, measured (``tests/test_mutual_information.py``,
+``benchmarks/bench_mi.py``) against brute-force Monte Carlo (1e5 samples, plain
+definition) on broad (uniform), concentrated and multimodal beliefs, close, spread and
+near-source robot layouts, with and without resampling duplicates, at the paper's
+particle counts (30, 30) K = 1, (100, 100) K = 2, (300, 300) K = 3: every error is below
+half the tolerance max(5 %, 0.05 nats), RMS about 0.015-0.02 nats. One value-and-gradient
+call takes about 0.8, 2.3 and 6 ms at K = 1, 2, 3 and peaks at 1, 3.3 and 10 MB (the
+first call of a process also builds the ``n_robot`` tables of draws, ~0.4 ms each). For
+comparison the zeroth-order Taylor form (log p at the component means) under-estimates
+by 20-45 % on broad and multimodal beliefs at K = 3 and goes negative on concentrated ones.
 """
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import numpy as np
+from scipy.special import chdtr, chdtri, ndtri
 
 from slass_env.models import range_mean_variance
 
@@ -95,16 +118,13 @@ __all__ = [
 LOG_2PI = float(np.log(2.0 * np.pi))
 
 DEFAULT_ESTIMATOR_OPTIONS: dict[str, Any] = {
-    "n_robot": 16,
-    "n_outer": 24,
-    "n_draws": 4,
+    "n_robot": 24,
+    "n_outer": 48,
+    "n_draws": 2,
     "seed": 0,
     "chunk_elements": 2**20,
     "merge_duplicates": True,
 }
-
-_EPS_CACHE: dict[tuple[int, int, int, int], np.ndarray] = {}
-
 
 # --------------------------------------------------------------------------- helpers
 
@@ -121,67 +141,84 @@ def _radical_inverse(n: np.ndarray, base: int) -> np.ndarray:
     return out
 
 
-def _common_draws(n_outer: int, n_draws: int, num_robots: int, seed: int) -> np.ndarray:
-    """The fixed standard-normal table ``(n_outer, n_draws, K)``, antithetic in the draws.
+def _odd_primes(n: int) -> list[int]:
+    """The first ``n`` odd primes (Halton bases of the directions)."""
+    out: list[int] = []
+    c = 3
+    while len(out) < n:
+        if all(c % p for p in out if p * p <= c):
+            out.append(c)
+        c += 2
+    return out
+
+
+def _common_draws(n_outer: int, n_draws: int, num_robots: int, seed: int, slot: int) -> np.ndarray:
+    """:func:`_draw_table`, cached when small (the default budgets use a few kB per table)."""
+    if n_outer * n_draws * num_robots <= 65536:
+        return _cached_draw_table(n_outer, n_draws, num_robots, seed, slot)
+    return _draw_table(n_outer, n_draws, num_robots, seed, slot)
+
+
+def _draw_table(n_outer: int, n_draws: int, num_robots: int, seed: int, slot: int) -> np.ndarray:
+    """The fixed standard-normal table ``(n_outer, n_draws, K)`` of one robot slot, antithetic.
 
     A stratified spherical-radial design of ``N = n_outer * n_draws / 2`` points
     ``eps = rho * d``, each paired with ``-eps``:
 
     * radii: the chi_K distribution is cut into ``N`` equal-probability strata and
       stratum ``i`` is represented by the radius whose square is the conditional mean
-      of ``rho^2`` in it, so the table has ``mean(eps eps^T)`` trace exactly ``K``
-      and well-represented tails (plain inverse-CDF quasi-random points with few
-      points under-represent the tails and bias the estimate high);
-    * the strata are assigned to points in van der Corput (bit-reversal) order, so
-      any prefix of slots (used when a belief has fewer than ``n_outer`` merged
-      components) still spans the whole radial range;
-    * directions: a Halton sequence in bases 3, 5, 7, ... shifted modulo 1 by a
-      Cranley-Patterson rotation from ``numpy.random.default_rng(seed)``, mapped
-      through the normal quantile function and normalised (uniform on the sphere);
-      for K = 1 the direction is +1 (the antithetic pair gives -1);
-    * finally the K > 1 table is whitened (symmetric square root of its second-moment
+      of ``rho^2`` in it (so ``mean |eps|^2 = K`` exactly and the tails are
+      represented; plain inverse-CDF quasi-random points under-represent the tails
+      with few points, which biases the estimate high);
+    * the strata are assigned to the points in the order of a van der Corput sequence
+      rotated modulo 1 by a per-slot offset, so that any prefix of slots (used when a
+      belief has fewer than ``n_outer`` merged components) still spans the radii;
+    * directions: a Halton sequence in bases 3, 5, 7, ..., rotated modulo 1 by a
+      per-slot Cranley-Patterson shift, mapped through the normal quantile function
+      and normalised (uniform on the sphere); for K = 1 the direction is +1 (the
+      antithetic pair gives -1);
+    * for K > 1 the table is then whitened (symmetric square root of its second-moment
       matrix), so that ``mean(eps eps^T) = I`` exactly.
-    """
-    from scipy.special import chdtr, chdtri, ndtri
 
-    key = (n_outer, n_draws, num_robots, seed)
-    eps = _EPS_CACHE.get(key)
-    if eps is None:
-        primes = [3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37, 41]
-        if num_robots > len(primes):
-            raise ValueError(f"at most {len(primes)} robots are supported, got {num_robots}")
-        half = n_draws // 2
-        n_pts = n_outer * half
-        k = num_robots
-        # radii: conditional mean of rho^2 ~ chi2_k in each of n_pts equal-probability strata;
-        # E[rho^2 1{rho^2 < c}] = k * F_{k+2}(c)
-        edges = chdtri(k, 1.0 - np.arange(n_pts + 1) / n_pts)  # upper-tail inverse: cdf^{-1}(i/N)
-        edges[0], edges[-1] = 0.0, np.inf
-        upper = np.where(np.isinf(edges[1:]), 1.0, chdtr(k + 2, np.where(np.isinf(edges[1:]), 0.0, edges[1:])))
-        lower = chdtr(k + 2, edges[:-1])
-        rho = np.sqrt(k * (upper - lower) * n_pts)
-        order = np.argsort(_radical_inverse(np.arange(n_pts), 2), kind="stable")
-        rank = np.empty(n_pts, dtype=np.intp)
-        rank[order] = np.arange(n_pts)
-        rho = rho[rank]
-        if k == 1:
-            d = np.ones((n_pts, 1))
-        else:
-            n = np.arange(1, n_pts + 1)
-            shift = np.random.default_rng(seed).random(k)
-            u = np.stack([(_radical_inverse(n, b) + sh) % 1.0 for b, sh in zip(primes, shift)], axis=-1)
-            g = ndtri(np.clip(u, 1e-12, 1.0 - 1e-12))
-            d = g / np.linalg.norm(g, axis=1, keepdims=True)
-        pts = rho[:, None] * d
-        if k > 1 and n_pts >= k:
-            # whiten (symmetric square root) so that mean(eps eps^T) = I exactly
-            evals, evecs = np.linalg.eigh(pts.T @ pts / n_pts)
+    The per-slot offsets come from ``numpy.random.default_rng([seed, slot])``: each robot
+    slot of the selection gets its own table, so the small quadrature error of the
+    tables averages out over the robot particles instead of adding up.
+    """
+    k = num_robots
+    primes = _odd_primes(k)
+    half = n_draws // 2
+    n_pts = n_outer * half
+    shifts = np.random.default_rng([seed, slot]).random(k + 1)
+    # radii: conditional mean of rho^2 ~ chi2_k in each of n_pts equal-probability strata,
+    # using E[rho^2 1{rho^2 < c}] = k F_{k+2}(c)
+    edges = chdtri(k, 1.0 - np.arange(n_pts + 1) / n_pts)  # chi2_k quantiles of i / N
+    edges[0] = 0.0
+    cdf2 = chdtr(k + 2, edges[:-1])
+    cdf2 = np.append(cdf2, 1.0)
+    rho = np.sqrt(np.maximum(k * np.diff(cdf2) * n_pts, 0.0))
+    levels = (_radical_inverse(np.arange(n_pts), 2) + shifts[0]) % 1.0
+    rank = np.empty(n_pts, dtype=np.intp)
+    rank[np.argsort(levels, kind="stable")] = np.arange(n_pts)
+    rho = rho[rank]
+    if k == 1:
+        d = np.ones((n_pts, 1))
+    else:
+        n = np.arange(1, n_pts + 1)
+        u = np.stack([(_radical_inverse(n, b) + sh) % 1.0 for b, sh in zip(primes, shifts[1:])], axis=-1)
+        g = ndtri(np.clip(u, 1e-12, 1.0 - 1e-12))
+        d = g / np.linalg.norm(g, axis=1, keepdims=True)
+    pts = rho[:, None] * d
+    if k > 1 and n_pts >= k:
+        evals, evecs = np.linalg.eigh(pts.T @ pts / n_pts)
+        if evals.min() > 1e-12:
             pts = pts @ (evecs / np.sqrt(evals)) @ evecs.T
-        half_eps = pts.reshape(n_outer, half, k)
-        eps = np.concatenate([half_eps, -half_eps], axis=1)
-        eps.setflags(write=False)
-        _EPS_CACHE[key] = eps
+    half_eps = pts.reshape(n_outer, half, k)
+    eps = np.concatenate([half_eps, -half_eps], axis=1)
+    eps.setflags(write=False)
     return eps
+
+
+_cached_draw_table = functools.lru_cache(maxsize=4096)(_draw_table)
 
 
 def _systematic(weights: np.ndarray, n: int, offset: float = 0.5) -> np.ndarray:
@@ -201,9 +238,12 @@ def _validate(
     robot_weights: Any,
     source_particles: Any,
     source_weights: Any,
+    alpha0: float,
+    alpha: float,
     sigma2: float,
     variance_floor: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Arrays as float64, after checking shapes, finiteness, signs and non-zero weights."""
     x = np.asarray(robot_positions, dtype=np.float64)
     w = np.asarray(robot_weights, dtype=np.float64)
     s = np.asarray(source_particles, dtype=np.float64)
@@ -237,6 +277,8 @@ def _validate(
         raise ValueError(f"variance_floor must be positive, got {variance_floor}")
     if not (np.isfinite(sigma2) and sigma2 >= 0):
         raise ValueError(f"sigma2 must be non-negative, got {sigma2}")
+    if not (np.isfinite(alpha0) and np.isfinite(alpha)):
+        raise ValueError(f"alpha0 and alpha must be finite, got {alpha0}, {alpha}")
     return x, w, s, ws
 
 
@@ -253,192 +295,197 @@ def _options(estimator_options: dict[str, Any]) -> dict[str, Any]:
     return opts
 
 
-def _select_robots(
-    x: np.ndarray, w: np.ndarray, s: np.ndarray, ws: np.ndarray, n_robot: int, merge: bool
-) -> tuple[np.ndarray, np.ndarray]:
-    """Unique robot particles to evaluate and their weights in eq. (10) (summing to 1)."""
+def _select_robots(w: np.ndarray, n_robot: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Robot particles to evaluate: indices, weights in eq. (10) (summing to 1), slots.
+
+    The slot of a particle (which fixes its table of draws) is its rank among the
+    positive-weight particles when all are used, else the first systematic pick that
+    selected it. Both depend on the weights only.
+    """
     w = w / w.sum()
     positive = np.flatnonzero(w > 0)
     if positive.size <= n_robot:
-        idx, wt = positive, w[positive]
-    else:
-        picks = _systematic(w, n_robot)
-        idx, counts = np.unique(picks, return_counts=True)
-        wt = counts / n_robot
-    if not merge or idx.size == 1:
-        return idx, wt
-    groups: dict[bytes, int] = {}
-    keep: list[int] = []
-    weights: list[float] = []
-    for i, wi in zip(idx.tolist(), wt.tolist()):
-        key = x[i].tobytes() + s[i].tobytes() + (ws[i] / ws[i].sum()).tobytes()
-        g = groups.get(key)
-        if g is None:
-            groups[key] = len(keep)
-            keep.append(i)
-            weights.append(wi)
-        else:
-            weights[g] += wi
-    return np.asarray(keep, dtype=np.intp), np.asarray(weights)
+        return positive, w[positive], np.arange(positive.size)
+    picks = _systematic(w, n_robot)
+    idx, first, counts = np.unique(picks, return_index=True, return_counts=True)
+    return idx, counts / n_robot, first
 
 
 def _merge_sources(s: np.ndarray, ws: np.ndarray, merge: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per row: merged components ``(B, U, 2)``, weights ``(B, U)`` (0 = padding), counts ``(B,)``."""
-    b, m = ws.shape
+    """Per row: merged components ``(B, U, 2)``, weights ``(B, U)`` (0 = padding), counts ``(B,)``.
+
+    Exact duplicate source particles are merged (weights summed) and zero-weight ones
+    dropped. The components are ordered along a Z-order (Morton) curve over a
+    ``2^10 x 2^10`` grid on each row's bounding box, so that the systematic selection of
+    outer components (:func:`_points`) is stratified in 2-D; the order depends on the
+    source particles only. (Merging only saves work: the identity behind the estimator
+    holds for any split of a component into several.)
+    """
+    b = ws.shape[0]
     ws = ws / ws.sum(axis=1, keepdims=True)
-    zero = ws <= 0
-    order = np.lexsort((s[..., 1], s[..., 0], zero), axis=-1)
-    ss = np.take_along_axis(s, order[..., None], axis=1)
-    ww = np.take_along_axis(ws, order, axis=1)
-    valid = ww > 0
+    valid = ws > 0
+    lo = np.min(s, axis=1, keepdims=True)
+    scale = _MORTON_CELLS / np.maximum(np.max(s, axis=1, keepdims=True) - lo, 1e-300)
+    q = np.clip((s - lo) * scale, 0, _MORTON_CELLS - 1).astype(np.int64)
+    # sort key: Morton code (20 bits), then 43 bits of a hash of the exact position so
+    # that exact duplicates are adjacent; zero-weight particles last
+    bits = np.ascontiguousarray(s).view(np.uint64)
+    hsh = (bits[..., 0] * np.uint64(0x9E3779B97F4A7C15)) ^ (bits[..., 1] * np.uint64(0xC2B2AE3D27D4EB4F))
+    key = (_morton(q[..., 0], q[..., 1]) << 43) | (hsh >> np.uint64(21)).astype(np.int64)
+    key[~valid] = np.iinfo(np.int64).max
+    order = np.argsort(key, axis=1, kind="stable")
+    rows = np.arange(b)[:, None]
+    ss = s[rows, order]
+    ww = ws[rows, order]
+    vv = ww > 0
+    new = vv.copy()
     if merge:
-        new = np.ones((b, m), dtype=bool)
-        new[:, 1:] = np.any(ss[:, 1:] != ss[:, :-1], axis=-1)
-    else:
-        new = np.ones((b, m), dtype=bool)
-    new &= valid
-    gid = np.cumsum(new, axis=1) - 1  # group index for valid entries
+        new[:, 1:] &= (ss[:, 1:, 0] != ss[:, :-1, 0]) | (ss[:, 1:, 1] != ss[:, :-1, 1])
+    gid = np.cumsum(new, axis=1) - 1  # group of each valid entry
     counts = new.sum(axis=1)
     u = int(counts.max())
-    flat = (np.arange(b)[:, None] * u + gid)[valid]
-    merged_w = np.bincount(flat, weights=ww[valid], minlength=b * u).reshape(b, u)
-    first_of_group = np.zeros((b, u), dtype=np.intp)  # padding repeats the first component
-    rows, cols = np.nonzero(new)
-    first_of_group[rows, gid[rows, cols]] = cols
-    merged_s = np.take_along_axis(ss, first_of_group[..., None], axis=1)
-    return merged_s, merged_w, counts
+    flat = (rows * u + gid)[vv]
+    merged_w = np.bincount(flat, weights=ww[vv], minlength=b * u).reshape(b, u)
+    first = np.zeros((b, u), dtype=np.intp)  # padding repeats the first component
+    r_new, c_new = np.nonzero(new)
+    first[r_new, gid[r_new, c_new]] = c_new
+    return ss[rows, first], merged_w, counts
+
+
+_MORTON_CELLS = 1 << 10
+# bit spreading table: _SPREAD[v] has the 10 bits of v at the even positions
+_SPREAD = np.zeros(_MORTON_CELLS, dtype=np.int64)
+for _bit in range(10):
+    _SPREAD |= ((np.arange(_MORTON_CELLS) >> _bit) & 1) << (2 * _bit)
+del _bit
+
+
+def _morton(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Z-order index of the integer cells ``(x, y)``, ``0 <= x, y < 2^10``."""
+    return _SPREAD[x] | (_SPREAD[y] << 1)
 
 
 # --------------------------------------------------------------------------- core
 
 
 def _points(
-    cw: np.ndarray, counts: np.ndarray, n_outer: int, n_draws: int, k: int, seed: int
+    cw: np.ndarray, counts: np.ndarray, slots: np.ndarray, n_outer: int, n_draws: int, k: int, seed: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The outer sample design of each row: component index, weight and ``eps`` of every point.
 
     Returns ``pidx (B, P)``, ``pw (B, P)`` (each row sums to 1; 0 = padding) and
-    ``eps (B, P, K)`` with ``P = n_outer * n_draws``. A row with more than ``n_outer``
+    ``eps (B, P, K)`` with ``P <= n_outer * n_draws``. A row with more than ``n_outer``
     merged components gets ``n_outer`` systematic picks with ``n_draws`` points each; a
     row with ``c <= n_outer`` components gets every component with its exact weight
     and ``n_draws * (n_outer // c)`` points each (the unused budget goes to more draws).
     """
     b = cw.shape[0]
-    p = n_outer * n_draws
+    many = counts > n_outer
+    p = n_outer * n_draws if np.any(many) else int(np.max(counts * (n_draws * (n_outer // counts))))
     pidx = np.zeros((b, p), dtype=np.intp)
     pw = np.zeros((b, p))
     eps = np.zeros((b, p, k))
-    many = counts > n_outer
     if np.any(many):
         picks = _systematic(cw[many], n_outer)  # (b', O)
         pidx[many] = np.repeat(picks, n_draws, axis=1)
         pw[many] = 1.0 / p
-        eps[many] = _common_draws(n_outer, n_draws, k, seed).reshape(p, k)
-    for c in np.unique(counts[~many]).tolist():
-        rows = np.flatnonzero(~many & (counts == c))
-        per = n_draws * (n_outer // c)
-        q = c * per
-        pidx[rows, :q] = np.repeat(np.arange(c), per)
-        pw[rows, :q] = np.repeat(cw[rows, :c] / per, per, axis=1)
-        eps[rows, :q] = _common_draws(c, per, k, seed).reshape(q, k)
+    for row in range(b):
+        c = int(counts[row])
+        table = _common_draws(n_outer, n_draws, k, seed, int(slots[row]))  # (n_outer, n_draws, K)
+        if c > n_outer:
+            eps[row] = table.reshape(-1, k)
+        else:
+            # component j takes the table's slots j, j + c, j + 2c, ...
+            m = n_outer // c
+            per = m * n_draws
+            q = c * per
+            pidx[row, :q] = np.repeat(np.arange(c), per)
+            pw[row, :q] = np.repeat(cw[row, :c] / per, per)
+            eps[row, :q] = table[: m * c].reshape(m, c, n_draws, k).transpose(1, 0, 2, 3).reshape(q, k)
     return pidx, pw, eps
 
 
-def _batch(
-    x: np.ndarray,
-    comp: np.ndarray,
-    cw: np.ndarray,
-    pidx: np.ndarray,
-    pw: np.ndarray,
-    eps: np.ndarray,
-    *,
-    alpha0: float,
-    alpha: float,
-    sigma2: float,
-    variance_floor: float,
-    want_grad: bool,
-) -> tuple[np.ndarray, np.ndarray | None]:
-    """Per-row I_i (B,) and dI_i/dx (B, K, 2) for the robot particles x (B, K, 2).
+class _Components:
+    """Per-component quantities of a chunk of robot particles (eq. 1), shapes (B, U, ...)."""
 
-    ``comp`` (B, U, 2) are the merged source components, ``cw`` (B, U) their weights
-    (zero for padding); ``pidx``, ``pw``, ``eps`` the outer design from :func:`_points`.
+    def __init__(self, x, comp, cw, alpha0, alpha, sigma2, variance_floor):
+        k = x.shape[1]
+        self.diff = x[:, None, :, :] - comp[:, :, None, :]  # (B, U, K, 2)
+        self.r = np.sqrt(self.diff[..., 0] ** 2 + self.diff[..., 1] ** 2)  # (B, U, K)
+        mu, self.var = range_mean_variance(self.r, alpha0, alpha, sigma2, variance_floor)
+        self.valid = cw > 0
+        self.logw = np.log(np.where(self.valid, cw, 1.0))  # 0 on padding
+        self.h_w = -np.sum(cw * self.logw, axis=1)  # H(W_i), (B,)
+        self.inv_v = 1.0 / self.var
+        centre = np.sum(cw[..., None] * mu, axis=1)  # (B, K), a constant shift against round-off
+        self.muc = mu - centre[:, None, :]
+        self.muv = self.muc * self.inv_v
+        # L_pj = log(w_j N_j(z_p)) = lc_j - (z_p - mu_j)^T V_j^-1 (z_p - mu_j) / 2 <= lc_j
+        self.lc = self.logw - 0.5 * (np.sum(np.log(self.var), axis=2) + k * LOG_2PI)
+        self.lj = self.lc - 0.5 * np.sum(self.muc * self.muv, axis=2)
+        self.lj[~self.valid] -= 5000.0  # padding (a copy of component 0, log w = 0): exp(L - shift) -> 0
+        self.lc_max = np.max(np.where(self.valid, self.lc, -np.inf), axis=1)  # (B,)
+        self.feat_c = np.concatenate([-0.5 * self.inv_v, self.muv, self.lj[..., None], np.ones(cw.shape + (1,))], axis=2)
+        self.grad_c = np.concatenate([self.inv_v, self.muv], axis=2)  # (B, U, 2K)
+
+
+def _point_block(c: _Components, pidx, pw, eps, want_grad):
+    """T = sum_p pw_p (-log gamma_own(z_p)) over a block of points, (B,), and dT/dmu, dT/dvar (B, U, K).
+
+    The only (B, P, U) array is built by one batched matrix product and used in place.
     """
-    b, k, _ = x.shape
-    u = comp.shape[1]
-    p = pidx.shape[1]
-
-    diff = x[:, None, :, :] - comp[:, :, None, :]  # (B, U, K, 2)
-    r = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)  # (B, U, K)
-    mu, var = range_mean_variance(r, alpha0, alpha, sigma2, variance_floor)
-    valid = cw > 0
-    logw = np.log(np.where(valid, cw, 1.0))  # 0 on padding; masked below
-    h_w = -np.sum(cw * logw, axis=1)  # H(W_i)
-    inv_v = 1.0 / var
-    log_var = np.log(var)
-    centre = np.sum(cw[..., None] * mu, axis=1)  # (B, K), a constant shift against round-off
-    muc = mu - centre[:, None, :]  # (B, U, K)
-
-    # sample points z = mu_j + sqrt(v_j) eps, j = pidx
-    mu_p = np.take_along_axis(muc, pidx[..., None], axis=1)  # (B, P, K)
-    var_p = np.take_along_axis(var, pidx[..., None], axis=1)
+    b, p = pidx.shape
+    u, k = c.muc.shape[1:]
+    rows = np.arange(b)[:, None]
+    # sample points z = mu_j + sqrt(v_j) eps of component j = pidx
+    var_p = c.var[rows, pidx]
     sd_p = np.sqrt(var_p)
-    zc = mu_p + sd_p * eps  # (B, P, K), centred
-
-    # log(w_j N_j(z_p)) = lj - q_pj / 2, q_pj = sum_k (z_pk - mu_jk)^2 / v_jk, as one product
-    feat_z = np.concatenate([zc * zc, zc], axis=2)  # (B, P, 2K)
-    feat_c = np.concatenate([inv_v, -2.0 * muc * inv_v], axis=2)  # (B, U, 2K)
-    lj = np.where(
-        valid,
-        logw - 0.5 * (np.sum(log_var + muc * muc * inv_v, axis=2) + k * LOG_2PI),
-        -np.inf,
-    )  # (B, U)
-    big = np.matmul(feat_z, feat_c.transpose(0, 2, 1))  # (B, P, U)
-    big *= -0.5
-    big += lj[:, None, :]
-    mx = np.max(big, axis=2, keepdims=True)
-    big -= mx
-    # exp(-700) ~ 1e-304 is already negligible against the max term (1); clipping keeps
-    # numpy's exp off its very slow underflow path (10x slower on broad beliefs)
-    np.maximum(big, -700.0, out=big)
-    np.exp(big, out=big)
-    tot = np.sum(big, axis=2)  # (B, P)
-    logp = mx[..., 0] + np.log(tot)  # log p_i(z_p)
-
-    # -log gamma_j(z_p) for the point's own component, the own density in closed form
-    logn_own = -0.5 * (np.sum(np.log(var_p) + eps * eps, axis=2) + k * LOG_2PI)
-    logw_p = np.take_along_axis(logw, pidx, axis=1)
-    t = np.sum(pw * (logp - logw_p - logn_own), axis=1)  # (B,)
-    mi = h_w - t
+    zc = c.muc[rows, pidx] + sd_p * eps  # (B, P, K), centred
+    l_own = c.logw[rows, pidx] - 0.5 * (np.sum(np.log(var_p) + eps * eps, axis=2) + k * LOG_2PI)
+    # per-point shift for the log-sum-exp without a max pass: L_pj - shift <= 600 since
+    # L_pj <= max_j lc_j, and the own term L_own - shift >= -(766 - 600) for any float64
+    # weight (>= 5e-324), variance ratio and eps in the tables
+    shift = np.maximum(l_own, c.lc_max[:, None] - 600.0)  # (B, P)
+    ones_p = np.ones((b, p, 1))
+    feat_z = np.concatenate([zc * zc, zc, ones_p, -shift[..., None]], axis=2)  # (B, P, 2K+2)
+    e = np.matmul(feat_z, c.feat_c.transpose(0, 2, 1))  # (B, P, U): L_pj - shift_p
+    # exp(-700) ~ 1e-304 is negligible against the own term; the clip keeps numpy's exp
+    # off its very slow underflow path (10x slower on broad beliefs)
+    np.maximum(e, -700.0, out=e)
+    np.exp(e, out=e)
+    tot = np.sum(e, axis=2)  # (B, P)
+    logp = shift + np.log(tot)  # log p_i(z_p)
+    t = np.sum(pw * (logp - l_own), axis=1)  # the own log-density is in closed form
     if not want_grad:
-        return mi, None
-
-    big /= tot[..., None]  # responsibilities gamma_pj (B, P, U)
-    # g_pk = d log p / d z_pk = -sum_j gamma_pj (z_pk - mu_jk) / v_jk
-    a = np.matmul(big, np.concatenate([inv_v, muc * inv_v], axis=2))  # (B, P, 2K)
+        return t, None, None
+    # responsibilities gamma_pj = e_pj / tot_p are never formed: the normalisation and the
+    # point weights go to the small factors of the two products below
+    inv_tot = 1.0 / tot
+    # g_pk = d log p / d z_pk = sum_j gamma_pj (mu_jk - z_pk) / v_jk
+    a = np.matmul(e, c.grad_c) * inv_tot[..., None]  # (B, P, 2K)
     g = a[..., k:] - zc * a[..., :k]  # (B, P, K)
-    big *= pw[..., None]  # Gamma_pj = pw_p gamma_pj
-    ones = np.ones((b, p, 1))
-    mom = np.matmul(big.transpose(0, 2, 1), np.concatenate([ones, zc, zc * zc], axis=2))  # (B, U, 1+2K)
-    g1 = mom[..., :1]
-    gz = mom[..., 1 : 1 + k]
-    gzz = mom[..., 1 + k :]
+    sc = (pw * inv_tot)[..., None]
+    mom = np.matmul(e.transpose(0, 2, 1), np.concatenate([ones_p, zc, zc * zc], axis=2) * sc)  # (B, U, 1+2K)
+    g1, gz, gzz = mom[..., :1], mom[..., 1 : 1 + k], mom[..., 1 + k :]
     # dT/dmu, dT/dvar through the mixture density at fixed z ...
-    dt_mu = (gz - muc * g1) * inv_v
-    dt_var = 0.5 * ((gzz - 2.0 * muc * gz + muc * muc * g1) * inv_v - g1) * inv_v
+    dt_mu = (gz - c.muc * g1) * c.inv_v
+    dt_var = 0.5 * ((gzz - 2.0 * c.muc * gz + c.muc * c.muc * g1) * c.inv_v - g1) * c.inv_v
     # ... through the points z = mu_j + sqrt(v_j) eps, and the own log-density -log N_j(z(eps))
     gw = g * pw[..., None]
-    p_mu = gw  # (B, P, K)
     p_var = gw * eps / (2.0 * sd_p) + 0.5 * pw[..., None] / var_p
-    flat = (np.arange(b)[:, None] * u + pidx).ravel()
+    flat = (rows * u + pidx).ravel()
     for kk in range(k):
-        dt_mu[..., kk] += np.bincount(flat, weights=p_mu[..., kk].ravel(), minlength=b * u).reshape(b, u)
+        dt_mu[..., kk] += np.bincount(flat, weights=gw[..., kk].ravel(), minlength=b * u).reshape(b, u)
         dt_var[..., kk] += np.bincount(flat, weights=p_var[..., kk].ravel(), minlength=b * u).reshape(b, u)
-    # chain to r, then to x; I = H(W) - T
-    floored = r * sigma2 <= variance_floor
-    dr = -(alpha * dt_mu + np.where(floored, 0.0, sigma2) * dt_var)  # (B, U, K)
-    dr = np.where(valid[..., None] & (r > 0), dr / np.where(r > 0, r, 1.0), 0.0)
-    grad = np.einsum("buk,bukd->bkd", dr, diff)
-    return mi, grad
+    return t, dt_mu, dt_var
+
+
+def _chain(c: _Components, dt_mu, dt_var, alpha, sigma2, variance_floor):
+    """dI/dx (B, K, 2) from dT/dmu, dT/dvar: I = H(W) - T, mu = alpha0 + alpha r, var = max(r sigma2, floor)."""
+    floored = c.r * sigma2 <= variance_floor
+    dr = -(alpha * dt_mu + np.where(floored, 0.0, sigma2) * dt_var)  # dI/dr, (B, U, K)
+    dr = np.where(c.valid[..., None] & (c.r > 0), dr / np.where(c.r > 0, c.r, 1.0), 0.0)
+    return np.einsum("buk,bukd->bkd", dr, c.diff)
 
 
 def _evaluate(
@@ -453,40 +500,42 @@ def _evaluate(
     estimator_options: dict[str, Any],
     want_grad: bool,
 ) -> tuple[float, np.ndarray | None]:
-    x, w, s, ws = _validate(robot_positions, robot_weights, source_particles, source_weights, sigma2, variance_floor)
+    x, w, s, ws = _validate(
+        robot_positions, robot_weights, source_particles, source_weights, alpha0, alpha, sigma2, variance_floor
+    )
     opts = _options(estimator_options)
     n_outer, n_draws = int(opts["n_outer"]), int(opts["n_draws"])
-    merge = bool(opts["merge_duplicates"])
-    m_r, k, _ = x.shape
+    chunk = int(opts["chunk_elements"])
     seed = int(opts["seed"])
-    idx, wt = _select_robots(x, w, s, ws, int(opts["n_robot"]), merge)
-    comp, cw, counts = _merge_sources(s[idx], ws[idx], merge)
+    k = x.shape[1]
+    model = (float(alpha0), float(alpha), float(sigma2), float(variance_floor))
+    idx, wt, slots = _select_robots(w, int(opts["n_robot"]))
+    comp, cw, counts = _merge_sources(s[idx], ws[idx], bool(opts["merge_duplicates"]))
 
-    # chunks of robot particles so that points x components stays below chunk_elements
-    per_row = max(1, n_outer * n_draws * comp.shape[1])
-    rows = max(1, int(opts["chunk_elements"]) // per_row)
+    # chunks of robot particles, and of points within a row if need be, so that the
+    # (points x components) array never exceeds chunk_elements entries
+    u_all = comp.shape[1]
+    rows = max(1, chunk // max(1, n_outer * n_draws * u_all))
     total = 0.0
     grad = np.zeros_like(x) if want_grad else None
     for start in range(0, idx.size, rows):
         sl = slice(start, start + rows)
         nb = int(counts[sl].max())
-        pidx, pw, eps = _points(cw[sl, :nb], counts[sl], n_outer, n_draws, k, seed)
-        mi_b, g_b = _batch(
-            x[idx[sl]],
-            comp[sl, :nb],
-            cw[sl, :nb],
-            pidx,
-            pw,
-            eps,
-            alpha0=float(alpha0),
-            alpha=float(alpha),
-            sigma2=float(sigma2),
-            variance_floor=float(variance_floor),
-            want_grad=want_grad,
-        )
-        total += float(np.dot(wt[sl], mi_b))
+        c = _Components(x[idx[sl]], comp[sl, :nb], cw[sl, :nb], *model)
+        pidx, pw, eps = _points(cw[sl, :nb], counts[sl], slots[sl], n_outer, n_draws, k, seed)
+        block = max(1, chunk // (pidx.shape[0] * nb))
+        t = np.zeros(pidx.shape[0])
+        dt_mu = dt_var = 0.0
+        for p0 in range(0, pidx.shape[1], block):
+            pb = slice(p0, p0 + block)
+            t_b, dm, dv = _point_block(c, pidx[:, pb], pw[:, pb], eps[:, pb], want_grad)
+            t += t_b
+            if want_grad:
+                dt_mu = dt_mu + dm
+                dt_var = dt_var + dv
+        total += float(np.dot(wt[sl], c.h_w - t))
         if want_grad:
-            grad[idx[sl]] += wt[sl, None, None] * g_b
+            grad[idx[sl]] += wt[sl, None, None] * _chain(c, dt_mu, dt_var, model[1], model[2], model[3])
     return total, grad
 
 
@@ -525,7 +574,9 @@ def mutual_information(
 
     Raises:
         ValueError: naming the argument, on a shape mismatch, non-finite or negative
-            values, or all-zero weights.
+            values, all-zero weights (``source_weights``: of a robot particle of positive
+            weight), or a bad option value.
+        TypeError: on an unknown estimator option.
     """
     value, _ = _evaluate(
         robot_positions,

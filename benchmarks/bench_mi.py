@@ -1,0 +1,117 @@
+"""Time and peak memory of one ``mutual_information_and_gradient`` call (eq. 10-11).
+
+Run as ``python benchmarks/bench_mi.py`` (from the repository root). For K = 1, 2, 3 at the
+paper's particle counts (M_r, M_s) = (30, 30), (100, 100), (300, 300) it prints, per
+realistic belief, the best and median wall time of one value-and-gradient evaluation
+and its peak traced memory (tracemalloc). Beliefs:
+
+* ``broad``: the initial belief, source particles uniform on [0, 150]^2, robot particles
+  at the start formation (jittered by 1 m);
+* ``concentrated-resampled``: a blob of std 3 m at the source (100, 100), robot
+  particles copied with their source sets from M_r/5 ancestors and source particles
+  from M_s/3 (exact duplicates, as after resampling);
+* ``multimodal-near``: three blobs of std 4 m, robots 5-7 m from the main one;
+* ``rbpf``: the paper's RBPF after 15 cycles of the true system, if ``slass_env`` is
+  importable.
+
+Estimator options can be passed as ``key=value`` arguments, e.g.
+``python benchmarks/bench_mi.py n_robot=16 n_outer=24``.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+import tracemalloc
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+from policies.mutual_information import DEFAULT_ESTIMATOR_OPTIONS, mutual_information_and_gradient  # noqa: E402
+
+PAPER_COUNTS = {1: (30, 30), 2: (100, 100), 3: (300, 300)}
+STARTS = np.array([[0.0, 0.0], [5.0, 0.0], [0.0, 5.0]])
+NEAR = np.array([[95.0, 97.0], [104.0, 95.0], [99.0, 106.0]])
+MODES = np.array([[100.0, 100.0], [60.0, 120.0], [120.0, 50.0]])
+
+
+def synthetic(kind: str, k: int, m_r: int, m_s: int, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    if kind == "broad":
+        x = STARTS[None, :k] + rng.standard_normal((m_r, k, 2))
+        s = rng.uniform(0.0, 150.0, (m_r, m_s, 2))
+        return x, np.ones(m_r), s, np.ones((m_r, m_s))
+    if kind == "concentrated-resampled":
+        x = STARTS[None, :k] + 20.0 + rng.standard_normal((m_r, k, 2))
+        s = MODES[0] + 3.0 * rng.standard_normal((m_r, m_s, 2))
+        anc = np.sort(rng.integers(0, max(1, m_r // 5), m_r))
+        src = np.sort(rng.integers(0, max(1, m_s // 3), (m_r, m_s)), axis=1)
+        s = np.take_along_axis(s[anc], src[..., None], axis=1)
+        return x[anc], np.ones(m_r), s, np.ones((m_r, m_s))
+    if kind == "multimodal-near":
+        x = NEAR[None, :k] + rng.standard_normal((m_r, k, 2))
+        s = MODES[rng.integers(0, 3, (m_r, m_s))] + 4.0 * rng.standard_normal((m_r, m_s, 2))
+        return x, rng.uniform(0.5, 1.5, m_r), s, rng.uniform(0.5, 1.5, (m_r, m_s))
+    raise ValueError(kind)
+
+
+def rbpf_belief(k: int, cycles: int = 15, seed: int = 0):
+    """The paper's RBPF after ``cycles`` cycles of robots moving toward the source, or None."""
+    try:
+        from slass_env.config import SLASSConfig
+        from slass_env.models import measure, motion_step, unit_controls
+        from slass_env.rbpf import RBPF
+    except Exception:  # the package is optional for this benchmark
+        return None
+    cfg = SLASSConfig.paper(num_robots=k)
+    rng = np.random.default_rng(seed)
+    belief = RBPF(cfg, seed)
+    robots = np.array(cfg.starts_array, dtype=float)
+    source = np.array([100.0, 100.0])
+    for _ in range(cycles):
+        c = unit_controls(source[None] - robots, cfg.step_length)
+        robots = motion_step(robots[None], c, cfg.sigma_c2, rng)[0]
+        belief.predict(c)
+        z_src, z_rr = measure(robots, source, rng, cfg.alpha0, cfg.alpha, cfg.sigma_z2, cfg.range_variance_floor)
+        belief.update(z_src, z_rr if k > 1 else None)
+    x, w, s, ws = belief.source_hypotheses()
+    return np.array(x), np.array(w), np.array(s), np.array(ws)
+
+
+def bench(belief, options, repeats: int = 15):
+    mutual_information_and_gradient(*belief, **options)  # warm-up (tables of draws, imports)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        value, _ = mutual_information_and_gradient(*belief, **options)
+        times.append(time.perf_counter() - t0)
+    tracemalloc.start()
+    try:
+        mutual_information_and_gradient(*belief, **options)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    return value, float(np.min(times)), float(np.median(times)), peak
+
+
+def main(argv: list[str]) -> None:
+    options: dict = {}
+    for arg in argv:
+        key, _, val = arg.partition("=")
+        options[key] = type(DEFAULT_ESTIMATOR_OPTIONS.get(key, 0))(val) if key != "merge_duplicates" else val == "True"
+    print(f"estimator options: {dict(DEFAULT_ESTIMATOR_OPTIONS, **options)}")
+    print(f"{'K':>2} {'(M_r, M_s)':>11} {'belief':<24} {'MI [nats]':>9} {'best [ms]':>9} {'median [ms]':>11} {'peak [MB]':>9}")
+    for k, (m_r, m_s) in PAPER_COUNTS.items():
+        beliefs = {kind: synthetic(kind, k, m_r, m_s) for kind in ("broad", "concentrated-resampled", "multimodal-near")}
+        rb = rbpf_belief(k)
+        if rb is not None:
+            beliefs["rbpf"] = rb
+        for name, belief in beliefs.items():
+            value, best, median, peak = bench(belief, options)
+            print(f"{k:>2} {str((m_r, m_s)):>11} {name:<24} {value:9.4f} {best * 1e3:9.2f} {median * 1e3:11.2f} {peak / 1e6:9.2f}")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
