@@ -15,11 +15,9 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from .trials import TrialSpec, run_trial
 
 
-def _init_worker() -> None:
-    # one BLAS / torch thread per worker: the workers are the parallelism
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    os.environ.setdefault("MKL_NUM_THREADS", "1")
+#: One BLAS / OpenMP / torch thread per worker: the workers are the parallelism. These must be
+#: in the environment when a worker starts, before it imports numpy.
+SINGLE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
 def run_local(specs: list[TrialSpec], workers: int) -> Iterator[dict]:
@@ -29,12 +27,21 @@ def run_local(specs: list[TrialSpec], workers: int) -> Iterator[dict]:
             yield run_trial(spec)
         return
     ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker) as pool:
-        pending = {pool.submit(run_trial, s) for s in specs}
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for fut in done:
-                yield fut.result()
+    saved = {k: os.environ.get(k) for k in SINGLE_THREAD_ENV}
+    os.environ.update(SINGLE_THREAD_ENV)  # inherited by the spawned workers
+    try:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            pending = {pool.submit(run_trial, s) for s in specs}
+            while pending:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    yield fut.result()
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def run_ray(specs: list[TrialSpec], workers: int, address: str | None) -> Iterator[dict]:
@@ -46,6 +53,7 @@ def run_ray(specs: list[TrialSpec], workers: int, address: str | None) -> Iterat
     started_here = not ray.is_initialized()
     if started_here:
         kwargs = {"address": address} if address else {"num_cpus": max(1, workers)}
+        kwargs["runtime_env"] = {"env_vars": dict(SINGLE_THREAD_ENV)}
         ray.init(include_dashboard=False, log_to_driver=False, configure_logging=False, **kwargs)
     try:
         remote = ray.remote(num_cpus=1)(run_trial)

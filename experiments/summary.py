@@ -73,6 +73,8 @@ def summarise_cell(trials: list[list[dict]], max_cycles: int, d_min: float) -> d
         "smallest_true_separation_m": float(min_sep.min()) if min_sep.size and np.isfinite(min_sep).any() else None,
         "cycles_below_d_min": int(violating.sum()),
         "planned_infeasible_cycles": int(infeasible.sum()),
+        "cpu_s_total": float(sum(t[0].get("trial_cpu_s", 0.0) for t in trials)),
+        "wall_s_total": float(sum(t[0].get("trial_wall_s", 0.0) for t in trials)),
     }
     return out
 

@@ -6,6 +6,7 @@ policy or K, so every policy meets the same world, measurement and control noise
 
 from __future__ import annotations
 
+import time
 import traceback
 from dataclasses import asdict, dataclass
 
@@ -15,7 +16,10 @@ from slass_env.config import SLASSConfig
 
 #: Columns of the raw per-trial, per-cycle table, before the per-robot columns.
 BASE_COLUMNS = ("policy", "robots", "trial", "seed", "max_cycles", "cycle", "source_error", "min_separation",
-                "decision_ms", "planned_feasible", "done", "success", "cycles_to_finish")
+                "decision_ms", "planned_feasible", "done", "success", "cycles_to_finish", "trial_wall_s", "trial_cpu_s")
+
+#: Columns that are measurements of this machine, not results: they differ between runs.
+TIMING_COLUMNS = ("decision_ms", "trial_wall_s", "trial_cpu_s")
 
 
 @dataclass(frozen=True, order=True)
@@ -71,13 +75,15 @@ def run_trial(spec: TrialSpec) -> dict:
 
         config = paper_config(spec.robots, spec.max_cycles)
         policy = make_policy(spec.policy, spec.robots)
+        wall, cpu = time.perf_counter(), time.process_time()
         rec = run_episode(config, policy, spec.seed)
-        return {"spec": spec.to_dict(), "rows": episode_rows(spec, rec)}
+        timing = {"trial_wall_s": time.perf_counter() - wall, "trial_cpu_s": time.process_time() - cpu}
+        return {"spec": spec.to_dict(), "rows": episode_rows(spec, rec, timing)}
     except Exception as e:  # a failing trial is recorded, the sweep goes on
         return {"spec": spec.to_dict(), "error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc()}
 
 
-def episode_rows(spec: TrialSpec, rec) -> list[dict]:
+def episode_rows(spec: TrialSpec, rec, timing: dict | None = None) -> list[dict]:
     """One row per cycle n = 0..T (n = 0: after the first measurement, before any move)."""
     k = spec.robots
     rows = []
@@ -89,6 +95,7 @@ def episode_rows(spec: TrialSpec, rec) -> list[dict]:
             "decision_ms": float(rec.decision_time[n - 1] * 1e3) if n > 0 else 0.0,
             "planned_feasible": int(rec.planned_feasible[n - 1]) if n > 0 else 1,
             "done": int(n == t_end), "success": int(rec.success), "cycles_to_finish": int(rec.cycles),
+            **(timing or {}),
         }
         for r in range(k):
             row[f"distance_{r}"] = float(rec.distances[n][r])

@@ -10,7 +10,7 @@ from .projection import project_controls
 
 class FlockingPolicy(Policy):
     """Each robot steps toward the RBPF's source estimate, then the d_min projection (eq. 12)
-    with the MI policy's planning margin (``separation_margin``, 0.5 m).
+    with the MI policy's planning margin (``separation_margin``, 1 m).
 
     The paper's text says the benchmark "maximizes" sum_k ||x_{N+1,k} - x_{N+1,0}||; that
     is a typo: the flock approaches the estimate, i.e. minimises that sum, which for unit
@@ -20,7 +20,7 @@ class FlockingPolicy(Policy):
     name = "flocking"
     estimator = "rbpf"
 
-    def __init__(self, separation_margin: float = 0.5):
+    def __init__(self, separation_margin: float = 1.0):
         if not separation_margin >= 0:
             raise ValueError(f"separation_margin must be >= 0, got {separation_margin!r}")
         self.separation_margin = float(separation_margin)

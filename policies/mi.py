@@ -4,7 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from threadpoolctl import ThreadpoolController
+
 from .base import Decision, Policy
+
+#: BLAS threads fight over the small batched products of the objective (and with the other
+#: workers of a sweep): a decision runs on one BLAS thread, 2-8x faster on this 2-core machine.
+_BLAS = ThreadpoolController()
 from .mutual_information import mutual_information, mutual_information_and_gradient
 from .projection import project_controls
 
@@ -29,7 +35,7 @@ class MIGradientPolicy(Policy):
            (default 0.5 rad at first, in chord length); P normalises each c_k to
            ``step_length`` and then projects onto the d_min constraint (eq. 12,
            :func:`policies.projection.project_controls`, on the estimated robot positions
-           plus ``separation_margin``, 0.5 m, so that the true robots also keep d_min
+           plus ``separation_margin``, 1 m, so that the true robots also keep d_min
            despite the localisation and control errors);
         3. a step that does not increase I is rejected and eta halved; the best feasible
            controls seen are returned.
@@ -41,7 +47,7 @@ class MIGradientPolicy(Policy):
     name = "mi"
     estimator = "rbpf"
 
-    def __init__(self, iterations: int = 6, step_angle: float = 0.5, separation_margin: float = 0.5, **mi_options):
+    def __init__(self, iterations: int = 6, step_angle: float = 0.5, separation_margin: float = 1.0, **mi_options):
         if int(iterations) < 0:
             raise ValueError(f"iterations must be >= 0, got {iterations!r}")
         if not step_angle > 0:
@@ -63,7 +69,15 @@ class MIGradientPolicy(Policy):
         return {"name": self.name, "iterations": self.iterations, "step_angle": self.step_angle,
                 "separation_margin": self.separation_margin, **self.mi_options}
 
+    def _hypotheses(self, belief):
+        """The belief as eq. (10) reads it (:meth:`RBPF.source_hypotheses`)."""
+        return belief.source_hypotheses()
+
     def act(self, decision: Decision) -> np.ndarray:
+        with _BLAS.limit(limits=1, user_api="blas"):
+            return self._act(decision)
+
+    def _act(self, decision: Decision) -> np.ndarray:
         cfg = decision.config
         step = cfg.step_length
         moving = ~decision.stopped
@@ -72,7 +86,7 @@ class MIGradientPolicy(Policy):
             return np.zeros((cfg.num_robots, 2))
         robots, _ = decision.belief.robot_estimate()
         source, _ = decision.belief.source_estimate()
-        hyp_robots, hyp_w, src, src_w = decision.belief.source_hypotheses()
+        hyp_robots, hyp_w, src, src_w = self._hypotheses(decision.belief)
         kw = dict(alpha0=cfg.alpha0, alpha=cfg.alpha, sigma2=cfg.sigma_z2, variance_floor=cfg.range_variance_floor,
                   **self.mi_options)
         d_plan = cfg.d_min + self.separation_margin
@@ -124,7 +138,35 @@ class MIGradientPolicy(Policy):
 class TwoStagePolicy(MIGradientPolicy):
     """The two-stage benchmark (section IV): the same information objective and ascent,
     on the two-stage belief (:class:`slass_env.TwoStageFilter`), whose robot estimates are
-    taken as the known robot positions."""
+    taken as the known robot positions.
+
+    That belief has a single source set of M_r x M_s particles. The objective reads a
+    subset of at most ``max_source_components`` (default 1000) of them, chosen by
+    systematic selection on the weights with a fixed offset (so the objective stays a
+    smooth, deterministic function of the controls), each kept particle weighted by its
+    number of picks. This keeps a decision's cost near the MI policy's on the RBPF.
+    """
 
     name = "two-stage"
     estimator = "two_stage"
+
+    def __init__(self, max_source_components: int = 1000, **kwargs):
+        super().__init__(**kwargs)
+        if int(max_source_components) < 1:
+            raise ValueError(f"max_source_components must be >= 1, got {max_source_components!r}")
+        self.max_source_components = int(max_source_components)
+
+    def describe(self) -> dict:
+        return {**super().describe(), "max_source_components": self.max_source_components}
+
+    def _hypotheses(self, belief):
+        robots, robot_w, src, src_w = belief.source_hypotheses()
+        n = self.max_source_components
+        if src.shape[1] <= n:
+            return robots, robot_w, src, src_w
+        w = src_w[0] / src_w[0].sum()
+        cum = np.cumsum(w)
+        cum[-1] = 1.0
+        picks = np.minimum(np.searchsorted(cum, (np.arange(n) + 0.5) / n, side="right"), w.size - 1)
+        idx, counts = np.unique(picks, return_counts=True)
+        return robots, robot_w, src[:, idx], (counts / n)[None, :]

@@ -17,12 +17,12 @@ import pytest
 from experiments.compare import main as compare_main
 from experiments.compare import trial_specs
 from experiments.summary import bootstrap_ci, held_curve, rmse_curve
-from experiments.trials import TrialSpec, run_trial, trial_seed
+from experiments.trials import TIMING_COLUMNS, TrialSpec, run_trial, trial_seed
 
 SMALL = ["--policies", "flocking,random", "--robots", "1,2", "--trials", "3", "--cycles", "40", "--no-progress"]
 
 
-def _rows(path: Path, drop=("decision_ms",)) -> list[tuple]:
+def _rows(path: Path, drop=TIMING_COLUMNS) -> list[tuple]:
     with open(path, newline="") as f:
         return [tuple((k, v) for k, v in row.items() if k not in drop) for row in csv.DictReader(f)]
 
