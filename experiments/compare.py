@@ -17,6 +17,8 @@ import sys
 import time
 from pathlib import Path
 
+from slass_env.cli import int_at_least
+
 from .storage import TrialStore, atomic_write_text, columns_for, rows_to_csv
 from .trials import TrialSpec, trial_seed
 
@@ -31,11 +33,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated policy specs: mi, flocking, two-stage, random, sb3:MODEL "
                         "(MODEL may contain {K}, e.g. sb3:ppo_K{K}) (default: mi,flocking,two-stage)")
     p.add_argument("--robots", default="1,2,3", help="comma-separated numbers of robots K (default: 1,2,3)")
-    p.add_argument("--trials", type=_positive_int, default=100, help="trials per cell (default: 100, the paper's)")
-    p.add_argument("--cycles", type=_positive_int, default=500, help="max control cycles (default: 500, the paper's)")
-    p.add_argument("--seed", type=_nonneg_int, default=0, help="base seed; trial i's seed derives from it (default: 0)")
+    p.add_argument("--trials", type=int_at_least(1), default=100, help="trials per cell (default: 100, the paper's)")
+    p.add_argument("--cycles", type=int_at_least(1), default=500, help="max control cycles (default: 500, the paper's)")
+    p.add_argument("--seed", type=int_at_least(0), default=0, help="base seed; trial i's seed derives from it (default: 0)")
     p.add_argument("--out", default="results/compare", help="output directory (default: results/compare)")
-    p.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1,
+    p.add_argument("--workers", type=int_at_least(1), default=os.cpu_count() or 1,
                    help="parallel workers (default: the number of cores)")
     p.add_argument("--backend", choices=["process", "ray"], default="process",
                    help="process: a local process pool (default); ray: Ray tasks")
@@ -48,26 +50,6 @@ def build_parser() -> argparse.ArgumentParser:
                       help="the paper's grid with 5 trials (a few minutes on 2 cores)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v}")
-    return v
-
-
-def _nonneg_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {v}")
-    return v
 
 
 def grid_cells(args: argparse.Namespace) -> list[tuple[str, int]]:
