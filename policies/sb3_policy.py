@@ -1,0 +1,322 @@
+"""A Stable-Baselines3 model as a :class:`policies.base.Policy` (``policies.make("sb3", path=...)``).
+
+Two kinds of model, told apart by the ``route`` of their metadata JSON (or, without one, by
+the shapes of their spaces):
+
+- ``"central"``: trained on the Gymnasium env ``SLASS-v0``; it reads
+  ``decision.observation`` and returns the flattened ``(2K,)`` directions.
+- ``"shared"``: one network shared by every robot, trained on the PettingZoo parallel env
+  through SuperSuit; it reads ``decision.agent_observations`` one robot at a time (as a
+  batch) and returns one ``(2,)`` direction per robot.
+
+``path`` is a ``.zip`` path, or the name of a shipped model in ``policies/models/``
+(``"ppo_K2"``). The metadata JSON beside a zip (same stem, ``.json``) is read when present:
+it records the algorithm, the route, K and how the model was trained.
+
+With ``deterministic=True`` (the default) the policy network's mean action is computed by a
+small NumPy forward pass copied from the torch weights at load time (checked against
+``model.predict`` on sample observations; it falls back to ``model.predict`` when the
+architecture is not a plain MLP), which keeps a decision in the tens of microseconds.
+"""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .base import Decision, Policy
+
+#: Where the shipped models live.
+MODELS_DIR = Path(__file__).resolve().parent / "models"
+
+ROUTES = ("central", "shared")
+
+
+def shipped_models() -> list[str]:
+    """Names of the models shipped in :data:`MODELS_DIR` (``"ppo_K2"``, ...)."""
+    if not MODELS_DIR.is_dir():
+        return []
+    return sorted(p.stem for p in MODELS_DIR.glob("*.zip"))
+
+
+def resolve_model_path(path: str | Path) -> Path:
+    """A model zip path from a path or a shipped-model name; ``FileNotFoundError`` naming it."""
+    text = str(path)
+    if not text:
+        raise ValueError("SB3 model path is empty: pass a .zip path or a shipped model name")
+    p = Path(text).expanduser()
+    candidates = [p]
+    if p.suffix != ".zip":
+        candidates.append(p.with_name(p.name + ".zip"))
+    if len(p.parts) == 1:
+        candidates += [MODELS_DIR / p.name, MODELS_DIR / (p.name + ".zip")]
+    for c in candidates:
+        if c.is_file():
+            return c
+    looked = ", ".join(str(c) for c in dict.fromkeys(candidates))
+    raise FileNotFoundError(
+        f"SB3 model {text!r} not found (looked for {looked}); shipped models: {shipped_models()}")
+
+
+def read_metadata(zip_path: Path) -> dict:
+    """The metadata JSON beside ``zip_path``: ``<stem>.json``, else the ``metadata.json`` of a
+    training run's directory; ``{}`` if there is none; ``ValueError`` if corrupt."""
+    meta_path = zip_path.with_suffix(".json")
+    if not meta_path.is_file():
+        meta_path = zip_path.parent / "metadata.json"
+    if not meta_path.is_file():
+        return {}
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (OSError, ValueError) as e:
+        raise ValueError(f"SB3 model metadata {meta_path} is not valid JSON: {e}") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"SB3 model metadata {meta_path} must be a JSON object")
+    return meta
+
+
+def _sniff_algorithm(zip_path: Path) -> str:
+    """The SB3 algorithm of a saved zip, from the policy class's module in its ``data`` entry."""
+    try:
+        with zipfile.ZipFile(zip_path) as zf:
+            data = json.loads(zf.read("data"))
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as e:
+        raise ValueError(f"SB3 model {zip_path} is not a readable Stable-Baselines3 zip: {e}") from None
+    module = str(data.get("policy_class", {}).get("__module__", ""))
+    for algo in ("sac", "td3", "ddpg", "a2c"):
+        if f".{algo}." in module:
+            return algo.upper()
+    return "PPO"
+
+
+def _algorithm_class(name: str):
+    import stable_baselines3 as sb3
+
+    classes = {"PPO": sb3.PPO, "SAC": sb3.SAC, "A2C": sb3.A2C, "TD3": sb3.TD3, "DDPG": sb3.DDPG}
+    key = str(name).upper()
+    if key not in classes:
+        raise ValueError(f"unknown SB3 algorithm {name!r}; known: {sorted(classes)}")
+    return classes[key]
+
+
+class _NumpyMLP:
+    """The deterministic action of an SB3 MLP actor, as NumPy matrix products."""
+
+    def __init__(self, layers: list, squash: bool, low: np.ndarray, high: np.ndarray, pre=None):
+        self.pre = pre  # the features extractor's numpy_forward (None: flatten)
+        self.layers = layers  # [(W (in, out), b) | "tanh" | "relu"]
+        self.squash = squash
+        self.low, self.high = low, high
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        x = np.asarray(obs, dtype=np.float32)
+        x = x.reshape(len(x), -1) if self.pre is None else self.pre(x)
+        for layer in self.layers:
+            if layer == "tanh":
+                x = np.tanh(x)
+            elif layer == "relu":
+                x = np.maximum(x, 0.0)
+            else:
+                w, b = layer
+                x = x @ w + b
+        if self.squash:  # SAC: tanh-squashed, then rescaled from [-1, 1] to the bounds
+            x = self.low + 0.5 * (np.tanh(x) + 1.0) * (self.high - self.low)
+        return np.clip(x, self.low, self.high)
+
+    @staticmethod
+    def from_model(model) -> "_NumpyMLP | None":
+        import torch.nn as nn
+        from stable_baselines3.common.torch_layers import FlattenExtractor
+
+        def pre_of(extractor):
+            """(ok, numpy map): flatten, or an extractor's own ``numpy_forward``."""
+            if isinstance(extractor, FlattenExtractor):
+                return True, None
+            fn = getattr(extractor, "numpy_forward", None)
+            return (fn is not None), fn
+
+        def convert(modules) -> list | None:
+            out = []
+            for m in modules:
+                if isinstance(m, nn.Linear):
+                    out.append((m.weight.detach().cpu().numpy().T.astype(np.float32).copy(),
+                                m.bias.detach().cpu().numpy().astype(np.float32).copy()))
+                elif isinstance(m, nn.Tanh):
+                    out.append("tanh")
+                elif isinstance(m, nn.ReLU):
+                    out.append("relu")
+                elif isinstance(m, (nn.Identity, nn.Flatten)):
+                    continue
+                elif isinstance(m, nn.Sequential):
+                    sub = convert(list(m))
+                    if sub is None:
+                        return None
+                    out += sub
+                else:
+                    return None
+            return out
+
+        policy = model.policy
+        low = model.action_space.low.astype(np.float32)
+        high = model.action_space.high.astype(np.float32)
+        try:
+            if type(model).__name__ == "SAC":  # latent_pi -> mu -> tanh squash
+                actor = policy.actor
+                ok, pre = pre_of(actor.features_extractor)
+                if not ok or getattr(actor, "use_sde", False):
+                    return None
+                layers = convert([actor.latent_pi, actor.mu])
+                return None if layers is None else _NumpyMLP(layers, True, low, high, pre)
+            if hasattr(policy, "mlp_extractor") and hasattr(policy, "action_net"):  # PPO / A2C
+                ok, pre = pre_of(policy.pi_features_extractor)
+                if not ok or getattr(policy, "use_sde", False) or getattr(policy, "squash_output", False):
+                    return None
+                layers = convert([policy.mlp_extractor.policy_net, policy.action_net])
+                return None if layers is None else _NumpyMLP(layers, False, low, high, pre)
+        except AttributeError:
+            return None
+        return None
+
+
+class SB3Policy(Policy):
+    """A trained SB3 model acting through the :class:`Policy` interface.
+
+    path: a ``.zip`` path or a shipped model name (``"ppo_K2"``); or pass ``model=``
+        (an SB3 model in memory, for evaluation during training).
+    deterministic: the mean action (default) or a sample of the stochastic policy (seeded
+        through torch's global generator in :meth:`reset`).
+    algorithm: ``"PPO"``, ``"SAC"``, ...; default from the metadata JSON, else from the zip.
+    route: ``"central"`` or ``"shared"``; default from the metadata, else from the spaces.
+    fast: use the NumPy forward pass for deterministic actions (default True).
+    project: pass the network's directions through the d_min projection of eq. (12)
+        (:func:`policies.projection.project_controls`, on the estimated positions, with
+        ``separation_margin``), as the scripted policies do; off by default: the raw
+        learned policy, which does not respect d_min by construction.
+    separation_margin: the projection's planning margin (m) above d_min, 0.5 like flocking.
+    """
+
+    name = "sb3"
+    estimator = "rbpf"
+
+    def __init__(self, path: str | Path | None = None, deterministic: bool = True, algorithm: str | None = None,
+                 route: str | None = None, model: Any = None, fast: bool = True, project: bool = False,
+                 separation_margin: float = 0.5):
+        if (path is None) == (model is None):
+            raise ValueError("SB3Policy needs exactly one of path= (a .zip path or a shipped model name) or model=")
+        self.deterministic = bool(deterministic)
+        self.project = bool(project)
+        if not separation_margin >= 0:
+            raise ValueError(f"separation_margin must be >= 0, got {separation_margin!r}")
+        self.separation_margin = float(separation_margin)
+        self.last_feasible = True
+        self.metadata: dict = {}
+        self.path: Path | None = None
+        if model is None:
+            self.path = resolve_model_path(path)
+            self.metadata = read_metadata(self.path)
+            algorithm = algorithm or self.metadata.get("algorithm") or _sniff_algorithm(self.path)
+            cls = _algorithm_class(algorithm)
+            try:
+                model = cls.load(str(self.path), device="cpu")
+            except Exception as e:  # corrupt zip, wrong algorithm, truncated file, ...
+                raise ValueError(
+                    f"could not load SB3 {cls.__name__} model {self.path}: {type(e).__name__}: {e}") from None
+        self.model = model
+        self.algorithm = type(model).__name__
+        route = route or self.metadata.get("route")
+        if route is not None and route not in ROUTES:
+            raise ValueError(f"route must be one of {ROUTES}, got {route!r}")
+        self.route = route
+        self.obs_shape = tuple(model.observation_space.shape)
+        self.act_shape = tuple(model.action_space.shape)
+        self._forward = _NumpyMLP.from_model(model) if (fast and self.deterministic) else None
+        if self._forward is not None and not self._forward_matches():
+            self._forward = None
+        self._checked: dict = {}
+        self.config = None
+
+    # ------------------------------------------------------------------ Policy API
+    def describe(self) -> dict:
+        return {"name": self.name, "path": None if self.path is None else str(self.path), "algorithm": self.algorithm,
+                "route": self.route, "deterministic": self.deterministic, "project": self.project,
+                "num_robots": self.metadata.get("num_robots")}
+
+    def reset(self, config, seed: int | None = None) -> None:
+        super().reset(config, seed)
+        self._check(config)
+        if not self.deterministic and seed is not None:
+            import torch
+
+            torch.manual_seed(int(seed) % (2**63))
+
+    def act(self, decision: Decision) -> np.ndarray:
+        cfg = decision.config
+        k = cfg.num_robots
+        route = self._check(cfg)
+        if route == "central":
+            obs = np.asarray(decision.observation, dtype=np.float32).reshape(1, -1)
+            directions = self._predict(obs).reshape(k, 2)
+        else:
+            obs = np.stack([np.asarray(o, dtype=np.float32) for o in decision.agent_observations])
+            directions = self._predict(obs).reshape(k, 2)
+        directions = np.array(directions, dtype=float)
+        stopped = np.asarray(decision.stopped, dtype=bool)
+        directions[stopped] = 0.0
+        if self.project and k > 1:
+            from .projection import project_controls
+
+            norm = np.linalg.norm(directions, axis=1, keepdims=True)
+            controls = cfg.step_length * directions / np.where(norm > 1e-8, norm, 1.0)
+            moving = ~stopped & (norm[:, 0] > 1e-8)
+            robots, _ = decision.belief.robot_estimate()
+            controls, self.last_feasible = project_controls(robots, controls, moving,
+                                                            cfg.d_min + self.separation_margin, cfg.step_length)
+            directions = controls / cfg.step_length
+        return directions
+
+    # ------------------------------------------------------------------ internals
+    def _predict(self, obs: np.ndarray) -> np.ndarray:
+        if self._forward is not None:
+            return self._forward(obs)
+        action, _ = self.model.predict(obs, deterministic=self.deterministic)
+        return np.clip(action, self.model.action_space.low, self.model.action_space.high)
+
+    def _forward_matches(self) -> bool:
+        space = self.model.observation_space
+        rng = np.random.default_rng(0)
+        low = np.maximum(space.low, -3.0)
+        high = np.minimum(space.high, 3.0)
+        obs = rng.uniform(low, high, size=(8,) + tuple(space.shape)).astype(np.float32)
+        expected, _ = self.model.predict(obs, deterministic=True)
+        return bool(np.allclose(self._forward(obs), expected, atol=1e-4))
+
+    def _check(self, config) -> str:
+        """The route for episodes of ``config``; ``ValueError`` if the model's spaces do not fit."""
+        key = (config.num_robots, tuple(config.area))
+        if key in self._checked:
+            return self._checked[key]
+        from slass_env.gym_env import SLASSEnv
+        from slass_env.pz_env import SLASSParallelEnv
+
+        k = config.num_robots
+        central_obs = SLASSEnv(config=config).observation_space.shape
+        shared_obs = SLASSParallelEnv(config=config).observation_space("robot_0").shape
+        fits = {"central": (tuple(central_obs), (2 * k,)), "shared": (tuple(shared_obs), (2,))}
+        mine = (self.obs_shape, self.act_shape)
+        routes = [self.route] if self.route is not None else [r for r in ROUTES if fits[r] == mine]
+        if not routes or fits[routes[0]] != mine:
+            trained = self.metadata.get("num_robots")
+            trained_txt = f" (trained for K = {trained})" if trained is not None else ""
+            route_txt = f"{self.route} " if self.route else ""
+            raise ValueError(
+                f"SB3 model {self.path or '<in memory>'}{trained_txt} does not fit this episode's K = {k}: the "
+                f"{route_txt}model has observation shape {self.obs_shape} and action shape {self.act_shape}, "
+                f"but K = {k} "
+                f"needs {fits['central'][0]} / {fits['central'][1]} (central) or {fits['shared'][0]} / "
+                f"{fits['shared'][1]} (shared per robot)")
+        self._checked[key] = routes[0]
+        return routes[0]

@@ -1,0 +1,130 @@
+"""Training routes (PPO / SAC centralised, shared PPO via SuperSuit): smoke runs on tiny
+configs, same seed -> same weights, the run record, and the command line."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+pytest.importorskip("supersuit")
+
+from policies import run_episode  # noqa: E402
+from policies.sb3_policy import SB3Policy  # noqa: E402
+from slass_env.config import SLASSConfig  # noqa: E402
+from train import common, ppo_central, ppo_shared, sac_central  # noqa: E402
+from train.cli import main as train_main  # noqa: E402
+
+TINY = dict(num_robots=2, num_robot_particles=10, num_source_particles=10, max_cycles=50,
+            eval_num_robot_particles=10, eval_num_source_particles=10, progress=False, checkpoint_freq=0)
+
+
+def tiny_args(module, tmp_path, **over):
+    fields = dict(TINY, out=str(tmp_path), eval_freq=0, n_eval_episodes=1, n_eval_random_source=1)
+    if module is sac_central:
+        fields.update(total_timesteps=200, learning_starts=100, batch_size=32, buffer_size=1000, net_arch=(16, 16))
+    else:
+        fields.update(total_timesteps=128, n_steps=64, batch_size=32, n_epochs=2, net_arch=(16, 16))
+    fields.update(over)
+    return module.Args(**fields)
+
+
+def params(model) -> dict:
+    return {k: v.detach().clone() for k, v in model.policy.state_dict().items()}
+
+
+def same_params(a: dict, b: dict) -> bool:
+    return a.keys() == b.keys() and all(np.array_equal(a[k].numpy(), b[k].numpy()) for k in a)
+
+
+@pytest.mark.parametrize("module,route", [(ppo_central, "central"), (sac_central, "central"), (ppo_shared, "shared")])
+def test_smoke_run_writes_model_metadata_checkpoints_and_eval(module, route, tmp_path):
+    args = tiny_args(module, tmp_path, eval_freq=100, checkpoint_freq=100, run_name="run")
+    out = module.train(args, argv=["--tiny"])
+    run = tmp_path / "run"
+    assert (run / "final_model.zip").is_file() and (run / "best_model.zip").is_file()
+    assert list((run / "checkpoints").glob("*.zip"))
+    assert list((tmp_path / "tensorboard").glob("run_*/events.out.tfevents.*"))
+    meta = json.loads((run / "metadata.json").read_text())
+    assert meta["route"] == route and meta["num_robots"] == 2
+    assert meta["total_timesteps"] >= args.total_timesteps
+    assert meta["command"].startswith("slass train ") and meta["argv"] == ["--tiny"]
+    assert meta["libraries"]["stable_baselines3"] and "git_commit" in meta and meta["wall_time_s"] > 0
+    assert meta["eval_history"] and meta["final_eval"]["paper"]["episodes"] == 1
+    assert meta["eval_seeds"]["paper"][0] == common.EVAL_SEED_BASE
+    # the trained model runs as a policy on an episode
+    policy = SB3Policy(path=out["model_path"])
+    assert policy.route == route and policy.algorithm == meta["algorithm"]
+    cfg = SLASSConfig(num_robots=2, num_robot_particles=10, num_source_particles=10, max_cycles=20)
+    rec = run_episode(cfg, policy, seed=3)
+    assert rec.cycles == 20 or rec.success
+
+
+@pytest.mark.parametrize("module", [ppo_central, sac_central, ppo_shared])
+def test_same_seed_same_weights(module, tmp_path):
+    a = module.train(tiny_args(module, tmp_path / "a", seed=7))["model"]
+    b = module.train(tiny_args(module, tmp_path / "b", seed=7))["model"]
+    assert same_params(params(a), params(b))
+
+
+def test_different_seed_different_weights(tmp_path):
+    a = ppo_shared.train(tiny_args(ppo_shared, tmp_path / "a", seed=1))["model"]
+    b = ppo_shared.train(tiny_args(ppo_shared, tmp_path / "b", seed=2))["model"]
+    assert not same_params(params(a), params(b))
+
+
+def test_ship_as_copies_model_and_metadata(tmp_path, monkeypatch):
+    monkeypatch.setattr(common, "MODELS_DIR", tmp_path / "models")
+    ppo_central.train(tiny_args(ppo_central, tmp_path, ship_as="tiny_K2", ship_model="final"))
+    meta = json.loads((tmp_path / "models" / "tiny_K2.json").read_text())
+    assert meta["name"] == "tiny_K2" and meta["shipped_checkpoint"] == "final"
+    policy = SB3Policy(path=str(tmp_path / "models" / "tiny_K2.zip"))
+    assert policy.describe()["num_robots"] == 2
+
+
+def test_seeds_disjoint():
+    ev = set(common.eval_seeds(1000)) | {common.EVAL_SEED_BASE + 500_000 + j for j in range(1000)}
+    tr = {common.train_env_seed(s, i) for s in range(50) for i in range(8)}
+    assert not ev & tr
+    assert min(tr) > max(range(1000))  # report seeds 0..N-1 are used by neither
+    with pytest.raises(ValueError):
+        common.train_env_seed(0, 1000)
+
+
+def test_random_source_env_is_seeded_and_keeps_spaces():
+    cfg = SLASSConfig(num_robots=2, num_robot_particles=10, num_source_particles=10)
+    env = common.RandomSourceEnv(cfg, paper_fraction=0.0, min_distance=20.0)
+    env.reset(seed=5)
+    s1 = env.true_source_position.copy()
+    env.reset(seed=5)
+    assert np.array_equal(s1, env.true_source_position)
+    env.reset()
+    assert not np.array_equal(s1, env.true_source_position)
+    assert np.min(np.hypot(*(cfg.starts_array - env.true_source_position).T)) >= 20.0
+    assert env.observation_space.shape == common.SLASSEnv(config=cfg).observation_space.shape
+
+def test_every_field_has_a_flag_and_a_doc():
+    for module in (ppo_central, sac_central, ppo_shared):
+        parser = common.build_parser(module.Args, "x")
+        flags = {a.dest: a for a in parser._actions}
+        for f in dataclasses.fields(module.Args):
+            assert f.name in flags and f.metadata["help"], f.name
+        args = common.parse_args(module.Args, ["--num-robots", "3", "--net-arch", "32", "32",
+                                               "--num-robot-particles", "none", "--no-randomize-source"], "x")
+        assert args.num_robots == 3 and args.net_arch == (32, 32)
+        assert args.num_robot_particles is None and args.randomize_source is False
+
+
+def test_cli_bad_arguments_exit_2(capsys):
+    assert train_main([]) == 2
+    assert train_main(["dqn"]) == 2
+    assert train_main(["ppo", "--no-such-flag"]) == 2
+    assert "usage:" in capsys.readouterr().err
+    assert train_main(["sac", "--num-robots", "0"]) == 2
+    assert train_main(["ppo", "--help"]) == 0
+    from slass_env.cli import main as slass_main
+
+    assert slass_main(["train", "ppo-shared", "--total-timesteps", "x"]) == 2
