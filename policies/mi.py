@@ -115,7 +115,7 @@ class MIGradientPolicy(Policy):
             val, g = objective(starts[1][0])
             if val > best_val:
                 (best_c, best_feasible), best_val, best_g = starts[1], val, g
-        cur_c, cur_val, cur_g, cur_feasible = best_c, best_val, best_g, best_feasible
+        cur_c, cur_val, cur_g = best_c, best_val, best_g
         chord = self.step_angle * step
         for _ in range(self.iterations):
             gmax = np.max(np.linalg.norm(cur_g, axis=1))
@@ -124,7 +124,7 @@ class MIGradientPolicy(Policy):
             cand, feasible = project(cur_c + (chord / gmax) * cur_g)
             val, g = objective(cand)
             if val > cur_val:
-                cur_c, cur_val, cur_g, cur_feasible = cand, val, g, feasible
+                cur_c, cur_val, cur_g = cand, val, g
                 if val > best_val:
                     best_c, best_val, best_feasible = cand, val, feasible
             else:
