@@ -379,7 +379,7 @@ def test_returned_observation_can_be_mutated_without_effect():
     env_b.reset(seed=9)
     oa[:] = 0.0
     a = np.array([1, 0, 0, 1], dtype=np.float32)
-    out_a, out_b = env_a.step(a), env_b.step(a)
+    out_a, _out_b = env_a.step(a), env_b.step(a)
     out_a[4]["distances"][:] = -1.0
     assert_same(env_a.step(a)[0], env_b.step(a)[0])
     assert np.array_equal(env_a.unwrapped.true_robot_positions, env_b.unwrapped.true_robot_positions)
@@ -546,7 +546,7 @@ def test_stopped_robot_keeps_measuring_and_episode_ends_when_all_stop():
         ranges.append(float(u.core.source_ranges[0]))
     assert len(set(ranges)) == 4, "a stopped robot keeps measuring (fresh noisy ranges every cycle)"
     assert u.belief.health.robot_resamples > resamples, "the belief keeps being updated"
-    prev = info["distances"]
+    info["distances"]
     obs, r, term, trunc, info = _drive_until_stopped(env, 1, (0.0, -1.0), k)
     assert term is True and trunc is False and info["success"] is True
     assert list(obs[s["stopped"]]) == [1.0, 1.0]

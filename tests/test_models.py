@@ -11,7 +11,6 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from scipy import stats
 
-from slass_env import models
 from slass_env.filter_common import normalise_log
 from slass_env.models import (
     distances,
