@@ -16,6 +16,7 @@ $(STAMP): pyproject.toml constraints.txt
 	touch $(STAMP)
 
 demo: $(STAMP)
+	$(BIN)/slass compare --quick --out results/quick
 	$(BIN)/slass run --policy mi --robots 3 --seed 0 --out results/run
 
 test: $(STAMP)

@@ -116,12 +116,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 2
     sys.path.insert(0, str(bench_dir))
+    import bench_decision
     import bench_filter
     import bench_mi
 
     argv = ["--quick"] if args.quick else []
     bench_filter.main(argv)
     bench_mi.main(argv)
+    bench_decision.main(argv)
     return 0
 
 

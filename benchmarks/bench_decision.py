@@ -1,0 +1,85 @@
+"""One control decision of the scripted policies beside one RBPF update, measured in the same run.
+
+For the paper's configurations (K = 1: 30x30, K = 2: 100x100, K = 3: 300x300) an episode of
+the Gymnasium env runs under the MI policy; on every cycle the policy's decision and the
+env's belief update (predict + update) are timed. Printed: medians, their ratio (issue
+target at K = 3: decision <= 10x update), and the tracemalloc peak of one decision. The
+two-stage policy on its own belief and flocking are timed the same way.
+
+    python benchmarks/bench_decision.py [--quick] [--cycles N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+import tracemalloc
+
+import numpy as np
+
+from policies import Decision, make
+from slass_env import SLASSConfig
+from slass_env.gym_env import SLASSEnv
+
+
+def _decision(env: SLASSEnv, obs) -> Decision:
+    return Decision(observation=obs, agent_observations=tuple(env.core.agent_observations()), belief=env.belief,
+                    stopped=np.array(env.stopped), cycle=env.core.world.cycle, config=env.config)
+
+
+def measure(policy_name: str, k: int, cycles: int, seed: int = 0) -> dict:
+    policy = make(policy_name)
+    config = SLASSConfig.paper(k).replace(estimator=policy.estimator)
+    env = SLASSEnv(config=config)
+    obs, _ = env.reset(seed=seed)
+    policy.reset(config, seed=seed)
+    belief = env.belief
+    decide, update = [], []
+    real_update, real_predict = belief.update, belief.predict
+
+    def timed(fn):
+        def wrapper(*a, **kw):
+            t0 = time.perf_counter()
+            fn(*a, **kw)
+            update.append(time.perf_counter() - t0)
+        return wrapper
+
+    belief.update, belief.predict = timed(real_update), timed(real_predict)
+    peak = 0.0
+    for n in range(cycles):
+        d = _decision(env, obs)
+        if n == 1:  # one decision under tracemalloc (slower, so not in the timings)
+            tracemalloc.start()
+            policy.act(d)
+            peak = tracemalloc.get_traced_memory()[1] / 2**20
+            tracemalloc.stop()
+        t0 = time.perf_counter()
+        action = policy.act(d)
+        decide.append(time.perf_counter() - t0)
+        obs, _, term, trunc, _ = env.step(np.asarray(action).ravel())
+        if term or trunc:
+            break
+    # update holds predict and update times in turn: pair them into one cycle
+    cycle_times = np.add(update[0::2][: len(update) // 2], update[1::2][: len(update) // 2])
+    return {"decision_ms": float(np.median(decide) * 1e3), "update_ms": float(np.median(cycle_times) * 1e3),
+            "peak_mb": peak}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="bench_decision", description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="fewer cycles")
+    p.add_argument("--cycles", type=int, default=None, help="cycles per measurement (default 40, quick 12)")
+    args = p.parse_args(argv)
+    cycles = args.cycles or (12 if args.quick else 40)
+    print(f"\nControl decision vs RBPF predict+update, same run, medians over {cycles} cycles (paper configs)")
+    print(f"{'policy':<10} {'K':>2} {'update ms':>10} {'decision ms':>12} {'ratio':>7} {'decision peak MB':>17}")
+    for name, ks in (("mi", (1, 2, 3)), ("two-stage", (2,)), ("flocking", (2,))):
+        for k in ks:
+            m = measure(name, k, cycles)
+            print(f"{name:<10} {k:>2} {m['update_ms']:>10.2f} {m['decision_ms']:>12.2f} "
+                  f"{m['decision_ms'] / m['update_ms']:>6.1f}x {m['peak_mb']:>17.1f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
