@@ -37,5 +37,5 @@ class FlockingPolicy(Policy):
         norm = np.linalg.norm(heading, axis=1, keepdims=True)
         controls = cfg.step_length * heading / np.where(norm > 0, norm, 1.0)
         controls, self.last_feasible = project_controls(
-            robots, controls, ~decision.stopped, cfg.d_min + self.separation_margin, cfg.step_length)
+            robots, controls, ~decision.stopped, cfg.d_min, cfg.step_length, margin=self.separation_margin)
         return controls / cfg.step_length

@@ -34,9 +34,11 @@ class MIGradientPolicy(Policy):
            eta is set so that the largest per-robot change of c is ``step_angle``
            (default 0.5 rad at first, in chord length); P normalises each c_k to
            ``step_length`` and then projects onto the d_min constraint (eq. 12,
-           :func:`policies.projection.project_controls`, on the estimated robot positions
-           plus ``separation_margin``, 1 m, so that the true robots also keep d_min
-           despite the localisation and control errors);
+           :func:`policies.projection.project_controls`, on the estimated robot positions,
+           with ``separation_margin`` (1 m) added between two moving robots so that the
+           true robots also keep d_min despite localisation and control errors; a
+           stopped robot only needs d_min, so it never locks the others out of the
+           stop radius);
         3. a step that does not increase I is rejected and eta halved; the best feasible
            controls seen are returned.
     When the constraint cannot be met (robots already closer than d_min - 2 m), the
@@ -89,12 +91,11 @@ class MIGradientPolicy(Policy):
         hyp_robots, hyp_w, src, src_w = self._hypotheses(decision.belief)
         kw = dict(alpha0=cfg.alpha0, alpha=cfg.alpha, sigma2=cfg.sigma_z2, variance_floor=cfg.range_variance_floor,
                   **self.mi_options)
-        d_plan = cfg.d_min + self.separation_margin
 
         def project(c):
             norm = np.linalg.norm(c, axis=1, keepdims=True)
             c = step * c / np.where(norm > 0, norm, 1.0)
-            return project_controls(robots, c, moving, d_plan, step)
+            return project_controls(robots, c, moving, cfg.d_min, step, margin=self.separation_margin)
 
         def objective(c, grad=True):
             x = hyp_robots + c[None]

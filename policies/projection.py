@@ -13,13 +13,15 @@ import numpy as np
 NUM_HEADINGS = 144
 
 
-def separation_ok(positions: np.ndarray, d_min: float) -> bool:
-    """True when every pair of rows of ``positions (K, 2)`` is at least ``d_min`` apart."""
+def separation_ok(positions: np.ndarray, d_min: float | np.ndarray) -> bool:
+    """True when every pair of rows of ``positions (K, 2)`` is at least ``d_min`` apart
+    (a number, or a (K, K) matrix of required distances)."""
     k = positions.shape[0]
     if k < 2:
         return True
     i, j = np.triu_indices(k, 1)
-    return bool(np.all(np.hypot(*(positions[i] - positions[j]).T) >= d_min))
+    need = d_min[i, j] if np.ndim(d_min) else d_min
+    return bool(np.all(np.hypot(*(positions[i] - positions[j]).T) >= need))
 
 
 def project_controls(
@@ -28,24 +30,44 @@ def project_controls(
     moving: np.ndarray,
     d_min: float,
     step_length: float,
+    margin: float = 0.0,
     sweeps: int = 3,
 ) -> tuple[np.ndarray, bool]:
     """Nearest feasible controls to ``controls (K, 2)`` (norm ``step_length`` or 0).
+
+    Planned positions are ``positions + controls``. Two moving robots must plan at least
+    ``d_min + margin`` apart (the margin absorbs localisation and control errors); a pair
+    with a stopped robot, which stands still, needs ``d_min``: a stopped robot near the
+    source must not lock the others out of the stop radius.
 
     Robots are visited in turn (a few Gauss-Seidel sweeps); a robot whose planned position
     is too close to another's keeps its heading if it can, otherwise it takes the
     feasible heading (on a grid of :data:`NUM_HEADINGS`) closest in angle to the desired
     one, given the others' planned positions. Robots with ``moving[k] = False`` stay put.
-    When no heading of a robot is feasible (robots already closer than d_min - 2 step),
-    it takes the heading that maximises its smallest planned distance to the others:
-    the constraint is then violated for this cycle, and the function says so.
+    If the margin cannot be kept, the projection is redone with d_min alone. When no
+    heading of a robot is feasible even then (robots already closer than d_min - 2 step),
+    it takes the heading that maximises its smallest planned distance to the others.
 
-    Returns ``(controls, feasible)``.
+    Returns ``(controls, feasible)``, feasible meaning every planned pair >= d_min (eq. 12).
     """
     k = positions.shape[0]
     c = np.where(moving[:, None], controls, 0.0).astype(float)
-    if k < 2 or separation_ok(positions + c, d_min):
+    if k < 2:
         return c, True
+    both_moving = moving[:, None] & moving[None, :]
+    for extra in ((margin, 0.0) if margin > 0 else (0.0,)):
+        need = np.where(both_moving, d_min + extra, d_min)
+        out = _project(positions, c, moving, need, step_length, sweeps)
+        if separation_ok(positions + out, need):
+            return out, True
+    return out, separation_ok(positions + out, d_min)
+
+
+def _project(positions, c, moving, need, step_length, sweeps):
+    k = positions.shape[0]
+    c = c.copy()
+    if separation_ok(positions + c, need):
+        return c
     angles = 2 * np.pi * np.arange(NUM_HEADINGS) / NUM_HEADINGS
     ring = step_length * np.stack([np.cos(angles), np.sin(angles)], axis=1)  # (H, 2)
     desired = np.arctan2(c[:, 1], c[:, 0])
@@ -53,17 +75,18 @@ def project_controls(
         for r in np.flatnonzero(moving):
             others = np.delete(np.arange(k), r)
             planned = positions[others] + c[others]  # (K-1, 2)
-            if np.all(np.hypot(*(positions[r] + c[r] - planned).T) >= d_min):
+            req = need[r, others]
+            if np.all(np.hypot(*(positions[r] + c[r] - planned).T) >= req):
                 continue
             cand = positions[r] + ring  # (H, 2)
-            dist = np.hypot(cand[:, None, 0] - planned[None, :, 0], cand[:, None, 1] - planned[None, :, 1]).min(axis=1)
-            ok = dist >= d_min
+            dist = np.hypot(cand[:, None, 0] - planned[None, :, 0], cand[:, None, 1] - planned[None, :, 1])  # (H, K-1)
+            ok = np.all(dist >= req[None, :], axis=1)
             if ok.any():
                 gap = np.abs(np.angle(np.exp(1j * (angles - desired[r]))))
                 h = int(np.argmin(np.where(ok, gap, np.inf)))
             else:
-                h = int(np.argmax(dist))
+                h = int(np.argmax((dist - req[None, :]).min(axis=1)))
             c[r] = ring[h]
-        if separation_ok(positions + c, d_min):
-            return c, True
-    return c, separation_ok(positions + c, d_min)
+        if separation_ok(positions + c, need):
+            break
+    return c

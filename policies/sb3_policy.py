@@ -273,8 +273,8 @@ class SB3Policy(Policy):
             controls = cfg.step_length * directions / np.where(norm > 1e-8, norm, 1.0)
             moving = ~stopped & (norm[:, 0] > 1e-8)
             robots, _ = decision.belief.robot_estimate()
-            controls, self.last_feasible = project_controls(robots, controls, moving,
-                                                            cfg.d_min + self.separation_margin, cfg.step_length)
+            controls, self.last_feasible = project_controls(robots, controls, moving, cfg.d_min, cfg.step_length,
+                                                            margin=self.separation_margin)
             directions = controls / cfg.step_length
         return directions
 
