@@ -232,7 +232,7 @@ class RandomSourceParallelEnv(SLASSParallelEnv):
         self.min_distance = float(min_distance)
 
     def reset(self, seed: int | None = None, options: dict | None = None):
-        if seed is not None:
+        if seed is not None or self.np_random is None:
             self.np_random, _ = seeding.np_random(seed)
         src = sample_source(self.np_random, self.base_config, self.paper_fraction, self.min_distance)
         self.config = self.base_config.replace(source_position=src)
