@@ -50,39 +50,39 @@ def as_rng(rng: np.random.Generator | int | None) -> np.random.Generator:
     return np.random.default_rng(rng)
 
 
+def check_array(name: str, value, shape: tuple, hint: str = "") -> np.ndarray:
+    """``value`` as a finite float array of ``shape``, or a ``ValueError`` naming ``name``.
+
+    Shared by the filters (controls, ranges) and the environments (actions); nothing is
+    changed before it returns. ``hint`` is appended to the shape message.
+    """
+    a = np.asarray(value)
+    if a.dtype == object or not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)):
+        raise ValueError(f"{name} must be a numeric array of shape {shape}, got dtype {a.dtype}")
+    if a.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}{hint}, got {a.shape}")
+    a = a.astype(float)
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite (got NaN or inf): {a.tolist()}")
+    return a
+
+
 def check_controls(controls, num_robots: int) -> np.ndarray:
     """(K, 2) finite float controls, or ``ValueError`` naming ``controls``."""
-    c = np.asarray(controls)
-    if c.dtype == object or not (np.issubdtype(c.dtype, np.floating) or np.issubdtype(c.dtype, np.integer)):
-        raise ValueError(f"controls must be a numeric array of shape ({num_robots}, 2), got dtype {c.dtype}")
-    if c.shape != (num_robots, 2):
-        raise ValueError(f"controls must have shape ({num_robots}, 2), got {c.shape}")
-    c = c.astype(float)
-    if not np.all(np.isfinite(c)):
-        raise ValueError("controls must be finite (got NaN or inf)")
-    return c
+    return check_array("controls", controls, (num_robots, 2))
 
 
 def check_ranges(source_ranges, robot_ranges, num_robots: int) -> tuple[np.ndarray, np.ndarray]:
     """Validate the ranges of one cycle: ``source_ranges (K,)``, ``robot_ranges (K(K-1)/2,)``.
 
     Negative values are legitimate samples of the Gaussian model near r = 0 and pass.
+    ``robot_ranges`` may be ``None`` for a single robot.
     """
-    out = []
-    for name, value, n in (("source_ranges", source_ranges, num_robots),
-                           ("robot_ranges", robot_ranges, num_pairs(num_robots))):
-        if value is None and n == 0:
-            value = np.zeros(0)
-        a = np.asarray(value)
-        if a.dtype == object or not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)):
-            raise ValueError(f"{name} must be numeric, got dtype {a.dtype}")
-        if a.shape != (n,):
-            raise ValueError(f"{name} must have shape ({n},) for {num_robots} robots, got {a.shape}")
-        a = a.astype(float)
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"{name} must be finite (got NaN or inf): {a.tolist()}")
-        out.append(a)
-    return out[0], out[1]
+    p = num_pairs(num_robots)
+    if robot_ranges is None and p == 0:
+        robot_ranges = np.zeros(0)
+    return (check_array("source_ranges", source_ranges, (num_robots,), f" for {num_robots} robots"),
+            check_array("robot_ranges", robot_ranges, (p,), f" for {num_robots} robots"))
 
 
 def normalise_log(logw: np.ndarray, axis: int = -1) -> tuple[np.ndarray, np.ndarray]:

@@ -8,6 +8,7 @@ from gymnasium import spaces
 
 from .config import SLASSConfig
 from .core import SLASSCore
+from .filter_common import check_array
 from .render import Renderer
 
 
@@ -126,14 +127,8 @@ class SLASSEnv(gym.Env):
 
     def _check_action(self, action) -> np.ndarray:
         k = self.config.num_robots
-        a = np.asarray(action)
-        if a.dtype == object or not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)):
-            raise ValueError(f"action must be a numeric array of shape ({2 * k},), got dtype {a.dtype}")
-        if a.shape != (2 * k,):
-            raise ValueError(f"action must have shape ({2 * k},) (a direction per robot, flattened), got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"action must be finite, got {a.tolist()}")
-        return a.astype(float).reshape(k, 2)
+        a = check_array("action", action, (2 * k,), " (a direction per robot, flattened)")
+        return a.reshape(k, 2)
 
     def render(self):
         if self._renderer is None:

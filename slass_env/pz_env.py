@@ -10,6 +10,7 @@ from pettingzoo.utils import parallel_to_aec
 
 from .config import SLASSConfig
 from .core import SLASSCore
+from .filter_common import check_array
 from .gym_env import _frozen
 from .render import Renderer
 
@@ -142,13 +143,7 @@ class SLASSParallelEnv(ParallelEnv):
         for i, agent in enumerate(self.possible_agents):
             if agent not in actions or actions[agent] is None:
                 continue
-            a = np.asarray(actions[agent])
-            if a.dtype == object or not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)):
-                raise ValueError(f"action of {agent} must be numeric with shape (2,), got dtype {a.dtype}")
-            if a.shape != (2,):
-                raise ValueError(f"action of {agent} must have shape (2,), got {a.shape}")
-            if not np.all(np.isfinite(a)):
-                raise ValueError(f"action of {agent} must be finite, got {a.tolist()}")
+            a = check_array(f"action of {agent}", actions[agent], (2,))
             directions[i] = a
         return directions
 
