@@ -7,12 +7,11 @@ import numpy as np
 from gymnasium import spaces
 
 from .config import SLASSConfig
-from .core import SLASSCore
+from .adapter import CoreAdapter
 from .filter_common import check_array
-from .render import Renderer
 
 
-class SLASSEnv(gym.Env):
+class SLASSEnv(CoreAdapter, gym.Env):
     """## Description
 
     K robots without GNSS localise themselves and a stationary RF source from range
@@ -95,18 +94,11 @@ class SLASSEnv(gym.Env):
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
 
     def __init__(self, render_mode: str | None = None, config: SLASSConfig | None = None, **config_fields):
-        if config is not None and config_fields:
-            raise ValueError(f"pass either config or SLASSConfig fields, not both (got {sorted(config_fields)})")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        self.config = config if config is not None else SLASSConfig.from_kwargs(**config_fields)
-        self.render_mode = render_mode
-        self.core = SLASSCore(self.config)
+        self._setup(render_mode, config, config_fields)
         k = self.config.num_robots
         low, high = self.core.obs_builder.global_bounds
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2 * k,), dtype=np.float32)
-        self._renderer = Renderer(render_mode, self.metadata["render_fps"]) if render_mode else None
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -134,45 +126,7 @@ class SLASSEnv(gym.Env):
         if self._renderer is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
             return None
-        if self.core.world is None:
-            raise RuntimeError("call reset() before render()")
-        return self._renderer.draw(self.core)
-
-    def close(self):
-        if self._renderer is not None:
-            self._renderer.close()
-
-    # ------------------------------------------------------------------ evaluation views
-    @property
-    def belief(self):
-        """The belief object (:class:`slass_env.RBPF` or :class:`slass_env.TwoStageFilter`)."""
-        return self.core.belief
-
-    @property
-    def true_robot_positions(self) -> np.ndarray:
-        """Ground truth (K, 2), a read-only copy: for evaluation, never for observations."""
-        return _frozen(self.core.world.robot_positions)
-
-    @property
-    def true_source_position(self) -> np.ndarray:
-        """Ground truth (2,), a read-only copy."""
-        return _frozen(self.core.world.source_position)
-
-    @property
-    def stopped(self) -> np.ndarray:
-        return _frozen(self.core.world.stopped)
+        return self._draw()
 
     def observation_table(self) -> str:
         return self.core.obs_builder.table(self.core.obs_builder.global_blocks)
-
-    def __getstate__(self):
-        state = self.__dict__.copy()
-        if self._renderer is not None:
-            state["_renderer"] = Renderer(self.render_mode, self.metadata["render_fps"])
-        return state
-
-
-def _frozen(a: np.ndarray) -> np.ndarray:
-    c = np.array(a, copy=True)
-    c.flags.writeable = False
-    return c

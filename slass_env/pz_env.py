@@ -9,13 +9,11 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils import parallel_to_aec
 
 from .config import SLASSConfig
-from .core import SLASSCore
+from .adapter import CoreAdapter
 from .filter_common import check_array
-from .gym_env import _frozen
-from .render import Renderer
 
 
-class SLASSParallelEnv(ParallelEnv):
+class SLASSParallelEnv(CoreAdapter, ParallelEnv):
     """## Description
 
     The SLASS task of :class:`slass_env.SLASSEnv` with one agent per robot, agents
@@ -81,20 +79,13 @@ class SLASSParallelEnv(ParallelEnv):
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10, "name": "slass_v0", "is_parallelizable": True}
 
     def __init__(self, render_mode: str | None = None, config: SLASSConfig | None = None, **config_fields):
-        if config is not None and config_fields:
-            raise ValueError(f"pass either config or SLASSConfig fields, not both (got {sorted(config_fields)})")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        self.config = config if config is not None else SLASSConfig.from_kwargs(**config_fields)
-        self.render_mode = render_mode
-        self.core = SLASSCore(self.config)
+        self._setup(render_mode, config, config_fields)
         k = self.config.num_robots
         self.possible_agents = [f"robot_{i}" for i in range(k)]
         self.agents: list[str] = []
         low, high = self.core.obs_builder.agent_bounds
         self._observation_spaces = {a: spaces.Box(low, high, dtype=np.float32) for a in self.possible_agents}
         self._action_spaces = {a: spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32) for a in self.possible_agents}
-        self._renderer = Renderer(render_mode, self.metadata["render_fps"]) if render_mode else None
         # created at the first reset, as gymnasium.Env does: copies of a fresh env (SuperSuit
         # clones one with cloudpickle) then draw independent episodes
         self.np_random = None
@@ -161,34 +152,7 @@ class SLASSParallelEnv(ParallelEnv):
         return infos
 
     def render(self):
-        if self._renderer is None:
-            return None
-        if self.core.world is None:
-            raise RuntimeError("call reset() before render()")
-        return self._renderer.draw(self.core)
-
-    def close(self):
-        if self._renderer is not None:
-            self._renderer.close()
-
-    # ------------------------------------------------------------------ evaluation views
-    @property
-    def belief(self):
-        return self.core.belief
-
-    @property
-    def true_robot_positions(self) -> np.ndarray:
-        return _frozen(self.core.world.robot_positions)
-
-    @property
-    def true_source_position(self) -> np.ndarray:
-        return _frozen(self.core.world.source_position)
-
-    def __getstate__(self):
-        state = self.__dict__.copy()
-        if self._renderer is not None:
-            state["_renderer"] = Renderer(self.render_mode, self.metadata["render_fps"])
-        return state
+        return None if self._renderer is None else self._draw()
 
 
 def parallel_env(render_mode: str | None = None, **config_fields) -> SLASSParallelEnv:

@@ -1,0 +1,67 @@
+"""What both environment adapters share: building the core from a config, rendering,
+the read-only ground-truth views for evaluation, and pickling."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .config import SLASSConfig
+from .core import SLASSCore
+from .render import Renderer
+
+
+class CoreAdapter:
+    """Mixin for an env class with ``metadata["render_modes"]`` and ``["render_fps"]``."""
+
+    def _setup(self, render_mode: str | None, config: SLASSConfig | None, config_fields: dict) -> None:
+        if config is not None and config_fields:
+            raise ValueError(f"pass either config or SLASSConfig fields, not both (got {sorted(config_fields)})")
+        modes = self.metadata["render_modes"]
+        if render_mode is not None and render_mode not in modes:
+            raise ValueError(f"render_mode must be one of {modes} or None, got {render_mode!r}")
+        self.config = config if config is not None else SLASSConfig.from_kwargs(**config_fields)
+        self.render_mode = render_mode
+        self.core = SLASSCore(self.config)
+        self._renderer = Renderer(render_mode, self.metadata["render_fps"]) if render_mode else None
+
+    def _draw(self):
+        if self.core.world is None:
+            raise RuntimeError("call reset() before render()")
+        return self._renderer.draw(self.core)
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+
+    # ------------------------------------------------------------------ evaluation views
+    @property
+    def belief(self):
+        """The belief object (:class:`slass_env.RBPF` or :class:`slass_env.TwoStageFilter`)."""
+        return self.core.belief
+
+    @property
+    def true_robot_positions(self) -> np.ndarray:
+        """Ground truth (K, 2), a read-only copy: for evaluation, never for observations."""
+        return _frozen(self.core.world.robot_positions)
+
+    @property
+    def true_source_position(self) -> np.ndarray:
+        """Ground truth (2,), a read-only copy."""
+        return _frozen(self.core.world.source_position)
+
+    @property
+    def stopped(self) -> np.ndarray:
+        """(K,) robots that have stopped within the stop radius, a read-only copy."""
+        return _frozen(self.core.world.stopped)
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        if self._renderer is not None:  # a matplotlib figure does not pickle: the copy draws anew
+            state["_renderer"] = Renderer(self.render_mode, self.metadata["render_fps"])
+        return state
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    c = np.array(a, copy=True)
+    c.flags.writeable = False
+    return c
