@@ -6,7 +6,7 @@ env's belief update (predict + update) are timed. Printed: medians, their ratio 
 target at K = 3: decision <= 10x update), and the tracemalloc peak of one decision. The
 two-stage policy on its own belief and flocking are timed the same way.
 
-    python benchmarks/bench_decision.py [--quick] [--cycles N]
+    python -m benchmarks.bench_decision [--quick] [--cycles N]
 """
 
 from __future__ import annotations
@@ -19,12 +19,18 @@ import numpy as np
 
 from policies import Decision, make
 from slass_env import SLASSConfig
-from slass_env.gym_env import SLASSEnv
+from slass_env.envs.gym_env import SLASSEnv
 
 
 def _decision(env: SLASSEnv, obs) -> Decision:
-    return Decision(observation=obs, agent_observations=tuple(env.core.agent_observations()), belief=env.belief,
-                    stopped=np.array(env.stopped), cycle=env.core.world.cycle, config=env.config)
+    return Decision(
+        observation=obs,
+        agent_observations=tuple(env.core.agent_observations()),
+        belief=env.belief,
+        stopped=np.array(env.stopped),
+        cycle=env.core.world.cycle,
+        config=env.config,
+    )
 
 
 def measure(policy_name: str, k: int, cycles: int, seed: int = 0) -> dict:
@@ -42,6 +48,7 @@ def measure(policy_name: str, k: int, cycles: int, seed: int = 0) -> dict:
             t0 = time.perf_counter()
             fn(*a, **kw)
             update.append(time.perf_counter() - t0)
+
         return wrapper
 
     belief.update, belief.predict = timed(real_update), timed(real_predict)
@@ -61,8 +68,11 @@ def measure(policy_name: str, k: int, cycles: int, seed: int = 0) -> dict:
             break
     # update holds predict and update times in turn: pair them into one cycle
     cycle_times = np.add(update[0::2][: len(update) // 2], update[1::2][: len(update) // 2])
-    return {"decision_ms": float(np.median(decide) * 1e3), "update_ms": float(np.median(cycle_times) * 1e3),
-            "peak_mb": peak}
+    return {
+        "decision_ms": float(np.median(decide) * 1e3),
+        "update_ms": float(np.median(cycle_times) * 1e3),
+        "peak_mb": peak,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -76,8 +86,10 @@ def main(argv: list[str] | None = None) -> int:
     for name, ks in (("mi", (1, 2, 3)), ("two-stage", (2,)), ("flocking", (2,))):
         for k in ks:
             m = measure(name, k, cycles)
-            print(f"{name:<10} {k:>2} {m['update_ms']:>10.2f} {m['decision_ms']:>12.2f} "
-                  f"{m['decision_ms'] / m['update_ms']:>6.1f}x {m['peak_mb']:>17.1f}")
+            print(
+                f"{name:<10} {k:>2} {m['update_ms']:>10.2f} {m['decision_ms']:>12.2f} "
+                f"{m['decision_ms'] / m['update_ms']:>6.1f}x {m['peak_mb']:>17.1f}"
+            )
     return 0
 
 

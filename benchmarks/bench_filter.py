@@ -3,7 +3,7 @@
 Prints, for the paper's three configurations (K = 1: 30x30, K = 2: 100x100,
 K = 3: 300x300 particles), the mean wall time of one predict + update cycle of
     * the fast :class:`slass_env.RBPF`,
-    * the plain reference implementation ``tests/reference_rbpf.py`` (``ReferenceRBPF``),
+    * the plain reference implementation :class:`slass_env.belief.reference.ReferenceRBPF`,
     * the two-stage benchmark filter :class:`slass_env.TwoStageFilter`,
 on a realistic simulated episode (robots fanning out, then heading for the source), the
 tracemalloc peak of the K = 3 filters, and the environment throughput (steps per second)
@@ -12,7 +12,7 @@ belief's source estimate.
 
 Usage::
 
-    python benchmarks/bench_filter.py [--quick] [--cycles N] [--repeats R] [--env-steps S]
+    python -m benchmarks.bench_filter [--quick] [--cycles N] [--repeats R] [--env-steps S]
 
 ``main(argv=None)`` is the entry point (``slass bench`` calls it); it returns 0.
 """
@@ -20,21 +20,14 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 import tracemalloc
 
 import numpy as np
 
-_HERE = os.path.dirname(os.path.abspath(__file__))
-_TESTS = os.path.join(os.path.dirname(_HERE), "tests")
-if _TESTS not in sys.path:
-    sys.path.insert(0, _TESTS)
-
-from reference_rbpf import ReferenceRBPF  # noqa: E402
-
-from slass_env import RBPF, SLASSConfig, TwoStageFilter, World  # noqa: E402
+from slass_env import RBPF, SLASSConfig, TwoStageFilter, World
+from slass_env.belief.reference import ReferenceRBPF
 
 PAPER_K = (1, 2, 3)
 
@@ -128,8 +121,10 @@ def main(argv: list[str] | None = None) -> int:
             p.error(f"{name} must be >= 1")
 
     t_start = time.perf_counter()
-    print(f"SLASS filter benchmark: {cycles + 1} predict+update cycles of a simulated episode, "
-          f"{repeats} repetition(s); times in ms per cycle")
+    print(
+        f"SLASS filter benchmark: {cycles + 1} predict+update cycles of a simulated episode, "
+        f"{repeats} repetition(s); times in ms per cycle"
+    )
     header = f"{'K':>2} {'M_r x M_s':>10} | {'RBPF':>9} {'reference':>10} {'ref/RBPF':>9} | {'two-stage':>10}"
     print(header)
     print("-" * len(header))
@@ -141,8 +136,10 @@ def main(argv: list[str] | None = None) -> int:
         t_ref = time_filter(ReferenceRBPF, cfg, log, repeats)
         t_two = time_filter(TwoStageFilter, cfg, log, repeats)
         dims = f"{cfg.num_robot_particles}x{cfg.num_source_particles}"
-        print(f"{k:>2} {dims:>10} | {t_fast * 1e3:9.3f} {t_ref * 1e3:10.3f} {t_ref / t_fast:8.2f}x | {t_two * 1e3:10.3f}",
-              flush=True)
+        print(
+            f"{k:>2} {dims:>10} | {t_fast * 1e3:9.3f} {t_ref * 1e3:10.3f} {t_ref / t_fast:8.2f}x | {t_two * 1e3:10.3f}",
+            flush=True,
+        )
 
     cfg3 = SLASSConfig.paper(3)
     print()

@@ -11,10 +11,10 @@ taken at an episode boundary (the per-episode trail is empty there).
 
 Usage::
 
-    python benchmarks/bench_memory.py                  # 1e5 steps, RSS and GC objects
-    python benchmarks/bench_memory.py --tracemalloc    # also tracemalloc (slow)
-    python benchmarks/bench_memory.py --quick          # 1e4 steps with tracemalloc
-    python benchmarks/bench_memory.py --env parallel   # the PettingZoo parallel env
+    python -m benchmarks.bench_memory                  # 1e5 steps, RSS and GC objects
+    python -m benchmarks.bench_memory --tracemalloc    # also tracemalloc (slow)
+    python -m benchmarks.bench_memory --quick          # 1e4 steps with tracemalloc
+    python -m benchmarks.bench_memory --env parallel   # the PettingZoo parallel env
 
 Exit code 0 when the RSS growth after the warm-up is below ``--max-growth-mb`` (and the
 traced growth below a tenth of it), 1 otherwise. ``main(argv=None)`` is the entry point.
@@ -30,11 +30,6 @@ import time
 import tracemalloc
 
 import numpy as np
-
-_HERE = os.path.dirname(os.path.abspath(__file__))
-_ROOT = os.path.dirname(_HERE)
-if _ROOT not in sys.path:
-    sys.path.insert(0, _ROOT)
 
 from slass_env import SLASSConfig
 
@@ -56,7 +51,7 @@ def make_stepper(kind: str, config: SLASSConfig, seed: int):
     """A function ``step()`` doing one random env step (and the reset at an episode end)."""
     rng = np.random.default_rng(seed + 1)
     if kind == "gym":
-        from slass_env.gym_env import SLASSEnv
+        from slass_env.envs.gym_env import SLASSEnv
 
         env = SLASSEnv(config=config)
         env.reset(seed=seed)
@@ -67,7 +62,7 @@ def make_stepper(kind: str, config: SLASSConfig, seed: int):
             if term or trunc:
                 env.reset()
     else:
-        from slass_env.pz_env import SLASSParallelEnv
+        from slass_env.envs.pz_env import SLASSParallelEnv
 
         env = SLASSParallelEnv(config=config)
         env.reset(seed=seed)
@@ -76,6 +71,7 @@ def make_stepper(kind: str, config: SLASSConfig, seed: int):
             env.step({a: rng.uniform(-1.0, 1.0, 2).astype(np.float32) for a in env.agents})
             if not env.agents:
                 env.reset()
+
     return env, step
 
 
@@ -96,8 +92,13 @@ def main(argv: list[str] | None = None) -> int:
     steps = args.steps if args.steps is not None else (10_000 if args.quick else 100_000)
     interval = args.interval if args.interval is not None else (1_000 if args.quick else 10_000)
     trace = args.tracemalloc or args.quick
-    for name, v in (("--steps", steps), ("--interval", interval), ("--robots", args.robots),
-                    ("--particles", args.particles), ("--max-cycles", args.max_cycles)):
+    for name, v in (
+        ("--steps", steps),
+        ("--interval", interval),
+        ("--robots", args.robots),
+        ("--particles", args.particles),
+        ("--max-cycles", args.max_cycles),
+    ):
         if v < 1:
             p.error(f"{name} must be >= 1, got {v}")
     if interval > steps:
@@ -105,14 +106,22 @@ def main(argv: list[str] | None = None) -> int:
     if not args.max_growth_mb > 0:
         p.error(f"--max-growth-mb must be > 0, got {args.max_growth_mb}")
 
-    config = SLASSConfig(num_robots=args.robots, num_robot_particles=args.particles,
-                         num_source_particles=args.particles, max_cycles=args.max_cycles, estimator=args.estimator)
+    config = SLASSConfig(
+        num_robots=args.robots,
+        num_robot_particles=args.particles,
+        num_source_particles=args.particles,
+        max_cycles=args.max_cycles,
+        estimator=args.estimator,
+    )
     env, step = make_stepper(args.env, config, args.seed)
-    print(f"SLASS memory benchmark: {steps} random steps of the {args.env} env, K = {args.robots}, "
-          f"{args.particles} x {args.particles} particles ({args.estimator}), episodes of {args.max_cycles} cycles; "
-          f"tracemalloc {'on' if trace else 'off'}")
-    header = (f"{'steps':>8} {'time s':>8} {'steps/s':>8} {'RSS MB':>8} {'dRSS MB':>8} {'GC objs':>8} {'dobjs':>7}"
-              + (f" {'traced MB':>10} {'dtraced KB':>11} {'peak MB':>8}" if trace else ""))
+    print(
+        f"SLASS memory benchmark: {steps} random steps of the {args.env} env, K = {args.robots}, "
+        f"{args.particles} x {args.particles} particles ({args.estimator}), episodes of {args.max_cycles} cycles; "
+        f"tracemalloc {'on' if trace else 'off'}"
+    )
+    header = f"{'steps':>8} {'time s':>8} {'steps/s':>8} {'RSS MB':>8} {'dRSS MB':>8} {'GC objs':>8} {'dobjs':>7}" + (
+        f" {'traced MB':>10} {'dtraced KB':>11} {'peak MB':>8}" if trace else ""
+    )
     print(header)
     print("-" * len(header))
     gc.collect()
@@ -136,8 +145,10 @@ def main(argv: list[str] | None = None) -> int:
             base = (rss, objs, cur)
         s = {"steps": done, "rss": rss, "objs": objs, "traced": cur, "peak": peak}
         samples.append(s)
-        line = (f"{done:>8} {time.perf_counter() - t0:>8.1f} {rate:>8.0f} {rss / MB:>8.2f} {(rss - base[0]) / MB:>+8.2f} "
-                f"{objs:>8} {objs - base[1]:>+7}")
+        line = (
+            f"{done:>8} {time.perf_counter() - t0:>8.1f} {rate:>8.0f} {rss / MB:>8.2f} {(rss - base[0]) / MB:>+8.2f} "
+            f"{objs:>8} {objs - base[1]:>+7}"
+        )
         if trace:
             line += f" {cur / MB:>10.3f} {(cur - base[2]) / 1024:>+11.1f} {peak / MB:>8.3f}"
         print(line, flush=True)
@@ -151,15 +162,21 @@ def main(argv: list[str] | None = None) -> int:
     mid = samples[len(samples) // 2]
     half = max(last["steps"] - mid["steps"], 1)
     print()
-    print(f"growth after the warm-up ({samples[0]['steps']} steps) over {span} steps: RSS {d_rss / MB:+.2f} MB, "
-          f"GC objects {d_objs:+d}" + (f", traced {d_traced / 1024:+.1f} KB" if trace else ""))
-    print(f"rate over the second half ({mid['steps']} -> {last['steps']}): RSS "
-          f"{(last['rss'] - mid['rss']) / half * 1e4 / 1024:+.1f} KB per 1e4 steps"
-          + (f", traced {(last['traced'] - mid['traced']) / half * 1e4 / 1024:+.2f} KB per 1e4 steps" if trace else ""))
+    print(
+        f"growth after the warm-up ({samples[0]['steps']} steps) over {span} steps: RSS {d_rss / MB:+.2f} MB, "
+        f"GC objects {d_objs:+d}" + (f", traced {d_traced / 1024:+.1f} KB" if trace else "")
+    )
+    print(
+        f"rate over the second half ({mid['steps']} -> {last['steps']}): RSS "
+        f"{(last['rss'] - mid['rss']) / half * 1e4 / 1024:+.1f} KB per 1e4 steps"
+        + (f", traced {(last['traced'] - mid['traced']) / half * 1e4 / 1024:+.2f} KB per 1e4 steps" if trace else "")
+    )
     ok = d_rss < args.max_growth_mb * MB and (not trace or d_traced < args.max_growth_mb * MB / 10)
-    print(f"{'OK' if ok else 'GROWTH'}: limit {args.max_growth_mb:g} MB RSS"
-          + (f", {args.max_growth_mb * 1024 / 10:g} KB traced" if trace else "")
-          + f"; wall {time.perf_counter() - t0:.0f} s")
+    print(
+        f"{'OK' if ok else 'GROWTH'}: limit {args.max_growth_mb:g} MB RSS"
+        + (f", {args.max_growth_mb * 1024 / 10:g} KB traced" if trace else "")
+        + f"; wall {time.perf_counter() - t0:.0f} s"
+    )
     return 0 if ok else 1
 
 

@@ -1,6 +1,6 @@
 """Time and peak memory of one ``mutual_information_and_gradient`` call (eq. 10-11).
 
-Run as ``python benchmarks/bench_mi.py`` (from the repository root). For K = 1, 2, 3 at the
+Run as ``python -m benchmarks.bench_mi`` (from the repository root). For K = 1, 2, 3 at the
 paper's particle counts (M_r, M_s) = (30, 30), (100, 100), (300, 300) it prints, per
 realistic belief, the best and median wall time of one value-and-gradient evaluation
 and its peak traced memory (tracemalloc). Beliefs:
@@ -15,21 +15,20 @@ and its peak traced memory (tracemalloc). Beliefs:
   importable.
 
 Estimator options can be passed as ``key=value`` arguments, e.g.
-``python benchmarks/bench_mi.py n_robot=16 n_outer=24``.
+``python -m benchmarks.bench_mi n_robot=16 n_outer=24``.
 """
 
 from __future__ import annotations
 
-import os
 import sys
 import time
 import tracemalloc
 
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
-
-from policies.mutual_information import DEFAULT_ESTIMATOR_OPTIONS, mutual_information_and_gradient  # noqa: E402
+from policies.mutual_information import DEFAULT_ESTIMATOR_OPTIONS, mutual_information_and_gradient
+from slass_env import RBPF, SLASSConfig
+from slass_env.model import measure, motion_step, unit_controls
 
 PAPER_COUNTS = {1: (30, 30), 2: (100, 100), 3: (300, 300)}
 STARTS = np.array([[0.0, 0.0], [5.0, 0.0], [0.0, 5.0]])
@@ -58,13 +57,7 @@ def synthetic(kind: str, k: int, m_r: int, m_s: int, seed: int = 0):
 
 
 def rbpf_belief(k: int, cycles: int = 15, seed: int = 0):
-    """The paper's RBPF after ``cycles`` cycles of robots moving toward the source, or None."""
-    try:
-        from slass_env.config import SLASSConfig
-        from slass_env.models import measure, motion_step, unit_controls
-        from slass_env.rbpf import RBPF
-    except Exception:  # the package is optional for this benchmark
-        return None
+    """The paper's RBPF after ``cycles`` cycles of robots moving toward the source."""
     cfg = SLASSConfig.paper(num_robots=k)
     rng = np.random.default_rng(seed)
     belief = RBPF(cfg, seed)
@@ -74,7 +67,7 @@ def rbpf_belief(k: int, cycles: int = 15, seed: int = 0):
         c = unit_controls(source[None] - robots, cfg.step_length)
         robots = motion_step(robots[None], c, cfg.sigma_c2, rng)[0]
         belief.predict(c)
-        z_src, z_rr = measure(robots, source, rng, cfg.alpha0, cfg.alpha, cfg.sigma_z2, cfg.range_variance_floor)
+        z_src, z_rr = measure(robots, source, cfg.range_model, rng)
         belief.update(z_src, z_rr if k > 1 else None)
     x, w, s, ws = belief.source_hypotheses()
     return np.array(x), np.array(w), np.array(s), np.array(ws)
@@ -96,22 +89,30 @@ def bench(belief, options, repeats: int = 15):
     return value, float(np.min(times)), float(np.median(times)), peak
 
 
-def main(argv: list[str]) -> None:
+def main(argv: list[str] | None = None) -> int:
+    """``--quick``: fewer repetitions; ``key=value``: estimator options."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    repeats = 5 if "--quick" in argv else 15
     options: dict = {}
-    for arg in argv:
+    for arg in (a for a in argv if a != "--quick"):
+        if "=" not in arg:
+            raise SystemExit(f"usage: python -m benchmarks.bench_mi [--quick] [key=value ...]; got {arg!r}")
         key, _, val = arg.partition("=")
         options[key] = type(DEFAULT_ESTIMATOR_OPTIONS.get(key, 0))(val) if key != "merge_duplicates" else val == "True"
     print(f"estimator options: {dict(DEFAULT_ESTIMATOR_OPTIONS, **options)}")
-    print(f"{'K':>2} {'(M_r, M_s)':>11} {'belief':<24} {'MI [nats]':>9} {'best [ms]':>9} {'median [ms]':>11} {'peak [MB]':>9}")
+    head = f"{'K':>2} {'(M_r, M_s)':>11} {'belief':<24} {'MI [nats]':>9} {'best [ms]':>9}"
+    print(f"{head} {'median [ms]':>11} {'peak [MB]':>9}")
     for k, (m_r, m_s) in PAPER_COUNTS.items():
-        beliefs = {kind: synthetic(kind, k, m_r, m_s) for kind in ("broad", "concentrated-resampled", "multimodal-near")}
-        rb = rbpf_belief(k)
-        if rb is not None:
-            beliefs["rbpf"] = rb
+        beliefs = {
+            kind: synthetic(kind, k, m_r, m_s) for kind in ("broad", "concentrated-resampled", "multimodal-near")
+        }
+        beliefs["rbpf"] = rbpf_belief(k)
         for name, belief in beliefs.items():
-            value, best, median, peak = bench(belief, options)
-            print(f"{k:>2} {str((m_r, m_s)):>11} {name:<24} {value:9.4f} {best * 1e3:9.2f} {median * 1e3:11.2f} {peak / 1e6:9.2f}")
+            value, best, median, peak = bench(belief, options, repeats)
+            row = f"{k:>2} {str((m_r, m_s)):>11} {name:<24} {value:9.4f} {best * 1e3:9.2f}"
+            print(f"{row} {median * 1e3:11.2f} {peak / 1e6:9.2f}")
+    return 0
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    sys.exit(main())

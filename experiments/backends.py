@@ -14,7 +14,6 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
 from .trials import TrialSpec, run_trial
 
-
 #: One BLAS / OpenMP / torch thread per worker: the workers are the parallelism. These must be
 #: in the environment when a worker starts, before it imports numpy.
 SINGLE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}

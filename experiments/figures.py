@@ -7,9 +7,9 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg", force=False)
+import numpy as np  # noqa: E402
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
-import numpy as np  # noqa: E402
 
 START_MARKERS = ("^", "s", "*", "D", "v", "P", "X", "h")
 COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive")
@@ -26,8 +26,9 @@ def _save(fig: Figure, path: Path) -> Path:
     return path
 
 
-def draw_trajectories(ax, true_positions: np.ndarray, source: np.ndarray, area, *, estimated: np.ndarray | None = None,
-                      title: str = "") -> None:
+def draw_trajectories(
+    ax, true_positions: np.ndarray, source: np.ndarray, area, *, estimated: np.ndarray | None = None, title: str = ""
+) -> None:
     """Fig. 1 panel: true robot trajectories (T, K, 2), start markers, the source."""
     k = true_positions.shape[1]
     for r in range(k):
@@ -58,9 +59,14 @@ def trajectory_figure(records, path: Path) -> Path:
         ax = fig.add_subplot(1, n, i + 1)
         cfg = rec.config
         status = f"reached in {rec.cycles}" if rec.success else f"not reached ({rec.cycles})"
-        draw_trajectories(ax, np.asarray(rec.true_positions), np.asarray(cfg.source_position), cfg.area,
-                          estimated=np.asarray(rec.estimated_positions),
-                          title=f"{rec.policy['name']}, K={cfg.num_robots}, seed {rec.seed}: {status}")
+        draw_trajectories(
+            ax,
+            np.asarray(rec.true_positions),
+            np.asarray(cfg.source_position),
+            cfg.area,
+            estimated=np.asarray(rec.estimated_positions),
+            title=f"{rec.policy['name']}, K={cfg.num_robots}, seed {rec.seed}: {status}",
+        )
     return _save(fig, path)
 
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from slass_env.config import SLASSConfig
+from slass_env.model.config import SLASSConfig
 
 from .summary import mean_curve, rmse_curve
 
@@ -42,23 +42,63 @@ def write_figures(cells: dict, out: Path, cycles: int) -> list[Path]:
         last = trial0[-1]
         status = f"reached in {last['cycles_to_finish']}" if last["success"] else "not reached"
         cfg = SLASSConfig(num_robots=k)
-        draw_trajectories(fig.add_subplot(1, len(ks), i + 1), _trajectory(trial0, k), np.array(cfg.source_position),
-                          cfg.area, title=f"Fig. 1: {main}, K={k} ({status})")
+        draw_trajectories(
+            fig.add_subplot(1, len(ks), i + 1),
+            _trajectory(trial0, k),
+            np.array(cfg.source_position),
+            cfg.area,
+            title=f"Fig. 1: {main}, K={k} ({status})",
+        )
     paths.append(_save(fig, out / "fig1_trajectories.png"))
 
-    paths.append(curves_figure([{
-        "title": f"Fig. 2a: RMSE of the source estimate, {main}", "ylabel": "RMSE (m)",
-        "curves": {f"K={k}": (n, rmse_curve(cells[(main, k)], cycles)) for k in ks}}], out / "fig2a_rmse_vs_K.png"))
-    paths.append(curves_figure([{
-        "title": f"Fig. 2b: RMSE of the source estimate, K={k_cmp}", "ylabel": "RMSE (m)",
-        "curves": {p: (n, rmse_curve(cells[(p, k_cmp)], cycles)) for p in sorted(by_k[k_cmp])}}],
-        out / "fig2b_rmse_vs_policy.png"))
-    paths.append(curves_figure([{
-        "title": f"Fig. 2c: distance robot 1 - source, {main}", "ylabel": "mean distance (m)",
-        "curves": {f"K={k}": (n, mean_curve(cells[(main, k)], "distance_0", cycles)) for k in ks}}],
-        out / "fig2c_distance_vs_K.png"))
-    paths.append(curves_figure([{
-        "title": f"Fig. 2d: distance robot 1 - source, K={k_cmp}", "ylabel": "mean distance (m)",
-        "curves": {p: (n, mean_curve(cells[(p, k_cmp)], "distance_0", cycles)) for p in sorted(by_k[k_cmp])}}],
-        out / "fig2d_distance_vs_policy.png"))
+    paths.append(
+        curves_figure(
+            [
+                {
+                    "title": f"Fig. 2a: RMSE of the source estimate, {main}",
+                    "ylabel": "RMSE (m)",
+                    "curves": {f"K={k}": (n, rmse_curve(cells[(main, k)], cycles)) for k in ks},
+                }
+            ],
+            out / "fig2a_rmse_vs_K.png",
+        )
+    )
+    paths.append(
+        curves_figure(
+            [
+                {
+                    "title": f"Fig. 2b: RMSE of the source estimate, K={k_cmp}",
+                    "ylabel": "RMSE (m)",
+                    "curves": {p: (n, rmse_curve(cells[(p, k_cmp)], cycles)) for p in sorted(by_k[k_cmp])},
+                }
+            ],
+            out / "fig2b_rmse_vs_policy.png",
+        )
+    )
+    paths.append(
+        curves_figure(
+            [
+                {
+                    "title": f"Fig. 2c: distance robot 1 - source, {main}",
+                    "ylabel": "mean distance (m)",
+                    "curves": {f"K={k}": (n, mean_curve(cells[(main, k)], "distance_0", cycles)) for k in ks},
+                }
+            ],
+            out / "fig2c_distance_vs_K.png",
+        )
+    )
+    paths.append(
+        curves_figure(
+            [
+                {
+                    "title": f"Fig. 2d: distance robot 1 - source, K={k_cmp}",
+                    "ylabel": "mean distance (m)",
+                    "curves": {
+                        p: (n, mean_curve(cells[(p, k_cmp)], "distance_0", cycles)) for p in sorted(by_k[k_cmp])
+                    },
+                }
+            ],
+            out / "fig2d_distance_vs_policy.png",
+        )
+    )
     return paths

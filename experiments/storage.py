@@ -85,7 +85,17 @@ class TrialStore:
         return json.loads(path.read_text()) if path.exists() else None
 
 
-_INT_COLS = {"robots", "trial", "seed", "max_cycles", "cycle", "planned_feasible", "done", "success", "cycles_to_finish"}
+_INT_COLS = {
+    "robots",
+    "trial",
+    "seed",
+    "max_cycles",
+    "cycle",
+    "planned_feasible",
+    "done",
+    "success",
+    "cycles_to_finish",
+}
 
 
 def _typed(row: dict) -> dict:

@@ -68,8 +68,9 @@ def summarise_cell(trials: list[list[dict]], max_cycles: int, d_min: float) -> d
         "final_rmse_m": _rms(final_err) if final_err.size else float("nan"),
         "final_rmse_ci": bootstrap_ci(final_err, _rms),
         "mean_decision_ms": float(decision_ms.mean()) if decision_ms.size else float("nan"),
-        "mean_decision_ms_ci": bootstrap_ci(np.array([np.mean([r["decision_ms"] for r in t if r["cycle"] > 0] or [0])
-                                                      for t in trials]), np.mean),
+        "mean_decision_ms_ci": bootstrap_ci(
+            np.array([np.mean([r["decision_ms"] for r in t if r["cycle"] > 0] or [0]) for t in trials]), np.mean
+        ),
         "smallest_true_separation_m": float(min_sep.min()) if min_sep.size and np.isfinite(min_sep).any() else None,
         "cycles_below_d_min": int(violating.sum()),
         "planned_infeasible_cycles": int(infeasible.sum()),
@@ -90,9 +91,11 @@ def _fmt_ci(v: float, ci, digits: int = 1, pct: bool = False) -> str:
 
 def markdown_table(summary: dict) -> str:
     """The summary as a markdown table (95 % bootstrap CIs in brackets)."""
-    lines = ["| policy | K | trials | errors | success rate | cycles to finish (successes) | final RMSE (m) "
-             "| decision (ms) | cycles with true separation < d_min |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| policy | K | trials | errors | success rate | cycles to finish (successes) | final RMSE (m) "
+        "| decision (ms) | cycles with true separation < d_min |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for cell in summary["cells"]:
         s = cell["stats"]
         lines.append(
@@ -101,5 +104,6 @@ def markdown_table(summary: dict) -> str:
             f"| {_fmt_ci(s['mean_cycles_to_finish'], s['mean_cycles_to_finish_ci'])} "
             f"| {_fmt_ci(s['final_rmse_m'], s['final_rmse_ci'], 2)} "
             f"| {_fmt_ci(s['mean_decision_ms'], s['mean_decision_ms_ci'], 2)} "
-            f"| {s['cycles_below_d_min'] if cell['robots'] > 1 else 'n/a'} |")
+            f"| {s['cycles_below_d_min'] if cell['robots'] > 1 else 'n/a'} |"
+        )
     return "\n".join(lines)

@@ -12,11 +12,26 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from slass_env.config import SLASSConfig
+from slass_env.model.config import SLASSConfig
 
 #: Columns of the raw per-trial, per-cycle table, before the per-robot columns.
-BASE_COLUMNS = ("policy", "robots", "trial", "seed", "max_cycles", "cycle", "source_error", "min_separation",
-                "decision_ms", "planned_feasible", "done", "success", "cycles_to_finish", "trial_wall_s", "trial_cpu_s")
+BASE_COLUMNS = (
+    "policy",
+    "robots",
+    "trial",
+    "seed",
+    "max_cycles",
+    "cycle",
+    "source_error",
+    "min_separation",
+    "decision_ms",
+    "planned_feasible",
+    "done",
+    "success",
+    "cycles_to_finish",
+    "trial_wall_s",
+    "trial_cpu_s",
+)
 
 #: Columns that are measurements of this machine, not results: they differ between runs.
 TIMING_COLUMNS = ("decision_ms", "trial_wall_s", "trial_cpu_s")
@@ -90,11 +105,19 @@ def episode_rows(spec: TrialSpec, rec, timing: dict | None = None) -> list[dict]
     t_end = len(rec.source_error) - 1
     for n in range(t_end + 1):
         row = {
-            "policy": spec.policy, "robots": k, "trial": spec.trial, "seed": spec.seed, "max_cycles": spec.max_cycles,
-            "cycle": n, "source_error": float(rec.source_error[n]), "min_separation": float(rec.min_separation[n]),
+            "policy": spec.policy,
+            "robots": k,
+            "trial": spec.trial,
+            "seed": spec.seed,
+            "max_cycles": spec.max_cycles,
+            "cycle": n,
+            "source_error": float(rec.source_error[n]),
+            "min_separation": float(rec.min_separation[n]),
             "decision_ms": float(rec.decision_time[n - 1] * 1e3) if n > 0 else 0.0,
             "planned_feasible": int(rec.planned_feasible[n - 1]) if n > 0 else 1,
-            "done": int(n == t_end), "success": int(rec.success), "cycles_to_finish": int(rec.cycles),
+            "done": int(n == t_end),
+            "success": int(rec.success),
+            "cycles_to_finish": int(rec.cycles),
             **(timing or {}),
         }
         for r in range(k):

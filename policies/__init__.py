@@ -11,9 +11,20 @@ from .random_policy import RandomPolicy
 from .registry import available, make
 from .rollout import EpisodeRecord, run_episode
 
-__all__ = ["Decision", "Policy", "FlockingPolicy", "RandomPolicy", "MIGradientPolicy", "TwoStagePolicy",
-           "mutual_information", "mutual_information_and_gradient", "make", "available", "run_episode",
-           "EpisodeRecord"]
+__all__ = [
+    "Decision",
+    "Policy",
+    "FlockingPolicy",
+    "RandomPolicy",
+    "MIGradientPolicy",
+    "TwoStagePolicy",
+    "mutual_information",
+    "mutual_information_and_gradient",
+    "make",
+    "available",
+    "run_episode",
+    "EpisodeRecord",
+]
 
 
 def __getattr__(name):

@@ -15,7 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from slass_env.config import SLASSConfig
+from slass_env.belief.base import Belief
+from slass_env.model.config import SLASSConfig
 
 
 @dataclass(frozen=True)
@@ -24,7 +25,7 @@ class Decision:
 
     observation: the centralised (Gymnasium) observation vector, float32.
     agent_observations: the per-robot (PettingZoo) observation vectors.
-    belief: the filter (:class:`slass_env.RBPF` or :class:`slass_env.TwoStageFilter`).
+    belief: the belief (:class:`slass_env.Belief`: the RBPF or the two-stage filter).
     stopped: (K,) bool, robots that have stopped within the stop radius.
     cycle: control cycle index n (0 at the first decision).
     config: the episode's :class:`SLASSConfig`.
@@ -32,10 +33,41 @@ class Decision:
 
     observation: np.ndarray
     agent_observations: tuple
-    belief: Any
+    belief: Belief
     stopped: np.ndarray
     cycle: int
     config: SLASSConfig
+
+    @classmethod
+    def from_env(cls, env: Any, observation: np.ndarray | None = None) -> Decision:
+        """The decision of the current cycle of a ``SLASS-v0`` env (wrapped or not).
+
+        ``observation`` defaults to the env's current centralised observation. In a user's
+        own loop::
+
+            policy = policies.make("mi"); policy.reset(env.unwrapped.config, seed=0)
+            obs, info = env.reset(seed=0)
+            while True:
+                action = policy.act(Decision.from_env(env, obs)).reshape(-1)
+                obs, reward, terminated, truncated, info = env.step(action)
+                if terminated or truncated:
+                    break
+
+        (``policy.act`` also resets the policy on its first call if ``reset`` was not called.)
+        """
+        base = getattr(env, "unwrapped", env)
+        core = getattr(base, "core", None)
+        if core is None or core.world is None:
+            raise ValueError("env must be a SLASS environment after reset()")
+        obs = core.centralised_observation() if observation is None else np.asarray(observation, dtype=np.float32)
+        return cls(
+            observation=obs,
+            agent_observations=tuple(core.agent_observations()),
+            belief=core.belief,
+            stopped=core.world.stopped.copy(),
+            cycle=int(core.world.cycle),
+            config=core.config,
+        )
 
 
 class Policy(ABC):
@@ -43,17 +75,36 @@ class Policy(ABC):
 
     #: name in the registry (:func:`policies.make`)
     name: str = "policy"
-    #: the belief the policy needs: ``"rbpf"`` or ``"two_stage"``
-    estimator: str = "rbpf"
+    #: the belief the policy reads (``SLASSConfig.belief``): ``"rbpf"`` or ``"two_stage"``
+    requires_belief: str = "rbpf"
 
     def reset(self, config: SLASSConfig, seed: int | None = None) -> None:
         """Start an episode of ``config``; ``seed`` seeds the policy's own randomness."""
+        self.check(config)
         self.config = config
         self.rng = np.random.default_rng(seed)
+        self._last_cycle = 0
+
+    def check(self, config: SLASSConfig) -> None:
+        """``ValueError`` if the policy cannot run episodes of ``config`` (e.g. a learned
+        agent trained for another K); called by :meth:`reset` and, before any trial runs,
+        by ``slass run`` and ``slass compare``."""
+        return None
+
+    def act(self, decision: Decision) -> np.ndarray:
+        """Directions (K, 2), one per robot (zero rows for stopped robots).
+
+        A policy that was not reset for this episode (never, for another config, or a
+        decision whose cycle went back) is reset first, unseeded.
+        """
+        if getattr(self, "config", None) != decision.config or decision.cycle < getattr(self, "_last_cycle", 0):
+            self.reset(decision.config)
+        self._last_cycle = decision.cycle
+        return self._act(decision)
 
     @abstractmethod
-    def act(self, decision: Decision) -> np.ndarray:
-        """Directions (K, 2), one per robot (zero rows for stopped robots)."""
+    def _act(self, decision: Decision) -> np.ndarray:
+        """The policy's decision (the config is the one it was reset for)."""
 
     def describe(self) -> dict:
         """Options that identify the policy in result files."""

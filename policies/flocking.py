@@ -18,7 +18,7 @@ class FlockingPolicy(Policy):
     """
 
     name = "flocking"
-    estimator = "rbpf"
+    requires_belief = "rbpf"
 
     def __init__(self, separation_margin: float = 1.0):
         if not separation_margin >= 0:
@@ -29,7 +29,7 @@ class FlockingPolicy(Policy):
     def describe(self) -> dict:
         return {"name": self.name, "separation_margin": self.separation_margin}
 
-    def act(self, decision: Decision) -> np.ndarray:
+    def _act(self, decision: Decision) -> np.ndarray:
         cfg = decision.config
         robots, _ = decision.belief.robot_estimate()
         source, _ = decision.belief.source_estimate()
@@ -37,5 +37,6 @@ class FlockingPolicy(Policy):
         norm = np.linalg.norm(heading, axis=1, keepdims=True)
         controls = cfg.step_length * heading / np.where(norm > 0, norm, 1.0)
         controls, self.last_feasible = project_controls(
-            robots, controls, ~decision.stopped, cfg.d_min, cfg.step_length, margin=self.separation_margin)
+            robots, controls, ~decision.stopped, cfg.d_min, cfg.step_length, margin=self.separation_margin
+        )
         return controls / cfg.step_length

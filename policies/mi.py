@@ -3,16 +3,15 @@
 from __future__ import annotations
 
 import numpy as np
-
 from threadpoolctl import ThreadpoolController
 
 from .base import Decision, Policy
+from .mutual_information import mutual_information, mutual_information_and_gradient
+from .projection import project_controls
 
 #: BLAS threads fight over the small batched products of the objective (and with the other
 #: workers of a sweep): a decision runs on one BLAS thread, 2-8x faster on this 2-core machine.
 _BLAS = ThreadpoolController()
-from .mutual_information import mutual_information, mutual_information_and_gradient
-from .projection import project_controls
 
 
 class MIGradientPolicy(Policy):
@@ -47,7 +46,7 @@ class MIGradientPolicy(Policy):
     """
 
     name = "mi"
-    estimator = "rbpf"
+    requires_belief = "rbpf"
 
     def __init__(self, iterations: int = 6, step_angle: float = 0.5, separation_margin: float = 1.0, **mi_options):
         if int(iterations) < 0:
@@ -68,18 +67,23 @@ class MIGradientPolicy(Policy):
         self._previous = None
 
     def describe(self) -> dict:
-        return {"name": self.name, "iterations": self.iterations, "step_angle": self.step_angle,
-                "separation_margin": self.separation_margin, **self.mi_options}
+        return {
+            "name": self.name,
+            "iterations": self.iterations,
+            "step_angle": self.step_angle,
+            "separation_margin": self.separation_margin,
+            **self.mi_options,
+        }
 
     def _hypotheses(self, belief):
         """The belief as eq. (10) reads it (:meth:`RBPF.source_hypotheses`)."""
         return belief.source_hypotheses()
 
-    def act(self, decision: Decision) -> np.ndarray:
-        with _BLAS.limit(limits=1, user_api="blas"):
-            return self._act(decision)
-
     def _act(self, decision: Decision) -> np.ndarray:
+        with _BLAS.limit(limits=1, user_api="blas"):
+            return self._ascent(decision)
+
+    def _ascent(self, decision: Decision) -> np.ndarray:
         cfg = decision.config
         step = cfg.step_length
         moving = ~decision.stopped
@@ -89,8 +93,13 @@ class MIGradientPolicy(Policy):
         robots, _ = decision.belief.robot_estimate()
         source, _ = decision.belief.source_estimate()
         hyp_robots, hyp_w, src, src_w = self._hypotheses(decision.belief)
-        kw = dict(alpha0=cfg.alpha0, alpha=cfg.alpha, sigma2=cfg.sigma_z2, variance_floor=cfg.range_variance_floor,
-                  **self.mi_options)
+        kw = dict(
+            alpha0=cfg.alpha0,
+            alpha=cfg.alpha,
+            sigma2=cfg.sigma_z2,
+            variance_floor=cfg.range_variance_floor,
+            **self.mi_options,
+        )
 
         def project(c):
             norm = np.linalg.norm(c, axis=1, keepdims=True)
@@ -149,7 +158,7 @@ class TwoStagePolicy(MIGradientPolicy):
     """
 
     name = "two-stage"
-    estimator = "two_stage"
+    requires_belief = "two_stage"
 
     def __init__(self, max_source_components: int = 1000, **kwargs):
         super().__init__(**kwargs)

@@ -14,7 +14,7 @@ eq. (10) is
 where ``z`` is the K-vector of the next source->robot ranges. Given source particle j,
 the ranges are independent Gaussians (eq. 1): ``z_k ~ N(alpha0 + alpha r_ijk, v_ijk)``,
 ``r_ijk = ||x^(i)_k - x0^(i,j)||``, ``v_ijk = max(r_ijk sigma2, variance_floor)``
-(:func:`slass_env.models.range_mean_variance`). So ``p_i(z) = sum_j w^(i,j) N_ij(z)`` is
+(:meth:`slass_env.model.RangeModel.mean_variance`). So ``p_i(z) = sum_j w^(i,j) N_ij(z)`` is
 a Gaussian mixture and
 
     I_i = H(p_i) - sum_j w^(i,j) H(z | j),     H(z | j) = 0.5 sum_k log(2 pi e v_ijk).
@@ -106,8 +106,6 @@ from typing import Any
 
 import numpy as np
 from scipy.special import chdtr, chdtri, ndtri
-
-from slass_env.models import range_mean_variance
 
 __all__ = [
     "DEFAULT_ESTIMATOR_OPTIONS",
@@ -412,7 +410,7 @@ class _Components:
         k = x.shape[1]
         self.diff = x[:, None, :, :] - comp[:, :, None, :]  # (B, U, K, 2)
         self.r = np.sqrt(self.diff[..., 0] ** 2 + self.diff[..., 1] ** 2)  # (B, U, K)
-        mu, self.var = range_mean_variance(self.r, alpha0, alpha, sigma2, variance_floor)
+        mu, self.var = alpha0 + alpha * self.r, np.maximum(self.r * sigma2, variance_floor)
         self.valid = cw > 0
         self.logw = np.log(np.where(self.valid, cw, 1.0))  # 0 on padding
         self.h_w = -np.sum(cw * self.logw, axis=1)  # H(W_i), (B,)
@@ -425,7 +423,9 @@ class _Components:
         self.lj = self.lc - 0.5 * np.sum(self.muc * self.muv, axis=2)
         self.lj[~self.valid] -= 5000.0  # padding (a copy of component 0, log w = 0): exp(L - shift) -> 0
         self.lc_max = np.max(np.where(self.valid, self.lc, -np.inf), axis=1)  # (B,)
-        self.feat_c = np.concatenate([-0.5 * self.inv_v, self.muv, self.lj[..., None], np.ones(cw.shape + (1,))], axis=2)
+        self.feat_c = np.concatenate(
+            [-0.5 * self.inv_v, self.muv, self.lj[..., None], np.ones(cw.shape + (1,))], axis=2
+        )
         self.grad_c = np.concatenate([self.inv_v, self.muv], axis=2)  # (B, U, 2K)
 
 
@@ -563,7 +563,7 @@ def mutual_information(
         source_particles: (M_r, M_s, 2) source particles x0^(i,j) of each robot particle.
         source_weights: (M_r, M_s) non-negative source weights w^(i,j) (normalised per row).
         alpha0, alpha, sigma2, variance_floor: range model of eq. (1), see
-            :func:`slass_env.models.range_mean_variance`.
+            :meth:`slass_env.model.RangeModel.mean_variance`.
         **estimator_options: ``n_robot``, ``n_outer``, ``n_draws``, ``seed``,
             ``chunk_elements``, ``merge_duplicates``; see the module docstring and
             :data:`DEFAULT_ESTIMATOR_OPTIONS`.

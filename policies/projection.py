@@ -55,7 +55,7 @@ def project_controls(
     if k < 2:
         return c, True
     both_moving = moving[:, None] & moving[None, :]
-    for extra in ((margin, 0.0) if margin > 0 else (0.0,)):
+    for extra in (margin, 0.0) if margin > 0 else (0.0,):
         need = np.where(both_moving, d_min + extra, d_min)
         out = _project(positions, c, moving, need, step_length, sweeps)
         if separation_ok(positions + out, need):

@@ -11,9 +11,9 @@ class RandomPolicy(Policy):
     """Independent uniform headings; stopped robots get zero. No collision projection."""
 
     name = "random"
-    estimator = "rbpf"
+    requires_belief = "rbpf"
 
-    def act(self, decision: Decision) -> np.ndarray:
+    def _act(self, decision: Decision) -> np.ndarray:
         k = decision.config.num_robots
         theta = self.rng.uniform(0.0, 2.0 * np.pi, size=k)
         directions = np.stack([np.cos(theta), np.sin(theta)], axis=1)

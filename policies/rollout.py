@@ -7,8 +7,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from slass_env.config import SLASSConfig
-from slass_env.gym_env import SLASSEnv
+from slass_env.envs.gym_env import SLASSEnv
+from slass_env.model.config import SLASSConfig
 
 from .base import Decision, Policy
 
@@ -20,13 +20,14 @@ class EpisodeRecord:
     seed: int
     config: SLASSConfig
     policy: dict
-    true_positions: list = field(default_factory=list)   # (K, 2) per row
+    source_position: np.ndarray | None = None  # the episode's true source (2,)
+    true_positions: list = field(default_factory=list)  # (K, 2) per row
     estimated_positions: list = field(default_factory=list)
     source_estimates: list = field(default_factory=list)
     source_error: list = field(default_factory=list)
-    distances: list = field(default_factory=list)        # (K,) per row
+    distances: list = field(default_factory=list)  # (K,) per row
     min_separation: list = field(default_factory=list)
-    decision_time: list = field(default_factory=list)    # seconds, per cycle (row 1 on)
+    decision_time: list = field(default_factory=list)  # seconds, per cycle (row 1 on)
     planned_feasible: list = field(default_factory=list)
     rewards: list = field(default_factory=list)
     success: bool = False
@@ -34,6 +35,7 @@ class EpisodeRecord:
     filter_health: dict = field(default_factory=dict)
 
     def _record(self, env: SLASSEnv, info: dict) -> None:
+        env = env.unwrapped
         self.true_positions.append(np.array(env.true_robot_positions))
         r_mean, _ = env.belief.robot_estimate()
         s_mean, _ = env.belief.source_estimate()
@@ -46,12 +48,14 @@ class EpisodeRecord:
 
 def make_env(config: SLASSConfig, policy: Policy, render_mode: str | None = None) -> SLASSEnv:
     """The Gymnasium env of ``config`` with the belief the policy needs."""
-    if config.estimator != policy.estimator:
-        config = config.replace(estimator=policy.estimator)
+    if config.belief != policy.requires_belief:
+        config = config.replace(belief=policy.requires_belief)
     return SLASSEnv(render_mode=render_mode, config=config)
 
 
-def run_episode(config: SLASSConfig, policy: Policy, seed: int, *, progress=None, env: SLASSEnv | None = None) -> EpisodeRecord:
+def run_episode(
+    config: SLASSConfig, policy: Policy, seed: int, *, progress=None, env: SLASSEnv | None = None
+) -> EpisodeRecord:
     """One episode of ``policy`` on ``config`` with world seed ``seed``.
 
     The env is seeded with ``seed`` (world, measurement and control noise, filter); the
@@ -59,16 +63,19 @@ def run_episode(config: SLASSConfig, policy: Policy, seed: int, *, progress=None
     is an optional callable called once per cycle (a tqdm ``update``).
     """
     env = env if env is not None else make_env(config, policy)
-    config = env.config
+    config = env.unwrapped.config
     obs, info = env.reset(seed=int(seed))
     policy.reset(config, seed=np.random.SeedSequence([int(seed), 1]).generate_state(1)[0])
-    rec = EpisodeRecord(seed=int(seed), config=config, policy=policy.describe())
+    rec = EpisodeRecord(
+        seed=int(seed),
+        config=config,
+        policy=policy.describe(),
+        source_position=np.array(env.unwrapped.true_source_position),
+    )
     rec._record(env, info)
     done = False
     while not done:
-        decision = Decision(observation=obs, agent_observations=tuple(env.core.agent_observations()),
-                            belief=env.belief, stopped=np.array(env.stopped), cycle=env.core.world.cycle,
-                            config=config)
+        decision = Decision.from_env(env, obs)
         t0 = time.perf_counter()
         directions = np.asarray(policy.act(decision), dtype=float)
         rec.decision_time.append(time.perf_counter() - t0)

@@ -1,4 +1,4 @@
-"""A Stable-Baselines3 model as a :class:`policies.base.Policy` (``policies.make("sb3", path=...)``).
+"""A Stable-Baselines3 model as a :class:`policies.base.Policy` (``policies.make("sb3", model=...)``).
 
 Two kinds of model, told apart by the ``route`` of their metadata JSON (or, without one, by
 the shapes of their spaces):
@@ -58,8 +58,7 @@ def resolve_model_path(path: str | Path) -> Path:
         if c.is_file():
             return c
     looked = ", ".join(str(c) for c in dict.fromkeys(candidates))
-    raise FileNotFoundError(
-        f"SB3 model {text!r} not found (looked for {looked}); shipped models: {shipped_models()}")
+    raise FileNotFoundError(f"SB3 model {text!r} not found (looked for {looked}); shipped models: {shipped_models()}")
 
 
 def read_metadata(zip_path: Path) -> dict:
@@ -128,7 +127,7 @@ class _NumpyMLP:
         return np.clip(x, self.low, self.high)
 
     @staticmethod
-    def from_model(model) -> "_NumpyMLP | None":
+    def from_model(model) -> _NumpyMLP | None:
         import torch.nn as nn
         from stable_baselines3.common.torch_layers import FlattenExtractor
 
@@ -143,8 +142,12 @@ class _NumpyMLP:
             out = []
             for m in modules:
                 if isinstance(m, nn.Linear):
-                    out.append((m.weight.detach().cpu().numpy().T.astype(np.float32).copy(),
-                                m.bias.detach().cpu().numpy().astype(np.float32).copy()))
+                    out.append(
+                        (
+                            m.weight.detach().cpu().numpy().T.astype(np.float32).copy(),
+                            m.bias.detach().cpu().numpy().astype(np.float32).copy(),
+                        )
+                    )
                 elif isinstance(m, nn.Tanh):
                     out.append("tanh")
                 elif isinstance(m, nn.ReLU):
@@ -185,8 +188,9 @@ class _NumpyMLP:
 class SB3Policy(Policy):
     """A trained SB3 model acting through the :class:`Policy` interface.
 
-    path: a ``.zip`` path or a shipped model name (``"ppo_K2"``); or pass ``model=``
-        (an SB3 model in memory, for evaluation during training).
+    model: a shipped model's name (``"sac_K2"``), a ``.zip`` path, or an SB3 model in
+        memory (for evaluation during training).
+    path: the same as a name or path given as ``model`` (kept for older scripts).
     deterministic: the mean action (default) or a sample of the stochastic policy (seeded
         through torch's global generator in :meth:`reset`).
     algorithm: ``"PPO"``, ``"SAC"``, ...; default from the metadata JSON, else from the zip.
@@ -200,13 +204,25 @@ class SB3Policy(Policy):
     """
 
     name = "sb3"
-    estimator = "rbpf"
+    requires_belief = "rbpf"
 
-    def __init__(self, path: str | Path | None = None, deterministic: bool = True, algorithm: str | None = None,
-                 route: str | None = None, model: Any = None, fast: bool = True, project: bool = False,
-                 separation_margin: float = 0.5):
+    def __init__(
+        self,
+        path: str | Path | None = None,
+        deterministic: bool = True,
+        algorithm: str | None = None,
+        route: str | None = None,
+        model: Any = None,
+        fast: bool = True,
+        project: bool = False,
+        separation_margin: float = 0.5,
+    ):
+        if isinstance(model, (str, Path)):
+            if path is not None:
+                raise ValueError("pass the model's name or path once: model= or path=, not both")
+            path, model = model, None
         if (path is None) == (model is None):
-            raise ValueError("SB3Policy needs exactly one of path= (a .zip path or a shipped model name) or model=")
+            raise ValueError("SB3Policy needs model= (a shipped model's name, a .zip path, or an SB3 model)")
         self.deterministic = bool(deterministic)
         self.project = bool(project)
         if not separation_margin >= 0:
@@ -224,7 +240,8 @@ class SB3Policy(Policy):
                 model = cls.load(str(self.path), device="cpu")
             except Exception as e:  # corrupt zip, wrong algorithm, truncated file, ...
                 raise ValueError(
-                    f"could not load SB3 {cls.__name__} model {self.path}: {type(e).__name__}: {e}") from None
+                    f"could not load SB3 {cls.__name__} model {self.path}: {type(e).__name__}: {e}"
+                ) from None
         self.model = model
         self.algorithm = type(model).__name__
         route = route or self.metadata.get("route")
@@ -241,19 +258,28 @@ class SB3Policy(Policy):
 
     # ------------------------------------------------------------------ Policy API
     def describe(self) -> dict:
-        return {"name": self.name, "path": None if self.path is None else str(self.path), "algorithm": self.algorithm,
-                "route": self.route, "deterministic": self.deterministic, "project": self.project,
-                "num_robots": self.metadata.get("num_robots")}
+        return {
+            "name": self.name,
+            "path": None if self.path is None else str(self.path),
+            "algorithm": self.algorithm,
+            "route": self.route,
+            "deterministic": self.deterministic,
+            "project": self.project,
+            "num_robots": self.metadata.get("num_robots"),
+        }
+
+    def check(self, config) -> None:
+        """``ValueError`` if the model does not fit episodes of ``config`` (another K)."""
+        self._check(config)
 
     def reset(self, config, seed: int | None = None) -> None:
         super().reset(config, seed)
-        self._check(config)
         if not self.deterministic and seed is not None:
             import torch
 
             torch.manual_seed(int(seed) % (2**63))
 
-    def act(self, decision: Decision) -> np.ndarray:
+    def _act(self, decision: Decision) -> np.ndarray:
         cfg = decision.config
         k = cfg.num_robots
         route = self._check(cfg)
@@ -273,8 +299,9 @@ class SB3Policy(Policy):
             controls = cfg.step_length * directions / np.where(norm > 1e-8, norm, 1.0)
             moving = ~stopped & (norm[:, 0] > 1e-8)
             robots, _ = decision.belief.robot_estimate()
-            controls, self.last_feasible = project_controls(robots, controls, moving, cfg.d_min, cfg.step_length,
-                                                            margin=self.separation_margin)
+            controls, self.last_feasible = project_controls(
+                robots, controls, moving, cfg.d_min, cfg.step_length, margin=self.separation_margin
+            )
             directions = controls / cfg.step_length
         return directions
 
@@ -299,8 +326,8 @@ class SB3Policy(Policy):
         key = (config.num_robots, tuple(config.area))
         if key in self._checked:
             return self._checked[key]
-        from slass_env.gym_env import SLASSEnv
-        from slass_env.pz_env import SLASSParallelEnv
+        from slass_env.envs.gym_env import SLASSEnv
+        from slass_env.envs.pz_env import SLASSParallelEnv
 
         k = config.num_robots
         central_obs = SLASSEnv(config=config).observation_space.shape
@@ -317,6 +344,7 @@ class SB3Policy(Policy):
                 f"{route_txt}model has observation shape {self.obs_shape} and action shape {self.act_shape}, "
                 f"but K = {k} "
                 f"needs {fits['central'][0]} / {fits['central'][1]} (central) or {fits['shared'][0]} / "
-                f"{fits['shared'][1]} (shared per robot)")
+                f"{fits['shared'][1]} (shared per robot)"
+            )
         self._checked[key] = routes[0]
         return routes[0]

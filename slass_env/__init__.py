@@ -1,34 +1,53 @@
 """SLASS: multi-robot RF simultaneous localization and source seeking.
 
-Pure model (no gymnasium): :class:`SLASSConfig`, :mod:`slass_env.models`,
-:class:`RBPF`, :class:`TwoStageFilter`, :class:`World`.
-Environments: ``gym.make("SLASS-v0")`` (:class:`SLASSEnv`, centralised) and
-:func:`parallel_env` / :func:`env` (PettingZoo, one agent per robot).
+The package is built in floors, each importing only the floors below it:
+
+1. :mod:`slass_env.model`: :class:`SLASSConfig`, the range and motion models, the
+   :class:`Scenario` of an episode, the ground-truth :class:`World` (pure numpy);
+2. :mod:`slass_env.belief`: the :class:`Belief` interface, :class:`RBPF`,
+   :class:`TwoStageFilter`, their registry and the readable reference filter;
+3. :mod:`slass_env.task`: :class:`SLASSCore` (one episode: world + belief + rewards) and
+   the observations built from the belief;
+4. :mod:`slass_env.envs`: ``gym.make("SLASS-v0")`` (:class:`SLASSEnv`, centralised) and
+   :func:`parallel_env` / :func:`env` (PettingZoo, one agent per robot).
 """
 
 from gymnasium.envs.registration import register, registry
 
-from .config import SLASSConfig
-from .rbpf import RBPF
-from .two_stage import TwoStageFilter
-from .world import World
-
-__version__ = "0.1.0"
+from ._version import __version__
+from .belief import RBPF, Belief, TwoStageFilter, make_belief, register_belief
+from .model import RangeModel, Scenario, SLASSConfig, World
 
 if "SLASS-v0" not in registry:
-    register(id="SLASS-v0", entry_point="slass_env.gym_env:SLASSEnv", max_episode_steps=500)
+    # no TimeLimit: the env truncates at its config's max_cycles itself
+    register(id="SLASS-v0", entry_point="slass_env.envs.gym_env:SLASSEnv")
 
 
 def __getattr__(name):  # the env adapters import gymnasium/pettingzoo only when asked for
     if name == "SLASSEnv":
-        from .gym_env import SLASSEnv
+        from .envs.gym_env import SLASSEnv
 
         return SLASSEnv
     if name in ("parallel_env", "env", "SLASSParallelEnv"):
-        from . import pz_env
+        from .envs import pz_env
 
         return getattr(pz_env, name)
     raise AttributeError(f"module 'slass_env' has no attribute {name!r}")
 
 
-__all__ = ["SLASSConfig", "RBPF", "TwoStageFilter", "World", "SLASSEnv", "parallel_env", "env", "SLASSParallelEnv"]
+__all__ = [
+    "__version__",
+    "Belief",
+    "RBPF",
+    "RangeModel",
+    "SLASSConfig",
+    "SLASSEnv",
+    "SLASSParallelEnv",
+    "Scenario",
+    "TwoStageFilter",
+    "World",
+    "env",
+    "make_belief",
+    "parallel_env",
+    "register_belief",
+]

@@ -4,9 +4,9 @@ wrong and change nothing; ``slass run`` end to end and deterministic.
 ``slass compare``'s sweep behaviour (resume, SIGKILL, backends) and its basic bad
 arguments are in ``tests/test_compare.py``; the training scripts in ``tests/test_train.py``.
 Here every subcommand's argument errors are checked in one place: ``run``, ``compare`` and
-``bench`` in-process through :func:`slass_env.cli.main`, ``train`` in one subprocess (it
+``bench`` in-process through :func:`slass_cli.main.main`, ``train`` in one subprocess (it
 imports torch and seeds global generators), and the exit code of real processes through
-``python -m slass_env.cli`` and the installed ``slass`` script.
+``python -m slass_cli`` and the installed ``slass`` script.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from slass_env.cli import main
+from slass_cli.main import main
 
 REPO = Path(__file__).resolve().parents[1]
 PY = sys.executable
@@ -48,12 +48,15 @@ def corrupt_zip(tmp_path) -> Path:
 
 
 # ============================================================================ slass (top level)
-@pytest.mark.parametrize("argv, needle", [
-    ([], "required"),
-    (["nope"], "invalid choice: 'nope'"),
-    (["--bogus"], "required|--bogus"),  # argparse reports the missing command first
-    (["RUN"], "invalid choice: 'RUN'"),
-])
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        ([], "required"),
+        (["nope"], "invalid choice: 'nope'"),
+        (["--bogus"], "required|--bogus"),  # argparse reports the missing command first
+        (["RUN"], "invalid choice: 'RUN'"),
+    ],
+)
 def test_top_level_bad_arguments_exit_2_with_usage(argv, needle, capsys):
     code, _out, err = run_main(argv, capsys)
     assert code == 2
@@ -125,8 +128,23 @@ def test_run_end_to_end_writes_summary_and_figure_deterministically(tmp_path, ca
     summaries = []
     for i in range(2):
         out_dir = tmp_path / f"run{i}"
-        code, out, err = run_main(["run", "--policy", "flocking", "--robots", "2", "--cycles", "6", "--seed", "3",
-                                   "--out", str(out_dir), "--no-progress"], capsys)
+        code, out, err = run_main(
+            [
+                "run",
+                "--policy",
+                "flocking",
+                "--robots",
+                "2",
+                "--cycles",
+                "6",
+                "--seed",
+                "3",
+                "--out",
+                str(out_dir),
+                "--no-progress",
+            ],
+            capsys,
+        )
         assert code == 0, err
         assert "flocking, K=2, seed 3" in out
         summary = json.loads((out_dir / "summary.json").read_text())
@@ -169,16 +187,32 @@ def test_compare_bad_arguments_exit_2_with_usage_and_start_nothing(argv, needle,
 def test_compare_bad_model_file_exit_2_naming_the_path(which, tmp_path, corrupt_zip, capsys):
     path = corrupt_zip if which == "corrupt" else tmp_path / "absent_model.zip"
     out_dir = tmp_path / "cmp"
-    code, _, err = run_main(["compare", "--policies", f"sb3:{path}", "--robots", "2", "--trials", "1",
-                             "--out", str(out_dir), "--no-progress", "--workers", "1"], capsys)
+    code, _, err = run_main(
+        [
+            "compare",
+            "--policies",
+            f"sb3:{path}",
+            "--robots",
+            "2",
+            "--trials",
+            "1",
+            "--out",
+            str(out_dir),
+            "--no-progress",
+            "--workers",
+            "1",
+        ],
+        capsys,
+    )
     assert code == 2
     assert "usage: slass compare" in err and path.name in err
     assert tree(out_dir) == []
 
 
 # ============================================================================ slass bench
-@pytest.mark.parametrize("argv, needle", [(["--bogus"], "--bogus"), (["--quick", "extra"], "extra"),
-                                          (["--quick=yes"], "--quick")])
+@pytest.mark.parametrize(
+    "argv, needle", [(["--bogus"], "--bogus"), (["--quick", "extra"], "extra"), (["--quick=yes"], "--quick")]
+)
 def test_bench_bad_arguments_exit_2_with_usage(argv, needle, capsys):
     code, _, err = run_main(["bench", *argv], capsys)
     assert code == 2
@@ -192,9 +226,27 @@ def test_bench_help_exits_0(capsys):
 
 # ============================================================================ slass train
 #: Flags that keep a wrongly accepted training run to a few seconds.
-TRAIN_TINY = ["--num-robot-particles", "5", "--num-source-particles", "5", "--eval-freq", "0",
-              "--n-eval-episodes", "1", "--n-eval-random-source", "0", "--eval-num-robot-particles", "5",
-              "--eval-num-source-particles", "5", "--checkpoint-freq", "0", "--no-progress", "--max-cycles", "20"]
+TRAIN_TINY = [
+    "--num-robot-particles",
+    "5",
+    "--num-source-particles",
+    "5",
+    "--eval-freq",
+    "0",
+    "--n-eval-episodes",
+    "1",
+    "--n-eval-random-source",
+    "0",
+    "--eval-num-robot-particles",
+    "5",
+    "--eval-num-source-particles",
+    "5",
+    "--checkpoint-freq",
+    "0",
+    "--no-progress",
+    "--max-cycles",
+    "20",
+]
 
 TRAIN_CASES = {  # name: (argv after "train", what the error must name, a regex)
     "no_algorithm": ([], "algorithm"),
@@ -216,10 +268,31 @@ TRAIN_CASES = {  # name: (argv after "train", what the error must name, a regex)
 
 #: Flags that keep a wrongly accepted training run to a few seconds; they come before the
 #: case's own flags, which win.
-TRAIN_TINY = ["--total-timesteps", "64", "--batch-size", "32", "--num-robot-particles", "5",
-              "--num-source-particles", "5", "--eval-freq", "0", "--n-eval-episodes", "1", "--n-eval-random-source",
-              "0", "--eval-num-robot-particles", "5", "--eval-num-source-particles", "5", "--checkpoint-freq", "0",
-              "--no-progress", "--max-cycles", "20"]
+TRAIN_TINY = [
+    "--total-timesteps",
+    "64",
+    "--batch-size",
+    "32",
+    "--num-robot-particles",
+    "5",
+    "--num-source-particles",
+    "5",
+    "--eval-freq",
+    "0",
+    "--n-eval-episodes",
+    "1",
+    "--n-eval-random-source",
+    "0",
+    "--eval-num-robot-particles",
+    "5",
+    "--eval-num-source-particles",
+    "5",
+    "--checkpoint-freq",
+    "0",
+    "--no-progress",
+    "--max-cycles",
+    "20",
+]
 
 
 def train_argv(name: str, out_dir: str) -> list[str]:
@@ -234,7 +307,7 @@ def train_argv(name: str, out_dir: str) -> list[str]:
 _TRAIN_DRIVER = r"""
 import contextlib, io, json, sys
 from pathlib import Path
-from slass_env.cli import main
+from slass_cli.main import main
 cases = json.loads(sys.argv[1])
 results = {}
 for name, (argv, out_dir) in cases.items():
@@ -258,11 +331,17 @@ def train_results(tmp_path_factory):
     """Every case of :data:`TRAIN_CASES` in one fresh interpreter (torch is imported once)."""
     base = tmp_path_factory.mktemp("train")
     cases = {name: (train_argv(name, str(base / name)), str(base / name)) for name in TRAIN_CASES}
-    proc = subprocess.run([PY, "-c", _TRAIN_DRIVER, json.dumps(cases)], capture_output=True, text=True, check=False,
-                          timeout=600, cwd=str(base))
+    proc = subprocess.run(
+        [PY, "-c", _TRAIN_DRIVER, json.dumps(cases)],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=600,
+        cwd=str(base),
+    )
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULTS=")]
     assert proc.returncode == 0 and lines, proc.stderr[-3000:]
-    return json.loads(lines[-1][len("RESULTS="):]), base
+    return json.loads(lines[-1][len("RESULTS=") :]), base
 
 
 def test_rejected_train_commands_write_nothing_outside_their_out_folder(train_results):
@@ -291,11 +370,20 @@ def test_train_help_exits_0(capsys):
 
 
 # ============================================================================ real processes
-@pytest.mark.parametrize("argv", [["run", "--robots", "0"], ["compare", "--trials", "0"], ["bench", "--bogus"],
-                                  ["train", "nope"], ["nope"]], ids=lambda a: " ".join(a))
+@pytest.mark.parametrize(
+    "argv",
+    [["run", "--robots", "0"], ["compare", "--trials", "0"], ["bench", "--bogus"], ["train", "nope"], ["nope"]],
+    ids=lambda a: " ".join(a),
+)
 def test_exit_code_2_in_a_real_process(argv, tmp_path):
-    proc = subprocess.run([PY, "-m", "slass_env.cli", *argv, *(["--out", str(tmp_path / "o")] if argv[0] in
-                          ("run", "compare") else [])], capture_output=True, text=True, check=False, timeout=120, cwd=str(tmp_path))
+    proc = subprocess.run(
+        [PY, "-m", "slass_cli", *argv, *(["--out", str(tmp_path / "o")] if argv[0] in ("run", "compare") else [])],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=120,
+        cwd=str(tmp_path),
+    )
     assert proc.returncode == 2, proc.stderr
     assert "usage:" in proc.stderr
     assert "Traceback" not in proc.stderr
@@ -306,8 +394,16 @@ def test_installed_slass_script_exit_codes(tmp_path):
     script = Path(PY).with_name("slass")
     if not script.exists():
         pytest.fail(f"the console script {script} is not installed (pip install -e .)")
-    bad = subprocess.run([str(script), "run", "--seed", "-3"], capture_output=True, text=True, check=False, timeout=120,
-                         cwd=str(tmp_path))
+    bad = subprocess.run(
+        [str(script), "run", "--seed", "-3"],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=120,
+        cwd=str(tmp_path),
+    )
     assert bad.returncode == 2 and "usage: slass run" in bad.stderr and "--seed" in bad.stderr
-    ok = subprocess.run([str(script), "--help"], capture_output=True, text=True, check=False, timeout=120, cwd=str(tmp_path))
+    ok = subprocess.run(
+        [str(script), "--help"], capture_output=True, text=True, check=False, timeout=120, cwd=str(tmp_path)
+    )
     assert ok.returncode == 0 and "compare" in ok.stdout

@@ -48,8 +48,16 @@ def test_common_random_numbers_same_first_measurement_noise_across_policies():
 def test_outputs_and_worker_count_do_not_change_results(tmp_path):
     assert compare_main(SMALL + ["--out", str(tmp_path / "w1"), "--workers", "1"]) == 0
     assert compare_main(SMALL + ["--out", str(tmp_path / "w2"), "--workers", "2"]) == 0
-    for name in ("results.csv", "summary.json", "summary.md", "fig1_trajectories.png", "fig2a_rmse_vs_K.png",
-                 "fig2b_rmse_vs_policy.png", "fig2c_distance_vs_K.png", "fig2d_distance_vs_policy.png"):
+    for name in (
+        "results.csv",
+        "summary.json",
+        "summary.md",
+        "fig1_trajectories.png",
+        "fig2a_rmse_vs_K.png",
+        "fig2b_rmse_vs_policy.png",
+        "fig2c_distance_vs_K.png",
+        "fig2d_distance_vs_policy.png",
+    ):
         assert (tmp_path / "w1" / name).stat().st_size > 0
     assert _rows(tmp_path / "w1" / "results.csv") == _rows(tmp_path / "w2" / "results.csv")
     rows = _rows(tmp_path / "w1" / "results.csv")
@@ -79,11 +87,23 @@ def test_resume_after_losing_trials_gives_identical_results(tmp_path):
 
 
 def test_sigkill_mid_run_then_resume_equals_uninterrupted(tmp_path):
-    args = ["--policies", "flocking", "--robots", "2", "--trials", "6", "--cycles", "150", "--no-progress", "--workers", "1"]
+    args = [
+        "--policies",
+        "flocking",
+        "--robots",
+        "2",
+        "--trials",
+        "6",
+        "--cycles",
+        "150",
+        "--no-progress",
+        "--workers",
+        "1",
+    ]
     ref = tmp_path / "ref"
     assert compare_main(args + ["--out", str(ref)]) == 0
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "slass_env.cli", "compare", *args, "--out", str(out)]
+    cmd = [sys.executable, "-m", "slass_cli", "compare", *args, "--out", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.time() + 60
     while time.time() < deadline and len(list((out / "trials").glob("*.csv"))) < 2:
@@ -109,8 +129,23 @@ def test_a_failing_trial_is_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch
 
     monkeypatch.setattr(policies, "run_episode", flaky)
     out = tmp_path / "e"
-    rc = compare_main(["--policies", "flocking", "--robots", "1", "--trials", "3", "--cycles", "10",
-                       "--no-progress", "--workers", "1", "--out", str(out)])
+    rc = compare_main(
+        [
+            "--policies",
+            "flocking",
+            "--robots",
+            "1",
+            "--trials",
+            "3",
+            "--cycles",
+            "10",
+            "--no-progress",
+            "--workers",
+            "1",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     errors = sorted((out / "trials").glob("*.error.json"))
     assert len(errors) == 1
@@ -122,9 +157,18 @@ def test_a_failing_trial_is_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch
     assert len(list((out / "trials").glob("*.csv"))) == 2
 
 
-@pytest.mark.parametrize("bad", [["--trials", "0"], ["--robots", "x"], ["--policies", "nope"], ["--workers", "-1"],
-                                 ["--backend", "spark"], ["--paper", "--quick"],
-                                 ["--policies", "sb3:no_such_model"]])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        ["--trials", "0"],
+        ["--robots", "x"],
+        ["--policies", "nope"],
+        ["--workers", "-1"],
+        ["--backend", "spark"],
+        ["--paper", "--quick"],
+        ["--policies", "sb3:no_such_model"],
+    ],
+)
 def test_bad_arguments_exit_2_with_usage(bad, tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         compare_main(bad + ["--out", str(tmp_path)])

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from slass_env import SLASSConfig
-from slass_env.config import PAPER_PARTICLES, PAPER_STARTS, default_particles, default_starts
+from slass_env.model.config import PAPER_PARTICLES, default_particles
+from slass_env.model.scenario import PAPER_STARTS, default_starts
 
 
 # ---------------------------------------------------------------- defaults and presets
@@ -30,7 +31,7 @@ def test_defaults_are_the_papers():
     assert c.d_min == 4.0
     assert c.max_cycles == 500
     assert (c.num_robot_particles, c.num_source_particles) == (100, 100)
-    assert c.estimator == "rbpf"
+    assert c.belief == "rbpf"
     assert c.resample_threshold == 1.0  # resample both levels every cycle, as the paper
     assert c.range_variance_floor > 0
 
@@ -75,8 +76,14 @@ def test_default_starts_beyond_three_distinct_and_apart(k):
 
 
 def test_integer_like_values_are_normalised():
-    c = SLASSConfig(num_robots=np.int64(2), num_robot_particles=np.int32(10), sigma_z2=1, area=[0, 0, 150, 150],
-                    robot_starts=[[0, 0], [5, 0]], source_position=np.array([100, 100]))
+    c = SLASSConfig(
+        num_robots=np.int64(2),
+        num_robot_particles=np.int32(10),
+        sigma_z2=1,
+        area=[0, 0, 150, 150],
+        robot_starts=[[0, 0], [5, 0]],
+        source_position=np.array([100, 100]),
+    )
     assert type(c.num_robots) is int and type(c.num_robot_particles) is int
     assert type(c.sigma_z2) is float
     assert c.area == (0.0, 0.0, 150.0, 150.0) and all(type(v) is float for v in c.area)
@@ -143,9 +150,8 @@ INVALID = [
     ("resample_threshold", -0.1, {}),
     ("max_cycles", 0, {}),
     ("max_cycles", 10.5, {}),
-    ("estimator", "kalman", {}),
-    ("estimator", None, {}),
-    ("reward_sharing", "selfish", {}),
+    ("belief", "kalman", {}),
+    ("belief", None, {}),
     ("area", (0.0, 0.0, 0.0, 150.0), {}),  # empty
     ("area", (0.0, 0.0, 150.0, 0.0), {}),  # empty in y
     ("area", (150.0, 0.0, 0.0, 150.0), {}),  # inverted
@@ -163,9 +169,22 @@ INVALID = [
     ("robot_starts", "here", {}),
     ("robot_starts", ((0.0, 0.0), (5.0, 0.0), (0.0, 5.0), (0.0, 5.0)), {"num_robots": 4}),
 ]
-FLOAT_FIELDS = ["alpha0", "alpha", "sigma_z2", "range_variance_floor", "sigma_c2", "sigma_s2", "step_length",
-                "stop_radius", "d_min", "resample_threshold", "reward_progress", "reward_success",
-                "reward_separation", "reward_time"]
+FLOAT_FIELDS = [
+    "alpha0",
+    "alpha",
+    "sigma_z2",
+    "range_variance_floor",
+    "sigma_c2",
+    "sigma_s2",
+    "step_length",
+    "stop_radius",
+    "d_min",
+    "resample_threshold",
+    "reward_progress",
+    "reward_success",
+    "reward_separation",
+    "reward_time",
+]
 INVALID += [(f, float("nan"), {}) for f in FLOAT_FIELDS]
 INVALID += [(f, float("inf"), {}) for f in FLOAT_FIELDS]
 INVALID += [(f, "1.0", {}) for f in ("sigma_z2", "d_min")]
@@ -198,6 +217,7 @@ def test_every_field_has_a_name_and_valid_values_pass():
     names = SLASSConfig.field_names()
     assert "num_robots" in names and "sigma_z2" in names
     for k, est in itertools.product((1, 2, 3), ("rbpf", "two_stage")):
-        c = SLASSConfig.from_kwargs(num_robots=k, estimator=est, resample_threshold=0.0, d_min=0.0, sigma_c2=0.0,
-                                    sigma_s2=0.0, stop_radius=0.0, reward_sharing="individual")
-        assert c.estimator == est
+        c = SLASSConfig.from_kwargs(
+            num_robots=k, belief=est, resample_threshold=0.0, d_min=0.0, sigma_c2=0.0, sigma_s2=0.0, stop_radius=0.0
+        )
+        assert c.belief == est

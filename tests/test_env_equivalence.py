@@ -17,15 +17,32 @@ SMALL = dict(num_robot_particles=20, num_source_particles=20)
 
 
 def global_slices(k):
-    sizes = [("robot_estimates", 2 * k), ("robot_std", 2 * k), ("source_relative", 2 * k), ("source_cov", 3),
-             ("source_ranges", k), ("robot_ranges", k * (k - 1) // 2), ("stopped", k), ("time_left", 1)]
+    sizes = [
+        ("robot_estimates", 2 * k),
+        ("robot_std", 2 * k),
+        ("source_relative", 2 * k),
+        ("source_cov", 3),
+        ("source_ranges", k),
+        ("robot_ranges", k * (k - 1) // 2),
+        ("stopped", k),
+        ("time_left", 1),
+    ]
     return _slices(sizes)
 
 
 def agent_slices(k):
     o = k - 1
-    sizes = [("own_estimate", 2), ("own_std", 2), ("source_relative", 2), ("source_cov", 3), ("source_range", 1),
-             ("robot_ranges", o), ("others_relative", 2 * o), ("stopped", k), ("time_left", 1)]
+    sizes = [
+        ("own_estimate", 2),
+        ("own_std", 2),
+        ("source_relative", 2),
+        ("source_cov", 3),
+        ("source_range", 1),
+        ("robot_ranges", o),
+        ("others_relative", 2 * o),
+        ("stopped", k),
+        ("time_left", 1),
+    ]
     return _slices(sizes)
 
 
@@ -65,7 +82,7 @@ def assert_observations_agree(k, g_obs, p_obs):
         assert np.array_equal(o[A["own_std"]], g_obs[G["robot_std"]][two])
         assert np.array_equal(o[A["source_relative"]], g_obs[G["source_relative"]][two])
         assert np.array_equal(o[A["source_cov"]], g_obs[G["source_cov"]])
-        assert np.array_equal(o[A["source_range"]], g_obs[G["source_ranges"]][i:i + 1])
+        assert np.array_equal(o[A["source_range"]], g_obs[G["source_ranges"]][i : i + 1])
         mine = [rr[pairs.index((min(i, j), max(i, j)))] for j in others]
         assert np.array_equal(o[A["robot_ranges"]], np.array(mine, dtype=np.float32))
         est = g_obs[G["robot_estimates"]].reshape(k, 2).astype(np.float64)
@@ -95,10 +112,9 @@ def assert_infos_agree(k, g_info, p_infos):
         assert_same(g_info, info, f"info of robot_{i}")
 
 
-@pytest.mark.parametrize("k,estimator", [(1, "rbpf"), (2, "rbpf"), (3, "rbpf"), (2, "two_stage"),
-                                         (3, "two_stage")])
+@pytest.mark.parametrize("k,estimator", [(1, "rbpf"), (2, "rbpf"), (3, "rbpf"), (2, "two_stage"), (3, "two_stage")])
 def test_gym_and_parallel_envs_give_the_same_trajectory(k, estimator):
-    cfg = dict(num_robots=k, estimator=estimator, max_cycles=10, **SMALL)
+    cfg = dict(num_robots=k, belief=estimator, max_cycles=10, **SMALL)
     genv = gym.make("SLASS-v0", **cfg)
     penv = slass_env.parallel_env(**cfg)
     g, p = genv.unwrapped, penv
@@ -114,7 +130,7 @@ def test_gym_and_parallel_envs_give_the_same_trajectory(k, estimator):
         for _ in range(12):
             a = rng.uniform(-1, 1, 2 * k).astype(np.float32)
             g_obs, g_r, g_term, g_trunc, g_info = genv.step(a)
-            p_obs, p_r, p_term, p_trunc, p_infos = penv.step({f"robot_{i}": a[2 * i:2 * i + 2] for i in range(k)})
+            p_obs, p_r, p_term, p_trunc, p_infos = penv.step({f"robot_{i}": a[2 * i : 2 * i + 2] for i in range(k)})
             assert_worlds_agree(g, p)
             assert_observations_agree(k, g_obs, p_obs)
             assert_infos_agree(k, g_info, p_infos)
@@ -143,7 +159,7 @@ def test_same_success_in_both_envs(k):
         toward = (np.array([100.0, 100.0]) - pos) / np.linalg.norm(np.array([100.0, 100.0]) - pos, axis=1)[:, None]
         a = toward.astype(np.float32).ravel()
         _, g_r, g_term, g_trunc, g_info = genv.step(a)
-        _, p_r, p_term, p_trunc, p_infos = penv.step({f"robot_{i}": a[2 * i:2 * i + 2] for i in range(k)})
+        _, p_r, p_term, p_trunc, p_infos = penv.step({f"robot_{i}": a[2 * i : 2 * i + 2] for i in range(k)})
         assert_worlds_agree(g, penv)
         assert all(r == g_r for r in p_r.values())
         assert all(t is g_term for t in p_term.values())

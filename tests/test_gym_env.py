@@ -50,9 +50,16 @@ def documented_size(cls, k):
 def global_blocks(k):
     """(name, size, low, high) of the centralised observation, from the SLASSEnv docstring."""
     p = k * (k - 1) // 2
-    return [("robot_estimates", 2 * k, -2, 2), ("robot_std", 2 * k, 0, 1), ("source_relative", 2 * k, -3, 3),
-            ("source_cov", 3, -1, 1), ("source_ranges", k, -1, 2), ("robot_ranges", p, -1, 2),
-            ("stopped", k, 0, 1), ("time_left", 1, 0, 1)]
+    return [
+        ("robot_estimates", 2 * k, -2, 2),
+        ("robot_std", 2 * k, 0, 1),
+        ("source_relative", 2 * k, -3, 3),
+        ("source_cov", 3, -1, 1),
+        ("source_ranges", k, -1, 2),
+        ("robot_ranges", p, -1, 2),
+        ("stopped", k, 0, 1),
+        ("time_left", 1, 0, 1),
+    ]
 
 
 def block_slices(k):
@@ -104,17 +111,24 @@ def snapshot(u):
     """Every piece of mutable state of an unwrapped env (copies)."""
     core, w, b = u.core, u.core.world, u.core.belief
     return {
-        "robot_positions": w.robot_positions.copy(), "stopped": w.stopped.copy(), "cycle": w.cycle,
+        "robot_positions": w.robot_positions.copy(),
+        "stopped": w.stopped.copy(),
+        "cycle": w.cycle,
         "source": w.source_position.copy(),
         "meas_rng": copy.deepcopy(w.measurement_rng.bit_generator.state),
         "motion_rng": copy.deepcopy(w.motion_rng.bit_generator.state),
         "filter_rng": copy.deepcopy(b.rng.bit_generator.state),
         "env_rng": copy.deepcopy(u.np_random.bit_generator.state),
-        "robot_particles": np.array(b.robot_particles), "source_particles": np.array(b.source_particles),
-        "log_robot_weights": b.log_robot_weights.copy(), "log_source_weights": b.log_source_weights.copy(),
-        "source_ranges": np.array(core.source_ranges), "robot_ranges": np.array(core.robot_ranges),
-        "n_trails": len(core.trails), "violations_total": core.violations_total,
-        "health": b.health.as_dict(), "obs": core.centralised_observation(),
+        "robot_particles": np.array(b.robot_particles),
+        "source_particles": np.array(b.source_particles),
+        "log_robot_weights": b.log_robot_weights.copy(),
+        "log_source_weights": b.log_source_weights.copy(),
+        "source_ranges": np.array(core.source_ranges),
+        "robot_ranges": np.array(core.robot_ranges),
+        "n_trails": len(core.trails),
+        "violations_total": core.violations_total,
+        "health": b.health.as_dict(),
+        "obs": core.centralised_observation(),
     }
 
 
@@ -192,33 +206,36 @@ def test_make_with_module_prefix_in_fresh_interpreter():
     )
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
-    assert res.stdout.split() == ["500", "SLASSEnv"]
+    assert res.stdout.split() == ["None", "SLASSEnv"]  # no TimeLimit: the env truncates at max_cycles
 
 
-def test_make_after_import_and_time_limit():
+def test_make_after_import_adds_no_time_limit():
     env = make(2)
     assert isinstance(env.unwrapped, slass_env.SLASSEnv)
     assert env.spec.id == "SLASS-v0"
-    assert env.spec.max_episode_steps == 500
-    assert gym.spec("SLASS-v0").max_episode_steps == 500
+    assert env.spec.max_episode_steps is None and gym.spec("SLASS-v0").max_episode_steps is None
     wrappers, e = [], env
     while isinstance(e, gym.Wrapper):
         wrappers.append(type(e))
         e = e.env
-    assert gym.wrappers.TimeLimit in wrappers
+    assert gym.wrappers.TimeLimit not in wrappers
     env.close()
 
 
-def test_time_limit_truncates_at_500_steps():
-    """With max_cycles above 500 the TimeLimit wrapper ends the episode at step 500."""
-    env = make(1, max_cycles=600)
+@pytest.mark.parametrize("max_cycles", [800, 30])
+def test_time_limit_follows_max_cycles(max_cycles):
+    """gym.make("SLASS-v0", max_cycles=800) runs 800 cycles; time_left reaches 0 on the last."""
+    env = make(1, max_cycles=max_cycles, num_robot_particles=5, num_source_particles=5)
     env.reset(seed=0)
     stay = np.zeros(2, dtype=np.float32)
-    for t in range(1, 501):
-        _, _, term, trunc, info = env.step(stay)
+    for t in range(1, max_cycles + 1):
+        obs, _, term, trunc, info = env.step(stay)
         assert not term
-        assert trunc == (t == 500), t
-    assert info["cycle"] == 500
+        assert trunc == (t == max_cycles), t
+    assert info["cycle"] == max_cycles and obs[-1] == 0.0
+    assert info["is_success"] is False
+    with pytest.raises(RuntimeError, match="over"):
+        env.step(stay)
     env.close()
 
 
@@ -249,7 +266,7 @@ def test_make_vec_sync():
 
 
 def test_constructor_arguments():
-    cfg = SLASSConfig(num_robots=3, **SMALL, estimator="two_stage")
+    cfg = SLASSConfig(num_robots=3, **SMALL, belief="two_stage")
     env = gym.make("SLASS-v0", config=cfg)
     assert env.unwrapped.config is cfg
     assert env.observation_space.shape == (obs_dim(3),)
@@ -339,9 +356,16 @@ def test_random_rollouts_stay_in_spaces_and_share_no_memory(k):
             assert type(r) is float and np.isfinite(r)
             assert type(term) is bool and type(trunc) is bool
             assert not np.shares_memory(new_obs, obs)
-            internals = [u.belief.robot_particles, u.belief.source_particles, u.belief.log_robot_weights,
-                         u.belief.log_source_weights, u.core.world.robot_positions, u.core.world.stopped,
-                         np.asarray(u.core.source_ranges), np.asarray(u.core.robot_ranges)]
+            internals = [
+                u.belief.robot_particles,
+                u.belief.source_particles,
+                u.belief.log_robot_weights,
+                u.belief.log_source_weights,
+                u.core.world.robot_positions,
+                u.core.world.stopped,
+                np.asarray(u.core.source_ranges),
+                np.asarray(u.core.robot_ranges),
+            ]
             for arr in internals:
                 assert not np.shares_memory(new_obs, arr)
                 for key in ("distances", "robot_errors", "stopped"):
@@ -367,8 +391,11 @@ def test_integer_and_list_actions_are_accepted():
     for e in envs:
         e.reset(seed=12)
     for a in ([1, 0, 0, -1], [0, 1, -1, 1]):
-        outs = [envs[0].step(np.asarray(a, dtype=np.float32)), envs[1].step(np.asarray(a, dtype=np.int64)),
-                envs[2].step([float(x) for x in a])]
+        outs = [
+            envs[0].step(np.asarray(a, dtype=np.float32)),
+            envs[1].step(np.asarray(a, dtype=np.int64)),
+            envs[2].step([float(x) for x in a]),
+        ]
         assert_same(outs[0], outs[1])
         assert_same(outs[0], outs[2])
 
@@ -388,13 +415,23 @@ def test_returned_observation_can_be_mutated_without_effect():
 # ---------------------------------------------------------------------------- info, ground truth
 @pytest.mark.parametrize("k", KS)
 def test_info_contents(k):
-    env = make(k, estimator="rbpf")
+    env = make(k, belief="rbpf")
     obs, info = env.reset(seed=2)
     u = env.unwrapped
     env.action_space.seed(2)
     for t in range(6):
-        keys = {"cycle", "distances", "source_error", "robot_errors", "min_separation", "separation_violations",
-                "separation_violations_total", "stopped", "success", "filter"}
+        keys = {
+            "cycle",
+            "distances",
+            "source_error",
+            "robot_errors",
+            "min_separation",
+            "separation_violations",
+            "separation_violations_total",
+            "stopped",
+            "success",
+            "filter",
+        }
         assert keys <= set(info)
         assert type(info["cycle"]) is int and info["cycle"] == t
         pos, src = u.true_robot_positions, u.true_source_position
@@ -445,7 +482,7 @@ def test_ground_truth_views_are_read_only_copies(k):
 
 
 def test_belief_is_the_chosen_estimator():
-    env = make(2, estimator="two_stage")
+    env = make(2, belief="two_stage")
     env.reset(seed=0)
     assert isinstance(env.unwrapped.belief, TwoStageFilter)
     env.close()
@@ -497,8 +534,7 @@ def test_reward_is_the_mean_progress():
 
 
 def test_separation_violations_counted_and_penalised():
-    env = make(3, robot_starts=((50.0, 50.0), (52.0, 50.0), (20.0, 20.0)), reward_separation=1.5,
-               reward_time=0.25)
+    env = make(3, robot_starts=((50.0, 50.0), (52.0, 50.0), (20.0, 20.0)), reward_separation=1.5, reward_time=0.25)
     _, info = env.reset(seed=0)
     assert info["min_separation"] == 2.0
     assert info["separation_violations"] == 1 and info["separation_violations_total"] == 0
@@ -520,7 +556,7 @@ def test_default_reward_does_not_penalise_separation():
 def _drive_until_stopped(env, robot, direction, k, limit=10):
     for _ in range(limit):
         a = np.zeros(2 * k, dtype=np.float32)
-        a[2 * robot:2 * robot + 2] = direction
+        a[2 * robot : 2 * robot + 2] = direction
         out = env.step(a)
         if out[4]["stopped"][robot]:
             return out
@@ -573,8 +609,8 @@ PLAN = [(123, 15), (None, 15), (7, 15), (None, 15)]
 
 @pytest.mark.parametrize("k,estimator", [(1, "rbpf"), (3, "rbpf"), (2, "two_stage")])
 def test_same_seed_same_actions_same_episodes(k, estimator):
-    a = run_plan(make(k, max_cycles=12, estimator=estimator), PLAN)
-    b = run_plan(make(k, max_cycles=12, estimator=estimator), PLAN)
+    a = run_plan(make(k, max_cycles=12, belief=estimator), PLAN)
+    b = run_plan(make(k, max_cycles=12, belief=estimator), PLAN)
     assert [rec[0] for rec in a].count("reset") == 4
     assert any(rec[0] == "step" and rec[4] for rec in a), "some episode should truncate at max_cycles"
     assert len(a) == len(b)
@@ -708,8 +744,9 @@ def test_human_mode_headless_subprocess_without_warnings():
         "print(matplotlib.get_backend().lower())\n"
     )
     environ = {key: v for key, v in os.environ.items() if key not in ("DISPLAY", "WAYLAND_DISPLAY", "MPLBACKEND")}
-    res = subprocess.run([sys.executable, "-W", "error", "-c", code], capture_output=True, text=True,
-                         timeout=120, env=environ)
+    res = subprocess.run(
+        [sys.executable, "-W", "error", "-c", code], capture_output=True, text=True, timeout=120, env=environ
+    )
     assert res.returncode == 0, res.stderr
     assert res.stderr == "", res.stderr
     assert res.stdout.strip() == "agg"

@@ -11,17 +11,14 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from scipy import stats
 
-from slass_env.filter_common import normalise_log
-from slass_env.models import (
+from slass_env.belief.likelihood import normalise_log
+from slass_env.model import (
+    RangeModel,
     distances,
-    distances_xy,
     measure,
     motion_step,
     num_pairs,
     pair_indices,
-    range_log_likelihood,
-    range_mean_variance,
-    sample_ranges,
     unit_controls,
 )
 
@@ -41,7 +38,7 @@ def test_log_likelihood_worked_by_hand():
     #   mean = 0 + 1 * 10 = 10, var = 10 * 0.1 = 1, residual = 0.5
     #   log N = -0.5 * log(2 pi) - 0.5 * 0.5**2 / 1 = -0.9189385332046727 - 0.125
     #         = -1.0439385332046727
-    v = range_log_likelihood(10.5, np.array(10.0), 0.0, 1.0, 0.1, 0.01)
+    v = RangeModel(0.0, 1.0, 0.1, 0.01).log_likelihood(10.5, np.array(10.0))
     assert v == pytest.approx(-1.0439385332046727, abs=1e-14)
 
 
@@ -50,9 +47,9 @@ def test_log_likelihood_worked_by_hand_nonzero_offset():
     #   mean = 1 + 2 * 4 = 9, var = 4 * 0.5 = 2, residual = -2, residual^2 / var = 2
     #   log N = -0.5 * (log(2 pi) + log 2 + 2) = -0.5 * (1.8378770664 + 0.6931471806 + 2)
     #         = -2.2655121234846454
-    v = range_log_likelihood(7.0, np.array(4.0), 1.0, 2.0, 0.5, 0.01)
+    v = RangeModel(1.0, 2.0, 0.5, 0.01).log_likelihood(7.0, np.array(4.0))
     assert v == pytest.approx(-2.2655121234846454, abs=1e-14)
-    mean, var = range_mean_variance(np.array(4.0), 1.0, 2.0, 0.5, 0.01)
+    mean, var = RangeModel(1.0, 2.0, 0.5, 0.01).mean_variance(np.array(4.0))
     assert (mean, var) == (9.0, 2.0)
 
 
@@ -62,20 +59,20 @@ def test_variance_floor_at_zero_range():
     #            = 1.3836465597893728  (a density above 1: finite, not singular)
     #   z = 0.1: one standard deviation off, 0.5 less: 0.8836465597893728
     r = np.array([0.0, 0.0])
-    mean, var = range_mean_variance(r, **PAPER)
+    mean, var = RangeModel(**PAPER).mean_variance(r)
     np.testing.assert_array_equal(var, [0.01, 0.01])
     np.testing.assert_array_equal(mean, [0.0, 0.0])
-    v = range_log_likelihood(np.array([0.0, 0.1]), r, **PAPER)
+    v = RangeModel(**PAPER).log_likelihood(np.array([0.0, 0.1]), r)
     np.testing.assert_allclose(v, [1.3836465597893728, 0.8836465597893728], atol=1e-13)
     # the floor only acts below r = floor / sigma_z2 = 0.1 m
-    _, var = range_mean_variance(np.array([0.05, 0.1, 0.2, 10.0]), **PAPER)
+    _, var = RangeModel(**PAPER).mean_variance(np.array([0.05, 0.1, 0.2, 10.0]))
     np.testing.assert_allclose(var, [0.01, 0.01, 0.02, 1.0])
 
 
 def test_negative_range_is_evaluated_as_is():
     # z = -0.1 at r = 0 is a legitimate Gaussian sample: same density as z = +0.1
-    a = range_log_likelihood(-0.1, np.array(0.0), **PAPER)
-    b = range_log_likelihood(0.1, np.array(0.0), **PAPER)
+    a = RangeModel(**PAPER).log_likelihood(-0.1, np.array(0.0))
+    b = RangeModel(**PAPER).log_likelihood(0.1, np.array(0.0))
     assert np.isfinite(a) and a == pytest.approx(b)
 
 
@@ -88,7 +85,7 @@ def test_motion_noise_second_moment_is_0_05():
     x0 = np.zeros((n_draws, 1, 2))
     c = np.array([[1.0, 0.0]])
     noise = motion_step(x0, c, sigma_c2, rng)[:, 0, :] - c[0]
-    sq = np.sum(noise ** 2, axis=1)
+    sq = np.sum(noise**2, axis=1)
     se = 2 * sigma_c2 / math.sqrt(n_draws)
     assert abs(sq.mean() - 0.05) < 5 * se
     # per axis: zero mean, variance sigma_c2, uncorrelated
@@ -152,7 +149,7 @@ def test_pair_order():
 @pytest.mark.parametrize("k", [1, 2, 3, 5])
 def test_measure_shapes(k):
     robots = np.arange(2 * k, dtype=float).reshape(k, 2) * 7.0
-    z_src, z_rr = measure(robots, np.array([100.0, 100.0]), np.random.default_rng(0), *PAPER.values())
+    z_src, z_rr = measure(robots, np.array([100.0, 100.0]), RangeModel(**PAPER), np.random.default_rng(0))
     assert z_src.shape == (k,) and z_rr.shape == (k * (k - 1) // 2,)
     assert np.all(np.isfinite(z_src)) and np.all(np.isfinite(z_rr))
 
@@ -167,7 +164,7 @@ def test_measure_statistics_match_eq1():
     zs = np.empty((n, 3))
     zr = np.empty((n, 3))
     for t in range(n):
-        zs[t], zr[t] = measure(robots, src, rng, *PAPER.values())
+        zs[t], zr[t] = measure(robots, src, RangeModel(**PAPER), rng)
     for z, r in ((zs, r_src), (zr, r_rr)):
         var = 0.1 * r
         assert np.all(np.abs(z.mean(axis=0) - r) < 5 * np.sqrt(var / n))
@@ -180,16 +177,16 @@ def test_measure_statistics_match_eq1():
 def test_measure_draw_order_source_first():
     robots = np.array([[0.0, 0.0], [5.0, 0.0]])
     src = np.array([100.0, 100.0])
-    z_src, z_rr = measure(robots, src, np.random.default_rng(7), *PAPER.values())
+    z_src, z_rr = measure(robots, src, RangeModel(**PAPER), np.random.default_rng(7))
     rng = np.random.default_rng(7)
-    exp_src = sample_ranges(np.linalg.norm(robots - src, axis=1), rng, *PAPER.values())
-    exp_rr = sample_ranges(np.array([5.0]), rng, *PAPER.values())
+    exp_src = RangeModel(**PAPER).sample(np.linalg.norm(robots - src, axis=1), rng)
+    exp_rr = RangeModel(**PAPER).sample(np.array([5.0]), rng)
     np.testing.assert_array_equal(z_src, exp_src)
     np.testing.assert_array_equal(z_rr, exp_rr)
 
 
 def test_sample_ranges_at_zero_uses_floor():
-    z = sample_ranges(np.zeros(50_000), np.random.default_rng(3), *PAPER.values())
+    z = RangeModel(**PAPER).sample(np.zeros(50_000), np.random.default_rng(3))
     assert abs(z.std() - 0.1) < 0.002  # sqrt(0.01) = 0.1
     assert np.any(z < 0)  # negative samples occur and are legitimate
 
@@ -214,7 +211,6 @@ def test_distances_broadcast_shapes(n, m, data):
     d = distances(a, b)
     assert d.shape == (n, m)
     np.testing.assert_array_equal(d, distances(b, a))
-    np.testing.assert_array_equal(d, distances_xy(a[..., 0], a[..., 1], b[..., 0], b[..., 1]))
     a0, b0 = a.copy(), b.copy()
     distances(a, b)
     np.testing.assert_array_equal(a, a0)  # works in place on its temporaries only
@@ -225,13 +221,16 @@ def test_distances_broadcast_shapes(n, m, data):
 @given(
     hnp.arrays(np.float64, 5, elements=st.floats(-1e3, 1e4)),
     hnp.arrays(np.float64, 5, elements=st.floats(0.0, 1e4)),
-    st.floats(-10, 10), st.floats(0.1, 5), st.floats(1e-3, 5), st.floats(1e-4, 1.0),
+    st.floats(-10, 10),
+    st.floats(0.1, 5),
+    st.floats(1e-3, 5),
+    st.floats(1e-4, 1.0),
 )
 def test_log_likelihood_finite_and_matches_scipy(z, r, a0, a, sz2, floor):
-    ll = range_log_likelihood(z, r, a0, a, sz2, floor)
+    ll = RangeModel(a0, a, sz2, floor).log_likelihood(z, r)
     assert ll.shape == (5,)
     assert np.all(np.isfinite(ll))
-    mean, var = range_mean_variance(r, a0, a, sz2, floor)
+    mean, var = RangeModel(a0, a, sz2, floor).mean_variance(r)
     assert np.all(var >= floor)
     np.testing.assert_allclose(ll, stats.norm.logpdf(z, mean, np.sqrt(var)), rtol=1e-10, atol=1e-10)
 
@@ -242,7 +241,7 @@ def test_measure_property_shapes(k, data):
     robots = data.draw(hnp.arrays(np.float64, (k, 2), elements=st.floats(-200, 200)))
     src = data.draw(hnp.arrays(np.float64, 2, elements=st.floats(-200, 200)))
     seed = data.draw(st.integers(0, 2**32 - 1))
-    z_src, z_rr = measure(robots, src, np.random.default_rng(seed), *PAPER.values())
+    z_src, z_rr = measure(robots, src, RangeModel(**PAPER), np.random.default_rng(seed))
     assert z_src.shape == (k,) and z_rr.shape == (num_pairs(k),)
     assert np.all(np.isfinite(z_src)) and np.all(np.isfinite(z_rr))
 

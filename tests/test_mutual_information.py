@@ -117,11 +117,19 @@ ACCURACY_CASES = [
     for k in (1, 2, 3)
     for kind in ("broad", "concentrated", "multimodal")
     for layout in ("close", "spread", "near")
-] + [(k, kind, layout, True) for k, kind, layout in [
-    (1, "broad", "close"), (1, "multimodal", "near"),
-    (2, "concentrated", "close"), (2, "broad", "near"), (2, "multimodal", "spread"),
-    (3, "broad", "close"), (3, "multimodal", "near"), (3, "concentrated", "spread"),
-]]
+] + [
+    (k, kind, layout, True)
+    for k, kind, layout in [
+        (1, "broad", "close"),
+        (1, "multimodal", "near"),
+        (2, "concentrated", "close"),
+        (2, "broad", "near"),
+        (2, "multimodal", "spread"),
+        (3, "broad", "close"),
+        (3, "multimodal", "near"),
+        (3, "concentrated", "spread"),
+    ]
+]
 
 
 @pytest.mark.parametrize(
@@ -131,7 +139,12 @@ ACCURACY_CASES = [
 )
 def test_accuracy_against_brute_force_monte_carlo(k, kind, layout, duplicates):
     m_r, m_s = PAPER_COUNTS[k]
-    seed = 1000 * k + 100 * ["broad", "concentrated", "multimodal"].index(kind) + 10 * list(LAYOUTS).index(layout) + duplicates
+    seed = (
+        1000 * k
+        + 100 * ["broad", "concentrated", "multimodal"].index(kind)
+        + 10 * list(LAYOUTS).index(layout)
+        + duplicates
+    )
     belief = make_belief(kind, layout, k, m_r, m_s, seed, duplicates=duplicates)
     ref, se = reference_mi(*belief, seed=seed)
     assert se < 0.01  # the reference itself is precise enough for the comparison
@@ -354,7 +367,9 @@ def test_bad_inputs_raise_value_error_naming_the_argument(index, bad, name):
         mutual_information_and_gradient(*args)
 
 
-@pytest.mark.parametrize("index,name", [(0, "robot_positions"), (1, "robot_weights"), (2, "source_particles"), (3, "source_weights")])
+@pytest.mark.parametrize(
+    "index,name", [(0, "robot_positions"), (1, "robot_weights"), (2, "source_particles"), (3, "source_weights")]
+)
 def test_non_finite_inputs_raise(index, name):
     args = [a.copy() for a in _good()]
     args[index].flat[0] = np.nan

@@ -49,9 +49,17 @@ def documented_size(cls, k):
 def agent_blocks(k):
     """(name, size, low, high) of an agent's observation, from the SLASSParallelEnv docstring."""
     o = k - 1
-    return [("own_estimate", 2, -2, 2), ("own_std", 2, 0, 1), ("source_relative", 2, -3, 3),
-            ("source_cov", 3, -1, 1), ("source_range", 1, -1, 2), ("robot_ranges", o, -1, 2),
-            ("others_relative", 2 * o, -3, 3), ("stopped", k, 0, 1), ("time_left", 1, 0, 1)]
+    return [
+        ("own_estimate", 2, -2, 2),
+        ("own_std", 2, 0, 1),
+        ("source_relative", 2, -3, 3),
+        ("source_cov", 3, -1, 1),
+        ("source_range", 1, -1, 2),
+        ("robot_ranges", o, -1, 2),
+        ("others_relative", 2 * o, -3, 3),
+        ("stopped", k, 0, 1),
+        ("time_left", 1, 0, 1),
+    ]
 
 
 def block_slices(k):
@@ -103,24 +111,41 @@ def run_plan(env, plan, action_seed=0):
 def snapshot(e):
     core, w, b = e.core, e.core.world, e.core.belief
     return {
-        "robot_positions": w.robot_positions.copy(), "stopped": w.stopped.copy(), "cycle": w.cycle,
+        "robot_positions": w.robot_positions.copy(),
+        "stopped": w.stopped.copy(),
+        "cycle": w.cycle,
         "meas_rng": copy.deepcopy(w.measurement_rng.bit_generator.state),
         "motion_rng": copy.deepcopy(w.motion_rng.bit_generator.state),
         "filter_rng": copy.deepcopy(b.rng.bit_generator.state),
         "env_rng": copy.deepcopy(e.np_random.bit_generator.state),
-        "robot_particles": np.array(b.robot_particles), "source_particles": np.array(b.source_particles),
-        "log_robot_weights": b.log_robot_weights.copy(), "log_source_weights": b.log_source_weights.copy(),
-        "source_ranges": np.array(core.source_ranges), "robot_ranges": np.array(core.robot_ranges),
-        "n_trails": len(core.trails), "violations_total": core.violations_total,
-        "health": b.health.as_dict(), "agents": list(e.agents),
+        "robot_particles": np.array(b.robot_particles),
+        "source_particles": np.array(b.source_particles),
+        "log_robot_weights": b.log_robot_weights.copy(),
+        "log_source_weights": b.log_source_weights.copy(),
+        "source_ranges": np.array(core.source_ranges),
+        "robot_ranges": np.array(core.robot_ranges),
+        "n_trails": len(core.trails),
+        "violations_total": core.violations_total,
+        "health": b.health.as_dict(),
+        "agents": list(e.agents),
     }
 
 
 @pytest.fixture
 def no_warnings():
+    """Every warning is an error, except the one for PettingZoo's API tests' own dummy reset
+    option ``{"options": 1}``, which the env ignores and names."""
     with warnings.catch_warnings():
         warnings.simplefilter("error")
+        warnings.filterwarnings("ignore", message=r"ignoring unknown reset option\(s\) \['options'\]")
         yield
+
+
+def test_unknown_reset_option_is_named_in_a_warning_and_ignored():
+    env = par(2, max_cycles=5)
+    with pytest.warns(UserWarning, match="source_positon"):
+        env.reset(seed=0, options={"source_positon": (50.0, 50.0)})
+    np.testing.assert_array_equal(env.true_source_position, [100.0, 100.0])
 
 
 # ---------------------------------------------------------------------------- PettingZoo's own tests
@@ -141,8 +166,7 @@ def test_api_tests_with_more_robots_than_the_paper(no_warnings):
 
 @pytest.mark.parametrize("k", KS)
 def test_render_test(k, no_warnings):
-    render_test(lambda render_mode=None: slass_env.env(render_mode=render_mode, num_robots=k, max_cycles=20,
-                                                       **SMALL))
+    render_test(lambda render_mode=None: slass_env.env(render_mode=render_mode, num_robots=k, max_cycles=20, **SMALL))
 
 
 @pytest.mark.parametrize("k", KS)
@@ -222,9 +246,16 @@ def test_random_rollouts_types_spaces_and_no_shared_memory(k):
             steps += 1
             for d in (new_obs, rewards, terms, truncs, infos):
                 assert set(d) == set(env.possible_agents)
-            internals = [env.belief.robot_particles, env.belief.source_particles, env.belief.log_robot_weights,
-                         env.belief.log_source_weights, env.core.world.robot_positions, env.core.world.stopped,
-                         np.asarray(env.core.source_ranges), np.asarray(env.core.robot_ranges)]
+            internals = [
+                env.belief.robot_particles,
+                env.belief.source_particles,
+                env.belief.log_robot_weights,
+                env.belief.log_source_weights,
+                env.core.world.robot_positions,
+                env.core.world.stopped,
+                np.asarray(env.core.source_ranges),
+                np.asarray(env.core.robot_ranges),
+            ]
             for a in env.possible_agents:
                 o = new_obs[a]
                 assert isinstance(o, np.ndarray) and o.dtype == np.float32
@@ -253,8 +284,19 @@ def test_infos_per_agent(k):
     pos, src = env.true_robot_positions, env.true_source_position
     for i, a in enumerate(env.possible_agents):
         info = infos[a]
-        assert {"cycle", "distances", "source_error", "robot_errors", "min_separation", "separation_violations",
-                "separation_violations_total", "stopped", "success", "filter", "distance"} <= set(info)
+        assert {
+            "cycle",
+            "distances",
+            "source_error",
+            "robot_errors",
+            "min_separation",
+            "separation_violations",
+            "separation_violations_total",
+            "stopped",
+            "success",
+            "filter",
+            "distance",
+        } <= set(info)
         assert info["cycle"] == 3 and info["distances"].shape == (k,) and info["stopped"].shape == (k,)
         np.testing.assert_allclose(info["distances"], np.linalg.norm(pos - src, axis=1), rtol=1e-12)
         assert type(info["distance"]) is float and info["distance"] == info["distances"][i]
@@ -309,7 +351,7 @@ def test_step_after_the_end_raises():
     with pytest.raises(RuntimeError):
         env.step({})
     env.reset(seed=0)
-    for t in range(2):
+    for _ in range(2):
         _, _, terms, truncs, _ = env.step({})
     assert all(truncs.values()) and not any(terms.values())
     assert env.agents == []
@@ -360,8 +402,9 @@ def test_stopped_agent_stays_until_the_end(sharing):
     frozen = env.true_robot_positions[0].copy()
     ranges = []
     for _ in range(4):
-        obs, rewards, terms, truncs, infos = env.step({"robot_0": np.array([1.0, 0.0], np.float32),
-                                                       "robot_1": np.zeros(2, np.float32)})
+        obs, rewards, terms, truncs, infos = env.step(
+            {"robot_0": np.array([1.0, 0.0], np.float32), "robot_1": np.zeros(2, np.float32)}
+        )
         assert env.agents == ["robot_0", "robot_1"], "a stopped robot stays an agent until the episode ends"
         assert set(obs) == set(rewards) == set(terms) == {"robot_0", "robot_1"}
         assert np.array_equal(env.true_robot_positions[0], frozen)

@@ -10,12 +10,18 @@ import policies
 from policies import Decision, make, run_episode
 from policies.projection import project_controls, separation_ok
 from slass_env import SLASSConfig
-from slass_env.gym_env import SLASSEnv
+from slass_env.envs.gym_env import SLASSEnv
 
 
 def _decision(env: SLASSEnv, obs) -> Decision:
-    return Decision(observation=obs, agent_observations=tuple(env.core.agent_observations()), belief=env.belief,
-                    stopped=np.array(env.stopped), cycle=env.core.world.cycle, config=env.config)
+    return Decision(
+        observation=obs,
+        agent_observations=tuple(env.core.agent_observations()),
+        belief=env.belief,
+        stopped=np.array(env.stopped),
+        cycle=env.core.world.cycle,
+        config=env.config,
+    )
 
 
 def _planned_ok(rec, d_min):
@@ -27,8 +33,8 @@ def _planned_ok(rec, d_min):
 def test_registry_builds_every_scripted_policy():
     assert {"mi", "flocking", "two-stage", "random", "sb3"} <= set(policies.available())
     assert isinstance(make("mi"), policies.MIGradientPolicy)
-    assert make("two-stage").estimator == "two_stage"
-    assert make("flocking").estimator == "rbpf"
+    assert make("two-stage").requires_belief == "two_stage"
+    assert make("flocking").requires_belief == "rbpf"
 
 
 @pytest.mark.parametrize("name", ["nope", "MI", ""])
@@ -126,15 +132,20 @@ def test_mi_k2_reaches_the_source_in_most_seeded_trials():
 
 def test_two_stage_policy_runs_on_the_two_stage_belief():
     cfg = SLASSConfig.paper(2, max_cycles=40)
-    env = SLASSEnv(config=cfg.replace(estimator="two_stage"))
+    env = SLASSEnv(config=cfg.replace(belief="two_stage"))
     rec = run_episode(cfg, make("two-stage"), seed=1, env=env)
     assert type(env.belief).__name__ == "TwoStageFilter"
     assert rec.cycles == 40 and _planned_ok(rec, cfg.d_min)
 
 
 def test_stopped_robots_get_zero_controls():
-    cfg = SLASSConfig(num_robots=2, robot_starts=((106.5, 100.0), (100.0, 115.0)), num_robot_particles=20,
-                      num_source_particles=50, max_cycles=30)
+    cfg = SLASSConfig(
+        num_robots=2,
+        robot_starts=((106.5, 100.0), (100.0, 115.0)),
+        num_robot_particles=20,
+        num_source_particles=50,
+        max_cycles=30,
+    )
     env = SLASSEnv(config=cfg)
     obs, _ = env.reset(seed=0)
     pol = make("mi")

@@ -14,14 +14,14 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 from scipy import stats
 
-import slass_env.rbpf as rbpf_module
-import slass_env.two_stage as two_stage_module
+import slass_env.belief.rbpf as rbpf_module
+import slass_env.belief.two_stage as two_stage_module
 from slass_env import RBPF, SLASSConfig, TwoStageFilter, World
-from slass_env.models import pair_indices, range_log_likelihood
-from slass_env.resampling import effective_sample_size, systematic_resample, systematic_resample_rows
+from slass_env.belief.resampling import effective_sample_size, systematic_resample, systematic_resample_rows
+from slass_env.model import RangeModel, pair_indices
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from reference_rbpf import ReferenceRBPF  # noqa: E402
+from slass_env.belief.reference import ReferenceRBPF  # noqa: E402
 
 HYP = settings(max_examples=60, deadline=None)
 FILTERS = [RBPF, TwoStageFilter]
@@ -75,10 +75,14 @@ def copy_particles(src, dst):
 
 def snapshot(f):
     return dict(
-        robots=np.array(f.robot_particles), sources=np.array(f.source_particles),
-        lwr=np.array(f.log_robot_weights), lws=np.array(f.log_source_weights),
-        health=f.health.as_dict(), rng=f.rng.bit_generator.state,
-        src_est=f.source_estimate()[0], rob_est=f.robot_estimate()[0],
+        robots=np.array(f.robot_particles),
+        sources=np.array(f.source_particles),
+        lwr=np.array(f.log_robot_weights),
+        lws=np.array(f.log_source_weights),
+        health=f.health.as_dict(),
+        rng=f.rng.bit_generator.state,
+        src_est=f.source_estimate()[0],
+        rob_est=f.robot_estimate()[0],
     )
 
 
@@ -298,11 +302,31 @@ def test_paper_k2_scripted_brings_source_error_to_a_few_metres():
 
 
 # ================================================================ (c) input validation
-BAD_SOURCE = [[np.nan, 100.0], [np.inf, 100.0], [100.0, -np.inf], [100.0], [100.0, 100.0, 100.0],
-              [[100.0, 100.0]], "ab", None, ["a", "b"], np.array([1, 2], dtype=object), [True, False]]
+BAD_SOURCE = [
+    [np.nan, 100.0],
+    [np.inf, 100.0],
+    [100.0, -np.inf],
+    [100.0],
+    [100.0, 100.0, 100.0],
+    [[100.0, 100.0]],
+    "ab",
+    None,
+    ["a", "b"],
+    np.array([1, 2], dtype=object),
+    [True, False],
+]
 BAD_ROBOT = [[np.nan], [np.inf], [-np.inf], [], [5.0, 5.0], [[5.0]], None, "x"]
-BAD_CONTROLS = [[[np.nan, 0.0], [1.0, 0.0]], [[np.inf, 0.0], [1.0, 0.0]], [1.0, 0.0, 1.0, 0.0], [1.0, 0.0],
-                [[1.0, 0.0, 0.0], [1.0, 0.0, 0.0]], [[1.0, 0.0]] * 3, None, "up", [["a", "b"], ["c", "d"]]]
+BAD_CONTROLS = [
+    [[np.nan, 0.0], [1.0, 0.0]],
+    [[np.inf, 0.0], [1.0, 0.0]],
+    [1.0, 0.0, 1.0, 0.0],
+    [1.0, 0.0],
+    [[1.0, 0.0, 0.0], [1.0, 0.0, 0.0]],
+    [[1.0, 0.0]] * 3,
+    None,
+    "up",
+    [["a", "b"], ["c", "d"]],
+]
 
 
 @pytest.mark.parametrize("cls", FILTERS)
@@ -433,9 +457,16 @@ def test_all_ranges_gated_leaves_weights_unchanged():
 def test_robot_on_the_source_zero_range(cls):
     """A robot exactly on the source: r ~ 0 for every particle, z = 0 (and slightly negative).
     The variance floor keeps every likelihood finite."""
-    cfg = SLASSConfig(num_robots=1, robot_starts=((10.0, 0.0),), source_position=(0.0, 0.0),
-                      area=(0.0, 0.0, 1e-9, 1e-9), sigma_c2=0.0, sigma_s2=0.0,
-                      num_robot_particles=10, num_source_particles=10)
+    cfg = SLASSConfig(
+        num_robots=1,
+        robot_starts=((10.0, 0.0),),
+        source_position=(0.0, 0.0),
+        area=(0.0, 0.0, 1e-9, 1e-9),
+        sigma_c2=0.0,
+        sigma_s2=0.0,
+        num_robot_particles=10,
+        num_source_particles=10,
+    )
     f = cls(cfg, 0)
     for _ in range(10):
         f.predict([[-1.0, 0.0]])
@@ -448,9 +479,16 @@ def test_robot_on_the_source_zero_range(cls):
 
 
 def test_zero_range_weights_equal_reference():
-    cfg = SLASSConfig(num_robots=2, robot_starts=((10.0, 0.0), (0.0, 10.0)), source_position=(5.0, 5.0),
-                      area=(0.0, 0.0, 10.0, 10.0), stop_radius=1.0, resample_threshold=0.0,
-                      num_robot_particles=20, num_source_particles=50)
+    cfg = SLASSConfig(
+        num_robots=2,
+        robot_starts=((10.0, 0.0), (0.0, 10.0)),
+        source_position=(5.0, 5.0),
+        area=(0.0, 0.0, 10.0, 10.0),
+        stop_radius=1.0,
+        resample_threshold=0.0,
+        num_robot_particles=20,
+        num_source_particles=50,
+    )
     fast, ref = RBPF(cfg, 0), ReferenceRBPF(cfg, 1)
     fast.predict([[-5.0, 5.0], [5.0, -5.0]])  # both robots (nearly) on the source, 0 m apart
     copy_particles(fast, ref)
@@ -495,8 +533,10 @@ def test_all_source_likelihoods_underflow_at_once():
     run(f, log, truth, src)  # paper setting: weights uniform after the last resampling
     x0, y0, x1, y1 = cfg.area
     rp = f.robot_particles
-    far = np.hypot(np.maximum(np.abs(rp[..., 0] - x0), np.abs(rp[..., 0] - x1)),
-                   np.maximum(np.abs(rp[..., 1] - y0), np.abs(rp[..., 1] - y1))).max(axis=0)
+    far = np.hypot(
+        np.maximum(np.abs(rp[..., 0] - x0), np.abs(rp[..., 0] - x1)),
+        np.maximum(np.abs(rp[..., 1] - y0), np.abs(rp[..., 1] - y1)),
+    ).max(axis=0)
     z_src = far + 4.0 * np.sqrt(far * cfg.sigma_z2)  # 4 sigma beyond the farthest corner: kept by the gate
     k1, k2 = pair_indices(3)
     z_rr = np.linalg.norm(truth[-1][k1] - truth[-1][k2], axis=1)
@@ -523,13 +563,13 @@ def test_non_finite_likelihood_resets_and_is_recorded(cls, module, monkeypatch):
     f, truth, src = warmed_up(cfg, n_cycles=5, cls=cls)
     wr, ws = f.robot_weights.copy(), f.source_weights.copy()
 
-    def nan_terms(z, r, cfg):
-        return np.full(np.shape(r), np.nan), np.full(np.shape(r), np.nan)
+    def nan_pairs(z, robot_particles, pairs, keep, model):
+        return np.full(robot_particles.shape[0], np.nan)
 
     def nan_accumulate(acc, *args):
         acc[...] = np.nan
 
-    monkeypatch.setattr(module, "range_terms", nan_terms)
+    monkeypatch.setattr(module, "pair_log_likelihood", nan_pairs)
     monkeypatch.setattr(module, "accumulate_range_loglik", nan_accumulate)
     f.update(np.linalg.norm(truth - src, axis=1), [np.linalg.norm(truth[0] - truth[1])])
     assert f.health.weight_resets >= 1
@@ -623,8 +663,10 @@ def test_systematic_resample_count_bounds(w, seed):
 
 
 @HYP
-@given(hnp.arrays(np.float64, st.tuples(st.integers(1, 6), st.integers(1, 20)), elements=st.floats(0.0, 1.0)),
-       st.integers(0, 2**32 - 1))
+@given(
+    hnp.arrays(np.float64, st.tuples(st.integers(1, 6), st.integers(1, 20)), elements=st.floats(0.0, 1.0)),
+    st.integers(0, 2**32 - 1),
+)
 def test_systematic_resample_rows_bounds_and_equals_1d(w, seed):
     w = np.where(w.sum(axis=1, keepdims=True) > 0, w, 1.0)
     w = w / w.sum(axis=1, keepdims=True)
@@ -658,8 +700,9 @@ def test_systematic_resampling_degenerate_weights():
     w = np.zeros(5)
     w[3] = 1.0
     np.testing.assert_array_equal(systematic_resample(w, np.random.default_rng(0)), [3] * 5)
-    np.testing.assert_array_equal(systematic_resample_rows(np.stack([w, np.roll(w, 1)]), np.random.default_rng(0)),
-                                  [[3] * 5, [4] * 5])
+    np.testing.assert_array_equal(
+        systematic_resample_rows(np.stack([w, np.roll(w, 1)]), np.random.default_rng(0)), [[3] * 5, [4] * 5]
+    )
     # slightly unnormalised rows (round-off) still give exactly M indices in range
     w = np.full(6, 1 / 6 - 1e-15)
     assert systematic_resample(w, np.random.default_rng(1)).shape == (6,)
@@ -796,7 +839,7 @@ def test_two_stage_robot_update_uses_only_pair_ranges():
         np.testing.assert_array_equal(a.robot_particles, b.robot_particles)
         # stage 1 is the pair-range posterior: w_i ∝ w_prev,i N(z_rr; r_i, r_i sigma_z2)
         r = np.linalg.norm(rp[:, 0] - rp[:, 1], axis=1)
-        lw = prev + range_log_likelihood(z_rr[0], r, 0.0, 1.0, 0.1, 0.01)
+        lw = prev + RangeModel(0.0, 1.0, 0.1, 0.01).log_likelihood(z_rr[0], r)
         np.testing.assert_allclose(a.robot_weights, np.exp(lw - np.logaddexp.reduce(lw)), atol=1e-12)
 
 
@@ -823,7 +866,7 @@ def test_two_stage_source_weights_from_robot_estimate():
     xhat = np.einsum("i,ikd->kd", f.robot_weights, f.robot_particles)  # no resampling: still the stage-1 mean
     lw = prev.copy()
     for k in range(2):
-        lw += range_log_likelihood(z_src[k], np.linalg.norm(sp - xhat[k], axis=1), 0.0, 1.0, 0.1, 0.01)
+        lw += RangeModel(0.0, 1.0, 0.1, 0.01).log_likelihood(z_src[k], np.linalg.norm(sp - xhat[k], axis=1))
     np.testing.assert_allclose(f.source_weights[0], np.exp(lw - np.logaddexp.reduce(lw)), atol=1e-12)
 
 
@@ -841,9 +884,9 @@ def test_two_stage_converges_in_easy_setting():
 
 
 def test_two_stage_is_used_by_the_estimator_field():
-    from slass_env.core import make_belief
+    from slass_env.belief import make_belief
 
-    assert isinstance(make_belief(small_config(2, estimator="two_stage"), np.random.default_rng(0)), TwoStageFilter)
+    assert isinstance(make_belief(small_config(2, belief="two_stage"), np.random.default_rng(0)), TwoStageFilter)
     assert isinstance(make_belief(small_config(2), np.random.default_rng(0)), RBPF)
 
 

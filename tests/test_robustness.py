@@ -40,13 +40,13 @@ from hypothesis.extra import numpy as hnp
 
 import policies
 from slass_env import RBPF, SLASSConfig, TwoStageFilter
-from slass_env.gym_env import SLASSEnv
-from slass_env.models import (
+from slass_env.envs.gym_env import SLASSEnv
+from slass_env.envs.pz_env import SLASSParallelEnv
+from slass_env.model import (
+    RangeModel,
     distances,
-    range_log_likelihood,
     unit_controls,
 )
-from slass_env.pz_env import SLASSParallelEnv
 
 REPO = Path(__file__).resolve().parents[1]
 THIS = Path(__file__).resolve()
@@ -63,8 +63,8 @@ def gym_env(k=2, **kw) -> SLASSEnv:
     return SLASSEnv(config=cfg(k, **kw))
 
 
-def par_env(k=2, **kw) -> SLASSParallelEnv:
-    return SLASSParallelEnv(config=cfg(k, **kw))
+def par_env(k=2, reward_sharing="team", **kw) -> SLASSParallelEnv:
+    return SLASSParallelEnv(config=cfg(k, **kw), reward_sharing=reward_sharing)
 
 
 # ============================================================================ helpers
@@ -102,24 +102,36 @@ def core_state(core) -> dict:
     """Every piece of mutable state of an env's core: truth, belief, generators, views."""
     w, b = core.world, core.belief
     return {
-        "true_robots": w.robot_positions.copy(), "stopped": w.stopped.copy(), "cycle": w.cycle,
+        "true_robots": w.robot_positions.copy(),
+        "stopped": w.stopped.copy(),
+        "cycle": w.cycle,
         "source": w.source_position.copy(),
         "meas_rng": copy.deepcopy(w.measurement_rng.bit_generator.state),
         "motion_rng": copy.deepcopy(w.motion_rng.bit_generator.state),
         "filter_rng": copy.deepcopy(b.rng.bit_generator.state),
-        "robot_particles": np.array(b.robot_particles), "source_particles": np.array(b.source_particles),
-        "log_robot_weights": b.log_robot_weights.copy(), "log_source_weights": b.log_source_weights.copy(),
-        "health": b.health.as_dict(), "source_ranges": np.array(core.source_ranges),
-        "robot_ranges": np.array(core.robot_ranges), "trails": len(core.trails),
-        "violations": core.violations_total, "obs": core.centralised_observation(),
+        "robot_particles": np.array(b.robot_particles),
+        "source_particles": np.array(b.source_particles),
+        "log_robot_weights": b.log_robot_weights.copy(),
+        "log_source_weights": b.log_source_weights.copy(),
+        "health": b.health.as_dict(),
+        "source_ranges": np.array(core.source_ranges),
+        "robot_ranges": np.array(core.robot_ranges),
+        "trails": len(core.trails),
+        "violations": core.violations_total,
+        "obs": core.centralised_observation(),
         "agent_obs": core.agent_observations(),
     }
 
 
 def filter_state(f) -> dict:
-    return {"robot_particles": np.array(f.robot_particles), "source_particles": np.array(f.source_particles),
-            "lrw": f.log_robot_weights.copy(), "lsw": f.log_source_weights.copy(),
-            "rng": copy.deepcopy(f.rng.bit_generator.state), "health": f.health.as_dict()}
+    return {
+        "robot_particles": np.array(f.robot_particles),
+        "source_particles": np.array(f.source_particles),
+        "lrw": f.log_robot_weights.copy(),
+        "lsw": f.log_source_weights.copy(),
+        "rng": copy.deepcopy(f.rng.bit_generator.state),
+        "health": f.health.as_dict(),
+    }
 
 
 def assert_healthy(f) -> None:
@@ -161,7 +173,7 @@ BAD_GYM_ACTIONS = {  # name: (action for K robots, what the message must say)
 def test_bad_gym_action_named_and_nothing_changes(bad):
     make_bad, message = BAD_GYM_ACTIONS[bad]
     k = 2
-    env = gym_env(k, estimator="two_stage" if bad.startswith("-") else "rbpf")
+    env = gym_env(k, belief="two_stage" if bad.startswith("-") else "rbpf")
     env.reset(seed=5)
     env.step(np.array([1.0, 0.0, 0.0, 1.0], np.float32))
     before = core_state(env.core)
@@ -221,7 +233,7 @@ INVALID_CONFIGS = [  # (fields, the name the message must contain)
     ({"alpha": 0.0}, "alpha"),
     ({"max_cycles": 0}, "max_cycles"),
     ({"stop_radius": -5.0}, "stop_radius"),
-    ({"estimator": "kalman"}, "estimator"),
+    ({"belief": "kalman"}, "belief"),
     ({"robot_starts": ((0.0, 0.0), (0.0, 0.0))}, "robot_starts"),  # on each other
     ({"num_robots": 3, "robot_starts": ((0.0, 0.0), (5.0, 0.0), (5.0, 0.0))}, "robot_starts"),
     ({"robot_starts": ((100.0, 100.0), (0.0, 0.0))}, "robot_starts"),  # on the source
@@ -284,9 +296,17 @@ def test_standalone_filter_rejects_bad_ranges_naming_them_state_unchanged(cls, s
 
 
 @pytest.mark.parametrize("cls", FILTERS, ids=lambda c: c.__name__)
-@pytest.mark.parametrize("controls", [[[np.nan, 0.0], [0.0, 1.0]], [[1.0, 0.0]], [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
-                                      [["a", "b"], ["c", "d"]], [[np.inf, 0.0], [0.0, 0.0]]],
-                         ids=["nan", "short", "wide", "str", "inf"])
+@pytest.mark.parametrize(
+    "controls",
+    [
+        [[np.nan, 0.0], [0.0, 1.0]],
+        [[1.0, 0.0]],
+        [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
+        [["a", "b"], ["c", "d"]],
+        [[np.inf, 0.0], [0.0, 0.0]],
+    ],
+    ids=["nan", "short", "wide", "str", "inf"],
+)
 def test_standalone_filter_rejects_bad_controls_naming_them_state_unchanged(cls, controls):
     f = cls(cfg(2), rng=3)
     f.update([99.0, 96.0], [5.0])
@@ -332,8 +352,9 @@ def test_sb3_missing_model_file_names_the_path(tmp_path):
         policies.make("sb3")  # no path at all
 
 
-@pytest.mark.parametrize("kind", ["random_bytes", "empty", "zip_without_data", "zip_with_garbage_data",
-                                  "truncated_zip"])
+@pytest.mark.parametrize(
+    "kind", ["random_bytes", "empty", "zip_without_data", "zip_with_garbage_data", "truncated_zip"]
+)
 def test_sb3_corrupt_model_file_is_a_value_error_naming_the_path(tmp_path, kind):
     path = tmp_path / f"corrupt_{kind}.zip"
     rng = np.random.default_rng(0)
@@ -371,8 +392,13 @@ range_value = st.one_of(st.floats(-5.0, 260.0), st.sampled_from(EXTREME))
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(k=st.integers(1, 3), cls=st.sampled_from(FILTERS), thr=st.sampled_from([1.0, 0.5, 0.0]),
-       seed=st.integers(0, 2**16), data=st.data())
+@given(
+    k=st.integers(1, 3),
+    cls=st.sampled_from(FILTERS),
+    thr=st.sampled_from([1.0, 0.5, 0.0]),
+    seed=st.integers(0, 2**16),
+    data=st.data(),
+)
 def test_filters_never_produce_nan_or_inf_on_adversarial_ranges(k, cls, thr, seed, data):
     p = k * (k - 1) // 2
     f = cls(SLASSConfig(num_robots=k, num_robot_particles=6, num_source_particles=5, resample_threshold=thr), rng=seed)
@@ -402,7 +428,7 @@ def test_every_weight_underflowing_at_once_is_exact_in_log_domain(cls):
         f.update([137.0, 136.0], [7.0])
     rp = np.array(f.robot_particles)
     z_rr = distances(rp[:, 0], rp[:, 1]).max() + f.config.area_diagonal + 10.0
-    ll = range_log_likelihood(z_rr, distances(rp[:, 0], rp[:, 1]), 0.0, 1.0, 0.1, 0.01)
+    ll = RangeModel(0.0, 1.0, 0.1, 0.01).log_likelihood(z_rr, distances(rp[:, 0], rp[:, 1]))
     assert np.exp(ll).max() == 0.0  # the premise
     f.update([137.0, 136.0], [z_rr])
     assert f.health.gated_ranges == 0 and f.health.weight_resets == 0
@@ -430,14 +456,18 @@ def _set(arr, i, v):
 
 @pytest.mark.parametrize("estimator", ["rbpf", "two_stage"])
 def test_gym_env_outlier_range_is_gated_reported_and_harmless(monkeypatch, estimator):
-    env, twin = gym_env(2, estimator=estimator), gym_env(2, estimator=estimator)
+    env, twin = gym_env(2, belief=estimator), gym_env(2, belief=estimator)
     _, info0 = env.reset(seed=11)
     twin.reset(seed=11)
-    _inject_measurements(monkeypatch, env.core.world, {
-        3: lambda s, r: (_set(s, 0, 1e4), r),                       # a source range outlier
-        5: lambda s, r: (s, _set(r, 0, 1e4)),                       # a robot range outlier
-        7: lambda s, r: (np.full_like(s, -1e4), np.full_like(r, 1e8)),  # every range at once
-    })
+    _inject_measurements(
+        monkeypatch,
+        env.core.world,
+        {
+            3: lambda s, r: (_set(s, 0, 1e4), r),  # a source range outlier
+            5: lambda s, r: (s, _set(r, 0, 1e4)),  # a robot range outlier
+            7: lambda s, r: (np.full_like(s, -1e4), np.full_like(r, 1e8)),  # every range at once
+        },
+    )
     assert info0["filter"]["gated_ranges"] == 0
     expected_gated = {3: ["source[0]"], 5: ["robot[0]"], 7: ["source[0]", "source[1]", "robot[0]"]}
     a = np.array([1.0, 0.2, 0.2, 1.0], np.float32)
@@ -462,11 +492,15 @@ def test_gym_env_outlier_range_is_gated_reported_and_harmless(monkeypatch, estim
 def test_parallel_env_outlier_and_zero_range_reported_per_agent(monkeypatch):
     env = par_env(3)
     env.reset(seed=12)
-    _inject_measurements(monkeypatch, env.core.world, {
-        2: lambda s, r: (_set(s, 2, 1e4), r),
-        4: lambda s, r: (_set(s, 1, 0.0), r),     # robot 1 "on the source" though it is not
-        5: lambda s, r: (_set(s, 1, -0.2), r),    # and a negative reading
-    })
+    _inject_measurements(
+        monkeypatch,
+        env.core.world,
+        {
+            2: lambda s, r: (_set(s, 2, 1e4), r),
+            4: lambda s, r: (_set(s, 1, 0.0), r),  # robot 1 "on the source" though it is not
+            5: lambda s, r: (_set(s, 1, -0.2), r),  # and a negative reading
+        },
+    )
     rng = np.random.default_rng(1)
     for cycle in range(1, 8):
         obs, rew, _term, _trunc, infos = env.step(random_pz_actions(env, rng))
@@ -489,7 +523,7 @@ def test_env_every_weight_underflowing_at_once(monkeypatch, env_kind):
     def far_pair(s, r):
         rp = np.array(env.belief.robot_particles)
         z = distances(rp[:, 0], rp[:, 1]).max() + env.config.area_diagonal + 10.0
-        ll = range_log_likelihood(z, distances(rp[:, 0], rp[:, 1]), 0.0, 1.0, 0.1, 0.01)
+        ll = RangeModel(0.0, 1.0, 0.1, 0.01).log_likelihood(z, distances(rp[:, 0], rp[:, 1]))
         assert np.exp(ll).max() == 0.0  # the premise: every robot particle underflows
         return s, np.array([z])
 
@@ -507,25 +541,27 @@ def test_env_every_weight_underflowing_at_once(monkeypatch, env_kind):
         assert_healthy(env.belief)
 
 
-@pytest.mark.parametrize("estimator, module_name", [("rbpf", "slass_env.rbpf"), ("two_stage", "slass_env.two_stage")])
-def test_env_reports_weight_reset_when_every_likelihood_is_nan(monkeypatch, estimator, module_name):
+@pytest.mark.parametrize(
+    "belief, module_name", [("rbpf", "slass_env.belief.rbpf"), ("two_stage", "slass_env.belief.two_stage")]
+)
+def test_env_reports_weight_reset_when_every_likelihood_is_nan(monkeypatch, belief, module_name):
     """Fault injection below the gate: the likelihood pass returns NaN for one cycle. The
     filter resets the level (documented), ``info["filter"]["weight_resets"]`` counts it, and
     the observation stays finite and in its space."""
     import importlib
 
     module = importlib.import_module(module_name)
-    env = gym_env(2, estimator=estimator)
+    env = gym_env(2, belief=belief)
     env.reset(seed=14)
     a = np.array([1.0, 0.0, 0.0, 1.0], np.float32)
     env.step(a)
-    real = module.range_terms
-    monkeypatch.setattr(module, "range_terms", lambda z, r, c: (np.full(np.shape(r), np.nan),) * 2)
+    real = module.pair_log_likelihood
+    monkeypatch.setattr(module, "pair_log_likelihood", lambda z, rp, pairs, keep, model: np.full(rp.shape[0], np.nan))
     obs, _r, *_, info = env.step(a)
     assert info["filter"]["weight_resets"] >= 1
     assert_in_space(obs, env.observation_space)
     assert_healthy(env.belief)
-    monkeypatch.setattr(module, "range_terms", real)
+    monkeypatch.setattr(module, "pair_log_likelihood", real)
     resets = info["filter"]["weight_resets"]
     for _ in range(3):
         obs, _r, *_, info = env.step(a)
@@ -538,8 +574,14 @@ def test_robot_exactly_on_the_source_through_the_env(cls):
     """stop_radius = 0, no control error: robot 0 drives exactly onto the source (r = 0,
     ranges around 0, half of them negative) while robot 1 keeps moving."""
     estimator = "rbpf" if cls is RBPF else "two_stage"
-    env = gym_env(2, robot_starts=((3.0, 0.0), (0.0, 20.0)), source_position=(0.0, 0.0), stop_radius=0.0,
-                  sigma_c2=0.0, estimator=estimator)
+    env = gym_env(
+        2,
+        robot_starts=((3.0, 0.0), (0.0, 20.0)),
+        source_position=(0.0, 0.0),
+        stop_radius=0.0,
+        sigma_c2=0.0,
+        belief=estimator,
+    )
     env.reset(seed=15)
     for _ in range(3):
         obs, _r, _term, _trunc, info = env.step(np.array([-1.0, 0.0, 0.0, 1.0], np.float32))
@@ -586,9 +628,14 @@ def test_extreme_finite_ranges_raise_no_floating_point_warnings(cls):
 
 
 @settings(max_examples=25, deadline=None)
-@given(seed=st.integers(0, 2**16),
-       actions=hnp.arrays(np.float64, (8, 4), elements=st.one_of(
-           st.floats(-1.0, 1.0), st.sampled_from([0.0, -0.0, 5e-324, 1e-9, -1e-9, 3.0e38, -2.0]))))
+@given(
+    seed=st.integers(0, 2**16),
+    actions=hnp.arrays(
+        np.float64,
+        (8, 4),
+        elements=st.one_of(st.floats(-1.0, 1.0), st.sampled_from([0.0, -0.0, 5e-324, 1e-9, -1e-9, 3.0e38, -2.0])),
+    ),
+)
 def test_env_observations_stay_finite_and_in_space_for_any_bounded_action(seed, actions):
     env = gym_env(2, num_robot_particles=5, num_source_particles=5, max_cycles=6)
     obs, _ = env.reset(seed=seed)
@@ -604,7 +651,7 @@ def test_env_observations_stay_finite_and_in_space_for_any_bounded_action(seed, 
 # ============================================================================ 3. determinism
 def gym_episode_digest(k: int, estimator: str, seed: int, steps: int = 40) -> str:
     """Seeded random actions through two episodes (a truncation, then a seedless reset)."""
-    env = gym_env(k, estimator=estimator, max_cycles=25)
+    env = gym_env(k, belief=estimator, max_cycles=25)
     rng = np.random.default_rng(seed + 1)
     out = [env.reset(seed=seed)]
     for _ in range(steps):
@@ -630,7 +677,7 @@ def mid_episode_env(kind: str):
     """An env 5 cycles into a seeded episode (for pickling)."""
     rng = np.random.default_rng(7)
     if kind == "gym":
-        env = gym_env(3, estimator="two_stage", max_cycles=20)
+        env = gym_env(3, belief="two_stage", max_cycles=20)
         env.reset(seed=21)
         for _ in range(5):
             env.step(rng.uniform(-1, 1, 6).astype(np.float32))
@@ -669,9 +716,23 @@ def policy_config(name: str) -> SLASSConfig:
 
 
 def episode_record_digest(rec) -> str:
-    return digest([rec.true_positions, rec.estimated_positions, rec.source_estimates, rec.source_error,
-                   rec.distances, rec.min_separation, rec.planned_feasible, rec.rewards, rec.success, rec.cycles,
-                   rec.filter_health, rec.seed, rec.policy])
+    return digest(
+        [
+            rec.true_positions,
+            rec.estimated_positions,
+            rec.source_estimates,
+            rec.source_error,
+            rec.distances,
+            rec.min_separation,
+            rec.planned_feasible,
+            rec.rewards,
+            rec.success,
+            rec.cycles,
+            rec.filter_health,
+            rec.seed,
+            rec.policy,
+        ]
+    )
 
 
 def policy_digest(name: str, seed: int) -> str:
@@ -707,22 +768,30 @@ def other_process(tmp_path_factory):
         env = mid_episode_env(kind)
         (d / f"{kind}.pkl").write_bytes(pickle.dumps(env))
         originals[kind] = env
-    code = ("import importlib.util, json, sys\n"
-            f"spec = importlib.util.spec_from_file_location('robustness_sub', {str(THIS)!r})\n"
-            "m = importlib.util.module_from_spec(spec); spec.loader.exec_module(m)\n"
-            f"print('DIGESTS=' + json.dumps(m.all_digests({str(d)!r})))\n")
+    code = (
+        "import importlib.util, json, sys\n"
+        f"spec = importlib.util.spec_from_file_location('robustness_sub', {str(THIS)!r})\n"
+        "m = importlib.util.module_from_spec(spec); spec.loader.exec_module(m)\n"
+        f"print('DIGESTS=' + json.dumps(m.all_digests({str(d)!r})))\n"
+    )
     env = {**os.environ, "PYTHONHASHSEED": "4242"}
-    proc = subprocess.run([PY, "-c", code], capture_output=True, text=True, check=False, timeout=300, cwd=str(REPO), env=env)
+    proc = subprocess.run(
+        [PY, "-c", code], capture_output=True, text=True, check=False, timeout=300, cwd=str(REPO), env=env
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     line = [ln for ln in proc.stdout.splitlines() if ln.startswith("DIGESTS=")][-1]
-    return json.loads(line[len("DIGESTS="):]), originals
+    return json.loads(line[len("DIGESTS=") :]), originals
 
 
-@pytest.mark.parametrize("key, compute", [
-    ("gym_k1_rbpf", lambda: gym_episode_digest(1, "rbpf", 101)),
-    ("gym_k3_two_stage", lambda: gym_episode_digest(3, "two_stage", 102)),
-    ("parallel_k3", lambda: parallel_episode_digest(3, 103)),
-], ids=["gym_k1_rbpf", "gym_k3_two_stage", "parallel_k3"])
+@pytest.mark.parametrize(
+    "key, compute",
+    [
+        ("gym_k1_rbpf", lambda: gym_episode_digest(1, "rbpf", 101)),
+        ("gym_k3_two_stage", lambda: gym_episode_digest(3, "two_stage", 102)),
+        ("parallel_k3", lambda: parallel_episode_digest(3, 103)),
+    ],
+    ids=["gym_k1_rbpf", "gym_k3_two_stage", "parallel_k3"],
+)
 def test_same_seed_bit_identical_in_process_and_across_processes(other_process, key, compute):
     first, second = compute(), compute()
     assert first == second, "two in-process runs differ"

@@ -14,9 +14,9 @@ pytest.importorskip("stable_baselines3")
 from policies import make, run_episode  # noqa: E402
 from policies.base import Decision  # noqa: E402
 from policies.sb3_policy import MODELS_DIR, SB3Policy, resolve_model_path, shipped_models  # noqa: E402
-from slass_env.config import SLASSConfig  # noqa: E402
-from slass_env.gym_env import SLASSEnv  # noqa: E402
-from slass_env.pz_env import SLASSParallelEnv  # noqa: E402
+from slass_env.envs.gym_env import SLASSEnv  # noqa: E402
+from slass_env.envs.pz_env import SLASSParallelEnv  # noqa: E402
+from slass_env.model.config import SLASSConfig  # noqa: E402
 
 TINY = SLASSConfig(num_robots=2, num_robot_particles=10, num_source_particles=10, max_cycles=30)
 
@@ -40,8 +40,14 @@ def untrained(route: str, cfg: SLASSConfig, algo: str = "PPO", magnified: bool =
         from train.features import MagnifiedObs
 
         kw["features_extractor_class"] = MagnifiedObs
-    return cls("MlpPolicy", env, seed=0, device="cpu", policy_kwargs=kw,
-               **({"learning_starts": 0, "buffer_size": 10} if algo == "SAC" else {"n_steps": 64}))
+    return cls(
+        "MlpPolicy",
+        env,
+        seed=0,
+        device="cpu",
+        policy_kwargs=kw,
+        **({"learning_starts": 0, "buffer_size": 10} if algo == "SAC" else {"n_steps": 64}),
+    )
 
 
 def _single_agent_env(cfg):
@@ -88,8 +94,9 @@ def test_brief_example_runs():
     assert rec.cycles >= 1 and rec.policy["algorithm"] == "PPO"
 
 
-@pytest.mark.parametrize("route,algo,magnified", [("central", "PPO", False), ("shared", "PPO", True),
-                                                  ("central", "SAC", True)])
+@pytest.mark.parametrize(
+    "route,algo,magnified", [("central", "PPO", False), ("shared", "PPO", True), ("central", "SAC", True)]
+)
 def test_save_load_round_trip_same_actions(route, algo, magnified, tmp_path):
     model = untrained(route, TINY, algo, magnified)
     path = tmp_path / "m.zip"
@@ -113,8 +120,14 @@ def test_route_inferred_from_spaces_without_metadata(tmp_path):
         policy.reset(TINY, seed=0)
         env = SLASSEnv(config=TINY)
         obs, _ = env.reset(seed=0)
-        d = Decision(observation=obs, agent_observations=tuple(env.core.agent_observations()), belief=env.belief,
-                     stopped=np.array(env.stopped), cycle=0, config=TINY)
+        d = Decision(
+            observation=obs,
+            agent_observations=tuple(env.core.agent_observations()),
+            belief=env.belief,
+            stopped=np.array(env.stopped),
+            cycle=0,
+            config=TINY,
+        )
         assert policy.act(d).shape == (2, 2)
         assert policy._checked[(2, TINY.area)] == route
 
@@ -149,8 +162,9 @@ def test_space_mismatch_raises_value_error_saying_k(tmp_path):
     model.save(str(tmp_path / "k2.zip"))
     policy = SB3Policy(path=str(tmp_path / "k2.zip"))
     with pytest.raises(ValueError, match="K = 3"):
-        run_episode(SLASSConfig(num_robots=3, num_robot_particles=10, num_source_particles=10, max_cycles=5),
-                    policy, seed=0)
+        run_episode(
+            SLASSConfig(num_robots=3, num_robot_particles=10, num_source_particles=10, max_cycles=5), policy, seed=0
+        )
     shipped = make("sb3", path=shipped_name(2))
     with pytest.raises(ValueError, match="K = 1"):
         run_episode(SLASSConfig.paper(1, max_cycles=5), shipped, seed=0)
@@ -164,10 +178,24 @@ def test_resolve_model_path_accepts_names_and_paths():
 
 
 def test_slass_run_with_a_shipped_model(tmp_path):
-    from slass_env.cli import main
+    from slass_cli.main import main
 
-    rc = main(["run", "--policy", "sb3", "--model", shipped_name(2), "--robots", "2", "--cycles", "30",
-               "--out", str(tmp_path), "--no-progress"])
+    rc = main(
+        [
+            "run",
+            "--policy",
+            "sb3",
+            "--model",
+            shipped_name(2),
+            "--robots",
+            "2",
+            "--cycles",
+            "30",
+            "--out",
+            str(tmp_path),
+            "--no-progress",
+        ]
+    )
     assert rc == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["policy"]["name"] == "sb3" and summary["cycles"] == 30
@@ -186,8 +214,14 @@ def test_projection_option_keeps_planned_separation(tmp_path):
     obs, _ = env.reset(seed=1)
     policy.reset(TINY, seed=0)
     for _ in range(10):
-        d = Decision(observation=obs, agent_observations=tuple(env.core.agent_observations()), belief=env.belief,
-                     stopped=np.array(env.stopped), cycle=0, config=TINY)
+        d = Decision(
+            observation=obs,
+            agent_observations=tuple(env.core.agent_observations()),
+            belief=env.belief,
+            stopped=np.array(env.stopped),
+            cycle=0,
+            config=TINY,
+        )
         a = policy.act(d)
         robots, _ = env.belief.robot_estimate()
         planned = robots + a * TINY.step_length

@@ -14,12 +14,20 @@ pytest.importorskip("supersuit")
 
 from policies import run_episode  # noqa: E402
 from policies.sb3_policy import SB3Policy  # noqa: E402
-from slass_env.config import SLASSConfig  # noqa: E402
+from slass_env.model.config import SLASSConfig  # noqa: E402
 from train import common, ppo_central, ppo_shared, sac_central  # noqa: E402
 from train.cli import main as train_main  # noqa: E402
 
-TINY = dict(num_robots=2, num_robot_particles=10, num_source_particles=10, max_cycles=50,
-            eval_num_robot_particles=10, eval_num_source_particles=10, progress=False, checkpoint_freq=0)
+TINY = dict(
+    num_robots=2,
+    num_robot_particles=10,
+    num_source_particles=10,
+    max_cycles=50,
+    eval_num_robot_particles=10,
+    eval_num_source_particles=10,
+    progress=False,
+    checkpoint_freq=0,
+)
 
 
 def tiny_args(module, tmp_path, **over):
@@ -96,15 +104,18 @@ def test_seeds_disjoint():
 
 def test_random_source_env_is_seeded_and_keeps_spaces():
     cfg = SLASSConfig(num_robots=2, num_robot_particles=10, num_source_particles=10)
-    env = common.RandomSourceEnv(cfg, paper_fraction=0.0, min_distance=20.0)
+    env = common.RandomSourceEnv(cfg, paper_fraction=0.0)
+    core = env.unwrapped.core
     env.reset(seed=5)
-    s1 = env.true_source_position.copy()
+    s1 = env.unwrapped.true_source_position.copy()
     env.reset(seed=5)
-    assert np.array_equal(s1, env.true_source_position)
+    assert np.array_equal(s1, env.unwrapped.true_source_position)
     env.reset()
-    assert not np.array_equal(s1, env.true_source_position)
-    assert np.min(np.hypot(*(cfg.starts_array - env.true_source_position).T)) >= 20.0
+    assert not np.array_equal(s1, env.unwrapped.true_source_position)
+    assert np.min(np.hypot(*(cfg.starts_array - env.unwrapped.true_source_position).T)) >= 20.0
+    assert env.unwrapped.core is core  # episodes vary through the reset option, the core is never replaced
     assert env.observation_space.shape == common.SLASSEnv(config=cfg).observation_space.shape
+
 
 def test_every_field_has_a_flag_and_a_doc():
     for module in (ppo_central, sac_central, ppo_shared):
@@ -112,8 +123,11 @@ def test_every_field_has_a_flag_and_a_doc():
         flags = {a.dest: a for a in parser._actions}
         for f in dataclasses.fields(module.Args):
             assert f.name in flags and f.metadata["help"], f.name
-        args = common.parse_args(module.Args, ["--num-robots", "3", "--net-arch", "32", "32",
-                                               "--num-robot-particles", "none", "--no-randomize-source"], "x")
+        args = common.parse_args(
+            module.Args,
+            ["--num-robots", "3", "--net-arch", "32", "32", "--num-robot-particles", "none", "--no-randomize-source"],
+            "x",
+        )
         assert args.num_robots == 3 and args.net_arch == (32, 32)
         assert args.num_robot_particles is None and args.randomize_source is False
 
@@ -125,6 +139,6 @@ def test_cli_bad_arguments_exit_2(capsys):
     assert "usage:" in capsys.readouterr().err
     assert train_main(["sac", "--num-robots", "0"]) == 2
     assert train_main(["ppo", "--help"]) == 0
-    from slass_env.cli import main as slass_main
+    from slass_cli.main import main as slass_main
 
     assert slass_main(["train", "ppo-shared", "--total-timesteps", "x"]) == 2

@@ -14,9 +14,9 @@ models use seeds ``0 .. N-1``, used by neither.
 from __future__ import annotations
 
 import argparse
-import math
 import dataclasses
 import json
+import math
 import platform
 import shutil
 import subprocess
@@ -24,18 +24,17 @@ import sys
 import time
 import types
 import typing
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium.utils import seeding
 
-from slass_env.config import SLASSConfig
-from slass_env.core import SLASSCore
-from slass_env.gym_env import SLASSEnv
-from slass_env.pz_env import SLASSParallelEnv
+from slass_env.envs.gym_env import SLASSEnv
+from slass_env.envs.pz_env import SLASSParallelEnv
+from slass_env.model.config import SLASSConfig
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 MODELS_DIR = REPO_ROOT / "policies" / "models"
@@ -69,8 +68,9 @@ def _optional(conv: Callable) -> Callable:
 
 def build_parser(cls, prog: str, description: str | None = None) -> argparse.ArgumentParser:
     """An argparse parser with one ``--flag-name`` per field of dataclass ``cls``."""
-    parser = argparse.ArgumentParser(prog=prog, description=description,
-                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog=prog, description=description, formatter_class=argparse.ArgumentDefaultsHelpFormatter
+    )
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
         tp, optional = _unwrap_optional(hints[f.name])
@@ -86,25 +86,53 @@ def build_parser(cls, prog: str, description: str | None = None) -> argparse.Arg
             tp = typing.get_args(tp)[0]
         conv = _optional(tp) if optional else tp
         choices = f.metadata.get("choices")
-        parser.add_argument(flag, dest=f.name, type=conv, nargs=nargs, default=default, choices=choices,
-                            metavar=None if choices else f.name.upper(), help=help_)
+        parser.add_argument(
+            flag,
+            dest=f.name,
+            type=conv,
+            nargs=nargs,
+            default=default,
+            choices=choices,
+            metavar=None if choices else f.name.upper(),
+            help=help_,
+        )
     return parser
 
 
 #: Ranges of the numeric flags shared by the training scripts: (low, high, low inclusive?).
 #: A value outside is rejected by the parser (exit code 2, usage line) before anything runs.
 FLAG_RANGES = {
-    "seed": (0, None, True), "total_timesteps": (1, None, True), "checkpoint_freq": (0, None, True),
-    "num_robots": (1, None, True), "num_robot_particles": (1, None, True), "num_source_particles": (1, None, True),
-    "max_cycles": (1, None, True), "eval_freq": (0, None, True), "n_eval_episodes": (0, None, True),
-    "n_eval_random_source": (0, None, True), "eval_num_robot_particles": (1, None, True),
-    "eval_num_source_particles": (1, None, True), "paper_source_fraction": (0.0, 1.0, True),
-    "source_min_distance": (0.0, None, True), "n_envs": (1, 1000, True), "learning_rate": (0.0, None, False),
-    "n_steps": (1, None, True), "batch_size": (1, None, True), "n_epochs": (1, None, True),
-    "gamma": (0.0, 1.0, False), "gae_lambda": (0.0, 1.0, False), "clip_range": (0.0, None, False),
-    "ent_coef": (0.0, None, True), "vf_coef": (0.0, None, True), "max_grad_norm": (0.0, None, False),
-    "buffer_size": (1, None, True), "learning_starts": (0, None, True), "tau": (0.0, 1.0, False),
-    "train_freq": (1, None, True), "gradient_steps": (1, None, True), "net_arch": (1, None, True),
+    "seed": (0, None, True),
+    "total_timesteps": (1, None, True),
+    "checkpoint_freq": (0, None, True),
+    "num_robots": (1, None, True),
+    "num_robot_particles": (1, None, True),
+    "num_source_particles": (1, None, True),
+    "max_cycles": (1, None, True),
+    "eval_freq": (0, None, True),
+    "n_eval_episodes": (0, None, True),
+    "n_eval_random_source": (0, None, True),
+    "eval_num_robot_particles": (1, None, True),
+    "eval_num_source_particles": (1, None, True),
+    "paper_source_fraction": (0.0, 1.0, True),
+    "source_min_distance": (0.0, None, True),
+    "n_envs": (1, 1000, True),
+    "learning_rate": (0.0, None, False),
+    "n_steps": (1, None, True),
+    "batch_size": (1, None, True),
+    "n_epochs": (1, None, True),
+    "gamma": (0.0, 1.0, False),
+    "gae_lambda": (0.0, 1.0, False),
+    "clip_range": (0.0, None, False),
+    "ent_coef": (0.0, None, True),
+    "vf_coef": (0.0, None, True),
+    "max_grad_norm": (0.0, None, False),
+    "buffer_size": (1, None, True),
+    "learning_starts": (0, None, True),
+    "tau": (0.0, 1.0, False),
+    "train_freq": (1, None, True),
+    "gradient_steps": (1, None, True),
+    "net_arch": (1, None, True),
 }
 
 
@@ -183,70 +211,71 @@ def seed_everything(seed: int, torch_deterministic: bool = True) -> None:
 
 
 # ---------------------------------------------------------------------- training envs
-def sample_source(rng: np.random.Generator, config: SLASSConfig, paper_fraction: float, min_distance: float):
-    """A source position: the config's own with probability ``paper_fraction``, else uniform
-    on the area at least ``min_distance`` from every robot start."""
-    if rng.uniform() < paper_fraction:
-        return tuple(config.source_position)
-    x0, y0, x1, y1 = config.area
-    starts = config.starts_array
-    min_d = max(float(min_distance), config.stop_radius + 1.0)
-    for _ in range(10_000):
-        p = np.array([rng.uniform(x0, x1), rng.uniform(y0, y1)])
-        if np.min(np.hypot(*(starts - p).T)) >= min_d:
-            return (float(p[0]), float(p[1]))
-    raise ValueError(f"no source position at least {min_d} m from every start in area {config.area}")
+class MixedSourceChooser:
+    """Each episode's source: the config's own with probability ``paper_fraction``, else
+    ``"random"`` (drawn by the env's core from the reset seed). Its own generator is seeded
+    from the reset seed, so a seeded training env replays the same choices."""
+
+    def __init__(self, paper_fraction: float):
+        if not 0.0 <= paper_fraction <= 1.0:
+            raise ValueError(f"paper_fraction must be in [0, 1], got {paper_fraction!r}")
+        self.paper_fraction = float(paper_fraction)
+        self.rng: np.random.Generator | None = None
+
+    def options(self, seed: int | None, options: dict | None) -> dict:
+        if seed is not None or self.rng is None:
+            self.rng = np.random.default_rng(None if seed is None else [int(seed), 0x50])
+        opts = dict(options or {})
+        if "source_position" not in opts and self.rng.uniform() >= self.paper_fraction:
+            opts["source_position"] = "random"
+        return opts
 
 
-class RandomSourceEnv(SLASSEnv):
-    """``SLASS-v0`` with the source drawn anew at every reset (:func:`sample_source`).
+class RandomSourceEnv(gym.Wrapper):
+    """``SLASS-v0`` whose source is drawn anew at most resets, through the reset option
+    ``source_position="random"`` (the paper's own source with probability ``paper_fraction``).
 
     The paper's source is fixed at (100, 100); a policy trained only there can learn the
     heading (1, 1) and ignore the belief. Training on random sources makes it use the
     observation (the source estimate); spaces and observation semantics are unchanged.
     """
 
-    def __init__(self, config: SLASSConfig, paper_fraction: float = 0.25, min_distance: float = 20.0,
-                 render_mode: str | None = None):
-        super().__init__(render_mode=render_mode, config=config)
-        self.base_config = config
-        self.paper_fraction = float(paper_fraction)
-        self.min_distance = float(min_distance)
+    def __init__(self, config: SLASSConfig, paper_fraction: float = 0.25, render_mode: str | None = None):
+        super().__init__(SLASSEnv(render_mode=render_mode, config=config))
+        self.chooser = MixedSourceChooser(paper_fraction)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        gym.Env.reset(self, seed=seed)
-        src = sample_source(self.np_random, self.base_config, self.paper_fraction, self.min_distance)
-        self.config = self.base_config.replace(source_position=src)
-        self.core = SLASSCore(self.config)
-        return super().reset(seed=None, options=options)
+        return self.env.reset(seed=seed, options=self.chooser.options(seed, options))
 
 
-class RandomSourceParallelEnv(SLASSParallelEnv):
-    """The PettingZoo parallel env with the source drawn anew at every reset."""
+def random_source_parallel_env(config: SLASSConfig, paper_fraction: float = 0.25, reward_sharing: str = "team"):
+    """The PettingZoo parallel env with the source drawn anew at most resets (as :class:`RandomSourceEnv`)."""
+    from pettingzoo.utils.wrappers import BaseParallelWrapper
 
-    def __init__(self, config: SLASSConfig, paper_fraction: float = 0.25, min_distance: float = 20.0,
-                 render_mode: str | None = None):
-        super().__init__(render_mode=render_mode, config=config)
-        self.base_config = config
-        self.paper_fraction = float(paper_fraction)
-        self.min_distance = float(min_distance)
+    class RandomSourceParallelEnv(BaseParallelWrapper):
+        def __init__(self, env):
+            super().__init__(env)
+            self.chooser = MixedSourceChooser(paper_fraction)
 
-    def reset(self, seed: int | None = None, options: dict | None = None):
-        if seed is not None or self.np_random is None:
-            self.np_random, _ = seeding.np_random(seed)
-        src = sample_source(self.np_random, self.base_config, self.paper_fraction, self.min_distance)
-        self.config = self.base_config.replace(source_position=src)
-        self.core = SLASSCore(self.config)
-        return super().reset(seed=None, options=options)
+        def reset(self, seed: int | None = None, options: dict | None = None):
+            return self.env.reset(seed=seed, options=self.chooser.options(seed, options))
+
+    return RandomSourceParallelEnv(SLASSParallelEnv(config=config, reward_sharing=reward_sharing))
 
 
 def train_config(args) -> SLASSConfig:
     """The training episodes' :class:`SLASSConfig` from a script's args."""
-    return SLASSConfig(num_robots=args.num_robots, num_robot_particles=args.num_robot_particles,
-                       num_source_particles=args.num_source_particles, max_cycles=args.max_cycles,
-                       reward_progress=args.reward_progress, reward_success=args.reward_success,
-                       reward_separation=args.reward_separation, reward_time=args.reward_time,
-                       reward_sharing=getattr(args, "reward_sharing", "team"))
+    return SLASSConfig(
+        num_robots=args.num_robots,
+        num_robot_particles=args.num_robot_particles,
+        num_source_particles=args.num_source_particles,
+        max_cycles=args.max_cycles,
+        reward_progress=args.reward_progress,
+        reward_success=args.reward_success,
+        reward_separation=args.reward_separation,
+        reward_time=args.reward_time,
+        source_min_distance=args.source_min_distance,
+    )
 
 
 def eval_config(args) -> SLASSConfig:
@@ -264,15 +293,16 @@ def eval_config(args) -> SLASSConfig:
 def make_gym_env(args, config: SLASSConfig) -> gym.Env:
     """A centralised training env (random sources when ``args.randomize_source``)."""
     if args.randomize_source:
-        return RandomSourceEnv(config, args.paper_source_fraction, args.source_min_distance)
+        return RandomSourceEnv(config, args.paper_source_fraction)
     return SLASSEnv(config=config)
 
 
 def make_parallel_env(args, config: SLASSConfig) -> SLASSParallelEnv:
     """A PettingZoo training env (random sources when ``args.randomize_source``)."""
+    sharing = getattr(args, "reward_sharing", "team")
     if args.randomize_source:
-        return RandomSourceParallelEnv(config, args.paper_source_fraction, args.source_min_distance)
-    return SLASSParallelEnv(config=config)
+        return random_source_parallel_env(config, args.paper_source_fraction, sharing)
+    return SLASSParallelEnv(config=config, reward_sharing=sharing)
 
 
 # ---------------------------------------------------------------------- callbacks
@@ -296,15 +326,19 @@ class TqdmCallback(_base_callback()):
         from tqdm import tqdm
 
         total = self.locals.get("total_timesteps", 0) - self.model.num_timesteps
-        self.bar = tqdm(total=total, desc=self.desc, unit="step", disable=self.disable, mininterval=1.0,
-                        dynamic_ncols=True)
+        self.bar = tqdm(
+            total=total, desc=self.desc, unit="step", disable=self.disable, mininterval=1.0, dynamic_ncols=True
+        )
 
     def _on_step(self) -> bool:
         self.bar.update(self.training_env.num_envs)
         if self.num_timesteps - self._last_postfix >= 2000 and len(self.model.ep_info_buffer):
             self._last_postfix = self.num_timesteps
-            self.bar.set_postfix(ep_return=f"{np.mean([e['r'] for e in self.model.ep_info_buffer]):.1f}",
-                                 ep_len=f"{np.mean([e['l'] for e in self.model.ep_info_buffer]):.0f}", refresh=False)
+            self.bar.set_postfix(
+                ep_return=f"{np.mean([e['r'] for e in self.model.ep_info_buffer]):.1f}",
+                ep_len=f"{np.mean([e['l'] for e in self.model.ep_info_buffer]):.0f}",
+                refresh=False,
+            )
         return True
 
     def _on_training_end(self) -> None:
@@ -331,8 +365,10 @@ def evaluate(model, route: str, eval_sets: list[EvalSet]) -> dict:
     successes = []
     for s in eval_sets:
         policy = SB3Policy(model=model, route=route, deterministic=True)
-        recs = [run_episode(s.config, policy, seed, env=None if s.env_factory is None else s.env_factory(s.config))
-                for seed in s.seeds]
+        recs = [
+            run_episode(s.config, policy, seed, env=None if s.env_factory is None else s.env_factory(s.config))
+            for seed in s.seeds
+        ]
         succ = [r.success for r in recs]
         successes += succ
         out[s.name] = {
@@ -342,8 +378,9 @@ def evaluate(model, route: str, eval_sets: list[EvalSet]) -> dict:
             "mean_cycles_success": float(np.mean([r.cycles for r in recs if r.success])) if any(succ) else None,
             "final_source_error_m": float(np.mean([r.source_error[-1] for r in recs])),
             "mean_return": float(np.mean([np.sum(r.rewards) for r in recs])),
-            "separation_violation_cycles": float(np.mean([np.sum(np.asarray(r.min_separation[1:]) < s.config.d_min)
-                                                          for r in recs])),
+            "separation_violation_cycles": float(
+                np.mean([np.sum(np.asarray(r.min_separation[1:]) < s.config.d_min) for r in recs])
+            ),
         }
     cycles = np.mean([v["mean_cycles"] for v in out.values()]) if out else 0.0
     # higher is better: success first, then fewer cycles
@@ -355,8 +392,7 @@ class SeededEvalCallback(_base_callback()):
     """Every ``eval_freq`` timesteps: the deterministic policy on fixed seeds; TensorBoard
     scalars ``eval_<set>/...``; the best model (success, then fewer cycles) saved."""
 
-    def __init__(self, route: str, eval_sets: list[EvalSet], eval_freq: int, best_path: Path | None,
-                 verbose: int = 0):
+    def __init__(self, route: str, eval_sets: list[EvalSet], eval_freq: int, best_path: Path | None, verbose: int = 0):
         super().__init__(verbose)
         self.route = route
         self.eval_sets = eval_sets
@@ -399,6 +435,7 @@ class SeededEvalCallback(_base_callback()):
 # ---------------------------------------------------------------------- run record
 def git_commit() -> dict:
     """``git rev-parse HEAD`` of the source tree, and whether the tree had changes."""
+
     def run(*cmd):
         try:
             return subprocess.run(cmd, cwd=REPO_ROOT, capture_output=True, text=True, timeout=10).stdout.strip()
@@ -428,13 +465,22 @@ def common_eval_sets(args) -> list[EvalSet]:
     sets = [EvalSet("paper", cfg, eval_seeds(args.n_eval_episodes))]
     if args.randomize_source and args.n_eval_random_source > 0:
         seeds = [EVAL_SEED_BASE + 500_000 + j for j in range(args.n_eval_random_source)]
-        sets.append(EvalSet("random_source", cfg, seeds,
-                            lambda c: RandomSourceEnv(c, 0.0, args.source_min_distance)))
+        sets.append(
+            EvalSet(
+                "random_source",
+                cfg,
+                seeds,
+                lambda c: SLASSEnv(
+                    config=c.replace(source_position="random", source_min_distance=args.source_min_distance)
+                ),
+            )
+        )
     return sets
 
 
-def run_training(args, *, algo: str, route: str, make_venv: Callable, make_model: Callable, command: str,
-                 argv: list[str] | None) -> dict:
+def run_training(
+    args, *, algo: str, route: str, make_venv: Callable, make_model: Callable, command: str, argv: list[str] | None
+) -> dict:
     """Seed, build env and model, learn with the callbacks, save the run and its metadata.
 
     Returns ``{"model", "run_dir", "model_path", "metadata"}``.
@@ -453,16 +499,22 @@ def run_training(args, *, algo: str, route: str, make_venv: Callable, make_model
     n_envs = venv.num_envs
     callbacks = [TqdmCallback(disable=not args.progress, desc=run_name)]
     if args.checkpoint_freq > 0:
-        callbacks.append(CheckpointCallback(save_freq=max(args.checkpoint_freq // n_envs, 1),
-                                            save_path=str(run_dir / "checkpoints"), name_prefix=algo.lower()))
+        callbacks.append(
+            CheckpointCallback(
+                save_freq=max(args.checkpoint_freq // n_envs, 1),
+                save_path=str(run_dir / "checkpoints"),
+                name_prefix=algo.lower(),
+            )
+        )
     eval_cb = None
     if args.eval_freq > 0 and args.n_eval_episodes > 0:
         eval_cb = SeededEvalCallback(route, common_eval_sets(args), args.eval_freq, run_dir / "best_model.zip")
         callbacks.append(eval_cb)
 
     t0 = time.perf_counter()
-    model.learn(total_timesteps=args.total_timesteps, callback=CallbackList(callbacks), tb_log_name=run_name,
-                progress_bar=False)
+    model.learn(
+        total_timesteps=args.total_timesteps, callback=CallbackList(callbacks), tb_log_name=run_name, progress_bar=False
+    )
     train_seconds = time.perf_counter() - t0
     final_path = run_dir / "final_model.zip"
     model.save(str(final_path))
@@ -483,12 +535,19 @@ def run_training(args, *, algo: str, route: str, make_venv: Callable, make_model
         "command": command,
         "argv": list(argv) if argv is not None else sys.argv[1:],
         "total_timesteps": int(model.num_timesteps),
-        "timesteps_meaning": ("agent-steps (K per control cycle; SuperSuit counts each robot)" if route == "shared"
-                              else "control cycles (env steps)"),
+        "timesteps_meaning": (
+            "agent-steps (K per control cycle; SuperSuit counts each robot)"
+            if route == "shared"
+            else "control cycles (env steps)"
+        ),
         "wall_time_s": round(total_seconds, 1),
         "train_wall_time_s": round(train_seconds, 1),
-        "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-                    "torch_threads": 1, "note": "shared 2-core machine, one env process"},
+        "machine": {
+            "platform": platform.platform(),
+            "processor": platform.processor() or platform.machine(),
+            "torch_threads": 1,
+            "note": "shared 2-core machine, one env process",
+        },
         "libraries": library_versions(),
         **git_commit(),
         "seed": args.seed,
@@ -496,12 +555,18 @@ def run_training(args, *, algo: str, route: str, make_venv: Callable, make_model
         "eval_seeds": {s.name: [s.seeds[0], s.seeds[-1]] for s in (eval_cb.eval_sets if eval_cb else [])},
         "train_config": _jsonable(dataclasses.asdict(args)),
         "train_env_config": config.to_dict(),
-        "source_randomisation": ({"paper_source_fraction": args.paper_source_fraction,
-                                  "source_min_distance_m": args.source_min_distance}
-                                 if args.randomize_source else None),
-        "reward": {"reward_progress": config.reward_progress, "reward_success": config.reward_success,
-                   "reward_separation": config.reward_separation, "reward_time": config.reward_time,
-                   "reward_sharing": config.reward_sharing},
+        "source_randomisation": (
+            {"paper_source_fraction": args.paper_source_fraction, "source_min_distance_m": args.source_min_distance}
+            if args.randomize_source
+            else None
+        ),
+        "reward": {
+            "reward_progress": config.reward_progress,
+            "reward_success": config.reward_success,
+            "reward_separation": config.reward_separation,
+            "reward_time": config.reward_time,
+            "reward_sharing": getattr(args, "reward_sharing", "team"),
+        },
         "eval_config": eval_config(args).to_dict(),
         "eval_history": eval_cb.history if eval_cb else [],
         "final_eval": final_eval,

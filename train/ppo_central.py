@@ -58,8 +58,9 @@ class Args:
     max_grad_norm: float = arg(0.5, "gradient norm clip")
     normalize_reward: bool = arg(True, "divide rewards by a running std of the return (VecNormalize; training only)")
     log_std_init: float = arg(-0.5, "initial log std of the Gaussian policy")
-    features: str = arg("flat", "network input: 'flat' (the observation) or 'magnified' (plus its soft sign)",
-                        ("flat", "magnified"))
+    features: str = arg(
+        "flat", "network input: 'flat' (the observation) or 'magnified' (plus its soft sign)", ("flat", "magnified")
+    )
     net_arch: tuple[int, ...] = arg((64, 64), "hidden layer sizes of the policy and value MLPs")
     activation: str = arg("tanh", "hidden activation", ("tanh", "relu"))
 
@@ -81,12 +82,27 @@ def make_model(args: Args, venv):
     from torch import nn
 
     act = {"tanh": nn.Tanh, "relu": nn.ReLU}[args.activation]
-    model = PPO("MlpPolicy", venv, learning_rate=args.learning_rate, n_steps=args.n_steps, batch_size=args.batch_size,
-                n_epochs=args.n_epochs, gamma=args.gamma, gae_lambda=args.gae_lambda, clip_range=args.clip_range,
-                ent_coef=args.ent_coef, vf_coef=args.vf_coef, max_grad_norm=args.max_grad_norm,
-                policy_kwargs=dict(**features_kwargs(args), net_arch=list(args.net_arch), activation_fn=act,
-                                   log_std_init=args.log_std_init),
-                tensorboard_log=str(_tb_dir(args)), seed=args.seed, device="cpu", verbose=0)
+    model = PPO(
+        "MlpPolicy",
+        venv,
+        learning_rate=args.learning_rate,
+        n_steps=args.n_steps,
+        batch_size=args.batch_size,
+        n_epochs=args.n_epochs,
+        gamma=args.gamma,
+        gae_lambda=args.gae_lambda,
+        clip_range=args.clip_range,
+        ent_coef=args.ent_coef,
+        vf_coef=args.vf_coef,
+        max_grad_norm=args.max_grad_norm,
+        policy_kwargs=dict(
+            **features_kwargs(args), net_arch=list(args.net_arch), activation_fn=act, log_std_init=args.log_std_init
+        ),
+        tensorboard_log=str(_tb_dir(args)),
+        seed=args.seed,
+        device="cpu",
+        verbose=0,
+    )
     venv.seed(train_env_seed(args.seed, 0))  # PPO(seed=) re-seeded the envs with `seed`; use the disjoint ones
     return model
 
@@ -100,8 +116,15 @@ def _tb_dir(args):
 def train(args: Args, argv: list[str] | None = None) -> dict:
     if args.activation not in ("tanh", "relu"):
         raise ValueError(f"activation must be tanh or relu, got {args.activation!r}")
-    return run_training(args, algo="PPO", route="central", make_venv=make_venv, make_model=make_model,
-                        command=command_line("slass train ppo", argv), argv=argv)
+    return run_training(
+        args,
+        algo="PPO",
+        route="central",
+        make_venv=make_venv,
+        make_model=make_model,
+        command=command_line("slass train ppo", argv),
+        argv=argv,
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -45,8 +45,9 @@ class Args:
     reward_success: float = arg(10.0, "bonus when every robot has stopped at the source")
     reward_separation: float = arg(0.0, "penalty per robot pair closer than d_min, per cycle")
     reward_time: float = arg(0.0, "penalty per cycle")
-    reward_sharing: str = arg("individual", "'team' (every robot gets the team reward) or 'individual' (own progress)",
-                              ("team", "individual"))
+    reward_sharing: str = arg(
+        "individual", "'team' (every robot gets the team reward) or 'individual' (own progress)", ("team", "individual")
+    )
     randomize_source: bool = arg(True, "draw the source anew each training episode (else always the paper's)")
     paper_source_fraction: float = arg(0.25, "with randomize_source: share of episodes with the paper's source")
     source_min_distance: float = arg(20.0, "with randomize_source: minimum distance source - robot starts (m)")
@@ -70,11 +71,11 @@ class Args:
     max_grad_norm: float = arg(0.5, "gradient norm clip")
     normalize_reward: bool = arg(True, "divide rewards by a running std of the return (VecNormalize; training only)")
     log_std_init: float = arg(-0.5, "initial log std of the Gaussian policy")
-    features: str = arg("flat", "network input: 'flat' (the observation) or 'magnified' (plus its soft sign)",
-                        ("flat", "magnified"))
+    features: str = arg(
+        "flat", "network input: 'flat' (the observation) or 'magnified' (plus its soft sign)", ("flat", "magnified")
+    )
     net_arch: tuple[int, ...] = arg((64, 64), "hidden layer sizes of the policy and value MLPs")
     activation: str = arg("tanh", "hidden activation", ("tanh", "relu"))
-
 
 
 def _sb3_wrapper_class():
@@ -168,17 +169,39 @@ def make_model(args: Args, venv):
 
     act = {"tanh": nn.Tanh, "relu": nn.ReLU}[args.activation]
     # seed=None: SuperSuit's concat env cannot take SB3's env.seed(); run_training's set_random_seed seeds torch.
-    return PPO("MlpPolicy", venv, learning_rate=args.learning_rate, n_steps=args.n_steps, batch_size=args.batch_size,
-               n_epochs=args.n_epochs, gamma=args.gamma, gae_lambda=args.gae_lambda, clip_range=args.clip_range,
-               ent_coef=args.ent_coef, vf_coef=args.vf_coef, max_grad_norm=args.max_grad_norm,
-               policy_kwargs=dict(**features_kwargs(args), net_arch=list(args.net_arch), activation_fn=act,
-                                   log_std_init=args.log_std_init),
-               tensorboard_log=str(Path(args.out) / "tensorboard"), seed=None, device="cpu", verbose=0)
+    return PPO(
+        "MlpPolicy",
+        venv,
+        learning_rate=args.learning_rate,
+        n_steps=args.n_steps,
+        batch_size=args.batch_size,
+        n_epochs=args.n_epochs,
+        gamma=args.gamma,
+        gae_lambda=args.gae_lambda,
+        clip_range=args.clip_range,
+        ent_coef=args.ent_coef,
+        vf_coef=args.vf_coef,
+        max_grad_norm=args.max_grad_norm,
+        policy_kwargs=dict(
+            **features_kwargs(args), net_arch=list(args.net_arch), activation_fn=act, log_std_init=args.log_std_init
+        ),
+        tensorboard_log=str(Path(args.out) / "tensorboard"),
+        seed=None,
+        device="cpu",
+        verbose=0,
+    )
 
 
 def train(args: Args, argv: list[str] | None = None) -> dict:
-    return run_training(args, algo="PPO", route="shared", make_venv=make_venv, make_model=make_model,
-                        command=command_line("slass train ppo-shared", argv), argv=argv)
+    return run_training(
+        args,
+        algo="PPO",
+        route="shared",
+        make_venv=make_venv,
+        make_model=make_model,
+        command=command_line("slass train ppo-shared", argv),
+        argv=argv,
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -55,8 +55,9 @@ class Args:
     train_freq: int = arg(1, "env steps between gradient phases")
     gradient_steps: int = arg(1, "gradient steps per phase")
     ent_coef: str = arg("auto", "entropy coefficient: 'auto' (learned, SAC v2) or a number")
-    features: str = arg("flat", "network input: 'flat' (the observation) or 'magnified' (plus its soft sign)",
-                        ("flat", "magnified"))
+    features: str = arg(
+        "flat", "network input: 'flat' (the observation) or 'magnified' (plus its soft sign)", ("flat", "magnified")
+    )
     net_arch: tuple[int, ...] = arg((64, 64), "hidden layer sizes of the actor and critic MLPs")
 
 
@@ -74,18 +75,38 @@ def make_model(args: Args, venv):
     from stable_baselines3 import SAC
 
     ent = args.ent_coef if args.ent_coef.startswith("auto") else float(args.ent_coef)
-    model = SAC("MlpPolicy", venv, learning_rate=args.learning_rate, buffer_size=args.buffer_size,
-                learning_starts=args.learning_starts, batch_size=args.batch_size, tau=args.tau, gamma=args.gamma,
-                train_freq=args.train_freq, gradient_steps=args.gradient_steps, ent_coef=ent,
-                policy_kwargs=dict(**features_kwargs(args), net_arch=list(args.net_arch)),
-                tensorboard_log=str(Path(args.out) / "tensorboard"), seed=args.seed, device="cpu", verbose=0)
+    model = SAC(
+        "MlpPolicy",
+        venv,
+        learning_rate=args.learning_rate,
+        buffer_size=args.buffer_size,
+        learning_starts=args.learning_starts,
+        batch_size=args.batch_size,
+        tau=args.tau,
+        gamma=args.gamma,
+        train_freq=args.train_freq,
+        gradient_steps=args.gradient_steps,
+        ent_coef=ent,
+        policy_kwargs=dict(**features_kwargs(args), net_arch=list(args.net_arch)),
+        tensorboard_log=str(Path(args.out) / "tensorboard"),
+        seed=args.seed,
+        device="cpu",
+        verbose=0,
+    )
     venv.seed(train_env_seed(args.seed, 0))  # SAC(seed=) seeded the envs with `seed`; use the disjoint ones
     return model
 
 
 def train(args: Args, argv: list[str] | None = None) -> dict:
-    return run_training(args, algo="SAC", route="central", make_venv=make_venv, make_model=make_model,
-                        command=command_line("slass train sac", argv), argv=argv)
+    return run_training(
+        args,
+        algo="SAC",
+        route="central",
+        make_venv=make_venv,
+        make_model=make_model,
+        command=command_line("slass train sac", argv),
+        argv=argv,
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import SLASSConfig
-from .models import pair_indices
+from ..model.config import SLASSConfig
+from ..model.geometry import pair_indices
 
 
 @dataclass(frozen=True)
@@ -96,14 +96,29 @@ class ObservationBuilder:
         rho = s_cov[0, 1] / (sx * sy) if sx > 0 and sy > 0 else 0.0
         source_cov = np.array([sx / self.scale, sy / self.scale, rho])
         time_left = np.array([max(cfg.max_cycles - cycle, 0) / cfg.max_cycles])
-        return dict(robots=robots, robot_std=robot_std, source_rel=source_rel, source_cov=source_cov,
-                    src=np.asarray(source_ranges) / self.diag, rr=np.asarray(robot_ranges) / self.diag,
-                    stopped=np.asarray(stopped, dtype=float), time_left=time_left)
+        return dict(
+            robots=robots,
+            robot_std=robot_std,
+            source_rel=source_rel,
+            source_cov=source_cov,
+            src=np.asarray(source_ranges) / self.diag,
+            rr=np.asarray(robot_ranges) / self.diag,
+            stopped=np.asarray(stopped, dtype=float),
+            time_left=time_left,
+        )
 
     def centralised(self, belief, source_ranges, robot_ranges, stopped, cycle) -> np.ndarray:
         s = self._summary(belief, source_ranges, robot_ranges, stopped, cycle)
-        parts = [s["robots"].ravel(), s["robot_std"].ravel(), s["source_rel"].ravel(), s["source_cov"],
-                 s["src"], s["rr"], s["stopped"], s["time_left"]]
+        parts = [
+            s["robots"].ravel(),
+            s["robot_std"].ravel(),
+            s["source_rel"].ravel(),
+            s["source_cov"],
+            s["src"],
+            s["rr"],
+            s["stopped"],
+            s["time_left"],
+        ]
         return self._finish(parts, self.global_bounds)
 
     def per_agent(self, belief, source_ranges, robot_ranges, stopped, cycle) -> list[np.ndarray]:
@@ -116,9 +131,17 @@ class ObservationBuilder:
         out = []
         for i in range(k):
             others = [j for j in range(k) if j != i]
-            parts = [s["robots"][i], s["robot_std"][i], s["source_rel"][i], s["source_cov"], s["src"][i:i + 1],
-                     rr[i, others], (s["robots"][others] - s["robots"][i]).ravel(),
-                     s["stopped"][[i] + others], s["time_left"]]
+            parts = [
+                s["robots"][i],
+                s["robot_std"][i],
+                s["source_rel"][i],
+                s["source_cov"],
+                s["src"][i : i + 1],
+                rr[i, others],
+                (s["robots"][others] - s["robots"][i]).ravel(),
+                s["stopped"][[i] + others],
+                s["time_left"],
+            ]
             out.append(self._finish(parts, self.agent_bounds))
         return out
 

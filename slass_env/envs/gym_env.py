@@ -6,9 +6,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .config import SLASSConfig
+from ..model.checks import check_array
+from ..model.config import SLASSConfig
 from .adapter import CoreAdapter
-from .filter_common import check_array
 
 
 class SLASSEnv(CoreAdapter, gym.Env):
@@ -61,34 +61,49 @@ class SLASSEnv(CoreAdapter, gym.Env):
     ## Starting state
 
     Robots at ``robot_starts`` (paper: (0,0), (5,0), (0,5)), the source at
-    ``source_position`` (100, 100); the belief starts with every robot particle on the true
-    starts and the source particles uniform on the area, and is updated with the first
-    cycle's ranges before the first observation.
+    ``source_position`` (paper: (100, 100)); with ``source_position="random"`` the source
+    is drawn at every reset from the reset seed, uniform over ``area`` and at least
+    ``source_min_distance`` (20 m) from every start. ``reset(options={"source_position":
+    (x, y), "robot_starts": [...]})`` overrides either for one episode (validated like the
+    config; the next reset without options is back to the config's scenario). The belief
+    starts with every robot particle on the true starts and the source particles uniform
+    on the area, and is updated with the first cycle's ranges before the first
+    observation.
 
     ## Episode end
 
     Terminated when every robot is within ``stop_radius`` (5 m) of the source (success).
-    Truncated after ``max_cycles`` (500) cycles; ``gym.make`` also sets
-    ``max_episode_steps=500``.
+    Truncated after ``max_cycles`` (500) cycles, by the env itself: ``gym.make`` adds no
+    ``TimeLimit`` (``max_episode_steps`` is not set), so ``gym.make("SLASS-v0",
+    max_cycles=800)`` runs 800 cycles and ``time_left`` reaches 0 on the last one.
+    Stepping an ended episode raises ``RuntimeError``: call ``reset()``.
 
     ## Info
 
     ``cycle``, ``distances`` (K,) true distances to the source, ``source_error`` (m) of the
     source estimate, ``robot_errors`` (K,), ``min_separation`` (m, inf for K = 1),
     ``separation_violations`` (pairs closer than d_min this cycle),
-    ``separation_violations_total``, ``stopped`` (K,), ``success``, ``filter`` (the belief's
-    recovery record: gated outlier ranges, weight resets, resampling counts).
+    ``separation_violations_total``, ``stopped`` (K,), ``success``, ``source_position``
+    (2,) the true source, ``filter`` (the belief's recovery record: gated outlier ranges,
+    weight resets, resampling counts); on the last step of an episode also
+    ``is_success`` (what Stable-Baselines3's ``Monitor`` and ``EvalCallback`` read).
     The unwrapped env exposes ``true_robot_positions`` (K, 2), ``true_source_position``
     (2,) (read-only copies) and ``belief`` for evaluation and scripted policies.
 
     ## Arguments
 
     Every :class:`slass_env.SLASSConfig` field is a keyword argument (``num_robots``,
-    ``d_min``, ``num_robot_particles``, ``num_source_particles``, ``estimator``, the reward
-    weights, ...), or pass ``config=SLASSConfig(...)``; plus ``render_mode`` in
-    ``{None, "rgb_array", "human"}``::
+    ``d_min``, ``num_robot_particles``, ``num_source_particles``, ``belief``,
+    ``source_position``, the reward weights, ...), or pass ``config=SLASSConfig(...)``;
+    plus ``render_mode`` in ``{None, "rgb_array", "human"}``::
 
-        env = gym.make("SLASS-v0", num_robots=3, estimator="two_stage")
+        env = gym.make("SLASS-v0", num_robots=3, belief="two_stage", source_position="random")
+
+    ## Version history
+
+    * v0 (0.2.0): ``estimator`` renamed ``belief``; random sources and reset options;
+      ``is_success``; the time limit follows ``max_cycles``; stepping an ended episode raises.
+    * v0 (0.1.0): first release.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
@@ -102,8 +117,9 @@ class SLASSEnv(CoreAdapter, gym.Env):
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        self.core.check_options(options)  # a bad option changes nothing, not even the generator
         super().reset(seed=seed)
-        self.core.reset(self.np_random)
+        self.core.reset(self.np_random, options)
         if self.render_mode == "human":
             self.render()
         return self.core.centralised_observation(), self.core.info()
@@ -111,6 +127,8 @@ class SLASSEnv(CoreAdapter, gym.Env):
     def step(self, action):
         if self.core.world is None:
             raise RuntimeError("call reset() before step()")
+        if self.core.done:
+            raise RuntimeError("the episode is over (terminated or truncated): call reset()")
         directions = self._check_action(action)
         out = self.core.step(directions)
         if self.render_mode == "human":

@@ -8,9 +8,12 @@ from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 from pettingzoo.utils import parallel_to_aec
 
-from .config import SLASSConfig
+from ..model.checks import check_array
+from ..model.config import SLASSConfig
 from .adapter import CoreAdapter
-from .filter_common import check_array
+
+#: How the reward is shared among the agents.
+REWARD_SHARING = ("team", "individual")
 
 
 class SLASSParallelEnv(CoreAdapter, ParallelEnv):
@@ -66,19 +69,38 @@ class SLASSParallelEnv(CoreAdapter, ParallelEnv):
 
     ## Info (per agent)
 
-    The ground-truth metrics of :class:`slass_env.SLASSEnv` (one dict per agent), plus
-    ``distance``, the agent's own true distance to the source. The env exposes
-    ``true_robot_positions``, ``true_source_position`` and ``belief`` as the Gymnasium env.
+    The ground-truth metrics of :class:`slass_env.SLASSEnv` (one dict per agent, with
+    ``is_success`` on the last step), plus ``distance``, the agent's own true distance to
+    the source. The env exposes ``true_robot_positions``, ``true_source_position`` and
+    ``belief`` as the Gymnasium env.
+
+    ## State
+
+    ``state()`` is the centralised observation of :class:`slass_env.SLASSEnv`, in
+    ``state_space``, for centralised critics. ``observation_spaces`` / ``action_spaces``
+    are the per-agent dicts.
 
     ## Arguments
 
-    Every :class:`slass_env.SLASSConfig` field as a keyword (or ``config=``), and
-    ``render_mode`` in ``{None, "rgb_array", "human"}``.
+    Every :class:`slass_env.SLASSConfig` field as a keyword (or ``config=``), including
+    ``source_position="random"``; ``reward_sharing`` (``"team"`` or ``"individual"``, an
+    argument of this env only); ``render_mode`` in ``{None, "rgb_array", "human"}``.
+    ``reset(seed, options)`` takes the per-episode ``source_position`` / ``robot_starts``
+    overrides of :class:`slass_env.SLASSEnv`.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10, "name": "slass_v0", "is_parallelizable": True}
 
-    def __init__(self, render_mode: str | None = None, config: SLASSConfig | None = None, **config_fields):
+    def __init__(
+        self,
+        render_mode: str | None = None,
+        config: SLASSConfig | None = None,
+        reward_sharing: str = "team",
+        **config_fields,
+    ):
+        if reward_sharing not in REWARD_SHARING:
+            raise ValueError(f"reward_sharing must be one of {REWARD_SHARING}, got {reward_sharing!r}")
+        self.reward_sharing = reward_sharing
         self._setup(render_mode, config, config_fields)
         k = self.config.num_robots
         self.possible_agents = [f"robot_{i}" for i in range(k)]
@@ -86,6 +108,10 @@ class SLASSParallelEnv(CoreAdapter, ParallelEnv):
         low, high = self.core.obs_builder.agent_bounds
         self._observation_spaces = {a: spaces.Box(low, high, dtype=np.float32) for a in self.possible_agents}
         self._action_spaces = {a: spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32) for a in self.possible_agents}
+        self.observation_spaces = dict(self._observation_spaces)
+        self.action_spaces = dict(self._action_spaces)
+        low, high = self.core.obs_builder.global_bounds
+        self.state_space = spaces.Box(low, high, dtype=np.float32)
         # created at the first reset, as gymnasium.Env does: copies of a fresh env (SuperSuit
         # clones one with cloudpickle) then draw independent episodes
         self.np_random = None
@@ -96,11 +122,18 @@ class SLASSParallelEnv(CoreAdapter, ParallelEnv):
     def action_space(self, agent: str) -> spaces.Box:
         return self._action_spaces[agent]
 
+    def state(self) -> np.ndarray:
+        """The centralised observation of :class:`slass_env.SLASSEnv` (for centralised critics)."""
+        if self.core.world is None:
+            raise RuntimeError("call reset() before state()")
+        return self.core.centralised_observation()
+
     # ------------------------------------------------------------------ API
     def reset(self, seed: int | None = None, options: dict | None = None):
+        self.core.check_options(options)  # a bad option changes nothing
         if seed is not None or self.np_random is None:
             self.np_random, _ = seeding.np_random(seed)
-        self.core.reset(self.np_random)
+        self.core.reset(self.np_random, options)
         self.agents = list(self.possible_agents)
         if self.render_mode == "human":
             self.render()
@@ -111,7 +144,7 @@ class SLASSParallelEnv(CoreAdapter, ParallelEnv):
             raise RuntimeError("the episode is over (or reset() was never called): call reset()")
         directions = self._check_actions(actions)
         out = self.core.step(directions)
-        if self.config.reward_sharing == "team":
+        if self.reward_sharing == "team":
             rewards = {a: out.team_reward for a in self.agents}
         else:
             rewards = {a: float(out.robot_rewards[i]) for i, a in enumerate(self.agents)}
@@ -155,11 +188,11 @@ class SLASSParallelEnv(CoreAdapter, ParallelEnv):
         return None if self._renderer is None else self._draw()
 
 
-def parallel_env(render_mode: str | None = None, **config_fields) -> SLASSParallelEnv:
+def parallel_env(render_mode: str | None = None, reward_sharing: str = "team", **config_fields) -> SLASSParallelEnv:
     """The PettingZoo parallel env; keywords are :class:`SLASSConfig` fields."""
-    return SLASSParallelEnv(render_mode=render_mode, **config_fields)
+    return SLASSParallelEnv(render_mode=render_mode, reward_sharing=reward_sharing, **config_fields)
 
 
-def env(render_mode: str | None = None, **config_fields):
+def env(render_mode: str | None = None, reward_sharing: str = "team", **config_fields):
     """The AEC form of :func:`parallel_env` (PettingZoo's ``parallel_to_aec``, order-enforcing)."""
-    return parallel_to_aec(parallel_env(render_mode=render_mode, **config_fields))
+    return parallel_to_aec(parallel_env(render_mode=render_mode, reward_sharing=reward_sharing, **config_fields))

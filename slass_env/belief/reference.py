@@ -2,7 +2,7 @@
 
 This is the yardstick the fast :class:`slass_env.RBPF` is tested against. It is written
 the obvious way and independently of the package's filter code: particle arrays in their
-natural layout, the likelihood from :func:`slass_env.models.range_log_likelihood`,
+natural layout, the likelihood from :meth:`slass_env.model.RangeModel.log_likelihood`,
 log-domain weights normalised with :func:`scipy.special.logsumexp`, systematic
 resampling with ``np.searchsorted``, and the source level resampled row by row in a
 Python loop. Both levels are resampled on every cycle (the paper's choice). There is no
@@ -30,8 +30,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import logsumexp
 
-from slass_env.config import SLASSConfig
-from slass_env.models import range_log_likelihood
+from ..model.config import SLASSConfig
 
 
 def systematic_indices(weights: np.ndarray, u: float) -> np.ndarray:
@@ -109,19 +108,19 @@ class ReferenceRBPF:
         the K source ranges, and log p(z_rr | x^(i)) summed over the pairs (eq. 1-2)."""
         cfg = self.config
         z_src, z_rr = self._check_ranges(source_ranges, robot_ranges)
-        args = (cfg.alpha0, cfg.alpha, cfg.sigma_z2, cfg.range_variance_floor)
+        model = cfg.range_model
         M_r, M_s = self.num_robot_particles, self.num_source_particles
 
         ll_src = np.zeros((M_r, M_s))
         for k in range(self.num_robots):
             robot_k = self.robot_particles[:, k, :]  # (M_r, 2)
             r = np.linalg.norm(self.source_particles - robot_k[:, None, :], axis=-1)  # (M_r, M_s)
-            ll_src += range_log_likelihood(z_src[k], r, *args)
+            ll_src += model.log_likelihood(z_src[k], r)
 
         ll_rr = np.zeros(M_r)
         for p, (k1, k2) in enumerate(self.pairs):
             r = np.linalg.norm(self.robot_particles[:, k1, :] - self.robot_particles[:, k2, :], axis=-1)
-            ll_rr += range_log_likelihood(z_rr[p], r, *args)
+            ll_rr += model.log_likelihood(z_rr[p], r)
         return ll_src, ll_rr
 
     def weight(self, source_ranges, robot_ranges=None) -> None:
@@ -131,8 +130,8 @@ class ReferenceRBPF:
         w^(i)   <- w^(i) p(z_rr | x^(i)) sum_j w_prev^(i,j) p(z_src | x^(i), x0^(i,j)), normalised over i.
         """
         ll_src, ll_rr = self.log_likelihoods(source_ranges, robot_ranges)
-        log_joint = self.log_source_weights + ll_src                        # log w_prev^(i,j) p(z | i, j)
-        log_marginal = logsumexp(log_joint, axis=1)                         # log sum_j (...)
+        log_joint = self.log_source_weights + ll_src  # log w_prev^(i,j) p(z | i, j)
+        log_marginal = logsumexp(log_joint, axis=1)  # log sum_j (...)
         self.log_source_weights = log_joint - log_marginal[:, None]
         log_wr = self.log_robot_weights + ll_rr + log_marginal
         self.log_robot_weights = log_wr - logsumexp(log_wr)

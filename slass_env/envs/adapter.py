@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .config import SLASSConfig
-from .core import SLASSCore
+from ..model.config import SLASSConfig
+from ..task.core import SLASSCore
 from .render import Renderer
 
 

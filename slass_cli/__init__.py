@@ -1,0 +1,1 @@
+"""The top floor: the ``slass`` command, which dispatches to every floor below it."""

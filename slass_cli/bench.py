@@ -1,0 +1,25 @@
+"""``slass bench``: the speed and memory figures, measured side by side in one run."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "bench",
+        help="print filter, controller and env speed figures",
+        description="Benchmarks: RBPF update vs the reference, MI objective and decision, env steps/s.",
+    )
+    p.add_argument("--quick", action="store_true", help="fewer repetitions")
+    p.set_defaults(handler=cmd_bench)
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from benchmarks import bench_decision, bench_filter, bench_mi
+
+    argv = ["--quick"] if args.quick else []
+    bench_filter.main(argv)
+    bench_mi.main(argv)
+    bench_decision.main(argv)
+    return 0

@@ -1,0 +1,49 @@
+"""Beliefs by name: ``SLASSConfig(belief=NAME)`` picks one, :func:`make_belief` builds it.
+
+A third belief is added with :func:`register_belief` (the config then accepts its name),
+without touching the core or the envs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..model.config import BELIEF_NAMES, SLASSConfig
+from .base import ParticleBelief
+from .rbpf import RBPF
+from .two_stage import TwoStageFilter
+
+_BELIEFS: dict[str, type] = {}
+
+
+def register_belief(name: str, cls: type) -> None:
+    """Make ``cls`` (a :class:`ParticleBelief`, or any class with its constructor and the
+    :class:`~slass_env.belief.base.Belief` interface) the belief called ``name``."""
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"name must be a non-empty string, got {name!r}")
+    if not isinstance(cls, type):
+        raise ValueError(f"cls must be a class, got {cls!r}")
+    _BELIEFS[name] = cls
+    BELIEF_NAMES.add(name)
+
+
+def belief_class(name: str) -> type:
+    """The class registered as ``name`` (``ValueError`` naming the field ``belief`` otherwise)."""
+    if name not in _BELIEFS:
+        raise ValueError(f"belief must be one of {sorted(_BELIEFS)}, got {name!r}")
+    return _BELIEFS[name]
+
+
+def make_belief(config: SLASSConfig, rng: np.random.Generator | int | None = None, *, robot_starts=None):
+    """The belief chosen by ``config.belief``, its robot particles on ``robot_starts``."""
+    return belief_class(config.belief)(config, rng, robot_starts=robot_starts)
+
+
+def available_beliefs() -> list[str]:
+    return sorted(_BELIEFS)
+
+
+register_belief("rbpf", RBPF)
+register_belief("two_stage", TwoStageFilter)
+
+__all__ = ["ParticleBelief", "available_beliefs", "belief_class", "make_belief", "register_belief"]

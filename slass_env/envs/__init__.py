@@ -1,0 +1,2 @@
+"""Floor 4, the environments: thin Gymnasium and PettingZoo adapters over the task core,
+and matplotlib rendering."""

@@ -1,0 +1,279 @@
+"""`SLASSConfig`: every quantity of the paper's model as a named, validated field.
+
+Defaults are the paper's section IV values (``docs/model.md`` lists each with its source).
+Invalid values raise ``ValueError`` naming the field, in the constructor. Validation is
+split by group: the model (:func:`_validate_model`), the task (:func:`_validate_task`),
+the belief (:func:`_validate_belief`) and the rewards (:func:`_validate_rewards`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .range_model import RangeModel
+from .scenario import (
+    MAX_LENGTH,
+    RANDOM,
+    check_area,
+    check_random_source_feasible,
+    check_source,
+    check_starts,
+    default_starts,
+)
+
+#: The paper's particle counts (M_r, M_s) for K = 1, 2, 3 (section IV).
+PAPER_PARTICLES: dict[int, tuple[int, int]] = {1: (30, 30), 2: (100, 100), 3: (300, 300)}
+
+#: Names of the registered beliefs; :func:`slass_env.belief.register_belief` adds to it, so
+#: a config naming an unknown belief is refused when it is made.
+BELIEF_NAMES: set[str] = set()
+
+#: (M_r, M_s) for teams larger than the paper's.
+LARGE_TEAM_PARTICLES: tuple[int, int] = (300, 300)
+
+
+def default_particles(num_robots: int) -> tuple[int, int]:
+    """(M_r, M_s): the paper's preset for K = 1, 2, 3; (300, 300) for K > 3.
+
+    The one place where the "paper preset for K <= 3" is decided: ``SLASSConfig(num_robots=K)``
+    and :meth:`SLASSConfig.paper` both read it.
+    """
+    return PAPER_PARTICLES.get(num_robots, LARGE_TEAM_PARTICLES)
+
+
+@dataclass(frozen=True)
+class SLASSConfig:
+    """The SLASS model and episode parameters (paper section IV defaults).
+
+    Model (the world, eq. 1-5)
+        num_robots: K, number of robots (paper: 1, 2, 3).
+        robot_starts: true start positions, K pairs (m). ``None``: :func:`default_starts`.
+        source_position: true source position (m), paper (100, 100); or ``"random"``:
+            drawn at every reset from the reset seed, uniform over ``area``, at least
+            ``source_min_distance`` from every start.
+        area: explored area ``(x_min, y_min, x_max, y_max)`` (m); the source prior is
+            uniform on it. Paper [0,150] x [0,150].
+        alpha0, alpha, sigma_z2: range model z ~ N(alpha0 + alpha r, r sigma_z^2) (eq. 1).
+        range_variance_floor: floor of the range variance (m^2) where r -> 0 (eq. 1 is
+            singular there); 0.01 m^2, the variance of a 0.1 m range.
+        sigma_c2: control error variance per axis (eq. 4); E||n||^2 = 2 sigma_c2 = 0.05.
+        step_length: ||c|| (m per cycle), 1.
+
+    Task (the episode)
+        stop_radius: a robot this close to the source stops moving (m), 5.
+        d_min: minimum tolerated distance between two robots (eq. 12), 4 m.
+        max_cycles: episode length limit, 500 control cycles.
+        source_min_distance: with ``source_position="random"``, the least distance (m)
+            between the drawn source and every start; 20 m.
+
+    Belief (eq. 6-9)
+        num_robot_particles: M_r; ``None`` follows the paper's preset for ``num_robots``.
+        num_source_particles: M_s per robot particle; ``None`` as above.
+        belief: ``"rbpf"`` (the paper's filter, eq. 6-9) or ``"two_stage"`` (the
+            benchmark's robot filter followed by a source filter); any name registered
+            with :func:`slass_env.belief.register_belief`.
+        sigma_s2: source-particle jitter variance per axis (section IV), 0.1.
+        resample_threshold: resample a level when its effective sample size falls below
+            this fraction of its particle count; 1.0 (the default) resamples both levels
+            on every cycle, as the paper does.
+
+    Reward (see the environments' docstrings)
+        reward_progress: weight of the decrease of the mean distance to the source (per m).
+        reward_success: bonus when every robot has stopped within ``stop_radius``.
+        reward_separation: penalty per robot pair closer than ``d_min`` on a cycle.
+        reward_time: penalty per cycle while the episode runs.
+    """
+
+    # model
+    num_robots: int = 2
+    robot_starts: tuple[tuple[float, float], ...] | None = None
+    source_position: tuple[float, float] | str = (100.0, 100.0)
+    area: tuple[float, float, float, float] = (0.0, 0.0, 150.0, 150.0)
+    alpha0: float = 0.0
+    alpha: float = 1.0
+    sigma_z2: float = 0.1
+    range_variance_floor: float = 0.01
+    sigma_c2: float = 0.025
+    step_length: float = 1.0
+    # task
+    stop_radius: float = 5.0
+    d_min: float = 4.0
+    max_cycles: int = 500
+    source_min_distance: float = 20.0
+    # belief
+    num_robot_particles: int | None = None
+    num_source_particles: int | None = None
+    belief: str = "rbpf"
+    sigma_s2: float = 0.1
+    resample_threshold: float = 1.0
+    # rewards
+    reward_progress: float = 1.0
+    reward_success: float = 10.0
+    reward_separation: float = 0.0
+    reward_time: float = 0.0
+
+    def __post_init__(self) -> None:
+        _validate_model(self)
+        _validate_task(self)
+        _validate_belief(self)
+        _validate_rewards(self)
+
+    # ------------------------------------------------------------------ constructors
+    @classmethod
+    def paper(cls, num_robots: int = 2, **overrides: Any) -> SLASSConfig:
+        """The paper's preset for K = 1, 2, 3 (particle counts 30x30, 100x100, 300x300)."""
+        if num_robots not in PAPER_PARTICLES:
+            raise ValueError(f"num_robots: the paper's presets are K = 1, 2, 3, got {num_robots!r}")
+        return cls.from_kwargs(num_robots=num_robots, **overrides)
+
+    @classmethod
+    def from_kwargs(cls, **kwargs: Any) -> SLASSConfig:
+        """Build from keyword arguments, rejecting unknown names with a ``ValueError``."""
+        names = cls.field_names()
+        unknown = sorted(set(kwargs) - set(names))
+        if unknown:
+            raise ValueError(f"unknown SLASSConfig field(s): {unknown}; known fields: {list(names)}")
+        return cls(**kwargs)
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    def replace(self, **changes: Any) -> SLASSConfig:
+        """A copy with some fields changed (validated again)."""
+        return type(self).from_kwargs(**{**self.to_dict(), **changes})
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-Python dict of the fields (JSON-serialisable)."""
+        out = {}
+        for name in self.field_names():
+            v = getattr(self, name)
+            if isinstance(v, tuple):
+                v = [list(x) if isinstance(x, tuple) else x for x in v]
+            out[name] = v
+        return out
+
+    # ------------------------------------------------------------------ derived values
+    @property
+    def random_source(self) -> bool:
+        """True when the source is drawn at every reset (``source_position="random"``)."""
+        return self.source_position == RANDOM
+
+    @property
+    def range_model(self) -> RangeModel:
+        """The range model of eq. (1) as one value object."""
+        return RangeModel(self.alpha0, self.alpha, self.sigma_z2, self.range_variance_floor)
+
+    @property
+    def starts_array(self) -> np.ndarray:
+        """Robot starts as a new (K, 2) float array."""
+        return np.array(self.robot_starts, dtype=float)
+
+    @property
+    def source_array(self) -> np.ndarray:
+        """The fixed source position as a new (2,) float array (``ValueError`` for a random one)."""
+        if self.random_source:
+            raise ValueError("source_position is 'random': the source is drawn at reset (see Scenario)")
+        return np.array(self.source_position, dtype=float)
+
+    @property
+    def area_diagonal(self) -> float:
+        x0, y0, x1, y1 = self.area
+        return float(math.hypot(x1 - x0, y1 - y0))
+
+
+# ---------------------------------------------------------------------- validation
+
+
+def _set(cfg: SLASSConfig, name: str, value: Any) -> None:
+    object.__setattr__(cfg, name, value)
+
+
+def _count(cfg: SLASSConfig, name: str, minimum: int = 1, allow_none: bool = False) -> None:
+    v = getattr(cfg, name)
+    if v is None and allow_none:
+        return
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < minimum:
+        extra = " (or None for the paper's preset)" if allow_none else ""
+        raise ValueError(f"{name} must be an integer >= {minimum}{extra}, got {v!r}")
+    _set(cfg, name, int(v))
+
+
+def _number(cfg: SLASSConfig, name: str, low: float | None = None, strict: bool = False, high: float = MAX_LENGTH):
+    v = getattr(cfg, name)
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(v):
+        raise ValueError(f"{name} must be a finite number, got {v!r}")
+    v = float(v)
+    if low is not None and (v <= low if strict else v < low):
+        raise ValueError(f"{name} must be {'>' if strict else '>='} {low:g}, got {v!r}")
+    if abs(v) > high:
+        raise ValueError(f"{name} must be at most {high:g} in magnitude (larger values overflow), got {v!r}")
+    _set(cfg, name, v)
+
+
+def _validate_model(cfg: SLASSConfig) -> None:
+    """num_robots, the geometry (area, starts, source) and the range and motion models."""
+    _count(cfg, "num_robots")
+    for name in ("alpha0", "sigma_c2"):
+        _number(cfg, name, low=0.0 if name == "sigma_c2" else None)
+    for name in ("alpha", "sigma_z2", "range_variance_floor", "step_length"):
+        _number(cfg, name, low=0.0, strict=True)
+    if cfg.alpha <= 0:  # pragma: no cover - covered by the strict bound above
+        raise ValueError(f"alpha must be > 0 (ranges grow with distance), got {cfg.alpha!r}")
+    _set(cfg, "area", check_area(cfg.area))
+    starts = default_starts(cfg.num_robots) if cfg.robot_starts is None else cfg.robot_starts
+    _set(cfg, "robot_starts", check_starts("robot_starts", starts, cfg.num_robots))
+    if isinstance(cfg.source_position, str):
+        if cfg.source_position != RANDOM:
+            raise ValueError(f"source_position must be an (x, y) pair or 'random', got {cfg.source_position!r}")
+    else:
+        _set(cfg, "source_position", check_source("source_position", cfg.source_position, cfg.area))
+
+
+def _validate_task(cfg: SLASSConfig) -> None:
+    """The stop radius, d_min, the episode length, and the scenario's feasibility."""
+    for name in ("stop_radius", "d_min", "source_min_distance"):
+        _number(cfg, name, low=0.0)
+    _count(cfg, "max_cycles")
+    if cfg.random_source:
+        if cfg.source_min_distance <= cfg.stop_radius:
+            raise ValueError(
+                f"source_min_distance ({cfg.source_min_distance}) must exceed stop_radius "
+                f"({cfg.stop_radius}): a source that close would end the episode at the start"
+            )
+        check_random_source_feasible(cfg.area, cfg.starts_array, cfg.source_min_distance)
+    else:
+        d_src = np.hypot(*(cfg.starts_array - np.asarray(cfg.source_position)).T)
+        if np.any(d_src <= cfg.stop_radius):
+            raise ValueError(
+                f"robot_starts: robot {int(np.argmax(d_src <= cfg.stop_radius))} starts within stop_radius "
+                f"({cfg.stop_radius} m) of the source: the episode would be over before it begins"
+            )
+
+
+def _validate_belief(cfg: SLASSConfig) -> None:
+    """Particle counts (the paper's preset when None), the belief's name, jitter, resampling."""
+    _count(cfg, "num_robot_particles", allow_none=True)
+    _count(cfg, "num_source_particles", allow_none=True)
+    m_r, m_s = default_particles(cfg.num_robots)
+    if cfg.num_robot_particles is None:
+        _set(cfg, "num_robot_particles", m_r)
+    if cfg.num_source_particles is None:
+        _set(cfg, "num_source_particles", m_s)
+    if not isinstance(cfg.belief, str) or cfg.belief not in BELIEF_NAMES:
+        raise ValueError(f"belief must be one of {sorted(BELIEF_NAMES)}, got {cfg.belief!r}")
+    _number(cfg, "sigma_s2", low=0.0)
+    _number(cfg, "resample_threshold", low=0.0)
+    if cfg.resample_threshold > 1.0:
+        raise ValueError(f"resample_threshold must be in [0, 1], got {cfg.resample_threshold!r}")
+
+
+def _validate_rewards(cfg: SLASSConfig) -> None:
+    """Reward weights: finite numbers."""
+    for name in ("reward_progress", "reward_success", "reward_separation", "reward_time"):
+        _number(cfg, name, high=1e12)

@@ -1,0 +1,203 @@
+"""The scenario of an episode: where the robots start and where the source is.
+
+A :class:`Scenario` is data the task core owns: the config says how to make one
+(a fixed source, or ``source_position="random"``), :func:`draw_scenario` makes the one of
+an episode from the reset's generator and the reset's ``options`` (per-episode
+``source_position`` / ``robot_starts`` overrides, validated like the config).
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+#: The paper's robot start positions for robots 1..3 (section IV).
+PAPER_STARTS: tuple[tuple[float, float], ...] = ((0.0, 0.0), (5.0, 0.0), (0.0, 5.0))
+
+#: ``source_position="random"``: a source drawn at every reset.
+RANDOM = "random"
+
+#: Largest accepted length or coordinate magnitude (m): larger values overflow in the
+#: squared distances of the filters and the MI objective.
+MAX_LENGTH = 1e7
+
+#: Reset options a user may pass (``env.reset(options={...})``).
+OPTION_NAMES = ("source_position", "robot_starts")
+
+#: Candidates drawn per attempt and attempts made for a random source.
+_CANDIDATES, _ATTEMPTS = 64, 64
+
+
+def default_starts(num_robots: int, spacing: float = 5.0) -> tuple[tuple[float, float], ...]:
+    """Start positions: the paper's three, then for K > 3 a lattice continuing them.
+
+    Robots 4, 5, ... fill the square lattice of ``spacing`` (5 m) near the origin in order
+    of distance from it: (5, 5), (10, 0), (0, 10), (10, 5), (5, 10), ... All starts are at
+    least 5 m apart, above the paper's d_min = 4 m.
+    """
+    if num_robots <= len(PAPER_STARTS):
+        return PAPER_STARTS[:num_robots]
+    starts = list(PAPER_STARTS)
+    n = 1
+    while len(starts) < num_robots:
+        n += 1
+        cells = [(i, j) for i in range(n + 1) for j in range(n + 1)]
+        cells.sort(key=lambda c: (c[0] ** 2 + c[1] ** 2, -c[0]))
+        for i, j in cells:
+            p = (spacing * i, spacing * j)
+            if p not in starts:
+                starts.append(p)
+            if len(starts) == num_robots:
+                break
+    return tuple(starts)
+
+
+def as_float_tuple(name: str, value: Any, n: int) -> tuple[float, ...]:
+    """``value`` as ``n`` finite floats of bounded size, or a ``ValueError`` naming ``name``."""
+    if isinstance(value, str):
+        raise ValueError(f"{name} must be {n} numbers, got {value!r}")
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be {n} numbers, got {value!r}") from None
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must be {n} numbers, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    if np.any(np.abs(arr) > MAX_LENGTH):
+        raise ValueError(f"{name} must be within +-{MAX_LENGTH:g} m (larger values overflow), got {value!r}")
+    return tuple(float(x) for x in arr)
+
+
+def check_area(area: Any) -> tuple[float, float, float, float]:
+    a = as_float_tuple("area", area, 4)
+    if not (a[2] > a[0] and a[3] > a[1]):
+        raise ValueError(f"area must be (x_min, y_min, x_max, y_max) with x_max > x_min and y_max > y_min, got {a}")
+    return a  # type: ignore[return-value]
+
+
+def check_source(name: str, source: Any, area: tuple[float, ...]) -> tuple[float, float]:
+    src = as_float_tuple(name, source, 2)
+    if not (area[0] <= src[0] <= area[2] and area[1] <= src[1] <= area[3]):
+        raise ValueError(f"{name} {src} lies outside area {area}: the source prior is uniform on the area")
+    return src  # type: ignore[return-value]
+
+
+def check_starts(name: str, starts: Any, num_robots: int) -> tuple[tuple[float, float], ...]:
+    """K distinct, finite (x, y) pairs of bounded size."""
+    if isinstance(starts, str):
+        raise ValueError(f"{name} must be {num_robots} (x, y) pairs, got {starts!r}")
+    try:
+        arr = np.asarray(starts, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be {num_robots} (x, y) pairs, got {starts!r}") from None
+    if arr.shape != (num_robots, 2):
+        raise ValueError(f"{name} must have shape ({num_robots}, 2) for num_robots={num_robots}, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite")
+    if np.any(np.abs(arr) > MAX_LENGTH):
+        raise ValueError(f"{name} must be within +-{MAX_LENGTH:g} m (larger values overflow)")
+    if num_robots > 1:
+        d = np.hypot(*(arr[:, None, :] - arr[None, :, :]).transpose(2, 0, 1))
+        np.fill_diagonal(d, np.inf)
+        if np.min(d) <= 0.0:
+            i, j = np.unravel_index(np.argmin(d), d.shape)
+            raise ValueError(f"{name}: robots {i} and {j} start on each other at {tuple(arr[i])}")
+    return tuple((float(x), float(y)) for x, y in arr)
+
+
+def check_random_source_feasible(area, starts: np.ndarray, min_distance: float) -> None:
+    """Refuse a random-source setting in which no point of ``area`` is ``min_distance`` from every start."""
+    x0, y0, x1, y1 = area
+    gx, gy = np.meshgrid(np.linspace(x0, x1, 65), np.linspace(y0, y1, 65))
+    grid = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    d = np.hypot(grid[:, None, 0] - starts[None, :, 0], grid[:, None, 1] - starts[None, :, 1]).min(axis=1)
+    if not np.any(d >= min_distance):
+        raise ValueError(
+            f"source_min_distance ({min_distance} m): no point of area {tuple(area)} is that far "
+            f"from every start; lower it or enlarge the area"
+        )
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One episode's ground-truth layout: ``robot_starts (K, 2)`` and ``source_position (2,)`` (m)."""
+
+    robot_starts: np.ndarray
+    source_position: np.ndarray
+
+    def to_dict(self) -> dict[str, list]:
+        return {"robot_starts": self.robot_starts.tolist(), "source_position": self.source_position.tolist()}
+
+
+def draw_random_source(area, starts: np.ndarray, min_distance: float, rng: np.random.Generator) -> np.ndarray:
+    """A source uniform over ``area``, at least ``min_distance`` from every start (rejection sampling)."""
+    x0, y0, x1, y1 = area
+    for _ in range(_ATTEMPTS):
+        cand = rng.uniform((x0, y0), (x1, y1), size=(_CANDIDATES, 2))
+        d = np.hypot(cand[:, None, 0] - starts[None, :, 0], cand[:, None, 1] - starts[None, :, 1]).min(axis=1)
+        ok = np.flatnonzero(d >= min_distance)
+        if ok.size:
+            return cand[ok[0]].copy()
+    raise RuntimeError(f"no source found {min_distance} m from every start after {_ATTEMPTS * _CANDIDATES} draws")
+
+
+def check_options(config, options: dict | None) -> dict:
+    """Validated reset ``options`` (``source_position``, ``robot_starts``) for ``config``.
+
+    Each value is checked as the config's field is (``ValueError`` naming it); ``None``
+    values and missing keys mean "as the config says". Returns the resolved
+    ``source_position`` (a (2,) array or ``"random"``) and, when given, ``robot_starts``.
+    Nothing is drawn.
+    """
+    if options is None:
+        options = {}
+    if not isinstance(options, dict):
+        raise ValueError(f"options must be a dict, got {type(options).__name__}")
+    unknown = sorted(set(options) - set(OPTION_NAMES))
+    if unknown:  # other tools' options pass through (PettingZoo's API test sends some); say so
+        warnings.warn(f"ignoring unknown reset option(s) {unknown}; SLASS reads {list(OPTION_NAMES)}", stacklevel=4)
+    out: dict = {}
+    starts = np.array(config.robot_starts)
+    if options.get("robot_starts") is not None:
+        out["robot_starts"] = np.array(check_starts("robot_starts", options["robot_starts"], config.num_robots))
+        starts = out["robot_starts"]
+    source = options.get("source_position")
+    source = config.source_position if source is None else source
+    if isinstance(source, str) and source == RANDOM:
+        if config.source_min_distance <= config.stop_radius:
+            raise ValueError(
+                f"source_position 'random' needs source_min_distance ({config.source_min_distance}) "
+                f"> stop_radius ({config.stop_radius})"
+            )
+        check_random_source_feasible(config.area, starts, config.source_min_distance)
+        out["source_position"] = RANDOM
+    else:
+        src = np.array(check_source("source_position", source, config.area))
+        d = np.hypot(*(starts - src).T)
+        if np.any(d <= config.stop_radius):
+            raise ValueError(
+                f"robot_starts: robot {int(np.argmax(d <= config.stop_radius))} starts within "
+                f"stop_radius ({config.stop_radius} m) of the source {tuple(src)}"
+            )
+        out["source_position"] = src
+    return out
+
+
+def draw_scenario(config, rng: np.random.Generator, options: dict | None = None) -> Scenario:
+    """The scenario of one episode of ``config``.
+
+    ``options`` may hold ``source_position`` (an (x, y) pair inside the area, or
+    ``"random"``) and ``robot_starts`` (K distinct pairs), validated by
+    :func:`check_options`; whatever it leaves out comes from the config. A random source
+    is drawn from ``rng`` (:func:`draw_random_source`); a fixed one draws nothing.
+    """
+    opts = check_options(config, options)
+    starts = opts.get("robot_starts", np.array(config.robot_starts, dtype=float))
+    source = opts["source_position"]
+    if isinstance(source, str):
+        source = draw_random_source(config.area, starts, config.source_min_distance, rng)
+    return Scenario(np.array(starts, dtype=float), np.array(source, dtype=float))

@@ -1,0 +1,186 @@
+"""The floors of the house, enforced: no module imports a higher floor (function-level
+imports count), siblings on one floor do not import each other, and there are no cycles.
+
+Floors, bottom first (the README's "How it is built" table shows the same):
+
+====  =======================================================================
+0     ``slass_env.model`` (and the stdlib-only ``slass_env.argtypes``, ``slass_env._version``)
+1     ``slass_env.belief``
+2     ``slass_env.task``
+3     ``slass_env.envs`` and the ``slass_env`` package itself (it registers the envs)
+4     ``policies``
+5     ``experiments``, ``train``, ``benchmarks`` (siblings: none imports another)
+6     ``slass_cli`` (the ``slass`` command)
+====  =======================================================================
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("slass_env", "policies", "experiments", "train", "benchmarks", "slass_cli")
+
+#: floor -> the module groups on it; a module belongs to the group with the longest matching prefix
+FLOORS: list[list[str]] = [
+    ["slass_env.model", "slass_env.argtypes", "slass_env._version"],
+    ["slass_env.belief"],
+    ["slass_env.task"],
+    ["slass_env.envs", "slass_env"],
+    ["policies"],
+    ["experiments", "train", "benchmarks"],
+    ["slass_cli"],
+]
+
+
+def module_name(path: Path, root: Path) -> str:
+    parts = list(path.relative_to(root).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def imports_of(path: Path, root: Path) -> set[str]:
+    """Every module ``path`` imports, anywhere in the file (function bodies included)."""
+    name = module_name(path, root)
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    out: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - (node.level - 1)]
+                prefix = ".".join(base + ([node.module] if node.module else []))
+            else:
+                prefix = node.module or ""
+            out.add(prefix)
+            out.update(f"{prefix}.{a.name}" for a in node.names)  # "from pkg import module"
+    return out
+
+
+def import_graph(root: Path, packages=PACKAGES) -> dict[str, set[str]]:
+    files = [p for pkg in packages if (root / pkg).is_dir() for p in (root / pkg).rglob("*.py")]
+    modules = {module_name(p, root): p for p in files}
+    graph = {}
+    for mod, path in modules.items():
+        graph[mod] = {m for m in imports_of(path, root) if m in modules and m != mod}
+    return graph
+
+
+def group_of(module: str, floors=FLOORS) -> tuple[int, str] | None:
+    best = None
+    for level, groups in enumerate(floors):
+        for g in groups:
+            if (module == g or module.startswith(g + ".")) and (best is None or len(g) > len(best[1])):
+                best = (level, g)
+    return best
+
+
+def violations(graph: dict[str, set[str]], floors=FLOORS) -> list[str]:
+    out = []
+    for mod, deps in sorted(graph.items()):
+        mine = group_of(mod, floors)
+        if mine is None:
+            out.append(f"{mod} is on no floor")
+            continue
+        for dep in sorted(deps):
+            theirs = group_of(dep, floors)
+            if theirs is None:
+                continue
+            if theirs[0] > mine[0]:
+                out.append(f"{mod} (floor {mine[0]}) imports {dep} (floor {theirs[0]}): up a floor")
+            elif theirs[0] == mine[0] and theirs[1] != mine[1] and mine[1] != "slass_env":
+                out.append(f"{mod} imports its sibling {dep} on floor {mine[0]}")
+    return out
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components of more than one module (Tarjan)."""
+    index, low, stack, on, out, counter = {}, {}, [], set(), [], [0]
+
+    def visit(v):
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_import_runs_up_a_floor_or_across_siblings():
+    assert violations(import_graph(ROOT)) == []
+
+
+def test_no_import_cycles():
+    graph = import_graph(ROOT)
+    # a package importing its own submodules is a container, not a cycle
+    pruned = {m: {d for d in deps if not d.startswith(m + ".")} for m, deps in graph.items()}
+    assert cycles(pruned) == []
+
+
+def test_every_module_is_on_a_floor():
+    assert [m for m in import_graph(ROOT) if group_of(m) is None] == []
+
+
+def test_tests_and_benchmarks_never_reach_into_the_test_folder():
+    graph = import_graph(ROOT)
+    assert not [m for m, deps in graph.items() if any(d.startswith("tests") for d in deps)]
+
+
+# ------------------------------------------------------------------ the checker itself
+def _tree(tmp_path: Path, files: dict[str, str]) -> Path:
+    for rel, text in files.items():
+        p = tmp_path / rel
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(text)
+    return tmp_path
+
+
+@pytest.mark.parametrize(
+    "files, expected",
+    [
+        # the fault of the old main: the bottom floor's CLI imported policies in a function
+        ({"slass_env/__init__.py": "", "slass_env/model/__init__.py": "",
+          "slass_env/model/cli.py": "def f():\n    from policies.registry import make\n",
+          "policies/__init__.py": "", "policies/registry.py": ""}, "up a floor"),
+        ({"experiments/__init__.py": "", "experiments/a.py": "import train.common\n",
+          "train/__init__.py": "", "train/common.py": ""}, "sibling"),
+        ({"slass_env/__init__.py": "", "slass_env/belief/__init__.py": "",
+          "slass_env/belief/x.py": "from ..task import core\n",
+          "slass_env/task/__init__.py": "", "slass_env/task/core.py": ""}, "up a floor"),
+    ],
+)
+def test_checker_catches_a_violation(tmp_path, files, expected):
+    graph = import_graph(_tree(tmp_path, files))
+    found = violations(graph)
+    assert found and any(expected in v for v in found), found
+
+
+def test_checker_catches_a_cycle(tmp_path):
+    root = _tree(tmp_path, {"policies/__init__.py": "", "policies/a.py": "from . import b\n",
+                            "policies/b.py": "def f():\n    from .a import x\n"})
+    assert cycles(import_graph(root)) == [["policies.a", "policies.b"]]
