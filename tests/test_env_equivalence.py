@@ -10,10 +10,9 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+from helpers import SMALL, assert_same
 
 import slass_env
-
-SMALL = dict(num_robot_particles=20, num_source_particles=20)
 
 
 def global_slices(k):
@@ -52,21 +51,6 @@ def _slices(sizes):
         out[name] = slice(i, i + n)
         i += n
     return out
-
-
-def assert_same(a, b, path="value"):
-    if isinstance(a, dict):
-        assert isinstance(b, dict) and a.keys() == b.keys(), f"{path}: keys differ"
-        for key in a:
-            assert_same(a[key], b[key], f"{path}[{key!r}]")
-    elif isinstance(a, np.ndarray):
-        assert isinstance(b, np.ndarray) and a.dtype == b.dtype and np.array_equal(a, b), f"{path}: {a} != {b}"
-    elif isinstance(a, (list, tuple)):
-        assert type(a) is type(b) and len(a) == len(b), path
-        for i, (x, y) in enumerate(zip(a, b)):
-            assert_same(x, y, f"{path}[{i}]")
-    else:
-        assert type(a) is type(b) and a == b, f"{path}: {a!r} != {b!r}"
 
 
 def assert_observations_agree(k, g_obs, p_obs):

@@ -20,12 +20,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
+from helpers import KS, SMALL, assert_same
 
 import slass_env
 from slass_env import RBPF, SLASSConfig, TwoStageFilter
 
-SMALL = dict(num_robot_particles=20, num_source_particles=20)
-KS = (1, 2, 3)
 CENTRE, L = 75.0, 75.0
 D = float(np.hypot(150.0, 150.0))
 
@@ -70,26 +69,6 @@ def block_slices(k):
     return out
 
 
-def assert_same(a, b, path="value"):
-    """Bitwise / exact equality of nested step outputs (dicts, arrays, scalars)."""
-    if isinstance(a, dict):
-        assert isinstance(b, dict), path
-        assert a.keys() == b.keys(), f"{path}: keys {sorted(a)} != {sorted(b)}"
-        for key in a:
-            assert_same(a[key], b[key], f"{path}[{key!r}]")
-    elif isinstance(a, np.ndarray):
-        assert isinstance(b, np.ndarray), f"{path}: {type(b)} is not an ndarray"
-        assert a.dtype == b.dtype and a.shape == b.shape, f"{path}: {a.dtype}{a.shape} != {b.dtype}{b.shape}"
-        assert np.array_equal(a, b), f"{path}: {a} != {b}"
-    elif isinstance(a, (list, tuple)):
-        assert type(a) is type(b) and len(a) == len(b), f"{path}: {a!r} != {b!r}"
-        for i, (x, y) in enumerate(zip(a, b)):
-            assert_same(x, y, f"{path}[{i}]")
-    else:
-        assert type(a) is type(b), f"{path}: type {type(a)} != {type(b)}"
-        assert a == b, f"{path}: {a!r} != {b!r}"
-
-
 def run_plan(env, plan, action_seed=0):
     """Play ``plan`` = [(reset_seed or None, max_steps), ...] with seeded random actions."""
     rng = np.random.default_rng(action_seed)
@@ -130,13 +109,6 @@ def snapshot(u):
         "health": b.health.as_dict(),
         "obs": core.centralised_observation(),
     }
-
-
-@pytest.fixture
-def no_warnings():
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        yield
 
 
 # ---------------------------------------------------------------------------- checkers
@@ -730,7 +702,8 @@ def test_human_mode_in_process(no_warnings):
     assert set(plt.get_fignums()) == open_before, "close() must close the human window"
 
 
-def test_human_mode_headless_subprocess_without_warnings():
+def test_human_mode_headless_subprocess_warns_once():
+    """No display: one warning that no window can open, however many frames are drawn."""
     code = (
         "import gymnasium as gym, slass_env\n"
         "env = gym.make('SLASS-v0', render_mode='human', num_robots=2, num_robot_particles=20,"
@@ -745,10 +718,11 @@ def test_human_mode_headless_subprocess_without_warnings():
     )
     environ = {key: v for key, v in os.environ.items() if key not in ("DISPLAY", "WAYLAND_DISPLAY", "MPLBACKEND")}
     res = subprocess.run(
-        [sys.executable, "-W", "error", "-c", code], capture_output=True, text=True, timeout=120, env=environ
+        [sys.executable, "-W", "always", "-c", code], capture_output=True, text=True, timeout=120, env=environ
     )
     assert res.returncode == 0, res.stderr
-    assert res.stderr == "", res.stderr
+    assert res.stderr.count("cannot open a window") == 1, res.stderr
+    assert res.stderr.count("Warning") == 1, res.stderr
     assert res.stdout.strip() == "agg"
 
 

@@ -164,14 +164,35 @@ def _tree(tmp_path: Path, files: dict[str, str]) -> Path:
     "files, expected",
     [
         # the fault of the old main: the bottom floor's CLI imported policies in a function
-        ({"slass_env/__init__.py": "", "slass_env/model/__init__.py": "",
-          "slass_env/model/cli.py": "def f():\n    from policies.registry import make\n",
-          "policies/__init__.py": "", "policies/registry.py": ""}, "up a floor"),
-        ({"experiments/__init__.py": "", "experiments/a.py": "import train.common\n",
-          "train/__init__.py": "", "train/common.py": ""}, "sibling"),
-        ({"slass_env/__init__.py": "", "slass_env/belief/__init__.py": "",
-          "slass_env/belief/x.py": "from ..task import core\n",
-          "slass_env/task/__init__.py": "", "slass_env/task/core.py": ""}, "up a floor"),
+        (
+            {
+                "slass_env/__init__.py": "",
+                "slass_env/model/__init__.py": "",
+                "slass_env/model/cli.py": "def f():\n    from policies.registry import make\n",
+                "policies/__init__.py": "",
+                "policies/registry.py": "",
+            },
+            "up a floor",
+        ),
+        (
+            {
+                "experiments/__init__.py": "",
+                "experiments/a.py": "import train.common\n",
+                "train/__init__.py": "",
+                "train/common.py": "",
+            },
+            "sibling",
+        ),
+        (
+            {
+                "slass_env/__init__.py": "",
+                "slass_env/belief/__init__.py": "",
+                "slass_env/belief/x.py": "from ..task import core\n",
+                "slass_env/task/__init__.py": "",
+                "slass_env/task/core.py": "",
+            },
+            "up a floor",
+        ),
     ],
 )
 def test_checker_catches_a_violation(tmp_path, files, expected):
@@ -181,6 +202,12 @@ def test_checker_catches_a_violation(tmp_path, files, expected):
 
 
 def test_checker_catches_a_cycle(tmp_path):
-    root = _tree(tmp_path, {"policies/__init__.py": "", "policies/a.py": "from . import b\n",
-                            "policies/b.py": "def f():\n    from .a import x\n"})
+    root = _tree(
+        tmp_path,
+        {
+            "policies/__init__.py": "",
+            "policies/a.py": "from . import b\n",
+            "policies/b.py": "def f():\n    from .a import x\n",
+        },
+    )
     assert cycles(import_graph(root)) == [["policies.a", "policies.b"]]

@@ -10,17 +10,15 @@ from __future__ import annotations
 import copy
 import pickle
 import re
-import warnings
 
 import numpy as np
 import pytest
+from helpers import KS, SMALL, assert_same
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, render_test, seed_test
 
 import slass_env
 from slass_env import SLASSConfig
 
-SMALL = dict(num_robot_particles=20, num_source_particles=20)
-KS = (1, 2, 3)
 CENTRE, L = 75.0, 75.0
 D = float(np.hypot(150.0, 150.0))
 
@@ -70,26 +68,6 @@ def block_slices(k):
     return out
 
 
-def assert_same(a, b, path="value"):
-    """Bitwise / exact equality of nested step outputs (dicts, arrays, scalars)."""
-    if isinstance(a, dict):
-        assert isinstance(b, dict), path
-        assert a.keys() == b.keys(), f"{path}: keys {sorted(a)} != {sorted(b)}"
-        for key in a:
-            assert_same(a[key], b[key], f"{path}[{key!r}]")
-    elif isinstance(a, np.ndarray):
-        assert isinstance(b, np.ndarray), f"{path}: {type(b)} is not an ndarray"
-        assert a.dtype == b.dtype and a.shape == b.shape, f"{path}: {a.dtype}{a.shape} != {b.dtype}{b.shape}"
-        assert np.array_equal(a, b), f"{path}: {a} != {b}"
-    elif isinstance(a, (list, tuple)):
-        assert type(a) is type(b) and len(a) == len(b), f"{path}: {a!r} != {b!r}"
-        for i, (x, y) in enumerate(zip(a, b)):
-            assert_same(x, y, f"{path}[{i}]")
-    else:
-        assert type(a) is type(b), f"{path}: type {type(a)} != {type(b)}"
-        assert a == b, f"{path}: {a!r} != {b!r}"
-
-
 def random_actions(env, rng):
     return {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents}
 
@@ -129,16 +107,6 @@ def snapshot(e):
         "health": b.health.as_dict(),
         "agents": list(e.agents),
     }
-
-
-@pytest.fixture
-def no_warnings():
-    """Every warning is an error, except the one for PettingZoo's API tests' own dummy reset
-    option ``{"options": 1}``, which the env ignores and names."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        warnings.filterwarnings("ignore", message=r"ignoring unknown reset option\(s\) \['options'\]")
-        yield
 
 
 def test_unknown_reset_option_is_named_in_a_warning_and_ignored():
@@ -612,3 +580,19 @@ def test_supersuit_copies_are_independent_episodes():
     assert not np.array_equal(obs[:2], obs[2:]), "both vector slots run the identical episode"
     assert infos[0]["source_error"] != infos[2]["source_error"]
     venv.close()
+
+
+@pytest.mark.parametrize("bad", [[np.nan, 0.0], [np.inf, 1.0], [1.0, 0.0, 0.0], "up"])
+def test_aec_refuses_a_bad_action_at_the_step_of_the_agent_that_gave_it(bad):
+    """The bad action raises at robot_0's own step, naming robot_0; the env is not wedged:
+    robot_0 steps again with a valid action and the cycle completes."""
+    env = aec(2, max_cycles=5)
+    env.reset(seed=0)
+    assert env.agent_selection == "robot_0"
+    with pytest.raises(ValueError, match="robot_0"):
+        env.step(np.array(bad, dtype=object) if isinstance(bad, str) else np.array(bad))
+    assert env.agent_selection == "robot_0"
+    env.step(np.array([1.0, 0.0], np.float32))
+    assert env.agent_selection == "robot_1"
+    env.step(np.array([0.0, 1.0], np.float32))
+    assert env.unwrapped.core.world.cycle == 1

@@ -6,7 +6,8 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
-from pettingzoo.utils import parallel_to_aec
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
+from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from ..model.checks import check_array
 from ..model.config import SLASSConfig
@@ -167,9 +168,14 @@ class SLASSParallelEnv(CoreAdapter, ParallelEnv):
         for i, agent in enumerate(self.possible_agents):
             if agent not in actions or actions[agent] is None:
                 continue
-            a = check_array(f"action of {agent}", actions[agent], (2,))
-            directions[i] = a
+            directions[i] = self.check_action(agent, actions[agent])
         return directions
+
+    def check_action(self, agent: str, action) -> np.ndarray:
+        """``agent``'s action as a (2,) float direction, or a ``ValueError`` naming the agent."""
+        if agent not in self._action_spaces:
+            raise ValueError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
+        return check_array(f"action of {agent}", action, (2,))
 
     def _observations(self) -> dict:
         return dict(zip(self.possible_agents, self.core.agent_observations()))
@@ -193,6 +199,19 @@ def parallel_env(render_mode: str | None = None, reward_sharing: str = "team", *
     return SLASSParallelEnv(render_mode=render_mode, reward_sharing=reward_sharing, **config_fields)
 
 
+class _CheckedParallelToAEC(parallel_to_aec_wrapper):
+    """PettingZoo's parallel -> AEC conversion, checking each action at the step of the
+    agent that gives it: a bad action raises there, naming that agent, and is not
+    buffered, so the env stays usable (the agent may step again with a valid action)."""
+
+    def step(self, action):
+        agent = self.agent_selection
+        if action is not None and not (self.terminations.get(agent) or self.truncations.get(agent)):
+            self.env.check_action(agent, action)
+        super().step(action)
+
+
 def env(render_mode: str | None = None, reward_sharing: str = "team", **config_fields):
-    """The AEC form of :func:`parallel_env` (PettingZoo's ``parallel_to_aec``, order-enforcing)."""
-    return parallel_to_aec(parallel_env(render_mode=render_mode, reward_sharing=reward_sharing, **config_fields))
+    """The AEC form of :func:`parallel_env` (order-enforcing; actions checked per agent step)."""
+    par = parallel_env(render_mode=render_mode, reward_sharing=reward_sharing, **config_fields)
+    return OrderEnforcingWrapper(_CheckedParallelToAEC(par))

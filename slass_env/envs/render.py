@@ -1,13 +1,18 @@
 """Matplotlib rendering of an episode: ``rgb_array`` frames and a ``human`` window.
 
 Headless-safe: ``rgb_array`` uses an off-screen Agg canvas and never imports pyplot; the
-``human`` mode opens a pyplot window only at its first render, and on a non-interactive
-backend (no display) it draws off-screen without warnings.
+``human`` mode opens a pyplot window at its first render where a display exists, and where
+none does (a non-interactive matplotlib backend) it warns once per process and draws
+off-screen.
 """
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
+
+_WARNED_NO_DISPLAY = False
 
 COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive")
 MAX_SOURCE_POINTS = 3000
@@ -33,6 +38,7 @@ class Renderer:
 
             self._plt = plt
             self.fig = plt.figure(figsize=(inches, inches), dpi=dpi)
+            _warn_once_without_display(plt)
         else:
             from matplotlib.backends.backend_agg import FigureCanvasAgg
             from matplotlib.figure import Figure
@@ -86,6 +92,17 @@ def _rectangle(x, y, w, h):
     from matplotlib.patches import Rectangle
 
     return Rectangle((x, y), w, h, fill=False, ls="--", lw=0.8, ec="0.4")
+
+
+def _warn_once_without_display(plt) -> None:
+    global _WARNED_NO_DISPLAY
+    if not _interactive(plt) and not _WARNED_NO_DISPLAY:
+        _WARNED_NO_DISPLAY = True
+        import matplotlib
+
+        warnings.warn(f"render_mode='human': matplotlib backend {matplotlib.get_backend()!r} cannot open a window "
+                      "(no display); frames are drawn off-screen. Use render_mode='rgb_array', or run where a "
+                      "display exists (e.g. MPLBACKEND=TkAgg).", stacklevel=4)
 
 
 def _interactive(plt) -> bool:

@@ -1,0 +1,31 @@
+"""Constants and assertions shared by the test files (``from helpers import ...``)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Small particle counts: fast episodes whose filter still behaves like the paper's.
+SMALL = {"num_robot_particles": 20, "num_source_particles": 20}
+
+#: The paper's team sizes.
+KS = (1, 2, 3)
+
+
+def assert_same(a, b, path="value"):
+    """Bitwise / exact equality of nested step outputs (dicts, arrays, scalars)."""
+    if isinstance(a, dict):
+        assert isinstance(b, dict), path
+        assert a.keys() == b.keys(), f"{path}: keys {sorted(a)} != {sorted(b)}"
+        for key in a:
+            assert_same(a[key], b[key], f"{path}[{key!r}]")
+    elif isinstance(a, np.ndarray):
+        assert isinstance(b, np.ndarray), f"{path}: {type(b)} is not an ndarray"
+        assert a.dtype == b.dtype and a.shape == b.shape, f"{path}: {a.dtype}{a.shape} != {b.dtype}{b.shape}"
+        assert np.array_equal(a, b), f"{path}: {a} != {b}"
+    elif isinstance(a, (list, tuple)):
+        assert type(a) is type(b) and len(a) == len(b), f"{path}: {a!r} != {b!r}"
+        for i, (x, y) in enumerate(zip(a, b)):
+            assert_same(x, y, f"{path}[{i}]")
+    else:
+        assert type(a) is type(b), f"{path}: type {type(a)} != {type(b)}"
+        assert a == b, f"{path}: {a!r} != {b!r}"
