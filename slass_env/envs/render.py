@@ -100,9 +100,12 @@ def _warn_once_without_display(plt) -> None:
         _WARNED_NO_DISPLAY = True
         import matplotlib
 
-        warnings.warn(f"render_mode='human': matplotlib backend {matplotlib.get_backend()!r} cannot open a window "
-                      "(no display); frames are drawn off-screen. Use render_mode='rgb_array', or run where a "
-                      "display exists (e.g. MPLBACKEND=TkAgg).", stacklevel=4)
+        warnings.warn(
+            f"render_mode='human': matplotlib backend {matplotlib.get_backend()!r} cannot open a window "
+            "(no display); frames are drawn off-screen. Use render_mode='rgb_array', or run where a "
+            "display exists (e.g. MPLBACKEND=TkAgg).",
+            stacklevel=4,
+        )
 
 
 def _interactive(plt) -> bool:
