@@ -10,9 +10,9 @@ import sys
 
 from slass_env import __version__
 
-from . import bench, run
+from . import bench, calibrate, run
 
-COMMANDS = ("run", "compare", "train", "bench")
+COMMANDS = ("run", "compare", "train", "bench", "calibrate")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -29,6 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub.add_parser("train", help="train an RL baseline; see slass train --help", add_help=False)
     bench.add_parser(sub)
+    calibrate.add_parser(sub)
     return parser
 
 

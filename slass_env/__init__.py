@@ -17,6 +17,7 @@ from gymnasium.envs.registration import register, registry
 from ._version import __version__
 from .belief import RBPF, Belief, TwoStageFilter, make_belief, register_belief
 from .model import RangeModel, Scenario, SLASSConfig, World
+from .model.calibration import calibrate_range_model
 
 if "SLASS-v0" not in registry:
     # no TimeLimit: the env truncates at its config's max_cycles itself
@@ -46,6 +47,7 @@ __all__ = [
     "Scenario",
     "TwoStageFilter",
     "World",
+    "calibrate_range_model",
     "env",
     "make_belief",
     "parallel_env",

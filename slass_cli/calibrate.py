@@ -1,0 +1,59 @@
+"""``slass calibrate FILE.csv``: fit the range model of eq. (1) to labelled ranges."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+
+
+def add_parser(sub) -> None:  # noqa: ANN001 (an argparse subparsers action)
+    p = sub.add_parser(
+        "calibrate",
+        help="fit alpha0, alpha, sigma_z2 of the range model to labelled ranges",
+        description="Maximum-likelihood fit of z ~ N(alpha0 + alpha r, max(r sigma_z2, floor)) to a "
+        "CSV of true distances and measured ranges (columns 'distance' and 'range').",
+    )
+    p.add_argument("file", help="CSV file with a header naming the columns 'distance' and 'range'")
+    p.add_argument("--variance-floor", type=float, default=0.01, help="the model's variance floor (m^2), held fixed")
+    p.set_defaults(handler=lambda args: cmd_calibrate(args, p))
+
+
+def read_labelled_ranges(path: Path) -> tuple[list[float], list[float]]:
+    """The ``distance`` and ``range`` columns of a CSV file (``ValueError`` saying what is wrong)."""
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as e:
+        raise ValueError(f"cannot read {path}: {e}") from None
+    rows = list(csv.DictReader(text.splitlines()))
+    if not rows:
+        raise ValueError(f"{path} has no data rows (a header naming 'distance' and 'range', then one row per range)")
+    columns = {c.strip().lower(): c for c in rows[0] if c is not None}
+    missing = [c for c in ("distance", "range") if c not in columns]
+    if missing:
+        raise ValueError(f"{path} lacks the column(s) {missing}; it has {sorted(columns)}")
+    r, z = [], []
+    for n, row in enumerate(rows, start=2):
+        try:
+            r.append(float(row[columns["distance"]]))
+            z.append(float(row[columns["range"]]))
+        except (TypeError, ValueError):
+            raise ValueError(f"{path}, line {n}: distance and range must be numbers, got {row}") from None
+    return r, z
+
+
+def cmd_calibrate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    from slass_env.model.calibration import calibrate_range_model
+
+    try:
+        r, z = read_labelled_ranges(Path(args.file))
+        fit = calibrate_range_model(r, z, variance_floor=args.variance_floor)
+    except ValueError as e:
+        parser.error(str(e))
+    m, se = fit.model, fit.stderr
+    print(f"range model fitted to {fit.num_points} labelled ranges (maximum likelihood, floor {m.variance_floor} m^2):")
+    for name in ("alpha0", "alpha", "sigma_z2"):
+        print(f"  {name:<9} = {getattr(m, name):.6g}  (standard error {se[name]:.3g})")
+    print(f"  log-likelihood = {fit.log_likelihood:.6g}")
+    print(f"use: {fit.config_line()}")
+    return 0

@@ -1,0 +1,136 @@
+"""Calibration of the range model of eq. (1) from labelled ranges, by maximum likelihood.
+
+Given true distances r_i and measured ranges z_i, the model z_i ~ N(alpha0 + alpha r_i,
+max(r_i sigma_z2, floor)) has the log-likelihood
+
+    l(alpha0, alpha, sigma_z2) = -1/2 sum_i [log 2 pi + log v_i + (z_i - alpha0 - alpha r_i)^2 / v_i],
+    v_i = max(r_i sigma_z2, floor).
+
+For a fixed sigma_z2 the variances v_i are fixed, so (alpha0, alpha) is the weighted least
+squares fit with weights 1 / v_i (closed form); sigma_z2 is then found by maximising the
+profile likelihood over log sigma_z2 (a bounded 1-D search). Standard errors come from the
+observed information: the inverse of the numerical Hessian of -l at the optimum.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from .range_model import LOG_2PI, RangeModel
+
+#: Fewest labelled ranges a fit of three parameters accepts.
+MIN_POINTS = 3
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """The fitted range model, its standard errors and the fit's log-likelihood."""
+
+    model: RangeModel
+    stderr: dict[str, float]
+    log_likelihood: float
+    num_points: int
+
+    def config_line(self) -> str:
+        """The ``SLASSConfig`` keywords that use this model."""
+        m = self.model
+        return (
+            f"SLASSConfig(alpha0={m.alpha0!r}, alpha={m.alpha!r}, sigma_z2={m.sigma_z2!r}, "
+            f"range_variance_floor={m.variance_floor!r})"
+        )
+
+
+def _check(distances, ranges, variance_floor) -> tuple[np.ndarray, np.ndarray, float]:
+    r = np.asarray(distances, dtype=float) if not isinstance(distances, str) else None
+    z = np.asarray(ranges, dtype=float) if not isinstance(ranges, str) else None
+    if r is None or r.ndim != 1:
+        raise ValueError(f"distances must be a 1-D array of numbers, got {distances!r:.80}")
+    if z is None or z.shape != r.shape:
+        raise ValueError(
+            f"ranges must be a 1-D array of the same length as distances ({r.size}), got shape {np.shape(ranges)}"
+        )
+    if r.size < MIN_POINTS:
+        raise ValueError(f"distances: a fit needs at least {MIN_POINTS} labelled ranges, got {r.size}")
+    if not np.all(np.isfinite(r)):
+        raise ValueError("distances must be finite (got NaN or inf)")
+    if not np.all(np.isfinite(z)):
+        raise ValueError("ranges must be finite (got NaN or inf)")
+    if np.any(r < 0):
+        raise ValueError(f"distances must be >= 0, got {float(r.min())}")
+    if np.ptp(r) <= 0:
+        raise ValueError("distances must not all be equal: alpha0 and alpha cannot be told apart")
+    if not (isinstance(variance_floor, (int, float)) and math.isfinite(variance_floor) and variance_floor > 0):
+        raise ValueError(f"variance_floor must be a finite number > 0, got {variance_floor!r}")
+    return r, z, float(variance_floor)
+
+
+def _neg_log_likelihood(theta: np.ndarray, r: np.ndarray, z: np.ndarray, floor: float) -> float:
+    a0, a, s2 = theta
+    v = np.maximum(r * s2, floor)
+    resid = z - a0 - a * r
+    return 0.5 * float(np.sum(LOG_2PI + np.log(v) + resid * resid / v))
+
+
+def _wls(r: np.ndarray, z: np.ndarray, v: np.ndarray) -> tuple[float, float]:
+    """(alpha0, alpha) of the weighted least squares fit z ~ alpha0 + alpha r, weights 1 / v."""
+    w = 1.0 / v
+    sw, swr, swz = w.sum(), (w * r).sum(), (w * z).sum()
+    swrr, swrz = (w * r * r).sum(), (w * r * z).sum()
+    det = sw * swrr - swr * swr
+    a = (sw * swrz - swr * swz) / det
+    return float((swz - a * swr) / sw), float(a)
+
+
+def calibrate_range_model(distances, ranges, variance_floor: float = 0.01) -> Calibration:
+    """Fit alpha0, alpha, sigma_z2 of eq. (1) to labelled ranges (maximum likelihood).
+
+    ``distances (n,)``: true distances (m, >= 0); ``ranges (n,)``: the measured ranges;
+    ``variance_floor``: the model's floor (m^2), held fixed. Returns a
+    :class:`Calibration` (the :class:`~slass_env.model.RangeModel`, standard errors of
+    the three parameters, the log-likelihood). ``ValueError`` naming the input for fewer
+    than 3 points, non-finite or negative distances, or all-equal distances.
+    """
+    r, z, floor = _check(distances, ranges, variance_floor)
+
+    def profile(log_s2: float) -> float:
+        s2 = math.exp(log_s2)
+        a0, a = _wls(r, z, np.maximum(r * s2, floor))
+        return _neg_log_likelihood(np.array([a0, a, s2]), r, z, floor)
+
+    # bracket sigma_z2 from the residual scale of an unweighted fit
+    a0, a = _wls(r, z, np.ones_like(r))
+    scale = max(float(np.mean((z - a0 - a * r) ** 2 / np.maximum(r, 1e-9))), 1e-12)
+    res = minimize_scalar(
+        profile, bounds=(math.log(scale) - 12, math.log(scale) + 12), method="bounded", options={"xatol": 1e-10}
+    )
+    s2 = math.exp(res.x)
+    a0, a = _wls(r, z, np.maximum(r * s2, floor))
+    if not a > 0:
+        raise ValueError(f"ranges: the fitted gain alpha = {a:.4g} is not positive; do the ranges grow with distance?")
+    theta = np.array([a0, a, s2])
+    stderr = _standard_errors(theta, r, z, floor)
+    return Calibration(RangeModel(a0, a, s2, floor), stderr, -_neg_log_likelihood(theta, r, z, floor), int(r.size))
+
+
+def _standard_errors(theta: np.ndarray, r: np.ndarray, z: np.ndarray, floor: float) -> dict[str, float]:
+    """Square roots of the diagonal of the inverse observed information (central differences)."""
+    h = np.maximum(np.abs(theta), 1e-3) * 1e-4
+    n = theta.size
+    hess = np.empty((n, n))
+    f = lambda t: _neg_log_likelihood(t, r, z, floor)  # noqa: E731
+    for i in range(n):
+        for j in range(n):
+            ei, ej = np.eye(n)[i] * h[i], np.eye(n)[j] * h[j]
+            hess[i, j] = (f(theta + ei + ej) - f(theta + ei - ej) - f(theta - ei + ej) + f(theta - ei - ej)) / (
+                4 * h[i] * h[j]
+            )
+    try:
+        cov = np.linalg.inv(hess)
+        se = np.sqrt(np.where(np.diag(cov) > 0, np.diag(cov), np.nan))
+    except np.linalg.LinAlgError:
+        se = np.full(n, np.nan)
+    return dict(zip(("alpha0", "alpha", "sigma_z2"), (float(x) for x in se), strict=True))
