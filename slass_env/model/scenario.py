@@ -55,21 +55,32 @@ def default_starts(num_robots: int, spacing: float = 5.0) -> tuple[tuple[float, 
     return tuple(starts)
 
 
-def as_float_tuple(name: str, value: Any, n: int) -> tuple[float, ...]:
-    """``value`` as ``n`` finite floats of bounded size, or a ``ValueError`` naming ``name``."""
+def finite_lengths(name: str, value: Any, shape: tuple[int, ...], what: str) -> np.ndarray:
+    """``value`` as a float array of ``shape`` with finite entries of at most
+    :data:`MAX_LENGTH` m, or a ``ValueError`` naming ``name`` (``what`` says what is expected)."""
     if isinstance(value, str):
-        raise ValueError(f"{name} must be {n} numbers, got {value!r}")
+        raise ValueError(f"{name} must be {what}, got {value!r}")
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be {n} numbers, got {value!r}") from None
-    if arr.shape != (n,):
-        raise ValueError(f"{name} must be {n} numbers, got shape {arr.shape}")
+        raise ValueError(f"{name} must be {what}, got {value!r}") from None
+    if arr.shape != shape:
+        raise ValueError(f"{name} must be {what} (shape {shape}), got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite, got {value!r}")
     if np.any(np.abs(arr) > MAX_LENGTH):
         raise ValueError(f"{name} must be within +-{MAX_LENGTH:g} m (larger values overflow), got {value!r}")
-    return tuple(float(x) for x in arr)
+    return arr
+
+
+def as_float_tuple(name: str, value: Any, n: int) -> tuple[float, ...]:
+    """``value`` as ``n`` finite floats of bounded size, or a ``ValueError`` naming ``name``."""
+    return tuple(float(x) for x in finite_lengths(name, value, (n,), f"{n} numbers"))
+
+
+def min_distance_to(points: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """For each point (N, 2), its distance to the nearest of ``starts`` (K, 2)."""
+    return np.hypot(points[:, None, 0] - starts[None, :, 0], points[:, None, 1] - starts[None, :, 1]).min(axis=1)
 
 
 def check_area(area: Any) -> tuple[float, float, float, float]:
@@ -88,18 +99,7 @@ def check_source(name: str, source: Any, area: tuple[float, ...]) -> tuple[float
 
 def check_starts(name: str, starts: Any, num_robots: int) -> tuple[tuple[float, float], ...]:
     """K distinct, finite (x, y) pairs of bounded size."""
-    if isinstance(starts, str):
-        raise ValueError(f"{name} must be {num_robots} (x, y) pairs, got {starts!r}")
-    try:
-        arr = np.asarray(starts, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be {num_robots} (x, y) pairs, got {starts!r}") from None
-    if arr.shape != (num_robots, 2):
-        raise ValueError(f"{name} must have shape ({num_robots}, 2) for num_robots={num_robots}, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite")
-    if np.any(np.abs(arr) > MAX_LENGTH):
-        raise ValueError(f"{name} must be within +-{MAX_LENGTH:g} m (larger values overflow)")
+    arr = finite_lengths(name, starts, (num_robots, 2), f"{num_robots} (x, y) pairs for num_robots={num_robots}")
     if num_robots > 1:
         d = np.hypot(*(arr[:, None, :] - arr[None, :, :]).transpose(2, 0, 1))
         np.fill_diagonal(d, np.inf)
@@ -114,8 +114,7 @@ def check_random_source_feasible(area, starts: np.ndarray, min_distance: float) 
     x0, y0, x1, y1 = area
     gx, gy = np.meshgrid(np.linspace(x0, x1, 65), np.linspace(y0, y1, 65))
     grid = np.stack([gx.ravel(), gy.ravel()], axis=1)
-    d = np.hypot(grid[:, None, 0] - starts[None, :, 0], grid[:, None, 1] - starts[None, :, 1]).min(axis=1)
-    if not np.any(d >= min_distance):
+    if not np.any(min_distance_to(grid, starts) >= min_distance):
         raise ValueError(
             f"source_min_distance ({min_distance} m): no point of area {tuple(area)} is that far "
             f"from every start; lower it or enlarge the area"
@@ -138,8 +137,7 @@ def draw_random_source(area, starts: np.ndarray, min_distance: float, rng: np.ra
     x0, y0, x1, y1 = area
     for _ in range(_ATTEMPTS):
         cand = rng.uniform((x0, y0), (x1, y1), size=(_CANDIDATES, 2))
-        d = np.hypot(cand[:, None, 0] - starts[None, :, 0], cand[:, None, 1] - starts[None, :, 1]).min(axis=1)
-        ok = np.flatnonzero(d >= min_distance)
+        ok = np.flatnonzero(min_distance_to(cand, starts) >= min_distance)
         if ok.size:
             return cand[ok[0]].copy()
     raise RuntimeError(f"no source found {min_distance} m from every start after {_ATTEMPTS * _CANDIDATES} draws")
