@@ -101,11 +101,11 @@ by 20-45 % on broad and multimodal beliefs at K = 3 and goes negative on concent
 
 from __future__ import annotations
 
-import functools
 from typing import Any
 
 import numpy as np
-from scipy.special import chdtr, chdtri, ndtri
+
+from .mi_selection import merge_sources, outer_points, select_robots
 
 __all__ = [
     "DEFAULT_ESTIMATOR_OPTIONS",
@@ -125,110 +125,6 @@ DEFAULT_ESTIMATOR_OPTIONS: dict[str, Any] = {
 }
 
 # --------------------------------------------------------------------------- helpers
-
-
-def _radical_inverse(n: np.ndarray, base: int) -> np.ndarray:
-    """Van der Corput radical inverse of the integers ``n`` in ``base``."""
-    n = n.copy()
-    out = np.zeros(n.shape)
-    f = 1.0 / base
-    while np.any(n > 0):
-        out += f * (n % base)
-        n //= base
-        f /= base
-    return out
-
-
-def _odd_primes(n: int) -> list[int]:
-    """The first ``n`` odd primes (Halton bases of the directions)."""
-    out: list[int] = []
-    c = 3
-    while len(out) < n:
-        if all(c % p for p in out if p * p <= c):
-            out.append(c)
-        c += 2
-    return out
-
-
-def _common_draws(n_outer: int, n_draws: int, num_robots: int, seed: int, slot: int) -> np.ndarray:
-    """:func:`_draw_table`, cached when small (the default budgets use a few kB per table)."""
-    if n_outer * n_draws * num_robots <= 65536:
-        return _cached_draw_table(n_outer, n_draws, num_robots, seed, slot)
-    return _draw_table(n_outer, n_draws, num_robots, seed, slot)
-
-
-def _draw_table(n_outer: int, n_draws: int, num_robots: int, seed: int, slot: int) -> np.ndarray:
-    """The fixed standard-normal table ``(n_outer, n_draws, K)`` of one robot slot, antithetic.
-
-    A stratified spherical-radial design of ``N = n_outer * n_draws / 2`` points
-    ``eps = rho * d``, each paired with ``-eps``:
-
-    * radii: the chi_K distribution is cut into ``N`` equal-probability strata and
-      stratum ``i`` is represented by the radius whose square is the conditional mean
-      of ``rho^2`` in it (so ``mean |eps|^2 = K`` exactly and the tails are
-      represented; plain inverse-CDF quasi-random points under-represent the tails
-      with few points, which biases the estimate high);
-    * the strata are assigned to the points in the order of a van der Corput sequence
-      rotated modulo 1 by a per-slot offset, so that any prefix of slots (used when a
-      belief has fewer than ``n_outer`` merged components) still spans the radii;
-    * directions: a Halton sequence in bases 3, 5, 7, ..., rotated modulo 1 by a
-      per-slot Cranley-Patterson shift, mapped through the normal quantile function
-      and normalised (uniform on the sphere); for K = 1 the direction is +1 (the
-      antithetic pair gives -1);
-    * for K > 1 the table is then whitened (symmetric square root of its second-moment
-      matrix), so that ``mean(eps eps^T) = I`` exactly.
-
-    The per-slot offsets come from ``numpy.random.default_rng([seed, slot])``: each robot
-    slot of the selection gets its own table, so the small quadrature error of the
-    tables averages out over the robot particles instead of adding up.
-    """
-    k = num_robots
-    primes = _odd_primes(k)
-    half = n_draws // 2
-    n_pts = n_outer * half
-    shifts = np.random.default_rng([seed, slot]).random(k + 1)
-    # radii: conditional mean of rho^2 ~ chi2_k in each of n_pts equal-probability strata,
-    # using E[rho^2 1{rho^2 < c}] = k F_{k+2}(c)
-    edges = chdtri(k, 1.0 - np.arange(n_pts + 1) / n_pts)  # chi2_k quantiles of i / N
-    edges[0] = 0.0
-    cdf2 = chdtr(k + 2, edges[:-1])
-    cdf2 = np.append(cdf2, 1.0)
-    rho = np.sqrt(np.maximum(k * np.diff(cdf2) * n_pts, 0.0))
-    levels = (_radical_inverse(np.arange(n_pts), 2) + shifts[0]) % 1.0
-    rank = np.empty(n_pts, dtype=np.intp)
-    rank[np.argsort(levels, kind="stable")] = np.arange(n_pts)
-    rho = rho[rank]
-    if k == 1:
-        d = np.ones((n_pts, 1))
-    else:
-        n = np.arange(1, n_pts + 1)
-        u = np.stack([(_radical_inverse(n, b) + sh) % 1.0 for b, sh in zip(primes, shifts[1:])], axis=-1)
-        g = ndtri(np.clip(u, 1e-12, 1.0 - 1e-12))
-        d = g / np.linalg.norm(g, axis=1, keepdims=True)
-    pts = rho[:, None] * d
-    if k > 1 and n_pts >= k:
-        evals, evecs = np.linalg.eigh(pts.T @ pts / n_pts)
-        if evals.min() > 1e-12:
-            pts = pts @ (evecs / np.sqrt(evals)) @ evecs.T
-    half_eps = pts.reshape(n_outer, half, k)
-    eps = np.concatenate([half_eps, -half_eps], axis=1)
-    eps.setflags(write=False)
-    return eps
-
-
-_cached_draw_table = functools.lru_cache(maxsize=4096)(_draw_table)
-
-
-def _systematic(weights: np.ndarray, n: int, offset: float = 0.5) -> np.ndarray:
-    """Indices of ``n`` systematic picks from normalised ``weights`` (last axis), in order."""
-    cdf = np.cumsum(weights, axis=-1)
-    cdf /= cdf[..., -1:]
-    points = (np.arange(n) + offset) / n
-    if cdf.ndim == 1:
-        idx = np.searchsorted(cdf, points, side="right")
-    else:
-        idx = np.stack([np.searchsorted(c, points, side="right") for c in cdf])
-    return np.minimum(idx, weights.shape[-1] - 1)
 
 
 def _validate(
@@ -293,114 +189,7 @@ def _options(estimator_options: dict[str, Any]) -> dict[str, Any]:
     return opts
 
 
-def _select_robots(w: np.ndarray, n_robot: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Robot particles to evaluate: indices, weights in eq. (10) (summing to 1), slots.
-
-    The slot of a particle (which fixes its table of draws) is its rank among the
-    positive-weight particles when all are used, else the first systematic pick that
-    selected it. Both depend on the weights only.
-    """
-    w = w / w.sum()
-    positive = np.flatnonzero(w > 0)
-    if positive.size <= n_robot:
-        return positive, w[positive], np.arange(positive.size)
-    picks = _systematic(w, n_robot)
-    idx, first, counts = np.unique(picks, return_index=True, return_counts=True)
-    return idx, counts / n_robot, first
-
-
-def _merge_sources(s: np.ndarray, ws: np.ndarray, merge: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per row: merged components ``(B, U, 2)``, weights ``(B, U)`` (0 = padding), counts ``(B,)``.
-
-    Exact duplicate source particles are merged (weights summed) and zero-weight ones
-    dropped. The components are ordered along a Z-order (Morton) curve over a
-    ``2^10 x 2^10`` grid on each row's bounding box, so that the systematic selection of
-    outer components (:func:`_points`) is stratified in 2-D; the order depends on the
-    source particles only. (Merging only saves work: the identity behind the estimator
-    holds for any split of a component into several.)
-    """
-    b = ws.shape[0]
-    ws = ws / ws.sum(axis=1, keepdims=True)
-    valid = ws > 0
-    lo = np.min(s, axis=1, keepdims=True)
-    scale = _MORTON_CELLS / np.maximum(np.max(s, axis=1, keepdims=True) - lo, 1e-300)
-    q = np.clip((s - lo) * scale, 0, _MORTON_CELLS - 1).astype(np.int64)
-    # sort key: Morton code (20 bits), then 43 bits of a hash of the exact position so
-    # that exact duplicates are adjacent; zero-weight particles last
-    bits = np.ascontiguousarray(s).view(np.uint64)
-    hsh = (bits[..., 0] * np.uint64(0x9E3779B97F4A7C15)) ^ (bits[..., 1] * np.uint64(0xC2B2AE3D27D4EB4F))
-    key = (_morton(q[..., 0], q[..., 1]) << 43) | (hsh >> np.uint64(21)).astype(np.int64)
-    key[~valid] = np.iinfo(np.int64).max
-    order = np.argsort(key, axis=1, kind="stable")
-    rows = np.arange(b)[:, None]
-    ss = s[rows, order]
-    ww = ws[rows, order]
-    vv = ww > 0
-    new = vv.copy()
-    if merge:
-        new[:, 1:] &= (ss[:, 1:, 0] != ss[:, :-1, 0]) | (ss[:, 1:, 1] != ss[:, :-1, 1])
-    gid = np.cumsum(new, axis=1) - 1  # group of each valid entry
-    counts = new.sum(axis=1)
-    u = int(counts.max())
-    flat = (rows * u + gid)[vv]
-    merged_w = np.bincount(flat, weights=ww[vv], minlength=b * u).reshape(b, u)
-    first = np.zeros((b, u), dtype=np.intp)  # padding repeats the first component
-    r_new, c_new = np.nonzero(new)
-    first[r_new, gid[r_new, c_new]] = c_new
-    return ss[rows, first], merged_w, counts
-
-
-_MORTON_CELLS = 1 << 10
-# bit spreading table: _SPREAD[v] has the 10 bits of v at the even positions
-_SPREAD = np.zeros(_MORTON_CELLS, dtype=np.int64)
-for _bit in range(10):
-    _SPREAD |= ((np.arange(_MORTON_CELLS) >> _bit) & 1) << (2 * _bit)
-del _bit
-
-
-def _morton(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Z-order index of the integer cells ``(x, y)``, ``0 <= x, y < 2^10``."""
-    return _SPREAD[x] | (_SPREAD[y] << 1)
-
-
 # --------------------------------------------------------------------------- core
-
-
-def _points(
-    cw: np.ndarray, counts: np.ndarray, slots: np.ndarray, n_outer: int, n_draws: int, k: int, seed: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The outer sample design of each row: component index, weight and ``eps`` of every point.
-
-    Returns ``pidx (B, P)``, ``pw (B, P)`` (each row sums to 1; 0 = padding) and
-    ``eps (B, P, K)`` with ``P <= n_outer * n_draws``. A row with more than ``n_outer``
-    merged components gets ``n_outer`` systematic picks with ``n_draws`` points each; a
-    row with ``c <= n_outer`` components gets every component with its exact weight
-    and ``n_draws * (n_outer // c)`` points each (the unused budget goes to more draws).
-    """
-    b = cw.shape[0]
-    many = counts > n_outer
-    p = n_outer * n_draws if np.any(many) else int(np.max(counts * (n_draws * (n_outer // counts))))
-    pidx = np.zeros((b, p), dtype=np.intp)
-    pw = np.zeros((b, p))
-    eps = np.zeros((b, p, k))
-    if np.any(many):
-        picks = _systematic(cw[many], n_outer)  # (b', O)
-        pidx[many] = np.repeat(picks, n_draws, axis=1)
-        pw[many] = 1.0 / p
-    for row in range(b):
-        c = int(counts[row])
-        table = _common_draws(n_outer, n_draws, k, seed, int(slots[row]))  # (n_outer, n_draws, K)
-        if c > n_outer:
-            eps[row] = table.reshape(-1, k)
-        else:
-            # component j takes the table's slots j, j + c, j + 2c, ...
-            m = n_outer // c
-            per = m * n_draws
-            q = c * per
-            pidx[row, :q] = np.repeat(np.arange(c), per)
-            pw[row, :q] = np.repeat(cw[row, :c] / per, per)
-            eps[row, :q] = table[: m * c].reshape(m, c, n_draws, k).transpose(1, 0, 2, 3).reshape(q, k)
-    return pidx, pw, eps
 
 
 class _Components:
@@ -509,8 +298,8 @@ def _evaluate(
     seed = int(opts["seed"])
     k = x.shape[1]
     model = (float(alpha0), float(alpha), float(sigma2), float(variance_floor))
-    idx, wt, slots = _select_robots(w, int(opts["n_robot"]))
-    comp, cw, counts = _merge_sources(s[idx], ws[idx], bool(opts["merge_duplicates"]))
+    idx, wt, slots = select_robots(w, int(opts["n_robot"]))
+    comp, cw, counts = merge_sources(s[idx], ws[idx], bool(opts["merge_duplicates"]))
 
     # chunks of robot particles, and of points within a row if need be, so that the
     # (points x components) array never exceeds chunk_elements entries
@@ -522,7 +311,7 @@ def _evaluate(
         sl = slice(start, start + rows)
         nb = int(counts[sl].max())
         c = _Components(x[idx[sl]], comp[sl, :nb], cw[sl, :nb], *model)
-        pidx, pw, eps = _points(cw[sl, :nb], counts[sl], slots[sl], n_outer, n_draws, k, seed)
+        pidx, pw, eps = outer_points(cw[sl, :nb], counts[sl], slots[sl], n_outer, n_draws, k, seed)
         block = max(1, chunk // (pidx.shape[0] * nb))
         t = np.zeros(pidx.shape[0])
         dt_mu = dt_var = 0.0
