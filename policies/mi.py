@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 from threadpoolctl import ThreadpoolController
 
+from slass_env.belief.resampling import systematic_select
+
 from .base import Decision, Policy
 from .mutual_information import mutual_information, mutual_information_and_gradient
 from .projection import project_controls
@@ -152,7 +154,8 @@ class TwoStagePolicy(MIGradientPolicy):
 
     That belief has a single source set of M_r x M_s particles. The objective reads a
     subset of at most ``max_source_components`` (default 1000) of them, chosen by
-    systematic selection on the weights with a fixed offset (so the objective stays a
+    systematic selection on the weights with a fixed offset
+    (:func:`slass_env.belief.resampling.systematic_select`, so the objective stays a
     smooth, deterministic function of the controls), each kept particle weighted by its
     number of picks. This keeps a decision's cost near the MI policy's on the RBPF.
     """
@@ -174,9 +177,5 @@ class TwoStagePolicy(MIGradientPolicy):
         n = self.max_source_components
         if src.shape[1] <= n:
             return robots, robot_w, src, src_w
-        w = src_w[0] / src_w[0].sum()
-        cum = np.cumsum(w)
-        cum[-1] = 1.0
-        picks = np.minimum(np.searchsorted(cum, (np.arange(n) + 0.5) / n, side="right"), w.size - 1)
-        idx, counts = np.unique(picks, return_counts=True)
+        idx, counts = systematic_select(src_w[0] / src_w[0].sum(), n)
         return robots, robot_w, src[:, idx], (counts / n)[None, :]

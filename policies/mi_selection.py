@@ -5,7 +5,7 @@ module chooses, from the weights and the source particles only (never from the r
 positions, so the estimate stays a smooth function of them):
 
 * the robot particles evaluated, by systematic selection with a fixed offset
-  (:func:`select_robots`);
+  (:func:`select_robots`, with :func:`slass_env.belief.resampling.systematic_select`);
 * per selected robot particle, the merged source components (exact duplicates summed,
   zero weights dropped), in Z-order (Morton) along the row's bounding box
   (:func:`merge_sources`);
@@ -17,21 +17,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from slass_env.belief.resampling import systematic_picks, systematic_select
+
 from .mi_draws import common_draws
 
 __all__ = ["merge_sources", "outer_points", "select_robots"]
-
-
-def _systematic(weights: np.ndarray, n: int, offset: float = 0.5) -> np.ndarray:
-    """Indices of ``n`` systematic picks from normalised ``weights`` (last axis), in order."""
-    cdf = np.cumsum(weights, axis=-1)
-    cdf /= cdf[..., -1:]
-    points = (np.arange(n) + offset) / n
-    if cdf.ndim == 1:
-        idx = np.searchsorted(cdf, points, side="right")
-    else:
-        idx = np.stack([np.searchsorted(c, points, side="right") for c in cdf])
-    return np.minimum(idx, weights.shape[-1] - 1)
 
 
 def select_robots(w: np.ndarray, n_robot: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -45,8 +35,8 @@ def select_robots(w: np.ndarray, n_robot: int) -> tuple[np.ndarray, np.ndarray, 
     positive = np.flatnonzero(w > 0)
     if positive.size <= n_robot:
         return positive, w[positive], np.arange(positive.size)
-    picks = _systematic(w, n_robot)
-    idx, first, counts = np.unique(picks, return_index=True, return_counts=True)
+    idx, counts = systematic_select(w, n_robot, normalise=True)
+    first = np.cumsum(counts) - counts  # the picks are in particle order
     return idx, counts / n_robot, first
 
 
@@ -122,7 +112,7 @@ def outer_points(
     pw = np.zeros((b, p))
     eps = np.zeros((b, p, k))
     if np.any(many):
-        picks = _systematic(cw[many], n_outer)  # (b', O)
+        picks = systematic_picks(cw[many], n_outer, normalise=True)  # (b', O)
         pidx[many] = np.repeat(picks, n_draws, axis=1)
         pw[many] = 1.0 / p
     for row in range(b):

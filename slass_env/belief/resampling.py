@@ -35,3 +35,41 @@ def systematic_resample_rows(weights: np.ndarray, rng: np.random.Generator) -> n
     counts = np.diff(edges, axis=1, prepend=np.floor(-u)).astype(np.intp).ravel()
     flat = np.repeat(np.arange(r * m), counts)
     return flat.reshape(r, m) - (np.arange(r) * m)[:, None]
+
+
+def systematic_picks(weights: np.ndarray, n: int, offset: float = 0.5, *, normalise: bool = False) -> np.ndarray:
+    """Deterministic systematic selection: the indices ``(..., n)`` of ``n`` picks on the last axis of ``weights``.
+
+    Pick ``i`` is the first particle whose cumulative weight exceeds ``(i + offset) / n``:
+    the pointer sweep of :func:`systematic_resample` with a fixed ``offset`` in [0, 1)
+    instead of a uniform draw. The picks are in particle order, and a particle of
+    normalised weight ``w`` is picked ``n w`` times, rounded up or down. Leading axes of
+    ``weights`` are independent rows.
+
+    ``weights`` are normalised and the last cumulative weight is set to exactly 1 (as in
+    :func:`systematic_resample`); with ``normalise=True`` they may be any non-negative
+    weights with a positive sum per row, and the cumulative weights are divided by their
+    total instead.
+    """
+    if not 0.0 <= offset < 1.0:
+        raise ValueError(f"offset must be in [0, 1), got {offset!r}")
+    cum = np.cumsum(weights, axis=-1, dtype=np.float64)
+    if normalise:
+        cum /= cum[..., -1:]
+    else:
+        cum[..., -1] = 1.0  # guard against round-off leaving the last bin short
+    points = (np.arange(n) + offset) / n
+    if cum.ndim == 1:
+        idx = np.searchsorted(cum, points, side="right")
+    else:
+        rows = cum.reshape(-1, cum.shape[-1])
+        idx = np.stack([np.searchsorted(c, points, side="right") for c in rows]).reshape(cum.shape[:-1] + (n,))
+    return np.minimum(idx, weights.shape[-1] - 1)
+
+
+def systematic_select(
+    weights: np.ndarray, n: int, offset: float = 0.5, *, normalise: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`systematic_picks` of a 1-D ``weights``, merged: the distinct picked indices
+    (ascending) and how many of the ``n`` picks each got (summing to ``n``)."""
+    return np.unique(systematic_picks(weights, n, offset, normalise=normalise), return_counts=True)
