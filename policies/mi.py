@@ -95,13 +95,7 @@ class MIGradientPolicy(Policy):
         robots, _ = decision.belief.robot_estimate()
         source, _ = decision.belief.source_estimate()
         hyp_robots, hyp_w, src, src_w = self._hypotheses(decision.belief)
-        kw = dict(
-            alpha0=cfg.alpha0,
-            alpha=cfg.alpha,
-            sigma2=cfg.sigma_z2,
-            variance_floor=cfg.range_variance_floor,
-            **self.mi_options,
-        )
+        kw = dict(range_model=cfg.range_model, **self.mi_options)
 
         def project(c):
             norm = np.linalg.norm(c, axis=1, keepdims=True)

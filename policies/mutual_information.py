@@ -13,7 +13,7 @@ eq. (10) is
 
 where ``z`` is the K-vector of the next source->robot ranges. Given source particle j,
 the ranges are independent Gaussians (eq. 1): ``z_k ~ N(alpha0 + alpha r_ijk, v_ijk)``,
-``r_ijk = ||x^(i)_k - x0^(i,j)||``, ``v_ijk = max(r_ijk sigma2, variance_floor)``
+``r_ijk = ||x^(i)_k - x0^(i,j)||``, ``v_ijk = max(r_ijk sigma_z2, variance_floor)``
 (:meth:`slass_env.model.RangeModel.mean_variance`). So ``p_i(z) = sum_j w^(i,j) N_ij(z)`` is
 a Gaussian mixture and
 
@@ -105,15 +105,19 @@ from typing import Any
 
 import numpy as np
 
+from slass_env.model.range_model import LOG_2PI, RangeModel
+
 from .mi_selection import merge_sources, outer_points, select_robots
 
 __all__ = [
     "DEFAULT_ESTIMATOR_OPTIONS",
+    "DEFAULT_RANGE_MODEL",
     "mutual_information",
     "mutual_information_and_gradient",
 ]
 
-LOG_2PI = float(np.log(2.0 * np.pi))
+#: The paper's range model (eq. 1), ``RangeModel()``: the default of both public functions.
+DEFAULT_RANGE_MODEL = RangeModel()
 
 DEFAULT_ESTIMATOR_OPTIONS: dict[str, Any] = {
     "n_robot": 24,
@@ -132,12 +136,14 @@ def _validate(
     robot_weights: Any,
     source_particles: Any,
     source_weights: Any,
-    alpha0: float,
-    alpha: float,
-    sigma2: float,
-    variance_floor: float,
+    range_model: Any,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Arrays as float64, after checking shapes, finiteness, signs and non-zero weights."""
+    """Arrays as float64, after checking shapes, finiteness, signs and non-zero weights.
+
+    The range model checks its own numbers (:class:`~slass_env.model.RangeModel`).
+    """
+    if not isinstance(range_model, RangeModel):
+        raise TypeError(f"range_model must be a slass_env.model.RangeModel, got {type(range_model).__name__}")
     x = np.asarray(robot_positions, dtype=np.float64)
     w = np.asarray(robot_weights, dtype=np.float64)
     s = np.asarray(source_particles, dtype=np.float64)
@@ -167,12 +173,6 @@ def _validate(
         raise ValueError("robot_weights are all zero")
     if np.any((w > 0) & ~(ws.sum(axis=1) > 0)):
         raise ValueError("source_weights are all zero for a robot particle of positive weight")
-    if not (np.isfinite(variance_floor) and variance_floor > 0):
-        raise ValueError(f"variance_floor must be positive, got {variance_floor}")
-    if not (np.isfinite(sigma2) and sigma2 >= 0):
-        raise ValueError(f"sigma2 must be non-negative, got {sigma2}")
-    if not (np.isfinite(alpha0) and np.isfinite(alpha)):
-        raise ValueError(f"alpha0 and alpha must be finite, got {alpha0}, {alpha}")
     return x, w, s, ws
 
 
@@ -195,11 +195,11 @@ def _options(estimator_options: dict[str, Any]) -> dict[str, Any]:
 class _Components:
     """Per-component quantities of a chunk of robot particles (eq. 1), shapes (B, U, ...)."""
 
-    def __init__(self, x, comp, cw, alpha0, alpha, sigma2, variance_floor):
+    def __init__(self, x: np.ndarray, comp: np.ndarray, cw: np.ndarray, model: RangeModel):
         k = x.shape[1]
         self.diff = x[:, None, :, :] - comp[:, :, None, :]  # (B, U, K, 2)
         self.r = np.sqrt(self.diff[..., 0] ** 2 + self.diff[..., 1] ** 2)  # (B, U, K)
-        mu, self.var = alpha0 + alpha * self.r, np.maximum(self.r * sigma2, variance_floor)
+        mu, self.var = model.mean_variance(self.r)
         self.valid = cw > 0
         self.logw = np.log(np.where(self.valid, cw, 1.0))  # 0 on padding
         self.h_w = -np.sum(cw * self.logw, axis=1)  # H(W_i), (B,)
@@ -269,10 +269,10 @@ def _point_block(c: _Components, pidx, pw, eps, want_grad):
     return t, dt_mu, dt_var
 
 
-def _chain(c: _Components, dt_mu, dt_var, alpha, sigma2, variance_floor):
-    """dI/dx (B, K, 2) from dT/dmu, dT/dvar: I = H(W) - T, mu = alpha0 + alpha r, var = max(r sigma2, floor)."""
-    floored = c.r * sigma2 <= variance_floor
-    dr = -(alpha * dt_mu + np.where(floored, 0.0, sigma2) * dt_var)  # dI/dr, (B, U, K)
+def _chain(c: _Components, dt_mu, dt_var, model: RangeModel):
+    """dI/dx (B, K, 2) from dT/dmu, dT/dvar: I = H(W) - T, mu = alpha0 + alpha r, var = max(r sigma_z2, floor)."""
+    floored = c.r * model.sigma_z2 <= model.variance_floor
+    dr = -(model.alpha * dt_mu + np.where(floored, 0.0, model.sigma_z2) * dt_var)  # dI/dr, (B, U, K)
     dr = np.where(c.valid[..., None] & (c.r > 0), dr / np.where(c.r > 0, c.r, 1.0), 0.0)
     return np.einsum("buk,bukd->bkd", dr, c.diff)
 
@@ -282,22 +282,16 @@ def _evaluate(
     robot_weights: Any,
     source_particles: Any,
     source_weights: Any,
-    alpha0: float,
-    alpha: float,
-    sigma2: float,
-    variance_floor: float,
+    range_model: RangeModel,
     estimator_options: dict[str, Any],
     want_grad: bool,
 ) -> tuple[float, np.ndarray | None]:
-    x, w, s, ws = _validate(
-        robot_positions, robot_weights, source_particles, source_weights, alpha0, alpha, sigma2, variance_floor
-    )
+    x, w, s, ws = _validate(robot_positions, robot_weights, source_particles, source_weights, range_model)
     opts = _options(estimator_options)
     n_outer, n_draws = int(opts["n_outer"]), int(opts["n_draws"])
     chunk = int(opts["chunk_elements"])
     seed = int(opts["seed"])
     k = x.shape[1]
-    model = (float(alpha0), float(alpha), float(sigma2), float(variance_floor))
     idx, wt, slots = select_robots(w, int(opts["n_robot"]))
     comp, cw, counts = merge_sources(s[idx], ws[idx], bool(opts["merge_duplicates"]))
 
@@ -310,7 +304,7 @@ def _evaluate(
     for start in range(0, idx.size, rows):
         sl = slice(start, start + rows)
         nb = int(counts[sl].max())
-        c = _Components(x[idx[sl]], comp[sl, :nb], cw[sl, :nb], *model)
+        c = _Components(x[idx[sl]], comp[sl, :nb], cw[sl, :nb], range_model)
         pidx, pw, eps = outer_points(cw[sl, :nb], counts[sl], slots[sl], n_outer, n_draws, k, seed)
         block = max(1, chunk // (pidx.shape[0] * nb))
         t = np.zeros(pidx.shape[0])
@@ -324,7 +318,7 @@ def _evaluate(
                 dt_var = dt_var + dv
         total += float(np.dot(wt[sl], c.h_w - t))
         if want_grad:
-            grad[idx[sl]] += wt[sl, None, None] * _chain(c, dt_mu, dt_var, model[1], model[2], model[3])
+            grad[idx[sl]] += wt[sl, None, None] * _chain(c, dt_mu, dt_var, range_model)
     return total, grad
 
 
@@ -337,10 +331,7 @@ def mutual_information(
     source_particles: np.ndarray,
     source_weights: np.ndarray,
     *,
-    alpha0: float = 0.0,
-    alpha: float = 1.0,
-    sigma2: float = 0.1,
-    variance_floor: float = 0.01,
+    range_model: RangeModel = DEFAULT_RANGE_MODEL,
     **estimator_options: Any,
 ) -> float:
     """Predicted mutual information (eq. 10) between the source and the next K source ranges, in nats.
@@ -351,8 +342,8 @@ def mutual_information(
         robot_weights: (M_r,) non-negative robot particle weights w^(i) (normalised here).
         source_particles: (M_r, M_s, 2) source particles x0^(i,j) of each robot particle.
         source_weights: (M_r, M_s) non-negative source weights w^(i,j) (normalised per row).
-        alpha0, alpha, sigma2, variance_floor: range model of eq. (1), see
-            :meth:`slass_env.model.RangeModel.mean_variance`.
+        range_model: the range model of eq. (1) (:class:`slass_env.model.RangeModel`; the
+            default is the paper's, a config's is :attr:`slass_env.SLASSConfig.range_model`).
         **estimator_options: ``n_robot``, ``n_outer``, ``n_draws``, ``seed``,
             ``chunk_elements``, ``merge_duplicates``; see the module docstring and
             :data:`DEFAULT_ESTIMATOR_OPTIONS`.
@@ -365,17 +356,15 @@ def mutual_information(
         ValueError: naming the argument, on a shape mismatch, non-finite or negative
             values, all-zero weights (``source_weights``: of a robot particle of positive
             weight), or a bad option value.
-        TypeError: on an unknown estimator option.
+        TypeError: on an unknown estimator option, or a ``range_model`` that is not a
+            :class:`~slass_env.model.RangeModel`.
     """
     value, _ = _evaluate(
         robot_positions,
         robot_weights,
         source_particles,
         source_weights,
-        alpha0,
-        alpha,
-        sigma2,
-        variance_floor,
+        range_model,
         estimator_options,
         want_grad=False,
     )
@@ -388,10 +377,7 @@ def mutual_information_and_gradient(
     source_particles: np.ndarray,
     source_weights: np.ndarray,
     *,
-    alpha0: float = 0.0,
-    alpha: float = 1.0,
-    sigma2: float = 0.1,
-    variance_floor: float = 0.01,
+    range_model: RangeModel = DEFAULT_RANGE_MODEL,
     **estimator_options: Any,
 ) -> tuple[float, np.ndarray]:
     """Eq. (10) as in :func:`mutual_information` and its analytic gradient.
@@ -408,10 +394,7 @@ def mutual_information_and_gradient(
         robot_weights,
         source_particles,
         source_weights,
-        alpha0,
-        alpha,
-        sigma2,
-        variance_floor,
+        range_model,
         estimator_options,
         want_grad=True,
     )

@@ -20,8 +20,9 @@ from policies.mutual_information import (
     mutual_information,
     mutual_information_and_gradient,
 )
+from slass_env.model import RangeModel
 
-MODEL = dict(alpha0=0.0, alpha=1.0, sigma2=0.1, variance_floor=0.01)
+MODEL = dict(range_model=RangeModel(alpha0=0.0, alpha=1.0, sigma_z2=0.1, variance_floor=0.01))
 PAPER_COUNTS = {1: (30, 30), 2: (100, 100), 3: (300, 300)}
 STARTS = np.array([[0.0, 0.0], [5.0, 0.0], [0.0, 5.0]])
 LAYOUTS = {
@@ -62,7 +63,7 @@ def make_belief(kind, layout, k, m_r, m_s, seed, duplicates=False, robot_std=1.0
     return x, w, s, ws
 
 
-def reference_mi(x, w, s, ws, n_samples=100_000, seed=12345, alpha0=0.0, alpha=1.0, sigma2=0.1, variance_floor=0.01):
+def reference_mi(x, w, s, ws, n_samples=100_000, seed=12345, alpha0=0.0, alpha=1.0, sigma_z2=0.1, variance_floor=0.01):
     """Brute-force Monte Carlo of eq. (10): sum_i w_i [H(p_i) - sum_j w_ij H(z | j)].
 
     H(p_i) = -E log p_i(z) with z drawn from the mixture p_i (j ~ w_i., then z ~ N(mean_j,
@@ -78,7 +79,7 @@ def reference_mi(x, w, s, ws, n_samples=100_000, seed=12345, alpha0=0.0, alpha=1
     per = math.ceil(n_samples / m_r)
     r = np.linalg.norm(x[:, None, :, :] - s[:, :, None, :], axis=-1)  # (M_r, M_s, K)
     mean = alpha0 + alpha * r
-    var = np.maximum(r * sigma2, variance_floor)
+    var = np.maximum(r * sigma_z2, variance_floor)
     h_cond = np.sum(wn * 0.5 * np.sum(np.log(2 * np.pi * np.e * var), axis=2), axis=1)  # (M_r,)
     with np.errstate(divide="ignore"):
         log_norm = np.log(wn) - 0.5 * np.sum(np.log(2 * np.pi * var), axis=2)  # (M_r, M_s)
@@ -382,11 +383,27 @@ def test_bad_options_raise():
         mutual_information(*_good(), n_samples=3)
     with pytest.raises(ValueError, match="n_draws"):
         mutual_information(*_good(), n_draws=3)
-    with pytest.raises(ValueError, match="variance_floor"):
-        mutual_information(*_good(), variance_floor=0.0)
-    with pytest.raises(ValueError, match="alpha"):
-        mutual_information(*_good(), alpha0=np.nan)
     assert set(DEFAULT_ESTIMATOR_OPTIONS) >= {"n_robot", "n_outer", "n_draws", "seed"}
+
+
+def test_range_model_is_one_value_object():
+    belief = _good()
+    model = RangeModel(alpha0=0.5, alpha=1.2, sigma_z2=0.3, variance_floor=0.05)
+    value = mutual_information(*belief, range_model=model)
+    assert value != mutual_information(*belief)  # the default is the paper's model
+    assert value == mutual_information(*belief, range_model=RangeModel(0.5, 1.2, 0.3, 0.05))
+    with pytest.raises(TypeError, match="range_model"):
+        mutual_information(*belief, range_model=(0.5, 1.2, 0.3, 0.05))
+    for loose in ("sigma2", "sigma_z2", "alpha0", "variance_floor"):  # the old loose scalars are rejected
+        with pytest.raises(TypeError, match=loose):
+            mutual_information(*belief, **{loose: 0.1})
+    # its numbers are checked where it is built
+    with pytest.raises(ValueError, match="variance_floor"):
+        RangeModel(variance_floor=0.0)
+    with pytest.raises(ValueError, match="sigma_z2"):
+        RangeModel(sigma_z2=0.0)
+    with pytest.raises(ValueError, match="alpha0"):
+        RangeModel(alpha0=np.nan)
 
 
 # --------------------------------------------------------------------------- cost
