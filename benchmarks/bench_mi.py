@@ -14,7 +14,8 @@ and its peak traced memory (tracemalloc). Beliefs:
 * ``rbpf``: the paper's RBPF after 15 cycles of the true system, if ``slass_env`` is
   importable.
 
-Estimator options can be passed as ``key=value`` arguments, e.g.
+Monte Carlo options (:data:`policies.mutual_information.DEFAULT_MC_OPTIONS`) can be passed as
+``key=value`` arguments, e.g.
 ``python -m benchmarks.bench_mi n_robot=16 n_outer=24``.
 """
 
@@ -26,7 +27,7 @@ import tracemalloc
 
 import numpy as np
 
-from policies.mutual_information import DEFAULT_ESTIMATOR_OPTIONS, mutual_information_and_gradient
+from policies.mutual_information import DEFAULT_MC_OPTIONS, mutual_information_and_gradient
 from slass_env import RBPF, SLASSConfig
 from slass_env.model import measure, motion_step, unit_controls
 
@@ -90,7 +91,7 @@ def bench(belief, options, repeats: int = 15):
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``--quick``: fewer repetitions; ``key=value``: estimator options."""
+    """``--quick``: fewer repetitions; ``key=value``: Monte Carlo options."""
     argv = sys.argv[1:] if argv is None else list(argv)
     repeats = 5 if "--quick" in argv else 15
     options: dict = {}
@@ -98,8 +99,8 @@ def main(argv: list[str] | None = None) -> int:
         if "=" not in arg:
             raise SystemExit(f"usage: python -m benchmarks.bench_mi [--quick] [key=value ...]; got {arg!r}")
         key, _, val = arg.partition("=")
-        options[key] = type(DEFAULT_ESTIMATOR_OPTIONS.get(key, 0))(val) if key != "merge_duplicates" else val == "True"
-    print(f"estimator options: {dict(DEFAULT_ESTIMATOR_OPTIONS, **options)}")
+        options[key] = type(DEFAULT_MC_OPTIONS.get(key, 0))(val) if key != "merge_duplicates" else val == "True"
+    print(f"Monte Carlo options: {dict(DEFAULT_MC_OPTIONS, **options)}")
     head = f"{'K':>2} {'(M_r, M_s)':>11} {'belief':<24} {'MI [nats]':>9} {'best [ms]':>9}"
     print(f"{head} {'median [ms]':>11} {'peak [MB]':>9}")
     for k, (m_r, m_s) in PAPER_COUNTS.items():

@@ -45,12 +45,16 @@ class MIGradientPolicy(Policy):
     When the constraint cannot be met (robots already closer than d_min - 2 m), the
     projection takes the headings that maximise the smallest separation, and
     ``last_feasible`` is False for that cycle.
+
+    Further keyword arguments (``**mc_options``) are the Monte Carlo options of the
+    objective (:data:`policies.mutual_information.DEFAULT_MC_OPTIONS`); the range model
+    of eq. (1) is the config's (:attr:`slass_env.SLASSConfig.range_model`).
     """
 
     name = "mi"
     requires_belief = "rbpf"
 
-    def __init__(self, iterations: int = 6, step_angle: float = 0.5, separation_margin: float = 1.0, **mi_options):
+    def __init__(self, iterations: int = 6, step_angle: float = 0.5, separation_margin: float = 1.0, **mc_options):
         if int(iterations) < 0:
             raise ValueError(f"iterations must be >= 0, got {iterations!r}")
         if not step_angle > 0:
@@ -60,7 +64,7 @@ class MIGradientPolicy(Policy):
         self.iterations = int(iterations)
         self.step_angle = float(step_angle)
         self.separation_margin = float(separation_margin)
-        self.mi_options = mi_options
+        self.mc_options = mc_options
         self.last_feasible = True
         self.last_mi = float("nan")
 
@@ -74,7 +78,7 @@ class MIGradientPolicy(Policy):
             "iterations": self.iterations,
             "step_angle": self.step_angle,
             "separation_margin": self.separation_margin,
-            **self.mi_options,
+            **self.mc_options,
         }
 
     def _hypotheses(self, belief):
@@ -95,7 +99,7 @@ class MIGradientPolicy(Policy):
         robots, _ = decision.belief.robot_estimate()
         source, _ = decision.belief.source_estimate()
         hyp_robots, hyp_w, src, src_w = self._hypotheses(decision.belief)
-        kw = dict(range_model=cfg.range_model, **self.mi_options)
+        kw = dict(range_model=cfg.range_model, **self.mc_options)
 
         def project(c):
             norm = np.linalg.norm(c, axis=1, keepdims=True)

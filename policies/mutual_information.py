@@ -29,14 +29,14 @@ the entropy of the (duplicate-merged) particle weights. Written per component,
 This identity is exact; it is the same as ``H(p_i) - sum_j w_ij H(z|j)`` with the
 Gaussian self-term ``E[-log N_ij]`` integrated in closed form, so only the bounded,
 smooth quantity ``-log gamma`` (0 for a component that no other component overlaps)
-is left to Monte Carlo. That removes most of the variance of the plain estimator.
+is left to Monte Carlo. That removes most of the variance of plain Monte Carlo of ``H(p_i)``.
 
-Estimator
----------
+Monte Carlo scheme
+------------------
 Monte Carlo of the identity above with common random numbers (a fixed, stratified,
 quasi-random table of standard-normal draws), on a deterministic, position-independent
-subsample of the particles. The knobs are keyword options of both public functions
-(:data:`DEFAULT_ESTIMATOR_OPTIONS`):
+subsample of the particles. Its knobs, the Monte Carlo options, are keyword options of
+both public functions (:data:`DEFAULT_MC_OPTIONS`):
 
 ``n_robot`` (default 24): robot particles evaluated.
     If at most ``n_robot`` robot particles have positive weight, all are used with their
@@ -110,7 +110,7 @@ from slass_env.model.range_model import LOG_2PI, RangeModel
 from .mi_selection import merge_sources, outer_points, select_robots
 
 __all__ = [
-    "DEFAULT_ESTIMATOR_OPTIONS",
+    "DEFAULT_MC_OPTIONS",
     "DEFAULT_RANGE_MODEL",
     "mutual_information",
     "mutual_information_and_gradient",
@@ -119,7 +119,7 @@ __all__ = [
 #: The paper's range model (eq. 1), ``RangeModel()``: the default of both public functions.
 DEFAULT_RANGE_MODEL = RangeModel()
 
-DEFAULT_ESTIMATOR_OPTIONS: dict[str, Any] = {
+DEFAULT_MC_OPTIONS: dict[str, Any] = {
     "n_robot": 24,
     "n_outer": 48,
     "n_draws": 2,
@@ -176,11 +176,11 @@ def _validate(
     return x, w, s, ws
 
 
-def _options(estimator_options: dict[str, Any]) -> dict[str, Any]:
-    unknown = set(estimator_options) - set(DEFAULT_ESTIMATOR_OPTIONS)
+def _options(mc_options: dict[str, Any]) -> dict[str, Any]:
+    unknown = set(mc_options) - set(DEFAULT_MC_OPTIONS)
     if unknown:
-        raise TypeError(f"unknown estimator options: {sorted(unknown)}")
-    opts = {**DEFAULT_ESTIMATOR_OPTIONS, **estimator_options}
+        raise TypeError(f"unknown Monte Carlo options: {sorted(unknown)}")
+    opts = {**DEFAULT_MC_OPTIONS, **mc_options}
     for name in ("n_robot", "n_outer", "n_draws", "chunk_elements"):
         if int(opts[name]) < 1:
             raise ValueError(f"{name} must be >= 1, got {opts[name]}")
@@ -283,11 +283,11 @@ def _evaluate(
     source_particles: Any,
     source_weights: Any,
     range_model: RangeModel,
-    estimator_options: dict[str, Any],
+    mc_options: dict[str, Any],
     want_grad: bool,
 ) -> tuple[float, np.ndarray | None]:
     x, w, s, ws = _validate(robot_positions, robot_weights, source_particles, source_weights, range_model)
-    opts = _options(estimator_options)
+    opts = _options(mc_options)
     n_outer, n_draws = int(opts["n_outer"]), int(opts["n_draws"])
     chunk = int(opts["chunk_elements"])
     seed = int(opts["seed"])
@@ -332,7 +332,7 @@ def mutual_information(
     source_weights: np.ndarray,
     *,
     range_model: RangeModel = DEFAULT_RANGE_MODEL,
-    **estimator_options: Any,
+    **mc_options: Any,
 ) -> float:
     """Predicted mutual information (eq. 10) between the source and the next K source ranges, in nats.
 
@@ -344,9 +344,9 @@ def mutual_information(
         source_weights: (M_r, M_s) non-negative source weights w^(i,j) (normalised per row).
         range_model: the range model of eq. (1) (:class:`slass_env.model.RangeModel`; the
             default is the paper's, a config's is :attr:`slass_env.SLASSConfig.range_model`).
-        **estimator_options: ``n_robot``, ``n_outer``, ``n_draws``, ``seed``,
+        **mc_options: ``n_robot``, ``n_outer``, ``n_draws``, ``seed``,
             ``chunk_elements``, ``merge_duplicates``; see the module docstring and
-            :data:`DEFAULT_ESTIMATOR_OPTIONS`.
+            :data:`DEFAULT_MC_OPTIONS`.
 
     Returns:
         The estimate of ``sum_i w^(i) [H(p_i(z)) - sum_j w^(i,j) H(z | j)]``, a
@@ -356,7 +356,7 @@ def mutual_information(
         ValueError: naming the argument, on a shape mismatch, non-finite or negative
             values, all-zero weights (``source_weights``: of a robot particle of positive
             weight), or a bad option value.
-        TypeError: on an unknown estimator option, or a ``range_model`` that is not a
+        TypeError: on an unknown Monte Carlo option, or a ``range_model`` that is not a
             :class:`~slass_env.model.RangeModel`.
     """
     value, _ = _evaluate(
@@ -365,7 +365,7 @@ def mutual_information(
         source_particles,
         source_weights,
         range_model,
-        estimator_options,
+        mc_options,
         want_grad=False,
     )
     return value
@@ -378,7 +378,7 @@ def mutual_information_and_gradient(
     source_weights: np.ndarray,
     *,
     range_model: RangeModel = DEFAULT_RANGE_MODEL,
-    **estimator_options: Any,
+    **mc_options: Any,
 ) -> tuple[float, np.ndarray]:
     """Eq. (10) as in :func:`mutual_information` and its analytic gradient.
 
@@ -386,7 +386,7 @@ def mutual_information_and_gradient(
         ``(I, grad)`` with ``grad`` (M_r, K, 2) = dI / d robot_positions, the exact
         derivative of the returned estimate (the sample points are reparameterised, so
         it agrees with finite differences of :func:`mutual_information`). Robot
-        particles the estimator did not select have zero gradient. For controls ``c``
+        particles the Monte Carlo subsample did not select have zero gradient. For controls ``c``
         applied to every robot particle (eq. 11), ``dI/dc_k = grad[:, k].sum(axis=0)``.
     """
     value, grad = _evaluate(
@@ -395,7 +395,7 @@ def mutual_information_and_gradient(
         source_particles,
         source_weights,
         range_model,
-        estimator_options,
+        mc_options,
         want_grad=True,
     )
     assert grad is not None

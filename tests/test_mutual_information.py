@@ -1,6 +1,6 @@
 """Tests of the information objective (eq. 10-11) in :mod:`policies.mutual_information`.
 
-The accuracy tests compare the estimator with a brute-force Monte Carlo reference written
+The accuracy tests compare the estimate with a brute-force Monte Carlo reference written
 here (>= 1e5 samples, plain definition H(p_i) - sum_j w_ij H(z | j), eq. 10 with the range
 model of eq. 1) on realistic beliefs at the paper's particle counts.
 """
@@ -16,7 +16,7 @@ import pytest
 from scipy.special import logsumexp
 
 from policies.mutual_information import (
-    DEFAULT_ESTIMATOR_OPTIONS,
+    DEFAULT_MC_OPTIONS,
     mutual_information,
     mutual_information_and_gradient,
 )
@@ -153,7 +153,7 @@ def test_accuracy_against_brute_force_monte_carlo(k, kind, layout, duplicates):
     assert abs(est - ref) <= tolerance(ref), f"estimate {est:.4f} vs reference {ref:.4f} (se {se:.4f})"
 
 
-def test_zeroth_order_would_not_pass_but_estimator_does():
+def test_zeroth_order_would_not_pass_but_the_monte_carlo_scheme_does():
     """The regime where the zeroth-order Taylor form (log p at the component means) fails at K=3."""
     k, (m_r, m_s) = 3, (10, 300)
     x, w, s, ws = make_belief("broad", "close", k, m_r, m_s, seed=7)
@@ -169,7 +169,7 @@ def test_zeroth_order_would_not_pass_but_estimator_does():
         h0 = -np.sum(wi * logsumexp(lc + np.log(wi)[None], axis=1))
         zeroth += wn[i] * (h0 - np.sum(wi * 0.5 * np.sum(np.log(2 * np.pi * np.e * var), axis=1)))
     assert abs(zeroth - ref) > tolerance(ref)  # the naive form is out of tolerance here...
-    assert abs(mutual_information(x, w, s, ws) - ref) <= tolerance(ref)  # ...the estimator is not
+    assert abs(mutual_information(x, w, s, ws) - ref) <= tolerance(ref)  # ...the Monte Carlo scheme is not
 
 
 def test_high_budget_converges_to_reference():
@@ -383,7 +383,7 @@ def test_bad_options_raise():
         mutual_information(*_good(), n_samples=3)
     with pytest.raises(ValueError, match="n_draws"):
         mutual_information(*_good(), n_draws=3)
-    assert set(DEFAULT_ESTIMATOR_OPTIONS) >= {"n_robot", "n_outer", "n_draws", "seed"}
+    assert set(DEFAULT_MC_OPTIONS) >= {"n_robot", "n_outer", "n_draws", "seed"}
 
 
 def test_range_model_is_one_value_object():
