@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .base import Decision, Policy
-from .projection import project_controls
+from .projection import feasible_directions
 
 
 class FlockingPolicy(Policy):
@@ -33,10 +33,7 @@ class FlockingPolicy(Policy):
         cfg = decision.config
         robots, _ = decision.belief.robot_estimate()
         source, _ = decision.belief.source_estimate()
-        heading = source[None, :] - robots
-        norm = np.linalg.norm(heading, axis=1, keepdims=True)
-        controls = cfg.step_length * heading / np.where(norm > 0, norm, 1.0)
-        controls, self.last_feasible = project_controls(
-            robots, controls, ~decision.stopped, cfg.d_min, cfg.step_length, margin=self.separation_margin
+        directions, self.last_feasible = feasible_directions(
+            robots, source[None, :] - robots, ~decision.stopped, cfg.d_min, cfg.step_length, self.separation_margin
         )
-        return controls / cfg.step_length
+        return directions
