@@ -9,7 +9,7 @@ from slass_env.belief.resampling import systematic_select
 
 from .base import Decision, Policy
 from .mutual_information import mutual_information, mutual_information_and_gradient
-from .projection import feasible_controls
+from .projection import feasible_directions
 
 #: BLAS threads fight over the small batched products of the objective (and with the other
 #: workers of a sweep): a decision runs on one BLAS thread, 2-8x faster on this 2-core machine.
@@ -35,7 +35,7 @@ class MIGradientPolicy(Policy):
            eta is set so that the largest per-robot change of c is ``step_angle``
            (default 0.5 rad at first, in chord length); P normalises each c_k to
            ``step_length`` and then projects onto the d_min constraint (eq. 12,
-           :func:`policies.projection.feasible_controls`, on the estimated robot positions,
+           :func:`policies.projection.feasible_directions`, on the estimated robot positions,
            with ``separation_margin`` (1 m) added between two moving robots so that the
            true robots also keep d_min despite localisation and control errors; a
            stopped robot only needs d_min, so it never locks the others out of the
@@ -102,7 +102,7 @@ class MIGradientPolicy(Policy):
         kw = dict(range_model=cfg.range_model, **self.mc_options)
 
         def project(c):
-            return feasible_controls(robots, c, moving, cfg.d_min, step, self.separation_margin)
+            return feasible_directions(robots, c, moving, cfg.d_min, step, self.separation_margin, as_controls=True)
 
         def objective(c, grad=True):
             x = hyp_robots + c[None]

@@ -278,13 +278,7 @@ def mutual_information(
             :class:`~slass_env.model.RangeModel`.
     """
     value, _ = _evaluate(
-        robot_positions,
-        robot_weights,
-        source_particles,
-        source_weights,
-        range_model,
-        mc_options,
-        want_grad=False,
+        robot_positions, robot_weights, source_particles, source_weights, range_model, mc_options, want_grad=False
     )
     return value
 
@@ -308,13 +302,7 @@ def mutual_information_and_gradient(
         applied to every robot particle (eq. 11), ``dI/dc_k = grad[:, k].sum(axis=0)``.
     """
     value, grad = _evaluate(
-        robot_positions,
-        robot_weights,
-        source_particles,
-        source_weights,
-        range_model,
-        mc_options,
-        want_grad=True,
+        robot_positions, robot_weights, source_particles, source_weights, range_model, mc_options, want_grad=True
     )
     assert grad is not None
     return value, grad

@@ -1,8 +1,8 @@
 """The collision constraint of eq. (12): ||x_{N+1,k1} - x_{N+1,k2}|| >= d_min for every pair.
 
 Projection of a set of desired controls of norm ``step_length`` onto the feasible set,
-shared by every policy that projects (:func:`feasible_controls` and
-:func:`feasible_directions` scale desired directions first). The constraint is
+shared by every policy that projects (:func:`feasible_directions` scales desired
+directions first). The constraint is
 evaluated on the robots' estimated positions (the central robot does not know the true
 ones) plus the controls.
 """
@@ -65,26 +65,6 @@ def project_controls(
     return out, separation_ok(positions + out, d_min)
 
 
-def feasible_controls(
-    positions: np.ndarray,
-    directions: np.ndarray,
-    moving: np.ndarray,
-    d_min: float,
-    step_length: float,
-    margin: float = 0.0,
-) -> tuple[np.ndarray, bool]:
-    """Desired ``directions (K, 2)`` (any length) as feasible controls of norm ``step_length`` (eq. 12).
-
-    Each direction is scaled to ``step_length`` (a zero direction stays zero) and the
-    controls are projected with :func:`project_controls` (``moving``, ``margin`` as
-    there). Returns ``(controls, feasible)``, the controls in metres: what an optimiser
-    over the controls iterates on (:class:`policies.mi.MIGradientPolicy`).
-    """
-    norm = np.linalg.norm(directions, axis=1, keepdims=True)
-    controls = step_length * directions / np.where(norm > 0, norm, 1.0)
-    return project_controls(positions, controls, moving, d_min, step_length, margin=margin)
-
-
 def feasible_directions(
     positions: np.ndarray,
     directions: np.ndarray,
@@ -92,13 +72,24 @@ def feasible_directions(
     d_min: float,
     step_length: float,
     margin: float = 0.0,
+    *,
+    as_controls: bool = False,
 ) -> tuple[np.ndarray, bool]:
-    """:func:`feasible_controls` divided by ``step_length``: the env's actions (unit or zero rows).
+    """Desired ``directions (K, 2)`` (any length) as feasible actions: normalise, project (eq. 12), scale.
 
-    Returns ``(actions, feasible)``, feasible meaning every planned pair >= d_min (eq. 12).
+    Each direction is scaled to a control of norm ``step_length`` (a zero direction stays
+    zero), the controls are projected with :func:`project_controls` (``moving`` and
+    ``margin`` as there) and divided by ``step_length``, giving the env's actions (unit or
+    zero rows). With ``as_controls=True`` the projected controls themselves are returned
+    (metres, not divided), for an optimiser that iterates on them
+    (:class:`policies.mi.MIGradientPolicy`).
+
+    Returns ``(actions or controls, feasible)``, feasible meaning every planned pair >= d_min.
     """
-    controls, feasible = feasible_controls(positions, directions, moving, d_min, step_length, margin)
-    return controls / step_length, feasible
+    norm = np.linalg.norm(directions, axis=1, keepdims=True)
+    controls = step_length * directions / np.where(norm > 0, norm, 1.0)
+    controls, feasible = project_controls(positions, controls, moving, d_min, step_length, margin=margin)
+    return (controls if as_controls else controls / step_length), feasible
 
 
 def _project(positions, c, moving, need, step_length, sweeps):

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from policies.projection import feasible_controls, feasible_directions, project_controls, separation_ok
+from policies.projection import feasible_directions, project_controls, separation_ok
 from slass_env.belief.resampling import systematic_picks, systematic_resample, systematic_select
 
 
@@ -49,7 +49,7 @@ def test_feasible_directions_are_unit_projected_actions():
     pos = np.array([[0.0, 0.0], [5.0, 0.0], [0.0, 20.0]])
     desired = np.array([[3.0, 0.0], [-0.2, 0.0], [0.0, 0.0]])  # robots 0, 1 head into each other
     moving = np.array([True, True, False])
-    controls, ok = feasible_controls(pos, desired, moving, 4.0, 2.0, margin=0.5)
+    controls, ok = feasible_directions(pos, desired, moving, 4.0, 2.0, margin=0.5, as_controls=True)
     actions, ok2 = feasible_directions(pos, desired, moving, 4.0, 2.0, margin=0.5)
     assert ok and ok2 and separation_ok(pos + controls, 4.0)
     np.testing.assert_array_equal(actions, controls / 2.0)
