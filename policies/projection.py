@@ -2,9 +2,8 @@
 
 Projection of a set of desired controls of norm ``step_length`` onto the feasible set,
 shared by every policy that projects (:func:`feasible_directions` scales desired
-directions first). The constraint is
-evaluated on the robots' estimated positions (the central robot does not know the true
-ones) plus the controls.
+directions first). The constraint is evaluated on the robots' estimated positions (the
+central robot does not know the true ones) plus the controls.
 """
 
 from __future__ import annotations
