@@ -5,9 +5,11 @@ from __future__ import annotations
 import numpy as np
 from threadpoolctl import ThreadpoolController
 
+from slass_env.belief.resampling import systematic_select
+
 from .base import Decision, Policy
 from .mutual_information import mutual_information, mutual_information_and_gradient
-from .projection import project_controls
+from .projection import feasible_directions
 
 #: BLAS threads fight over the small batched products of the objective (and with the other
 #: workers of a sweep): a decision runs on one BLAS thread, 2-8x faster on this 2-core machine.
@@ -33,7 +35,7 @@ class MIGradientPolicy(Policy):
            eta is set so that the largest per-robot change of c is ``step_angle``
            (default 0.5 rad at first, in chord length); P normalises each c_k to
            ``step_length`` and then projects onto the d_min constraint (eq. 12,
-           :func:`policies.projection.project_controls`, on the estimated robot positions,
+           :func:`policies.projection.feasible_directions`, on the estimated robot positions,
            with ``separation_margin`` (1 m) added between two moving robots so that the
            true robots also keep d_min despite localisation and control errors; a
            stopped robot only needs d_min, so it never locks the others out of the
@@ -43,12 +45,16 @@ class MIGradientPolicy(Policy):
     When the constraint cannot be met (robots already closer than d_min - 2 m), the
     projection takes the headings that maximise the smallest separation, and
     ``last_feasible`` is False for that cycle.
+
+    Further keyword arguments (``**mc_options``) are the Monte Carlo options of the
+    objective (:data:`policies.mutual_information.DEFAULT_MC_OPTIONS`); the range model
+    of eq. (1) is the config's (:attr:`slass_env.SLASSConfig.range_model`).
     """
 
     name = "mi"
     requires_belief = "rbpf"
 
-    def __init__(self, iterations: int = 6, step_angle: float = 0.5, separation_margin: float = 1.0, **mi_options):
+    def __init__(self, iterations: int = 6, step_angle: float = 0.5, separation_margin: float = 1.0, **mc_options):
         if int(iterations) < 0:
             raise ValueError(f"iterations must be >= 0, got {iterations!r}")
         if not step_angle > 0:
@@ -58,7 +64,7 @@ class MIGradientPolicy(Policy):
         self.iterations = int(iterations)
         self.step_angle = float(step_angle)
         self.separation_margin = float(separation_margin)
-        self.mi_options = mi_options
+        self.mc_options = mc_options
         self.last_feasible = True
         self.last_mi = float("nan")
 
@@ -72,7 +78,7 @@ class MIGradientPolicy(Policy):
             "iterations": self.iterations,
             "step_angle": self.step_angle,
             "separation_margin": self.separation_margin,
-            **self.mi_options,
+            **self.mc_options,
         }
 
     def _hypotheses(self, belief):
@@ -93,18 +99,10 @@ class MIGradientPolicy(Policy):
         robots, _ = decision.belief.robot_estimate()
         source, _ = decision.belief.source_estimate()
         hyp_robots, hyp_w, src, src_w = self._hypotheses(decision.belief)
-        kw = dict(
-            alpha0=cfg.alpha0,
-            alpha=cfg.alpha,
-            sigma2=cfg.sigma_z2,
-            variance_floor=cfg.range_variance_floor,
-            **self.mi_options,
-        )
+        kw = dict(range_model=cfg.range_model, **self.mc_options)
 
         def project(c):
-            norm = np.linalg.norm(c, axis=1, keepdims=True)
-            c = step * c / np.where(norm > 0, norm, 1.0)
-            return project_controls(robots, c, moving, cfg.d_min, step, margin=self.separation_margin)
+            return feasible_directions(robots, c, moving, cfg.d_min, step, self.separation_margin, as_controls=True)
 
         def objective(c, grad=True):
             x = hyp_robots + c[None]
@@ -152,7 +150,8 @@ class TwoStagePolicy(MIGradientPolicy):
 
     That belief has a single source set of M_r x M_s particles. The objective reads a
     subset of at most ``max_source_components`` (default 1000) of them, chosen by
-    systematic selection on the weights with a fixed offset (so the objective stays a
+    systematic selection on the weights with a fixed offset
+    (:func:`slass_env.belief.resampling.systematic_select`, so the objective stays a
     smooth, deterministic function of the controls), each kept particle weighted by its
     number of picks. This keeps a decision's cost near the MI policy's on the RBPF.
     """
@@ -174,9 +173,5 @@ class TwoStagePolicy(MIGradientPolicy):
         n = self.max_source_components
         if src.shape[1] <= n:
             return robots, robot_w, src, src_w
-        w = src_w[0] / src_w[0].sum()
-        cum = np.cumsum(w)
-        cum[-1] = 1.0
-        picks = np.minimum(np.searchsorted(cum, (np.arange(n) + 0.5) / n, side="right"), w.size - 1)
-        idx, counts = np.unique(picks, return_counts=True)
+        idx, counts = systematic_select(src_w[0] / src_w[0].sum(), n)
         return robots, robot_w, src[:, idx], (counts / n)[None, :]

@@ -13,7 +13,7 @@ eq. (10) is
 
 where ``z`` is the K-vector of the next source->robot ranges. Given source particle j,
 the ranges are independent Gaussians (eq. 1): ``z_k ~ N(alpha0 + alpha r_ijk, v_ijk)``,
-``r_ijk = ||x^(i)_k - x0^(i,j)||``, ``v_ijk = max(r_ijk sigma2, variance_floor)``
+``r_ijk = ||x^(i)_k - x0^(i,j)||``, ``v_ijk = max(r_ijk sigma_z2, variance_floor)``
 (:meth:`slass_env.model.RangeModel.mean_variance`). So ``p_i(z) = sum_j w^(i,j) N_ij(z)`` is
 a Gaussian mixture and
 
@@ -29,14 +29,14 @@ the entropy of the (duplicate-merged) particle weights. Written per component,
 This identity is exact; it is the same as ``H(p_i) - sum_j w_ij H(z|j)`` with the
 Gaussian self-term ``E[-log N_ij]`` integrated in closed form, so only the bounded,
 smooth quantity ``-log gamma`` (0 for a component that no other component overlaps)
-is left to Monte Carlo. That removes most of the variance of the plain estimator.
+is left to Monte Carlo. That removes most of the variance of plain Monte Carlo of ``H(p_i)``.
 
-Estimator
----------
+Monte Carlo scheme
+------------------
 Monte Carlo of the identity above with common random numbers (a fixed, stratified,
 quasi-random table of standard-normal draws), on a deterministic, position-independent
-subsample of the particles. The knobs are keyword options of both public functions
-(:data:`DEFAULT_ESTIMATOR_OPTIONS`):
+subsample of the particles. Its knobs, the Monte Carlo options, are keyword options of
+both public functions (:data:`DEFAULT_MC_OPTIONS`):
 
 ``n_robot`` (default 24): robot particles evaluated.
     If at most ``n_robot`` robot particles have positive weight, all are used with their
@@ -97,25 +97,35 @@ call takes about 0.8, 2.3 and 6 ms at K = 1, 2, 3 and peaks at 1, 3.3 and 10 MB 
 first call of a process also builds the ``n_robot`` tables of draws, ~0.4 ms each). For
 comparison the zeroth-order Taylor form (log p at the component means) under-estimates
 by 20-45 % on broad and multimodal beliefs at K = 3 and goes negative on concentrated ones.
+
+Code: :mod:`policies.mi_selection` chooses the robot particles, merged source components
+and outer picks; :mod:`policies.mi_draws` builds the tables of ``eps``;
+:mod:`policies.mi_mixture` evaluates the log-sum-exp over the mixture and its derivatives.
+This module checks the arguments, chunks the work and sums eq. (10).
 """
 
 from __future__ import annotations
 
-import functools
 from typing import Any
 
 import numpy as np
-from scipy.special import chdtr, chdtri, ndtri
+
+from slass_env.model.range_model import RangeModel
+
+from .mi_mixture import Components, point_terms, position_gradient
+from .mi_selection import merge_sources, outer_points, select_robots
 
 __all__ = [
-    "DEFAULT_ESTIMATOR_OPTIONS",
+    "DEFAULT_MC_OPTIONS",
+    "DEFAULT_RANGE_MODEL",
     "mutual_information",
     "mutual_information_and_gradient",
 ]
 
-LOG_2PI = float(np.log(2.0 * np.pi))
+#: The paper's range model (eq. 1), ``RangeModel()``: the default of both public functions.
+DEFAULT_RANGE_MODEL = RangeModel()
 
-DEFAULT_ESTIMATOR_OPTIONS: dict[str, Any] = {
+DEFAULT_MC_OPTIONS: dict[str, Any] = {
     "n_robot": 24,
     "n_outer": 48,
     "n_draws": 2,
@@ -127,121 +137,19 @@ DEFAULT_ESTIMATOR_OPTIONS: dict[str, Any] = {
 # --------------------------------------------------------------------------- helpers
 
 
-def _radical_inverse(n: np.ndarray, base: int) -> np.ndarray:
-    """Van der Corput radical inverse of the integers ``n`` in ``base``."""
-    n = n.copy()
-    out = np.zeros(n.shape)
-    f = 1.0 / base
-    while np.any(n > 0):
-        out += f * (n % base)
-        n //= base
-        f /= base
-    return out
-
-
-def _odd_primes(n: int) -> list[int]:
-    """The first ``n`` odd primes (Halton bases of the directions)."""
-    out: list[int] = []
-    c = 3
-    while len(out) < n:
-        if all(c % p for p in out if p * p <= c):
-            out.append(c)
-        c += 2
-    return out
-
-
-def _common_draws(n_outer: int, n_draws: int, num_robots: int, seed: int, slot: int) -> np.ndarray:
-    """:func:`_draw_table`, cached when small (the default budgets use a few kB per table)."""
-    if n_outer * n_draws * num_robots <= 65536:
-        return _cached_draw_table(n_outer, n_draws, num_robots, seed, slot)
-    return _draw_table(n_outer, n_draws, num_robots, seed, slot)
-
-
-def _draw_table(n_outer: int, n_draws: int, num_robots: int, seed: int, slot: int) -> np.ndarray:
-    """The fixed standard-normal table ``(n_outer, n_draws, K)`` of one robot slot, antithetic.
-
-    A stratified spherical-radial design of ``N = n_outer * n_draws / 2`` points
-    ``eps = rho * d``, each paired with ``-eps``:
-
-    * radii: the chi_K distribution is cut into ``N`` equal-probability strata and
-      stratum ``i`` is represented by the radius whose square is the conditional mean
-      of ``rho^2`` in it (so ``mean |eps|^2 = K`` exactly and the tails are
-      represented; plain inverse-CDF quasi-random points under-represent the tails
-      with few points, which biases the estimate high);
-    * the strata are assigned to the points in the order of a van der Corput sequence
-      rotated modulo 1 by a per-slot offset, so that any prefix of slots (used when a
-      belief has fewer than ``n_outer`` merged components) still spans the radii;
-    * directions: a Halton sequence in bases 3, 5, 7, ..., rotated modulo 1 by a
-      per-slot Cranley-Patterson shift, mapped through the normal quantile function
-      and normalised (uniform on the sphere); for K = 1 the direction is +1 (the
-      antithetic pair gives -1);
-    * for K > 1 the table is then whitened (symmetric square root of its second-moment
-      matrix), so that ``mean(eps eps^T) = I`` exactly.
-
-    The per-slot offsets come from ``numpy.random.default_rng([seed, slot])``: each robot
-    slot of the selection gets its own table, so the small quadrature error of the
-    tables averages out over the robot particles instead of adding up.
-    """
-    k = num_robots
-    primes = _odd_primes(k)
-    half = n_draws // 2
-    n_pts = n_outer * half
-    shifts = np.random.default_rng([seed, slot]).random(k + 1)
-    # radii: conditional mean of rho^2 ~ chi2_k in each of n_pts equal-probability strata,
-    # using E[rho^2 1{rho^2 < c}] = k F_{k+2}(c)
-    edges = chdtri(k, 1.0 - np.arange(n_pts + 1) / n_pts)  # chi2_k quantiles of i / N
-    edges[0] = 0.0
-    cdf2 = chdtr(k + 2, edges[:-1])
-    cdf2 = np.append(cdf2, 1.0)
-    rho = np.sqrt(np.maximum(k * np.diff(cdf2) * n_pts, 0.0))
-    levels = (_radical_inverse(np.arange(n_pts), 2) + shifts[0]) % 1.0
-    rank = np.empty(n_pts, dtype=np.intp)
-    rank[np.argsort(levels, kind="stable")] = np.arange(n_pts)
-    rho = rho[rank]
-    if k == 1:
-        d = np.ones((n_pts, 1))
-    else:
-        n = np.arange(1, n_pts + 1)
-        u = np.stack([(_radical_inverse(n, b) + sh) % 1.0 for b, sh in zip(primes, shifts[1:])], axis=-1)
-        g = ndtri(np.clip(u, 1e-12, 1.0 - 1e-12))
-        d = g / np.linalg.norm(g, axis=1, keepdims=True)
-    pts = rho[:, None] * d
-    if k > 1 and n_pts >= k:
-        evals, evecs = np.linalg.eigh(pts.T @ pts / n_pts)
-        if evals.min() > 1e-12:
-            pts = pts @ (evecs / np.sqrt(evals)) @ evecs.T
-    half_eps = pts.reshape(n_outer, half, k)
-    eps = np.concatenate([half_eps, -half_eps], axis=1)
-    eps.setflags(write=False)
-    return eps
-
-
-_cached_draw_table = functools.lru_cache(maxsize=4096)(_draw_table)
-
-
-def _systematic(weights: np.ndarray, n: int, offset: float = 0.5) -> np.ndarray:
-    """Indices of ``n`` systematic picks from normalised ``weights`` (last axis), in order."""
-    cdf = np.cumsum(weights, axis=-1)
-    cdf /= cdf[..., -1:]
-    points = (np.arange(n) + offset) / n
-    if cdf.ndim == 1:
-        idx = np.searchsorted(cdf, points, side="right")
-    else:
-        idx = np.stack([np.searchsorted(c, points, side="right") for c in cdf])
-    return np.minimum(idx, weights.shape[-1] - 1)
-
-
 def _validate(
     robot_positions: Any,
     robot_weights: Any,
     source_particles: Any,
     source_weights: Any,
-    alpha0: float,
-    alpha: float,
-    sigma2: float,
-    variance_floor: float,
+    range_model: Any,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Arrays as float64, after checking shapes, finiteness, signs and non-zero weights."""
+    """Arrays as float64, after checking shapes, finiteness, signs and non-zero weights.
+
+    The range model checks its own numbers (:class:`~slass_env.model.RangeModel`).
+    """
+    if not isinstance(range_model, RangeModel):
+        raise TypeError(f"range_model must be a slass_env.model.RangeModel, got {type(range_model).__name__}")
     x = np.asarray(robot_positions, dtype=np.float64)
     w = np.asarray(robot_weights, dtype=np.float64)
     s = np.asarray(source_particles, dtype=np.float64)
@@ -271,20 +179,14 @@ def _validate(
         raise ValueError("robot_weights are all zero")
     if np.any((w > 0) & ~(ws.sum(axis=1) > 0)):
         raise ValueError("source_weights are all zero for a robot particle of positive weight")
-    if not (np.isfinite(variance_floor) and variance_floor > 0):
-        raise ValueError(f"variance_floor must be positive, got {variance_floor}")
-    if not (np.isfinite(sigma2) and sigma2 >= 0):
-        raise ValueError(f"sigma2 must be non-negative, got {sigma2}")
-    if not (np.isfinite(alpha0) and np.isfinite(alpha)):
-        raise ValueError(f"alpha0 and alpha must be finite, got {alpha0}, {alpha}")
     return x, w, s, ws
 
 
-def _options(estimator_options: dict[str, Any]) -> dict[str, Any]:
-    unknown = set(estimator_options) - set(DEFAULT_ESTIMATOR_OPTIONS)
+def _options(mc_options: dict[str, Any]) -> dict[str, Any]:
+    unknown = set(mc_options) - set(DEFAULT_MC_OPTIONS)
     if unknown:
-        raise TypeError(f"unknown estimator options: {sorted(unknown)}")
-    opts = {**DEFAULT_ESTIMATOR_OPTIONS, **estimator_options}
+        raise TypeError(f"unknown Monte Carlo options: {sorted(unknown)}")
+    opts = {**DEFAULT_MC_OPTIONS, **mc_options}
     for name in ("n_robot", "n_outer", "n_draws", "chunk_elements"):
         if int(opts[name]) < 1:
             raise ValueError(f"{name} must be >= 1, got {opts[name]}")
@@ -293,224 +195,23 @@ def _options(estimator_options: dict[str, Any]) -> dict[str, Any]:
     return opts
 
 
-def _select_robots(w: np.ndarray, n_robot: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Robot particles to evaluate: indices, weights in eq. (10) (summing to 1), slots.
-
-    The slot of a particle (which fixes its table of draws) is its rank among the
-    positive-weight particles when all are used, else the first systematic pick that
-    selected it. Both depend on the weights only.
-    """
-    w = w / w.sum()
-    positive = np.flatnonzero(w > 0)
-    if positive.size <= n_robot:
-        return positive, w[positive], np.arange(positive.size)
-    picks = _systematic(w, n_robot)
-    idx, first, counts = np.unique(picks, return_index=True, return_counts=True)
-    return idx, counts / n_robot, first
-
-
-def _merge_sources(s: np.ndarray, ws: np.ndarray, merge: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per row: merged components ``(B, U, 2)``, weights ``(B, U)`` (0 = padding), counts ``(B,)``.
-
-    Exact duplicate source particles are merged (weights summed) and zero-weight ones
-    dropped. The components are ordered along a Z-order (Morton) curve over a
-    ``2^10 x 2^10`` grid on each row's bounding box, so that the systematic selection of
-    outer components (:func:`_points`) is stratified in 2-D; the order depends on the
-    source particles only. (Merging only saves work: the identity behind the estimator
-    holds for any split of a component into several.)
-    """
-    b = ws.shape[0]
-    ws = ws / ws.sum(axis=1, keepdims=True)
-    valid = ws > 0
-    lo = np.min(s, axis=1, keepdims=True)
-    scale = _MORTON_CELLS / np.maximum(np.max(s, axis=1, keepdims=True) - lo, 1e-300)
-    q = np.clip((s - lo) * scale, 0, _MORTON_CELLS - 1).astype(np.int64)
-    # sort key: Morton code (20 bits), then 43 bits of a hash of the exact position so
-    # that exact duplicates are adjacent; zero-weight particles last
-    bits = np.ascontiguousarray(s).view(np.uint64)
-    hsh = (bits[..., 0] * np.uint64(0x9E3779B97F4A7C15)) ^ (bits[..., 1] * np.uint64(0xC2B2AE3D27D4EB4F))
-    key = (_morton(q[..., 0], q[..., 1]) << 43) | (hsh >> np.uint64(21)).astype(np.int64)
-    key[~valid] = np.iinfo(np.int64).max
-    order = np.argsort(key, axis=1, kind="stable")
-    rows = np.arange(b)[:, None]
-    ss = s[rows, order]
-    ww = ws[rows, order]
-    vv = ww > 0
-    new = vv.copy()
-    if merge:
-        new[:, 1:] &= (ss[:, 1:, 0] != ss[:, :-1, 0]) | (ss[:, 1:, 1] != ss[:, :-1, 1])
-    gid = np.cumsum(new, axis=1) - 1  # group of each valid entry
-    counts = new.sum(axis=1)
-    u = int(counts.max())
-    flat = (rows * u + gid)[vv]
-    merged_w = np.bincount(flat, weights=ww[vv], minlength=b * u).reshape(b, u)
-    first = np.zeros((b, u), dtype=np.intp)  # padding repeats the first component
-    r_new, c_new = np.nonzero(new)
-    first[r_new, gid[r_new, c_new]] = c_new
-    return ss[rows, first], merged_w, counts
-
-
-_MORTON_CELLS = 1 << 10
-# bit spreading table: _SPREAD[v] has the 10 bits of v at the even positions
-_SPREAD = np.zeros(_MORTON_CELLS, dtype=np.int64)
-for _bit in range(10):
-    _SPREAD |= ((np.arange(_MORTON_CELLS) >> _bit) & 1) << (2 * _bit)
-del _bit
-
-
-def _morton(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Z-order index of the integer cells ``(x, y)``, ``0 <= x, y < 2^10``."""
-    return _SPREAD[x] | (_SPREAD[y] << 1)
-
-
-# --------------------------------------------------------------------------- core
-
-
-def _points(
-    cw: np.ndarray, counts: np.ndarray, slots: np.ndarray, n_outer: int, n_draws: int, k: int, seed: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The outer sample design of each row: component index, weight and ``eps`` of every point.
-
-    Returns ``pidx (B, P)``, ``pw (B, P)`` (each row sums to 1; 0 = padding) and
-    ``eps (B, P, K)`` with ``P <= n_outer * n_draws``. A row with more than ``n_outer``
-    merged components gets ``n_outer`` systematic picks with ``n_draws`` points each; a
-    row with ``c <= n_outer`` components gets every component with its exact weight
-    and ``n_draws * (n_outer // c)`` points each (the unused budget goes to more draws).
-    """
-    b = cw.shape[0]
-    many = counts > n_outer
-    p = n_outer * n_draws if np.any(many) else int(np.max(counts * (n_draws * (n_outer // counts))))
-    pidx = np.zeros((b, p), dtype=np.intp)
-    pw = np.zeros((b, p))
-    eps = np.zeros((b, p, k))
-    if np.any(many):
-        picks = _systematic(cw[many], n_outer)  # (b', O)
-        pidx[many] = np.repeat(picks, n_draws, axis=1)
-        pw[many] = 1.0 / p
-    for row in range(b):
-        c = int(counts[row])
-        table = _common_draws(n_outer, n_draws, k, seed, int(slots[row]))  # (n_outer, n_draws, K)
-        if c > n_outer:
-            eps[row] = table.reshape(-1, k)
-        else:
-            # component j takes the table's slots j, j + c, j + 2c, ...
-            m = n_outer // c
-            per = m * n_draws
-            q = c * per
-            pidx[row, :q] = np.repeat(np.arange(c), per)
-            pw[row, :q] = np.repeat(cw[row, :c] / per, per)
-            eps[row, :q] = table[: m * c].reshape(m, c, n_draws, k).transpose(1, 0, 2, 3).reshape(q, k)
-    return pidx, pw, eps
-
-
-class _Components:
-    """Per-component quantities of a chunk of robot particles (eq. 1), shapes (B, U, ...)."""
-
-    def __init__(self, x, comp, cw, alpha0, alpha, sigma2, variance_floor):
-        k = x.shape[1]
-        self.diff = x[:, None, :, :] - comp[:, :, None, :]  # (B, U, K, 2)
-        self.r = np.sqrt(self.diff[..., 0] ** 2 + self.diff[..., 1] ** 2)  # (B, U, K)
-        mu, self.var = alpha0 + alpha * self.r, np.maximum(self.r * sigma2, variance_floor)
-        self.valid = cw > 0
-        self.logw = np.log(np.where(self.valid, cw, 1.0))  # 0 on padding
-        self.h_w = -np.sum(cw * self.logw, axis=1)  # H(W_i), (B,)
-        self.inv_v = 1.0 / self.var
-        centre = np.sum(cw[..., None] * mu, axis=1)  # (B, K), a constant shift against round-off
-        self.muc = mu - centre[:, None, :]
-        self.muv = self.muc * self.inv_v
-        # L_pj = log(w_j N_j(z_p)) = lc_j - (z_p - mu_j)^T V_j^-1 (z_p - mu_j) / 2 <= lc_j
-        self.lc = self.logw - 0.5 * (np.sum(np.log(self.var), axis=2) + k * LOG_2PI)
-        self.lj = self.lc - 0.5 * np.sum(self.muc * self.muv, axis=2)
-        self.lj[~self.valid] -= 5000.0  # padding (a copy of component 0, log w = 0): exp(L - shift) -> 0
-        self.lc_max = np.max(np.where(self.valid, self.lc, -np.inf), axis=1)  # (B,)
-        self.feat_c = np.concatenate(
-            [-0.5 * self.inv_v, self.muv, self.lj[..., None], np.ones(cw.shape + (1,))], axis=2
-        )
-        self.grad_c = np.concatenate([self.inv_v, self.muv], axis=2)  # (B, U, 2K)
-
-
-def _point_block(c: _Components, pidx, pw, eps, want_grad):
-    """T = sum_p pw_p (-log gamma_own(z_p)) over a block of points, (B,), and dT/dmu, dT/dvar (B, U, K).
-
-    The only (B, P, U) array is built by one batched matrix product and used in place.
-    """
-    b, p = pidx.shape
-    u, k = c.muc.shape[1:]
-    rows = np.arange(b)[:, None]
-    # sample points z = mu_j + sqrt(v_j) eps of component j = pidx
-    var_p = c.var[rows, pidx]
-    sd_p = np.sqrt(var_p)
-    zc = c.muc[rows, pidx] + sd_p * eps  # (B, P, K), centred
-    l_own = c.logw[rows, pidx] - 0.5 * (np.sum(np.log(var_p) + eps * eps, axis=2) + k * LOG_2PI)
-    # per-point shift for the log-sum-exp without a max pass: L_pj - shift <= 600 since
-    # L_pj <= max_j lc_j, and the own term L_own - shift >= -(766 - 600) for any float64
-    # weight (>= 5e-324), variance ratio and eps in the tables
-    shift = np.maximum(l_own, c.lc_max[:, None] - 600.0)  # (B, P)
-    ones_p = np.ones((b, p, 1))
-    feat_z = np.concatenate([zc * zc, zc, ones_p, -shift[..., None]], axis=2)  # (B, P, 2K+2)
-    e = np.matmul(feat_z, c.feat_c.transpose(0, 2, 1))  # (B, P, U): L_pj - shift_p
-    # exp(-700) ~ 1e-304 is negligible against the own term; the clip keeps numpy's exp
-    # off its very slow underflow path (10x slower on broad beliefs)
-    np.maximum(e, -700.0, out=e)
-    np.exp(e, out=e)
-    tot = np.sum(e, axis=2)  # (B, P)
-    logp = shift + np.log(tot)  # log p_i(z_p)
-    t = np.sum(pw * (logp - l_own), axis=1)  # the own log-density is in closed form
-    if not want_grad:
-        return t, None, None
-    # responsibilities gamma_pj = e_pj / tot_p are never formed: the normalisation and the
-    # point weights go to the small factors of the two products below
-    inv_tot = 1.0 / tot
-    # g_pk = d log p / d z_pk = sum_j gamma_pj (mu_jk - z_pk) / v_jk
-    a = np.matmul(e, c.grad_c) * inv_tot[..., None]  # (B, P, 2K)
-    g = a[..., k:] - zc * a[..., :k]  # (B, P, K)
-    sc = (pw * inv_tot)[..., None]
-    mom = np.matmul(e.transpose(0, 2, 1), np.concatenate([ones_p, zc, zc * zc], axis=2) * sc)  # (B, U, 1+2K)
-    g1, gz, gzz = mom[..., :1], mom[..., 1 : 1 + k], mom[..., 1 + k :]
-    # dT/dmu, dT/dvar through the mixture density at fixed z ...
-    dt_mu = (gz - c.muc * g1) * c.inv_v
-    dt_var = 0.5 * ((gzz - 2.0 * c.muc * gz + c.muc * c.muc * g1) * c.inv_v - g1) * c.inv_v
-    # ... through the points z = mu_j + sqrt(v_j) eps, and the own log-density -log N_j(z(eps))
-    gw = g * pw[..., None]
-    p_var = gw * eps / (2.0 * sd_p) + 0.5 * pw[..., None] / var_p
-    flat = (rows * u + pidx).ravel()
-    for kk in range(k):
-        dt_mu[..., kk] += np.bincount(flat, weights=gw[..., kk].ravel(), minlength=b * u).reshape(b, u)
-        dt_var[..., kk] += np.bincount(flat, weights=p_var[..., kk].ravel(), minlength=b * u).reshape(b, u)
-    return t, dt_mu, dt_var
-
-
-def _chain(c: _Components, dt_mu, dt_var, alpha, sigma2, variance_floor):
-    """dI/dx (B, K, 2) from dT/dmu, dT/dvar: I = H(W) - T, mu = alpha0 + alpha r, var = max(r sigma2, floor)."""
-    floored = c.r * sigma2 <= variance_floor
-    dr = -(alpha * dt_mu + np.where(floored, 0.0, sigma2) * dt_var)  # dI/dr, (B, U, K)
-    dr = np.where(c.valid[..., None] & (c.r > 0), dr / np.where(c.r > 0, c.r, 1.0), 0.0)
-    return np.einsum("buk,bukd->bkd", dr, c.diff)
-
-
 def _evaluate(
     robot_positions: Any,
     robot_weights: Any,
     source_particles: Any,
     source_weights: Any,
-    alpha0: float,
-    alpha: float,
-    sigma2: float,
-    variance_floor: float,
-    estimator_options: dict[str, Any],
+    range_model: RangeModel,
+    mc_options: dict[str, Any],
     want_grad: bool,
 ) -> tuple[float, np.ndarray | None]:
-    x, w, s, ws = _validate(
-        robot_positions, robot_weights, source_particles, source_weights, alpha0, alpha, sigma2, variance_floor
-    )
-    opts = _options(estimator_options)
+    x, w, s, ws = _validate(robot_positions, robot_weights, source_particles, source_weights, range_model)
+    opts = _options(mc_options)
     n_outer, n_draws = int(opts["n_outer"]), int(opts["n_draws"])
     chunk = int(opts["chunk_elements"])
     seed = int(opts["seed"])
     k = x.shape[1]
-    model = (float(alpha0), float(alpha), float(sigma2), float(variance_floor))
-    idx, wt, slots = _select_robots(w, int(opts["n_robot"]))
-    comp, cw, counts = _merge_sources(s[idx], ws[idx], bool(opts["merge_duplicates"]))
+    idx, wt, slots = select_robots(w, int(opts["n_robot"]))
+    comp, cw, counts = merge_sources(s[idx], ws[idx], bool(opts["merge_duplicates"]))
 
     # chunks of robot particles, and of points within a row if need be, so that the
     # (points x components) array never exceeds chunk_elements entries
@@ -521,21 +222,21 @@ def _evaluate(
     for start in range(0, idx.size, rows):
         sl = slice(start, start + rows)
         nb = int(counts[sl].max())
-        c = _Components(x[idx[sl]], comp[sl, :nb], cw[sl, :nb], *model)
-        pidx, pw, eps = _points(cw[sl, :nb], counts[sl], slots[sl], n_outer, n_draws, k, seed)
+        c = Components(x[idx[sl]], comp[sl, :nb], cw[sl, :nb], range_model)
+        pidx, pw, eps = outer_points(cw[sl, :nb], counts[sl], slots[sl], n_outer, n_draws, k, seed)
         block = max(1, chunk // (pidx.shape[0] * nb))
         t = np.zeros(pidx.shape[0])
         dt_mu = dt_var = 0.0
         for p0 in range(0, pidx.shape[1], block):
             pb = slice(p0, p0 + block)
-            t_b, dm, dv = _point_block(c, pidx[:, pb], pw[:, pb], eps[:, pb], want_grad)
+            t_b, dm, dv = point_terms(c, pidx[:, pb], pw[:, pb], eps[:, pb], want_grad)
             t += t_b
             if want_grad:
                 dt_mu = dt_mu + dm
                 dt_var = dt_var + dv
         total += float(np.dot(wt[sl], c.h_w - t))
         if want_grad:
-            grad[idx[sl]] += wt[sl, None, None] * _chain(c, dt_mu, dt_var, model[1], model[2], model[3])
+            grad[idx[sl]] += wt[sl, None, None] * position_gradient(c, dt_mu, dt_var, range_model)
     return total, grad
 
 
@@ -548,11 +249,8 @@ def mutual_information(
     source_particles: np.ndarray,
     source_weights: np.ndarray,
     *,
-    alpha0: float = 0.0,
-    alpha: float = 1.0,
-    sigma2: float = 0.1,
-    variance_floor: float = 0.01,
-    **estimator_options: Any,
+    range_model: RangeModel = DEFAULT_RANGE_MODEL,
+    **mc_options: Any,
 ) -> float:
     """Predicted mutual information (eq. 10) between the source and the next K source ranges, in nats.
 
@@ -562,11 +260,11 @@ def mutual_information(
         robot_weights: (M_r,) non-negative robot particle weights w^(i) (normalised here).
         source_particles: (M_r, M_s, 2) source particles x0^(i,j) of each robot particle.
         source_weights: (M_r, M_s) non-negative source weights w^(i,j) (normalised per row).
-        alpha0, alpha, sigma2, variance_floor: range model of eq. (1), see
-            :meth:`slass_env.model.RangeModel.mean_variance`.
-        **estimator_options: ``n_robot``, ``n_outer``, ``n_draws``, ``seed``,
+        range_model: the range model of eq. (1) (:class:`slass_env.model.RangeModel`; the
+            default is the paper's, a config's is :attr:`slass_env.SLASSConfig.range_model`).
+        **mc_options: ``n_robot``, ``n_outer``, ``n_draws``, ``seed``,
             ``chunk_elements``, ``merge_duplicates``; see the module docstring and
-            :data:`DEFAULT_ESTIMATOR_OPTIONS`.
+            :data:`DEFAULT_MC_OPTIONS`.
 
     Returns:
         The estimate of ``sum_i w^(i) [H(p_i(z)) - sum_j w^(i,j) H(z | j)]``, a
@@ -576,19 +274,11 @@ def mutual_information(
         ValueError: naming the argument, on a shape mismatch, non-finite or negative
             values, all-zero weights (``source_weights``: of a robot particle of positive
             weight), or a bad option value.
-        TypeError: on an unknown estimator option.
+        TypeError: on an unknown Monte Carlo option, or a ``range_model`` that is not a
+            :class:`~slass_env.model.RangeModel`.
     """
     value, _ = _evaluate(
-        robot_positions,
-        robot_weights,
-        source_particles,
-        source_weights,
-        alpha0,
-        alpha,
-        sigma2,
-        variance_floor,
-        estimator_options,
-        want_grad=False,
+        robot_positions, robot_weights, source_particles, source_weights, range_model, mc_options, want_grad=False
     )
     return value
 
@@ -599,11 +289,8 @@ def mutual_information_and_gradient(
     source_particles: np.ndarray,
     source_weights: np.ndarray,
     *,
-    alpha0: float = 0.0,
-    alpha: float = 1.0,
-    sigma2: float = 0.1,
-    variance_floor: float = 0.01,
-    **estimator_options: Any,
+    range_model: RangeModel = DEFAULT_RANGE_MODEL,
+    **mc_options: Any,
 ) -> tuple[float, np.ndarray]:
     """Eq. (10) as in :func:`mutual_information` and its analytic gradient.
 
@@ -611,20 +298,11 @@ def mutual_information_and_gradient(
         ``(I, grad)`` with ``grad`` (M_r, K, 2) = dI / d robot_positions, the exact
         derivative of the returned estimate (the sample points are reparameterised, so
         it agrees with finite differences of :func:`mutual_information`). Robot
-        particles the estimator did not select have zero gradient. For controls ``c``
+        particles the Monte Carlo subsample did not select have zero gradient. For controls ``c``
         applied to every robot particle (eq. 11), ``dI/dc_k = grad[:, k].sum(axis=0)``.
     """
     value, grad = _evaluate(
-        robot_positions,
-        robot_weights,
-        source_particles,
-        source_weights,
-        alpha0,
-        alpha,
-        sigma2,
-        variance_floor,
-        estimator_options,
-        want_grad=True,
+        robot_positions, robot_weights, source_particles, source_weights, range_model, mc_options, want_grad=True
     )
     assert grad is not None
     return value, grad

@@ -1,7 +1,8 @@
 """The collision constraint of eq. (12): ||x_{N+1,k1} - x_{N+1,k2}|| >= d_min for every pair.
 
-Projection of a set of desired unit-norm controls onto the feasible set, shared by every
-scripted policy. The constraint is evaluated on the robots' estimated positions (the
+Projection of a set of desired controls of norm ``step_length`` onto the feasible set,
+shared by every policy that projects (:func:`feasible_directions` scales desired
+directions first). The constraint is evaluated on the robots' estimated positions (the
 central robot does not know the true ones) plus the controls.
 """
 
@@ -61,6 +62,33 @@ def project_controls(
         if separation_ok(positions + out, need):
             return out, True
     return out, separation_ok(positions + out, d_min)
+
+
+def feasible_directions(
+    positions: np.ndarray,
+    directions: np.ndarray,
+    moving: np.ndarray,
+    d_min: float,
+    step_length: float,
+    margin: float = 0.0,
+    *,
+    as_controls: bool = False,
+) -> tuple[np.ndarray, bool]:
+    """Desired ``directions (K, 2)`` (any length) as feasible actions: normalise, project (eq. 12), scale.
+
+    Each direction is scaled to a control of norm ``step_length`` (a zero direction stays
+    zero), the controls are projected with :func:`project_controls` (``moving`` and
+    ``margin`` as there) and divided by ``step_length``, giving the env's actions (unit or
+    zero rows). With ``as_controls=True`` the projected controls themselves are returned
+    (metres, not divided), for an optimiser that iterates on them
+    (:class:`policies.mi.MIGradientPolicy`).
+
+    Returns ``(actions or controls, feasible)``, feasible meaning every planned pair >= d_min.
+    """
+    norm = np.linalg.norm(directions, axis=1, keepdims=True)
+    controls = step_length * directions / np.where(norm > 0, norm, 1.0)
+    controls, feasible = project_controls(positions, controls, moving, d_min, step_length, margin=margin)
+    return (controls if as_controls else controls / step_length), feasible
 
 
 def _project(positions, c, moving, need, step_length, sweeps):
