@@ -35,7 +35,7 @@ def _decision(env: SLASSEnv, obs) -> Decision:
 
 def measure(policy_name: str, k: int, cycles: int, seed: int = 0) -> dict:
     policy = make(policy_name)
-    config = SLASSConfig.paper(k).replace(estimator=policy.estimator)
+    config = SLASSConfig.paper(k).replace(belief=policy.requires_belief)
     env = SLASSEnv(config=config)
     obs, _ = env.reset(seed=seed)
     policy.reset(config, seed=seed)

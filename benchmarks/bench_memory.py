@@ -82,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--robots", type=int, default=2, help="K (default 2)")
     p.add_argument("--particles", type=int, default=8, help="M_r = M_s of the filter (default 8)")
     p.add_argument("--max-cycles", type=int, default=500, help="episode length (default 500)")
-    p.add_argument("--estimator", choices=["rbpf", "two_stage"], default="rbpf")
+    p.add_argument("--belief", choices=["rbpf", "two_stage"], default="rbpf")
     p.add_argument("--env", choices=["gym", "parallel"], default="gym", help="SLASS-v0 (gym) or the PettingZoo env")
     p.add_argument("--tracemalloc", action="store_true", help="also trace Python allocations (about 5x slower)")
     p.add_argument("--quick", action="store_true", help="1e4 steps, samples every 1000, with tracemalloc")
@@ -111,12 +111,12 @@ def main(argv: list[str] | None = None) -> int:
         num_robot_particles=args.particles,
         num_source_particles=args.particles,
         max_cycles=args.max_cycles,
-        estimator=args.estimator,
+        belief=args.belief,
     )
     env, step = make_stepper(args.env, config, args.seed)
     print(
         f"SLASS memory benchmark: {steps} random steps of the {args.env} env, K = {args.robots}, "
-        f"{args.particles} x {args.particles} particles ({args.estimator}), episodes of {args.max_cycles} cycles; "
+        f"{args.particles} x {args.particles} particles ({args.belief}), episodes of {args.max_cycles} cycles; "
         f"tracemalloc {'on' if trace else 'off'}"
     )
     header = f"{'steps':>8} {'time s':>8} {'steps/s':>8} {'RSS MB':>8} {'dRSS MB':>8} {'GC objs':>8} {'dobjs':>7}" + (
