@@ -1,0 +1,74 @@
+"""The command and the wheel: ``slass --version``, ``slass bench --quick``, and a built wheel
+that carries the benchmarks, the command and the shipped agents (so ``slass bench`` runs
+from an installed wheel, not only from a clone)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from slass_cli.main import main
+from slass_env import __version__
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0
+    assert capsys.readouterr().out.strip() == f"slass {__version__}"
+
+
+def test_version_is_written_once():
+    pyproject = (ROOT / "pyproject.toml").read_text()
+    assert 'dynamic = ["version"]' in pyproject and __version__ not in pyproject
+
+
+@pytest.mark.slow
+def test_bench_quick_runs_every_benchmark():
+    res = subprocess.run(
+        [sys.executable, "-m", "slass_cli", "bench", "--quick"], capture_output=True, text=True, timeout=600, cwd="/"
+    )
+    assert res.returncode == 0, res.stderr[-3000:]
+    for marker in ("steps/s", "Monte Carlo options", "ratio"):
+        assert marker in res.stdout, marker
+
+
+@pytest.mark.slow
+def test_wheel_carries_benchmarks_command_agents_and_type_markers(tmp_path):
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "-q",
+            "-w",
+            str(tmp_path),
+            str(ROOT),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert res.returncode == 0, res.stderr[-3000:]
+    (wheel,) = tmp_path.glob("slass-*.whl")
+    names = set(zipfile.ZipFile(wheel).namelist())
+    for needed in (
+        "benchmarks/bench_filter.py",
+        "benchmarks/bench_mi.py",
+        "slass_cli/main.py",
+        "slass_env/belief/reference.py",
+        "slass_env/py.typed",
+        "policies/py.typed",
+    ):
+        assert needed in names, needed
+    assert any(n.startswith("policies/models/") for n in names)
+    assert not any(n.startswith("tests/") for n in names)
