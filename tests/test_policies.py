@@ -109,7 +109,7 @@ def _max_separation(rec, cycles):
     return float(d.max())
 
 
-@pytest.mark.parametrize("k", [2, 3])
+@pytest.mark.parametrize("k", [2, pytest.param(3, marks=pytest.mark.slow)])
 def test_mi_spreads_first_then_converges_and_keeps_d_min(k):
     cfg = SLASSConfig.paper(k)
     rec = run_episode(cfg, make("mi"), seed=0)
@@ -122,6 +122,7 @@ def test_mi_spreads_first_then_converges_and_keeps_d_min(k):
     assert _planned_ok(rec, cfg.d_min)  # eq. 12 held for the planned positions on every cycle
 
 
+@pytest.mark.slow
 def test_mi_k2_reaches_the_source_in_most_seeded_trials():
     cfg = SLASSConfig.paper(2)
     recs = [run_episode(cfg, make("mi"), seed=s) for s in range(5)]
