@@ -12,10 +12,11 @@ import pytest
 pytest.importorskip("stable_baselines3")
 pytest.importorskip("supersuit")
 
-from policies import run_episode  # noqa: E402
+from policies import run_episode, sb3_policy  # noqa: E402
 from policies.sb3_policy import SB3Policy  # noqa: E402
+from slass_env.envs.gym_env import SLASSEnv  # noqa: E402
 from slass_env.model.config import SLASSConfig  # noqa: E402
-from train import common, ppo_central, ppo_shared, sac_central  # noqa: E402
+from train import envs, evaluation, flags, ppo_central, ppo_shared, sac_central  # noqa: E402
 from train.cli import main as train_main  # noqa: E402
 
 TINY = dict(
@@ -62,7 +63,7 @@ def test_smoke_run_writes_model_metadata_checkpoints_and_eval(module, route, tmp
     assert meta["command"].startswith("slass train ") and meta["argv"] == ["--tiny"]
     assert meta["libraries"]["stable_baselines3"] and "git_commit" in meta and meta["wall_time_s"] > 0
     assert meta["eval_history"] and meta["final_eval"]["paper"]["episodes"] == 1
-    assert meta["eval_seeds"]["paper"][0] == common.EVAL_SEED_BASE
+    assert meta["eval_seeds"]["paper"][0] == evaluation.EVAL_SEED_BASE
     # the trained model runs as a policy on an episode
     policy = SB3Policy(path=out["model_path"])
     assert policy.route == route and policy.algorithm == meta["algorithm"]
@@ -85,7 +86,7 @@ def test_different_seed_different_weights(tmp_path):
 
 
 def test_ship_as_copies_model_and_metadata(tmp_path, monkeypatch):
-    monkeypatch.setattr(common, "MODELS_DIR", tmp_path / "models")
+    monkeypatch.setattr(sb3_policy, "MODELS_DIR", tmp_path / "models")
     ppo_central.train(tiny_args(ppo_central, tmp_path, ship_as="tiny_K2", ship_model="final"))
     meta = json.loads((tmp_path / "models" / "tiny_K2.json").read_text())
     assert meta["name"] == "tiny_K2" and meta["shipped_checkpoint"] == "final"
@@ -94,17 +95,17 @@ def test_ship_as_copies_model_and_metadata(tmp_path, monkeypatch):
 
 
 def test_seeds_disjoint():
-    ev = set(common.eval_seeds(1000)) | {common.EVAL_SEED_BASE + 500_000 + j for j in range(1000)}
-    tr = {common.train_env_seed(s, i) for s in range(50) for i in range(8)}
+    ev = set(evaluation.eval_seeds(1000)) | {evaluation.EVAL_SEED_BASE + 500_000 + j for j in range(1000)}
+    tr = {envs.train_env_seed(s, i) for s in range(50) for i in range(8)}
     assert not ev & tr
     assert min(tr) > max(range(1000))  # report seeds 0..N-1 are used by neither
     with pytest.raises(ValueError):
-        common.train_env_seed(0, 1000)
+        envs.train_env_seed(0, 1000)
 
 
 def test_random_source_env_is_seeded_and_keeps_spaces():
     cfg = SLASSConfig(num_robots=2, num_robot_particles=10, num_source_particles=10)
-    env = common.RandomSourceEnv(cfg, paper_fraction=0.0)
+    env = envs.RandomSourceEnv(cfg, paper_fraction=0.0)
     core = env.unwrapped.core
     env.reset(seed=5)
     s1 = env.unwrapped.true_source_position.copy()
@@ -114,19 +115,20 @@ def test_random_source_env_is_seeded_and_keeps_spaces():
     assert not np.array_equal(s1, env.unwrapped.true_source_position)
     assert np.min(np.hypot(*(cfg.starts_array - env.unwrapped.true_source_position).T)) >= 20.0
     assert env.unwrapped.core is core  # episodes vary through the reset option, the core is never replaced
-    assert env.observation_space.shape == common.SLASSEnv(config=cfg).observation_space.shape
+    assert env.observation_space.shape == SLASSEnv(config=cfg).observation_space.shape
 
 
 def test_every_field_has_a_flag_and_a_doc():
     for module in (ppo_central, sac_central, ppo_shared):
-        parser = common.build_parser(module.Args, "x")
-        flags = {a.dest: a for a in parser._actions}
+        parser = flags.build_parser(module.Args, "x")
+        by_dest = {a.dest: a for a in parser._actions}
         for f in dataclasses.fields(module.Args):
-            assert f.name in flags and f.metadata["help"], f.name
-        args = common.parse_args(
+            assert f.name in by_dest and f.metadata["help"], f.name
+        args = flags.parse_args(
             module.Args,
             ["--num-robots", "3", "--net-arch", "32", "32", "--num-robot-particles", "none", "--no-randomize-source"],
             "x",
+            check=envs.check_configs,
         )
         assert args.num_robots == 3 and args.net_arch == (32, 32)
         assert args.num_robot_particles is None and args.randomize_source is False
@@ -142,3 +144,45 @@ def test_cli_bad_arguments_exit_2(capsys):
     from slass_cli.main import main as slass_main
 
     assert slass_main(["train", "ppo-shared", "--total-timesteps", "x"]) == 2
+
+
+def test_import_train_loads_neither_torch_nor_sb3():
+    """``import train`` and its light modules (flags, args, envs, the scripts, the CLI) leave
+    torch and Stable-Baselines3 unloaded: they load when a run starts."""
+    import subprocess
+    import sys
+
+    modules = ["train", "train.flags", "train.args", "train.envs", "train.cli", "train.ppo"]
+    modules += ["train.ppo_central", "train.sac_central", "train.ppo_shared"]
+    code = (
+        f"import importlib, sys\nfor m in {modules!r}: importlib.import_module(m)\n"
+        "print(sorted(m for m in ('torch', 'stable_baselines3', 'supersuit') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr
+
+
+def test_shared_sections_written_once_and_grouped_in_help():
+    from train.args import EnvArgs, EvalArgs, RunArgs
+    from train.ppo import PPOArgs
+
+    for module in (ppo_central, sac_central, ppo_shared):
+        names = {f.name for f in dataclasses.fields(module.Args)}
+        for section in (RunArgs, EnvArgs, EvalArgs):
+            assert issubclass(module.Args, section)
+            assert {f.name for f in dataclasses.fields(section)} <= names
+        text = flags.build_parser(module.Args, "x").format_help()
+        for title in ("Run:", "Environment (training episodes):", "Evaluation (the paper's config"):
+            assert title in text, (module.__name__, title)
+    assert issubclass(ppo_central.Args, PPOArgs) and issubclass(ppo_shared.Args, PPOArgs)
+    # a script overrides a shared default where it differs
+    assert [m.Args().total_timesteps for m in (ppo_central, sac_central, ppo_shared)] == [200_000, 60_000, 400_000]
+    assert (ppo_central.Args().n_steps, ppo_shared.Args().n_steps) == (2048, 1024)
+
+
+def test_direct_args_are_checked_before_anything_is_written(tmp_path):
+    with pytest.raises(ValueError, match="--activation"):
+        ppo_central.train(tiny_args(ppo_central, tmp_path, activation="gelu"))
+    with pytest.raises(ValueError, match="--gamma"):
+        sac_central.train(tiny_args(sac_central, tmp_path, gamma=1.5))
+    assert not list(tmp_path.iterdir())

@@ -1,0 +1,173 @@
+"""Evaluation during training and the training callbacks: seeded evaluation sets, the
+deterministic policy's metrics on them, a tqdm progress bar, and the periodic evaluation
+that keeps the best model.
+
+Evaluation episodes use the fixed seeds :func:`eval_seeds` ``= 1_000_000 + j`` (random
+sources: ``1_500_000 + j``), the same at every evaluation and for every run, never used for
+training; reports of shipped models use seeds ``0 .. N-1``, used by neither.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+from slass_env.envs.gym_env import SLASSEnv
+from slass_env.model.config import SLASSConfig
+from train.envs import eval_config
+
+EVAL_SEED_BASE = 1_000_000
+RANDOM_SOURCE_EVAL_SEED_BASE = EVAL_SEED_BASE + 500_000
+
+
+def eval_seeds(n: int) -> list[int]:
+    """The fixed evaluation seeds ``1_000_000 + j``, never used for training."""
+    return [EVAL_SEED_BASE + j for j in range(n)]
+
+
+@dataclass
+class EvalSet:
+    """Episodes of one evaluation: a name, a config, seeds, and the env (None: the plain env)."""
+
+    name: str
+    config: SLASSConfig
+    seeds: list
+    env_factory: Callable[[SLASSConfig], gym.Env] | None = None
+
+
+def common_eval_sets(args: Any) -> list[EvalSet]:
+    """The paper's config on the fixed eval seeds, plus random sources if training used them."""
+    cfg = eval_config(args)
+    sets = [EvalSet("paper", cfg, eval_seeds(args.n_eval_episodes))]
+    if args.randomize_source and args.n_eval_random_source > 0:
+        seeds = [RANDOM_SOURCE_EVAL_SEED_BASE + j for j in range(args.n_eval_random_source)]
+        distance = args.source_min_distance
+        sets.append(
+            EvalSet(
+                "random_source",
+                cfg,
+                seeds,
+                lambda c: SLASSEnv(config=c.replace(source_position="random", source_min_distance=distance)),
+            )
+        )
+    return sets
+
+
+def evaluate(model: Any, route: str, eval_sets: list[EvalSet]) -> dict:
+    """Run the deterministic policy of ``model`` on every set; metrics per set and a score."""
+    from policies.rollout import run_episode
+    from policies.sb3_policy import SB3Policy
+
+    out: dict = {}
+    successes = []
+    for s in eval_sets:
+        policy = SB3Policy(model=model, route=route, deterministic=True)
+        recs = [
+            run_episode(s.config, policy, seed, env=None if s.env_factory is None else s.env_factory(s.config))
+            for seed in s.seeds
+        ]
+        succ = [r.success for r in recs]
+        successes += succ
+        out[s.name] = {
+            "episodes": len(recs),
+            "success_rate": float(np.mean(succ)),
+            "mean_cycles": float(np.mean([r.cycles for r in recs])),
+            "mean_cycles_success": float(np.mean([r.cycles for r in recs if r.success])) if any(succ) else None,
+            "final_source_error_m": float(np.mean([r.source_error[-1] for r in recs])),
+            "mean_return": float(np.mean([np.sum(r.rewards) for r in recs])),
+            "separation_violation_cycles": float(
+                np.mean([np.sum(np.asarray(r.min_separation[1:]) < s.config.d_min) for r in recs])
+            ),
+        }
+    cycles = np.mean([v["mean_cycles"] for v in out.values()]) if out else 0.0
+    # higher is better: success first, then fewer cycles
+    out["score"] = float(np.mean(successes) - 1e-4 * cycles) if successes else 0.0
+    return out
+
+
+class TqdmCallback(BaseCallback):
+    """A tqdm progress bar over timesteps, with the recent mean episode return and success."""
+
+    def __init__(self, disable: bool = False, desc: str = "train"):
+        super().__init__()
+        self.disable = disable
+        self.desc = desc
+        self.bar = None
+        self._last_postfix = 0
+
+    def _on_training_start(self) -> None:
+        from tqdm import tqdm
+
+        total = self.locals.get("total_timesteps", 0) - self.model.num_timesteps
+        self.bar = tqdm(
+            total=total, desc=self.desc, unit="step", disable=self.disable, mininterval=1.0, dynamic_ncols=True
+        )
+
+    def _on_step(self) -> bool:
+        self.bar.update(self.training_env.num_envs)
+        if self.num_timesteps - self._last_postfix >= 2000 and len(self.model.ep_info_buffer):
+            self._last_postfix = self.num_timesteps
+            self.bar.set_postfix(
+                ep_return=f"{np.mean([e['r'] for e in self.model.ep_info_buffer]):.1f}",
+                ep_len=f"{np.mean([e['l'] for e in self.model.ep_info_buffer]):.0f}",
+                refresh=False,
+            )
+        return True
+
+    def _on_training_end(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+class SeededEvalCallback(BaseCallback):
+    """Every ``eval_freq`` timesteps: the deterministic policy on fixed seeds; TensorBoard
+    scalars ``eval_<set>/...``; the best model (success, then fewer cycles) saved."""
+
+    def __init__(self, route: str, eval_sets: list[EvalSet], eval_freq: int, best_path: Path | None, verbose: int = 0):
+        super().__init__(verbose)
+        self.route = route
+        self.eval_sets = eval_sets
+        self.eval_freq = int(eval_freq)
+        self.best_path = best_path
+        self.best_score = -np.inf
+        self.best_timestep = None
+        self.history: list[dict] = []
+        self._next = self.eval_freq
+
+    def _on_step(self) -> bool:
+        if self.eval_freq > 0 and self.num_timesteps >= self._next:
+            self._next += self.eval_freq
+            self.run_eval()
+        return True
+
+    def run_eval(self) -> dict:
+        """One evaluation now: metrics logged and appended to :attr:`history`; the best kept."""
+        t0 = time.perf_counter()
+        res = evaluate(self.model, self.route, self.eval_sets)
+        res["timestep"] = int(self.num_timesteps)
+        res["eval_seconds"] = round(time.perf_counter() - t0, 2)
+        self.history.append(res)
+        for name, metrics in res.items():
+            if isinstance(metrics, dict):
+                for key, v in metrics.items():
+                    if v is not None:
+                        self.logger.record(f"eval_{name}/{key}", v)
+        self.logger.record("eval/score", res["score"])
+        self.logger.dump(self.num_timesteps)
+        if res["score"] > self.best_score:
+            self.best_score = res["score"]
+            self.best_timestep = int(self.num_timesteps)
+            if self.best_path is not None:
+                self.model.save(str(self.best_path))
+        if self.verbose:
+            print(f"[eval @ {self.num_timesteps}] " + json.dumps(res), file=sys.stderr)
+        return res

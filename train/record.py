@@ -1,0 +1,139 @@
+"""The record of a training run: what was run, where, with which libraries and commit, how
+it was trained and evaluated, written as ``metadata.json`` beside the model, and optionally
+shipped with it into ``policies/models/`` (:data:`policies.sb3_policy.MODELS_DIR`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import platform
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+from policies import sb3_policy
+from slass_env.model.config import SLASSConfig
+from train.envs import eval_config, train_env_seed
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def git_commit() -> dict:
+    """``git rev-parse HEAD`` of the source tree, and whether the tree had changes."""
+
+    def run(*cmd):
+        try:
+            return subprocess.run(cmd, cwd=REPO_ROOT, capture_output=True, text=True, timeout=10).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            return ""
+
+    commit = run("git", "rev-parse", "HEAD") or None
+    dirty = bool(run("git", "status", "--porcelain", "--untracked-files=no")) if commit else None
+    return {"git_commit": commit, "git_dirty": dirty}
+
+
+def library_versions() -> dict:
+    """Versions of Python and of the libraries a model depends on (None: not installed)."""
+    import importlib.metadata as md
+
+    out = {"python": platform.python_version()}
+    for pkg in ("numpy", "torch", "stable_baselines3", "gymnasium", "pettingzoo", "supersuit", "scipy"):
+        try:
+            out[pkg] = md.version(pkg.replace("_", "-"))
+        except md.PackageNotFoundError:
+            out[pkg] = None
+    return out
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    return obj
+
+
+def run_metadata(
+    args: Any,
+    *,
+    name: str,
+    algo: str,
+    route: str,
+    model: Any,
+    config: SLASSConfig,
+    eval_cb: Any,
+    shipped: str,
+    command: str,
+    argv: list[str] | None,
+    seconds: tuple[float, float],
+) -> dict:
+    """The run record: command, machine, libraries, commit, seeds, configs, rewards, evaluations.
+
+    ``name`` is the run's (or the shipped agent's) name; ``shipped`` is ``"best"`` or
+    ``"final"``; ``seconds`` is ``(total, training)`` wall time.
+    """
+    total_seconds, train_seconds = seconds
+    return {
+        "name": name,
+        "algorithm": algo,
+        "route": route,
+        "num_robots": args.num_robots,
+        "command": command,
+        "argv": list(argv) if argv is not None else sys.argv[1:],
+        "total_timesteps": int(model.num_timesteps),
+        "timesteps_meaning": (
+            "agent-steps (K per control cycle; SuperSuit counts each robot)"
+            if route == "shared"
+            else "control cycles (env steps)"
+        ),
+        "wall_time_s": round(total_seconds, 1),
+        "train_wall_time_s": round(train_seconds, 1),
+        "machine": {
+            "platform": platform.platform(),
+            "processor": platform.processor() or platform.machine(),
+            "torch_threads": 1,
+            "note": "shared 2-core machine, one env process",
+        },
+        "libraries": library_versions(),
+        **git_commit(),
+        "seed": args.seed,
+        "train_env_seeds": [train_env_seed(args.seed, i) for i in range(min(getattr(args, "n_envs", 1), 1000))],
+        "eval_seeds": {s.name: [s.seeds[0], s.seeds[-1]] for s in (eval_cb.eval_sets if eval_cb else [])},
+        "train_config": _jsonable(dataclasses.asdict(args)),
+        "train_env_config": config.to_dict(),
+        "source_randomisation": (
+            {"paper_source_fraction": args.paper_source_fraction, "source_min_distance_m": args.source_min_distance}
+            if args.randomize_source
+            else None
+        ),
+        "reward": {
+            "reward_progress": config.reward_progress,
+            "reward_success": config.reward_success,
+            "reward_separation": config.reward_separation,
+            "reward_time": config.reward_time,
+            "reward_sharing": getattr(args, "reward_sharing", "team"),
+        },
+        "eval_config": eval_config(args).to_dict(),
+        "eval_history": eval_cb.history if eval_cb else [],
+        "final_eval": eval_cb.history[-1] if eval_cb and eval_cb.history else None,
+        "best_timestep": eval_cb.best_timestep if eval_cb else None,
+        "shipped_checkpoint": shipped,
+        "observation_shape": list(model.observation_space.shape),
+        "action_shape": list(model.action_space.shape),
+    }
+
+
+def write_record(run_dir: Path, chosen: Path, metadata: dict, ship_as: str | None) -> Path:
+    """Write ``run_dir/metadata.json``; with ``ship_as``, copy the chosen model and the
+    metadata to ``MODELS_DIR/<ship_as>.zip/.json``. Returns the path of the model to use."""
+    (run_dir / "metadata.json").write_text(json.dumps(metadata, indent=2))
+    if not ship_as:
+        return chosen
+    models_dir = sb3_policy.MODELS_DIR
+    models_dir.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(chosen, models_dir / f"{ship_as}.zip")
+    (models_dir / f"{ship_as}.json").write_text(json.dumps(metadata, indent=2) + "\n")
+    return models_dir / f"{ship_as}.zip"

@@ -1,0 +1,112 @@
+"""One training run, start to end: seed everything, build the env and the model (the
+script's ``make_venv`` / ``make_model``), learn with the callbacks (progress, checkpoints,
+seeded evaluation), save the models and write the run record (:mod:`train.record`).
+
+A run of seed ``s`` seeds Python, NumPy and torch with ``s``
+(``stable_baselines3.common.utils.set_random_seed``) on one thread with deterministic torch
+kernels; its envs and evaluations are seeded as :mod:`train.envs` and
+:mod:`train.evaluation` describe.
+"""
+
+from __future__ import annotations
+
+import shlex
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from train.envs import check_configs, train_config
+from train.flags import check_choices, check_ranges
+
+
+def seed_everything(seed: int, torch_deterministic: bool = True) -> None:
+    """One thread, deterministic torch kernels, and Python/NumPy/torch seeded with ``seed``."""
+    import torch
+    from stable_baselines3.common.utils import set_random_seed
+
+    torch.set_num_threads(1)
+    torch.use_deterministic_algorithms(bool(torch_deterministic))
+    set_random_seed(int(seed))
+
+
+def command_line(prog: str, argv: list[str] | None) -> str:
+    """The exact command of a run, for the metadata."""
+    argv = sys.argv[1:] if argv is None else argv
+    return " ".join([prog] + [shlex.quote(a) for a in argv])
+
+
+def tensorboard_dir(args: Any) -> str:
+    """Where the TensorBoard logs of every run under ``args.out`` go."""
+    return str(Path(args.out) / "tensorboard")
+
+
+def run_training(
+    args: Any, *, algo: str, route: str, make_venv: Callable, make_model: Callable, prog: str, argv: list[str] | None
+) -> dict:
+    """Seed, build env and model, learn with the callbacks, save the run and its metadata.
+
+    ``prog`` is the command (``"slass train ppo"``) recorded with ``argv`` in the metadata.
+    Returns ``{"model", "run_dir", "model_path", "metadata"}``.
+    """
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+
+    from train.evaluation import SeededEvalCallback, TqdmCallback, common_eval_sets
+    from train.record import run_metadata, write_record
+
+    seed_everything(args.seed, args.torch_deterministic)
+    run_name = args.run_name or f"{algo.lower()}_{route}_K{args.num_robots}_s{args.seed}"
+    for check in (check_ranges, check_choices, check_configs):  # invalid values: ValueError before any write
+        check(args)
+    config = train_config(args)
+    run_dir = Path(args.out) / run_name
+    run_dir.mkdir(parents=True, exist_ok=True)
+    venv = make_venv(args, config)
+    model = make_model(args, venv)
+
+    callbacks = [TqdmCallback(disable=not args.progress, desc=run_name)]
+    if args.checkpoint_freq > 0:
+        callbacks.append(
+            CheckpointCallback(
+                save_freq=max(args.checkpoint_freq // venv.num_envs, 1),
+                save_path=str(run_dir / "checkpoints"),
+                name_prefix=algo.lower(),
+            )
+        )
+    eval_cb = None
+    if args.eval_freq > 0 and args.n_eval_episodes > 0:
+        eval_cb = SeededEvalCallback(route, common_eval_sets(args), args.eval_freq, run_dir / "best_model.zip")
+        callbacks.append(eval_cb)
+
+    t0 = time.perf_counter()
+    model.learn(
+        total_timesteps=args.total_timesteps, callback=CallbackList(callbacks), tb_log_name=run_name, progress_bar=False
+    )
+    train_seconds = time.perf_counter() - t0
+    final_path = run_dir / "final_model.zip"
+    model.save(str(final_path))
+    if eval_cb is not None:
+        eval_cb.run_eval()  # the final evaluation; also updates best_model.zip if the final model is best
+    total_seconds = time.perf_counter() - t0
+    venv.close()
+
+    chosen = final_path
+    if args.ship_model == "best" and eval_cb is not None and (run_dir / "best_model.zip").is_file():
+        chosen = run_dir / "best_model.zip"
+    metadata = run_metadata(
+        args,
+        name=args.ship_as or run_name,
+        algo=algo,
+        route=route,
+        model=model,
+        config=config,
+        eval_cb=eval_cb,
+        shipped="best" if chosen.name == "best_model.zip" else "final",
+        command=command_line(prog, argv),
+        argv=argv,
+        seconds=(total_seconds, train_seconds),
+    )
+    model_path = write_record(run_dir, chosen, metadata, args.ship_as)
+    print(f"{run_name}: {model.num_timesteps} timesteps in {total_seconds:.0f} s; model {model_path}", file=sys.stderr)
+    return {"model": model, "run_dir": run_dir, "model_path": model_path, "metadata": metadata}
