@@ -1,7 +1,7 @@
 """A Stable-Baselines3 model as a :class:`policies.base.Policy` (``policies.make("sb3", model=...)``).
 
-Two kinds of model, told apart by the ``route`` of their metadata JSON (or, without one, by
-the shapes of their spaces):
+Two kinds of model, told apart by their ``route`` (or, without one, by the shapes of their
+spaces):
 
 - ``"central"``: trained on the Gymnasium env ``SLASS-v0``; it reads
   ``decision.observation`` and returns the flattened ``(2K,)`` directions.
@@ -9,26 +9,27 @@ the shapes of their spaces):
   through SuperSuit; it reads ``decision.agent_observations`` one robot at a time (as a
   batch) and returns one ``(2,)`` direction per robot.
 
-``path`` is a ``.zip`` path, or the name of a shipped model in ``policies/models/``
-(``"ppo_K2"``). The metadata JSON beside a zip (same stem, ``.json``) is read when present:
-it records the algorithm, the route, K and how the model was trained.
+``model`` is a path or the name of a shipped agent in ``policies/models/`` (``"ppo_K2"``).
+Agents are files of the safe format of :mod:`policies.sb3_format` (``NAME.pt`` weights and
+``NAME.json``, matched by name and sha256; loading runs no code from them). A legacy SB3
+``.zip`` unpickles code, so it loads only with ``trust=True``; :func:`convert_zip` turns a
+trusted one into the safe format.
 
 With ``deterministic=True`` (the default) the policy network's mean action is computed by a
 small NumPy forward pass copied from the torch weights at load time (checked against
-``model.predict`` on sample observations; it falls back to ``model.predict`` when the
-architecture is not a plain MLP), which keeps a decision in the tens of microseconds.
+``predict`` on sample observations; it falls back to ``predict`` when the architecture is
+not a plain MLP), which keeps a decision in the tens of microseconds.
 """
 
 from __future__ import annotations
 
-import json
-import zipfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .base import Decision, Policy
+from .sb3_format import UNTRUSTED_ZIP, load_agent, load_zip, read_metadata, save_agent
 
 #: Where the shipped models live.
 MODELS_DIR = Path(__file__).resolve().parent / "models"
@@ -40,20 +41,23 @@ def shipped_models() -> list[str]:
     """Names of the models shipped in :data:`MODELS_DIR` (``"ppo_K2"``, ...)."""
     if not MODELS_DIR.is_dir():
         return []
-    return sorted(p.stem for p in MODELS_DIR.glob("*.zip"))
+    return sorted({p.stem for p in MODELS_DIR.iterdir() if p.suffix in (".pt", ".zip")})
 
 
 def resolve_model_path(path: str | Path) -> Path:
-    """A model zip path from a path or a shipped-model name; ``FileNotFoundError`` naming it."""
+    """A model file from a path (``.pt``, its ``.json``, or a legacy ``.zip``) or a shipped-model
+    name (``NAME.pt`` before ``NAME.zip``); ``FileNotFoundError`` naming it."""
     text = str(path)
     if not text:
-        raise ValueError("SB3 model path is empty: pass a .zip path or a shipped model name")
+        raise ValueError("SB3 model path is empty: pass a .pt or .zip path or a shipped model name")
     p = Path(text).expanduser()
+    if p.suffix == ".json":  # an agent's JSON stands for its weights
+        p = p.with_suffix(".pt")
     candidates = [p]
-    if p.suffix != ".zip":
-        candidates.append(p.with_name(p.name + ".zip"))
+    if p.suffix not in (".pt", ".zip"):
+        candidates += [p.with_name(p.name + ".pt"), p.with_name(p.name + ".zip")]
     if len(p.parts) == 1:
-        candidates += [MODELS_DIR / p.name, MODELS_DIR / (p.name + ".zip")]
+        candidates += [MODELS_DIR / c.name for c in list(candidates)]
     for c in candidates:
         if c.is_file():
             return c
@@ -61,45 +65,22 @@ def resolve_model_path(path: str | Path) -> Path:
     raise FileNotFoundError(f"SB3 model {text!r} not found (looked for {looked}); shipped models: {shipped_models()}")
 
 
-def read_metadata(zip_path: Path) -> dict:
-    """The metadata JSON beside ``zip_path``: ``<stem>.json``, else the ``metadata.json`` of a
-    training run's directory; ``{}`` if there is none; ``ValueError`` if corrupt."""
-    meta_path = zip_path.with_suffix(".json")
-    if not meta_path.is_file():
-        meta_path = zip_path.parent / "metadata.json"
-    if not meta_path.is_file():
-        return {}
-    try:
-        meta = json.loads(meta_path.read_text())
-    except (OSError, ValueError) as e:
-        raise ValueError(f"SB3 model metadata {meta_path} is not valid JSON: {e}") from None
-    if not isinstance(meta, dict):
-        raise ValueError(f"SB3 model metadata {meta_path} must be a JSON object")
-    return meta
-
-
-def _sniff_algorithm(zip_path: Path) -> str:
-    """The SB3 algorithm of a saved zip, from the policy class's module in its ``data`` entry."""
-    try:
-        with zipfile.ZipFile(zip_path) as zf:
-            data = json.loads(zf.read("data"))
-    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as e:
-        raise ValueError(f"SB3 model {zip_path} is not a readable Stable-Baselines3 zip: {e}") from None
-    module = str(data.get("policy_class", {}).get("__module__", ""))
-    for algo in ("sac", "td3", "ddpg", "a2c"):
-        if f".{algo}." in module:
-            return algo.upper()
-    return "PPO"
-
-
-def _algorithm_class(name: str):
-    import stable_baselines3 as sb3
-
-    classes = {"PPO": sb3.PPO, "SAC": sb3.SAC, "A2C": sb3.A2C, "TD3": sb3.TD3, "DDPG": sb3.DDPG}
-    key = str(name).upper()
-    if key not in classes:
-        raise ValueError(f"unknown SB3 algorithm {name!r}; known: {sorted(classes)}")
-    return classes[key]
+def convert_zip(zip_path: str | Path, out: str | Path | None = None, route: str | None = None) -> Path:
+    """Convert a *trusted* SB3 ``.zip`` (it is unpickled) to the safe format: ``out`` (default:
+    the zip's path with ``.pt``) and its JSON, keeping the metadata of the JSON beside the
+    zip. Checks that the converted agent gives identical actions; returns ``out``."""
+    zip_path = Path(zip_path)
+    model = load_zip(zip_path)
+    meta = read_metadata(zip_path)
+    out = save_agent(model, out or zip_path.with_suffix(".pt"), meta, route or meta.get("route"))
+    converted = SB3Policy(model=out)
+    obs = _sample_observations(model.observation_space, 256)
+    before, after = model.predict(obs, deterministic=True)[0], converted.model.predict(obs, deterministic=True)[0]
+    fast = _NumpyMLP.from_policy(model.policy)
+    same_fast = fast is None or (converted._forward is not None and np.array_equal(fast(obs), converted._forward(obs)))
+    if not (np.array_equal(before, after) and same_fast):
+        raise ValueError(f"converted agent {out} does not give the actions of {zip_path}")
+    return out
 
 
 class _NumpyMLP:
@@ -127,7 +108,8 @@ class _NumpyMLP:
         return np.clip(x, self.low, self.high)
 
     @staticmethod
-    def from_model(model) -> _NumpyMLP | None:
+    def from_policy(policy: Any) -> _NumpyMLP | None:
+        """The NumPy map of an SB3 policy's deterministic action; None if it is not a plain MLP."""
         import torch.nn as nn
         from stable_baselines3.common.torch_layers import FlattenExtractor
 
@@ -163,11 +145,10 @@ class _NumpyMLP:
                     return None
             return out
 
-        policy = model.policy
-        low = model.action_space.low.astype(np.float32)
-        high = model.action_space.high.astype(np.float32)
+        low = policy.action_space.low.astype(np.float32)
+        high = policy.action_space.high.astype(np.float32)
         try:
-            if type(model).__name__ == "SAC":  # latent_pi -> mu -> tanh squash
+            if hasattr(getattr(policy, "actor", None), "mu"):  # SAC: latent_pi -> mu -> tanh squash
                 actor = policy.actor
                 ok, pre = pre_of(actor.features_extractor)
                 if not ok or getattr(actor, "use_sde", False):
@@ -188,19 +169,20 @@ class _NumpyMLP:
 class SB3Policy(Policy):
     """A trained SB3 model acting through the :class:`Policy` interface.
 
-    model: a shipped model's name (``"sac_K2"``), a ``.zip`` path, or an SB3 model in
-        memory (for evaluation during training).
+    model: a shipped agent's name (``"sac_K2"``), a path (a safe ``.pt`` agent, or a legacy
+        ``.zip`` with ``trust=True``), or an SB3 model in memory (evaluation during training).
     path: the same as a name or path given as ``model`` (kept for older scripts).
     deterministic: the mean action (default) or a sample of the stochastic policy (seeded
         through torch's global generator in :meth:`reset`).
-    algorithm: ``"PPO"``, ``"SAC"``, ...; default from the metadata JSON, else from the zip.
-    route: ``"central"`` or ``"shared"``; default from the metadata, else from the spaces.
+    algorithm: of a legacy zip, ``"PPO"``, ``"SAC"``, ...; default: read from the zip.
+    route: ``"central"`` or ``"shared"``; default from the agent's JSON, else from the spaces.
     fast: use the NumPy forward pass for deterministic actions (default True).
     project: pass the network's directions through the d_min projection of eq. (12)
         (:func:`policies.projection.project_controls`, on the estimated positions, with
         ``separation_margin``), as the scripted policies do; off by default: the raw
         learned policy, which does not respect d_min by construction.
     separation_margin: the projection's planning margin (m) above d_min, 0.5 like flocking.
+    trust: allow loading a legacy SB3 ``.zip``, which unpickles (runs) code from the file.
     """
 
     name = "sb3"
@@ -216,13 +198,14 @@ class SB3Policy(Policy):
         fast: bool = True,
         project: bool = False,
         separation_margin: float = 0.5,
+        trust: bool = False,
     ):
         if isinstance(model, (str, Path)):
             if path is not None:
                 raise ValueError("pass the model's name or path once: model= or path=, not both")
             path, model = model, None
         if (path is None) == (model is None):
-            raise ValueError("SB3Policy needs model= (a shipped model's name, a .zip path, or an SB3 model)")
+            raise ValueError("SB3Policy needs model= (a shipped model's name, a .pt/.zip path, or an SB3 model)")
         self.deterministic = bool(deterministic)
         self.project = bool(project)
         if not separation_margin >= 0:
@@ -233,24 +216,26 @@ class SB3Policy(Policy):
         self.path: Path | None = None
         if model is None:
             self.path = resolve_model_path(path)
-            self.metadata = read_metadata(self.path)
-            algorithm = algorithm or self.metadata.get("algorithm") or _sniff_algorithm(self.path)
-            cls = _algorithm_class(algorithm)
-            try:
-                model = cls.load(str(self.path), device="cpu")
-            except Exception as e:  # corrupt zip, wrong algorithm, truncated file, ...
-                raise ValueError(
-                    f"could not load SB3 {cls.__name__} model {self.path}: {type(e).__name__}: {e}"
-                ) from None
-        self.model = model
-        self.algorithm = type(model).__name__
-        route = route or self.metadata.get("route")
+            if self.path.suffix == ".zip":
+                if not trust:
+                    raise ValueError(UNTRUSTED_ZIP.format(path=self.path))
+                model = load_zip(self.path, algorithm)
+        if model is not None:  # in memory or a trusted zip
+            self.model, self.algorithm = model, type(model).__name__
+            net = model.policy
+        else:
+            net, self.metadata = load_agent(self.path)
+            self.model, self.algorithm = net, self.metadata["agent"]["algorithm"]
+            if algorithm is not None and str(algorithm).upper() != self.algorithm:
+                raise ValueError(f"SB3 agent {self.path} is {self.algorithm}, not {algorithm}")
+            route = route or self.metadata["agent"].get("route")
         if route is not None and route not in ROUTES:
             raise ValueError(f"route must be one of {ROUTES}, got {route!r}")
         self.route = route
-        self.obs_shape = tuple(model.observation_space.shape)
-        self.act_shape = tuple(model.action_space.shape)
-        self._forward = _NumpyMLP.from_model(model) if (fast and self.deterministic) else None
+        self.obs_shape = tuple(net.observation_space.shape)
+        self.act_shape = tuple(net.action_space.shape)
+        self._space = net.observation_space, net.action_space
+        self._forward = _NumpyMLP.from_policy(net) if (fast and self.deterministic) else None
         if self._forward is not None and not self._forward_matches():
             self._forward = None
         self._checked: dict = {}
@@ -310,14 +295,10 @@ class SB3Policy(Policy):
         if self._forward is not None:
             return self._forward(obs)
         action, _ = self.model.predict(obs, deterministic=self.deterministic)
-        return np.clip(action, self.model.action_space.low, self.model.action_space.high)
+        return np.clip(action, self._space[1].low, self._space[1].high)
 
     def _forward_matches(self) -> bool:
-        space = self.model.observation_space
-        rng = np.random.default_rng(0)
-        low = np.maximum(space.low, -3.0)
-        high = np.minimum(space.high, 3.0)
-        obs = rng.uniform(low, high, size=(8,) + tuple(space.shape)).astype(np.float32)
+        obs = _sample_observations(self._space[0], 8)
         expected, _ = self.model.predict(obs, deterministic=True)
         return bool(np.allclose(self._forward(obs), expected, atol=1e-4))
 
@@ -348,3 +329,9 @@ class SB3Policy(Policy):
             )
         self._checked[key] = routes[0]
         return routes[0]
+
+
+def _sample_observations(space: Any, n: int) -> np.ndarray:
+    """``n`` observations drawn uniformly within ``space``'s bounds (clipped to [-3, 3])."""
+    low, high = np.maximum(space.low, -3.0), np.minimum(space.high, 3.0)
+    return np.random.default_rng(0).uniform(low, high, size=(n, *space.shape)).astype(np.float32)

@@ -352,10 +352,12 @@ def test_sb3_missing_model_file_names_the_path(tmp_path):
         policies.make("sb3")  # no path at all
 
 
+@pytest.mark.parametrize("trust", [False, True])
 @pytest.mark.parametrize(
     "kind", ["random_bytes", "empty", "zip_without_data", "zip_with_garbage_data", "truncated_zip"]
 )
-def test_sb3_corrupt_model_file_is_a_value_error_naming_the_path(tmp_path, kind):
+def test_sb3_corrupt_model_file_is_a_value_error_naming_the_path(tmp_path, kind, trust):
+    """Refused unread without ``trust`` (a zip unpickles code); with it, corrupt is a ValueError too."""
     path = tmp_path / f"corrupt_{kind}.zip"
     rng = np.random.default_rng(0)
     if kind == "random_bytes":
@@ -374,11 +376,30 @@ def test_sb3_corrupt_model_file_is_a_value_error_naming_the_path(tmp_path, kind)
             zf.writestr("data", "{}" * 500)
         path.write_bytes((tmp_path / "whole.zip").read_bytes()[:300])
     with pytest.raises(ValueError, match=f"corrupt_{kind}"):
+        policies.make("sb3", path=str(path), trust=trust)
+
+
+@pytest.mark.parametrize("kind", ["random_bytes", "empty", "truncated", "pickle_of_an_object"])
+def test_sb3_corrupt_safe_weights_are_a_value_error_naming_the_path(tmp_path, kind):
+    """A ``.pt`` agent whose JSON records its hash but whose bytes are no tensor state dict."""
+    sb3 = pytest.importorskip("stable_baselines3")
+    from policies.sb3_format import save_agent
+
+    model = sb3.PPO("MlpPolicy", SLASSEnv(config=cfg(2)), n_steps=64, device="cpu", policy_kwargs={"net_arch": [8]})
+    good = save_agent(model, tmp_path / "g.pt")
+    path = tmp_path / f"corrupt_{kind}.pt"
+    data = {"random_bytes": np.random.default_rng(0).bytes(4096), "empty": b"", "truncated": good.read_bytes()[:300]}
+    data["pickle_of_an_object"] = pickle.dumps({"w": {"a": 1}}, protocol=2)
+    path.write_bytes(data[kind])
+    meta = json.loads(good.with_suffix(".json").read_text())
+    meta["agent"]["weights_sha256"] = hashlib.sha256(data[kind]).hexdigest()
+    path.with_suffix(".json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match=f"corrupt_{kind}"):
         policies.make("sb3", path=str(path))
 
 
 def test_sb3_corrupt_metadata_json_is_a_value_error_naming_it(tmp_path):
-    path = tmp_path / "model_meta.zip"
+    path = tmp_path / "model_meta.pt"
     path.write_bytes(b"PK")
     path.with_suffix(".json").write_text("{not json")
     with pytest.raises(ValueError, match=r"model_meta\.json"):

@@ -1,10 +1,16 @@
 """`policies.sb3_policy.SB3Policy`: shipped models load and act, save-load round trips,
-the NumPy forward pass matches SB3, and bad models fail with clear errors."""
+the NumPy forward pass matches SB3, bad models fail with clear errors, and model files
+load without running their code (the safe format; legacy zips only with ``trust=True``)."""
 
 from __future__ import annotations
 
+import base64
+import hashlib
 import json
+import pickle
+import shutil
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,7 +19,14 @@ pytest.importorskip("stable_baselines3")
 
 from policies import make, run_episode  # noqa: E402
 from policies.base import Decision  # noqa: E402
-from policies.sb3_policy import MODELS_DIR, SB3Policy, resolve_model_path, shipped_models  # noqa: E402
+from policies.sb3_format import save_agent  # noqa: E402
+from policies.sb3_policy import (  # noqa: E402
+    MODELS_DIR,
+    SB3Policy,
+    convert_zip,
+    resolve_model_path,
+    shipped_models,
+)
 from slass_env.envs.gym_env import SLASSEnv  # noqa: E402
 from slass_env.envs.pz_env import SLASSParallelEnv  # noqa: E402
 from slass_env.model.config import SLASSConfig  # noqa: E402
@@ -37,7 +50,7 @@ def untrained(route: str, cfg: SLASSConfig, algo: str = "PPO", magnified: bool =
     cls = getattr(sb3, algo)
     kw = dict(net_arch=[16, 16])
     if magnified:
-        from train.features import MagnifiedObs
+        from policies.sb3_format import MagnifiedObs
 
         kw["features_extractor_class"] = MagnifiedObs
     return cls(
@@ -80,7 +93,7 @@ def test_shipped_models_load_and_finish_an_episode(name):
     meta = json.loads((MODELS_DIR / f"{name}.json").read_text())
     policy = make("sb3", path=name)
     d = policy.describe()
-    assert d["name"] == "sb3" and d["algorithm"] == meta["algorithm"] and d["path"] == str(MODELS_DIR / f"{name}.zip")
+    assert d["name"] == "sb3" and d["algorithm"] == meta["algorithm"] and d["path"] == str(MODELS_DIR / f"{name}.pt")
     rec = run_episode(config, policy, seed=1)
     if k < 3:  # seed 1 of the paper's config: every shipped agent reaches the source
         assert rec.success, (name, rec.cycles)
@@ -97,13 +110,18 @@ def test_brief_example_runs():
 @pytest.mark.parametrize(
     "route,algo,magnified", [("central", "PPO", False), ("shared", "PPO", True), ("central", "SAC", True)]
 )
-def test_save_load_round_trip_same_actions(route, algo, magnified, tmp_path):
+@pytest.mark.parametrize("fmt", ["safe", "trusted_zip"])
+def test_save_load_round_trip_same_actions(route, algo, magnified, fmt, tmp_path):
     model = untrained(route, TINY, algo, magnified)
-    path = tmp_path / "m.zip"
-    model.save(str(path))
+    if fmt == "safe":
+        path, kw = save_agent(model, tmp_path / "m.pt", route=route), {}
+    else:
+        path, kw = tmp_path / "m.zip", {"route": route, "trust": True}
+        model.save(str(path))
     in_memory = SB3Policy(model=model, route=route)
-    loaded = SB3Policy(path=str(path), route=route)
-    slow = SB3Policy(path=str(path), route=route, fast=False)
+    loaded = SB3Policy(path=str(path), **kw)
+    slow = SB3Policy(path=str(path), fast=False, **kw)
+    assert loaded.route == route and loaded.algorithm == algo
     assert loaded._forward is not None  # the NumPy forward pass is used ...
     a = run_episode(TINY, in_memory, seed=4)
     b = run_episode(TINY, loaded, seed=4)
@@ -114,9 +132,7 @@ def test_save_load_round_trip_same_actions(route, algo, magnified, tmp_path):
 
 def test_route_inferred_from_spaces_without_metadata(tmp_path):
     for route in ("central", "shared"):
-        model = untrained(route, TINY)
-        model.save(str(tmp_path / f"{route}.zip"))
-        policy = SB3Policy(path=str(tmp_path / f"{route}.zip"))
+        policy = SB3Policy(path=save_agent(untrained(route, TINY), tmp_path / f"{route}.pt"))  # no route recorded
         policy.reset(TINY, seed=0)
         env = SLASSEnv(config=TINY)
         obs, _ = env.reset(seed=0)
@@ -137,6 +153,8 @@ def test_missing_model_raises_file_not_found_naming_the_path(tmp_path):
         SB3Policy(path="no_such_model")
     with pytest.raises(FileNotFoundError, match="missing.zip"):
         make("sb3", path=str(tmp_path / "missing.zip"))
+    with pytest.raises(FileNotFoundError, match="missing.pt"):
+        make("sb3", path=str(tmp_path / "missing.pt"))
     with pytest.raises(ValueError):
         SB3Policy()
 
@@ -145,22 +163,23 @@ def test_corrupt_model_raises_value_error_naming_the_path(tmp_path):
     bad = tmp_path / "corrupt.zip"
     bad.write_bytes(b"not a zip at all")
     with pytest.raises(ValueError, match="corrupt.zip"):
-        SB3Policy(path=str(bad))
+        SB3Policy(path=str(bad), trust=True)
     half = tmp_path / "half.zip"
     with zipfile.ZipFile(half, "w") as zf:
         zf.writestr("data", "{}")
     with pytest.raises(ValueError, match="half.zip"):
-        SB3Policy(path=str(half), algorithm="PPO")
-    (tmp_path / "badmeta.zip").write_bytes(b"x")
+        SB3Policy(path=str(half), algorithm="PPO", trust=True)
+    (tmp_path / "badmeta.pt").write_bytes(b"x")
     (tmp_path / "badmeta.json").write_text("{not json")
     with pytest.raises(ValueError, match="badmeta.json"):
-        SB3Policy(path=str(tmp_path / "badmeta.zip"))
+        SB3Policy(path=str(tmp_path / "badmeta.pt"))
+    (tmp_path / "nometa.pt").write_bytes(b"x")  # the safe format needs its JSON to rebuild the network
+    with pytest.raises(ValueError, match="nometa.json"):
+        SB3Policy(path=str(tmp_path / "nometa.pt"))
 
 
 def test_space_mismatch_raises_value_error_saying_k(tmp_path):
-    model = untrained("central", TINY)
-    model.save(str(tmp_path / "k2.zip"))
-    policy = SB3Policy(path=str(tmp_path / "k2.zip"))
+    policy = SB3Policy(path=save_agent(untrained("central", TINY), tmp_path / "k2.pt"))
     with pytest.raises(ValueError, match="K = 3"):
         run_episode(
             SLASSConfig(num_robots=3, num_robot_particles=10, num_source_particles=10, max_cycles=5), policy, seed=0
@@ -168,12 +187,15 @@ def test_space_mismatch_raises_value_error_saying_k(tmp_path):
     shipped = make("sb3", path=shipped_name(2))
     with pytest.raises(ValueError, match="K = 1"):
         run_episode(SLASSConfig.paper(1, max_cycles=5), shipped, seed=0)
+    with pytest.raises(ValueError, match="K = 3"):
+        shipped.check(SLASSConfig.paper(3))
 
 
 def test_resolve_model_path_accepts_names_and_paths():
     name = shipped_name(2)
-    assert resolve_model_path(name) == MODELS_DIR / f"{name}.zip"
-    assert resolve_model_path(str(MODELS_DIR / name)) == MODELS_DIR / f"{name}.zip"
+    assert resolve_model_path(name) == MODELS_DIR / f"{name}.pt"
+    assert resolve_model_path(str(MODELS_DIR / name)) == MODELS_DIR / f"{name}.pt"
+    assert resolve_model_path(str(MODELS_DIR / f"{name}.json")) == MODELS_DIR / f"{name}.pt"
     assert name in shipped_models()
 
 
@@ -229,3 +251,140 @@ def test_projection_option_keeps_planned_separation(tmp_path):
         obs, *_ = env.step(a.reshape(-1))
     with pytest.raises(ValueError):
         SB3Policy(model=model, separation_margin=-1)
+
+
+# ---------------------------------------------------------------------- model files are code unless they are data
+class _TouchOnUnpickle:
+    """Unpickling this creates ``marker``: the stand-in for arbitrary code in a model file."""
+
+    def __init__(self, marker: Path):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (Path.touch, (self.marker,))
+
+
+def crafted_zip(path: Path, marker: Path) -> Path:
+    """An SB3-looking zip whose ``data`` holds a pickle that creates ``marker`` when unpickled."""
+    payload = base64.b64encode(pickle.dumps(_TouchOnUnpickle(marker))).decode()
+    with zipfile.ZipFile(path, "w") as zf:
+        zf.writestr("data", json.dumps({"policy_class": {":type:": "<class 'abc.ABCMeta'>", ":serialized:": payload}}))
+        zf.writestr("_stable_baselines3_version", "2.9.2")
+    return path
+
+
+def test_shipped_agents_are_in_the_safe_format():
+    assert not list(MODELS_DIR.glob("*.zip"))
+    for name in SHIPPED:
+        meta = json.loads((MODELS_DIR / f"{name}.json").read_text())
+        assert meta["agent"]["weights_sha256"] == hashlib.sha256((MODELS_DIR / f"{name}.pt").read_bytes()).hexdigest()
+        assert meta["agent"]["algorithm"] == meta["algorithm"] and meta["agent"]["route"] == meta["route"]
+
+
+def test_crafted_zip_runs_no_code_without_trust(tmp_path):
+    from slass_cli.main import main
+
+    marker = tmp_path / "code_ran"
+    path = crafted_zip(tmp_path / "evil.zip", marker)
+    for load in (
+        lambda: SB3Policy(path=str(path)),
+        lambda: make("sb3", model=str(path)),
+        lambda: SB3Policy(model=path),
+    ):
+        with pytest.raises(ValueError, match=r"evil\.zip.*unpickles Python objects.*trust=True"):
+            load()
+    for argv in (
+        ["run", "--policy", "sb3", "--model", str(path), "--robots", "2", "--out", str(tmp_path / "o")],
+        ["compare", "--policies", f"sb3:{path}", "--robots", "2", "--trials", "1", "--out", str(tmp_path / "c")],
+    ):
+        try:
+            rc = main(argv + ["--no-progress"])
+        except SystemExit as e:
+            rc = e.code
+        assert rc == 2
+    assert not marker.exists()
+    # the fault is real: trusting the same file runs its code
+    try:
+        SB3Policy(path=str(path), trust=True)
+    except ValueError:
+        pass
+    assert marker.exists()
+
+
+def test_crafted_weights_run_no_code_even_with_a_matching_hash(tmp_path):
+    import torch
+
+    marker = tmp_path / "code_ran"
+    good = save_agent(untrained("central", TINY), tmp_path / "good.pt")
+    evil = tmp_path / "evil.pt"
+    torch.save({"w": _TouchOnUnpickle(marker)}, evil)
+    meta = json.loads(good.with_suffix(".json").read_text())
+    meta["agent"]["weights_sha256"] = hashlib.sha256(evil.read_bytes()).hexdigest()  # the attacker wrote both
+    evil.with_suffix(".json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match=r"evil\.pt do not load"):
+        SB3Policy(path=str(evil))
+    assert not marker.exists()
+    torch.load(evil, weights_only=False)  # the fault is real: a plain torch.load runs it
+    assert marker.exists()
+
+
+def test_metadata_of_another_model_is_refused_or_ignored(tmp_path):
+    a = save_agent(untrained("central", TINY), tmp_path / "a.pt", route="central")
+    save_agent(untrained("shared", TINY), tmp_path / "b.pt", {"num_robots": 9}, route="shared")
+    shutil.copy(tmp_path / "b.json", tmp_path / "a.json")  # b's metadata beside a: refused by the hash
+    with pytest.raises(ValueError, match=r"a\.pt .*does not match its metadata .*a\.json"):
+        SB3Policy(path=str(a))
+    # a run directory's metadata.json never changes how a model beside it loads
+    run = tmp_path / "run"
+    run.mkdir()
+    model = untrained("central", TINY)
+    model.save(str(run / "final_model.zip"))
+    save_agent(model, run / "final_model.pt")
+    (run / "metadata.json").write_text(json.dumps({"algorithm": "SAC", "route": "shared", "num_robots": 5}))
+    for policy in (SB3Policy(path=run / "final_model.zip", trust=True), SB3Policy(path=run / "final_model.pt")):
+        assert policy.algorithm == "PPO" and policy.route is None and "num_robots" not in policy.metadata
+        policy.check(TINY)  # central, from the spaces
+
+
+def test_weights_that_do_not_match_their_json_are_refused(tmp_path):
+    path = save_agent(untrained("central", TINY), tmp_path / "m.pt")
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 1
+    path.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match=r"m\.pt .*sha256"):
+        SB3Policy(path=path)
+    shutil.copy(save_agent(untrained("central", TINY, magnified=True), tmp_path / "other.pt"), path)
+    with pytest.raises(ValueError, match=r"m\.pt .*sha256"):  # another model's weights under this name
+        SB3Policy(path=path)
+
+
+@pytest.mark.parametrize(
+    "key,value",
+    [
+        ("activation", "os.system"),
+        ("features_extractor", "builtins.eval"),
+        ("algorithm", "DQN"),
+        ("policy_kwargs", {"optimizer_class": "torch.optim.SGD"}),
+        ("net_arch", ["64"]),
+        ("observation_space", {"shape": [3], "dtype": "object", "low": [0], "high": [1]}),
+    ],
+)
+def test_agent_json_rebuilds_only_whitelisted_parts(key, value, tmp_path):
+    path = save_agent(untrained("central", TINY), tmp_path / "m.pt")
+    meta = json.loads(path.with_suffix(".json").read_text())
+    meta["agent"][key] = value
+    path.with_suffix(".json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match=r"m\.json"):
+        SB3Policy(path=path)
+
+
+def test_convert_zip_gives_a_safe_agent_with_the_same_actions(tmp_path):
+    model = untrained("central", TINY, "SAC")
+    model.save(str(tmp_path / "m.zip"))
+    (tmp_path / "m.json").write_text(json.dumps({"name": "m", "route": "central", "num_robots": 2}))
+    out = convert_zip(tmp_path / "m.zip")
+    meta = json.loads(out.with_suffix(".json").read_text())
+    assert out == tmp_path / "m.pt" and meta["num_robots"] == 2 and meta["agent"]["route"] == "central"
+    a = run_episode(TINY, SB3Policy(model=model), seed=5)
+    b = run_episode(TINY, SB3Policy(model=out), seed=5)
+    assert np.array_equal(np.array(a.true_positions), np.array(b.true_positions))
