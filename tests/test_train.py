@@ -54,7 +54,11 @@ def test_smoke_run_writes_model_metadata_checkpoints_and_eval(module, route, tmp
     args = tiny_args(module, tmp_path, eval_freq=100, checkpoint_freq=100, run_name="run")
     out = module.train(args, argv=["--tiny"])
     run = tmp_path / "run"
-    assert (run / "final_model.zip").is_file() and (run / "best_model.zip").is_file()
+    assert (run / "final_model.zip").is_file() and (run / "best_model.zip").is_file()  # SB3 checkpoints
+    for agent in ("final_model", "best_model"):  # the agents, in the safe format
+        assert (run / f"{agent}.pt").is_file()
+        assert json.loads((run / f"{agent}.json").read_text())["agent"]["route"] == route
+    assert out["model_path"] == run / "best_model.pt"
     assert list((run / "checkpoints").glob("*.zip"))
     assert list((tmp_path / "tensorboard").glob("run_*/events.out.tfevents.*"))
     meta = json.loads((run / "metadata.json").read_text())
@@ -87,11 +91,15 @@ def test_different_seed_different_weights(tmp_path):
 
 def test_ship_as_copies_model_and_metadata(tmp_path, monkeypatch):
     monkeypatch.setattr(sb3_policy, "MODELS_DIR", tmp_path / "models")
-    ppo_central.train(tiny_args(ppo_central, tmp_path, ship_as="tiny_K2", ship_model="final"))
+    out = ppo_central.train(tiny_args(ppo_central, tmp_path, ship_as="tiny_K2", ship_model="final"))
+    assert out["model_path"] == tmp_path / "models" / "tiny_K2.pt"
+    assert not list((tmp_path / "models").glob("*.zip"))
     meta = json.loads((tmp_path / "models" / "tiny_K2.json").read_text())
-    assert meta["name"] == "tiny_K2" and meta["shipped_checkpoint"] == "final"
-    policy = SB3Policy(path=str(tmp_path / "models" / "tiny_K2.zip"))
-    assert policy.describe()["num_robots"] == 2
+    assert meta["name"] == "tiny_K2" and meta["shipped_checkpoint"] == "final" and meta["checkpoint"] == "final"
+    policy = SB3Policy(model="tiny_K2")  # by name, from MODELS_DIR
+    assert policy.describe()["num_robots"] == 2 and policy.path == out["model_path"]
+    obs = np.zeros((1, *policy.obs_shape), dtype=np.float32)
+    assert np.array_equal(policy._predict(obs), SB3Policy(model=out["model"])._predict(obs))
 
 
 def test_seeds_disjoint():

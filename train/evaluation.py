@@ -130,7 +130,8 @@ class TqdmCallback(BaseCallback):
 
 class SeededEvalCallback(BaseCallback):
     """Every ``eval_freq`` timesteps: the deterministic policy on fixed seeds; TensorBoard
-    scalars ``eval_<set>/...``; the best model (success, then fewer cycles) saved."""
+    scalars ``eval_<set>/...``; the best model (success, then fewer cycles) kept in memory
+    (:attr:`best_state`) and saved to ``best_path`` (an SB3 zip)."""
 
     def __init__(self, route: str, eval_sets: list[EvalSet], eval_freq: int, best_path: Path | None, verbose: int = 0):
         super().__init__(verbose)
@@ -140,6 +141,7 @@ class SeededEvalCallback(BaseCallback):
         self.best_path = best_path
         self.best_score = -np.inf
         self.best_timestep = None
+        self.best_state: dict | None = None  # the best policy's weights (saved as a safe agent at the end)
         self.history: list[dict] = []
         self._next = self.eval_freq
 
@@ -166,6 +168,7 @@ class SeededEvalCallback(BaseCallback):
         if res["score"] > self.best_score:
             self.best_score = res["score"]
             self.best_timestep = int(self.num_timesteps)
+            self.best_state = {k: v.detach().clone() for k, v in self.model.policy.state_dict().items()}
             if self.best_path is not None:
                 self.model.save(str(self.best_path))
         if self.verbose:

@@ -1,6 +1,7 @@
 """The record of a training run: what was run, where, with which libraries and commit, how
-it was trained and evaluated, written as ``metadata.json`` beside the model, and optionally
-shipped with it into ``policies/models/`` (:data:`policies.sb3_policy.MODELS_DIR`).
+it was trained and evaluated, written as ``metadata.json`` beside the models and into each
+agent's JSON (the safe format of :mod:`policies.sb3_format`), and optionally shipped with
+the agent into ``policies/models/`` (:data:`policies.sb3_policy.MODELS_DIR`).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from policies import sb3_policy
+from policies.sb3_format import save_agent
 from slass_env.model.config import SLASSConfig
 from train.envs import eval_config, train_env_seed
 
@@ -126,14 +128,23 @@ def run_metadata(
     }
 
 
-def write_record(run_dir: Path, chosen: Path, metadata: dict, ship_as: str | None) -> Path:
-    """Write ``run_dir/metadata.json``; with ``ship_as``, copy the chosen model and the
-    metadata to ``MODELS_DIR/<ship_as>.zip/.json``. Returns the path of the model to use."""
+def write_record(run_dir: Path, model: Any, metadata: dict, best_state: dict | None, ship_as: str | None) -> Path:
+    """Write the run record ``run_dir/metadata.json`` and the agents in the safe format of
+    :mod:`policies.sb3_format`: ``final_model.pt`` and, after an evaluation, ``best_model.pt``
+    (the weights of ``best_state``), each with its JSON (the record, the network, the weights'
+    sha256). With ``ship_as``, copy the shipped one (``metadata["shipped_checkpoint"]``) to
+    ``MODELS_DIR/<ship_as>.pt/.json``. Returns the path of the shipped agent."""
     (run_dir / "metadata.json").write_text(json.dumps(metadata, indent=2))
+    route = metadata["route"]
+    agents = {"final": save_agent(model, run_dir / "final_model.pt", {**metadata, "checkpoint": "final"}, route)}
+    if best_state is not None:
+        best = {**metadata, "checkpoint": "best"}
+        agents["best"] = save_agent(model, run_dir / "best_model.pt", best, route, state_dict=best_state)
+    chosen = agents[metadata["shipped_checkpoint"]]
     if not ship_as:
         return chosen
-    models_dir = sb3_policy.MODELS_DIR
-    models_dir.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(chosen, models_dir / f"{ship_as}.zip")
-    (models_dir / f"{ship_as}.json").write_text(json.dumps(metadata, indent=2) + "\n")
-    return models_dir / f"{ship_as}.zip"
+    target = sb3_policy.MODELS_DIR / f"{ship_as}.pt"
+    target.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(chosen, target)  # the bytes the JSON's sha256 names
+    shutil.copyfile(chosen.with_suffix(".json"), target.with_suffix(".json"))
+    return target

@@ -1,6 +1,7 @@
 """One training run, start to end: seed everything, build the env and the model (the
 script's ``make_venv`` / ``make_model``), learn with the callbacks (progress, checkpoints,
-seeded evaluation), save the models and write the run record (:mod:`train.record`).
+seeded evaluation), save the models (SB3 ``.zip`` checkpoints to resume from, and the
+agents in the safe ``.pt`` + ``.json`` format) and write the run record (:mod:`train.record`).
 
 A run of seed ``s`` seeds Python, NumPy and torch with ``s``
 (``stable_baselines3.common.utils.set_random_seed``) on one thread with deterministic torch
@@ -48,7 +49,8 @@ def run_training(
     """Seed, build env and model, learn with the callbacks, save the run and its metadata.
 
     ``prog`` is the command (``"slass train ppo"``) recorded with ``argv`` in the metadata.
-    Returns ``{"model", "run_dir", "model_path", "metadata"}``.
+    Returns ``{"model", "run_dir", "model_path", "metadata"}`` (``model_path``: the shipped
+    agent's ``.pt``, e.g. ``run_dir/best_model.pt``).
     """
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
 
@@ -84,16 +86,14 @@ def run_training(
         total_timesteps=args.total_timesteps, callback=CallbackList(callbacks), tb_log_name=run_name, progress_bar=False
     )
     train_seconds = time.perf_counter() - t0
-    final_path = run_dir / "final_model.zip"
-    model.save(str(final_path))
+    model.save(str(run_dir / "final_model.zip"))  # SB3 checkpoints (.zip) to resume training; agents: .pt
     if eval_cb is not None:
         eval_cb.run_eval()  # the final evaluation; also updates best_model.zip if the final model is best
     total_seconds = time.perf_counter() - t0
     venv.close()
 
-    chosen = final_path
-    if args.ship_model == "best" and eval_cb is not None and (run_dir / "best_model.zip").is_file():
-        chosen = run_dir / "best_model.zip"
+    best_state = eval_cb.best_state if eval_cb is not None else None
+    shipped = "best" if args.ship_model == "best" and best_state is not None else "final"
     metadata = run_metadata(
         args,
         name=args.ship_as or run_name,
@@ -102,11 +102,11 @@ def run_training(
         model=model,
         config=config,
         eval_cb=eval_cb,
-        shipped="best" if chosen.name == "best_model.zip" else "final",
+        shipped=shipped,
         command=command_line(prog, argv),
         argv=argv,
         seconds=(total_seconds, train_seconds),
     )
-    model_path = write_record(run_dir, chosen, metadata, args.ship_as)
+    model_path = write_record(run_dir, model, metadata, best_state, args.ship_as)
     print(f"{run_name}: {model.num_timesteps} timesteps in {total_seconds:.0f} s; model {model_path}", file=sys.stderr)
     return {"model": model, "run_dir": run_dir, "model_path": model_path, "metadata": metadata}
