@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from .base import Decision, Policy
+from .projection import feasible_directions
 from .sb3_format import UNTRUSTED_ZIP, load_agent, load_zip, read_metadata, save_agent
 
 #: Where the shipped models live.
@@ -278,16 +279,11 @@ class SB3Policy(Policy):
         stopped = np.asarray(decision.stopped, dtype=bool)
         directions[stopped] = 0.0
         if self.project and k > 1:
-            from .projection import project_controls
-
-            norm = np.linalg.norm(directions, axis=1, keepdims=True)
-            controls = cfg.step_length * directions / np.where(norm > 1e-8, norm, 1.0)
-            moving = ~stopped & (norm[:, 0] > 1e-8)
+            moving = ~stopped & (np.linalg.norm(directions, axis=1) > 1e-8)
             robots, _ = decision.belief.robot_estimate()
-            controls, self.last_feasible = project_controls(
-                robots, controls, moving, cfg.d_min, cfg.step_length, margin=self.separation_margin
+            directions, self.last_feasible = feasible_directions(
+                robots, directions, moving, cfg.d_min, cfg.step_length, margin=self.separation_margin
             )
-            directions = controls / cfg.step_length
         return directions
 
     # ------------------------------------------------------------------ internals
