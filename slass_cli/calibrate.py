@@ -7,7 +7,7 @@ import csv
 from pathlib import Path
 
 
-def add_parser(sub) -> None:  # noqa: ANN001 (an argparse subparsers action)
+def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "calibrate",
         help="fit alpha0, alpha, sigma_z2 of the range model to labelled ranges",

@@ -10,7 +10,7 @@ from pathlib import Path
 from slass_env.argtypes import nonneg_int, positive_int, source_arg
 
 
-def add_parser(sub) -> None:
+def add_parser(sub: argparse._SubParsersAction) -> None:
     from policies.registry import available
 
     run = sub.add_parser(

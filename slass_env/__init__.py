@@ -24,7 +24,7 @@ if "SLASS-v0" not in registry:
     register(id="SLASS-v0", entry_point="slass_env.envs.gym_env:SLASSEnv")
 
 
-def __getattr__(name):  # the env adapters import gymnasium/pettingzoo only when asked for
+def __getattr__(name: str) -> object:  # the env adapters import gymnasium/pettingzoo only when asked for
     if name == "SLASSEnv":
         from .envs.gym_env import SLASSEnv
 

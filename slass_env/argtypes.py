@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 
 
-def int_at_least(minimum: int):
+def int_at_least(minimum: int) -> Callable[[str], int]:
     """An argparse type: an integer >= ``minimum`` (argparse turns the error into exit code 2)."""
     what = {0: "a non-negative integer", 1: "a positive integer"}.get(minimum, f"an integer >= {minimum}")
 
@@ -22,7 +23,7 @@ def int_at_least(minimum: int):
     return parse
 
 
-def source_arg(text: str):
+def source_arg(text: str) -> str | tuple[float, float]:
     """An argparse type for ``--source``: ``random`` or ``X,Y`` (two finite numbers)."""
     if text.strip().lower() == "random":
         return "random"

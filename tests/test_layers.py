@@ -44,11 +44,22 @@ def module_name(path: Path, root: Path) -> str:
 
 
 def imports_of(path: Path, root: Path) -> set[str]:
-    """Every module ``path`` imports, anywhere in the file (function bodies included)."""
+    """Every module ``path`` imports, anywhere in the file (function bodies included;
+    ``if TYPE_CHECKING:`` blocks excluded)."""
     name = module_name(path, root)
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     out: set[str] = set()
-    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+    tree = ast.parse(path.read_text(), str(path))
+    type_only = {  # imports under ``if TYPE_CHECKING:`` never run: annotations, not dependencies
+        id(n)
+        for block in ast.walk(tree)
+        if isinstance(block, ast.If) and getattr(block.test, "id", getattr(block.test, "attr", "")) == "TYPE_CHECKING"
+        for stmt in block.body
+        for n in ast.walk(stmt)
+    }
+    for node in ast.walk(tree):
+        if id(node) in type_only:
+            continue
         if isinstance(node, ast.Import):
             out.update(a.name for a in node.names)
         elif isinstance(node, ast.ImportFrom):
@@ -211,3 +222,16 @@ def test_checker_catches_a_cycle(tmp_path):
         },
     )
     assert cycles(import_graph(root)) == [["policies.a", "policies.b"]]
+
+
+def test_checker_ignores_type_only_imports(tmp_path):
+    root = _tree(
+        tmp_path,
+        {
+            "slass_env/__init__.py": "",
+            "slass_env/model/__init__.py": "",
+            "slass_env/model/a.py": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from policies import x\n",
+            "policies/__init__.py": "",
+        },
+    )
+    assert violations(import_graph(root)) == []

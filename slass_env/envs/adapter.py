@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..belief.base import Belief
 from ..model.config import SLASSConfig
 from ..task.core import SLASSCore
 from .render import Renderer
@@ -24,18 +25,18 @@ class CoreAdapter:
         self.core = SLASSCore(self.config)
         self._renderer = Renderer(render_mode, self.metadata["render_fps"]) if render_mode else None
 
-    def _draw(self):
+    def _draw(self) -> np.ndarray | None:
         if self.core.world is None:
             raise RuntimeError("call reset() before render()")
         return self._renderer.draw(self.core)
 
-    def close(self):
+    def close(self) -> None:
         if self._renderer is not None:
             self._renderer.close()
 
     # ------------------------------------------------------------------ evaluation views
     @property
-    def belief(self):
+    def belief(self) -> Belief:
         """The belief object (:class:`slass_env.RBPF` or :class:`slass_env.TwoStageFilter`)."""
         return self.core.belief
 
@@ -54,7 +55,7 @@ class CoreAdapter:
         """(K,) robots that have stopped within the stop radius, a read-only copy."""
         return _frozen(self.core.world.stopped)
 
-    def __getstate__(self):
+    def __getstate__(self) -> dict:
         state = self.__dict__.copy()
         if self._renderer is not None:  # a matplotlib figure does not pickle: the copy draws anew
             state["_renderer"] = Renderer(self.render_mode, self.metadata["render_fps"])

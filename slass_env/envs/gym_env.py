@@ -5,6 +5,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from numpy.typing import ArrayLike
 
 from ..model.checks import check_array
 from ..model.config import SLASSConfig
@@ -108,7 +109,7 @@ class SLASSEnv(CoreAdapter, gym.Env):
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
 
-    def __init__(self, render_mode: str | None = None, config: SLASSConfig | None = None, **config_fields):
+    def __init__(self, render_mode: str | None = None, config: SLASSConfig | None = None, **config_fields) -> None:
         self._setup(render_mode, config, config_fields)
         k = self.config.num_robots
         low, high = self.core.obs_builder.global_bounds
@@ -116,7 +117,7 @@ class SLASSEnv(CoreAdapter, gym.Env):
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2 * k,), dtype=np.float32)
 
     # ------------------------------------------------------------------ gym API
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
         self.core.check_options(options)  # a bad option changes nothing, not even the generator
         super().reset(seed=seed)
         self.core.reset(self.np_random, options)
@@ -124,7 +125,7 @@ class SLASSEnv(CoreAdapter, gym.Env):
             self.render()
         return self.core.centralised_observation(), self.core.info()
 
-    def step(self, action):
+    def step(self, action: ArrayLike) -> tuple[np.ndarray, float, bool, bool, dict]:
         if self.core.world is None:
             raise RuntimeError("call reset() before step()")
         if self.core.done:
@@ -135,12 +136,12 @@ class SLASSEnv(CoreAdapter, gym.Env):
             self.render()
         return self.core.centralised_observation(), out.team_reward, out.terminated, out.truncated, self.core.info()
 
-    def _check_action(self, action) -> np.ndarray:
+    def _check_action(self, action: ArrayLike) -> np.ndarray:
         k = self.config.num_robots
         a = check_array("action", action, (2 * k,), " (a direction per robot, flattened)")
         return a.reshape(k, 2)
 
-    def render(self):
+    def render(self) -> np.ndarray | None:
         if self._renderer is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
             return None

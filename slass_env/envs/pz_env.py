@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
-from pettingzoo import ParallelEnv
+from numpy.typing import ArrayLike
+from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
@@ -98,7 +101,7 @@ class SLASSParallelEnv(CoreAdapter, ParallelEnv):
         config: SLASSConfig | None = None,
         reward_sharing: str = "team",
         **config_fields,
-    ):
+    ) -> None:
         if reward_sharing not in REWARD_SHARING:
             raise ValueError(f"reward_sharing must be one of {REWARD_SHARING}, got {reward_sharing!r}")
         self.reward_sharing = reward_sharing
@@ -130,7 +133,7 @@ class SLASSParallelEnv(CoreAdapter, ParallelEnv):
         return self.core.centralised_observation()
 
     # ------------------------------------------------------------------ API
-    def reset(self, seed: int | None = None, options: dict | None = None):
+    def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
         self.core.check_options(options)  # a bad option changes nothing
         if seed is not None or self.np_random is None:
             self.np_random, _ = seeding.np_random(seed)
@@ -140,7 +143,7 @@ class SLASSParallelEnv(CoreAdapter, ParallelEnv):
             self.render()
         return self._observations(), self._infos()
 
-    def step(self, actions: dict):
+    def step(self, actions: dict) -> tuple[dict, dict, dict, dict, dict]:
         if not self.agents:
             raise RuntimeError("the episode is over (or reset() was never called): call reset()")
         directions = self._check_actions(actions)
@@ -158,7 +161,7 @@ class SLASSParallelEnv(CoreAdapter, ParallelEnv):
             self.render()
         return observations, rewards, terminations, truncations, infos
 
-    def _check_actions(self, actions) -> np.ndarray:
+    def _check_actions(self, actions: object) -> np.ndarray:
         if not isinstance(actions, dict):
             raise ValueError(f"actions must be a dict agent -> (2,) direction, got {type(actions).__name__}")
         unknown = sorted(set(actions) - set(self.possible_agents))
@@ -171,7 +174,7 @@ class SLASSParallelEnv(CoreAdapter, ParallelEnv):
             directions[i] = self.check_action(agent, actions[agent])
         return directions
 
-    def check_action(self, agent: str, action) -> np.ndarray:
+    def check_action(self, agent: str, action: ArrayLike) -> np.ndarray:
         """``agent``'s action as a (2,) float direction, or a ``ValueError`` naming the agent."""
         if agent not in self._action_spaces:
             raise ValueError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
@@ -190,11 +193,13 @@ class SLASSParallelEnv(CoreAdapter, ParallelEnv):
             infos[agent] = info
         return infos
 
-    def render(self):
+    def render(self) -> np.ndarray | None:
         return None if self._renderer is None else self._draw()
 
 
-def parallel_env(render_mode: str | None = None, reward_sharing: str = "team", **config_fields) -> SLASSParallelEnv:
+def parallel_env(
+    render_mode: str | None = None, reward_sharing: str = "team", **config_fields: Any
+) -> SLASSParallelEnv:
     """The PettingZoo parallel env; keywords are :class:`SLASSConfig` fields."""
     return SLASSParallelEnv(render_mode=render_mode, reward_sharing=reward_sharing, **config_fields)
 
@@ -204,14 +209,14 @@ class _CheckedParallelToAEC(parallel_to_aec_wrapper):
     agent that gives it: a bad action raises there, naming that agent, and is not
     buffered, so the env stays usable (the agent may step again with a valid action)."""
 
-    def step(self, action):
+    def step(self, action: ArrayLike | None) -> None:
         agent = self.agent_selection
         if action is not None and not (self.terminations.get(agent) or self.truncations.get(agent)):
             self.env.check_action(agent, action)
         super().step(action)
 
 
-def env(render_mode: str | None = None, reward_sharing: str = "team", **config_fields):
+def env(render_mode: str | None = None, reward_sharing: str = "team", **config_fields: Any) -> AECEnv:
     """The AEC form of :func:`parallel_env` (order-enforcing; actions checked per agent step)."""
     par = parallel_env(render_mode=render_mode, reward_sharing=reward_sharing, **config_fields)
     return OrderEnforcingWrapper(_CheckedParallelToAEC(par))

@@ -9,6 +9,7 @@ off-screen.
 from __future__ import annotations
 
 import warnings
+from typing import Any
 
 import numpy as np
 
@@ -21,14 +22,14 @@ MAX_SOURCE_POINTS = 3000
 class Renderer:
     """Draws the true source, the robots and their trails, the source particles, the estimates."""
 
-    def __init__(self, render_mode: str, fps: int = 10, size_px: int = 480):
+    def __init__(self, render_mode: str, fps: int = 10, size_px: int = 480) -> None:
         self.render_mode = render_mode
         self.fps = fps
         self.size_px = size_px
         self.fig = None
         self._plt = None
 
-    def _figure(self):
+    def _figure(self) -> Any:
         if self.fig is not None:
             return self.fig
         dpi = 80
@@ -47,7 +48,7 @@ class Renderer:
             FigureCanvasAgg(self.fig)
         return self.fig
 
-    def draw(self, core) -> np.ndarray | None:
+    def draw(self, core: Any) -> np.ndarray | None:
         fig = self._figure()
         fig.clear()
         ax = fig.add_subplot(1, 1, 1)
@@ -88,13 +89,13 @@ class Renderer:
         self.fig = None
 
 
-def _rectangle(x, y, w, h):
+def _rectangle(x: float, y: float, w: float, h: float) -> Any:
     from matplotlib.patches import Rectangle
 
     return Rectangle((x, y), w, h, fill=False, ls="--", lw=0.8, ec="0.4")
 
 
-def _warn_once_without_display(plt) -> None:
+def _warn_once_without_display(plt: Any) -> None:
     global _WARNED_NO_DISPLAY
     if not _interactive(plt) and not _WARNED_NO_DISPLAY:
         _WARNED_NO_DISPLAY = True
@@ -108,7 +109,7 @@ def _warn_once_without_display(plt) -> None:
         )
 
 
-def _interactive(plt) -> bool:
+def _interactive(plt: Any) -> bool:
     import matplotlib
 
     backend = matplotlib.get_backend().lower()

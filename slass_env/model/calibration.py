@@ -18,6 +18,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.optimize import minimize_scalar
 
 from .range_model import LOG_2PI, RangeModel
@@ -44,7 +45,7 @@ class Calibration:
         )
 
 
-def _check(distances, ranges, variance_floor) -> tuple[np.ndarray, np.ndarray, float]:
+def _check(distances: ArrayLike, ranges: ArrayLike, variance_floor: float) -> tuple[np.ndarray, np.ndarray, float]:
     r = np.asarray(distances, dtype=float) if not isinstance(distances, str) else None
     z = np.asarray(ranges, dtype=float) if not isinstance(ranges, str) else None
     if r is None or r.ndim != 1:
@@ -85,7 +86,7 @@ def _wls(r: np.ndarray, z: np.ndarray, v: np.ndarray) -> tuple[float, float]:
     return float((swz - a * swr) / sw), float(a)
 
 
-def calibrate_range_model(distances, ranges, variance_floor: float = 0.01) -> Calibration:
+def calibrate_range_model(distances: ArrayLike, ranges: ArrayLike, variance_floor: float = 0.01) -> Calibration:
     """Fit alpha0, alpha, sigma_z2 of eq. (1) to labelled ranges (maximum likelihood).
 
     ``distances (n,)``: true distances (m, >= 0); ``ranges (n,)``: the measured ranges;

@@ -7,6 +7,7 @@ changed before it returns.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .geometry import num_pairs
 
@@ -15,7 +16,7 @@ from .geometry import num_pairs
 MAX_COORDINATE = 1e150
 
 
-def check_array(name: str, value, shape: tuple, hint: str = "") -> np.ndarray:
+def check_array(name: str, value: ArrayLike, shape: tuple, hint: str = "") -> np.ndarray:
     """``value`` as a finite float array of ``shape``, or a ``ValueError`` naming ``name``.
 
     Only real numbers pass: integers and floats; booleans, complex, datetime, timedelta,
@@ -32,7 +33,7 @@ def check_array(name: str, value, shape: tuple, hint: str = "") -> np.ndarray:
     return a
 
 
-def check_controls(controls, num_robots: int) -> np.ndarray:
+def check_controls(controls: ArrayLike, num_robots: int) -> np.ndarray:
     """(K, 2) finite float controls of bounded size, or ``ValueError`` naming ``controls``."""
     c = check_array("controls", controls, (num_robots, 2))
     if np.any(np.abs(c) > MAX_COORDINATE):
@@ -40,7 +41,9 @@ def check_controls(controls, num_robots: int) -> np.ndarray:
     return c
 
 
-def check_ranges(source_ranges, robot_ranges, num_robots: int) -> tuple[np.ndarray, np.ndarray]:
+def check_ranges(
+    source_ranges: ArrayLike, robot_ranges: ArrayLike | None, num_robots: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Validate the ranges of one cycle: ``source_ranges (K,)``, ``robot_ranges (K(K-1)/2,)``.
 
     Negative values are legitimate samples of the Gaussian model near r = 0 and pass.

@@ -204,7 +204,9 @@ def _count(cfg: SLASSConfig, name: str, minimum: int = 1, allow_none: bool = Fal
     _set(cfg, name, int(v))
 
 
-def _number(cfg: SLASSConfig, name: str, low: float | None = None, strict: bool = False, high: float = MAX_LENGTH):
+def _number(
+    cfg: SLASSConfig, name: str, low: float | None = None, strict: bool = False, high: float = MAX_LENGTH
+) -> None:
     v = getattr(cfg, name)
     if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not math.isfinite(v):
         raise ValueError(f"{name} must be a finite number, got {v!r}")

@@ -32,7 +32,7 @@ def distances(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.sqrt(dx, out=dx)
 
 
-def farthest_corner_distance(points: np.ndarray, area) -> np.ndarray:
+def farthest_corner_distance(points: np.ndarray, area: tuple[float, float, float, float]) -> np.ndarray:
     """Largest distance from each point (..., 2) to a corner of ``area`` (x0, y0, x1, y1)."""
     x0, y0, x1, y1 = area
     dx = np.maximum(np.abs(points[..., 0] - x0), np.abs(points[..., 0] - x1))

@@ -9,10 +9,14 @@ an episode from the reset's generator and the reset's ``options`` (per-episode
 from __future__ import annotations
 
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:  # config.py imports this module
+    from .config import SLASSConfig
 
 #: The paper's robot start positions for robots 1..3 (section IV).
 PAPER_STARTS: tuple[tuple[float, float], ...] = ((0.0, 0.0), (5.0, 0.0), (0.0, 5.0))
@@ -109,7 +113,7 @@ def check_starts(name: str, starts: Any, num_robots: int) -> tuple[tuple[float, 
     return tuple((float(x), float(y)) for x, y in arr)
 
 
-def check_random_source_feasible(area, starts: np.ndarray, min_distance: float) -> None:
+def check_random_source_feasible(area: Sequence[float], starts: np.ndarray, min_distance: float) -> None:
     """Refuse a random-source setting in which no point of ``area`` is ``min_distance`` from every start."""
     x0, y0, x1, y1 = area
     gx, gy = np.meshgrid(np.linspace(x0, x1, 65), np.linspace(y0, y1, 65))
@@ -132,7 +136,9 @@ class Scenario:
         return {"robot_starts": self.robot_starts.tolist(), "source_position": self.source_position.tolist()}
 
 
-def draw_random_source(area, starts: np.ndarray, min_distance: float, rng: np.random.Generator) -> np.ndarray:
+def draw_random_source(
+    area: Sequence[float], starts: np.ndarray, min_distance: float, rng: np.random.Generator
+) -> np.ndarray:
     """A source uniform over ``area``, at least ``min_distance`` from every start (rejection sampling)."""
     x0, y0, x1, y1 = area
     for _ in range(_ATTEMPTS):
@@ -143,7 +149,7 @@ def draw_random_source(area, starts: np.ndarray, min_distance: float, rng: np.ra
     raise RuntimeError(f"no source found {min_distance} m from every start after {_ATTEMPTS * _CANDIDATES} draws")
 
 
-def check_options(config, options: dict | None) -> dict:
+def check_options(config: SLASSConfig, options: dict | None) -> dict:
     """Validated reset ``options`` (``source_position``, ``robot_starts``) for ``config``.
 
     Each value is checked as the config's field is (``ValueError`` naming it); ``None``
@@ -185,7 +191,7 @@ def check_options(config, options: dict | None) -> dict:
     return out
 
 
-def draw_scenario(config, rng: np.random.Generator, options: dict | None = None) -> Scenario:
+def draw_scenario(config: SLASSConfig, rng: np.random.Generator, options: dict | None = None) -> Scenario:
     """The scenario of one episode of ``config``.
 
     ``options`` may hold ``source_position`` (an (x, y) pair inside the area, or

@@ -31,7 +31,7 @@ class World:
         measurement_rng: np.random.Generator,
         motion_rng: np.random.Generator,
         scenario: Scenario | None = None,
-    ):
+    ) -> None:
         self.config = config
         self.range_model = config.range_model
         self.measurement_rng = measurement_rng
