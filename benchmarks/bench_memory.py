@@ -28,6 +28,7 @@ import os
 import sys
 import time
 import tracemalloc
+from collections.abc import Callable
 
 import numpy as np
 
@@ -47,7 +48,7 @@ def rss_bytes() -> int:
         return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
 
-def make_stepper(kind: str, config: SLASSConfig, seed: int):
+def make_stepper(kind: str, config: SLASSConfig, seed: int) -> Callable[[], None]:
     """A function ``step()`` doing one random env step (and the reset at an episode end)."""
     rng = np.random.default_rng(seed + 1)
     if kind == "gym":
@@ -57,7 +58,7 @@ def make_stepper(kind: str, config: SLASSConfig, seed: int):
         env.reset(seed=seed)
         n = env.action_space.shape[0]
 
-        def step():
+        def step() -> None:
             *_, term, trunc, _info = env.step(rng.uniform(-1.0, 1.0, n).astype(np.float32))
             if term or trunc:
                 env.reset()
@@ -67,7 +68,7 @@ def make_stepper(kind: str, config: SLASSConfig, seed: int):
         env = SLASSParallelEnv(config=config)
         env.reset(seed=seed)
 
-        def step():
+        def step() -> None:
             env.step({a: rng.uniform(-1.0, 1.0, 2).astype(np.float32) for a in env.agents})
             if not env.agents:
                 env.reset()

@@ -20,7 +20,7 @@ class FlockingPolicy(Policy):
     name = "flocking"
     requires_belief = "rbpf"
 
-    def __init__(self, separation_margin: float = 1.0):
+    def __init__(self, separation_margin: float = 1.0) -> None:
         if not separation_margin >= 0:
             raise ValueError(f"separation_margin must be >= 0, got {separation_margin!r}")
         self.separation_margin = float(separation_margin)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from .base import Policy
 
 
@@ -43,7 +45,7 @@ def available() -> list[str]:
     return sorted(_REGISTRY)
 
 
-def make(name: str, **options) -> Policy:
+def make(name: str, **options: Any) -> Policy:
     """Build the policy called ``name`` ("mi", "flocking", "two-stage", "random", "sb3").
 
     Unknown names raise ``ValueError`` listing the known ones; unknown options raise

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -54,7 +55,12 @@ def make_env(config: SLASSConfig, policy: Policy, render_mode: str | None = None
 
 
 def run_episode(
-    config: SLASSConfig, policy: Policy, seed: int, *, progress=None, env: SLASSEnv | None = None
+    config: SLASSConfig,
+    policy: Policy,
+    seed: int,
+    *,
+    progress: Callable[[], object] | None = None,
+    env: SLASSEnv | None = None,
 ) -> EpisodeRecord:
     """One episode of ``policy`` on ``config`` with world seed ``seed``.
 

@@ -81,7 +81,7 @@ def _magnified_obs() -> type:
             """Features ``concat(x, x / (|x| + eps))`` of a flat Box observation ``x`` (see
             :mod:`train.features`)."""
 
-            def __init__(self, observation_space, eps: float = 0.02):
+            def __init__(self, observation_space, eps: float = 0.02) -> None:
                 n = int(np.prod(observation_space.shape))
                 super().__init__(observation_space, features_dim=2 * n)
                 if not eps > 0:

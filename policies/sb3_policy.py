@@ -28,6 +28,8 @@ from typing import Any
 
 import numpy as np
 
+from slass_env.model.config import SLASSConfig
+
 from .base import Decision, Policy
 from .projection import feasible_directions
 from .sb3_format import UNTRUSTED_ZIP, load_agent, load_zip, read_metadata, save_agent
@@ -87,7 +89,7 @@ def convert_zip(zip_path: str | Path, out: str | Path | None = None, route: str 
 class _NumpyMLP:
     """The deterministic action of an SB3 MLP actor, as NumPy matrix products."""
 
-    def __init__(self, layers: list, squash: bool, low: np.ndarray, high: np.ndarray, pre=None):
+    def __init__(self, layers: list, squash: bool, low: np.ndarray, high: np.ndarray, pre=None) -> None:
         self.pre = pre  # the features extractor's numpy_forward (None: flatten)
         self.layers = layers  # [(W (in, out), b) | "tanh" | "relu"]
         self.squash = squash
@@ -200,7 +202,7 @@ class SB3Policy(Policy):
         project: bool = False,
         separation_margin: float = 0.5,
         trust: bool = False,
-    ):
+    ) -> None:
         if isinstance(model, (str, Path)):
             if path is not None:
                 raise ValueError("pass the model's name or path once: model= or path=, not both")
@@ -254,11 +256,11 @@ class SB3Policy(Policy):
             "num_robots": self.metadata.get("num_robots"),
         }
 
-    def check(self, config) -> None:
+    def check(self, config: SLASSConfig) -> None:
         """``ValueError`` if the model does not fit episodes of ``config`` (another K)."""
         self._check(config)
 
-    def reset(self, config, seed: int | None = None) -> None:
+    def reset(self, config: SLASSConfig, seed: int | None = None) -> None:
         super().reset(config, seed)
         if not self.deterministic and seed is not None:
             import torch

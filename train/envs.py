@@ -71,7 +71,7 @@ class MixedSourceChooser:
     ``"random"`` (drawn by the env's core from the reset seed). Its own generator is seeded
     from the reset seed, so a seeded training env replays the same choices."""
 
-    def __init__(self, paper_fraction: float):
+    def __init__(self, paper_fraction: float) -> None:
         if not 0.0 <= paper_fraction <= 1.0:
             raise ValueError(f"paper_fraction must be in [0, 1], got {paper_fraction!r}")
         self.paper_fraction = float(paper_fraction)
@@ -96,11 +96,11 @@ class RandomSourceEnv(gym.Wrapper):
     observation (the source estimate); spaces and observation semantics are unchanged.
     """
 
-    def __init__(self, config: SLASSConfig, paper_fraction: float = 0.25, render_mode: str | None = None):
+    def __init__(self, config: SLASSConfig, paper_fraction: float = 0.25, render_mode: str | None = None) -> None:
         super().__init__(SLASSEnv(render_mode=render_mode, config=config))
         self.chooser = MixedSourceChooser(paper_fraction)
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[Any, dict]:
         return self.env.reset(seed=seed, options=self.chooser.options(seed, options))
 
 
@@ -109,7 +109,7 @@ def random_source_parallel_env(config: SLASSConfig, paper_fraction: float = 0.25
     from pettingzoo.utils.wrappers import BaseParallelWrapper
 
     class RandomSourceParallelEnv(BaseParallelWrapper):
-        def __init__(self, env):
+        def __init__(self, env) -> None:
             super().__init__(env)
             self.chooser = MixedSourceChooser(paper_fraction)
 

@@ -97,7 +97,7 @@ def evaluate(model: Any, route: str, eval_sets: list[EvalSet]) -> dict:
 class TqdmCallback(BaseCallback):
     """A tqdm progress bar over timesteps, with the recent mean episode return and success."""
 
-    def __init__(self, disable: bool = False, desc: str = "train"):
+    def __init__(self, disable: bool = False, desc: str = "train") -> None:
         super().__init__()
         self.disable = disable
         self.desc = desc
@@ -133,7 +133,9 @@ class SeededEvalCallback(BaseCallback):
     scalars ``eval_<set>/...``; the best model (success, then fewer cycles) kept in memory
     (:attr:`best_state`) and saved to ``best_path`` (an SB3 zip)."""
 
-    def __init__(self, route: str, eval_sets: list[EvalSet], eval_freq: int, best_path: Path | None, verbose: int = 0):
+    def __init__(
+        self, route: str, eval_sets: list[EvalSet], eval_freq: int, best_path: Path | None, verbose: int = 0
+    ) -> None:
         super().__init__(verbose)
         self.route = route
         self.eval_sets = eval_sets

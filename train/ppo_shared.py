@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import sys
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Never
 
 import numpy as np
 
@@ -52,7 +52,7 @@ def _sb3_wrapper_class():
     class SB3TruncationVecEnv(VecEnvWrapper):
         """SuperSuit's ConcatVecEnv for SB3, keeping truncation as ``info["TimeLimit.truncated"]``."""
 
-        def __init__(self, venv):
+        def __init__(self, venv) -> None:
             self.venv = venv
             self.num_envs = venv.num_envs
             self.observation_space = venv.observation_space
@@ -68,7 +68,7 @@ def _sb3_wrapper_class():
             obs, self.reset_infos = self.venv.reset(seed=seed)  # agent-env i of PZ env p: seed + p
             return obs
 
-        def step_async(self, actions):
+        def step_async(self, actions) -> None:
             self.venv.step_async(actions)
 
         def step_wait(self):
@@ -80,7 +80,7 @@ def _sb3_wrapper_class():
                 infos[i]["TimeLimit.truncated"] = bool(truncs[i] and not terms[i])
             return obs, np.asarray(rews, dtype=np.float32), dones, infos
 
-        def close(self):
+        def close(self) -> None:
             self.venv.close()
 
         def seed(self, seed=None):
@@ -94,16 +94,16 @@ def _sb3_wrapper_class():
                 return [None] * self.num_envs
             raise AttributeError(attr_name)
 
-        def set_attr(self, attr_name, value, indices=None):
+        def set_attr(self, attr_name, value, indices=None) -> Never:
             raise AttributeError(attr_name)
 
-        def env_method(self, method_name, *args, indices=None, **kwargs):
+        def env_method(self, method_name, *args, indices=None, **kwargs) -> Never:
             raise AttributeError(method_name)
 
-        def getattr_recursive(self, name):
+        def getattr_recursive(self, name) -> Never:
             raise AttributeError(name)
 
-        def getattr_depth_check(self, name, already_found):
+        def getattr_depth_check(self, name, already_found) -> None:
             return None
 
     return SB3TruncationVecEnv

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
@@ -109,7 +111,7 @@ class SLASSEnv(CoreAdapter, gym.Env):
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
 
-    def __init__(self, render_mode: str | None = None, config: SLASSConfig | None = None, **config_fields) -> None:
+    def __init__(self, render_mode: str | None = None, config: SLASSConfig | None = None, **config_fields: Any) -> None:
         self._setup(render_mode, config, config_fields)
         k = self.config.num_robots
         low, high = self.core.obs_builder.global_bounds
