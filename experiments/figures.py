@@ -16,14 +16,12 @@ COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:b
 
 
 def _save(fig: Figure, path: Path) -> Path:
-    """Write atomically: a half-written PNG never replaces a good one."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
+    """Write atomically through a temp file unique to this process: a half-written PNG never
+    replaces a good one, and a failed write leaves no temp file."""
+    from .storage import atomic_write
+
     FigureCanvasAgg(fig)
-    fig.savefig(tmp, format="png", dpi=120, bbox_inches="tight")
-    tmp.replace(path)
-    return path
+    return atomic_write(Path(path), lambda f: fig.savefig(f, format="png", dpi=120, bbox_inches="tight"))
 
 
 def draw_trajectories(

@@ -45,7 +45,7 @@ def write_figures(cells: dict, out: Path, cycles: int) -> list[Path]:
         draw_trajectories(
             fig.add_subplot(1, len(ks), i + 1),
             _trajectory(trial0, k),
-            np.array(cfg.source_position),
+            np.array([trial0[0]["source_x"], trial0[0]["source_y"]]),
             cfg.area,
             title=f"Fig. 1: {main}, K={k} ({status})",
         )

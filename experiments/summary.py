@@ -90,20 +90,25 @@ def _fmt_ci(v: float, ci, digits: int = 1, pct: bool = False) -> str:
 
 
 def markdown_table(summary: dict) -> str:
-    """The summary as a markdown table (95 % bootstrap CIs in brackets)."""
+    """The summary as a markdown table (95 % bootstrap CIs in brackets): every cell, with its
+    failed trials and the first failure's error line."""
     lines = [
         "| policy | K | trials | errors | success rate | cycles to finish (successes) | final RMSE (m) "
-        "| decision (ms) | cycles with true separation < d_min |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| decision (ms) | cycles with true separation < d_min | first error |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for cell in summary["cells"]:
         s = cell["stats"]
-        lines.append(
-            f"| {cell['policy']} | {cell['robots']} | {s['trials']} | {cell['errors']} "
-            f"| {_fmt_ci(s['success_rate'], s['success_rate_ci'], 0, pct=True)} "
-            f"| {_fmt_ci(s['mean_cycles_to_finish'], s['mean_cycles_to_finish_ci'])} "
-            f"| {_fmt_ci(s['final_rmse_m'], s['final_rmse_ci'], 2)} "
-            f"| {_fmt_ci(s['mean_decision_ms'], s['mean_decision_ms_ci'], 2)} "
-            f"| {s['cycles_below_d_min'] if cell['robots'] > 1 else 'n/a'} |"
-        )
+        error = cell.get("first_error", "").replace("|", "\\|")
+        if not s.get("trials"):
+            stats = "| n/a " * 5
+        else:
+            stats = (
+                f"| {_fmt_ci(s['success_rate'], s['success_rate_ci'], 0, pct=True)} "
+                f"| {_fmt_ci(s['mean_cycles_to_finish'], s['mean_cycles_to_finish_ci'])} "
+                f"| {_fmt_ci(s['final_rmse_m'], s['final_rmse_ci'], 2)} "
+                f"| {_fmt_ci(s['mean_decision_ms'], s['mean_decision_ms_ci'], 2)} "
+                f"| {s['cycles_below_d_min'] if cell['robots'] > 1 else 'n/a'} "
+            )
+        lines.append(f"| {cell['policy']} | {cell['robots']} | {s['trials']} | {cell['errors']} {stats}| {error} |")
     return "\n".join(lines)

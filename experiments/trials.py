@@ -6,13 +6,18 @@ policy or K, so every policy meets the same world, measurement and control noise
 
 from __future__ import annotations
 
+import json
 import time
 import traceback
 from dataclasses import asdict, dataclass
+from functools import cached_property
+from typing import Any
 
 import numpy as np
 
 from slass_env.model.config import SLASSConfig
+
+from .identity import IDENTITY_VERSION, digest, model_fingerprint
 
 #: Columns of the raw per-trial, per-cycle table, before the per-robot columns.
 BASE_COLUMNS = (
@@ -21,6 +26,9 @@ BASE_COLUMNS = (
     "trial",
     "seed",
     "max_cycles",
+    "trial_id",
+    "source_x",
+    "source_y",
     "cycle",
     "source_error",
     "min_separation",
@@ -39,19 +47,53 @@ TIMING_COLUMNS = ("decision_ms", "trial_wall_s", "trial_cpu_s")
 
 @dataclass(frozen=True, order=True)
 class TrialSpec:
-    """One cell of the grid. ``policy`` is a spec string: ``name`` or ``name:option``
-    (``sb3:ppo_K{K}``: the model name with K substituted)."""
+    """One trial of the grid. ``policy`` is a spec string: ``name`` or ``name:option``
+    (``sb3:ppo_K{K}``: the model name with K substituted). ``source`` is the trial's fixed
+    source (``None``: the config's, the paper's (100, 100)); ``policy_id`` the canonical
+    JSON of the policy's identity (:func:`policy_identity`), with a learned agent's model
+    content hash."""
 
     policy: str
     robots: int
     trial: int
     seed: int
     max_cycles: int
+    source: tuple[float, float] | None = None
+    policy_id: str = ""
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TrialSpec:
+        src = d.get("source")
+        return cls(**{**d, "source": None if src is None else (float(src[0]), float(src[1]))})
+
+    @property
+    def config(self) -> SLASSConfig:
+        """The trial's full configuration."""
+        return trial_config(self.robots, self.max_cycles, self.source)
+
+    @cached_property
+    def identity(self) -> dict:
+        """Everything that decides the trial's result (and the spec as written)."""
+        return {
+            "version": IDENTITY_VERSION,
+            "policy": self.policy,
+            "policy_id": json.loads(self.policy_id) if self.policy_id else None,
+            "config": self.config.to_dict(),
+            "seed": self.seed,
+            "max_cycles": self.max_cycles,
+            "trial": self.trial,
+        }
+
+    @cached_property
+    def trial_id(self) -> str:
+        """A hash of :attr:`identity`: the same for the same trial, different otherwise."""
+        return digest(self.identity)
 
     @property
     def key(self) -> str:
-        safe = self.policy.replace(":", "-").replace("/", "_").replace("{", "").replace("}", "")
-        return f"{safe}_K{self.robots}_c{self.max_cycles}_t{self.trial:04d}_s{self.seed}"
+        """The trial files' name: readable, and unique through :attr:`trial_id`."""
+        safe = "".join(c if c.isalnum() or c in "-." else "-" for c in self.policy)[:40]
+        return f"{safe}_K{self.robots}_t{self.trial:04d}_{self.trial_id}"
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -62,18 +104,34 @@ def trial_seed(base_seed: int, trial: int) -> int:
     return int(np.random.SeedSequence([int(base_seed), int(trial)]).generate_state(1, dtype=np.uint32)[0])
 
 
+def split_spec(spec: str, robots: int) -> tuple[str, str]:
+    """(policy name, option with ``{K}`` substituted) of a spec string."""
+    name, _, option = spec.partition(":")
+    return name, option.replace("{K}", str(robots))
+
+
 def make_policy(spec: str, robots: int):
     """Build the policy named by a spec string (see :class:`TrialSpec`)."""
     from policies import make
 
-    name, _, option = spec.partition(":")
+    name, option = split_spec(spec, robots)
     if name == "sb3":
         if not option:
             raise ValueError("policy spec 'sb3' needs a model: sb3:PATH_OR_NAME (e.g. sb3:ppo_K{K})")
-        return make("sb3", path=option.replace("{K}", str(robots)))
+        return make("sb3", model=option)
     if option:
         raise ValueError(f"policy spec {spec!r}: only sb3 takes an option")
     return make(name)
+
+
+def policy_identity(spec: str, robots: int) -> tuple[Any, str]:
+    """(the policy, the canonical JSON of its identity): its name, its options (a model's
+    content hash, never its path) and what :meth:`Policy.describe` reports."""
+    policy = make_policy(spec, robots)
+    name, option = split_spec(spec, robots)
+    options = {"model_sha256": model_fingerprint(option)} if name == "sb3" else {}
+    described = {k: v for k, v in policy.describe().items() if k != "path"}
+    return policy, json.dumps({"name": name, "options": options, "describe": described}, sort_keys=True, default=str)
 
 
 def paper_config(robots: int, max_cycles: int) -> SLASSConfig:
@@ -83,19 +141,41 @@ def paper_config(robots: int, max_cycles: int) -> SLASSConfig:
     return SLASSConfig(num_robots=robots, max_cycles=max_cycles)
 
 
+def trial_config(robots: int, max_cycles: int, source: tuple[float, float] | None = None) -> SLASSConfig:
+    """:func:`paper_config`, with the trial's fixed source when it has one."""
+    config = paper_config(robots, max_cycles)
+    return config if source is None else config.replace(source_position=tuple(source))
+
+
+def _check_model_unchanged(spec: TrialSpec) -> None:
+    """A learned agent's model file must be the one the sweep was planned with."""
+    planned = json.loads(spec.policy_id).get("options", {}).get("model_sha256") if spec.policy_id else None
+    if planned is None:
+        return
+    if model_fingerprint(split_spec(spec.policy, spec.robots)[1]) != planned:
+        raise ValueError(f"the model file of {spec.policy!r} changed after the sweep was planned")
+
+
 def run_trial(spec: TrialSpec) -> dict:
-    """Run one trial; return ``{"spec", "rows"}`` or ``{"spec", "error"}`` (never raises)."""
+    """Run one trial; return ``{"spec", "rows"}`` or ``{"spec", "error", "traceback"}``
+    (never raises)."""
     try:
         from policies import run_episode
 
-        config = paper_config(spec.robots, spec.max_cycles)
+        config = spec.config
         policy = make_policy(spec.policy, spec.robots)
+        _check_model_unchanged(spec)
         wall, cpu = time.perf_counter(), time.process_time()
         rec = run_episode(config, policy, spec.seed)
         timing = {"trial_wall_s": time.perf_counter() - wall, "trial_cpu_s": time.process_time() - cpu}
-        return {"spec": spec.to_dict(), "rows": episode_rows(spec, rec, timing)}
+        return {"spec": spec, "rows": episode_rows(spec, rec, timing)}
     except Exception as e:  # a failing trial is recorded, the sweep goes on
-        return {"spec": spec.to_dict(), "error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc()}
+        return error_result(spec, f"{type(e).__name__}: {e}", traceback.format_exc())
+
+
+def error_result(spec: TrialSpec, error: str, tb: str = "") -> dict:
+    """The result of a trial that failed: its error line and traceback."""
+    return {"spec": spec, "error": error, "traceback": tb}
 
 
 def episode_rows(spec: TrialSpec, rec, timing: dict | None = None) -> list[dict]:
@@ -110,6 +190,9 @@ def episode_rows(spec: TrialSpec, rec, timing: dict | None = None) -> list[dict]
             "trial": spec.trial,
             "seed": spec.seed,
             "max_cycles": spec.max_cycles,
+            "trial_id": spec.trial_id,
+            "source_x": float(rec.source_position[0]),
+            "source_y": float(rec.source_position[1]),
             "cycle": n,
             "source_error": float(rec.source_error[n]),
             "min_separation": float(rec.min_separation[n]),

@@ -117,7 +117,7 @@ def test_sigkill_mid_run_then_resume_equals_uninterrupted(tmp_path):
     assert _rows(out / "results.csv") == _rows(ref / "results.csv")
 
 
-def test_a_failing_trial_is_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch):
+def test_a_failing_trial_is_recorded_shown_and_retried_on_resume(tmp_path, monkeypatch, capsys):
     import policies
 
     real = policies.run_episode
@@ -129,24 +129,12 @@ def test_a_failing_trial_is_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch
 
     monkeypatch.setattr(policies, "run_episode", flaky)
     out = tmp_path / "e"
-    rc = compare_main(
-        [
-            "--policies",
-            "flocking",
-            "--robots",
-            "1",
-            "--trials",
-            "3",
-            "--cycles",
-            "10",
-            "--no-progress",
-            "--workers",
-            "1",
-            "--out",
-            str(out),
-        ]
-    )
-    assert rc == 0
+    args = ["--policies", "flocking", "--robots", "1", "--trials", "3", "--cycles", "10", "--no-progress"]
+    args += ["--workers", "1", "--out", str(out)]
+    assert compare_main(args) == 1  # a failed trial makes the command fail
+    printed = capsys.readouterr().out
+    assert "| flocking | 1 | 2 | 1 |" in printed and "RuntimeError: simulated fault in trial 1" in printed
+    assert "RuntimeError: simulated fault in trial 1" in (out / "summary.md").read_text()
     errors = sorted((out / "trials").glob("*.error.json"))
     assert len(errors) == 1
     record = json.loads(errors[0].read_text())
@@ -154,7 +142,15 @@ def test_a_failing_trial_is_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch
     summary = json.loads((out / "summary.json").read_text())
     (cell,) = summary["cells"]
     assert cell["stats"]["trials"] == 2 and cell["errors"] == 1
+    assert cell["first_error"] == "trial 1: RuntimeError: simulated fault in trial 1"
     assert len(list((out / "trials").glob("*.csv"))) == 2
+
+    monkeypatch.setattr(policies, "run_episode", real)  # the fault is gone: a resume retries the trial
+    assert compare_main(args) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["meta"]["ran"] == 1 and summary["meta"]["retried_failed"] == 1
+    assert summary["cells"][0]["stats"]["trials"] == 3 and summary["cells"][0]["errors"] == 0
+    assert not list((out / "trials").glob("*.error.json"))
 
 
 @pytest.mark.parametrize(

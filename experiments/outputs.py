@@ -1,0 +1,94 @@
+"""A sweep's outputs from its trial files: results.csv, summary.json, summary.md, figures.
+
+Every cell of the grid is in the summary, with its finished trials' statistics, its
+number of failed trials and the first failure's error line.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from .storage import TrialStore, atomic_write_text, columns_for, rows_to_csv
+from .trials import TrialSpec
+
+
+def collect(specs: list[TrialSpec], out: Path, store: TrialStore | None = None) -> tuple[dict, dict]:
+    """Rows of the finished trials grouped by (policy, K), and the failed trials' records."""
+    store = store or TrialStore(out)
+    cells: dict = {}
+    errors: dict = {}
+    for s in specs:
+        cells.setdefault((s.policy, s.robots), [])
+        rows = store.load_rows(s)
+        if rows is not None:
+            cells[(s.policy, s.robots)].append(rows)
+            continue
+        err = store.load_error(s)
+        error = err["error"] if err is not None else "no result (the trial file is missing or was rejected)"
+        errors.setdefault((s.policy, s.robots), []).append({"trial": s.trial, "seed": s.seed, "error": error})
+    return cells, errors
+
+
+def first_line(text: str, limit: int = 160) -> str:
+    line = (text.strip().splitlines() or [""])[0]
+    return line if len(line) <= limit else line[: limit - 3] + "..."
+
+
+def build_summary(cells: dict, errors: dict, cycles: int, meta: dict) -> dict:
+    """summary.json's content: every cell, in the order (K, policy)."""
+    from slass_env.model.config import SLASSConfig
+
+    from .summary import summarise_cell
+
+    d_min = SLASSConfig().d_min
+    summary: dict = {"meta": meta, "cells": []}
+    for policy, k in sorted(cells, key=lambda c: (c[1], c[0])):
+        trials = cells[(policy, k)]
+        errs = errors.get((policy, k), [])
+        summary["cells"].append(
+            {
+                "policy": policy,
+                "robots": k,
+                "stats": summarise_cell(trials, cycles, d_min) if trials else {"trials": 0},
+                "errors": len(errs),
+                "first_error": f"trial {errs[0]['trial']}: {first_line(errs[0]['error'])}" if errs else "",
+                "error_details": errs,
+            }
+        )
+    return summary
+
+
+def write_outputs(specs: list[TrialSpec], out: Path, cycles: int, meta: dict) -> dict:
+    """results.csv, summary.json, summary.md and the figures, from the trial files."""
+    from .plots import write_figures
+    from .summary import markdown_table
+
+    out = Path(out)
+    cells, errors = collect(specs, out)
+    max_k = max((k for _, k in cells), default=1)
+    all_rows = [r for key in sorted(cells) for t in cells[key] for r in t]
+    atomic_write_text(out / "results.csv", rows_to_csv(all_rows, columns_for(max_k)))
+    summary = build_summary(cells, errors, cycles, meta)
+    summary["failed_trials"] = sum(c["errors"] for c in summary["cells"])
+    figures = write_figures({key: t for key, t in cells.items() if t}, out, cycles)
+    summary["figures"] = [str(p) for p in figures]
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, default=float))
+    md = [
+        "# slass compare summary",
+        "",
+        f"{meta['trials']} trials per cell, {cycles} cycles, base seed {meta['seed']}; source: {meta['source']}; "
+        "95 % bootstrap confidence intervals in brackets.",
+        "",
+        markdown_table(summary),
+        "",
+    ]
+    if summary["failed_trials"]:
+        md += [
+            f"**{summary['failed_trials']} trial(s) failed** (records in `trials/*.error.json`); "
+            "run the same command again to retry them.",
+            "",
+        ]
+    md += [f"![{p.stem}]({p.name})" for p in figures]
+    atomic_write_text(out / "summary.md", "\n".join(md) + "\n")
+    return summary
