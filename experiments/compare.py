@@ -20,6 +20,7 @@ import platform
 import sys
 import tempfile
 import time
+from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -170,7 +171,8 @@ def run_sweep(
     skipped = len(specs) - len(todo)
     it = run_ray(todo, workers, address) if backend == "ray" else run_local(todo, workers)
     errors = 0
-    with tqdm(total=len(specs), initial=skipped, desc="trials", unit="trial", disable=not progress) as bar:
+    bar = tqdm(total=len(specs), initial=skipped, desc="trials", unit="trial", disable=not progress)
+    with closing(it), bar:  # on an error (disk full, ...) the workers are stopped at once
         for result in it:
             store.save(result)
             errors += "error" in result
