@@ -11,13 +11,16 @@ import time
 import traceback
 from dataclasses import asdict, dataclass
 from functools import cached_property
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from slass_env.model.config import SLASSConfig
 
 from .identity import IDENTITY_VERSION, digest, model_fingerprint
+
+if TYPE_CHECKING:
+    from policies.base import Policy
 
 #: Columns of the raw per-trial, per-cycle table, before the per-robot columns.
 BASE_COLUMNS = (
@@ -110,7 +113,7 @@ def split_spec(spec: str, robots: int) -> tuple[str, str]:
     return name, option.replace("{K}", str(robots))
 
 
-def make_policy(spec: str, robots: int):
+def make_policy(spec: str, robots: int) -> Policy:
     """Build the policy named by a spec string (see :class:`TrialSpec`)."""
     from policies import make
 
@@ -124,7 +127,7 @@ def make_policy(spec: str, robots: int):
     return make(name)
 
 
-def policy_identity(spec: str, robots: int) -> tuple[Any, str]:
+def policy_identity(spec: str, robots: int) -> tuple[Policy, str]:
     """(the policy, the canonical JSON of its identity): its name, its options (a model's
     content hash, never its path) and what :meth:`Policy.describe` reports."""
     policy = make_policy(spec, robots)
@@ -178,7 +181,7 @@ def error_result(spec: TrialSpec, error: str, tb: str = "") -> dict:
     return {"spec": spec, "error": error, "traceback": tb}
 
 
-def episode_rows(spec: TrialSpec, rec, timing: dict | None = None) -> list[dict]:
+def episode_rows(spec: TrialSpec, rec: Any, timing: dict | None = None) -> list[dict]:
     """One row per cycle n = 0..T (n = 0: after the first measurement, before any move)."""
     k = spec.robots
     rows = []

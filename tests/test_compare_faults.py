@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
+from compare_helpers import run
 
 from experiments.compare import main as compare_main
 from experiments.trials import TIMING_COLUMNS
@@ -27,15 +28,6 @@ GRID = ["--policies", "flocking", "--robots", "2", "--cycles", "150", "--no-prog
 def rows(path: Path) -> list[tuple]:
     with open(path, newline="") as f:
         return [tuple((k, v) for k, v in r.items() if k not in TIMING_COLUMNS) for r in csv.DictReader(f)]
-
-
-def run(argv: list[str], capsys) -> tuple[int, str, str]:
-    try:
-        code = compare_main(argv)
-    except SystemExit as e:
-        code = e.code
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 def sweep(argv: list[str], **kw) -> subprocess.Popen:

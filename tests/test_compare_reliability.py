@@ -16,24 +16,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from compare_helpers import run
 
 from experiments.compare import build_parser, resolve
-from experiments.compare import main as compare_main
 from experiments.grid import trial_sources
 from experiments.trials import TIMING_COLUMNS, TrialSpec, trial_seed
 
 MODELS = Path(__file__).resolve().parents[1] / "policies" / "models"
 FAST = ["--no-progress", "--workers", "1"]
-
-
-def run(argv: list[str], capsys) -> tuple[int, str, str]:
-    """``slass compare ARGV`` in-process: (exit code, stdout, stderr)."""
-    try:
-        code = compare_main(argv)
-    except SystemExit as e:
-        code = e.code
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 def rows(path: Path, drop=TIMING_COLUMNS) -> list[dict]:
@@ -99,6 +89,17 @@ def test_model_paths_never_share_trial_files_and_a_replaced_model_is_rerun(tmp_p
     assert len(second - first) == 1
     used = {r["trial_id"] for r in rows(out / "results.csv") if r["policy"] == f"sb3:{paths[0]}"}
     assert used and not any(name.endswith(f"{tid}.csv") for tid in used for name in first)
+
+
+def test_a_model_replaced_after_planning_fails_its_trial_instead_of_running_the_new_one(tmp_path):
+    from experiments.grid import trial_specs
+    from experiments.trials import run_trial
+
+    path = copy_model("ppo_K2", tmp_path / "m.zip")
+    (spec,) = trial_specs([(f"sb3:{path}", 2)], trials=1, cycles=5, seed=0)
+    copy_model("sac_K2", path)  # replaced between the plan and the trial
+    result = run_trial(spec)
+    assert "changed after the sweep was planned" in result["error"]
 
 
 # ------------------------------------------------------------------ 2. validation on resume
