@@ -50,9 +50,12 @@ class SweepLock:
                 "wait for it to finish or use another --out"
             ) from None
         info = {"pid": os.getpid(), "started": time.strftime("%Y-%m-%d %H:%M:%S"), "command": self.command}
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, json.dumps(info).encode(), 0)
         self.fd = fd
+        try:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, json.dumps(info).encode(), 0)
+        except OSError:  # a full disk: the lock holds all the same, only its note is missing
+            pass
         return self
 
     def __exit__(self, *exc) -> None:
