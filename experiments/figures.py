@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import matplotlib
 
@@ -10,6 +12,11 @@ matplotlib.use("Agg", force=False)
 import numpy as np  # noqa: E402
 from matplotlib.backends.backend_agg import FigureCanvasAgg  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+
+    from policies.rollout import EpisodeRecord
 
 START_MARKERS = ("^", "s", "*", "D", "v", "P", "X", "h")
 COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive")
@@ -25,7 +32,13 @@ def _save(fig: Figure, path: Path) -> Path:
 
 
 def draw_trajectories(
-    ax, true_positions: np.ndarray, source: np.ndarray, area, *, estimated: np.ndarray | None = None, title: str = ""
+    ax: Axes,
+    true_positions: np.ndarray,
+    source: np.ndarray,
+    area: Sequence[float],
+    *,
+    estimated: np.ndarray | None = None,
+    title: str = "",
 ) -> None:
     """Fig. 1 panel: true robot trajectories (T, K, 2), start markers, the source."""
     k = true_positions.shape[1]
@@ -49,7 +62,7 @@ def draw_trajectories(
     ax.legend(loc="lower right", fontsize=7)
 
 
-def trajectory_figure(records, path: Path) -> Path:
+def trajectory_figure(records: Sequence[EpisodeRecord], path: Path) -> Path:
     """Fig. 1: one panel per episode record (``policies.EpisodeRecord``)."""
     n = len(records)
     fig = Figure(figsize=(4.2 * n, 4.2))

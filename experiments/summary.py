@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -33,7 +34,9 @@ def mean_curve(trials: list[list[dict]], column: str, max_cycles: int) -> np.nda
     return np.mean(np.stack([held_curve(t, column, max_cycles) for t in trials]), axis=0)
 
 
-def bootstrap_ci(values: np.ndarray, statistic, level: float = 0.95) -> tuple[float, float]:
+def bootstrap_ci(
+    values: np.ndarray, statistic: Callable[[np.ndarray], float], level: float = 0.95
+) -> tuple[float, float]:
     """Percentile bootstrap CI of ``statistic(values)`` (NaN, NaN for no values)."""
     values = np.asarray(values, dtype=float)
     if values.size == 0:

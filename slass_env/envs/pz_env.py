@@ -100,7 +100,7 @@ class SLASSParallelEnv(CoreAdapter, ParallelEnv):
         render_mode: str | None = None,
         config: SLASSConfig | None = None,
         reward_sharing: str = "team",
-        **config_fields,
+        **config_fields: Any,
     ) -> None:
         if reward_sharing not in REWARD_SHARING:
             raise ValueError(f"reward_sharing must be one of {REWARD_SHARING}, got {reward_sharing!r}")
