@@ -89,7 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
     grid.add_argument(
         "--quick",
         action="store_true",
-        help=f"the paper's grid with {QUICK_TRIALS} trials (a few minutes on 2 cores); an explicit --trials, "
+        help=f"the paper's grid with {QUICK_TRIALS} trials (about a minute on 2 cores); an explicit --trials, "
         "--cycles or --source wins (takes no --policies/--robots)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -73,7 +73,7 @@ def trajectory_figure(records: Sequence[EpisodeRecord], path: Path) -> Path:
         draw_trajectories(
             ax,
             np.asarray(rec.true_positions),
-            np.asarray(cfg.source_position),
+            np.asarray(rec.source_position if rec.source_position is not None else cfg.source_position),
             cfg.area,
             estimated=np.asarray(rec.estimated_positions),
             title=f"{rec.policy['name']}, K={cfg.num_robots}, seed {rec.seed}: {status}",

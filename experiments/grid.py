@@ -15,6 +15,10 @@ from .trials import TrialSpec, paper_config, policy_identity, trial_config, tria
 #: The third word of the seed sequence of trial i's random source (base seed, i, this).
 SOURCE_STREAM = 0x50C3
 
+#: Random sources keep their distance from the starts of a team this large (the 5 m start
+#: lattice of 10 robots spans 15 m x 15 m), whatever K the grid has.
+SOURCE_REFERENCE_K = 10
+
 #: The paper's grid (``--paper`` / ``--quick``).
 PAPER_CELLS = [("mi", 1), ("mi", 2), ("mi", 3), ("flocking", 2), ("two-stage", 2)]
 
@@ -55,8 +59,10 @@ def trial_sources(
 
     ``None``: the config's (the paper's) source for every trial. ``(x, y)``: that source.
     ``"random"``: for trial i, a source uniform over the area at least
-    ``source_min_distance`` from every start of the largest K of the grid, drawn from the
-    seed sequence (base seed, i, :data:`SOURCE_STREAM`).
+    ``source_min_distance`` from every start of a team of :data:`SOURCE_REFERENCE_K`
+    robots (or of the grid's largest K, if larger), drawn from the seed sequence
+    (base seed, i, :data:`SOURCE_STREAM`). The reference team does not depend on the grid,
+    so separate sweeps (``--robots 1,2`` and ``--robots 3``) meet the same sources.
     """
     if setting is None:
         return [None] * trials
@@ -67,9 +73,10 @@ def trial_sources(
         return [src] * trials
     from slass_env.model.scenario import check_random_source_feasible, default_starts, draw_random_source
 
+    k_ref = max(SOURCE_REFERENCE_K, max(robots))
     config = paper_config(max(robots), cycles)
-    starts = np.array(default_starts(max(robots)), dtype=float)
-    check_random_source_feasible(config.area, starts, config.source_min_distance)
+    starts = np.array(default_starts(k_ref), dtype=float)
+    check_random_source_feasible(config.area, starts, config.source_min_distance, config.stop_radius)
     out = []
     for i in range(trials):
         rng = np.random.default_rng(np.random.SeedSequence([int(base_seed), int(i), SOURCE_STREAM]))
@@ -92,7 +99,10 @@ def trial_specs(
     specs = []
     for policy, k in cells:
         built, policy_id = policy_identity(policy, k)
-        built.check(trial_config(k, cycles, sources[0]))  # a learned agent trained for another K
+        config = trial_config(k, cycles, sources[0])
+        if built.requires_belief is not None:  # the trial runs on the belief the policy reads
+            config = config.replace(belief=built.requires_belief)
+        built.check(config)  # e.g. a learned agent trained for another K
         specs += [
             TrialSpec(policy, k, i, trial_seed(seed, i), cycles, source=sources[i], policy_id=policy_id)
             for i in range(trials)

@@ -29,16 +29,13 @@ def digest(obj: Any, length: int = 16) -> str:
 
 def model_files(model: str) -> list[Path]:
     """The files that the sb3 option ``model`` (a path or a shipped model's name) loads:
-    the model itself and, when present, the metadata JSON that is read beside it."""
+    the weights (or a trusted legacy zip) and, when present, the JSON of the same name
+    beside it (the only metadata the loader reads)."""
     from policies.sb3_policy import resolve_model_path
 
     path = resolve_model_path(model)
-    files = [path]
-    for meta in (path.with_suffix(".json"), path.parent / "metadata.json"):
-        if meta.is_file():
-            files.append(meta)
-            break
-    return files
+    meta = path.with_suffix(".json")
+    return [path, meta] if meta.is_file() else [path]
 
 
 def model_fingerprint(model: str) -> str:

@@ -9,7 +9,7 @@ Layout of ``--out DIR``::
     trials/rejected/          trial files that failed validation on resume, moved aside
     results.csv               all trials' rows, assembled at the end
     summary.md, summary.json  the summary table
-    fig1_trajectories.png, fig2a_rmse.png, ...
+    fig1_trajectories.png, fig2a_rmse_vs_K.png, ...
 
 Every temporary file is ``.<name>.<pid>.<random>.tmp`` beside its target and is removed
 when the write fails (disk full, I/O error), so no sweep leaves one behind or meets
@@ -33,6 +33,15 @@ from .trials import BASE_COLUMNS, TrialSpec
 from .validate import BadTrialFile, parse_trial_csv
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _umask()
+
+
 def atomic_write(path: Path, write: Callable[[IO[bytes]], None]) -> Path:
     """Call ``write(f)`` on a temp file unique to this process beside ``path``, then
     rename it to ``path``; on any failure the temp file is removed and the error raised."""
@@ -44,6 +53,7 @@ def atomic_write(path: Path, write: Callable[[IO[bytes]], None]) -> Path:
             write(f)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600: results are meant to be shared
         os.replace(tmp, path)
     except BaseException as e:
         try:

@@ -58,7 +58,10 @@ def summarise_cell(trials: list[list[dict]], max_cycles: int, d_min: float) -> d
     success = np.array([r["success"] for r in last], dtype=float)
     cycles = np.array([r["cycles_to_finish"] for r in last if r["success"]], dtype=float)
     final_err = np.array([r["source_error"] for r in last], dtype=float)
-    decision_ms = np.array([r["decision_ms"] for t in trials for r in t if r["cycle"] > 0], dtype=float)
+    # one value per trial (its mean decision time), so the estimate and its CI are one statistic
+    decision_ms = np.array(
+        [np.mean([r["decision_ms"] for r in t if r["cycle"] > 0] or [0]) for t in trials], dtype=float
+    )
     min_sep = np.array([min(r["min_separation"] for r in t) for t in trials], dtype=float)
     violating = np.array([sum(r["min_separation"] < d_min for r in t) for t in trials], dtype=float)
     infeasible = np.array([sum(1 - r["planned_feasible"] for r in t) for t in trials], dtype=float)
@@ -71,9 +74,7 @@ def summarise_cell(trials: list[list[dict]], max_cycles: int, d_min: float) -> d
         "final_rmse_m": _rms(final_err) if final_err.size else float("nan"),
         "final_rmse_ci": bootstrap_ci(final_err, _rms),
         "mean_decision_ms": float(decision_ms.mean()) if decision_ms.size else float("nan"),
-        "mean_decision_ms_ci": bootstrap_ci(
-            np.array([np.mean([r["decision_ms"] for r in t if r["cycle"] > 0] or [0]) for t in trials]), np.mean
-        ),
+        "mean_decision_ms_ci": bootstrap_ci(decision_ms, np.mean),
         "smallest_true_separation_m": float(min_sep.min()) if min_sep.size and np.isfinite(min_sep).any() else None,
         "cycles_below_d_min": int(violating.sum()),
         "planned_infeasible_cycles": int(infeasible.sum()),

@@ -75,8 +75,9 @@ class Policy(ABC):
 
     #: name in the registry (:func:`policies.make`)
     name: str = "policy"
-    #: the belief the policy reads (``SLASSConfig.belief``): ``"rbpf"`` or ``"two_stage"``
-    requires_belief: str = "rbpf"
+    #: the belief the policy reads (``SLASSConfig.belief``): ``"rbpf"``, ``"two_stage"``, or
+    #: ``None`` for a policy that reads only the observation (any belief)
+    requires_belief: str | None = "rbpf"
 
     def reset(self, config: SLASSConfig, seed: int | None = None) -> None:
         """Start an episode of ``config``; ``seed`` seeds the policy's own randomness."""
@@ -86,19 +87,24 @@ class Policy(ABC):
         self._last_cycle = 0
 
     def check(self, config: SLASSConfig) -> None:
-        """``ValueError`` if the policy cannot run episodes of ``config`` (e.g. a learned
-        agent trained for another K); called by :meth:`reset` and, before any trial runs,
-        by ``slass run`` and ``slass compare``."""
-        return None
+        """``ValueError`` if the policy cannot run episodes of ``config`` (a scripted policy
+        on another belief than it reads, a learned agent trained for another K); called by
+        :meth:`reset` and, before any trial runs, by ``slass run`` and ``slass compare``."""
+        if self.requires_belief is not None and config.belief != self.requires_belief:
+            raise ValueError(
+                f"belief: policy {self.name!r} reads the {self.requires_belief!r} belief, but the episode's config "
+                f"has belief={config.belief!r}; make the env with belief={self.requires_belief!r}"
+            )
 
     def act(self, decision: Decision) -> np.ndarray:
         """Directions (K, 2), one per robot (zero rows for stopped robots).
 
         A policy that was not reset for this episode (never, for another config, or a
-        decision whose cycle went back) is reset first, unseeded.
+        decision whose cycle went back) is reset first, with seed 0, so that the same
+        episode gives the same decisions; call :meth:`reset` to choose the seed.
         """
         if getattr(self, "config", None) != decision.config or decision.cycle < getattr(self, "_last_cycle", 0):
-            self.reset(decision.config)
+            self.reset(decision.config, seed=0)
         self._last_cycle = decision.cycle
         return self._act(decision)
 

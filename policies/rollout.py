@@ -49,7 +49,7 @@ class EpisodeRecord:
 
 def make_env(config: SLASSConfig, policy: Policy, render_mode: str | None = None) -> SLASSEnv:
     """The Gymnasium env of ``config`` with the belief the policy needs."""
-    if config.belief != policy.requires_belief:
+    if policy.requires_belief is not None and config.belief != policy.requires_belief:
         config = config.replace(belief=policy.requires_belief)
     return SLASSEnv(render_mode=render_mode, config=config)
 

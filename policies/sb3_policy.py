@@ -184,12 +184,12 @@ class SB3Policy(Policy):
         (:func:`policies.projection.project_controls`, on the estimated positions, with
         ``separation_margin``), as the scripted policies do; off by default: the raw
         learned policy, which does not respect d_min by construction.
-    separation_margin: the projection's planning margin (m) above d_min, 0.5 like flocking.
+    separation_margin: the projection's planning margin (m) above d_min (0.5; flocking uses 1).
     trust: allow loading a legacy SB3 ``.zip``, which unpickles (runs) code from the file.
     """
 
     name = "sb3"
-    requires_belief = "rbpf"
+    requires_belief = None  # it reads the observation, whichever belief made it
 
     def __init__(
         self,
@@ -209,6 +209,8 @@ class SB3Policy(Policy):
             path, model = model, None
         if (path is None) == (model is None):
             raise ValueError("SB3Policy needs model= (a shipped model's name, a .pt/.zip path, or an SB3 model)")
+        if model is not None and not hasattr(model, "policy"):
+            raise ValueError(f"model must be a shipped model's name, a .pt/.zip path, or an SB3 model, got {model!r}")
         self.deterministic = bool(deterministic)
         self.project = bool(project)
         if not separation_margin >= 0:
@@ -258,6 +260,7 @@ class SB3Policy(Policy):
 
     def check(self, config: SLASSConfig) -> None:
         """``ValueError`` if the model does not fit episodes of ``config`` (another K)."""
+        super().check(config)
         self._check(config)
 
     def reset(self, config: SLASSConfig, seed: int | None = None) -> None:

@@ -1,4 +1,4 @@
-"""The ``slass`` command: ``run``, ``compare``, ``train``, ``bench``.
+"""The ``slass`` command: ``run``, ``compare``, ``train``, ``bench``, ``calibrate``.
 
 Bad arguments exit with code 2 and a usage line (argparse); every subcommand has ``--help``.
 """

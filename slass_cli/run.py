@@ -19,7 +19,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         description="Run one seeded episode of a policy and save its trajectory figure.",
     )
     run.add_argument("--policy", default="mi", choices=available(), help="policy name (default: mi)")
-    run.add_argument("--model", default=None, help="for --policy sb3: a model zip path or a shipped model name")
+    run.add_argument("--model", default=None, help="for --policy sb3: a shipped agent's name or a .pt path")
     run.add_argument("--robots", type=positive_int, default=3, help="number of robots K (default: 3)")
     run.add_argument("--seed", type=nonneg_int, default=0, help="episode seed (default: 0)")
     run.add_argument("--cycles", type=positive_int, default=None, help="max control cycles (default: the paper's 500)")
@@ -57,6 +57,12 @@ def cmd_run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     except (ValueError, FileNotFoundError) as e:
         parser.error(str(e))
     out = Path(args.out)
+    try:  # refuse an unusable --out before the episode runs
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        parser.error(f"--out {out}: {e.strerror or e}")
+    if not os.access(out, os.W_OK):
+        parser.error(f"--out {out}: the folder is not writable")
     with tqdm(
         total=config.max_cycles,
         desc=f"{args.policy} K={args.robots} seed {args.seed}",

@@ -1,14 +1,16 @@
 """SLASS: multi-robot RF simultaneous localization and source seeking.
 
-The package is built in floors, each importing only the floors below it:
+The package is built in floors, each importing only the floors below it (the rest of the
+project stands on them: ``policies``, then ``experiments`` / ``train`` / ``benchmarks``,
+then the ``slass`` command in ``slass_cli``):
 
-1. :mod:`slass_env.model`: :class:`SLASSConfig`, the range and motion models, the
+0. :mod:`slass_env.model`: :class:`SLASSConfig`, the range and motion models, the
    :class:`Scenario` of an episode, the ground-truth :class:`World` (pure numpy);
-2. :mod:`slass_env.belief`: the :class:`Belief` interface, :class:`RBPF`,
+1. :mod:`slass_env.belief`: the :class:`Belief` interface, :class:`RBPF`,
    :class:`TwoStageFilter`, their registry and the readable reference filter;
-3. :mod:`slass_env.task`: :class:`SLASSCore` (one episode: world + belief + rewards) and
+2. :mod:`slass_env.task`: :class:`SLASSCore` (one episode: world + belief + rewards) and
    the observations built from the belief;
-4. :mod:`slass_env.envs`: ``gym.make("SLASS-v0")`` (:class:`SLASSEnv`, centralised) and
+3. :mod:`slass_env.envs`: ``gym.make("SLASS-v0")`` (:class:`SLASSEnv`, centralised) and
    :func:`parallel_env` / :func:`env` (PettingZoo, one agent per robot).
 """
 

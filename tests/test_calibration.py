@@ -55,11 +55,23 @@ def test_the_maximum_is_a_maximum():
         ([1.0, 2.0, 3.0], [1.0, 2.0], "ranges"),
         ([5.0, 5.0, 5.0], [5.0, 5.1, 4.9], "all be equal"),
         ("abc", [1.0, 2.0, 3.0], "distances"),
+        ([1.0, 2.0, 3.0], [1 + 1j, 2.0, 3.0], "ranges must be real"),
+        ([1.0, 2.0, 3.0], ["a", "b", "c"], "ranges must be real"),
+        (np.linspace(0.01, 0.05, 50), np.linspace(0.01, 0.05, 50), "cannot be identified"),
     ],
 )
 def test_bad_labelled_data_is_refused_naming_it(distances, ranges, field):
     with pytest.raises(ValueError, match=field):
         calibrate_range_model(distances, ranges)
+
+
+def test_variance_floor_must_be_a_positive_number():
+    r = np.linspace(1, 100, 20)
+    for bad in (True, 0.0, -1.0, float("nan"), "0.01"):
+        with pytest.raises(ValueError, match="variance_floor"):
+            calibrate_range_model(r, r, variance_floor=bad)
+    z = TRUE[0].sample(r, np.random.default_rng(0))
+    assert calibrate_range_model(r, z, variance_floor=np.float32(0.01)).num_points == 20
 
 
 def test_slass_calibrate_prints_the_fit_and_the_config_line(tmp_path, capsys):

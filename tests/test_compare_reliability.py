@@ -36,9 +36,9 @@ def tree(path: Path) -> list[str]:
 
 
 def copy_model(name: str, dest: Path) -> Path:
-    """A shipped model and its metadata copied to ``dest`` (a .zip path)."""
+    """A shipped model and its metadata copied to ``dest`` (a .pt path)."""
     dest.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(MODELS / f"{name}.zip", dest)
+    shutil.copyfile(MODELS / f"{name}.pt", dest)
     shutil.copyfile(MODELS / f"{name}.json", dest.with_suffix(".json"))
     return dest
 
@@ -65,10 +65,10 @@ def test_every_part_of_a_trial_changes_its_identity():
 
 def test_model_paths_never_share_trial_files_and_a_replaced_model_is_rerun(tmp_path, capsys):
     paths = [
-        copy_model("ppo_K2", tmp_path / "a" / "b.zip"),
-        copy_model("ppo_K2", tmp_path / "a_b.zip"),
-        copy_model("ppo_K2", tmp_path / "x:y.zip"),
-        copy_model("ppo_K2", tmp_path / "x-y.zip"),
+        copy_model("ppo_K2", tmp_path / "a" / "b.pt"),
+        copy_model("ppo_K2", tmp_path / "a_b.pt"),
+        copy_model("ppo_K2", tmp_path / "x:y.pt"),
+        copy_model("ppo_K2", tmp_path / "x-y.pt"),
     ]
     out = tmp_path / "out"
     argv = ["--policies", ",".join(f"sb3:{p}" for p in paths), "--robots", "2", "--trials", "1", "--cycles", "5"]
@@ -95,7 +95,7 @@ def test_a_model_replaced_after_planning_fails_its_trial_instead_of_running_the_
     from experiments.grid import trial_specs
     from experiments.trials import run_trial
 
-    path = copy_model("ppo_K2", tmp_path / "m.zip")
+    path = copy_model("ppo_K2", tmp_path / "m.pt")
     (spec,) = trial_specs([(f"sb3:{path}", 2)], trials=1, cycles=5, seed=0)
     copy_model("sac_K2", path)  # replaced between the plan and the trial
     result = run_trial(spec)
@@ -175,8 +175,8 @@ def read_only_dir(tmp_path):
 
 def _bad_model(tmp_path: Path, which: str) -> Path:
     if which == "truncated":
-        data = (MODELS / "ppo_K2.zip").read_bytes()
-        path = tmp_path / "truncated.zip"
+        data = (MODELS / "ppo_K2.pt").read_bytes()
+        path = tmp_path / "truncated.pt"
         path.write_bytes(data[: len(data) // 2])
     elif which == "garbage":
         path = tmp_path / "garbage.zip"

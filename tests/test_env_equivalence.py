@@ -96,9 +96,9 @@ def assert_infos_agree(k, g_info, p_infos):
         assert_same(g_info, info, f"info of robot_{i}")
 
 
-@pytest.mark.parametrize("k,estimator", [(1, "rbpf"), (2, "rbpf"), (3, "rbpf"), (2, "two_stage"), (3, "two_stage")])
-def test_gym_and_parallel_envs_give_the_same_trajectory(k, estimator):
-    cfg = dict(num_robots=k, belief=estimator, max_cycles=10, **SMALL)
+@pytest.mark.parametrize("k,belief", [(1, "rbpf"), (2, "rbpf"), (3, "rbpf"), (2, "two_stage"), (3, "two_stage")])
+def test_gym_and_parallel_envs_give_the_same_trajectory(k, belief):
+    cfg = dict(num_robots=k, belief=belief, max_cycles=10, **SMALL)
     genv = gym.make("SLASS-v0", **cfg)
     penv = slass_env.parallel_env(**cfg)
     g, p = genv.unwrapped, penv

@@ -453,7 +453,7 @@ def test_ground_truth_views_are_read_only_copies(k):
     env.close()
 
 
-def test_belief_is_the_chosen_estimator():
+def test_belief_is_the_chosen_one():
     env = make(2, belief="two_stage")
     env.reset(seed=0)
     assert isinstance(env.unwrapped.belief, TwoStageFilter)
@@ -579,10 +579,10 @@ def test_single_robot_success_bonus():
 PLAN = [(123, 15), (None, 15), (7, 15), (None, 15)]
 
 
-@pytest.mark.parametrize("k,estimator", [(1, "rbpf"), (3, "rbpf"), (2, "two_stage")])
-def test_same_seed_same_actions_same_episodes(k, estimator):
-    a = run_plan(make(k, max_cycles=12, belief=estimator), PLAN)
-    b = run_plan(make(k, max_cycles=12, belief=estimator), PLAN)
+@pytest.mark.parametrize("k,belief", [(1, "rbpf"), (3, "rbpf"), (2, "two_stage")])
+def test_same_seed_same_actions_same_episodes(k, belief):
+    a = run_plan(make(k, max_cycles=12, belief=belief), PLAN)
+    b = run_plan(make(k, max_cycles=12, belief=belief), PLAN)
     assert [rec[0] for rec in a].count("reset") == 4
     assert any(rec[0] == "step" and rec[4] for rec in a), "some episode should truncate at max_cycles"
     assert len(a) == len(b)

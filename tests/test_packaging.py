@@ -4,6 +4,7 @@ from an installed wheel, not only from a clone)."""
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 import zipfile
@@ -41,6 +42,7 @@ def test_bench_quick_runs_every_benchmark():
 
 @pytest.mark.slow
 def test_wheel_carries_benchmarks_command_agents_and_type_markers(tmp_path):
+    build_dir_existed = (ROOT / "build").exists()
     res = subprocess.run(
         [
             sys.executable,
@@ -58,6 +60,8 @@ def test_wheel_carries_benchmarks_command_agents_and_type_markers(tmp_path):
         text=True,
         timeout=600,
     )
+    if not build_dir_existed:  # setuptools builds in the source tree: leave it as it was
+        shutil.rmtree(ROOT / "build", ignore_errors=True)
     assert res.returncode == 0, res.stderr[-3000:]
     (wheel,) = tmp_path.glob("slass-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())

@@ -207,3 +207,62 @@ def test_sb3_policy_by_name_or_path():
     assert by_name.path == by_path.path
     with pytest.raises(ValueError, match="K = 3"):
         by_name.check(SLASSConfig(num_robots=3))
+
+
+def test_replace_num_robots_rederives_the_starts_and_the_particle_preset():
+    c = SLASSConfig(num_robots=2).replace(num_robots=3)
+    assert c.robot_starts == slass_env.model.default_starts(3) and c.num_robot_particles == 300
+    c = SLASSConfig.paper(1).replace(num_robots=2)
+    assert (c.num_robot_particles, c.num_source_particles) == (100, 100)
+    kept = SLASSConfig(num_robots=2, num_robot_particles=7).replace(num_robots=3)
+    assert kept.num_robot_particles == 7  # a value the user chose is kept
+
+
+def test_a_random_source_setting_that_cannot_be_met_is_refused_at_construction():
+    with pytest.raises(ValueError, match="source_min_distance"):
+        SLASSConfig(num_robots=1, robot_starts=((75.0, 75.0),), source_position="random", source_min_distance=106.0)
+    env = gym_env(num_robots=1, robot_starts=((75.0, 75.0),), source_min_distance=106.0)
+    with pytest.raises(ValueError, match="source_min_distance"):  # the same check for a reset option
+        env.reset(seed=0, options={"source_position": "random"})
+
+
+def test_a_random_source_is_found_whenever_the_config_is_accepted():
+    """At the smallest accepted feasible share, rejection sampling still finds a source."""
+    cfg = SLASSConfig(num_robots=1, robot_starts=((75.0, 75.0),), source_position="random", source_min_distance=98.0)
+    env = SLASSEnv(config=cfg.replace(**SMALL))
+    for seed in range(20):
+        env.reset(seed=seed)
+        assert np.hypot(*(env.true_source_position - 75.0)) >= 98.0
+
+
+def test_unknown_reset_option_warns_once_per_reset():
+    import warnings
+
+    env = gym_env()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        env.reset(seed=0, options={"sourc_position": (1.0, 1.0)})
+    assert len([w for w in caught if "sourc_position" in str(w.message)]) == 1
+
+
+@pytest.mark.parametrize("value", [((True, False), (5.0, 0.0)), np.array([[True, False], [False, True]])])
+def test_booleans_are_not_positions(value):
+    with pytest.raises(ValueError, match="robot_starts"):
+        SLASSConfig(num_robots=2, robot_starts=value)
+    with pytest.raises(ValueError, match="source_position"):
+        gym_env().reset(seed=0, options={"source_position": (True, False)})
+
+
+def test_large_teams_build_quickly_and_absurd_sizes_are_refused():
+    big = SLASSConfig(
+        num_robots=1000,
+        num_robot_particles=2,
+        num_source_particles=2,
+        area=(0, 0, 400, 400),
+        source_position=(390.0, 390.0),
+    )
+    assert len(big.robot_starts) == 1000
+    with pytest.raises(ValueError, match="num_robots"):
+        SLASSConfig(num_robots=10**6)
+    with pytest.raises(ValueError, match="num_robot_particles x num_source_particles"):
+        SLASSConfig(num_robot_particles=10**5, num_source_particles=10**4)

@@ -1,4 +1,4 @@
-"""Floor 2, the belief: particle filters over the robots and the source (eq. 6-9).
+"""Floor 1, the belief: particle filters over the robots and the source (eq. 6-9).
 
 One interface (:class:`Belief`), the paper's :class:`RBPF`, the two-stage benchmark
 :class:`TwoStageFilter`, a registry (:func:`make_belief`, :func:`register_belief`) and the

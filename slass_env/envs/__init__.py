@@ -1,2 +1,2 @@
-"""Floor 4, the environments: thin Gymnasium and PettingZoo adapters over the task core,
+"""Floor 3, the environments: thin Gymnasium and PettingZoo adapters over the task core,
 and matplotlib rendering."""

@@ -11,6 +11,7 @@ from numpy.typing import ArrayLike
 
 from ..model.checks import check_array
 from ..model.config import SLASSConfig
+from ..model.scenario import check_options
 from .adapter import CoreAdapter
 
 
@@ -120,7 +121,7 @@ class SLASSEnv(CoreAdapter, gym.Env):
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
-        self.core.check_options(options)  # a bad option changes nothing, not even the generator
+        check_options(self.config, options, warn=True)  # a bad option changes nothing, not even the generator
         super().reset(seed=seed)
         self.core.reset(self.np_random, options)
         if self.render_mode == "human":

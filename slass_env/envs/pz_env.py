@@ -14,6 +14,7 @@ from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from ..model.checks import check_array
 from ..model.config import SLASSConfig
+from ..model.scenario import check_options
 from .adapter import CoreAdapter
 
 #: How the reward is shared among the agents.
@@ -134,7 +135,7 @@ class SLASSParallelEnv(CoreAdapter, ParallelEnv):
 
     # ------------------------------------------------------------------ API
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
-        self.core.check_options(options)  # a bad option changes nothing
+        check_options(self.config, options, warn=True)  # a bad option changes nothing
         if seed is not None or self.np_random is None:
             self.np_random, _ = seeding.np_random(seed)
         self.core.reset(self.np_random, options)

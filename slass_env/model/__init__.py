@@ -1,4 +1,4 @@
-"""Floor 1, the model: the paper's world as pure numpy (no gymnasium, no filter).
+"""Floor 0, the model: the paper's world as pure numpy (no gymnasium, no filter).
 
 :class:`SLASSConfig` (every parameter), :class:`RangeModel` (eq. 1-2), the motion model
 (eq. 3-5), the :class:`Scenario` of an episode and the ground-truth :class:`World`.

@@ -45,15 +45,20 @@ class Calibration:
         )
 
 
+def _as_real_vector(name: str, value: ArrayLike) -> np.ndarray:
+    a = np.asarray(value) if not isinstance(value, str) else np.asarray([value])
+    if a.dtype == object or a.dtype.kind not in "iuf":
+        raise ValueError(f"{name} must be real numbers, got dtype {a.dtype}")
+    if a.ndim != 1:
+        raise ValueError(f"{name} must be a 1-D array, got shape {a.shape}")
+    return a.astype(float)
+
+
 def _check(distances: ArrayLike, ranges: ArrayLike, variance_floor: float) -> tuple[np.ndarray, np.ndarray, float]:
-    r = np.asarray(distances, dtype=float) if not isinstance(distances, str) else None
-    z = np.asarray(ranges, dtype=float) if not isinstance(ranges, str) else None
-    if r is None or r.ndim != 1:
-        raise ValueError(f"distances must be a 1-D array of numbers, got {distances!r:.80}")
-    if z is None or z.shape != r.shape:
-        raise ValueError(
-            f"ranges must be a 1-D array of the same length as distances ({r.size}), got shape {np.shape(ranges)}"
-        )
+    r = _as_real_vector("distances", distances)
+    z = _as_real_vector("ranges", ranges)
+    if z.shape != r.shape:
+        raise ValueError(f"ranges must have the length of distances ({r.size}), got {z.size}")
     if r.size < MIN_POINTS:
         raise ValueError(f"distances: a fit needs at least {MIN_POINTS} labelled ranges, got {r.size}")
     if not np.all(np.isfinite(r)):
@@ -64,7 +69,10 @@ def _check(distances: ArrayLike, ranges: ArrayLike, variance_floor: float) -> tu
         raise ValueError(f"distances must be >= 0, got {float(r.min())}")
     if np.ptp(r) <= 0:
         raise ValueError("distances must not all be equal: alpha0 and alpha cannot be told apart")
-    if not (isinstance(variance_floor, (int, float)) and math.isfinite(variance_floor) and variance_floor > 0):
+    floor_ok = isinstance(variance_floor, (int, float, np.integer, np.floating)) and not isinstance(
+        variance_floor, bool
+    )
+    if not (floor_ok and math.isfinite(variance_floor) and variance_floor > 0):
         raise ValueError(f"variance_floor must be a finite number > 0, got {variance_floor!r}")
     return r, z, float(variance_floor)
 
@@ -112,6 +120,11 @@ def calibrate_range_model(distances: ArrayLike, ranges: ArrayLike, variance_floo
     a0, a = _wls(r, z, np.maximum(r * s2, floor))
     if not a > 0:
         raise ValueError(f"ranges: the fitted gain alpha = {a:.4g} is not positive; do the ranges grow with distance?")
+    if np.count_nonzero(r * s2 > floor) < MIN_POINTS:
+        raise ValueError(
+            f"distances: sigma_z2 cannot be identified: at the fit, fewer than {MIN_POINTS} ranges have a variance "
+            f"above the floor ({floor:g} m^2); label ranges at longer distances"
+        )
     theta = np.array([a0, a, s2])
     stderr = _standard_errors(theta, r, z, floor)
     return Calibration(RangeModel(a0, a, s2, floor), stderr, -_neg_log_likelihood(theta, r, z, floor), int(r.size))

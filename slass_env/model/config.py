@@ -23,6 +23,7 @@ from .scenario import (
     check_random_source_feasible,
     check_source,
     check_starts,
+    check_starts_clear_of_source,
     default_starts,
 )
 
@@ -32,6 +33,12 @@ PAPER_PARTICLES: dict[int, tuple[int, int]] = {1: (30, 30), 2: (100, 100), 3: (3
 #: Names of the registered beliefs; :func:`slass_env.belief.register_belief` adds to it, so
 #: a config naming an unknown belief is refused when it is made.
 BELIEF_NAMES: set[str] = set()
+
+#: Largest M_r x M_s accepted (8 bytes x 2 coordinates each: 1.6 GB of source particles).
+MAX_PARTICLES = 10**8
+
+#: Largest team accepted.
+MAX_ROBOTS = 1000
 
 #: (M_r, M_s) for teams larger than the paper's.
 LARGE_TEAM_PARTICLES: tuple[int, int] = (300, 300)
@@ -145,8 +152,20 @@ class SLASSConfig:
         return tuple(f.name for f in dataclasses.fields(cls))
 
     def replace(self, **changes: Any) -> SLASSConfig:
-        """A copy with some fields changed (validated again)."""
-        return type(self).from_kwargs(**{**self.to_dict(), **changes})
+        """A copy with some fields changed (validated again).
+
+        Fields that were derived from ``num_robots`` (the default starts and the particle
+        preset) follow a change of ``num_robots`` unless they are changed too.
+        """
+        fields = self.to_dict()
+        k_new = changes.get("num_robots", self.num_robots)
+        if k_new != self.num_robots:
+            derived = {"robot_starts": tuple(default_starts(self.num_robots))}
+            derived["num_robot_particles"], derived["num_source_particles"] = default_particles(self.num_robots)
+            for name, value in derived.items():
+                if name not in changes and getattr(self, name) == value:
+                    fields[name] = None
+        return type(self).from_kwargs(**{**fields, **changes})
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-Python dict of the fields (JSON-serialisable)."""
@@ -221,6 +240,8 @@ def _number(
 def _validate_model(cfg: SLASSConfig) -> None:
     """num_robots, the geometry (area, starts, source) and the range and motion models."""
     _count(cfg, "num_robots")
+    if cfg.num_robots > MAX_ROBOTS:
+        raise ValueError(f"num_robots must be at most {MAX_ROBOTS}, got {cfg.num_robots}")
     for name in ("alpha0", "sigma_c2"):
         _number(cfg, name, low=0.0 if name == "sigma_c2" else None)
     for name in ("alpha", "sigma_z2", "range_variance_floor", "step_length"):
@@ -243,19 +264,9 @@ def _validate_task(cfg: SLASSConfig) -> None:
         _number(cfg, name, low=0.0)
     _count(cfg, "max_cycles")
     if cfg.random_source:
-        if cfg.source_min_distance <= cfg.stop_radius:
-            raise ValueError(
-                f"source_min_distance ({cfg.source_min_distance}) must exceed stop_radius "
-                f"({cfg.stop_radius}): a source that close would end the episode at the start"
-            )
-        check_random_source_feasible(cfg.area, cfg.starts_array, cfg.source_min_distance)
+        check_random_source_feasible(cfg.area, cfg.starts_array, cfg.source_min_distance, cfg.stop_radius)
     else:
-        d_src = np.hypot(*(cfg.starts_array - np.asarray(cfg.source_position)).T)
-        if np.any(d_src <= cfg.stop_radius):
-            raise ValueError(
-                f"robot_starts: robot {int(np.argmax(d_src <= cfg.stop_radius))} starts within stop_radius "
-                f"({cfg.stop_radius} m) of the source: the episode would be over before it begins"
-            )
+        check_starts_clear_of_source(cfg.starts_array, np.asarray(cfg.source_position), cfg.stop_radius)
 
 
 def _validate_belief(cfg: SLASSConfig) -> None:
@@ -267,6 +278,11 @@ def _validate_belief(cfg: SLASSConfig) -> None:
         _set(cfg, "num_robot_particles", m_r)
     if cfg.num_source_particles is None:
         _set(cfg, "num_source_particles", m_s)
+    if cfg.num_robot_particles * cfg.num_source_particles > MAX_PARTICLES:
+        raise ValueError(
+            f"num_robot_particles x num_source_particles must be at most {MAX_PARTICLES:g} "
+            f"(memory), got {cfg.num_robot_particles} x {cfg.num_source_particles}"
+        )
     if not isinstance(cfg.belief, str) or cfg.belief not in BELIEF_NAMES:
         raise ValueError(f"belief must be one of {sorted(BELIEF_NAMES)}, got {cfg.belief!r}")
     _number(cfg, "sigma_s2", low=0.0)

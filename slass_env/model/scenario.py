@@ -44,25 +44,26 @@ def default_starts(num_robots: int, spacing: float = 5.0) -> tuple[tuple[float, 
     """
     if num_robots <= len(PAPER_STARTS):
         return PAPER_STARTS[:num_robots]
+    n = int(np.ceil(np.sqrt(num_robots))) + 1  # the (n+1) x (n+1) corner of the lattice holds enough cells
+    # square by square (side 2, 3, ...), each square's new cells nearest the origin first
+    cells = sorted(
+        ((i, j) for i in range(n + 1) for j in range(n + 1)),
+        key=lambda c: (max(2, c[0], c[1]), c[0] ** 2 + c[1] ** 2, -c[0]),
+    )
     starts = list(PAPER_STARTS)
-    n = 1
-    while len(starts) < num_robots:
-        n += 1
-        cells = [(i, j) for i in range(n + 1) for j in range(n + 1)]
-        cells.sort(key=lambda c: (c[0] ** 2 + c[1] ** 2, -c[0]))
-        for i, j in cells:
-            p = (spacing * i, spacing * j)
-            if p not in starts:
-                starts.append(p)
-            if len(starts) == num_robots:
-                break
+    for i, j in cells:
+        p = (spacing * i, spacing * j)
+        if p not in starts[:3]:
+            starts.append(p)
+        if len(starts) == num_robots:
+            break
     return tuple(starts)
 
 
 def finite_lengths(name: str, value: Any, shape: tuple[int, ...], what: str) -> np.ndarray:
     """``value`` as a float array of ``shape`` with finite entries of at most
     :data:`MAX_LENGTH` m, or a ``ValueError`` naming ``name`` (``what`` says what is expected)."""
-    if isinstance(value, str):
+    if isinstance(value, str) or _holds_bool(value):
         raise ValueError(f"{name} must be {what}, got {value!r}")
     try:
         arr = np.asarray(value, dtype=float)
@@ -75,6 +76,17 @@ def finite_lengths(name: str, value: Any, shape: tuple[int, ...], what: str) -> 
     if np.any(np.abs(arr) > MAX_LENGTH):
         raise ValueError(f"{name} must be within +-{MAX_LENGTH:g} m (larger values overflow), got {value!r}")
     return arr
+
+
+def _holds_bool(value: Any) -> bool:
+    """True for a bool, a bool array, or a (nested) list/tuple holding one: not a length."""
+    if isinstance(value, (bool, np.bool_)):
+        return True
+    if isinstance(value, np.ndarray):
+        return value.dtype.kind == "b"
+    if isinstance(value, (list, tuple)):
+        return any(_holds_bool(v) for v in value)
+    return False
 
 
 def as_float_tuple(name: str, value: Any, n: int) -> tuple[float, ...]:
@@ -109,19 +121,48 @@ def check_starts(name: str, starts: Any, num_robots: int) -> tuple[tuple[float, 
         np.fill_diagonal(d, np.inf)
         if np.min(d) <= 0.0:
             i, j = np.unravel_index(np.argmin(d), d.shape)
-            raise ValueError(f"{name}: robots {i} and {j} start on each other at {tuple(arr[i])}")
+            raise ValueError(
+                f"{name}: robots {i} and {j} start on each other at ({float(arr[i, 0]):g}, {float(arr[i, 1]):g})"
+            )
     return tuple((float(x), float(y)) for x, y in arr)
 
 
-def check_random_source_feasible(area: Sequence[float], starts: np.ndarray, min_distance: float) -> None:
-    """Refuse a random-source setting in which no point of ``area`` is ``min_distance`` from every start."""
+#: A random-source setting must leave at least this share of the area feasible, so that
+#: rejection sampling finds a source at once (the chance of 4096 misses is below 1e-17).
+MIN_FEASIBLE_SHARE = 0.01
+
+
+def check_random_source_feasible(
+    area: Sequence[float], starts: np.ndarray, min_distance: float, stop_radius: float
+) -> None:
+    """Refuse a random-source setting that cannot be met: ``min_distance`` at most the
+    stop radius, or less than :data:`MIN_FEASIBLE_SHARE` of ``area`` at least
+    ``min_distance`` from every start (estimated on a 65 x 65 grid)."""
+    if min_distance <= stop_radius:
+        raise ValueError(
+            f"source_min_distance ({min_distance:g}) must exceed stop_radius ({stop_radius:g}): "
+            "a source that close would end the episode at the start"
+        )
     x0, y0, x1, y1 = area
     gx, gy = np.meshgrid(np.linspace(x0, x1, 65), np.linspace(y0, y1, 65))
     grid = np.stack([gx.ravel(), gy.ravel()], axis=1)
-    if not np.any(min_distance_to(grid, starts) >= min_distance):
+    share = float(np.mean(min_distance_to(grid, starts) >= min_distance))
+    if share < MIN_FEASIBLE_SHARE:
         raise ValueError(
-            f"source_min_distance ({min_distance} m): no point of area {tuple(area)} is that far "
-            f"from every start; lower it or enlarge the area"
+            f"source_min_distance ({min_distance:g} m): only {100 * share:.2g} % of area "
+            f"{tuple(float(a) for a in area)} is that far from every start (at least "
+            f"{100 * MIN_FEASIBLE_SHARE:g} % is needed); lower it or enlarge the area"
+        )
+
+
+def check_starts_clear_of_source(starts: np.ndarray, source: np.ndarray, stop_radius: float) -> None:
+    """Refuse starts within the stop radius of the source: the episode would be over at once."""
+    d = np.hypot(*(np.asarray(starts) - np.asarray(source)).T)
+    if np.any(d <= stop_radius):
+        k = int(np.argmax(d <= stop_radius))
+        raise ValueError(
+            f"robot_starts: robot {k} starts within stop_radius ({stop_radius:g} m) of the source "
+            f"({float(source[0]):g}, {float(source[1]):g}): the episode would be over before it begins"
         )
 
 
@@ -149,21 +190,21 @@ def draw_random_source(
     raise RuntimeError(f"no source found {min_distance} m from every start after {_ATTEMPTS * _CANDIDATES} draws")
 
 
-def check_options(config: SLASSConfig, options: dict | None) -> dict:
+def check_options(config: SLASSConfig, options: dict | None, *, warn: bool = False) -> dict:
     """Validated reset ``options`` (``source_position``, ``robot_starts``) for ``config``.
 
     Each value is checked as the config's field is (``ValueError`` naming it); ``None``
     values and missing keys mean "as the config says". Returns the resolved
     ``source_position`` (a (2,) array or ``"random"``) and, when given, ``robot_starts``.
-    Nothing is drawn.
+    Nothing is drawn. ``warn``: warn about unknown keys (the env adapters do, once a reset).
     """
     if options is None:
         options = {}
     if not isinstance(options, dict):
         raise ValueError(f"options must be a dict, got {type(options).__name__}")
     unknown = sorted(set(options) - set(OPTION_NAMES))
-    if unknown:  # other tools' options pass through (PettingZoo's API test sends some); say so
-        warnings.warn(f"ignoring unknown reset option(s) {unknown}; SLASS reads {list(OPTION_NAMES)}", stacklevel=4)
+    if unknown and warn:  # other tools' options pass through (PettingZoo's API test sends some); say so
+        warnings.warn(f"ignoring unknown reset option(s) {unknown}; SLASS reads {list(OPTION_NAMES)}", stacklevel=3)
     out: dict = {}
     starts = np.array(config.robot_starts)
     if options.get("robot_starts") is not None:
@@ -172,21 +213,11 @@ def check_options(config: SLASSConfig, options: dict | None) -> dict:
     source = options.get("source_position")
     source = config.source_position if source is None else source
     if isinstance(source, str) and source == RANDOM:
-        if config.source_min_distance <= config.stop_radius:
-            raise ValueError(
-                f"source_position 'random' needs source_min_distance ({config.source_min_distance}) "
-                f"> stop_radius ({config.stop_radius})"
-            )
-        check_random_source_feasible(config.area, starts, config.source_min_distance)
+        check_random_source_feasible(config.area, starts, config.source_min_distance, config.stop_radius)
         out["source_position"] = RANDOM
     else:
         src = np.array(check_source("source_position", source, config.area))
-        d = np.hypot(*(starts - src).T)
-        if np.any(d <= config.stop_radius):
-            raise ValueError(
-                f"robot_starts: robot {int(np.argmax(d <= config.stop_radius))} starts within "
-                f"stop_radius ({config.stop_radius} m) of the source {tuple(src)}"
-            )
+        check_starts_clear_of_source(starts, src, config.stop_radius)
         out["source_position"] = src
     return out
 

@@ -1,4 +1,4 @@
-"""Floor 3, the task: one episode of world + belief + rewards (:class:`SLASSCore`) and the
+"""Floor 2, the task: one episode of world + belief + rewards (:class:`SLASSCore`) and the
 observation vectors built from the belief (:class:`ObservationBuilder`)."""
 
 from .core import SLASSCore, StepOutcome
