@@ -1,27 +1,24 @@
-"""The one belief interface (:class:`Belief`) and what the particle beliefs share
-(:class:`ParticleBelief`: construction, prediction, the update's outline, estimates).
+"""The one belief interface (:class:`Belief`) and the single-env particle belief
+(:class:`ParticleBelief`: env i of a :class:`~slass_env.belief.batch.BatchedParticleBelief`).
 
 Policies, the task core and the observations read a belief only through :class:`Belief`.
-A new belief (a robust likelihood, a decentralised one) subclasses
-:class:`ParticleBelief`, implements ``_initial_source_store``, ``_weight``,
-``_resample``, ``_source_points_and_weights`` and ``source_hypotheses``, and registers
-itself with :func:`slass_env.belief.register_belief`.
+A new particle belief (a robust likelihood, a decentralised one) subclasses
+:class:`~slass_env.belief.batch.BatchedParticleBelief` (the batched arrays and kernels),
+adds a :class:`ParticleBelief` subclass naming it as ``batched_class`` (the single-env
+interface, for free) with its ``source_hypotheses``, and registers the latter with
+:func:`slass_env.belief.register_belief`.
 """
 
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
-from typing import Protocol, runtime_checkable
+from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
 from ..model.checks import check_array, check_controls, check_ranges
 from ..model.config import SLASSConfig
-from ..model.geometry import pair_indices
-from ..model.motion import motion_step
+from .batch import BatchedParticleBelief, as_rng
 from .health import FilterHealth
-from .likelihood import gate_ranges
-from .resampling import effective_sample_size
 
 
 @runtime_checkable
@@ -63,12 +60,6 @@ class Belief(Protocol):
     def source_hypotheses(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]: ...
 
 
-def as_rng(rng: np.random.Generator | int | None) -> np.random.Generator:
-    if isinstance(rng, np.random.Generator):
-        return rng
-    return np.random.default_rng(rng)
-
-
 def readonly(a: np.ndarray) -> np.ndarray:
     """A read-only view of ``a``."""
     v = a.view()
@@ -76,36 +67,21 @@ def readonly(a: np.ndarray) -> np.ndarray:
     return v
 
 
-def weighted_mean_cov(points: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Weighted mean and covariance of ``points (N, ..., 2)`` with normalised ``weights (N,)``.
+class ParticleBelief:
+    """One env's particle belief: robot particles x^(i) (M_r, K, 2) with log weights, and R
+    source sets of S particles, as a view of env ``i`` of a batched belief.
 
-    Returns ``mean (..., 2)`` and ``cov (..., 2, 2)``.
+    ``ParticleBelief(config, rng, robot_starts=..., gate_sigma=...)`` makes a batch of one
+    env of ``batched_class`` (construction of section II: every robot particle on the true
+    starts, default ``config.robot_starts``; source particles i.i.d. uniform over
+    ``config.area``; uniform weights) and shows its env 0. :meth:`view` shows env i of an
+    existing batch (read-only when the batch has more than one env: advance the batch).
+    :meth:`predict` is eq. (4)-(5) and the source jitter; :meth:`update` checks the
+    ranges, weights (eq. 8-9, with the outlier gate) and resamples. Estimates are cached
+    until the particles next change; returned arrays are fresh copies.
     """
-    flat = points.reshape(points.shape[0], -1)
-    mean = weights @ flat
-    d = flat - mean
-    wd = d * weights[:, None]
-    lead = points.shape[1:-1]
-    dd = d.reshape((points.shape[0], -1, 2))
-    wdd = wd.reshape(dd.shape)
-    cov = np.einsum("nai,naj->aij", wdd, dd) if lead else wdd[:, 0].T @ dd[:, 0]
-    return mean.reshape(points.shape[1:]), cov.reshape(lead + (2, 2))
 
-
-class ParticleBelief(ABC):
-    """Robot particles x^(i) (M_r, K, 2) with log weights, and R source sets of S particles.
-
-    Construction (section II): every robot particle on the true starts (``robot_starts``,
-    default ``config.robot_starts``), source particles i.i.d. uniform over
-    ``config.area``, uniform weights. :meth:`predict` is eq. (4)-(5) and the source jitter
-    of section IV; :meth:`update` checks the ranges, runs the subclass's ``_weight`` (with
-    the outlier gate of :meth:`_gate`) and ``_resample``. Estimates are cached until the
-    particles next change; returned arrays are fresh copies.
-
-    Subclasses keep their source particles in ``self._source``, in whatever layout their
-    kernels want (its shape is the shape of the source jitter drawn), with log weights
-    ``self.log_source_weights (R, S)``.
-    """
+    batched_class: ClassVar[type[BatchedParticleBelief]]
 
     def __init__(
         self,
@@ -117,48 +93,65 @@ class ParticleBelief(ABC):
     ):
         if not isinstance(config, SLASSConfig):
             raise ValueError(f"config must be a SLASSConfig, got {type(config).__name__}")
-        if not gate_sigma > 0:
-            raise ValueError(f"gate_sigma must be > 0, got {gate_sigma!r}")
-        self.config = config
-        self.range_model = config.range_model
-        self.rng = as_rng(rng)
-        self.gate_sigma = float(gate_sigma)
-        self.num_robots = k = config.num_robots
-        self.num_robot_particles = m_r = config.num_robot_particles
-        starts = config.starts_array if robot_starts is None else check_array("robot_starts", robot_starts, (k, 2))
-        self._pairs = pair_indices(k)
-        self._robot_particles = np.broadcast_to(starts, (m_r, k, 2)).copy()
-        r, s = self._source_sets()
-        self.num_source_particles = s
-        self._source = self._initial_source_store(r, s)
-        self.log_robot_weights = np.full(m_r, -np.log(m_r))
-        self.log_source_weights = np.full((r, s), -np.log(s))
-        self.health = FilterHealth()
-        self._estimates: dict = {}  # cache of the estimates, cleared whenever the particles change
+        starts = None if robot_starts is None else check_array("robot_starts", robot_starts, (config.num_robots, 2))
+        self._bind(self.batched_class(config, [as_rng(rng)], robot_starts=starts, gate_sigma=gate_sigma), 0)
 
-    # ----------------------------------------------------------------- layout (subclass)
-    @abstractmethod
-    def _source_sets(self) -> tuple[int, int]:
-        """(R, S): the number of source sets and the particles per set."""
+    @classmethod
+    def view(cls, batch: BatchedParticleBelief, index: int = 0) -> ParticleBelief:
+        """Env ``index`` of ``batch`` as a single-env belief (no copy: it follows the batch)."""
+        self = cls.__new__(cls)
+        self._bind(batch, index)
+        return self
 
-    @abstractmethod
-    def _initial_source_store(self, r: int, s: int) -> np.ndarray:
-        """The prior source particles, uniform over the area, in the subclass's layout."""
+    def _bind(self, batch: BatchedParticleBelief, index: int) -> None:
+        if not 0 <= index < batch.num_envs:
+            raise ValueError(f"index must be in [0, {batch.num_envs}), got {index!r}")
+        self._batch, self._i = batch, int(index)
+        self.config = batch.config
+        self.range_model = batch.range_model
+        self.gate_sigma = batch.gate_sigma
+        self.num_robots = batch.num_robots
+        self.num_robot_particles = batch.num_robot_particles
+        self.num_source_particles = batch.num_source_particles
 
-    @abstractmethod
-    def _source_view(self) -> np.ndarray:
-        """The source particles as (R, S, 2) (a view of the store where possible)."""
+    def _mutable(self) -> BatchedParticleBelief:
+        if self._batch.num_envs != 1:
+            raise RuntimeError(f"env {self._i} of a batch of {self._batch.num_envs} is read-only: advance the batch")
+        return self._batch
 
     # ----------------------------------------------------------------- state views
+    rng = property(lambda self: self._batch.rngs[self._i], doc="the filter's generator")
+    health = property(lambda self: self._batch.healths[self._i], doc="the recovery record (FilterHealth)")
+
     @property
     def robot_particles(self) -> np.ndarray:
         """(M_r, K, 2) joint hypotheses of the robot positions, read-only."""
-        return readonly(self._robot_particles)
+        return readonly(self._batch._robot_particles[self._i])
 
     @property
     def source_particles(self) -> np.ndarray:
         """(R, S, 2) source hypotheses, read-only."""
-        return readonly(self._source_view())
+        return readonly(self._batch.source_view(self._i))
+
+    @property
+    def log_robot_weights(self) -> np.ndarray:
+        """log w^(i), (M_r,), normalised (a view of the batch's row)."""
+        return self._batch.log_robot_weights[self._i]
+
+    @log_robot_weights.setter
+    def log_robot_weights(self, value) -> None:
+        self._batch.log_robot_weights[self._i] = value
+        self._batch._estimates = {}
+
+    @property
+    def log_source_weights(self) -> np.ndarray:
+        """log source weights (R, S), each row normalised (a view of the batch's rows)."""
+        return self._batch.log_source_weights[self._i]
+
+    @log_source_weights.setter
+    def log_source_weights(self, value) -> None:
+        self._batch.log_source_weights[self._i] = value
+        self._batch._estimates = {}
 
     robot_weights = property(lambda self: np.exp(self.log_robot_weights), doc="normalised w^(i), (M_r,)")
     source_weights = property(lambda self: np.exp(self.log_source_weights), doc="normalised source weights (R, S)")
@@ -170,14 +163,8 @@ class ParticleBelief(ABC):
         Robot particles move by the motion model (a zero control means the robot stood
         still: no control error); source particles get the jitter N(0, sigma_s^2 I).
         """
-        c = check_controls(controls, self.num_robots)
-        cfg = self.config
-        self._estimates = {}
-        self._robot_particles = motion_step(self._robot_particles, c, cfg.sigma_c2, self.rng)
-        if cfg.sigma_s2 > 0:
-            jitter = self.rng.standard_normal(self._source.shape)
-            jitter *= np.sqrt(cfg.sigma_s2)
-            self._source += jitter
+        batch = self._mutable()
+        batch._predict(check_controls(controls, self.num_robots)[None])
 
     def update(self, source_ranges, robot_ranges=None) -> None:
         """Weight by the ranges of one cycle (eq. 2, 8-9), normalise and resample.
@@ -185,60 +172,40 @@ class ParticleBelief(ABC):
         ``source_ranges (K,)``: source -> robot k; ``robot_ranges (K(K-1)/2,)``: pairs in
         the order (0,1), (0,2), ..., (1,2), ... (may be omitted for K = 1).
         """
+        batch = self._mutable()
         z_src, z_rr = check_ranges(source_ranges, robot_ranges, self.num_robots)
-        self._estimates = {}
-        self._weight(z_src, z_rr)
-        self._resample()
-        self._estimates = {}
+        batch._update(z_src[None], z_rr[None])
 
-    def _gate(self, z_src: np.ndarray, z_rr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The outlier gate of this cycle (:func:`~slass_env.belief.likelihood.gate_ranges`)."""
-        self.health.last_gated = []
-        return gate_ranges(
-            z_src,
-            z_rr,
-            self._robot_particles,
-            self._pairs,
-            self.config.area,
-            self.range_model,
-            self.gate_sigma,
-            self.health,
-        )
-
-    @abstractmethod
     def _weight(self, z_src: np.ndarray, z_rr: np.ndarray) -> None:
         """The weight step of one cycle (gating included), without resampling."""
+        self._mutable()._weight(np.asarray(z_src, dtype=float)[None], np.asarray(z_rr, dtype=float)[None])
 
-    @abstractmethod
     def _resample(self) -> None:
         """Resampling of both levels, as the config's ``resample_threshold`` says."""
+        self._mutable()._resample()
 
-    @abstractmethod
-    def _source_points_and_weights(self) -> tuple[np.ndarray, np.ndarray]:
-        """All source particles (N, 2) with their joint weights (N,)."""
-
-    @abstractmethod
     def source_hypotheses(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The belief as the MI objective (eq. 10) reads it (see :class:`Belief`)."""
+        raise NotImplementedError
 
     # ----------------------------------------------------------------- estimates
-    def _cached(self, key, compute):
-        if key not in self._estimates:
-            self._estimates[key] = compute()
-        return tuple(a.copy() for a in self._estimates[key])
-
     def robot_estimate(self) -> tuple[np.ndarray, np.ndarray]:
         """Weighted mean (K, 2) and covariance (K, 2, 2) of the robot positions."""
-        return self._cached("robots", lambda: weighted_mean_cov(self._robot_particles, self.robot_weights))
+        mean, cov = self._batch.robot_estimates()
+        return mean[self._i].copy(), cov[self._i].copy()
 
     def source_estimate(self) -> tuple[np.ndarray, np.ndarray]:
         """Weighted mean (2,) and covariance (2, 2) of the source position."""
-        return self._cached("source", lambda: weighted_mean_cov(*self._source_points_and_weights()))
+        mean, cov = self._batch.source_estimates()
+        return mean[self._i].copy(), cov[self._i].copy()
 
     def robot_ess(self) -> float:
         """Effective sample size of the robot level."""
-        return float(effective_sample_size(self.robot_weights))
+        return float(self._batch.robot_ess()[self._i])
 
     def source_ess(self) -> np.ndarray:
         """Effective sample size of each source set."""
-        return effective_sample_size(self.source_weights)
+        return self._batch.source_ess()[self._i]
+
+
+__all__ = ["Belief", "FilterHealth", "ParticleBelief", "as_rng", "readonly"]

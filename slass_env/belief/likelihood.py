@@ -7,7 +7,7 @@ import numpy as np
 
 from ..model.geometry import distances, farthest_corner_distance
 from ..model.range_model import RangeModel
-from .health import FilterHealth
+from . import kernels
 
 
 def normalise_log(logw: np.ndarray, axis: int = -1) -> tuple[np.ndarray, np.ndarray]:
@@ -37,42 +37,34 @@ def range_terms(z: np.ndarray, r: np.ndarray, model: RangeModel) -> tuple[np.nda
     return np.log(var), resid * resid / var
 
 
-def accumulate_range_loglik(acc, sx, sy, rx, ry, z: float, model: RangeModel) -> None:
-    """``acc -= log var + (z - mean)^2 / var`` for one range z (eq. 1), without temporaries.
+def accumulate_range_loglik(acc, sx, sy, rx, ry, z, keep, model: RangeModel) -> None:
+    """``acc -= sum_k (log var + (z_k - mean)^2 / var)`` over the kept robots (eq. 1), in place.
 
-    ``(sx, sy)`` are the hypothesised source coordinates, ``(rx, ry)`` the robot's,
-    broadcasting to ``acc``'s shape. The arithmetic of
+    The filters' hot loop, for a batch of E envs: ``acc, sx, sy (R, S)`` are R rows of
+    hypothesised source coordinates, the rows of env e being ``e * R/E ... (e + 1) * R/E - 1``;
+    ``rx, ry (R, K)`` the robot positions each row is conditioned on; ``z, keep (E, K)``
+    the env's source ranges and gate mask. The arithmetic of
     :meth:`slass_env.model.RangeModel.log_likelihood` (times -2, without the constant),
-    written with in-place ufuncs: the filters' hot loop.
+    compiled: :func:`slass_env.belief.kernels.source_loglik`.
     """
-    r = sx - rx
-    dy = sy - ry
-    np.multiply(r, r, out=r)
-    np.multiply(dy, dy, out=dy)
-    r += dy
-    np.sqrt(r, out=r)
-    var = np.multiply(r, model.sigma_z2, out=dy)
-    np.maximum(var, model.variance_floor, out=var)
-    if model.alpha != 1.0:
-        r *= model.alpha
-    if model.alpha0 != 0.0:
-        r += model.alpha0
-    resid = np.subtract(z, r, out=r)
-    np.multiply(resid, resid, out=resid)
-    resid /= var
-    acc -= resid
-    acc -= np.log(var, out=var)
+    rows_per_env = acc.shape[0] // z.shape[0]
+    kernels.source_loglik(
+        acc, sx, sy, rx, ry, z, keep, rows_per_env, model.alpha0, model.alpha, model.sigma_z2, model.variance_floor
+    )
 
 
-def pair_log_likelihood(
-    z_rr: np.ndarray, robot_particles: np.ndarray, pairs, keep: np.ndarray, model: RangeModel
-) -> np.ndarray:
-    """log p(z_rr | x^(i)) up to a constant, (M_r,), over the kept pair ranges (eq. 1-2)."""
-    if not keep.any():
-        return np.zeros(robot_particles.shape[0])
-    k1, k2 = pairs[0][keep], pairs[1][keep]
-    log_var, d2 = range_terms(z_rr[keep], distances(robot_particles[:, k1], robot_particles[:, k2]), model)
-    return -0.5 * np.sum(log_var + d2, axis=-1)
+def pair_log_likelihood(z_rr, robot_particles, pairs, keep, model: RangeModel) -> np.ndarray:
+    """log p(z_rr | x^(i)) up to a constant over the kept pair ranges (eq. 1-2), per env.
+
+    ``z_rr, keep (N, P)``, ``robot_particles (N, M_r, K, 2)``: returns ``(N, M_r)`` (the
+    unbatched shapes ``(P,)``, ``(M_r, K, 2)`` -> ``(M_r,)`` work too).
+    """
+    k1, k2 = pairs
+    if k1.size == 0:
+        return np.zeros(robot_particles.shape[:-2])
+    z = np.where(keep, z_rr, 0.0)[..., None, :]  # a gated range (1e300, say) is never squared
+    log_var, d2 = range_terms(z, distances(robot_particles[..., k1, :], robot_particles[..., k2, :]), model)
+    return -0.5 * np.sum(np.where(keep[..., None, :], log_var + d2, 0.0), axis=-1)
 
 
 def plausible_ranges(z: np.ndarray, r_max: np.ndarray | float, model: RangeModel, gate_sigma: float) -> np.ndarray:
@@ -87,27 +79,34 @@ def plausible_ranges(z: np.ndarray, r_max: np.ndarray | float, model: RangeModel
     the truth still receives the ranges that can pull it back.
     """
     if z.size == 0:
-        return np.ones(0, dtype=bool)
+        return np.ones(z.shape, dtype=bool)
     r_fit = np.clip((z - model.alpha0) / model.alpha, 0.0, r_max)
     mean, var = model.mean_variance(r_fit)
     return np.abs(z - mean) <= gate_sigma * np.sqrt(var)  # no overflow for a range of 1e300
 
 
 def gate_ranges(
-    z_src, z_rr, robot_particles, pairs, area, model: RangeModel, gate_sigma: float, health: FilterHealth
+    z_src, z_rr, robot_particles, pairs, area, model: RangeModel, gate_sigma: float, healths=None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Masks of the source and robot ranges to use this cycle (:func:`plausible_ranges`).
+    """Masks ``(N, K)``, ``(N, P)`` of the source and robot ranges to use this cycle (:func:`plausible_ranges`).
 
-    Source ranges may reach the farthest corner of the area from any robot particle; pair
-    ranges the largest particle pair distance plus the area's diagonal. Gated ranges are
-    recorded in ``health``.
+    ``z_src (N, K)``, ``z_rr (N, P)``, ``robot_particles (N, M_r, K, 2)``. Source ranges may
+    reach the farthest corner of the area from any robot particle; pair ranges the largest
+    particle pair distance plus the area's diagonal. Gated ranges are recorded in
+    ``healths[n]`` (one :class:`FilterHealth` per env), when given.
     """
-    keep_src = plausible_ranges(z_src, farthest_corner_distance(robot_particles, area).max(axis=0), model, gate_sigma)
+    keep_src = plausible_ranges(z_src, farthest_corner_distance(robot_particles, area).max(axis=1), model, gate_sigma)
     k1, k2 = pairs
     x0, y0, x1, y1 = area
     diagonal = float(np.hypot(x1 - x0, y1 - y0))
-    r_rr_max = distances(robot_particles[:, k1], robot_particles[:, k2]).max(axis=0) + diagonal if k1.size else 0.0
+    if k1.size:
+        pair_d = distances(robot_particles[:, :, k1], robot_particles[:, :, k2])
+        r_rr_max = pair_d.max(axis=1) + diagonal
+    else:
+        r_rr_max = 0.0
     keep_rr = plausible_ranges(z_rr, r_rr_max, model, gate_sigma)
-    health.record_gated("source", keep_src)
-    health.record_gated("robot", keep_rr)
+    if healths is not None:
+        for n in np.flatnonzero(~(keep_src.all(axis=1) & keep_rr.all(axis=1))):
+            healths[n].record_gated("source", keep_src[n])
+            healths[n].record_gated("robot", keep_rr[n])
     return keep_src, keep_rr

@@ -1,4 +1,4 @@
-"""The paper's Rao-Blackwellised particle filter (eq. 6-9), vectorised over particles.
+"""The paper's Rao-Blackwellised particle filter (eq. 6-9), batched over envs and particles.
 
 Usable on its own, without the simulator: feed it the controls you applied and the ranges
 you measured::
@@ -8,15 +8,126 @@ you measured::
         belief.update(src, rr)             # weight + resample (Algorithm 1, lines 1-4)
         belief.predict(controls)           # motion + source jitter (lines 7-8)
     mean, cov = belief.source_estimate()
+
+:class:`BatchedRBPF` runs N such filters as one (leading env axis); :class:`RBPF` is
+env 0 of a batch of one.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from . import kernels
 from .base import ParticleBelief
-from .likelihood import accumulate_range_loglik, normalise_log, pair_log_likelihood
-from .resampling import effective_sample_size, systematic_resample, systematic_resample_rows
+from .batch import BatchedParticleBelief
+from .likelihood import accumulate_range_loglik, pair_log_likelihood
+from .resampling import effective_sample_size
+
+
+class BatchedRBPF(BatchedParticleBelief):
+    """N RBPFs (eq. 6-9) advanced as arrays; see :class:`RBPF` for the filter itself.
+
+    State: robot particles ``(N, M_r, K, 2)``, ``log_robot_weights (N, M_r)``,
+    ``log_source_weights (N, M_r, M_s)``; source particles stored coordinate-major,
+    ``(2, N, M_r, M_s)``, so that the likelihood pass runs over contiguous rows.
+    """
+
+    def _source_sets(self) -> tuple[int, int]:
+        return self.config.num_robot_particles, self.config.num_source_particles
+
+    def _empty_store(self, n: int, r: int, s: int) -> np.ndarray:
+        return np.empty((2, n, r, s))
+
+    def _init_source(self, env: int) -> None:
+        x0, y0, x1, y1 = self.config.area
+        r, s = self._source_sets()
+        self._source[:, env] = np.moveaxis(self.rngs[env].uniform((x0, y0), (x1, y1), size=(r, s, 2)), -1, 0)
+
+    def _source_block(self, env: int) -> np.ndarray:
+        return self._source[:, env]
+
+    def _store_index(self, envs: list[int]):
+        return (slice(None), envs)
+
+    def source_view(self, env: int) -> np.ndarray:
+        return np.moveaxis(self._source[:, env], 0, -1)
+
+    def _source_moment_inputs(self):
+        return self._source[0], self._source[1], self.log_robot_weights, self.log_source_weights
+
+    def _weight(self, z_src: np.ndarray, z_rr: np.ndarray) -> None:
+        """eq. (8)-(9) for every env, in the log domain, with the outlier gate and recovery."""
+        self._estimates = {}
+        n, m_r, m_s, k = self.num_envs, self.num_robot_particles, self.num_source_particles, self.num_robots
+        model, rp = self.range_model, self._robot_particles
+        keep_src, keep_rr = self._gate(z_src, z_rr)
+        # source -> robot ranges over every (env, robot particle) row of M_s source particles
+        acc = np.zeros((n * m_r, m_s))
+        sx, sy = self._source[0].reshape(n * m_r, m_s), self._source[1].reshape(n * m_r, m_s)
+        rx, ry = rp[..., 0].reshape(n * m_r, k), rp[..., 1].reshape(n * m_r, k)
+        accumulate_range_loglik(acc, sx, sy, rx, ry, z_src, keep_src, model)
+        # robot -> robot ranges, (N, M_r)
+        ll_rr = np.ascontiguousarray(
+            np.broadcast_to(pair_log_likelihood(z_rr, rp, self._pairs, keep_rr, model), (n, m_r))
+        )
+        # eq. 9 (source level; the -log(2 pi)/2 terms cancel) and the robot level:
+        # log sum_j w_prev^(i,j) p(z | i, j)
+        old_ws = self.log_source_weights
+        log_ws, lin_s = np.empty((n * m_r, m_s)), np.empty((n * m_r, m_s))
+        log_marginal = kernels.normalise_rows(old_ws.reshape(n * m_r, m_s), acc, 0.5, log_ws, lin_s).reshape(n, m_r)
+        log_ws, lin_s = log_ws.reshape(old_ws.shape), lin_s.reshape(old_ws.shape)
+        bad_rows = ~np.isfinite(log_marginal)
+        if bad_rows.any():  # such a robot particle explains nothing: it gets zero weight
+            log_ws[bad_rows] = old_ws[bad_rows]
+            lin_s[bad_rows] = np.exp(old_ws[bad_rows])
+        log_wr, lin_r = np.empty((n, m_r)), np.empty((n, m_r))
+        lse = kernels.normalise_rows(self.log_robot_weights + log_marginal, ll_rr, 1.0, log_wr, lin_r)
+        reset = bad_rows.all(axis=1) | ~np.isfinite(lse)
+        if reset.any():
+            self._count_resets(reset)
+            self._keep_old(reset, log_ws, lin_s, old_ws)
+            self._keep_old(reset, log_wr, lin_r, self.log_robot_weights)
+        self.log_source_weights, self._lin_source = log_ws, lin_s
+        self.log_robot_weights, self._lin_robot = log_wr, lin_r
+
+    def _resample(self) -> None:
+        """Robot level, then the source level within each (copied) robot particle.
+
+        Both levels' indices are composed into one gather of the source particles: source
+        particle (i, j) after resampling is the old (a_i, b_ij), with a the robot-level and
+        b the row-level systematic indices (:func:`~slass_env.belief.kernels.rbpf_resample`).
+        """
+        thr = self.config.resample_threshold
+        n, m_r, m_s = self.num_envs, self.num_robot_particles, self.num_source_particles
+        do_r = np.ones(n, dtype=bool) if thr >= 1.0 else effective_sample_size(self._lin_robot) < thr * m_r
+        u_r = self._uniforms(do_r)
+        a = np.empty((n, m_r), dtype=np.intp)
+        a[:] = np.arange(m_r)
+        if do_r.all():
+            kernels.systematic_rows(self._lin_robot, u_r, a)
+        elif do_r.any():
+            sub = a[do_r]
+            kernels.systematic_rows(self._lin_robot[do_r], u_r[do_r], sub)
+            a[do_r] = sub
+        if do_r.any():
+            self._robot_particles = np.take_along_axis(self._robot_particles, a[:, :, None, None], axis=1)
+            self.log_robot_weights[do_r] = -np.log(m_r)
+            for e in np.flatnonzero(do_r):
+                self.healths[e].robot_resamples += 1
+        if thr >= 1.0:
+            do_s = np.ones((n, m_r), dtype=bool)
+            self.log_source_weights = np.full((n, m_r, m_s), -np.log(m_s))
+        else:
+            self.log_source_weights = np.take_along_axis(self.log_source_weights, a[:, :, None], axis=1)
+            do_s = effective_sample_size(np.take_along_axis(self._lin_source, a[:, :, None], axis=1)) < thr * m_s
+            self.log_source_weights[do_s] = -np.log(m_s)
+        u_s = self._row_uniforms(do_s)
+        for e in range(n):
+            self.healths[e].source_resamples += int(do_s[e].sum())
+        if do_r.any() or do_s.any():
+            new = np.empty_like(self._source)
+            kernels.rbpf_resample(self._lin_source, u_s, do_s, self._source, new, a)
+            self._source = new
 
 
 class RBPF(ParticleBelief):
@@ -51,87 +162,17 @@ class RBPF(ParticleBelief):
           in which every likelihood underflows in linear scale still has a valid posterior;
         * outlier gating: a range that no physically possible distance explains within
           ``gate_sigma`` (8) standard deviations is left out of the update
-          (:func:`~slass_env.filter_common.plausible_ranges`, ``health.gated_ranges``);
+          (:func:`~slass_env.belief.likelihood.plausible_ranges`, ``health.gated_ranges``);
         * should a level's weights still come out all zero or non-finite, the cycle's
           update is skipped and the previous weights kept (``health.weight_resets``);
         * resampling with the source jitter and the motion noise re-diversifies the
           particles after each resampling.
+
+    This is env 0 of a :class:`BatchedRBPF` of one env (``RBPF.view(batch, i)`` shows
+    env i of any batch): the same code, and the same random numbers, as the batched env.
     """
 
-    # source particles are stored coordinate-major, (2, M_r, M_s), so that the per-robot
-    # likelihood passes run over contiguous (M_r, M_s) planes
-    def _source_sets(self) -> tuple[int, int]:
-        return self.config.num_robot_particles, self.config.num_source_particles
-
-    def _initial_source_store(self, r: int, s: int) -> np.ndarray:
-        x0, y0, x1, y1 = self.config.area
-        return np.moveaxis(self.rng.uniform((x0, y0), (x1, y1), size=(r, s, 2)), -1, 0).copy()
-
-    def _source_view(self) -> np.ndarray:
-        return np.moveaxis(self._source, 0, -1)
-
-    def _weight(self, z_src: np.ndarray, z_rr: np.ndarray) -> None:
-        model = self.range_model
-        rp = self._robot_particles
-        sx, sy = self._source
-        keep_src, keep_rr = self._gate(z_src, z_rr)
-        # source -> robot k ranges, one contiguous (M_r, M_s) plane per robot, in place
-        ll_src = np.zeros(sx.shape)
-        for k in np.flatnonzero(keep_src):
-            accumulate_range_loglik(ll_src, sx, sy, rp[:, k, 0:1], rp[:, k, 1:2], z_src[k], model)
-        ll_src *= 0.5  # the -log(2 pi)/2 terms are the same for every particle: they cancel in the normalisation
-        # robot -> robot ranges, (M_r, P)
-        ll_rr = pair_log_likelihood(z_rr, rp, self._pairs, keep_rr, model)
-        # eq. 9 (source level) and the robot level: log sum_j w_prev^(i,j) p(z | i, j)
-        new_log_ws, log_marginal = normalise_log(self.log_source_weights + ll_src, axis=1)
-        bad_rows = ~np.isfinite(log_marginal)
-        if bad_rows.all():
-            self.health.weight_resets += 1
-            return
-        if bad_rows.any():  # such a robot particle explains nothing: it gets zero weight
-            new_log_ws[bad_rows] = self.log_source_weights[bad_rows]
-        log_wr, lse = normalise_log(self.log_robot_weights + log_marginal + ll_rr)
-        if not np.isfinite(lse):
-            self.health.weight_resets += 1
-            return
-        self.log_source_weights = new_log_ws
-        self.log_robot_weights = log_wr
-
-    def _resample(self) -> None:
-        """Robot level, then source level within each (copied) robot particle.
-
-        Both levels' indices are composed into one flat index, so the source particles are
-        gathered once: source particle (i, j) after resampling is the old
-        (a_i, b_ij), with a the robot-level and b the row-level systematic indices.
-        """
-        thr = self.config.resample_threshold
-        m_r, m_s = self.log_source_weights.shape
-        w_r = np.exp(self.log_robot_weights)
-        a = None
-        if thr >= 1.0 or effective_sample_size(w_r) < thr * m_r:
-            a = systematic_resample(w_r, self.rng)
-            self._robot_particles = self._robot_particles[a]
-            self.log_source_weights = self.log_source_weights[a]
-            self.log_robot_weights = np.full(m_r, -np.log(m_r))
-            self.health.robot_resamples += 1
-        w_s = np.exp(self.log_source_weights)
-        if thr >= 1.0:
-            rows = np.arange(m_r)
-        else:
-            rows = np.flatnonzero(effective_sample_size(w_s) < thr * m_s)
-        flat = np.arange(m_r * m_s).reshape(m_r, m_s) if a is None else (a[:, None] * m_s + np.arange(m_s)[None, :])
-        if rows.size:
-            b = systematic_resample_rows(w_s[rows], self.rng)
-            base = (np.arange(m_r) if a is None else a)[rows]
-            flat[rows] = base[:, None] * m_s + b
-            self.log_source_weights[rows] = -np.log(m_s)
-            self.health.source_resamples += int(rows.size)
-        if a is not None or rows.size:
-            self._source = self._source.reshape(2, -1)[:, flat.ravel()].reshape(2, m_r, m_s)
-
-    def _source_points_and_weights(self) -> tuple[np.ndarray, np.ndarray]:
-        """All M_r * M_s source particles (N, 2) with their joint weights w^(i) w^(i,j)."""
-        return self._source.reshape(2, -1).T, (self.robot_weights[:, None] * self.source_weights).ravel()
+    batched_class = BatchedRBPF
 
     def source_hypotheses(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The belief as the MI objective (eq. 10) reads it: ``(robot_positions (R,K,2),

@@ -39,6 +39,19 @@ def make_belief(config: SLASSConfig, rng: np.random.Generator | int | None = Non
     return belief_class(config.belief)(config, rng, robot_starts=robot_starts)
 
 
+def batched_belief_class(name: str) -> type:
+    """The batched implementation of belief ``name`` (its ``batched_class``), which both
+    environments run; ``ValueError`` naming the field ``belief`` if it has none."""
+    cls = belief_class(name)
+    batched = getattr(cls, "batched_class", None)
+    if batched is None:
+        raise ValueError(
+            f"belief {name!r} ({cls.__name__}) has no batched implementation: give it a "
+            f"batched_class (a BatchedParticleBelief subclass) to run it in the environments"
+        )
+    return batched
+
+
 def available_beliefs() -> list[str]:
     return sorted(_BELIEFS)
 
@@ -46,4 +59,11 @@ def available_beliefs() -> list[str]:
 register_belief("rbpf", RBPF)
 register_belief("two_stage", TwoStageFilter)
 
-__all__ = ["ParticleBelief", "available_beliefs", "belief_class", "make_belief", "register_belief"]
+__all__ = [
+    "ParticleBelief",
+    "available_beliefs",
+    "batched_belief_class",
+    "belief_class",
+    "make_belief",
+    "register_belief",
+]

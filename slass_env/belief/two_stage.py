@@ -1,12 +1,114 @@
-"""The paper's two-stage benchmark belief (section IV): robots first, then the source."""
+"""The paper's two-stage benchmark belief (section IV): robots first, then the source.
+
+:class:`BatchedTwoStage` runs N such filters as one; :class:`TwoStageFilter` is env 0 of
+a batch of one.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
+from . import kernels
 from .base import ParticleBelief
-from .likelihood import accumulate_range_loglik, normalise_log, pair_log_likelihood
-from .resampling import effective_sample_size, systematic_resample
+from .batch import BatchedParticleBelief
+from .likelihood import accumulate_range_loglik, pair_log_likelihood
+from .resampling import effective_sample_size
+
+
+class BatchedTwoStage(BatchedParticleBelief):
+    """N two-stage filters advanced as arrays; see :class:`TwoStageFilter`.
+
+    State: robot particles ``(N, M_r, K, 2)``, ``log_robot_weights (N, M_r)``; one source
+    set of M_r * M_s particles per env, stored ``(N, 1, M_r M_s, 2)``, with
+    ``log_source_weights (N, 1, M_r M_s)``.
+    """
+
+    def _source_sets(self) -> tuple[int, int]:
+        return 1, self.config.num_robot_particles * self.config.num_source_particles
+
+    def _empty_store(self, n: int, r: int, s: int) -> np.ndarray:
+        return np.empty((n, r, s, 2))
+
+    def _init_source(self, env: int) -> None:
+        x0, y0, x1, y1 = self.config.area
+        self._source[env] = self.rngs[env].uniform((x0, y0), (x1, y1), size=self._source.shape[1:])
+
+    def _source_block(self, env: int) -> np.ndarray:
+        return self._source[env]
+
+    def source_view(self, env: int) -> np.ndarray:
+        return self._source[env]
+
+    def _source_moment_inputs(self):
+        return self._source[..., 0], self._source[..., 1], np.zeros((self.num_envs, 1)), self.log_source_weights
+
+    def _weight(self, z_src: np.ndarray, z_rr: np.ndarray) -> None:
+        """Stage 1 with ``robot_ranges``, then stage 2 with ``source_ranges`` from the stage-1 mean."""
+        self._estimates = {}
+        n, m_r, s = self.num_envs, self.num_robot_particles, self.num_source_particles
+        model = self.range_model
+        keep_src, keep_rr = self._gate(z_src, z_rr)
+        # stage 1: robots from the inter-robot ranges
+        has_rr = keep_rr.any(axis=1)
+        if has_rr.any():
+            ll_rr = pair_log_likelihood(z_rr, self._robot_particles, self._pairs, keep_rr, model)
+            ll_rr = np.ascontiguousarray(np.broadcast_to(ll_rr, (n, m_r)))
+            log_wr, lin_r = np.empty((n, m_r)), np.empty((n, m_r))
+            lse = kernels.normalise_rows(self.log_robot_weights, ll_rr, 1.0, log_wr, lin_r)
+            self._count_resets(has_rr & ~np.isfinite(lse))
+            self._keep_old(~(has_rr & np.isfinite(lse)), log_wr, lin_r, self.log_robot_weights)
+            self.log_robot_weights, self._lin_robot = log_wr, lin_r
+        else:
+            self._lin_robot = np.exp(self.log_robot_weights)
+        # stage 2: the source, taking the stage-1 estimate as the truth
+        has_src = keep_src.any(axis=1)
+        if has_src.any():
+            self._estimates = {}
+            robots = self.robot_estimates()[0]
+            acc = np.zeros((n, s))
+            src = self._source[:, 0]
+            accumulate_range_loglik(
+                acc, src[..., 0], src[..., 1], robots[..., 0], robots[..., 1], z_src, keep_src, model
+            )
+            old = self.log_source_weights[:, 0]
+            log_ws, lin_s = np.empty((n, s)), np.empty((n, s))
+            lse = kernels.normalise_rows(old, acc, 0.5, log_ws, lin_s)
+            self._count_resets(has_src & ~np.isfinite(lse))
+            self._keep_old(~(has_src & np.isfinite(lse)), log_ws, lin_s, old)
+            self.log_source_weights, self._lin_source = log_ws[:, None], lin_s[:, None]
+        else:
+            self._lin_source = np.exp(self.log_source_weights)
+        self._estimates = {}
+
+    def _resample(self) -> None:
+        thr = self.config.resample_threshold
+        n, m_r, s = self.num_envs, self.num_robot_particles, self.num_source_particles
+        do_r = np.ones(n, dtype=bool) if thr >= 1.0 else effective_sample_size(self._lin_robot) < thr * m_r
+        u_r = self._uniforms(do_r)
+        w_s = self._lin_source[:, 0]
+        do_s = np.ones(n, dtype=bool) if thr >= 1.0 else effective_sample_size(w_s) < thr * s
+        u_s = self._uniforms(do_s)
+        if do_r.any():
+            a = _indices(self._lin_robot, u_r, do_r)
+            self._robot_particles = np.take_along_axis(self._robot_particles, a[:, :, None, None], axis=1)
+            self.log_robot_weights[do_r] = -np.log(m_r)
+        if do_s.any():
+            b = _indices(w_s, u_s, do_s)
+            self._source = np.take_along_axis(self._source, b[:, None, :, None], axis=2)
+            self.log_source_weights[do_s] = -np.log(s)
+        for e in range(n):
+            self.healths[e].robot_resamples += int(do_r[e])
+            self.healths[e].source_resamples += int(do_s[e])
+
+
+def _indices(w: np.ndarray, u: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """(N, M) systematic indices of the rows in the mask ``rows``, the identity elsewhere."""
+    idx = np.empty(w.shape, dtype=np.intp)
+    idx[:] = np.arange(w.shape[1])
+    sub = idx[rows]
+    kernels.systematic_rows(np.ascontiguousarray(w[rows]), u[rows], sub)
+    idx[rows] = sub
+    return idx
 
 
 class TwoStageFilter(ParticleBelief):
@@ -29,61 +131,11 @@ class TwoStageFilter(ParticleBelief):
         source_particles (1, M_r * M_s, 2), source_weights (1, M_r * M_s):
     a single robot hypothesis (the stage-1 estimate) carries the source set.
     Resampling, jitter, log-domain weights, outlier gating and recovery as in :class:`RBPF`.
+
+    This is env 0 of a :class:`BatchedTwoStage` of one env.
     """
 
-    def _source_sets(self) -> tuple[int, int]:
-        return 1, self.config.num_robot_particles * self.config.num_source_particles
-
-    def _initial_source_store(self, r: int, s: int) -> np.ndarray:
-        x0, y0, x1, y1 = self.config.area
-        return self.rng.uniform((x0, y0), (x1, y1), size=(r, s, 2))
-
-    def _source_view(self) -> np.ndarray:
-        return self._source
-
-    def _weight(self, z_src: np.ndarray, z_rr: np.ndarray) -> None:
-        """Stage 1 with ``robot_ranges``, then stage 2 with ``source_ranges`` from the stage-1 mean."""
-        model = self.range_model
-        keep_src, keep_rr = self._gate(z_src, z_rr)
-        # stage 1: robots from the inter-robot ranges
-        if keep_rr.any():
-            ll_rr = pair_log_likelihood(z_rr, self._robot_particles, self._pairs, keep_rr, model)
-            logw, lse = normalise_log(self.log_robot_weights + ll_rr)
-            if np.isfinite(lse):
-                self.log_robot_weights = logw
-            else:
-                self.health.weight_resets += 1
-        # stage 2: the source, taking the stage-1 estimate as the truth
-        if keep_src.any():
-            self._estimates = {}
-            robots, _ = self.robot_estimate()
-            ll = np.zeros(self.num_source_particles)
-            sx, sy = self._source[0, :, 0], self._source[0, :, 1]
-            for k in np.flatnonzero(keep_src):
-                accumulate_range_loglik(ll, sx, sy, robots[k, 0], robots[k, 1], z_src[k], model)
-            logw, lse = normalise_log(self.log_source_weights + 0.5 * ll[None, :], axis=1)
-            if np.all(np.isfinite(lse)):
-                self.log_source_weights = logw
-            else:
-                self.health.weight_resets += 1
-
-    def _resample(self) -> None:
-        thr = self.config.resample_threshold
-        w = np.exp(self.log_robot_weights)
-        m = w.shape[0]
-        if thr >= 1.0 or effective_sample_size(w) < thr * m:
-            self._robot_particles = self._robot_particles[systematic_resample(w, self.rng)]
-            self.log_robot_weights = np.full(m, -np.log(m))
-            self.health.robot_resamples += 1
-        w = np.exp(self.log_source_weights[0])
-        m = w.shape[0]
-        if thr >= 1.0 or effective_sample_size(w) < thr * m:
-            self._source = self._source[:, systematic_resample(w, self.rng)]
-            self.log_source_weights = np.full((1, m), -np.log(m))
-            self.health.source_resamples += 1
-
-    def _source_points_and_weights(self) -> tuple[np.ndarray, np.ndarray]:
-        return self._source[0], self.source_weights[0]
+    batched_class = BatchedTwoStage
 
     def source_hypotheses(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """As :meth:`RBPF.source_hypotheses`, with the stage-1 estimate as the one robot

@@ -1,0 +1,281 @@
+"""Batched particle beliefs: the filters of N envs as arrays with a leading env axis.
+
+:class:`BatchedParticleBelief` is THE implementation of the particle beliefs: the
+single-env classes (:class:`~slass_env.belief.RBPF`, :class:`~slass_env.belief.TwoStageFilter`)
+are views of env 0 of a batch of one (:class:`~slass_env.belief.base.ParticleBelief`).
+
+Random numbers. Env n draws from its own generator ``rngs[n]`` exactly what a single
+filter with that generator draws, in the same order: the source prior at construction
+(or :meth:`reinit`), the control errors and then the source jitter at :meth:`predict`,
+the resampling uniforms at :meth:`update`. Only those draws loop over the envs; the
+arithmetic runs over the whole batch (compiled kernels, :mod:`slass_env.belief.kernels`).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..model.checks import MAX_COORDINATE, check_array
+from ..model.config import SLASSConfig
+from ..model.geometry import num_pairs, pair_indices
+from . import kernels
+from .health import FilterHealth
+from .likelihood import gate_ranges
+from .resampling import effective_sample_size
+
+
+def as_rng(rng: np.random.Generator | int | None) -> np.random.Generator:
+    """``rng`` itself if a Generator, else ``np.random.default_rng(rng)``."""
+    if isinstance(rng, np.random.Generator):
+        return rng
+    return np.random.default_rng(rng)
+
+
+class BatchedParticleBelief(ABC):
+    """N envs' robot particles ``(N, M_r, K, 2)`` with log weights ``(N, M_r)``, and R source
+    sets of S particles per env with log weights ``(N, R, S)``.
+
+    Construction (section II) per env: every robot particle on that env's true starts
+    (``robot_starts`` (K, 2) for all or (N, K, 2); default ``config.robot_starts``), source
+    particles i.i.d. uniform over ``config.area``, uniform weights. :meth:`predict` is
+    eq. (4)-(5) and the source jitter; :meth:`update` the outlier gate, the subclass's
+    ``_weight`` (eq. 8-9) and ``_resample``. Estimates are cached until the particles change.
+
+    Subclasses keep the source particles in ``self._source`` in their kernels' layout and
+    implement ``_source_sets``, ``_empty_store``, ``_init_source``, ``_source_block``,
+    ``source_view``, ``_source_moment_inputs``, ``_weight``, ``_resample``.
+    """
+
+    def __init__(
+        self,
+        config: SLASSConfig,
+        rngs: Sequence[np.random.Generator | int | None],
+        *,
+        robot_starts=None,
+        gate_sigma: float = 8.0,
+    ):
+        if not isinstance(config, SLASSConfig):
+            raise ValueError(f"config must be a SLASSConfig, got {type(config).__name__}")
+        if not gate_sigma > 0:
+            raise ValueError(f"gate_sigma must be > 0, got {gate_sigma!r}")
+        rngs = [as_rng(r) for r in rngs]
+        if not rngs:
+            raise ValueError("rngs: a batch needs at least one env (one generator each)")
+        self.config = config
+        self.range_model = config.range_model
+        self.gate_sigma = float(gate_sigma)
+        self.num_envs = n = len(rngs)
+        self.num_robots = k = config.num_robots
+        self.num_robot_particles = m_r = config.num_robot_particles
+        self._pairs = pair_indices(k)
+        r, s = self._source_sets()
+        self.num_source_particles = s
+        self.rngs: list[np.random.Generator] = list(rngs)
+        self.healths: list[FilterHealth] = [FilterHealth() for _ in range(n)]
+        self._robot_particles = np.empty((n, m_r, k, 2))
+        self._source = self._empty_store(n, r, s)
+        self.log_robot_weights = np.empty((n, m_r))
+        self.log_source_weights = np.empty((n, r, s))
+        self._lin_robot = np.empty((n, m_r))  # linear weights of the latest weight step, for resampling
+        self._lin_source = np.empty((n, r, s))
+        self._estimates: dict = {}
+        starts = config.starts_array if robot_starts is None else robot_starts
+        shape = (n, k, 2) if np.ndim(starts) == 3 else (k, 2)
+        starts = np.broadcast_to(check_array("robot_starts", starts, shape), (n, k, 2))
+        self.reinit(range(n), self.rngs, starts)
+
+    # ----------------------------------------------------------------- layout (subclass)
+    @abstractmethod
+    def _source_sets(self) -> tuple[int, int]:
+        """(R, S): the number of source sets per env and the particles per set."""
+
+    @abstractmethod
+    def _empty_store(self, n: int, r: int, s: int) -> np.ndarray:
+        """An uninitialised source store for n envs."""
+
+    @abstractmethod
+    def _init_source(self, env: int) -> None:
+        """Draw env's prior source particles (uniform over the area) from ``rngs[env]``."""
+
+    @abstractmethod
+    def _source_block(self, env: int) -> np.ndarray:
+        """Env's source particles in the store, in the shape its jitter is drawn in (a view)."""
+
+    @abstractmethod
+    def source_view(self, env: int) -> np.ndarray:
+        """Env's source particles as (R, S, 2) (a view of the store where possible)."""
+
+    @abstractmethod
+    def _source_moment_inputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(sx, sy (N, R, S), log set weights (N, R), log_source_weights)`` for the estimate."""
+
+    @abstractmethod
+    def _weight(self, z_src: np.ndarray, z_rr: np.ndarray) -> None:
+        """The weight step of one cycle for every env (gating included), without resampling."""
+
+    @abstractmethod
+    def _resample(self) -> None:
+        """Resampling of both levels of every env, as the config's ``resample_threshold`` says."""
+
+    # ----------------------------------------------------------------- episodes
+    def reinit(self, envs: Sequence[int], rngs: Sequence[np.random.Generator], robot_starts) -> None:
+        """Start the listed envs afresh: generator ``rngs[j]`` and starts ``robot_starts[j]``
+        for env ``envs[j]`` (the prior is drawn from it, as a new single filter would)."""
+        m_r, (_, s) = self.num_robot_particles, self._source_sets()
+        for j, n in enumerate(envs):
+            self.rngs[n] = rngs[j]
+            self.healths[n] = FilterHealth()
+            self._robot_particles[n] = robot_starts[j]
+            self._init_source(n)
+            self.log_robot_weights[n] = -np.log(m_r)
+            self.log_source_weights[n] = -np.log(s)
+            self._lin_robot[n] = 1.0 / m_r
+            self._lin_source[n] = 1.0 / s
+        self._estimates = {}
+
+    # ----------------------------------------------------------------- filtering
+    def predict(self, controls, envs: Sequence[int] | None = None) -> None:
+        """Propagate the envs' particles by the applied ``controls (N, K, 2)`` (eq. 4-5).
+
+        Only ``envs`` (default: all) move; a zero control means the robot stood still (no
+        control error); source particles get the jitter N(0, sigma_s^2 I).
+        """
+        c = check_array("controls", controls, (self.num_envs, self.num_robots, 2))
+        if np.any(np.abs(c) > MAX_COORDINATE):
+            raise ValueError(f"controls must be at most {MAX_COORDINATE:g} m per component")
+        self._predict(c, envs)
+
+    def _predict(self, c: np.ndarray, envs: Sequence[int] | None = None) -> None:
+        cfg = self.config
+        self._estimates = {}
+        moving = np.any(c != 0.0, axis=-1).astype(float)
+        sigma_c = float(np.sqrt(cfg.sigma_c2))
+        sigma_s = float(np.sqrt(cfg.sigma_s2)) if cfg.sigma_s2 > 0 else 0.0
+        for n in range(self.num_envs) if envs is None else envs:
+            block = self._source_block(n)
+            kernels.predict_particles(self.rngs[n], self._robot_particles[n], c[n], moving[n], sigma_c, block, sigma_s)
+
+    def update(self, source_ranges, robot_ranges=None, envs: Sequence[int] | None = None) -> None:
+        """Weight by one cycle's ranges (eq. 2, 8-9), normalise and resample.
+
+        ``source_ranges (N, K)``, ``robot_ranges (N, K(K-1)/2)`` (may be omitted for K = 1),
+        rows in env order. With ``envs``, only those envs are updated, from the rows
+        ``source_ranges[j]`` for env ``envs[j]``.
+        """
+        n = self.num_envs if envs is None else len(envs)
+        k, p = self.num_robots, num_pairs(self.num_robots)
+        if robot_ranges is None and p == 0:
+            robot_ranges = np.zeros((n, 0))
+        z_src = check_array("source_ranges", source_ranges, (n, k), f" for {n} envs of {k} robots")
+        z_rr = check_array("robot_ranges", robot_ranges, (n, p), f" for {n} envs of {k} robots")
+        self._update(z_src, z_rr, envs)
+
+    def _update(self, z_src: np.ndarray, z_rr: np.ndarray, envs: Sequence[int] | None = None) -> None:
+        if envs is not None and len(envs) < self.num_envs:
+            sub = self._subset(envs)
+            sub._update(z_src, z_rr)
+            self._put(envs, sub)
+            return
+        self._estimates = {}
+        self._weight(z_src, z_rr)
+        self._resample()
+        self._estimates = {}
+
+    def _gate(self, z_src: np.ndarray, z_rr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The outlier gate of this cycle (:func:`~slass_env.belief.likelihood.gate_ranges`)."""
+        for h in self.healths:
+            h.last_gated = []
+        cfg = self.config
+        rp = self._robot_particles
+        return gate_ranges(z_src, z_rr, rp, self._pairs, cfg.area, self.range_model, self.gate_sigma, self.healths)
+
+    def _uniforms(self, envs: np.ndarray) -> np.ndarray:
+        """(N,) one uniform from each env of the mask ``envs`` (0 elsewhere)."""
+        u = np.zeros(self.num_envs)
+        for n in np.flatnonzero(envs):
+            u[n] = self.rngs[n].random()
+        return u
+
+    def _row_uniforms(self, rows: np.ndarray) -> np.ndarray:
+        """(N, R) one uniform per row of the mask ``rows``, drawn in row order from each env."""
+        u = np.zeros(rows.shape)
+        for n in range(self.num_envs):
+            if rows[n].all():
+                self.rngs[n].random(out=u[n])
+            elif rows[n].any():
+                u[n, rows[n]] = self.rngs[n].random(int(rows[n].sum()))
+        return u
+
+    def _keep_old(self, reset: np.ndarray, log_w: np.ndarray, lin: np.ndarray, old: np.ndarray) -> None:
+        """Put back the previous weights of the envs in ``reset`` (their update is skipped)."""
+        for n in np.flatnonzero(reset):
+            log_w[n] = old[n]
+            lin[n] = np.exp(old[n])
+
+    def _count_resets(self, reset: np.ndarray) -> None:
+        for n in np.flatnonzero(reset):
+            self.healths[n].weight_resets += 1
+
+    # ----------------------------------------------------------------- sub-batches
+    def _subset(self, envs: Sequence[int]) -> BatchedParticleBelief:
+        """A batch of the listed envs: copies of their arrays, their very generators and records."""
+        envs = list(envs)
+        sub = object.__new__(type(self))
+        sub.__dict__.update(self.__dict__)
+        sub.num_envs = len(envs)
+        sub.rngs = [self.rngs[n] for n in envs]
+        sub.healths = [self.healths[n] for n in envs]
+        for name in ("_robot_particles", "log_robot_weights", "log_source_weights", "_lin_robot", "_lin_source"):
+            setattr(sub, name, getattr(self, name)[envs])
+        sub._source = self._source[self._store_index(envs)]
+        sub._estimates = {}
+        return sub
+
+    def _put(self, envs: Sequence[int], sub: BatchedParticleBelief) -> None:
+        envs = list(envs)
+        for name in ("_robot_particles", "log_robot_weights", "log_source_weights", "_lin_robot", "_lin_source"):
+            getattr(self, name)[envs] = getattr(sub, name)
+        self._source[self._store_index(envs)] = sub._source
+        self._estimates = {}
+
+    def _store_index(self, envs: list[int]):
+        """The index of the listed envs in the source store (its env axis is the first by default)."""
+        return envs
+
+    # ----------------------------------------------------------------- estimates
+    def _cached(self, key, compute):
+        if key not in self._estimates:
+            self._estimates[key] = compute()
+        return self._estimates[key]
+
+    def robot_estimates(self) -> tuple[np.ndarray, np.ndarray]:
+        """Weighted means (N, K, 2) and covariances (N, K, 2, 2) of the robot positions (shared, do not modify)."""
+
+        def compute():
+            n, k = self.num_envs, self.num_robots
+            mean, cov = np.empty((n, k, 2)), np.empty((n, k, 2, 2))
+            kernels.robot_moments(self._robot_particles, self.log_robot_weights, mean, cov)
+            return mean, cov
+
+        return self._cached("robots", compute)
+
+    def source_estimates(self) -> tuple[np.ndarray, np.ndarray]:
+        """Weighted means (N, 2) and covariances (N, 2, 2) of the source position (shared, do not modify)."""
+
+        def compute():
+            mean, cov = np.empty((self.num_envs, 2)), np.empty((self.num_envs, 2, 2))
+            kernels.moments(*self._source_moment_inputs(), mean, cov)
+            return mean, cov
+
+        return self._cached("source", compute)
+
+    def robot_ess(self) -> np.ndarray:
+        """(N,) effective sample size of each env's robot level."""
+        return effective_sample_size(np.exp(self.log_robot_weights))
+
+    def source_ess(self) -> np.ndarray:
+        """(N, R) effective sample size of each source set."""
+        return effective_sample_size(np.exp(self.log_source_weights))

@@ -1,0 +1,101 @@
+"""Readable numpy twins of the compiled kernels of :mod:`slass_env.belief.kernels`.
+
+Same arguments, same results up to floating-point round-off (``tests/test_kernels.py``
+holds each pair together); written the obvious way, with whole-array numpy operations.
+They are the documentation of what each kernel computes, and a fallback to read when a
+kernel is in doubt; the filters run the compiled ones.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..model.range_model import RangeModel
+from .likelihood import normalise_log
+from .resampling import systematic_resample
+
+
+def source_loglik(acc, sx, sy, rx, ry, z, keep, rows_per_env, alpha0, alpha, sigma_z2, floor) -> None:
+    """``acc -= sum_k kept (log var + (z_k - mean)^2 / var)`` (eq. 1), as :func:`kernels.source_loglik`."""
+    model = RangeModel(alpha0, alpha, sigma_z2, floor)
+    env = np.arange(acc.shape[0]) // rows_per_env
+    for k in range(rx.shape[1]):
+        dist = np.hypot(sx - rx[:, k : k + 1], sy - ry[:, k : k + 1])
+        mean, var = model.mean_variance(dist)
+        terms = np.log(var) + (z[env, k : k + 1] - mean) ** 2 / var
+        acc -= np.where(keep[env, k : k + 1], terms, 0.0)
+
+
+def normalise_rows(a, b, scale, out_log, out_lin) -> np.ndarray:
+    """Rows of ``a + scale * b`` normalised in the log domain (:func:`normalise_log`)."""
+    v = a + scale * b
+    out, lse = normalise_log(v, axis=1)
+    good = np.isfinite(lse) & ~np.any(np.isnan(v) | np.isposinf(v), axis=1)
+    lse = np.where(good, lse, -np.inf)
+    out_log[...] = np.where(good[:, None], out, v)
+    out_lin[...] = np.where(good[:, None], np.exp(out), 0.0)
+    return lse
+
+
+def systematic_rows(w, u, out) -> None:
+    """``out[r] = systematic_resample(w[r])`` with the uniform ``u[r]`` (one row at a time)."""
+    for r in range(w.shape[0]):
+        out[r] = systematic_resample(w[r], _Fixed(u[r]))
+
+
+def rbpf_resample(w_s, u_s, do_s, old, new, a) -> None:
+    """Each new row's source set, then one gather (:func:`kernels.rbpf_resample`)."""
+    n_env, m_r = a.shape
+    m_s = w_s.shape[2]
+    b = np.broadcast_to(np.arange(m_s), (n_env, m_r, m_s)).copy()
+    for n in range(n_env):
+        rows = np.flatnonzero(do_s[n])
+        sub = b[n, rows]
+        systematic_rows(w_s[n, a[n, rows]], u_s[n, rows], sub)
+        b[n, rows] = sub
+    envs = np.arange(n_env)[:, None, None]
+    new[...] = old[:, envs, a[:, :, None], b]
+
+
+def moments(sx, sy, log_wr, log_ws, mean, cov) -> None:
+    """Weighted mean (N, 2) and covariance (N, 2, 2) of the source particles (:func:`weighted_mean_cov`)."""
+    w = np.exp(log_wr)[:, :, None] * np.exp(log_ws)
+    for e in range(w.shape[0]):
+        pts = np.stack([sx[e].ravel(), sy[e].ravel()], axis=-1)
+        mean[e], cov[e] = weighted_mean_cov(pts, w[e].ravel())
+
+
+def robot_moments(points, log_w, mean, cov) -> None:
+    """Weighted mean (N, K, 2) and covariance (N, K, 2, 2) of each robot (:func:`weighted_mean_cov`)."""
+    for e in range(points.shape[0]):
+        mean[e], cov[e] = weighted_mean_cov(points[e], np.exp(log_w[e]))
+
+
+def predict_particles(rng, robots, controls, moving, sigma_c, source, sigma_s) -> None:
+    """eq. (4) on the robot particles and the source jitter, in place, drawn as the kernel draws."""
+    noise = rng.standard_normal(robots.shape) * sigma_c
+    noise *= moving[:, None]
+    robots[...] = robots + controls + noise
+    if sigma_s > 0:
+        source += rng.standard_normal(source.shape) * sigma_s
+
+
+def weighted_mean_cov(points: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted mean and covariance of ``points (N, ..., 2)`` with normalised ``weights (N,)``.
+
+    Returns ``mean (..., 2)`` and ``cov (..., 2, 2)``.
+    """
+    mean = np.einsum("n,n...->...", weights, points)
+    d = points - mean
+    cov = np.einsum("n,n...i,n...j->...ij", weights, d, d)
+    return mean, cov
+
+
+class _Fixed:
+    """A stand-in generator whose ``random()`` returns a given uniform."""
+
+    def __init__(self, u: float):
+        self.u = float(u)
+
+    def random(self) -> float:
+        return self.u

@@ -1,0 +1,176 @@
+"""Each compiled kernel (slass_env.belief.kernels) against its readable numpy twin
+(slass_env.belief.kernels_numpy), on random batches; the batched filter against N single
+filters, and its random-number use against numpy's."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from slass_env import RBPF, SLASSConfig, TwoStageFilter
+from slass_env.belief import BatchedRBPF, BatchedTwoStage, kernels
+from slass_env.belief import kernels_numpy as twins
+from slass_env.belief.kernels_numpy import _Fixed
+from slass_env.belief.resampling import systematic_resample
+
+RTOL = 1e-12
+
+
+def random_rows(rng, n_env=3, rows=4, cols=7, k=2):
+    sx, sy = rng.uniform(0, 150, (2, n_env * rows, cols))
+    rx, ry = rng.uniform(0, 20, (2, n_env * rows, k))
+    z = rng.uniform(-1, 200, (n_env, k))
+    keep = rng.random((n_env, k)) < 0.8
+    return sx, sy, rx, ry, z, keep
+
+
+@pytest.mark.parametrize("k", [1, 2, 3, 5])
+@pytest.mark.parametrize("alpha0, alpha", [(0.0, 1.0), (0.5, 1.1)])
+def test_source_loglik_equals_twin(k, alpha0, alpha):
+    rng = np.random.default_rng(k)
+    sx, sy, rx, ry, z, keep = random_rows(rng, k=k)
+    a = rng.normal(size=sx.shape)
+    b = a.copy()
+    kernels.source_loglik(a, sx, sy, rx, ry, z, keep, 4, alpha0, alpha, 0.1, 0.01)
+    twins.source_loglik(b, sx, sy, rx, ry, z, keep, 4, alpha0, alpha, 0.1, 0.01)
+    np.testing.assert_allclose(a, b, rtol=RTOL, atol=1e-12)
+
+
+def test_source_loglik_folds_huge_variances_without_overflow():
+    """Variances of 1e140 each (robots 1e141 m away): their product overflows, the log of it does not."""
+    sx = np.zeros((1, 3))
+    rx = np.full((1, 3), 1e141)
+    z = np.full((1, 3), 1e141)
+    keep = np.ones((1, 3), dtype=bool)
+    a, b = np.zeros((1, 3)), np.zeros((1, 3))
+    kernels.source_loglik(a, sx, sx, rx, rx, z, keep, 1, 0.0, 1.0, 0.1, 0.01)
+    twins.source_loglik(b, sx, sx, rx, rx, z, keep, 1, 0.0, 1.0, 0.1, 0.01)
+    assert np.all(np.isfinite(a))
+    np.testing.assert_allclose(a, b, rtol=1e-12)
+
+
+def test_normalise_rows_equals_twin_with_faulty_rows():
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(6, 9)) * 50
+    b = rng.normal(size=(6, 9)) * 300
+    a[1] = -np.inf  # a row explaining nothing
+    b[2, 3] = np.nan  # a NaN likelihood
+    a[3, 0] = np.inf
+    b[4] = -1e6  # every weight underflows in linear scale
+    out = [np.empty_like(a) for _ in range(4)]
+    lse = kernels.normalise_rows(a, b, 0.5, out[0], out[1])
+    lse_twin = twins.normalise_rows(a, b, 0.5, out[2], out[3])
+    np.testing.assert_array_equal(np.isfinite(lse), [True, False, False, False, True, True])
+    np.testing.assert_allclose(lse, lse_twin, rtol=RTOL)
+    good = np.isfinite(lse)
+    np.testing.assert_allclose(out[0][good], out[2][good], rtol=RTOL, atol=1e-9)
+    np.testing.assert_allclose(out[1], out[3], rtol=1e-10, atol=1e-300)
+    np.testing.assert_allclose(out[1][good].sum(axis=1), 1.0, atol=1e-12)
+
+
+def test_systematic_rows_equals_systematic_resample_exactly():
+    rng = np.random.default_rng(1)
+    w = rng.dirichlet(np.ones(11) * 0.3, size=40)
+    w[0] = 0.0
+    w[0, 4] = 1.0  # degenerate
+    w[1] = 1 / 11 - 1e-15  # a hair short of 1 in all
+    u = rng.random(40)
+    u[2] = np.nextafter(1.0, 0.0)
+    out = np.empty(w.shape, dtype=np.intp)
+    kernels.systematic_rows(w, u, out)
+    twin = np.empty_like(out)
+    twins.systematic_rows(w, u, twin)
+    np.testing.assert_array_equal(out, twin)
+    # and with the uniform a generator draws, as the filters' resampling always did
+    g = np.random.default_rng(5)
+    np.testing.assert_array_equal(out[5], systematic_resample(w[5], _Fixed(u[5])))
+    kernels.systematic_rows(w[6:7], np.array([np.random.default_rng(5).random()]), out[6:7])
+    np.testing.assert_array_equal(out[6], systematic_resample(w[6], g))
+
+
+def test_rbpf_resample_equals_twin():
+    rng = np.random.default_rng(2)
+    n, m_r, m_s = 3, 5, 6
+    w_s = rng.dirichlet(np.ones(m_s), size=(n, m_r))
+    u_s = rng.random((n, m_r))
+    do_s = rng.random((n, m_r)) < 0.7
+    a = np.stack([np.sort(rng.integers(0, m_r, m_r)) for _ in range(n)]).astype(np.intp)
+    old = rng.normal(size=(2, n, m_r, m_s))
+    new, new_twin = np.empty_like(old), np.empty_like(old)
+    kernels.rbpf_resample(w_s, u_s, do_s, old, new, a)
+    twins.rbpf_resample(w_s, u_s, do_s, old, new_twin, a)
+    np.testing.assert_array_equal(new, new_twin)
+
+
+def test_moments_equal_twins():
+    rng = np.random.default_rng(3)
+    n, r, s, k = 2, 4, 5, 3
+    sx, sy = rng.normal(size=(2, n, r, s)) * 30
+    log_wr = np.log(rng.dirichlet(np.ones(r), size=n))
+    log_ws = np.log(rng.dirichlet(np.ones(s), size=(n, r)))
+    log_ws[1, 2] = -np.log(s)  # a uniform row takes the shortcut
+    got = [np.empty((n, 2)), np.empty((n, 2, 2)), np.empty((n, 2)), np.empty((n, 2, 2))]
+    kernels.moments(sx, sy, log_wr, log_ws, got[0], got[1])
+    twins.moments(sx, sy, log_wr, log_ws, got[2], got[3])
+    np.testing.assert_allclose(got[0], got[2], rtol=1e-12)
+    np.testing.assert_allclose(got[1], got[3], rtol=1e-10)
+    pts = rng.normal(size=(n, r, k, 2))
+    got = [np.empty((n, k, 2)), np.empty((n, k, 2, 2)), np.empty((n, k, 2)), np.empty((n, k, 2, 2))]
+    kernels.robot_moments(pts, log_wr, got[0], got[1])
+    twins.robot_moments(pts, log_wr, got[2], got[3])
+    np.testing.assert_allclose(got[0], got[2], rtol=1e-12)
+    np.testing.assert_allclose(got[1], got[3], rtol=1e-10)
+
+
+@pytest.mark.parametrize("layout", ["rbpf", "two_stage"])
+def test_predict_particles_draws_what_numpy_draws(layout):
+    """The compiled prediction consumes the generator exactly as numpy does and leaves it there."""
+    robots = np.random.default_rng(0).normal(size=(6, 2, 2))
+    store = np.random.default_rng(1).normal(size=(2, 3, 6, 4) if layout == "rbpf" else (3, 1, 24, 2))
+    block = store[:, 1] if layout == "rbpf" else store[1]
+    c = np.array([[0.6, 0.8], [0.0, 0.0]])
+    moving = np.array([1.0, 0.0])
+    a, b = np.random.default_rng(7), np.random.default_rng(7)
+    r1, s1 = robots.copy(), store.copy()
+    r2, s2 = robots.copy(), store.copy()
+    blk1 = s1[:, 1] if layout == "rbpf" else s1[1]
+    blk2 = s2[:, 1] if layout == "rbpf" else s2[1]
+    kernels.predict_particles(a, r1, c, moving, 0.2, blk1, 0.3)
+    twins.predict_particles(b, r2, c, moving, 0.2, blk2, 0.3)
+    np.testing.assert_array_equal(r1, r2)
+    np.testing.assert_array_equal(s1, s2)
+    assert a.bit_generator.state == b.bit_generator.state
+    assert block.shape == blk1.shape
+
+
+@pytest.mark.parametrize("batched, single", [(BatchedRBPF, RBPF), (BatchedTwoStage, TwoStageFilter)])
+@pytest.mark.parametrize("k, thr", [(1, 1.0), (2, 1.0), (3, 1.0), (2, 0.5)])
+def test_batched_filter_equals_single_filters_bit_for_bit(batched, single, k, thr):
+    """N envs in one batch (with a partial update of two of them) give exactly what N single filters give."""
+    cfg = SLASSConfig.paper(k, num_robot_particles=12, num_source_particles=9, resample_threshold=thr)
+    n, p = 4, k * (k - 1) // 2
+    rng = np.random.default_rng(k)
+    batch = batched(cfg, [np.random.default_rng(s) for s in range(n)])
+    singles = [single(cfg, np.random.default_rng(s)) for s in range(n)]
+    for cycle in range(6):
+        c = rng.uniform(-1, 1, (n, k, 2))
+        c[:, 0] *= cycle % 3 != 0  # sometimes a stopped robot
+        z_src, z_rr = rng.uniform(50, 150, (n, k)), rng.uniform(3, 10, (n, p))
+        envs = [1, 3] if cycle == 4 else list(range(n))
+        batch.predict(c, envs)
+        batch.update(z_src[envs], z_rr[envs], envs=envs if cycle == 4 else None)
+        for e in envs:
+            singles[e].predict(c[e])
+            singles[e].update(z_src[e], z_rr[e])
+        means, covs = batch.source_estimates()
+        for e, f in enumerate(singles):
+            view = single.view(batch, e)
+            np.testing.assert_array_equal(view.robot_particles, f.robot_particles)
+            np.testing.assert_array_equal(view.source_particles, f.source_particles)
+            np.testing.assert_array_equal(view.log_source_weights, f.log_source_weights)
+            np.testing.assert_array_equal(means[e], f.source_estimate()[0])
+            np.testing.assert_array_equal(covs[e], f.source_estimate()[1])
+            assert view.health.as_dict() == f.health.as_dict()
+            assert batch.rngs[e].bit_generator.state == f.rng.bit_generator.state
+    with pytest.raises(RuntimeError, match="read-only"):
+        single.view(batch, 0).update(z_src[0], z_rr[0])
