@@ -1,18 +1,152 @@
-"""The ground truth: true robot and source positions, the stop rule, the measurements."""
+"""The ground truth: true robot and source positions, the stop rule, the measurements.
+
+:class:`BatchedWorld` holds N envs' worlds as arrays with a leading env axis; :class:`World`
+is one env of it (env 0 of a batch of one, or a view of env i of a batch).
+"""
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import numpy as np
 
 from .config import SLASSConfig
-from .geometry import distances, pair_indices
-from .motion import motion_step, unit_controls
-from .range_model import measure
+from .geometry import distances, num_pairs, pair_indices
+from .motion import unit_controls
 from .scenario import Scenario
 
 
+class BatchedWorld:
+    """N simulated worlds of section II, each K robots and a stationary source.
+
+    Arrays: ``robot_positions (N, K, 2)``, ``source_position (N, 2)``, ``stopped (N, K)``,
+    ``cycle (N,)``. Env n has two generators, so that a seeded trial sees the same noise
+    whatever the policy does (common random numbers): ``measurement_rngs[n]`` draws the
+    range noise (eq. 1, K + K(K-1)/2 standard normals a cycle, source ranges first),
+    ``motion_rngs[n]`` the control errors (eq. 3, 2K standard normals a cycle). Only those
+    draws loop over the envs.
+
+    Stop rule (section IV): a robot within ``stop_radius`` of the source stops for good:
+    its control is set to zero and it no longer moves, but it keeps measuring.
+    """
+
+    def __init__(
+        self,
+        config: SLASSConfig,
+        measurement_rngs: Sequence[np.random.Generator],
+        motion_rngs: Sequence[np.random.Generator],
+        scenarios: Sequence[Scenario | None],
+    ):
+        self.config = config
+        self.range_model = config.range_model
+        self.num_envs = n = len(scenarios)
+        k = config.num_robots
+        self._pairs = pair_indices(k)
+        self.measurement_rngs = list(measurement_rngs)
+        self.motion_rngs = list(motion_rngs)
+        self.scenarios: list[Scenario] = [None] * n  # type: ignore[list-item]
+        self.robot_positions = np.empty((n, k, 2))
+        self.source_position = np.empty((n, 2))
+        self.stopped = np.zeros((n, k), dtype=bool)
+        self.cycle = np.zeros(n, dtype=np.int64)
+        self.reset_envs(range(n), self.measurement_rngs, self.motion_rngs, scenarios)
+
+    def reset_envs(self, envs: Sequence[int], measurement_rngs, motion_rngs, scenarios) -> None:
+        """Start the listed envs afresh: env ``envs[j]`` gets the j-th generators and scenario
+        (``None``: the config's fixed starts and source)."""
+        cfg = self.config
+        envs = list(envs)
+        for j, n in enumerate(envs):
+            sc = scenarios[j] if scenarios[j] is not None else Scenario(cfg.starts_array, cfg.source_array)
+            self.scenarios[n] = sc
+            self.measurement_rngs[n] = measurement_rngs[j]
+            self.motion_rngs[n] = motion_rngs[j]
+            self.robot_positions[n] = sc.robot_starts
+            self.source_position[n] = sc.source_position
+        self.cycle[envs] = 0
+        self.stopped[envs] = self.distances_to_source()[envs] <= cfg.stop_radius
+
+    def controls_from_directions(self, directions: np.ndarray) -> np.ndarray:
+        """Unit-norm controls (times ``step_length``) along ``directions (N, K, 2)``; zero for stopped robots."""
+        c = unit_controls(directions, self.config.step_length)
+        c[self.stopped] = 0.0
+        return c
+
+    def move(self, controls: np.ndarray, envs: Sequence[int] | None = None) -> None:
+        """Apply ``controls (N, K, 2)`` with control error (eq. 3) to ``envs`` (default all), then the stop rule.
+
+        x_n = x_{n-1} + c + n, n ~ N(0, sigma_c^2 I) (:func:`~slass_env.model.motion.motion_step`),
+        no error for a zero control (a stopped robot stays put).
+        """
+        cfg, k = self.config, self.config.num_robots
+        envs = list(range(self.num_envs)) if envs is None else list(envs)
+        controls = np.where(self.stopped[envs, :, None], 0.0, controls[envs])
+        noise = np.empty((len(envs), k, 2))
+        for j, n in enumerate(envs):
+            noise[j] = self.motion_rngs[n].standard_normal((k, 2))
+        noise *= np.sqrt(cfg.sigma_c2)
+        noise *= np.any(controls != 0.0, axis=-1)[..., None]
+        self.robot_positions[envs] = self.robot_positions[envs] + controls + noise
+        self.stopped[envs] |= self.distances_to_source()[envs] <= cfg.stop_radius
+        self.cycle[envs] += 1
+
+    def measure(self, envs: Sequence[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The K source ranges and K(K-1)/2 robot ranges of this cycle (eq. 1-2) of ``envs`` (default all).
+
+        Returns ``(source_ranges (n, K), robot_ranges (n, K(K-1)/2))``, one row per listed
+        env; each env draws its source ranges first, then the pair ranges
+        (:func:`~slass_env.model.range_model.measure`).
+        """
+        envs = list(range(self.num_envs)) if envs is None else list(envs)
+        k, p = self.config.num_robots, num_pairs(self.config.num_robots)
+        noise = np.empty((len(envs), k + p))
+        for j, n in enumerate(envs):
+            noise[j] = self.measurement_rngs[n].standard_normal(k + p)
+        r = np.concatenate([self.distances_to_source()[envs], self.pair_distances()[envs]], axis=1)
+        mean, var = self.range_model.mean_variance(r)
+        z = mean + np.sqrt(var) * noise
+        return z[:, :k], z[:, k:]
+
+    # ------------------------------------------------------------ ground-truth metrics
+    def distances_to_source(self) -> np.ndarray:
+        """(N, K) true distances of the robots to the source."""
+        return distances(self.robot_positions, self.source_position[:, None, :])
+
+    def pair_distances(self) -> np.ndarray:
+        """(N, P) true distances between the robot pairs."""
+        k1, k2 = self._pairs
+        return distances(self.robot_positions[:, k1], self.robot_positions[:, k2])
+
+    def pair_close(self) -> np.ndarray:
+        """(N, P) bool: pairs closer than d_min now."""
+        return self.pair_distances() < self.config.d_min
+
+    def close_pairs_per_robot(self) -> np.ndarray:
+        """(N, K) the number of pairs closer than d_min each robot is part of."""
+        close = self.pair_close().astype(float)
+        out = np.zeros(self.stopped.shape)
+        for p, (k1, k2) in enumerate(zip(*self._pairs)):
+            out[:, k1] += close[:, p]
+            out[:, k2] += close[:, p]
+        return out
+
+    def min_separation(self) -> np.ndarray:
+        """(N,) smallest distance between two robots (inf for a single robot)."""
+        d = self.pair_distances()
+        return d.min(axis=1) if d.shape[1] else np.full(self.num_envs, np.inf)
+
+    def separation_violations(self) -> np.ndarray:
+        """(N,) number of robot pairs closer than d_min now."""
+        return self.pair_close().sum(axis=1)
+
+    @property
+    def success(self) -> np.ndarray:
+        """(N,) every robot of the env has stopped within the stop radius."""
+        return self.stopped.all(axis=1)
+
+
 class World:
-    """The simulated world of section II: K robots and a stationary source.
+    """The simulated world of section II: K robots and a stationary source (one env).
 
     Two generators drive it, so that a seeded trial sees the same noise whatever the
     policy does (common random numbers): ``measurement_rng`` draws the range noise
@@ -23,6 +157,9 @@ class World:
 
     Stop rule (section IV): a robot within ``stop_radius`` of the source stops for good:
     its control is set to zero and it no longer moves, but it keeps measuring.
+
+    This is env 0 of a :class:`BatchedWorld` of one env (:meth:`view` shows env i of any
+    batch): the very code, and random numbers, of the batched env.
     """
 
     def __init__(
@@ -32,18 +169,38 @@ class World:
         motion_rng: np.random.Generator,
         scenario: Scenario | None = None,
     ):
-        self.config = config
-        self.range_model = config.range_model
-        self.measurement_rng = measurement_rng
-        self.motion_rng = motion_rng
-        if scenario is None:
-            scenario = Scenario(config.starts_array, config.source_array)
-        self.scenario = scenario
-        self.robot_positions = np.array(scenario.robot_starts, dtype=float)
-        self.source_position = np.array(scenario.source_position, dtype=float)
-        self.stopped = self.distances_to_source() <= config.stop_radius
-        self.cycle = 0
-        self._pairs = pair_indices(config.num_robots)
+        self._bind(BatchedWorld(config, [measurement_rng], [motion_rng], [scenario]), 0)
+
+    @classmethod
+    def view(cls, batch: BatchedWorld, index: int = 0) -> World:
+        """Env ``index`` of ``batch`` (no copy: it follows the batch)."""
+        self = cls.__new__(cls)
+        self._bind(batch, index)
+        return self
+
+    def _bind(self, batch: BatchedWorld, index: int) -> None:
+        self._batch, self._i = batch, int(index)
+        self.config = batch.config
+        self.range_model = batch.range_model
+
+    def _row(name: str, doc: str):  # a property factory, used in the class body only
+        def get(self):
+            return getattr(self._batch, name)[self._i]
+
+        def set_(self, value):
+            getattr(self._batch, name)[self._i] = value
+
+        return property(get, set_, doc=doc)
+
+    robot_positions = _row("robot_positions", "(K, 2) true robot positions (a view of the batch's row)")
+    source_position = _row("source_position", "(2,) true source position")
+    stopped = _row("stopped", "(K,) robots stopped within the stop radius")
+    del _row
+
+    cycle = property(lambda self: int(self._batch.cycle[self._i]), doc="control cycles since the start")
+    scenario = property(lambda self: self._batch.scenarios[self._i], doc="the episode's Scenario")
+    measurement_rng = property(lambda self: self._batch.measurement_rngs[self._i], doc="range-noise generator")
+    motion_rng = property(lambda self: self._batch.motion_rngs[self._i], doc="control-error generator")
 
     def controls_from_directions(self, directions: np.ndarray) -> np.ndarray:
         """Unit-norm controls (times ``step_length``) along ``directions (K, 2)``; zero for stopped robots."""
@@ -53,22 +210,21 @@ class World:
 
     def move(self, controls: np.ndarray) -> None:
         """Apply ``controls (K, 2)`` with control error (eq. 3), then the stop rule."""
-        cfg = self.config
-        controls = np.where(self.stopped[:, None], 0.0, controls)
-        self.robot_positions = motion_step(self.robot_positions, controls, cfg.sigma_c2, self.motion_rng)
-        self.stopped = self.stopped | (self.distances_to_source() <= cfg.stop_radius)
-        self.cycle += 1
+        full = np.zeros(self._batch.robot_positions.shape)
+        full[self._i] = controls
+        self._batch.move(full, [self._i])
 
     def measure(self) -> tuple[np.ndarray, np.ndarray]:
         """The K source ranges and K(K-1)/2 robot ranges of this cycle (eq. 1-2)."""
-        return measure(self.robot_positions, self.source_position, self.range_model, self.measurement_rng)
+        z_src, z_rr = self._batch.measure([self._i])
+        return z_src[0], z_rr[0]
 
     # ------------------------------------------------------------ ground-truth metrics
     def distances_to_source(self) -> np.ndarray:
         return distances(self.robot_positions, self.source_position[None, :])
 
     def pair_distances(self) -> np.ndarray:
-        k1, k2 = self._pairs
+        k1, k2 = self._batch._pairs
         return distances(self.robot_positions[k1], self.robot_positions[k2])
 
     def pair_close(self) -> np.ndarray:
@@ -77,16 +233,11 @@ class World:
 
     def close_pairs_per_robot(self) -> np.ndarray:
         """(K,) the number of pairs closer than d_min each robot is part of."""
-        out = np.zeros(self.config.num_robots)
-        close = self.pair_close()
-        np.add.at(out, self._pairs[0], close)
-        np.add.at(out, self._pairs[1], close)
-        return out
+        return self._batch.close_pairs_per_robot()[self._i]
 
     def min_separation(self) -> float:
         """Smallest distance between two robots (inf for a single robot)."""
-        d = self.pair_distances()
-        return float(d.min()) if d.size else float("inf")
+        return float(self._batch.min_separation()[self._i])
 
     def separation_violations(self) -> int:
         """Number of robot pairs closer than d_min now."""

@@ -1,7 +1,9 @@
-"""Floor 3, the task: one episode of world + belief + rewards (:class:`SLASSCore`) and the
-observation vectors built from the belief (:class:`ObservationBuilder`)."""
+"""Floor 3, the task: episodes of world + belief + rewards for N envs at once
+(:class:`BatchedCore`; :class:`SLASSCore` is one env of it) and the observation vectors
+built from the belief (:class:`ObservationBuilder`)."""
 
-from .core import SLASSCore, StepOutcome
+from .batched_core import BatchedCore, BatchedOutcome
+from .core import SLASSCore, StepOutcome, env_info
 from .observation import ObservationBuilder
 
-__all__ = ["ObservationBuilder", "SLASSCore", "StepOutcome"]
+__all__ = ["BatchedCore", "BatchedOutcome", "ObservationBuilder", "SLASSCore", "StepOutcome", "env_info"]

@@ -1,7 +1,9 @@
 """The SLASS task: one episode of world + belief + rewards, shared by both environments.
 
 The Gymnasium and PettingZoo environments are thin adapters over :class:`SLASSCore`, so
-the same seed and the same actions give the same trajectory in both.
+the same seed and the same actions give the same trajectory in both; :class:`SLASSCore`
+is the one-env case of :class:`~slass_env.task.batched_core.BatchedCore`, which the
+vector env runs for N envs.
 
 One control cycle (Algorithm 1), as :meth:`SLASSCore.step` runs it:
     1. the directions become unit-norm controls (zero for stopped robots);
@@ -20,8 +22,9 @@ from ..belief.base import Belief
 from ..belief.registry import belief_class
 from ..model.checks import check_array
 from ..model.config import SLASSConfig
-from ..model.scenario import Scenario, check_options, draw_scenario
+from ..model.scenario import Scenario, check_options
 from ..model.world import World
+from .batched_core import BatchedCore
 from .observation import ObservationBuilder
 
 
@@ -40,15 +43,27 @@ class SLASSCore:
     source, a random source drawn at reset, or the reset's per-episode options): envs and
     training code change the episode through :meth:`reset`'s ``options``, never by
     replacing the core.
+
+    It is env 0 of a :class:`~slass_env.task.batched_core.BatchedCore` of one env
+    (``self.batch``): ``world`` and ``belief`` are the single-env views of the batch's
+    world and belief, so a single env and the batched env run the same code on the same
+    random numbers. The cycle's measurement goes through ``world.measure()``.
     """
 
     def __init__(self, config: SLASSConfig):
         self.config = config
         self.belief_class = belief_class(config.belief)
-        self.obs_builder = ObservationBuilder(config)
+        self.batch = BatchedCore(config, 1, measure=self._measure)
+        self.obs_builder: ObservationBuilder = self.batch.obs_builder
         self.world: World | None = None
         self.belief: Belief | None = None
         self.scenario: Scenario | None = None
+
+    def _measure(self, envs):
+        if self.world is None or self.world._batch is not self.batch.world:
+            self.world = World.view(self.batch.world, 0)
+        z_src, z_rr = self.world.measure()
+        return z_src[None], z_rr[None]
 
     # ------------------------------------------------------------------ episode
     def reset(self, rng: np.random.Generator, options: dict | None = None) -> None:
@@ -62,18 +77,11 @@ class SLASSCore:
         validated before anything changes.
         """
         check_options(self.config, options)  # refuse bad options before any state changes
-        entropy = int(rng.integers(0, 2**63 - 1))
-        meas_ss, motion_ss, filter_ss, scenario_ss = np.random.SeedSequence(entropy).spawn(4)
-        cfg = self.config
-        scenario = draw_scenario(cfg, np.random.default_rng(scenario_ss), options)
-        self.scenario = scenario
-        self.world = World(cfg, np.random.default_rng(meas_ss), np.random.default_rng(motion_ss), scenario)
-        self.belief = self.belief_class(cfg, np.random.default_rng(filter_ss), robot_starts=scenario.robot_starts)
+        self.world = None  # the reset's measurement makes the new episode's World view
+        self.batch.reset([rng], [options])
+        self.belief = self.belief_class.view(self.batch.belief, 0)
+        self.scenario = self.world.scenario
         self.trails = [self.world.robot_positions.copy()]  # for rendering, bounded by max_cycles
-        self.violations_total = 0
-        self.source_ranges, self.robot_ranges = self.world.measure()
-        self.belief.update(self.source_ranges, self.robot_ranges)
-        self._distances = self.world.distances_to_source()
 
     def check_options(self, options: dict | None) -> None:
         """``ValueError`` naming the bad reset option, before anything is changed."""
@@ -82,75 +90,52 @@ class SLASSCore:
     @property
     def done(self) -> bool:
         """The episode has ended (success, or ``max_cycles`` reached)."""
-        w = self.world
-        return w is not None and (w.success or w.cycle >= self.config.max_cycles)
+        return self.world is not None and bool(self.batch.done[0])
+
+    source_ranges = property(lambda self: self.batch.source_ranges[0], doc="(K,) latest source ranges")
+    robot_ranges = property(lambda self: self.batch.robot_ranges[0], doc="(P,) latest robot pair ranges")
+    violations_total = property(lambda self: int(self.batch.violations_total[0]), doc="pairs closer than d_min, summed")
 
     def step(self, directions: np.ndarray) -> StepOutcome:
         """One control cycle with the robots heading along ``directions (K, 2)``."""
-        cfg, world = self.config, self.world
-        if world is None:
+        if self.world is None:
             raise RuntimeError("call reset() before step()")
         if self.done:
             raise RuntimeError("the episode is over (terminated or truncated): call reset()")
-        directions = check_array("directions", directions, (cfg.num_robots, 2))
-        was_stopped = world.stopped.copy()
-        controls = world.controls_from_directions(directions)
-        world.move(controls)
-        self.belief.predict(controls)
-        self.source_ranges, self.robot_ranges = world.measure()
-        self.belief.update(self.source_ranges, self.robot_ranges)
-        self.trails.append(world.robot_positions.copy())
-
-        d_prev, d = self._distances, world.distances_to_source()
-        self._distances = d
-        progress = d_prev - d
-        just_stopped = world.stopped & ~was_stopped
-        violations = world.separation_violations()
-        self.violations_total += violations
-        terminated = world.success
-        truncated = (not terminated) and world.cycle >= cfg.max_cycles
-
-        team = (
-            cfg.reward_progress * float(np.mean(progress))
-            + (cfg.reward_success if terminated else 0.0)
-            - cfg.reward_separation * violations
-            - cfg.reward_time
-        )
-        individual = (
-            cfg.reward_progress * progress
-            + cfg.reward_success * just_stopped
-            - cfg.reward_separation * world.close_pairs_per_robot()
-            - cfg.reward_time
-        )
-        return StepOutcome(float(team), individual, bool(terminated), bool(truncated))
+        directions = check_array("directions", directions, (self.config.num_robots, 2))
+        out = self.batch.step(directions[None])
+        self.trails.append(self.world.robot_positions.copy())
+        team, robots = float(out.team_reward[0]), out.robot_rewards[0]
+        return StepOutcome(team, robots, bool(out.terminated[0]), bool(out.truncated[0]))
 
     # ------------------------------------------------------------------ views
     def centralised_observation(self) -> np.ndarray:
-        w = self.world
-        return self.obs_builder.centralised(self.belief, self.source_ranges, self.robot_ranges, w.stopped, w.cycle)
+        return self.batch.centralised_observations()[0]
 
     def agent_observations(self) -> list[np.ndarray]:
-        w = self.world
-        return self.obs_builder.per_agent(self.belief, self.source_ranges, self.robot_ranges, w.stopped, w.cycle)
+        return list(self.batch.agent_observations()[0])
 
     def info(self) -> dict:
         """Ground-truth metrics for evaluation (never used in the observations)."""
-        w = self.world
-        s_mean, _ = self.belief.source_estimate()
-        r_mean, _ = self.belief.robot_estimate()
-        info = {
-            "cycle": int(w.cycle),
-            "distances": w.distances_to_source(),
-            "source_error": float(np.linalg.norm(s_mean - w.source_position)),
-            "robot_errors": np.linalg.norm(r_mean - w.robot_positions, axis=1),
-            "min_separation": w.min_separation(),
-            "separation_violations": w.separation_violations(),
-            "separation_violations_total": int(self.violations_total),
-            "stopped": w.stopped.copy(),
-            "success": w.success,
-            "source_position": w.source_position.copy(),
-            "filter": self.belief.health.as_dict(),
-        }
-        if self.done:
-            info["is_success"] = bool(w.success)  # what SB3's Monitor / EvalCallback read
-        return info
+        return env_info(self.batch.infos(), 0)
+
+
+def env_info(infos: dict, n: int) -> dict:
+    """Env ``n``'s info dict (Python scalars, fresh arrays) from :meth:`BatchedCore.infos`."""
+    filt = infos["filter"]
+    info = {
+        "cycle": int(infos["cycle"][n]),
+        "distances": infos["distances"][n].copy(),
+        "source_error": float(infos["source_error"][n]),
+        "robot_errors": infos["robot_errors"][n].copy(),
+        "min_separation": float(infos["min_separation"][n]),
+        "separation_violations": int(infos["separation_violations"][n]),
+        "separation_violations_total": int(infos["separation_violations_total"][n]),
+        "stopped": infos["stopped"][n].copy(),
+        "success": bool(infos["success"][n]),
+        "source_position": infos["source_position"][n].copy(),
+        "filter": {key: (list(v[n]) if key == "last_gated" else int(v[n])) for key, v in filt.items()},
+    }
+    if infos["done"][n]:
+        info["is_success"] = bool(infos["success"][n])  # what SB3's Monitor / EvalCallback read
+    return info

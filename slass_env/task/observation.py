@@ -3,7 +3,8 @@
 Lengths are normalised by ``L``, half the larger side of the explored area (75 m in the
 paper), positions are taken relative to the area's centre, and measured ranges by the
 area's diagonal ``D`` (212 m). Every entry is clipped into its block's bounds, so the
-bounds hold even when a robot wanders far outside the area.
+bounds hold even when a robot wanders far outside the area. The builders work on N envs
+at once (leading env axis); one env is the case N = 1.
 """
 
 from __future__ import annotations
@@ -84,18 +85,23 @@ class ObservationBuilder:
             i += b.size
         return "\n".join(rows)
 
-    def _summary(self, belief, source_ranges, robot_ranges, stopped, cycle):
-        """Belief statistics common to both layouts, normalised."""
+    def _summary(self, estimates, source_ranges, robot_ranges, stopped, cycle):
+        """Belief statistics common to both layouts, normalised, for N envs.
+
+        ``estimates = (robot means (N, K, 2), robot covs (N, K, 2, 2), source means (N, 2),
+        source covs (N, 2, 2))``; ranges ``(N, K)``, ``(N, P)``; ``stopped (N, K)``; ``cycle (N,)``.
+        """
         cfg = self.config
-        r_mean, r_cov = belief.robot_estimate()
-        s_mean, s_cov = belief.source_estimate()
+        r_mean, r_cov, s_mean, s_cov = estimates
         robots = (r_mean - self.centre) / self.scale
         robot_std = np.sqrt(np.maximum(np.diagonal(r_cov, axis1=-2, axis2=-1), 0.0)) / self.scale
-        source_rel = (s_mean[None, :] - r_mean) / self.scale
-        sx, sy = np.sqrt(np.maximum(np.diag(s_cov), 0.0))
-        rho = s_cov[0, 1] / (sx * sy) if sx > 0 and sy > 0 else 0.0
-        source_cov = np.array([sx / self.scale, sy / self.scale, rho])
-        time_left = np.array([max(cfg.max_cycles - cycle, 0) / cfg.max_cycles])
+        source_rel = (s_mean[:, None, :] - r_mean) / self.scale
+        sd = np.sqrt(np.maximum(np.diagonal(s_cov, axis1=-2, axis2=-1), 0.0))
+        sx, sy = sd[:, 0], sd[:, 1]
+        both = (sx > 0) & (sy > 0)
+        rho = np.divide(s_cov[:, 0, 1], sx * sy, out=np.zeros_like(sx), where=both)
+        source_cov = np.stack([sx / self.scale, sy / self.scale, rho], axis=-1)
+        time_left = (np.maximum(cfg.max_cycles - np.asarray(cycle), 0) / cfg.max_cycles)[:, None]
         return dict(
             robots=robots,
             robot_std=robot_std,
@@ -107,12 +113,14 @@ class ObservationBuilder:
             time_left=time_left,
         )
 
-    def centralised(self, belief, source_ranges, robot_ranges, stopped, cycle) -> np.ndarray:
-        s = self._summary(belief, source_ranges, robot_ranges, stopped, cycle)
+    def centralised_batch(self, estimates, source_ranges, robot_ranges, stopped, cycle) -> np.ndarray:
+        """(N, D) centralised observations of N envs (arguments as :meth:`_summary`)."""
+        s = self._summary(estimates, source_ranges, robot_ranges, stopped, cycle)
+        n = s["robots"].shape[0]
         parts = [
-            s["robots"].ravel(),
-            s["robot_std"].ravel(),
-            s["source_rel"].ravel(),
+            s["robots"].reshape(n, -1),
+            s["robot_std"].reshape(n, -1),
+            s["source_rel"].reshape(n, -1),
             s["source_cov"],
             s["src"],
             s["rr"],
@@ -121,32 +129,50 @@ class ObservationBuilder:
         ]
         return self._finish(parts, self.global_bounds)
 
-    def per_agent(self, belief, source_ranges, robot_ranges, stopped, cycle) -> list[np.ndarray]:
-        s = self._summary(belief, source_ranges, robot_ranges, stopped, cycle)
-        k = self.config.num_robots
+    def per_agent_batch(self, estimates, source_ranges, robot_ranges, stopped, cycle) -> np.ndarray:
+        """(N, K, D_agent) per-robot observations of N envs (arguments as :meth:`_summary`)."""
+        s = self._summary(estimates, source_ranges, robot_ranges, stopped, cycle)
+        n, k = s["robots"].shape[:2]
         # pair range matrix for "ranges to the other robots"
-        rr = np.zeros((k, k))
-        rr[self.k1, self.k2] = s["rr"]
-        rr[self.k2, self.k1] = s["rr"]
+        rr = np.zeros((n, k, k))
+        rr[:, self.k1, self.k2] = s["rr"]
+        rr[:, self.k2, self.k1] = s["rr"]
         out = []
         for i in range(k):
             others = [j for j in range(k) if j != i]
             parts = [
-                s["robots"][i],
-                s["robot_std"][i],
-                s["source_rel"][i],
+                s["robots"][:, i],
+                s["robot_std"][:, i],
+                s["source_rel"][:, i],
                 s["source_cov"],
-                s["src"][i : i + 1],
-                rr[i, others],
-                (s["robots"][others] - s["robots"][i]).ravel(),
-                s["stopped"][[i] + others],
+                s["src"][:, i : i + 1],
+                rr[:, i, others],
+                (s["robots"][:, others] - s["robots"][:, i : i + 1]).reshape(n, -1),
+                s["stopped"][:, [i] + others],
                 s["time_left"],
             ]
             out.append(self._finish(parts, self.agent_bounds))
-        return out
+        return np.stack(out, axis=1)
+
+    def centralised(self, belief, source_ranges, robot_ranges, stopped, cycle) -> np.ndarray:
+        """The centralised observation of one env from its ``belief`` (a :class:`Belief`)."""
+        return self.centralised_batch(*_one(belief, source_ranges, robot_ranges, stopped, cycle))[0]
+
+    def per_agent(self, belief, source_ranges, robot_ranges, stopped, cycle) -> list[np.ndarray]:
+        """The K per-robot observations of one env from its ``belief``."""
+        return list(self.per_agent_batch(*_one(belief, source_ranges, robot_ranges, stopped, cycle))[0])
 
     def _finish(self, parts, bounds) -> np.ndarray:
-        v = np.concatenate([np.asarray(p, dtype=float).ravel() for p in parts])
+        v = np.concatenate([np.asarray(p, dtype=float) for p in parts], axis=-1)
         low, high = bounds
         v = np.nan_to_num(v, nan=0.0, posinf=1e6, neginf=-1e6)
         return np.clip(v.astype(np.float32), low, high)
+
+
+def _one(belief, source_ranges, robot_ranges, stopped, cycle) -> tuple:
+    """One env's belief estimates and readings with a leading env axis of one."""
+    r_mean, r_cov = belief.robot_estimate()
+    s_mean, s_cov = belief.source_estimate()
+    estimates = (r_mean[None], r_cov[None], s_mean[None], s_cov[None])
+    rows = (np.asarray(a, dtype=float)[None] for a in (source_ranges, robot_ranges, stopped))
+    return (estimates, *rows, np.array([cycle]))

@@ -1,0 +1,231 @@
+"""The SLASS task for N envs at once: batched world + batched belief + rewards.
+
+:class:`BatchedCore` is THE implementation of the task; :class:`~slass_env.task.core.SLASSCore`
+(both single envs run on it) is the case N = 1. One control cycle (Algorithm 1):
+    1. the directions become unit-norm controls (zero for stopped robots);
+    2. the robots move with control error (eq. 3), the belief predicts (lines 6-8);
+    3. the robots measure all ranges (eq. 2), the belief weights and resamples (lines 1-4);
+    4. the stop rule, the rewards and the episode end are evaluated on the ground truth.
+Envs that are (auto)reset within a step skip 1-2 and start a new episode instead; every
+env's update of step 3 then runs in one batched update.
+
+Random numbers: env n's episode draws one integer from that env's generator at its reset,
+``SeedSequence(entropy).spawn(4)`` gives the world's measurement noise, its control
+errors, the filter and the scenario their own child streams: exactly the single env's.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..belief.registry import batched_belief_class
+from ..model.config import SLASSConfig
+from ..model.scenario import check_options, draw_scenario
+from ..model.world import BatchedWorld
+from .observation import ObservationBuilder
+
+
+@dataclass
+class BatchedOutcome:
+    """One batched step: ``team_reward (N,)``, ``robot_rewards (N, K)``, ``terminated``,
+    ``truncated (N,)`` (zeros and False for the envs that were reset in the step)."""
+
+    team_reward: np.ndarray
+    robot_rewards: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+
+
+def check_env_options(config: SLASSConfig, options: Sequence[dict | None], envs: Sequence[int]) -> None:
+    """``ValueError`` naming the env and the option for the first bad one of ``options[j]`` (env ``envs[j]``)."""
+    for n, opts in zip(envs, options):
+        try:
+            check_options(config, opts)
+        except ValueError as e:
+            raise ValueError(f"env {n}: {e}") from None
+
+
+class BatchedCore:
+    """Worlds, beliefs and task bookkeeping of N envs, one episode at a time each.
+
+    Arrays with a leading env axis: ``source_ranges (N, K)``, ``robot_ranges (N, P)`` (the
+    latest readings), ``violations_total (N,)``; ``world`` (:class:`BatchedWorld`) and
+    ``belief`` (the config's batched belief) hold the rest. ``measure`` may replace the
+    world's measurement (the single env routes it through its :class:`World` view).
+    """
+
+    def __init__(self, config: SLASSConfig, num_envs: int, measure: Callable | None = None):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        self.config = config
+        self.num_envs = int(num_envs)
+        self.belief_class = batched_belief_class(config.belief)
+        self.obs_builder = ObservationBuilder(config)
+        self.world: BatchedWorld | None = None
+        self.belief = None
+        self._measure_hook = measure
+
+    # ------------------------------------------------------------------ episodes
+    def _episode_streams(self, rngs: Sequence[np.random.Generator], options: Sequence[dict | None]):
+        """Per env: (measurement rng, motion rng, filter rng, scenario), from one draw of its ``rngs[j]``."""
+        out = []
+        for rng, opts in zip(rngs, options):
+            entropy = int(rng.integers(0, 2**63 - 1))
+            meas_ss, motion_ss, filter_ss, scenario_ss = np.random.SeedSequence(entropy).spawn(4)
+            scenario = draw_scenario(self.config, np.random.default_rng(scenario_ss), opts)
+            gens = [np.random.default_rng(ss) for ss in (meas_ss, motion_ss, filter_ss)]
+            out.append((*gens, scenario))
+        return [list(x) for x in zip(*out)]
+
+    def reset(self, rngs: Sequence[np.random.Generator], options: Sequence[dict | None] | None = None) -> None:
+        """Start an episode in every env; env n's streams come from one draw of ``rngs[n]``.
+
+        ``options[n]`` (``source_position``, ``robot_starts``) override the config's scenario
+        for env n's episode; all are validated before anything changes.
+        """
+        n = self.num_envs
+        options = [None] * n if options is None else list(options)
+        if len(rngs) != n or len(options) != n:
+            raise ValueError(f"reset needs {n} generators and {n} options, got {len(rngs)} and {len(options)}")
+        check_env_options(self.config, options, range(n))
+        meas, motion, filt, scenarios = self._episode_streams(rngs, options)
+        self.world = BatchedWorld(self.config, meas, motion, scenarios)
+        starts = np.stack([s.robot_starts for s in scenarios])
+        self.belief = self.belief_class(self.config, filt, robot_starts=starts)
+        self.violations_total = np.zeros(n, dtype=np.int64)
+        self.source_ranges, self.robot_ranges = self._measure(None)
+        self.belief._update(self.source_ranges, self.robot_ranges)
+        self._distances = self.world.distances_to_source()
+
+    def reset_envs(self, envs: Sequence[int], rngs, options=None) -> None:
+        """Start a new episode in the listed envs only (the others are left as they are)."""
+        envs = list(envs)
+        options = [None] * len(envs) if options is None else list(options)
+        check_env_options(self.config, options, envs)
+        self._start(envs, rngs, options)
+        z_src, z_rr = self._measure(envs)
+        self.source_ranges[envs], self.robot_ranges[envs] = z_src, z_rr
+        self.belief._update(z_src, z_rr, envs)
+        self._distances[envs] = self.world.distances_to_source()[envs]
+
+    def _start(self, envs: list[int], rngs, options) -> None:
+        """New episodes' worlds and beliefs in ``envs`` (no measurement yet)."""
+        meas, motion, filt, scenarios = self._episode_streams(rngs, options)
+        self.world.reset_envs(envs, meas, motion, scenarios)
+        self.belief.reinit(envs, filt, [s.robot_starts for s in scenarios])
+        self.violations_total[envs] = 0
+
+    def _measure(self, envs):
+        if self._measure_hook is not None:
+            return self._measure_hook(envs)
+        return self.world.measure(envs)
+
+    @property
+    def done(self) -> np.ndarray:
+        """(N,) the env's episode has ended (success, or ``max_cycles`` reached)."""
+        w = self.world
+        if w is None:
+            return np.zeros(self.num_envs, dtype=bool)
+        return w.success | (w.cycle >= self.config.max_cycles)
+
+    # ------------------------------------------------------------------ one cycle
+    def step(self, directions: np.ndarray, reset: Sequence[int] = (), rngs=(), options=None) -> BatchedOutcome:
+        """One control cycle of every env, the robots heading along ``directions (N, K, 2)``
+        (finite, checked by the caller); the envs in ``reset`` start a new episode instead
+        (``rngs[j]``, ``options[j]`` for env ``reset[j]``; their directions are ignored)."""
+        cfg, world = self.config, self.world
+        if world is None:
+            raise RuntimeError("call reset() before step()")
+        reset = list(reset)
+        options = [None] * len(reset) if options is None else list(options)
+        check_env_options(cfg, options, reset)
+        stepping = np.ones(self.num_envs, dtype=bool)
+        stepping[reset] = False
+        ended = np.flatnonzero(self.done & stepping)
+        if ended.size:
+            raise RuntimeError(f"env {int(ended[0])}: the episode is over (terminated or truncated): reset it")
+        moving = list(np.flatnonzero(stepping))
+        was_stopped = world.stopped.copy()
+        if reset:
+            self._start(reset, rngs, options)
+        controls = world.controls_from_directions(directions)
+        world.move(controls, moving)
+        self.belief._predict(controls, moving)
+        self.source_ranges, self.robot_ranges = self._measure(None)
+        self.belief._update(self.source_ranges, self.robot_ranges)
+
+        d_prev, d = self._distances, world.distances_to_source()
+        self._distances = d
+        progress = d_prev - d
+        just_stopped = world.stopped & ~was_stopped
+        violations = world.separation_violations()
+        terminated = world.success & stepping
+        truncated = ~terminated & stepping & (world.cycle >= cfg.max_cycles)
+        team = (
+            cfg.reward_progress * np.mean(progress, axis=1)
+            + np.where(terminated, cfg.reward_success, 0.0)
+            - cfg.reward_separation * violations
+            - cfg.reward_time
+        )
+        individual = (
+            cfg.reward_progress * progress
+            + cfg.reward_success * just_stopped
+            - cfg.reward_separation * world.close_pairs_per_robot()
+            - cfg.reward_time
+        )
+        self.violations_total += np.where(stepping, violations, 0)
+        team[~stepping] = 0.0
+        individual[~stepping] = 0.0
+        return BatchedOutcome(team, individual, terminated, truncated)
+
+    # ------------------------------------------------------------------ views
+    def estimates(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(robot means (N, K, 2), robot covs, source means (N, 2), source covs) of the beliefs."""
+        return (*self.belief.robot_estimates(), *self.belief.source_estimates())
+
+    def centralised_observations(self) -> np.ndarray:
+        """(N, D) the centralised observations (``SLASS-v0``'s), from the beliefs."""
+        w = self.world
+        return self.obs_builder.centralised_batch(
+            self.estimates(), self.source_ranges, self.robot_ranges, w.stopped, w.cycle
+        )
+
+    def agent_observations(self) -> np.ndarray:
+        """(N, K, D_agent) the per-robot observations (the PettingZoo env's), from the beliefs."""
+        w = self.world
+        z_src, z_rr = self.source_ranges, self.robot_ranges
+        return self.obs_builder.per_agent_batch(self.estimates(), z_src, z_rr, w.stopped, w.cycle)
+
+    def infos(self) -> dict:
+        """Ground-truth metrics of every env as arrays with a leading env axis (never observed).
+
+        Keys as the single env's ``info``: ``cycle``, ``distances``, ``source_error``,
+        ``robot_errors``, ``min_separation``, ``separation_violations``,
+        ``separation_violations_total``, ``stopped``, ``success``, ``source_position``,
+        ``filter`` (a dict of arrays; ``last_gated`` an object array of lists); ``done`` marks
+        the envs whose episode has ended (their ``is_success`` is ``success``).
+        """
+        w = self.world
+        r_mean, _, s_mean, _ = self.estimates()
+        health = [h.as_dict() for h in self.belief.healths]
+        filt = {key: np.array([h[key] for h in health], dtype=np.int64) for key in health[0] if key != "last_gated"}
+        gated = np.empty(self.num_envs, dtype=object)
+        gated[:] = [h["last_gated"] for h in health]
+        filt["last_gated"] = gated
+        return {
+            "cycle": w.cycle.copy(),
+            "distances": w.distances_to_source(),
+            "source_error": np.linalg.norm(s_mean - w.source_position, axis=-1),
+            "robot_errors": np.linalg.norm(r_mean - w.robot_positions, axis=-1),
+            "min_separation": w.min_separation(),
+            "separation_violations": w.separation_violations(),
+            "separation_violations_total": self.violations_total.copy(),
+            "stopped": w.stopped.copy(),
+            "success": w.success,
+            "source_position": w.source_position.copy(),
+            "filter": filt,
+            "done": self.done,
+        }
