@@ -8,8 +8,9 @@ The package is built in floors, each importing only the floors below it:
    :class:`TwoStageFilter`, their registry and the readable reference filter;
 3. :mod:`slass_env.task`: :class:`SLASSCore` (one episode: world + belief + rewards) and
    the observations built from the belief;
-4. :mod:`slass_env.envs`: ``gym.make("SLASS-v0")`` (:class:`SLASSEnv`, centralised) and
-   :func:`parallel_env` / :func:`env` (PettingZoo, one agent per robot).
+4. :mod:`slass_env.envs`: ``gym.make("SLASS-v0")`` (:class:`SLASSEnv`, centralised),
+   ``gym.make_vec("SLASS-v0", num_envs=N)`` (:class:`SLASSVectorEnv`, N envs as batched
+   arrays) and :func:`parallel_env` / :func:`env` (PettingZoo, one agent per robot).
 """
 
 from gymnasium.envs.registration import register, registry
@@ -20,7 +21,11 @@ from .model import RangeModel, Scenario, SLASSConfig, World
 
 if "SLASS-v0" not in registry:
     # no TimeLimit: the env truncates at its config's max_cycles itself
-    register(id="SLASS-v0", entry_point="slass_env.envs.gym_env:SLASSEnv")
+    register(
+        id="SLASS-v0",
+        entry_point="slass_env.envs.gym_env:SLASSEnv",
+        vector_entry_point="slass_env.envs.vector_env:SLASSVectorEnv",
+    )
 
 
 def __getattr__(name):  # the env adapters import gymnasium/pettingzoo only when asked for
@@ -28,6 +33,10 @@ def __getattr__(name):  # the env adapters import gymnasium/pettingzoo only when
         from .envs.gym_env import SLASSEnv
 
         return SLASSEnv
+    if name == "SLASSVectorEnv":
+        from .envs.vector_env import SLASSVectorEnv
+
+        return SLASSVectorEnv
     if name in ("parallel_env", "env", "SLASSParallelEnv"):
         from .envs import pz_env
 
@@ -43,6 +52,7 @@ __all__ = [
     "SLASSConfig",
     "SLASSEnv",
     "SLASSParallelEnv",
+    "SLASSVectorEnv",
     "Scenario",
     "TwoStageFilter",
     "World",

@@ -11,7 +11,9 @@ from slass_env import RBPF, SLASSConfig, TwoStageFilter
 from slass_env.belief import BatchedRBPF, BatchedTwoStage, kernels
 from slass_env.belief import kernels_numpy as twins
 from slass_env.belief.kernels_numpy import _Fixed
-from slass_env.belief.resampling import systematic_resample
+from slass_env.belief.likelihood import accumulate_range_loglik
+from slass_env.belief.resampling import systematic_resample, systematic_resample_rows
+from slass_env.model import RangeModel
 
 RTOL = 1e-12
 
@@ -31,19 +33,19 @@ def test_source_loglik_equals_twin(k, alpha0, alpha):
     sx, sy, rx, ry, z, keep = random_rows(rng, k=k)
     a = rng.normal(size=sx.shape)
     b = a.copy()
-    kernels.source_loglik(a, sx, sy, rx, ry, z, keep, 4, alpha0, alpha, 0.1, 0.01)
+    accumulate_range_loglik(a, sx, sy, rx, ry, z, keep, RangeModel(alpha0, alpha, 0.1, 0.01))
     twins.source_loglik(b, sx, sy, rx, ry, z, keep, 4, alpha0, alpha, 0.1, 0.01)
     np.testing.assert_allclose(a, b, rtol=RTOL, atol=1e-12)
 
 
-def test_source_loglik_folds_huge_variances_without_overflow():
-    """Variances of 1e140 each (robots 1e141 m away): their product overflows, the log of it does not."""
+def test_source_loglik_falls_back_when_the_variances_product_overflows():
+    """Variances of 1e140 each (robots 1e141 m away): their product overflows, the sum of their logs does not."""
     sx = np.zeros((1, 3))
     rx = np.full((1, 3), 1e141)
     z = np.full((1, 3), 1e141)
     keep = np.ones((1, 3), dtype=bool)
     a, b = np.zeros((1, 3)), np.zeros((1, 3))
-    kernels.source_loglik(a, sx, sx, rx, rx, z, keep, 1, 0.0, 1.0, 0.1, 0.01)
+    accumulate_range_loglik(a, sx, sx, rx, rx, z, keep, RangeModel())
     twins.source_loglik(b, sx, sx, rx, rx, z, keep, 1, 0.0, 1.0, 0.1, 0.01)
     assert np.all(np.isfinite(a))
     np.testing.assert_allclose(a, b, rtol=1e-12)
@@ -68,7 +70,9 @@ def test_normalise_rows_equals_twin_with_faulty_rows():
     np.testing.assert_allclose(out[1][good].sum(axis=1), 1.0, atol=1e-12)
 
 
-def test_systematic_rows_equals_systematic_resample_exactly():
+def test_systematic_rows_equals_the_numpy_resampling_exactly():
+    """The compiled row resampling is systematic_resample_rows exactly (the same uniforms, one
+    per row), and agrees with the searchsorted form systematic_resample on generic weights."""
     rng = np.random.default_rng(1)
     w = rng.dirichlet(np.ones(11) * 0.3, size=40)
     w[0] = 0.0
@@ -76,16 +80,15 @@ def test_systematic_rows_equals_systematic_resample_exactly():
     w[1] = 1 / 11 - 1e-15  # a hair short of 1 in all
     u = rng.random(40)
     u[2] = np.nextafter(1.0, 0.0)
+    u[3] = 0.0
     out = np.empty(w.shape, dtype=np.intp)
     kernels.systematic_rows(w, u, out)
     twin = np.empty_like(out)
     twins.systematic_rows(w, u, twin)
     np.testing.assert_array_equal(out, twin)
-    # and with the uniform a generator draws, as the filters' resampling always did
-    g = np.random.default_rng(5)
-    np.testing.assert_array_equal(out[5], systematic_resample(w[5], _Fixed(u[5])))
-    kernels.systematic_rows(w[6:7], np.array([np.random.default_rng(5).random()]), out[6:7])
-    np.testing.assert_array_equal(out[6], systematic_resample(w[6], g))
+    np.testing.assert_array_equal(out, systematic_resample_rows(w, _Fixed(u)))
+    for r in range(4, 40):
+        np.testing.assert_array_equal(out[r], systematic_resample(w[r], _Fixed(u[r])))
 
 
 def test_rbpf_resample_equals_twin():
@@ -97,9 +100,13 @@ def test_rbpf_resample_equals_twin():
     a = np.stack([np.sort(rng.integers(0, m_r, m_r)) for _ in range(n)]).astype(np.intp)
     old = rng.normal(size=(2, n, m_r, m_s))
     new, new_twin = np.empty_like(old), np.empty_like(old)
-    kernels.rbpf_resample(w_s, u_s, do_s, old, new, a)
-    twins.rbpf_resample(w_s, u_s, do_s, old, new_twin, a)
+    robots = rng.normal(size=(n, m_r, 2, 2))
+    new_robots, new_robots_twin = np.empty_like(robots), np.empty_like(robots)
+    kernels.rbpf_resample(w_s, u_s, do_s, old, new, a, robots, new_robots)
+    twins.rbpf_resample(w_s, u_s, do_s, old, new_twin, a, robots, new_robots_twin)
     np.testing.assert_array_equal(new, new_twin)
+    np.testing.assert_array_equal(new_robots, new_robots_twin)
+    np.testing.assert_array_equal(new_robots[1, 2], robots[1, a[1, 2]])
 
 
 def test_moments_equal_twins():

@@ -17,6 +17,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Sequence
 
 import numpy as np
+from numba import typed
 
 from ..model.checks import MAX_COORDINATE, check_array
 from ..model.config import SLASSConfig
@@ -25,6 +26,11 @@ from . import kernels
 from .health import FilterHealth
 from .likelihood import gate_ranges
 from .resampling import effective_sample_size
+
+#: From this many envs on, the generators go to the kernels as one ``numba.typed.List``
+#: (one call for the batch; building it costs ~14 us a generator, and ~1 s of compilation
+#: once per process); below, one kernel call per env.
+TYPED_LIST_MIN_ENVS = 8
 
 
 def as_rng(rng: np.random.Generator | int | None) -> np.random.Generator:
@@ -45,7 +51,7 @@ class BatchedParticleBelief(ABC):
     ``_weight`` (eq. 8-9) and ``_resample``. Estimates are cached until the particles change.
 
     Subclasses keep the source particles in ``self._source`` in their kernels' layout and
-    implement ``_source_sets``, ``_empty_store``, ``_init_source``, ``_source_block``,
+    implement ``_source_sets``, ``_empty_store``, ``_init_source``, ``_source_blocks``,
     ``source_view``, ``_source_moment_inputs``, ``_weight``, ``_resample``.
     """
 
@@ -82,6 +88,7 @@ class BatchedParticleBelief(ABC):
         self._lin_robot = np.empty((n, m_r))  # linear weights of the latest weight step, for resampling
         self._lin_source = np.empty((n, r, s))
         self._estimates: dict = {}
+        self._typed_rngs = None
         starts = config.starts_array if robot_starts is None else robot_starts
         shape = (n, k, 2) if np.ndim(starts) == 3 else (k, 2)
         starts = np.broadcast_to(check_array("robot_starts", starts, shape), (n, k, 2))
@@ -101,8 +108,8 @@ class BatchedParticleBelief(ABC):
         """Draw env's prior source particles (uniform over the area) from ``rngs[env]``."""
 
     @abstractmethod
-    def _source_block(self, env: int) -> np.ndarray:
-        """Env's source particles in the store, in the shape its jitter is drawn in (a view)."""
+    def _source_blocks(self) -> np.ndarray:
+        """The store as (N, A, B, C), env n's block in the shape its jitter is drawn in (a view)."""
 
     @abstractmethod
     def source_view(self, env: int) -> np.ndarray:
@@ -127,6 +134,8 @@ class BatchedParticleBelief(ABC):
         m_r, (_, s) = self.num_robot_particles, self._source_sets()
         for j, n in enumerate(envs):
             self.rngs[n] = rngs[j]
+            if self._typed_rngs is not None:
+                self._typed_rngs[n] = rngs[j]
             self.healths[n] = FilterHealth()
             self._robot_particles[n] = robot_starts[j]
             self._init_source(n)
@@ -154,9 +163,13 @@ class BatchedParticleBelief(ABC):
         moving = np.any(c != 0.0, axis=-1).astype(float)
         sigma_c = float(np.sqrt(cfg.sigma_c2))
         sigma_s = float(np.sqrt(cfg.sigma_s2)) if cfg.sigma_s2 > 0 else 0.0
-        for n in range(self.num_envs) if envs is None else envs:
-            block = self._source_block(n)
-            kernels.predict_particles(self.rngs[n], self._robot_particles[n], c[n], moving[n], sigma_c, block, sigma_s)
+        envs = np.arange(self.num_envs) if envs is None else np.asarray(envs, dtype=np.intp)
+        rp, blocks = self._robot_particles, self._source_blocks()
+        if envs.size >= TYPED_LIST_MIN_ENVS:
+            kernels.predict_batch(self._rng_list(), envs, rp, c, moving, sigma_c, blocks, sigma_s)
+            return
+        for n in envs:
+            kernels.predict_particles(self.rngs[n], rp[n], c[n], moving[n], sigma_c, blocks[n], sigma_s)
 
     def update(self, source_ranges, robot_ranges=None, envs: Sequence[int] | None = None) -> None:
         """Weight by one cycle's ranges (eq. 2, 8-9), normalise and resample.
@@ -192,22 +205,38 @@ class BatchedParticleBelief(ABC):
         rp = self._robot_particles
         return gate_ranges(z_src, z_rr, rp, self._pairs, cfg.area, self.range_model, self.gate_sigma, self.healths)
 
+    def _draw_uniforms(self, counts: np.ndarray, width: int) -> np.ndarray:
+        """(N, width): row n holds the next ``counts[n]`` uniforms of env n's generator (0 after)."""
+        u = np.zeros((self.num_envs, width))
+        if self.num_envs >= TYPED_LIST_MIN_ENVS:
+            kernels.draw_uniforms(self._rng_list(), counts.astype(np.intp), u)
+            return u
+        for n in np.flatnonzero(counts):
+            self.rngs[n].random(out=u[n, : counts[n]])
+        return u
+
     def _uniforms(self, envs: np.ndarray) -> np.ndarray:
         """(N,) one uniform from each env of the mask ``envs`` (0 elsewhere)."""
-        u = np.zeros(self.num_envs)
-        for n in np.flatnonzero(envs):
-            u[n] = self.rngs[n].random()
-        return u
+        return self._draw_uniforms(envs.astype(np.intp), 1)[:, 0]
 
     def _row_uniforms(self, rows: np.ndarray) -> np.ndarray:
         """(N, R) one uniform per row of the mask ``rows``, drawn in row order from each env."""
-        u = np.zeros(rows.shape)
-        for n in range(self.num_envs):
-            if rows[n].all():
-                self.rngs[n].random(out=u[n])
-            elif rows[n].any():
-                u[n, rows[n]] = self.rngs[n].random(int(rows[n].sum()))
-        return u
+        u = self._draw_uniforms(rows.sum(axis=1), rows.shape[1])
+        if rows.all():
+            return u
+        out = np.zeros(rows.shape)
+        for n in np.flatnonzero(rows.any(axis=1)):
+            out[n, rows[n]] = u[n, : rows[n].sum()]
+        return out
+
+    def _rng_list(self):
+        """The generators as one ``numba.typed.List`` for the batch kernels (built once, kept in step)."""
+        if self._typed_rngs is None:
+            self._typed_rngs = typed.List(self.rngs)
+        return self._typed_rngs
+
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "_typed_rngs": None}  # a typed list does not pickle: rebuilt on use
 
     def _keep_old(self, reset: np.ndarray, log_w: np.ndarray, lin: np.ndarray, old: np.ndarray) -> None:
         """Put back the previous weights of the envs in ``reset`` (their update is skipped)."""
@@ -228,6 +257,7 @@ class BatchedParticleBelief(ABC):
         sub.num_envs = len(envs)
         sub.rngs = [self.rngs[n] for n in envs]
         sub.healths = [self.healths[n] for n in envs]
+        sub._typed_rngs = None
         for name in ("_robot_particles", "log_robot_weights", "log_source_weights", "_lin_robot", "_lin_source"):
             setattr(sub, name, getattr(self, name)[envs])
         sub._source = self._source[self._store_index(envs)]

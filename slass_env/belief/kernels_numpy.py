@@ -12,11 +12,12 @@ import numpy as np
 
 from ..model.range_model import RangeModel
 from .likelihood import normalise_log
-from .resampling import systematic_resample
+from .resampling import systematic_resample_rows
 
 
 def source_loglik(acc, sx, sy, rx, ry, z, keep, rows_per_env, alpha0, alpha, sigma_z2, floor) -> None:
-    """``acc -= sum_k kept (log var + (z_k - mean)^2 / var)`` (eq. 1), as :func:`kernels.source_loglik`."""
+    """``acc -= sum_k kept (log var + (z_k - mean)^2 / var)`` (eq. 1), as
+    :func:`slass_env.belief.likelihood.accumulate_range_loglik` (:func:`kernels.source_terms`)."""
     model = RangeModel(alpha0, alpha, sigma_z2, floor)
     env = np.arange(acc.shape[0]) // rows_per_env
     for k in range(rx.shape[1]):
@@ -27,7 +28,8 @@ def source_loglik(acc, sx, sy, rx, ry, z, keep, rows_per_env, alpha0, alpha, sig
 
 
 def normalise_rows(a, b, scale, out_log, out_lin) -> np.ndarray:
-    """Rows of ``a + scale * b`` normalised in the log domain (:func:`normalise_log`)."""
+    """Rows of ``a + scale * b`` normalised in the log domain (:func:`normalise_log`), as
+    :func:`kernels.normalise_rows`."""
     v = a + scale * b
     out, lse = normalise_log(v, axis=1)
     good = np.isfinite(lse) & ~np.any(np.isnan(v) | np.isposinf(v), axis=1)
@@ -38,14 +40,14 @@ def normalise_rows(a, b, scale, out_log, out_lin) -> np.ndarray:
 
 
 def systematic_rows(w, u, out) -> None:
-    """``out[r] = systematic_resample(w[r])`` with the uniform ``u[r]`` (one row at a time)."""
-    for r in range(w.shape[0]):
-        out[r] = systematic_resample(w[r], _Fixed(u[r]))
+    """``out[r]`` = systematic indices of ``w[r]`` with the uniform ``u[r]`` (:func:`systematic_resample_rows`)."""
+    out[...] = systematic_resample_rows(w, _Fixed(u))
 
 
-def rbpf_resample(w_s, u_s, do_s, old, new, a) -> None:
+def rbpf_resample(w_s, u_s, do_s, old, new, a, robots, new_robots) -> None:
     """Each new row's source set, then one gather (:func:`kernels.rbpf_resample`)."""
     n_env, m_r = a.shape
+    new_robots[...] = np.take_along_axis(robots, a[:, :, None, None], axis=1)
     m_s = w_s.shape[2]
     b = np.broadcast_to(np.arange(m_s), (n_env, m_r, m_s)).copy()
     for n in range(n_env):
@@ -71,6 +73,18 @@ def robot_moments(points, log_w, mean, cov) -> None:
         mean[e], cov[e] = weighted_mean_cov(points[e], np.exp(log_w[e]))
 
 
+def predict_batch(rngs, envs, robots, controls, moving, sigma_c, sources, sigma_s) -> None:
+    """:func:`predict_particles` for each env n in ``envs`` with ``rngs[n]``."""
+    for n in envs:
+        predict_particles(rngs[n], robots[n], controls[n], moving[n], sigma_c, sources[n], sigma_s)
+
+
+def draw_uniforms(rngs, counts, out) -> None:
+    """``out[n, :counts[n]] = rngs[n].random(counts[n])``."""
+    for n, c in enumerate(counts):
+        out[n, :c] = rngs[n].random(c)
+
+
 def predict_particles(rng, robots, controls, moving, sigma_c, source, sigma_s) -> None:
     """eq. (4) on the robot particles and the source jitter, in place, drawn as the kernel draws."""
     noise = rng.standard_normal(robots.shape) * sigma_c
@@ -92,10 +106,10 @@ def weighted_mean_cov(points: np.ndarray, weights: np.ndarray) -> tuple[np.ndarr
 
 
 class _Fixed:
-    """A stand-in generator whose ``random()`` returns a given uniform."""
+    """A stand-in generator whose ``random(shape)`` returns the given uniforms (one per row)."""
 
-    def __init__(self, u: float):
-        self.u = float(u)
+    def __init__(self, u):
+        self.u = np.asarray(u, dtype=float)
 
-    def random(self) -> float:
-        return self.u
+    def random(self, shape=None):
+        return self.u.reshape(shape) if shape is not None else float(self.u)

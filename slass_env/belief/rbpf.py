@@ -43,8 +43,8 @@ class BatchedRBPF(BatchedParticleBelief):
         r, s = self._source_sets()
         self._source[:, env] = np.moveaxis(self.rngs[env].uniform((x0, y0), (x1, y1), size=(r, s, 2)), -1, 0)
 
-    def _source_block(self, env: int) -> np.ndarray:
-        return self._source[:, env]
+    def _source_blocks(self) -> np.ndarray:
+        return self._source.transpose(1, 0, 2, 3)
 
     def _store_index(self, envs: list[int]):
         return (slice(None), envs)
@@ -99,8 +99,13 @@ class BatchedRBPF(BatchedParticleBelief):
         """
         thr = self.config.resample_threshold
         n, m_r, m_s = self.num_envs, self.num_robot_particles, self.num_source_particles
-        do_r = np.ones(n, dtype=bool) if thr >= 1.0 else effective_sample_size(self._lin_robot) < thr * m_r
-        u_r = self._uniforms(do_r)
+        if thr >= 1.0:  # every level of every env: each env's robot uniform, then its row uniforms
+            do_r = np.ones(n, dtype=bool)
+            u = self._draw_uniforms(np.full(n, 1 + m_r), 1 + m_r)
+            u_r, u_s = u[:, 0], u[:, 1:]
+        else:
+            do_r = effective_sample_size(self._lin_robot) < thr * m_r
+            u_r = self._uniforms(do_r)
         a = np.empty((n, m_r), dtype=np.intp)
         a[:] = np.arange(m_r)
         if do_r.all():
@@ -110,24 +115,23 @@ class BatchedRBPF(BatchedParticleBelief):
             kernels.systematic_rows(self._lin_robot[do_r], u_r[do_r], sub)
             a[do_r] = sub
         if do_r.any():
-            self._robot_particles = np.take_along_axis(self._robot_particles, a[:, :, None, None], axis=1)
             self.log_robot_weights[do_r] = -np.log(m_r)
             for e in np.flatnonzero(do_r):
                 self.healths[e].robot_resamples += 1
         if thr >= 1.0:
             do_s = np.ones((n, m_r), dtype=bool)
-            self.log_source_weights = np.full((n, m_r, m_s), -np.log(m_s))
+            self.log_source_weights.fill(-np.log(m_s))  # a fresh array of this cycle's _weight
         else:
             self.log_source_weights = np.take_along_axis(self.log_source_weights, a[:, :, None], axis=1)
             do_s = effective_sample_size(np.take_along_axis(self._lin_source, a[:, :, None], axis=1)) < thr * m_s
             self.log_source_weights[do_s] = -np.log(m_s)
-        u_s = self._row_uniforms(do_s)
+            u_s = self._row_uniforms(do_s)
         for e in range(n):
             self.healths[e].source_resamples += int(do_s[e].sum())
         if do_r.any() or do_s.any():
-            new = np.empty_like(self._source)
-            kernels.rbpf_resample(self._lin_source, u_s, do_s, self._source, new, a)
-            self._source = new
+            new, robots = np.empty_like(self._source), np.empty_like(self._robot_particles)
+            kernels.rbpf_resample(self._lin_source, u_s, do_s, self._source, new, a, self._robot_particles, robots)
+            self._source, self._robot_particles = new, robots
 
 
 class RBPF(ParticleBelief):

@@ -33,8 +33,8 @@ class BatchedTwoStage(BatchedParticleBelief):
         x0, y0, x1, y1 = self.config.area
         self._source[env] = self.rngs[env].uniform((x0, y0), (x1, y1), size=self._source.shape[1:])
 
-    def _source_block(self, env: int) -> np.ndarray:
-        return self._source[env]
+    def _source_blocks(self) -> np.ndarray:
+        return self._source
 
     def source_view(self, env: int) -> np.ndarray:
         return self._source[env]
@@ -83,11 +83,15 @@ class BatchedTwoStage(BatchedParticleBelief):
     def _resample(self) -> None:
         thr = self.config.resample_threshold
         n, m_r, s = self.num_envs, self.num_robot_particles, self.num_source_particles
-        do_r = np.ones(n, dtype=bool) if thr >= 1.0 else effective_sample_size(self._lin_robot) < thr * m_r
-        u_r = self._uniforms(do_r)
         w_s = self._lin_source[:, 0]
-        do_s = np.ones(n, dtype=bool) if thr >= 1.0 else effective_sample_size(w_s) < thr * s
-        u_s = self._uniforms(do_s)
+        if thr >= 1.0:  # both levels of every env: each env's robot uniform, then its source uniform
+            do_r = do_s = np.ones(n, dtype=bool)
+            u_r, u_s = self._draw_uniforms(np.full(n, 2), 2).T
+        else:
+            do_r = effective_sample_size(self._lin_robot) < thr * m_r
+            u_r = self._uniforms(do_r)
+            do_s = effective_sample_size(w_s) < thr * s
+            u_s = self._uniforms(do_s)
         if do_r.any():
             a = _indices(self._lin_robot, u_r, do_r)
             self._robot_particles = np.take_along_axis(self._robot_particles, a[:, :, None, None], axis=1)

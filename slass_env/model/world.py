@@ -79,16 +79,17 @@ class BatchedWorld:
         no error for a zero control (a stopped robot stays put).
         """
         cfg, k = self.config, self.config.num_robots
-        envs = list(range(self.num_envs)) if envs is None else list(envs)
-        controls = np.where(self.stopped[envs, :, None], 0.0, controls[envs])
-        noise = np.empty((len(envs), k, 2))
-        for j, n in enumerate(envs):
+        order = range(self.num_envs) if envs is None else envs
+        idx = slice(None) if envs is None else np.asarray(envs, dtype=np.intp)
+        controls = np.where(self.stopped[idx, :, None], 0.0, controls[idx])
+        noise = np.empty(controls.shape)
+        for j, n in enumerate(order):
             noise[j] = self.motion_rngs[n].standard_normal((k, 2))
         noise *= np.sqrt(cfg.sigma_c2)
         noise *= np.any(controls != 0.0, axis=-1)[..., None]
-        self.robot_positions[envs] = self.robot_positions[envs] + controls + noise
-        self.stopped[envs] |= self.distances_to_source()[envs] <= cfg.stop_radius
-        self.cycle[envs] += 1
+        self.robot_positions[idx] = self.robot_positions[idx] + controls + noise
+        self.stopped[idx] |= self.distances_to_source()[idx] <= cfg.stop_radius
+        self.cycle[idx] += 1
 
     def measure(self, envs: Sequence[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The K source ranges and K(K-1)/2 robot ranges of this cycle (eq. 1-2) of ``envs`` (default all).
@@ -97,12 +98,13 @@ class BatchedWorld:
         env; each env draws its source ranges first, then the pair ranges
         (:func:`~slass_env.model.range_model.measure`).
         """
-        envs = list(range(self.num_envs)) if envs is None else list(envs)
+        order = range(self.num_envs) if envs is None else envs
+        idx = slice(None) if envs is None else np.asarray(envs, dtype=np.intp)
         k, p = self.config.num_robots, num_pairs(self.config.num_robots)
-        noise = np.empty((len(envs), k + p))
-        for j, n in enumerate(envs):
-            noise[j] = self.measurement_rngs[n].standard_normal(k + p)
-        r = np.concatenate([self.distances_to_source()[envs], self.pair_distances()[envs]], axis=1)
+        noise = np.empty((len(order), k + p))
+        for j, n in enumerate(order):
+            self.measurement_rngs[n].standard_normal(out=noise[j])
+        r = np.concatenate([self.distances_to_source()[idx], self.pair_distances()[idx]], axis=1)
         mean, var = self.range_model.mean_variance(r)
         z = mean + np.sqrt(var) * noise
         return z[:, :k], z[:, k:]

@@ -147,7 +147,7 @@ class BatchedCore:
         ended = np.flatnonzero(self.done & stepping)
         if ended.size:
             raise RuntimeError(f"env {int(ended[0])}: the episode is over (terminated or truncated): reset it")
-        moving = list(np.flatnonzero(stepping))
+        moving = None if not reset else list(np.flatnonzero(stepping))
         was_stopped = world.stopped.copy()
         if reset:
             self._start(reset, rngs, options)

@@ -1,0 +1,311 @@
+"""The native Gymnasium vector env of ``SLASS-v0``: N envs advanced as batched arrays."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import batch_space
+
+from ..belief.registry import belief_class
+from ..model.checks import check_array
+from ..model.config import SLASSConfig
+from ..task.batched_core import BatchedCore, check_env_options
+from .vector_info import vector_info
+
+#: ``options_hook(env_index, seed, options) -> options``: called for every env reset.
+OptionsHook = Callable[[int, "int | None", "dict | None"], "dict | None"]
+
+
+class SLASSVectorEnv(gym.vector.VectorEnv):
+    """## Description
+
+    N independent copies of ``SLASS-v0`` (:class:`slass_env.SLASSEnv`) in one process, their
+    worlds, measurements and filters advanced as batched arrays (leading axis N) by one
+    :class:`~slass_env.task.batched_core.BatchedCore`: the single env is the same core with
+    N = 1, so with the same seeds and actions env i gives exactly what a single env (or
+    ``gym.make_vec(..., vectorization_mode="sync")``) gives, at a fraction of the cost::
+
+        venv = gym.make_vec("SLASS-v0", num_envs=64, vectorization_mode="vector_entry_point",
+                            num_robots=2, num_robot_particles=50, num_source_particles=50)
+        obs, info = venv.reset(seed=0)          # env i seeded 0 + i
+        obs, reward, terminated, truncated, info = venv.step(venv.action_space.sample())
+
+    ## Spaces
+
+    ``single_action_space = Box(-1, 1, (2K,), float32)``: a direction per robot, flattened
+    (as ``SLASS-v0``); ``action_space`` its batch, ``(N, 2K)``. ``single_observation_space``
+    is ``SLASS-v0``'s ``Box(low, high, (7K + 3 + K(K-1)/2 + 1 + K,), float32)``;
+    ``observation_space`` its batch, ``(N, ...)``. Observations come from the belief only
+    (L = 75 m, half the area's side; D = 212 m, its diagonal):
+
+    | entries          | size     | bounds   | meaning                                             |
+    |------------------|----------|----------|-----------------------------------------------------|
+    | robot_estimates  | 2K       | [-2, 2]  | estimated (x, y) of each robot, (x - centre) / L    |
+    | robot_std        | 2K       | [0, 1]   | std of each robot estimate along x and y, / L       |
+    | source_relative  | 2K       | [-3, 3]  | source estimate minus each robot's estimate, / L    |
+    | source_cov       | 3        | [-1, 1]  | source estimate (std_x / L, std_y / L, correlation) |
+    | source_ranges    | K        | [-1, 2]  | latest measured source -> robot ranges, / D         |
+    | robot_ranges     | K(K-1)/2 | [-1, 2]  | latest measured pair ranges (0,1), (0,2), ..., / D  |
+    | stopped          | K        | [0, 1]   | 1 if the robot has stopped within the stop radius   |
+    | time_left        | 1        | [0, 1]   | remaining cycles / max_cycles                       |
+
+    ``agent_observations()`` gives the PettingZoo env's per-robot observations, ``(N, K, 11
+    + 3(K-1) + K)``, of the same state (for shared-parameter training).
+
+    ## Rewards
+
+    Per env, ``SLASS-v0``'s team reward: ``reward_progress * mean_k(d_k(n-1) - d_k(n)) +
+    reward_success`` on the cycle every robot has stopped ``- reward_separation * #pairs
+    closer than d_min - reward_time``; ``last_robot_rewards`` (N, K) holds the individual
+    rewards of the latest step. 0 for an env on its autoreset step.
+
+    ## Episode end
+
+    Env i terminates when all its robots are within ``stop_radius`` of the source, and is
+    truncated after ``max_cycles`` cycles (no ``TimeLimit``).
+
+    ## Autoreset
+
+    ``metadata["autoreset_mode"]`` is the mode of the instance (``autoreset_mode=``):
+
+    * ``NEXT_STEP`` (default, Gymnasium 1.x's): after env i ended, the next ``step``
+      resets it (its action is ignored, not even checked) and returns the new episode's
+      first observation with reward 0, ``terminated = truncated = False``;
+    * ``SAME_STEP``: an env that ends is reset in the same step; the returned observation
+      is the new episode's, the final one is in ``info["final_obs"]`` (an object array)
+      and the final info in ``info["final_info"]`` (masks ``_final_obs``, ``_final_info``);
+    * ``DISABLED``: reset ended envs yourself, ``reset(options={"reset_mask": mask})``;
+      stepping an ended env raises ``RuntimeError``.
+
+    ## Reset
+
+    ``reset(seed=s)`` seeds env i with ``s + i``; ``seed=[s_0, ..., s_{N-1}]`` (ints or
+    None) seeds each. ``options``: one dict for every env (``source_position``,
+    ``robot_starts``, and Gymnasium's ``reset_mask``, an (N,) bool array resetting only
+    those envs), or a list of N dicts (or None), one per env. ``options_hook(i, seed,
+    options) -> options`` (an argument) may rewrite each env's options at every reset,
+    autoresets included (e.g. to draw a random source in some episodes). Every option is
+    validated, for every env, before anything changes: a bad one raises ``ValueError``
+    naming the env and the field.
+
+    ## Info
+
+    Gymnasium's vector convention: each key of ``SLASS-v0``'s info as an array with a
+    leading env axis and a boolean mask ``_key`` of the envs that have it: ``cycle``,
+    ``distances`` (N, K), ``source_error``, ``robot_errors`` (N, K), ``min_separation``,
+    ``separation_violations``, ``separation_violations_total``, ``stopped`` (N, K),
+    ``success``, ``source_position`` (N, 2), ``filter`` (a dict of such arrays,
+    ``last_gated`` an object array of lists), and ``is_success`` for the envs whose episode
+    ended on this step. ``true_robot_positions``, ``true_source_position``, ``stopped`` and
+    ``belief(i)`` (a read-only single-env view of env i's filter) serve evaluation and
+    scripted policies.
+
+    ## Bad input
+
+    Actions of the wrong shape or dtype, or NaN/inf in the action of an env that steps,
+    raise ``ValueError`` naming the field and the env index, and change nothing.
+
+    ## Arguments
+
+    ``num_envs`` (N >= 1); every :class:`slass_env.SLASSConfig` field as a keyword (or
+    ``config=SLASSConfig(...)``), both beliefs (``belief="rbpf"`` or ``"two_stage"``);
+    ``autoreset_mode`` (an ``AutoresetMode`` or its value, default ``NEXT_STEP``);
+    ``options_hook``; ``render_mode`` must be None (render one env with ``SLASS-v0``).
+
+    ## Version history
+
+    * v0 (0.3.0): first release, the vector entry point of ``SLASS-v0``.
+    """
+
+    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        config: SLASSConfig | None = None,
+        autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
+        options_hook: OptionsHook | None = None,
+        render_mode: str | None = None,
+        **config_fields,
+    ):
+        if config is not None and config_fields:
+            raise ValueError(f"pass either config or SLASSConfig fields, not both (got {sorted(config_fields)})")
+        if render_mode is not None:
+            raise ValueError(f"render_mode must be None for the vector env, got {render_mode!r}")
+        try:
+            mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            raise ValueError(f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}") from None
+        self.config = config if config is not None else SLASSConfig.from_kwargs(**config_fields)
+        self.core = BatchedCore(self.config, num_envs)
+        self.num_envs = self.core.num_envs
+        self.autoreset_mode = mode
+        self.metadata = {**type(self).metadata, "autoreset_mode": mode}
+        self.render_mode = None
+        self.options_hook = options_hook
+        k = self.config.num_robots
+        low, high = self.core.obs_builder.global_bounds
+        self.single_observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(2 * k,), dtype=np.float32)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._np_randoms: list[np.random.Generator | None] = [None] * self.num_envs
+        self._autoreset = np.zeros(self.num_envs, dtype=bool)
+        self.last_robot_rewards = np.zeros((self.num_envs, k))
+
+    # ------------------------------------------------------------------ generators
+    @property
+    def np_random(self) -> tuple[np.random.Generator, ...]:
+        """The envs' generators (as ``SyncVectorEnv.np_random``)."""
+        return tuple(self._rng(i) for i in range(self.num_envs))
+
+    def _rng(self, i: int) -> np.random.Generator:
+        if self._np_randoms[i] is None:
+            self._np_randoms[i], _ = seeding.np_random()
+        return self._np_randoms[i]
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | Sequence[int | None] | None = None, options: dict | Sequence | None = None):
+        n = self.num_envs
+        seeds = self._seeds(seed)
+        envs, per_env = self._reset_options(options)
+        opts = [self._hook(i, seeds[i], per_env[j]) for j, i in enumerate(envs)]
+        check_env_options(self.config, opts, envs)
+        if len(envs) < n and self.core.world is None:
+            raise RuntimeError("call reset() without a reset_mask first")
+        for i in envs:
+            if seeds[i] is not None:
+                self._np_randoms[i], _ = seeding.np_random(seeds[i])
+        rngs = [self._rng(i) for i in envs]
+        if len(envs) == n:
+            self.core.reset(rngs, opts)
+        else:
+            self.core.reset_envs(envs, rngs, opts)
+        self._autoreset[envs] = False
+        self.last_robot_rewards[envs] = 0.0
+        mask = np.zeros(n, dtype=bool)
+        mask[envs] = True
+        return self.core.centralised_observations(), vector_info(self.core.infos(), mask)
+
+    def step(self, actions):
+        if self.core.world is None:
+            raise RuntimeError("call reset() before step()")
+        n = self.num_envs
+        resets = list(np.flatnonzero(self._autoreset)) if self.autoreset_mode == AutoresetMode.NEXT_STEP else []
+        directions = self._check_actions(actions, resets)
+        opts = [self._hook(i, None, None) for i in resets]
+        check_env_options(self.config, opts, resets)
+        out = self.core.step(directions, reset=resets, rngs=[self._rng(i) for i in resets], options=opts)
+        self.last_robot_rewards = out.robot_rewards
+        done = out.terminated | out.truncated
+        obs = self.core.centralised_observations()
+        infos = vector_info(self.core.infos(), np.ones(n, dtype=bool))
+        if self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():
+            infos = self._reset_ended(np.flatnonzero(done), obs, infos)
+            obs = self.core.centralised_observations()
+        elif self.autoreset_mode == AutoresetMode.NEXT_STEP:
+            self._autoreset = done
+        return obs, out.team_reward, out.terminated, out.truncated, infos
+
+    def _reset_ended(self, ended: np.ndarray, obs: np.ndarray, infos: dict) -> dict:
+        """SAME_STEP: the final observations and infos of the ended envs, then their resets."""
+        n = self.num_envs
+        mask = np.zeros(n, dtype=bool)
+        mask[ended] = True
+        final_obs = np.full(n, None, dtype=object)
+        final_obs[:] = [obs[i] if mask[i] else None for i in range(n)]
+        final_info = vector_info(self.core.infos(), mask)
+        envs = [int(i) for i in ended]
+        opts = [self._hook(i, None, None) for i in envs]
+        check_env_options(self.config, opts, envs)
+        self.core.reset_envs(envs, [self._rng(i) for i in envs], opts)
+        after = vector_info(self.core.infos(), np.ones(n, dtype=bool))
+        return {**after, "final_obs": final_obs, "_final_obs": mask, "final_info": final_info, "_final_info": mask}
+
+    # ------------------------------------------------------------------ checks
+    def _check_actions(self, actions, ignored: list[int]) -> np.ndarray:
+        n, k = self.num_envs, self.config.num_robots
+        a = np.asarray(actions)
+        hint = " (one action per env: a direction per robot, flattened)"
+        if a.dtype == object or a.dtype.kind not in "iuf":
+            raise ValueError(f"actions must be a real numeric array of shape ({n}, {2 * k}), got dtype {a.dtype}")
+        if a.shape != (n, 2 * k):
+            raise ValueError(f"actions must have shape ({n}, {2 * k}){hint}, got {a.shape}")
+        a = a.astype(float)
+        used = np.ones(n, dtype=bool)
+        used[ignored] = False
+        for i in np.flatnonzero(used & ~np.all(np.isfinite(a), axis=1)):
+            check_array(f"action of env {int(i)}", a[i], (2 * k,))
+        a[~used] = 0.0
+        return a.reshape(n, k, 2)
+
+    def _seeds(self, seed) -> list[int | None]:
+        n = self.num_envs
+        if seed is None:
+            seeds = [None] * n
+        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            seeds = [int(seed) + i for i in range(n)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != n:
+                raise ValueError(f"seed: a list of seeds must have num_envs={n} entries, got {len(seeds)}")
+        for i, s in enumerate(seeds):
+            if s is not None and (isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0):
+                raise ValueError(f"seed of env {i} must be an integer >= 0 or None, got {s!r}")
+        return seeds
+
+    def _reset_options(self, options) -> tuple[list[int], list[dict | None]]:
+        """(envs to reset, their options) from ``reset``'s ``options``."""
+        n = self.num_envs
+        if options is None or isinstance(options, dict):
+            opts = dict(options or {})
+            mask = opts.pop("reset_mask", None)
+            if mask is None:
+                return list(range(n)), [opts or None] * n
+            mask = np.asarray(mask)
+            if mask.dtype != np.bool_ or mask.shape != (n,) or not mask.any():
+                raise ValueError(f"options['reset_mask'] must be an ({n},) bool array with a True, got {mask!r}")
+            envs = [int(i) for i in np.flatnonzero(mask)]
+            return envs, [opts or None] * len(envs)
+        per_env = list(options)
+        if len(per_env) != n or not all(o is None or isinstance(o, dict) for o in per_env):
+            raise ValueError(f"options must be a dict or a list of num_envs={n} dicts (or None), got {options!r}")
+        return list(range(n)), per_env
+
+    def _hook(self, i: int, seed: int | None, options: dict | None) -> dict | None:
+        return options if self.options_hook is None else self.options_hook(i, seed, options)
+
+    # ------------------------------------------------------------------ views
+    def agent_observations(self) -> np.ndarray:
+        """(N, K, D_agent) the per-robot observations of the current state (the PettingZoo env's)."""
+        return self.core.agent_observations()
+
+    def belief(self, i: int):
+        """Env ``i``'s belief as a read-only single-env view (:class:`slass_env.RBPF`, ...)."""
+        return belief_class(self.config.belief).view(self.core.belief, int(i))
+
+    @property
+    def true_robot_positions(self) -> np.ndarray:
+        """Ground truth (N, K, 2), a read-only copy: for evaluation, never for observations."""
+        return _frozen(self.core.world.robot_positions)
+
+    @property
+    def true_source_position(self) -> np.ndarray:
+        """Ground truth (N, 2), a read-only copy."""
+        return _frozen(self.core.world.source_position)
+
+    @property
+    def stopped(self) -> np.ndarray:
+        """(N, K) robots that have stopped within the stop radius, a read-only copy."""
+        return _frozen(self.core.world.stopped)
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    c = np.array(a, copy=True)
+    c.flags.writeable = False
+    return c

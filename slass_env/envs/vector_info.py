@@ -1,0 +1,53 @@
+"""The vector env's info: the batched core's arrays in Gymnasium's vector-info convention."""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: The info keys of ``SLASS-v0`` that are Python scalars, with the dtype Gymnasium's
+#: ``VectorEnv._add_info`` gives them when it batches single envs' infos.
+SCALAR_DTYPES = {
+    "cycle": np.int64,
+    "source_error": np.float64,
+    "min_separation": np.float64,
+    "separation_violations": np.int64,
+    "separation_violations_total": np.int64,
+    "success": np.bool_,
+}
+
+
+def _masked(value: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """``value`` where ``mask`` (the env axis), the dtype's zero (None for objects) elsewhere."""
+    out = np.zeros_like(value) if value.dtype != object else np.full(value.shape, None, dtype=object)
+    out[mask] = value[mask]
+    return out
+
+
+def _add(out: dict, key: str, value: np.ndarray, mask: np.ndarray) -> None:
+    out[key] = value if mask.all() else _masked(value, mask)
+    out["_" + key] = mask.copy()
+
+
+def vector_info(infos: dict, mask: np.ndarray) -> dict:
+    """Gymnasium's vector info of the envs in ``mask`` from :meth:`BatchedCore.infos`.
+
+    Each key is an array with a leading env axis (zeros outside ``mask``) and a boolean
+    mask ``_key``, nested for ``filter``, exactly as ``SyncVectorEnv`` batches the single
+    envs' infos; ``is_success`` is present for the masked envs whose episode has ended.
+    """
+    out: dict = {}
+    for key, value in infos.items():
+        if key == "done":
+            continue
+        if key == "filter":
+            sub: dict = {}
+            for fkey, fvalue in value.items():
+                _add(sub, fkey, fvalue, mask)
+            out["filter"], out["_filter"] = sub, mask.copy()
+            continue
+        _add(out, key, np.asarray(value, dtype=SCALAR_DTYPES.get(key)), mask)
+    ended = mask & infos["done"]
+    if ended.any():
+        out["is_success"] = np.where(ended, infos["success"], False)
+        out["_is_success"] = ended
+    return out
