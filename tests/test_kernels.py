@@ -181,3 +181,55 @@ def test_batched_filter_equals_single_filters_bit_for_bit(batched, single, k, th
             assert batch.rngs[e].bit_generator.state == f.rng.bit_generator.state
     with pytest.raises(RuntimeError, match="read-only"):
         single.view(batch, 0).update(z_src[0], z_rr[0])
+
+
+def test_vectorised_exp_and_log_within_one_ulp_of_numpy():
+    from numba import njit
+
+    from slass_env.belief.vmath import vexp, vlog
+
+    @njit
+    def apply_exp(x, out):
+        for i in range(x.shape[0]):
+            out[i] = vexp(x[i])
+
+    @njit
+    def apply_log(x, out):
+        for i in range(x.shape[0]):
+            out[i] = vlog(x[i])
+
+    rng = np.random.default_rng(0)
+    x = np.concatenate([-rng.random(20000) * 50, -rng.random(2000) * 760, rng.random(2000) * 709, [0.0, -np.inf]])
+    got = np.empty_like(x)
+    apply_exp(x, got)
+    ref = np.exp(x)
+    normal = ref > 1e-300
+    assert np.max(np.abs(got - ref)[normal] / np.spacing(ref[normal])) <= 1.0
+    assert np.max(np.abs(got - ref)[~normal]) < 1e-307 and got[-1] == 0.0
+    y = np.concatenate([rng.random(20000) * 1e4 + 1e-3, 10 ** rng.uniform(-299, 299, 2000), [1.0, 2.0, np.sqrt(2)]])
+    got = np.empty_like(y)
+    apply_log(y, got)
+    ref = np.log(y)
+    nz = ref != 0
+    assert np.max(np.abs(got - ref)[nz] / np.spacing(np.abs(ref[nz]))) <= 1.0 and got[-3] == 0.0
+
+
+def test_batch_kernels_with_one_generator_list_draw_as_the_per_env_calls(monkeypatch):
+    """The typed-list path (many envs) and the per-env path give the same numbers."""
+    import slass_env.belief.batch as batch_module
+
+    cfg = SLASSConfig.paper(2, num_robot_particles=8, num_source_particles=6)
+    rng = np.random.default_rng(3)
+    c, z_src, z_rr = rng.uniform(-1, 1, (3, 2, 2)), rng.uniform(60, 140, (3, 2)), rng.uniform(3, 9, (3, 1))
+    states = []
+    for threshold in (1, 100):
+        monkeypatch.setattr(batch_module, "TYPED_LIST_MIN_ENVS", threshold)
+        for cls in (BatchedRBPF, BatchedTwoStage):
+            b = cls(cfg, [np.random.default_rng(s) for s in range(3)])
+            b.predict(c)
+            b.update(z_src, z_rr)
+            states.append((np.array(b._robot_particles), np.array(b._source), [r.bit_generator.state for r in b.rngs]))
+    for x, y in zip(states[:2], states[2:]):
+        np.testing.assert_array_equal(x[0], y[0])
+        np.testing.assert_array_equal(x[1], y[1])
+        assert x[2] == y[2]

@@ -17,7 +17,6 @@ from abc import ABC, abstractmethod
 from collections.abc import Sequence
 
 import numpy as np
-from numba import typed
 
 from ..model.checks import MAX_COORDINATE, check_array
 from ..model.config import SLASSConfig
@@ -89,6 +88,7 @@ class BatchedParticleBelief(ABC):
         self._lin_source = np.empty((n, r, s))
         self._estimates: dict = {}
         self._typed_rngs = None
+        self._work: dict = {}
         starts = config.starts_array if robot_starts is None else robot_starts
         shape = (n, k, 2) if np.ndim(starts) == 3 else (k, 2)
         starts = np.broadcast_to(check_array("robot_starts", starts, shape), (n, k, 2))
@@ -232,11 +232,32 @@ class BatchedParticleBelief(ABC):
     def _rng_list(self):
         """The generators as one ``numba.typed.List`` for the batch kernels (built once, kept in step)."""
         if self._typed_rngs is None:
-            self._typed_rngs = typed.List(self.rngs)
+            self._typed_rngs = kernels.generator_list(self.rngs)
         return self._typed_rngs
 
     def __getstate__(self) -> dict:
-        return {**self.__dict__, "_typed_rngs": None}  # a typed list does not pickle: rebuilt on use
+        # a typed list does not pickle (rebuilt on use); work arrays are rebuilt too
+        return {**self.__dict__, "_typed_rngs": None, "_work": {}}
+
+    # ----------------------------------------------------------------- work arrays
+    def _scratch(self, name: str, shape: tuple) -> np.ndarray:
+        """A work array of ``shape`` kept from cycle to cycle (no fresh pages every cycle)."""
+        a = self._work.get(name)
+        if a is None or a.shape != shape:
+            a = self._work[name] = np.empty(shape)
+        return a
+
+    def _spare(self, name: str, like: np.ndarray) -> np.ndarray:
+        """The other of two arrays shaped like ``like`` (a state array): the next cycle's state
+        is written into it, then the two swap roles. A view of the state taken by a caller
+        is therefore valid until the update after next; copy what you keep."""
+        pool = self._work.setdefault(name, [])
+        for a in pool:
+            if a is not like and a.shape == like.shape and a.dtype == like.dtype:
+                return a
+        a = np.empty_like(like)
+        pool[:] = [p for p in pool if p is like][:1] + [a]
+        return a
 
     def _keep_old(self, reset: np.ndarray, log_w: np.ndarray, lin: np.ndarray, old: np.ndarray) -> None:
         """Put back the previous weights of the envs in ``reset`` (their update is skipped)."""
@@ -258,6 +279,7 @@ class BatchedParticleBelief(ABC):
         sub.rngs = [self.rngs[n] for n in envs]
         sub.healths = [self.healths[n] for n in envs]
         sub._typed_rngs = None
+        sub._work = {}
         for name in ("_robot_particles", "log_robot_weights", "log_source_weights", "_lin_robot", "_lin_source"):
             setattr(sub, name, getattr(self, name)[envs])
         sub._source = self._source[self._store_index(envs)]

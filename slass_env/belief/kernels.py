@@ -5,11 +5,9 @@ same arguments, and ``tests/test_kernels.py`` holds them together. Every loop ru
 one env's rows in a fixed order, so a row's result does not depend on how many envs are
 in the batch: the single env (N = 1) and the batched env give the same numbers.
 
-Kernels:
-    :func:`source_terms`      eq. (1) for every source particle and robot, the filters' hot loop
-                              (with numpy's vectorised log of the variances' product);
-    :func:`normalise_rows`    log-sum-exp normalisation of rows of log weights (eq. 8-9),
-                              around numpy's vectorised exp;
+Kernels (their loops vectorise: :mod:`~slass_env.belief.vmath` has the exp and log):
+    :func:`source_loglik`     eq. (1) for every source particle and robot, the filters' hot loop;
+    :func:`normalise_rows`    log-sum-exp normalisation of rows of log weights (eq. 8-9);
     :func:`systematic_rows`   systematic resampling of rows from given uniforms;
     :func:`rbpf_resample`     the RBPF's source level, composed with the robot level into one gather;
     :func:`moments`           weighted mean and covariance of the source estimate;
@@ -25,28 +23,29 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, typed
+
+from .vmath import vexp, vlog
 
 
 @njit(cache=True, error_model="numpy")
-def source_terms(acc, prod, sx, sy, rx, ry, z, keep, rows_per_env, alpha0, alpha, sigma_z2, floor):  # pragma: no cover
-    """``acc[r, j] -= sum_k (z_k - mean)^2 / var`` and ``prod[r, j] = prod_k var`` over the kept robots (eq. 1).
+def source_loglik(acc, sx, sy, rx, ry, z, keep, rows_per_env, alpha0, alpha, sigma_z2, floor):  # pragma: no cover
+    """``acc[r, j] -= sum_k (log var + (z_k - mean)^2 / var)`` over the kept robots (eq. 1).
 
-    ``acc, prod, sx, sy (R, S)``: row r holds the source hypotheses of env
-    ``r // rows_per_env``; ``rx, ry (R, K)`` the robot positions the row is conditioned
-    on; ``z, keep (E, K)`` the env's ranges and gate mask. The log of the variances'
-    product (one log per particle, vectorised by numpy) completes eq. (1):
-    :func:`slass_env.belief.likelihood.accumulate_range_loglik`. Returns False if a
-    product left [1e-300, 1e300] (its log would lose the sum of logs: fall back to
-    :func:`source_log_var`).
+    ``acc, sx, sy (R, S)``: row r holds the source hypotheses of env ``r // rows_per_env``;
+    ``rx, ry (R, K)`` the robot positions the row is conditioned on; ``z, keep (E, K)`` the
+    env's ranges and gate mask. One log per particle, of the product of its K variances
+    (vectorised, :func:`~slass_env.belief.vmath.vlog`); a row whose products leave
+    [1e-300, 1e300] takes one ``math.log`` per variance instead.
     """
-    ok = True
     n_rows, n_src = acc.shape
+    n_rob = rx.shape[1]
+    prod = np.empty(n_src)
     for r in range(n_rows):
         e = r // rows_per_env
         for j in range(n_src):
-            prod[r, j] = 1.0
-        for k in range(rx.shape[1]):
+            prod[j] = 1.0
+        for k in range(n_rob):
             if not keep[e, k]:
                 continue
             xk, yk, zk = rx[r, k], ry[r, k], z[e, k]
@@ -57,98 +56,57 @@ def source_terms(acc, prod, sx, sy, rx, ry, z, keep, rows_per_env, alpha0, alpha
                 var = max(dist * sigma_z2, floor)
                 resid = zk - (alpha0 + alpha * dist)
                 acc[r, j] -= resid * resid / var
-                prod[r, j] *= var
-        row_ok = True
+                prod[j] *= var
+        ok = True
         for j in range(n_src):
-            row_ok &= (prod[r, j] < 1e300) & (prod[r, j] > 1e-300)
-        ok &= row_ok
-    return ok
-
-
-@njit(cache=True, error_model="numpy")
-def source_log_var(out, sx, sy, rx, ry, keep, rows_per_env, sigma_z2, floor):  # pragma: no cover
-    """``out[r, j] = sum_k log var`` over the kept robots, one log each: the fallback of
-    :func:`source_terms` for products of variances that over- or underflow."""
-    n_rows, n_src = out.shape
-    for r in range(n_rows):
-        e = r // rows_per_env
-        for j in range(n_src):
-            total = 0.0
-            for k in range(rx.shape[1]):
-                if keep[e, k]:
+            ok &= (prod[j] < 1e300) & (prod[j] > 1e-300)
+        if ok:
+            for j in range(n_src):
+                acc[r, j] -= vlog(prod[j])
+            continue
+        for k in range(n_rob):  # a product near over- or underflow: one log per variance
+            if keep[e, k]:
+                for j in range(n_src):
                     dx = sx[r, j] - rx[r, k]
                     dy = sy[r, j] - ry[r, k]
-                    total += math.log(max(math.sqrt(dx * dx + dy * dy) * sigma_z2, floor))
-            out[r, j] = total
+                    acc[r, j] -= math.log(max(math.sqrt(dx * dx + dy * dy) * sigma_z2, floor))
 
 
 @njit(cache=True, error_model="numpy")
-def row_max(a, b, scale, v):  # pragma: no cover
-    """``v = a + scale * b`` row by row; returns each row's maximum, -inf for a row that
-    has a NaN or +inf or is entirely -inf (a row to recover from, see :func:`row_finish`)."""
-    n_rows, n = a.shape
-    m = np.empty(n_rows)
-    for r in range(n_rows):
-        top = -np.inf
-        bad = False
-        for j in range(n):
-            x = a[r, j] + scale * b[r, j]
-            v[r, j] = x
-            if x != x or x == np.inf:
-                bad = True
-            elif x > top:
-                top = x
-        m[r] = -np.inf if bad else top
-    return m
-
-
-@njit(cache=True, error_model="numpy")
-def row_finish(v, e, m, out_log, out_lin):  # pragma: no cover
-    """Given ``e = exp(v - m)`` row by row, ``out_log = v - lse``, ``out_lin = exp(v - lse)``;
-    returns each row's log-sum-exp ``lse`` (-inf, ``out_log = v``, ``out_lin = 0`` for a bad row)."""
-    n_rows, n = v.shape
-    lse = np.empty(n_rows)
-    for r in range(n_rows):
-        if m[r] == -np.inf:
-            lse[r] = -np.inf
-            for j in range(n):
-                out_log[r, j] = v[r, j]
-                out_lin[r, j] = 0.0
-            continue
-        s0 = s1 = s2 = s3 = 0.0
-        j = 0
-        while j + 4 <= n:
-            s0 += e[r, j]
-            s1 += e[r, j + 1]
-            s2 += e[r, j + 2]
-            s3 += e[r, j + 3]
-            j += 4
-        while j < n:
-            s0 += e[r, j]
-            j += 1
-        total = (s0 + s1) + (s2 + s3)
-        log_s = math.log(total)
-        inv = 1.0 / total
-        for j in range(n):
-            out_log[r, j] = (v[r, j] - m[r]) - log_s
-            out_lin[r, j] = e[r, j] * inv
-        lse[r] = log_s + m[r]
-    return lse
-
-
-def normalise_rows(a, b, scale, out_log, out_lin) -> np.ndarray:
+def normalise_rows(a, b, scale, out_log, out_lin):  # pragma: no cover
     """Rows of ``v = a + scale * b`` normalised in the log domain; returns each row's log-sum-exp.
 
     ``out_log = v - lse`` and ``out_lin = exp(v - lse)`` (the linear weights, for
     resampling without a second exp). A row with a NaN or +inf, or entirely -inf, gets
     ``lse = -inf``, ``out_log = v`` and ``out_lin = 0``: the caller decides how to recover.
-    :func:`row_max`, numpy's vectorised exp, :func:`row_finish`.
+    Three passes over each row, in cache: maximum, exp (:func:`~slass_env.belief.vmath.vexp`)
+    and sum, normalisation. ``out_log`` may be ``a`` itself.
     """
-    m = row_max(a, b, scale, out_log)
-    e = np.subtract(out_log, np.where(np.isfinite(m), m, 0.0)[:, None], out=out_lin)
-    with np.errstate(over="ignore", invalid="ignore"):
-        np.exp(e, out=e)
-    return row_finish(out_log, e, m, out_log, out_lin)
+    n_rows, n = a.shape
+    lse = np.empty(n_rows)
+    for r in range(n_rows):
+        bad = False
+        for j in range(n):
+            x = a[r, j] + scale * b[r, j]
+            out_log[r, j] = x
+            bad |= (x != x) | (x == np.inf)
+        top = _max(out_log[r])
+        if bad or top == -np.inf:
+            lse[r] = -np.inf
+            for j in range(n):
+                out_lin[r, j] = 0.0
+            continue
+        lin = out_lin[r]
+        for j in range(n):
+            lin[j] = vexp(out_log[r, j] - top)
+        total = _sum(lin)
+        log_s = math.log(total)
+        inv = 1.0 / total
+        for j in range(n):
+            out_log[r, j] = (out_log[r, j] - top) - log_s
+            out_lin[r, j] *= inv
+        lse[r] = log_s + top
+    return lse
 
 
 @njit(cache=True, error_model="numpy")
@@ -297,6 +255,24 @@ def _sum(x):  # pragma: no cover
 
 
 @njit(cache=True, error_model="numpy")
+def _max(x):  # pragma: no cover
+    """Largest entry of a row without NaN, four running maxima."""
+    m0 = m1 = m2 = m3 = -np.inf
+    n = x.shape[0]
+    j = 0
+    while j + 4 <= n:
+        m0 = max(m0, x[j])
+        m1 = max(m1, x[j + 1])
+        m2 = max(m2, x[j + 2])
+        m3 = max(m3, x[j + 3])
+        j += 4
+    while j < n:
+        m0 = max(m0, x[j])
+        j += 1
+    return max(max(m0, m1), max(m2, m3))
+
+
+@njit(cache=True, error_model="numpy")
 def _dot(w, x):  # pragma: no cover
     total = 0.0
     for j in range(x.shape[0]):
@@ -374,6 +350,12 @@ def predict_particles(rng, robots, controls, moving, sigma_c, source, sigma_s): 
             for j in range(n1):
                 for c in range(n2):
                     source[i, j, c] += rng.standard_normal() * sigma_s
+
+
+def generator_list(rngs) -> typed.List:
+    """The generators as one ``numba.typed.List``, for :func:`predict_batch` and :func:`draw_uniforms`
+    (its items are the very generators: the kernels' draws advance them)."""
+    return typed.List(rngs)
 
 
 @njit(cache=True, error_model="numpy")

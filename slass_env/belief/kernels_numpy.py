@@ -17,7 +17,7 @@ from .resampling import systematic_resample_rows
 
 def source_loglik(acc, sx, sy, rx, ry, z, keep, rows_per_env, alpha0, alpha, sigma_z2, floor) -> None:
     """``acc -= sum_k kept (log var + (z_k - mean)^2 / var)`` (eq. 1), as
-    :func:`slass_env.belief.likelihood.accumulate_range_loglik` (:func:`kernels.source_terms`)."""
+    :func:`slass_env.belief.likelihood.accumulate_range_loglik` (:func:`kernels.source_loglik`)."""
     model = RangeModel(alpha0, alpha, sigma_z2, floor)
     env = np.arange(acc.shape[0]) // rows_per_env
     for k in range(rx.shape[1]):

@@ -44,20 +44,13 @@ def accumulate_range_loglik(acc, sx, sy, rx, ry, z, keep, model: RangeModel) -> 
     hypothesised source coordinates, the rows of env e being ``e * R/E ... (e + 1) * R/E - 1``;
     ``rx, ry (R, K)`` the robot positions each row is conditioned on; ``z, keep (E, K)``
     the env's source ranges and gate mask. The arithmetic of
-    :meth:`slass_env.model.RangeModel.log_likelihood` (times -2, without the constant):
-    :func:`slass_env.belief.kernels.source_terms` (compiled), then numpy's vectorised log
-    of the variances' product.
+    :meth:`slass_env.model.RangeModel.log_likelihood` (times -2, without the constant),
+    compiled: :func:`slass_env.belief.kernels.source_loglik`.
     """
     rpe = acc.shape[0] // z.shape[0]
-    log_var = np.empty(acc.shape)
-    kernels.source_terms(
-        acc, log_var, sx, sy, rx, ry, z, keep, rpe, model.alpha0, model.alpha, model.sigma_z2, model.variance_floor
+    kernels.source_loglik(
+        acc, sx, sy, rx, ry, z, keep, rpe, model.alpha0, model.alpha, model.sigma_z2, model.variance_floor
     )
-    with np.errstate(divide="ignore", over="ignore"):
-        np.log(log_var, out=log_var)  # of the product of the kept variances: one log per particle
-    if not np.all(np.isfinite(log_var)):  # the product over- or underflowed: one log per variance
-        kernels.source_log_var(log_var, sx, sy, rx, ry, keep, rpe, model.sigma_z2, model.variance_floor)
-    acc -= log_var
 
 
 def pair_log_likelihood(z_rr, robot_particles, pairs, keep, model: RangeModel) -> np.ndarray:

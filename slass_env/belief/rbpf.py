@@ -62,7 +62,8 @@ class BatchedRBPF(BatchedParticleBelief):
         model, rp = self.range_model, self._robot_particles
         keep_src, keep_rr = self._gate(z_src, z_rr)
         # source -> robot ranges over every (env, robot particle) row of M_s source particles
-        acc = np.zeros((n * m_r, m_s))
+        acc = self._scratch("acc", (n * m_r, m_s))
+        acc.fill(0.0)
         sx, sy = self._source[0].reshape(n * m_r, m_s), self._source[1].reshape(n * m_r, m_s)
         rx, ry = rp[..., 0].reshape(n * m_r, k), rp[..., 1].reshape(n * m_r, k)
         accumulate_range_loglik(acc, sx, sy, rx, ry, z_src, keep_src, model)
@@ -73,14 +74,15 @@ class BatchedRBPF(BatchedParticleBelief):
         # eq. 9 (source level; the -log(2 pi)/2 terms cancel) and the robot level:
         # log sum_j w_prev^(i,j) p(z | i, j)
         old_ws = self.log_source_weights
-        log_ws, lin_s = np.empty((n * m_r, m_s)), np.empty((n * m_r, m_s))
-        log_marginal = kernels.normalise_rows(old_ws.reshape(n * m_r, m_s), acc, 0.5, log_ws, lin_s).reshape(n, m_r)
-        log_ws, lin_s = log_ws.reshape(old_ws.shape), lin_s.reshape(old_ws.shape)
+        log_ws, lin_s = self._spare("log_ws", old_ws), self._scratch("lin_s", old_ws.shape)
+        flat = (n * m_r, m_s)
+        lse_s = kernels.normalise_rows(old_ws.reshape(flat), acc, 0.5, log_ws.reshape(flat), lin_s.reshape(flat))
+        log_marginal = lse_s.reshape(n, m_r)
         bad_rows = ~np.isfinite(log_marginal)
         if bad_rows.any():  # such a robot particle explains nothing: it gets zero weight
             log_ws[bad_rows] = old_ws[bad_rows]
             lin_s[bad_rows] = np.exp(old_ws[bad_rows])
-        log_wr, lin_r = np.empty((n, m_r)), np.empty((n, m_r))
+        log_wr, lin_r = self._spare("log_wr", self.log_robot_weights), self._scratch("lin_r", (n, m_r))
         lse = kernels.normalise_rows(self.log_robot_weights + log_marginal, ll_rr, 1.0, log_wr, lin_r)
         reset = bad_rows.all(axis=1) | ~np.isfinite(lse)
         if reset.any():
@@ -129,7 +131,7 @@ class BatchedRBPF(BatchedParticleBelief):
         for e in range(n):
             self.healths[e].source_resamples += int(do_s[e].sum())
         if do_r.any() or do_s.any():
-            new, robots = np.empty_like(self._source), np.empty_like(self._robot_particles)
+            new, robots = self._spare("store", self._source), self._spare("robots", self._robot_particles)
             kernels.rbpf_resample(self._lin_source, u_s, do_s, self._source, new, a, self._robot_particles, robots)
             self._source, self._robot_particles = new, robots
 

@@ -53,7 +53,7 @@ class BatchedTwoStage(BatchedParticleBelief):
         if has_rr.any():
             ll_rr = pair_log_likelihood(z_rr, self._robot_particles, self._pairs, keep_rr, model)
             ll_rr = np.ascontiguousarray(np.broadcast_to(ll_rr, (n, m_r)))
-            log_wr, lin_r = np.empty((n, m_r)), np.empty((n, m_r))
+            log_wr, lin_r = self._spare("log_wr", self.log_robot_weights), self._scratch("lin_r", (n, m_r))
             lse = kernels.normalise_rows(self.log_robot_weights, ll_rr, 1.0, log_wr, lin_r)
             self._count_resets(has_rr & ~np.isfinite(lse))
             self._keep_old(~(has_rr & np.isfinite(lse)), log_wr, lin_r, self.log_robot_weights)
@@ -65,17 +65,17 @@ class BatchedTwoStage(BatchedParticleBelief):
         if has_src.any():
             self._estimates = {}
             robots = self.robot_estimates()[0]
-            acc = np.zeros((n, s))
+            acc = self._scratch("acc", (n, s))
+            acc.fill(0.0)
             src = self._source[:, 0]
-            accumulate_range_loglik(
-                acc, src[..., 0], src[..., 1], robots[..., 0], robots[..., 1], z_src, keep_src, model
-            )
+            rx, ry = robots[..., 0], robots[..., 1]
+            accumulate_range_loglik(acc, src[..., 0], src[..., 1], rx, ry, z_src, keep_src, model)
             old = self.log_source_weights[:, 0]
-            log_ws, lin_s = np.empty((n, s)), np.empty((n, s))
-            lse = kernels.normalise_rows(old, acc, 0.5, log_ws, lin_s)
+            log_ws, lin_s = self._spare("log_ws", self.log_source_weights), self._scratch("lin_s", (n, 1, s))
+            lse = kernels.normalise_rows(old, acc, 0.5, log_ws[:, 0], lin_s[:, 0])
             self._count_resets(has_src & ~np.isfinite(lse))
-            self._keep_old(~(has_src & np.isfinite(lse)), log_ws, lin_s, old)
-            self.log_source_weights, self._lin_source = log_ws[:, None], lin_s[:, None]
+            self._keep_old(~(has_src & np.isfinite(lse)), log_ws[:, 0], lin_s[:, 0], old)
+            self.log_source_weights, self._lin_source = log_ws, lin_s
         else:
             self._lin_source = np.exp(self.log_source_weights)
         self._estimates = {}

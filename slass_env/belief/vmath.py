@@ -1,0 +1,96 @@
+"""exp and log that the compiler can vectorise, for the kernels' inner loops.
+
+A call to the C library's ``exp``/``log`` keeps a numba loop scalar (about 6 ns an
+element here, against 1.5 ns for numpy's vectorised ones); these are branch-free
+polynomials on the bits of the float (Cody-Waite reduction), so a loop over a row
+compiles to SIMD code and the likelihood, its normalisation and the resampling weights
+run in one pass over data that stays in cache. Accuracy: within 2 ulp of numpy's
+``np.exp`` / ``np.log`` on their domains here (``tests/test_kernels.py``):
+
+* :func:`vexp` for x <= 709 (x = -inf gives 0; NaN is not handled: callers never pass one);
+* :func:`vlog` for normal positive x (callers fall back to ``math.log`` outside [1e-300, 1e300]).
+"""
+
+from __future__ import annotations
+
+import math
+
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
+
+LN2_HI = 6.93147180369123816490e-01  # ln 2 to 32 bits: k * LN2_HI is exact for |k| < 2**20
+LN2_LO = 1.90821492927058770002e-10
+INV_LN2 = 1.44269504088896338700e00
+SQRT2 = 1.4142135623730951
+
+
+@intrinsic
+def _as_int(typingctx, x):  # pragma: no cover - compiled
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.IntType(64))
+
+    return types.int64(types.float64), codegen
+
+
+@intrinsic
+def _as_float(typingctx, x):  # pragma: no cover - compiled
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+
+    return types.float64(types.int64), codegen
+
+
+@njit(cache=True, error_model="numpy")
+def vexp(x):  # pragma: no cover - compiled
+    """e**x: x = k ln2 + r, |r| <= ln2 / 2, exp(r) by its Taylor series to r**13, times 2**k
+    built from the exponent bits in two halves (so results down to the subnormals are reached)."""
+    x = min(max(x, -746.0), 709.0)
+    k = math.floor(x * INV_LN2 + 0.5)
+    r = (x - k * LN2_HI) - k * LN2_LO
+    p = 1.0 / 6227020800.0
+    p = p * r + 1.0 / 479001600.0
+    p = p * r + 1.0 / 39916800.0
+    p = p * r + 1.0 / 3628800.0
+    p = p * r + 1.0 / 362880.0
+    p = p * r + 1.0 / 40320.0
+    p = p * r + 1.0 / 5040.0
+    p = p * r + 1.0 / 720.0
+    p = p * r + 1.0 / 120.0
+    p = p * r + 1.0 / 24.0
+    p = p * r + 1.0 / 6.0
+    p = p * r + 0.5
+    p = p * r + 1.0
+    p = p * r + 1.0
+    ki = int(k)
+    k1 = ki >> 1
+    k2 = ki - k1
+    return p * _as_float((k1 + 1023) << 52) * _as_float((k2 + 1023) << 52)
+
+
+@njit(cache=True, error_model="numpy")
+def vlog(x):  # pragma: no cover - compiled
+    """log x for normal x > 0: x = 2**e m, m in [sqrt(1/2), sqrt(2)), log m = 2 atanh(s),
+    s = (m - 1) / (m + 1), by its series to s**21."""
+    bits = _as_int(x)
+    e = ((bits >> 52) & 0x7FF) - 1023
+    m = _as_float((bits & 0x000FFFFFFFFFFFFF) | 0x3FF0000000000000)
+    big = m > SQRT2
+    m = m * 0.5 if big else m
+    e = e + 1 if big else e
+    f = m - 1.0
+    s = f / (2.0 + f)
+    z = s * s
+    q = 2.0 / 21.0
+    q = q * z + 2.0 / 19.0
+    q = q * z + 2.0 / 17.0
+    q = q * z + 2.0 / 15.0
+    q = q * z + 2.0 / 13.0
+    q = q * z + 2.0 / 11.0
+    q = q * z + 2.0 / 9.0
+    q = q * z + 2.0 / 7.0
+    q = q * z + 2.0 / 5.0
+    q = q * z + 2.0 / 3.0
+    hf = 0.5 * f * f
+    log_m = f - (hf - s * (hf + q * z))
+    return e * LN2_HI + (log_m + e * LN2_LO)
