@@ -55,7 +55,9 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
     | time_left        | 1        | [0, 1]   | remaining cycles / max_cycles                       |
 
     ``agent_observations()`` gives the PettingZoo env's per-robot observations, ``(N, K, 11
-    + 3(K-1) + K)``, of the same state (for shared-parameter training).
+    + 3(K-1) + K)``, of the same state (for shared-parameter training); with
+    ``record_final_agent_observations = True``, SAME_STEP autoresets keep the ended envs'
+    final ones in ``final_agent_observations`` (rows of the ended envs).
 
     ## Rewards
 
@@ -157,6 +159,9 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
         self._np_randoms: list[np.random.Generator | None] = [None] * self.num_envs
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
         self.last_robot_rewards = np.zeros((self.num_envs, k))
+        #: SAME_STEP: keep the ended envs' final per-robot observations in ``final_agent_observations``
+        self.record_final_agent_observations = False
+        self.final_agent_observations: np.ndarray | None = None
 
     # ------------------------------------------------------------------ generators
     @property
@@ -220,6 +225,8 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
         final_obs = np.full(n, None, dtype=object)
         final_obs[:] = [obs[i] if mask[i] else None for i in range(n)]
         final_info = vector_info(self.core.infos(), mask)
+        if self.record_final_agent_observations:
+            self.final_agent_observations = self.core.agent_observations()
         envs = [int(i) for i in ended]
         opts = [self._hook(i, None, None) for i in envs]
         check_env_options(self.config, opts, envs)

@@ -1,0 +1,213 @@
+"""Stable-Baselines3 ``VecEnv``s over the batched SLASS vector env (one process, no Python
+loop over the envs): :func:`sb3_vec_env` for the centralised agents (``PPO``/``SAC`` on
+``SLASS-v0``), :func:`sb3_agents_vec_env` for the shared-parameter route (every robot of
+every env one agent-env, N * K in all, as SuperSuit's concatenated Markov vector env).
+
+    venv = sb3_vec_env(64, config, options_hook=mixed_source_hook(64, 0.25))
+    venv.seed(train_env_seed(seed, 0))          # env i: train_env_seed(seed, 0) + i
+    model = PPO("MlpPolicy", VecMonitor(venv), seed=seed)
+
+SB3's conventions: autoreset in the same step (the returned observation of an ended env is
+its next episode's first; the final one is ``info["terminal_observation"]``),
+``info["TimeLimit.truncated"]`` for a time limit, ``is_success`` in the info of an
+episode's last step, per-env ``seed()`` / ``set_options()`` applied at the next
+``reset()``. Stable-Baselines3 is imported when a VecEnv is made, not with this module.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+
+import numpy as np
+
+from slass_env.envs.vector_env import SLASSVectorEnv
+from slass_env.model.config import SLASSConfig
+
+
+def sb3_vec_env(num_envs: int, config: SLASSConfig | None = None, *, options_hook=None, **config_fields):
+    """An SB3 ``VecEnv`` of ``num_envs`` centralised ``SLASS-v0`` envs, batched.
+
+    Spaces: ``SLASS-v0``'s single observation and action spaces. ``options_hook(i, seed,
+    options) -> options`` rewrites env i's reset options at every reset (see
+    :class:`~slass_env.envs.vector_env.SLASSVectorEnv`; :func:`mixed_source_hook`).
+    """
+    venv = SLASSVectorEnv(num_envs, config, autoreset_mode="SameStep", options_hook=options_hook, **config_fields)
+    return _classes()[0](venv)
+
+
+def sb3_agents_vec_env(
+    num_envs: int,
+    config: SLASSConfig | None = None,
+    *,
+    reward_sharing: str = "team",
+    options_hook=None,
+    **config_fields,
+):
+    """An SB3 ``VecEnv`` of the ``num_envs * K`` robots of ``num_envs`` batched envs.
+
+    Agent-env ``n * K + k`` is robot k of env n (SuperSuit's order): the PettingZoo env's
+    per-robot observation and ``Box(-1, 1, (2,))`` action, the team reward or, with
+    ``reward_sharing="individual"``, the robot's own; the K agent-envs of an env end
+    together. ``seed(s)`` seeds env n with ``s + n`` (as the training scripts seed their
+    PettingZoo envs); options of env n are those of agent-env ``n * K``.
+    """
+    if reward_sharing not in ("team", "individual"):
+        raise ValueError(f"reward_sharing must be 'team' or 'individual', got {reward_sharing!r}")
+    venv = SLASSVectorEnv(num_envs, config, autoreset_mode="SameStep", options_hook=options_hook, **config_fields)
+    venv.record_final_agent_observations = True
+    return _classes()[1](venv, reward_sharing)
+
+
+def mixed_source_hook(num_envs: int, paper_fraction: float) -> Callable:
+    """The training scripts' random sources for a batched env: env i's own
+    :class:`~train.common.MixedSourceChooser` (the paper's source with probability
+    ``paper_fraction``, else ``"random"``), seeded from env i's reset seed."""
+    from train.common import MixedSourceChooser  # train.common imports SB3
+
+    choosers = [MixedSourceChooser(paper_fraction) for _ in range(num_envs)]
+    return functools.partial(_choose, choosers)
+
+
+def _choose(choosers, i: int, seed: int | None, options: dict | None) -> dict:
+    return choosers[i].options(seed, options)
+
+
+def env_infos(vinfo: dict, n: int) -> list[dict]:
+    """Gymnasium's vector info (arrays with ``_key`` masks) as one dict per env."""
+    out: list[dict] = [{} for _ in range(n)]
+    for key, value in vinfo.items():
+        if key.startswith("_") or key in ("final_obs", "final_info"):
+            continue
+        mask = vinfo.get("_" + key, np.ones(n, dtype=bool))
+        rows = env_infos(value, n) if isinstance(value, dict) else None
+        for i in np.flatnonzero(mask):
+            if rows is not None:
+                out[i][key] = rows[i]
+            else:
+                v = value[i]
+                out[i][key] = v.item() if isinstance(v, np.generic) else (v.copy() if isinstance(v, np.ndarray) else v)
+    return out
+
+
+@functools.cache
+def _classes():
+    """The two VecEnv classes, made on first use (so that SB3 is imported only then)."""
+    from stable_baselines3.common.vec_env import VecEnv
+
+    class _Base(VecEnv):
+        def __init__(self, venv: SLASSVectorEnv, num_envs: int, observation_space, action_space):
+            self.venv = venv
+            self.render_mode = None
+            super().__init__(num_envs, observation_space, action_space)
+            self._actions = None
+
+        def _reset_batched(self, per: int) -> None:
+            n = self.venv.num_envs
+            seeds = [self._seeds[i * per] for i in range(n)]
+            options = [self._options[i * per] or None for i in range(n)]
+            _, vinfo = self.venv.reset(seed=seeds, options=options)
+            infos = env_infos(vinfo, n)
+            self.reset_infos = [infos[i // per] for i in range(self.num_envs)]
+            self._reset_seeds()
+            self._reset_options()
+
+        def step_async(self, actions: np.ndarray) -> None:
+            self._actions = np.asarray(actions)
+
+        def close(self) -> None:
+            self.venv.close()
+
+        def get_attr(self, attr_name: str, indices=None) -> list:
+            """The vector env's attribute, once per (agent-)env asked for (they share it)."""
+            return [getattr(self.venv, attr_name)] * len(self._indices(indices))
+
+        def set_attr(self, attr_name: str, value, indices=None) -> None:
+            setattr(self.venv, attr_name, value)
+
+        def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list:
+            """Calls the vector env's method once; its result stands for every (agent-)env asked for."""
+            result = getattr(self.venv, method_name)(*method_args, **method_kwargs)
+            return [result] * len(self._indices(indices))
+
+        def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+            return [False] * len(self._indices(indices))
+
+        def get_images(self) -> list:
+            return [None] * self.num_envs
+
+        def _indices(self, indices) -> list[int]:
+            if indices is None:
+                return list(range(self.num_envs))
+            return [indices] if isinstance(indices, int) else list(indices)
+
+    class SLASSSB3VecEnv(_Base):
+        """The batched ``SLASS-v0`` as an SB3 VecEnv (see :func:`sb3_vec_env`)."""
+
+        def __init__(self, venv: SLASSVectorEnv):
+            super().__init__(venv, venv.num_envs, venv.single_observation_space, venv.single_action_space)
+
+        def reset(self) -> np.ndarray:
+            self._reset_batched(1)
+            return self.venv.core.centralised_observations()
+
+        def step_wait(self):
+            obs, reward, terminated, truncated, vinfo = self.venv.step(self._actions)
+            done = terminated | truncated
+            infos = env_infos(vinfo, self.num_envs)
+            if done.any():
+                final = env_infos(vinfo["final_info"], self.num_envs)
+                for i in np.flatnonzero(done):
+                    infos[i] = {**final[i], "terminal_observation": vinfo["final_obs"][i]}
+            for i in range(self.num_envs):
+                infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+            return obs, reward.astype(np.float32), done, infos
+
+    class SLASSAgentsSB3VecEnv(_Base):
+        """The robots of the batched env as N * K SB3 agent-envs (see :func:`sb3_agents_vec_env`)."""
+
+        def __init__(self, venv: SLASSVectorEnv, reward_sharing: str):
+            from gymnasium import spaces
+
+            low, high = venv.core.obs_builder.agent_bounds
+            self.k = venv.config.num_robots
+            self.reward_sharing = reward_sharing
+            obs_space = spaces.Box(low, high, dtype=np.float32)
+            act_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+            super().__init__(venv, venv.num_envs * self.k, obs_space, act_space)
+
+        def seed(self, seed: int | None = None) -> list[int | None]:
+            """Env n (its K agent-envs) is seeded ``seed + n`` at the next reset."""
+            super().seed(seed)
+            base = self._seeds[0]
+            self._seeds = [base + i // self.k for i in range(self.num_envs)]
+            return self._seeds
+
+        def reset(self) -> np.ndarray:
+            self._reset_batched(self.k)
+            return self.venv.agent_observations().reshape(self.num_envs, -1)
+
+        def step_wait(self):
+            n, k = self.venv.num_envs, self.k
+            _, team, terminated, truncated, vinfo = self.venv.step(self._actions.reshape(n, 2 * k))
+            done = terminated | truncated
+            obs = self.venv.agent_observations().reshape(n * k, -1)
+            if self.reward_sharing == "team":
+                rewards = np.repeat(team, k)
+            else:
+                rewards = self.venv.last_robot_rewards.reshape(-1)
+            infos = env_infos(vinfo, n)
+            final = env_infos(vinfo["final_info"], n) if done.any() else None
+            final_obs = self.venv.final_agent_observations
+            agent_infos = []
+            for i in range(n * k):
+                e, r = divmod(i, k)
+                info = dict(final[e] if done[e] else infos[e])
+                info["distance"] = float(info["distances"][r])
+                info["TimeLimit.truncated"] = bool(truncated[e] and not terminated[e])
+                if done[e]:
+                    info["terminal_observation"] = final_obs[e, r].copy()
+                agent_infos.append(info)
+            return obs, rewards.astype(np.float32), np.repeat(done, k), agent_infos
+
+    return SLASSSB3VecEnv, SLASSAgentsSB3VecEnv
