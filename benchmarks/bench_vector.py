@@ -32,6 +32,7 @@ import tracemalloc
 
 import gymnasium as gym
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 import slass_env  # noqa: F401  (registers SLASS-v0)
 from slass_env import RBPF, SLASSConfig
@@ -58,7 +59,9 @@ def make(mode: str, n: int, k: int, **kw):
 
 
 def env_steps_per_second(n: int, k: int, steps: int, repeats: int) -> tuple[float, float]:
-    """(batched, sync) env-steps/s: alternating blocks of ``steps`` steps, best block each."""
+    """(batched, sync) env-steps per second of CPU time: alternating blocks of ``steps``
+    steps, the best block of each (CPU time of this process, one BLAS thread: other jobs
+    on the machine do not count against either)."""
     envs = {mode: make(mode, n, k) for mode in ("vector_entry_point", "sync")}
     rng = np.random.default_rng(0)
     actions = rng.uniform(-1, 1, (steps, n, 2 * k)).astype(np.float32)
@@ -68,10 +71,10 @@ def env_steps_per_second(n: int, k: int, steps: int, repeats: int) -> tuple[floa
     best = dict.fromkeys(envs, np.inf)
     for _ in range(repeats):
         for mode, venv in envs.items():
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             for a in actions:
                 venv.step(a)
-            best[mode] = min(best[mode], time.perf_counter() - t0)
+            best[mode] = min(best[mode], time.process_time() - t0)
     for venv in envs.values():
         venv.close()
     return n * steps / best["vector_entry_point"], n * steps / best["sync"]
@@ -149,9 +152,10 @@ def main(argv: list[str] | None = None) -> int:
     repeats = args.repeats or (2 if args.quick else 3)
     sizes = NUM_ENVS[:3] if args.quick else NUM_ENVS
 
+    threadpool_limits(1)
     cold, cached = first_call_seconds()
     print(f"numba first call (import + first steps, both beliefs): {cold:.1f} s cold cache, {cached:.1f} s cached")
-    print("\nenv-steps/s, batched (vector_entry_point) vs sync (N single envs), random actions")
+    print("\nenv-steps per CPU-second, batched (vector_entry_point) vs sync (N single envs), random actions")
     print("| K | particles | N | batched | sync | ratio |")
     print("|---|---|---|---|---|---|")
     for k in (1, 2, 3):

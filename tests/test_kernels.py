@@ -102,9 +102,13 @@ def test_rbpf_resample_equals_twin():
     new, new_twin = np.empty_like(old), np.empty_like(old)
     robots = rng.normal(size=(n, m_r, 2, 2))
     new_robots, new_robots_twin = np.empty_like(robots), np.empty_like(robots)
-    kernels.rbpf_resample(w_s, u_s, do_s, old, new, a, robots, new_robots)
-    twins.rbpf_resample(w_s, u_s, do_s, old, new_twin, a, robots, new_robots_twin)
+    est = [np.empty((n, 2)), np.empty((n, 2, 2)), np.empty((n, 2)), np.empty((n, 2, 2))]
+    w = 1.0 / (m_r * m_s)
+    kernels.rbpf_resample(w_s, u_s, do_s, old, new, a, robots, new_robots, w, est[0], est[1])
+    twins.rbpf_resample(w_s, u_s, do_s, old, new_twin, a, robots, new_robots_twin, w, est[2], est[3])
     np.testing.assert_array_equal(new, new_twin)
+    np.testing.assert_allclose(est[0], est[2], rtol=1e-12)
+    np.testing.assert_allclose(est[1], est[3], rtol=1e-10)
     np.testing.assert_array_equal(new_robots, new_robots_twin)
     np.testing.assert_array_equal(new_robots[1, 2], robots[1, a[1, 2]])
 
@@ -233,3 +237,17 @@ def test_batch_kernels_with_one_generator_list_draw_as_the_per_env_calls(monkeyp
         np.testing.assert_array_equal(x[0], y[0])
         np.testing.assert_array_equal(x[1], y[1])
         assert x[2] == y[2]
+
+
+@pytest.mark.parametrize("k", [1, 2, 3])
+def test_gate_bounds_equal_twin(k):
+    from slass_env.model import pair_indices
+
+    robots = np.random.default_rng(k).normal(50, 80, (3, 7, k, 2))
+    k1, k2 = pair_indices(k)
+    p = len(k1)
+    got = [np.empty((3, k)), np.empty((3, p)), np.empty((3, k)), np.empty((3, p))]
+    kernels.gate_bounds(robots, k1, k2, 0.0, 0.0, 150.0, 150.0, got[0], got[1])
+    twins.gate_bounds(robots, k1, k2, 0.0, 0.0, 150.0, 150.0, got[2], got[3])
+    np.testing.assert_allclose(got[0], got[2], rtol=1e-14)
+    np.testing.assert_allclose(got[1], got[3], rtol=1e-14)

@@ -194,8 +194,8 @@ class BatchedParticleBelief(ABC):
             return
         self._estimates = {}
         self._weight(z_src, z_rr)
-        self._resample()
         self._estimates = {}
+        self._resample()  # may leave the estimates of the resampled particles in the cache
 
     def _gate(self, z_src: np.ndarray, z_rr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The outlier gate of this cycle (:func:`~slass_env.belief.likelihood.gate_ranges`)."""
@@ -268,6 +268,12 @@ class BatchedParticleBelief(ABC):
     def _count_resets(self, reset: np.ndarray) -> None:
         for n in np.flatnonzero(reset):
             self.healths[n].weight_resets += 1
+
+    def _count_resamples(self, robot: np.ndarray, source: np.ndarray) -> None:
+        """Add to each env's record: ``robot[n]`` robot-level and ``source[n]`` source-set resamplings."""
+        for h, r, s in zip(self.healths, robot.tolist(), np.asarray(source).tolist()):
+            h.robot_resamples += int(r)
+            h.source_resamples += int(s)
 
     # ----------------------------------------------------------------- sub-batches
     def _subset(self, envs: Sequence[int]) -> BatchedParticleBelief:

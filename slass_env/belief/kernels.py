@@ -12,6 +12,7 @@ Kernels (their loops vectorise: :mod:`~slass_env.belief.vmath` has the exp and l
     :func:`rbpf_resample`     the RBPF's source level, composed with the robot level into one gather;
     :func:`moments`           weighted mean and covariance of the source estimate;
     :func:`robot_moments`     weighted mean and covariance of each robot's estimate;
+    :func:`gate_bounds`       the outlier gate's largest plausible distances;
     :func:`predict_particles` eq. (4) for the robot particles and the source jitter, drawn
                               from an env's generator (the very stream numpy would draw);
                               :func:`predict_batch` for many envs in one call;
@@ -144,7 +145,7 @@ def systematic_rows(w, u, out):  # pragma: no cover
 
 
 @njit(cache=True, error_model="numpy")
-def rbpf_resample(w_s, u_s, do_s, old, new, a, robots, new_robots):  # pragma: no cover
+def rbpf_resample(w_s, u_s, do_s, old, new, a, robots, new_robots, w, mean, cov):  # pragma: no cover
     """The RBPF's source level within each new robot particle, and one gather (section III).
 
     ``a (N, M_r)`` the robot-level indices (identity where that level was not resampled);
@@ -152,16 +153,20 @@ def rbpf_resample(w_s, u_s, do_s, old, new, a, robots, new_robots):  # pragma: n
     a uniform and a resample flag per new row; ``old, new (2, N, M_r, M_s)`` the source
     store before and after. New source particle (n, i, j) is old (n, a_i, b_ij), b_i the
     systematic indices of row a_i's weights: one gather for both levels. The robot
-    particles ``robots (N, M_r, K, 2)`` are gathered into ``new_robots``.
+    particles ``robots (N, M_r, K, 2)`` are gathered into ``new_robots``. With ``w > 0``
+    (every particle of every env now has the joint weight w), the source estimate of the
+    new particles goes to ``mean (N, 2)``, ``cov (N, 2, 2)`` in the same pass (sums about an
+    old particle of the env, so that the covariance keeps its digits).
     """
     n_env, m_r = a.shape
-    for n in range(n_env):
-        for i in range(m_r):
-            new_robots[n, i] = robots[n, a[n, i]]
     m_s = w_s.shape[2]
     b = np.empty(m_s, dtype=np.intp)
     cnt = np.empty(m_s + 1, dtype=np.intp)
     for n in range(n_env):
+        for i in range(m_r):
+            new_robots[n, i] = robots[n, a[n, i]]
+        x0, y0 = old[0, n, a[n, 0], 0], old[1, n, a[n, 0], 0]  # replaced by the first new particle
+        ax = ay = bxx = bxy = byy = 0.0
         for i in range(m_r):
             src = a[n, i]
             if do_s[n, i]:
@@ -169,71 +174,91 @@ def rbpf_resample(w_s, u_s, do_s, old, new, a, robots, new_robots):  # pragma: n
             else:
                 for j in range(m_s):
                     b[j] = j
-            for c in range(2):
-                for j in range(m_s):
-                    new[c, n, i, j] = old[c, n, src, b[j]]
+            if i == 0:
+                x0, y0 = old[0, n, src, b[0]], old[1, n, src, b[0]]
+            for j in range(m_s):
+                x = old[0, n, src, b[j]]
+                y = old[1, n, src, b[j]]
+                new[0, n, i, j] = x
+                new[1, n, i, j] = y
+                dx, dy = x - x0, y - y0
+                ax += dx
+                ay += dy
+                bxx += dx * dx
+                bxy += dx * dy
+                byy += dy * dy
+        if w > 0.0:
+            _equal_weight_moments(x0, y0, ax, ay, bxx, bxy, byy, m_r * m_s, w, mean[n], cov[n])
+
+
+@njit(cache=True, error_model="numpy")
+def _equal_weight_moments(x0, y0, ax, ay, bxx, bxy, byy, count, w, mean, cov):  # pragma: no cover
+    """Mean and covariance of ``count`` points of weight w from their sums about (x0, y0):
+    ``a = sum d``, ``b = sum d d^T``, d = point - (x0, y0). The weights sum to ``w count``
+    (1 up to round-off); the result is the weighted mean and the weighted second moment
+    about it, as the two-pass form computes them."""
+    dmx = (w * count - 1.0) * x0 + w * ax
+    dmy = (w * count - 1.0) * y0 + w * ay
+    mean[0] = x0 + dmx
+    mean[1] = y0 + dmy
+    cov[0, 0] = w * (bxx - 2.0 * dmx * ax + count * dmx * dmx)
+    cov[1, 1] = w * (byy - 2.0 * dmy * ay + count * dmy * dmy)
+    cov[0, 1] = cov[1, 0] = w * (bxy - dmx * ay - dmy * ax + count * dmx * dmy)
 
 
 @njit(cache=True, error_model="numpy")
 def moments(sx, sy, log_wr, log_ws, mean, cov):  # pragma: no cover
     """Source estimate of N envs: ``sx, sy (N, R, S)``, joint weights exp(log_wr[n, i]) exp(log_ws[n, i, j]).
 
-    Writes ``mean (N, 2)`` and ``cov (N, 2, 2)`` (two passes: the mean, then the centred
-    second moments). A row of equal log weights (every row, right after resampling) is
-    summed unweighted and scaled by its one weight.
+    Writes ``mean (N, 2)`` and ``cov (N, 2, 2)``: two passes (the mean, then the centred
+    second moments); an env whose weights are all equal (every env right after
+    resampling) takes the one-pass sums of :func:`rbpf_resample` about its first particle,
+    so that the estimate is the same whichever kernel made it.
     """
     n_env, n_rows, n = log_ws.shape
-    w = np.empty(n)
     for e in range(n_env):
-        mx = 0.0
-        my = 0.0
-        for i in range(n_rows):
-            wr = _row_weights(log_wr[e, i], log_ws[e, i], w)
-            if wr >= 0.0:
-                mx += wr * _sum(sx[e, i])
-                my += wr * _sum(sy[e, i])
-            else:
-                mx += _dot(w, sx[e, i])
-                my += _dot(w, sy[e, i])
-        cxx = 0.0
-        cxy = 0.0
-        cyy = 0.0
-        for i in range(n_rows):
-            wr = _row_weights(log_wr[e, i], log_ws[e, i], w)
-            if wr < 0.0:
+        if _all_equal(log_wr[e]) and _all_equal(log_ws[e].ravel()):
+            x0, y0 = sx[e, 0, 0], sy[e, 0, 0]
+            ax = ay = bxx = bxy = byy = 0.0
+            for i in range(n_rows):
                 for j in range(n):
-                    dx = sx[e, i, j] - mx
-                    dy = sy[e, i, j] - my
-                    cxx += w[j] * dx * dx
-                    cxy += w[j] * dx * dy
-                    cyy += w[j] * dy * dy
-                continue
-            a0 = a1 = b0 = b1 = c0 = c1 = 0.0
-            j = 0
-            while j + 2 <= n:
-                dx0, dy0 = sx[e, i, j] - mx, sy[e, i, j] - my
-                dx1, dy1 = sx[e, i, j + 1] - mx, sy[e, i, j + 1] - my
-                a0 += dx0 * dx0
-                a1 += dx1 * dx1
-                b0 += dx0 * dy0
-                b1 += dx1 * dy1
-                c0 += dy0 * dy0
-                c1 += dy1 * dy1
-                j += 2
-            if j < n:
-                dx0, dy0 = sx[e, i, j] - mx, sy[e, i, j] - my
-                a0 += dx0 * dx0
-                b0 += dx0 * dy0
-                c0 += dy0 * dy0
-            cxx += wr * (a0 + a1)
-            cxy += wr * (b0 + b1)
-            cyy += wr * (c0 + c1)
-        mean[e, 0] = mx
-        mean[e, 1] = my
-        cov[e, 0, 0] = cxx
-        cov[e, 0, 1] = cxy
-        cov[e, 1, 0] = cxy
-        cov[e, 1, 1] = cyy
+                    dx, dy = sx[e, i, j] - x0, sy[e, i, j] - y0
+                    ax += dx
+                    ay += dy
+                    bxx += dx * dx
+                    bxy += dx * dy
+                    byy += dy * dy
+            w = math.exp(log_wr[e, 0]) * math.exp(log_ws[e, 0, 0])
+            _equal_weight_moments(x0, y0, ax, ay, bxx, bxy, byy, n_rows * n, w, mean[e], cov[e])
+            continue
+        mx = my = 0.0
+        for i in range(n_rows):
+            wr = math.exp(log_wr[e, i])
+            for j in range(n):
+                wj = wr * math.exp(log_ws[e, i, j])
+                mx += wj * sx[e, i, j]
+                my += wj * sy[e, i, j]
+        cxx = cxy = cyy = 0.0
+        for i in range(n_rows):
+            wr = math.exp(log_wr[e, i])
+            for j in range(n):
+                wj = wr * math.exp(log_ws[e, i, j])
+                dx, dy = sx[e, i, j] - mx, sy[e, i, j] - my
+                cxx += wj * dx * dx
+                cxy += wj * dx * dy
+                cyy += wj * dy * dy
+        mean[e, 0], mean[e, 1] = mx, my
+        cov[e, 0, 0], cov[e, 1, 1] = cxx, cyy
+        cov[e, 0, 1] = cov[e, 1, 0] = cxy
+
+
+@njit(cache=True, error_model="numpy")
+def _all_equal(x):  # pragma: no cover
+    first = x[0]
+    for v in x:
+        if v != first:
+            return False
+    return True
 
 
 @njit(cache=True, error_model="numpy")
@@ -273,28 +298,6 @@ def _max(x):  # pragma: no cover
 
 
 @njit(cache=True, error_model="numpy")
-def _dot(w, x):  # pragma: no cover
-    total = 0.0
-    for j in range(x.shape[0]):
-        total += w[j] * x[j]
-    return total
-
-
-@njit(cache=True, error_model="numpy")
-def _row_weights(log_w_row, log_ws, w):  # pragma: no cover
-    """The joint weights exp(log_w_row) exp(log_ws[j]) of a row: returned as one number
-    when the row's log weights are all equal, else written to ``w`` (and -1 returned)."""
-    wr = math.exp(log_w_row)
-    first = log_ws[0]
-    for j in range(log_ws.shape[0]):
-        if log_ws[j] != first:
-            for i in range(log_ws.shape[0]):
-                w[i] = wr * math.exp(log_ws[i])
-            return -1.0
-    return wr * math.exp(first)
-
-
-@njit(cache=True, error_model="numpy")
 def robot_moments(points, log_w, mean, cov):  # pragma: no cover
     """Robot estimates of N envs: ``points (N, M, K, 2)``, weights exp(log_w (N, M)).
 
@@ -326,6 +329,28 @@ def robot_moments(points, log_w, mean, cov):  # pragma: no cover
             cov[e, k, 0, 1] = cxy
             cov[e, k, 1, 0] = cxy
             cov[e, k, 1, 1] = cyy
+
+
+@njit(cache=True, error_model="numpy")
+def gate_bounds(robots, k1, k2, x0, y0, x1, y1, r_src, r_rr):  # pragma: no cover
+    """The outlier gate's largest plausible distances of N envs, over the robot particles
+    ``robots (N, M_r, K, 2)``: ``r_src (N, K)`` from each robot to the farthest corner of
+    the area (x0, y0, x1, y1), ``r_rr (N, P)`` between the robots of each pair (k1, k2)."""
+    n_env, m_r, n_rob, _ = robots.shape
+    for n in range(n_env):
+        for k in range(n_rob):
+            top = 0.0
+            for i in range(m_r):
+                x, y = robots[n, i, k, 0], robots[n, i, k, 1]
+                top = max(top, math.hypot(max(abs(x - x0), abs(x - x1)), max(abs(y - y0), abs(y - y1))))
+            r_src[n, k] = top
+        for p in range(k1.shape[0]):
+            top = 0.0
+            for i in range(m_r):
+                dx = robots[n, i, k1[p], 0] - robots[n, i, k2[p], 0]
+                dy = robots[n, i, k1[p], 1] - robots[n, i, k2[p], 1]
+                top = max(top, math.sqrt(dx * dx + dy * dy))
+            r_rr[n, p] = top
 
 
 @njit(cache=True, error_model="numpy")

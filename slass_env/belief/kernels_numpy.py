@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..model.geometry import distances, farthest_corner_distance
 from ..model.range_model import RangeModel
 from .likelihood import normalise_log
 from .resampling import systematic_resample_rows
@@ -44,8 +45,9 @@ def systematic_rows(w, u, out) -> None:
     out[...] = systematic_resample_rows(w, _Fixed(u))
 
 
-def rbpf_resample(w_s, u_s, do_s, old, new, a, robots, new_robots) -> None:
-    """Each new row's source set, then one gather (:func:`kernels.rbpf_resample`)."""
+def rbpf_resample(w_s, u_s, do_s, old, new, a, robots, new_robots, w, mean, cov) -> None:
+    """Each new row's source set, then one gather, and the estimate of the new particles
+    of weight ``w`` when ``w > 0`` (:func:`kernels.rbpf_resample`)."""
     n_env, m_r = a.shape
     new_robots[...] = np.take_along_axis(robots, a[:, :, None, None], axis=1)
     m_s = w_s.shape[2]
@@ -57,6 +59,10 @@ def rbpf_resample(w_s, u_s, do_s, old, new, a, robots, new_robots) -> None:
         b[n, rows] = sub
     envs = np.arange(n_env)[:, None, None]
     new[...] = old[:, envs, a[:, :, None], b]
+    if w > 0:
+        for e in range(n_env):
+            pts = new[:, e].reshape(2, -1).T
+            mean[e], cov[e] = weighted_mean_cov(pts, np.full(pts.shape[0], w))
 
 
 def moments(sx, sy, log_wr, log_ws, mean, cov) -> None:
@@ -71,6 +77,13 @@ def robot_moments(points, log_w, mean, cov) -> None:
     """Weighted mean (N, K, 2) and covariance (N, K, 2, 2) of each robot (:func:`weighted_mean_cov`)."""
     for e in range(points.shape[0]):
         mean[e], cov[e] = weighted_mean_cov(points[e], np.exp(log_w[e]))
+
+
+def gate_bounds(robots, k1, k2, x0, y0, x1, y1, r_src, r_rr) -> None:
+    """The gate's farthest-corner (N, K) and pair (N, P) distances (:func:`kernels.gate_bounds`)."""
+    r_src[...] = farthest_corner_distance(robots, (x0, y0, x1, y1)).max(axis=1)
+    if len(k1):
+        r_rr[...] = distances(robots[:, :, k1], robots[:, :, k2]).max(axis=1)
 
 
 def predict_batch(rngs, envs, robots, controls, moving, sigma_c, sources, sigma_s) -> None:

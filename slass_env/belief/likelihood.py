@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..model.geometry import distances, farthest_corner_distance
+from ..model.geometry import distances
 from ..model.range_model import RangeModel
 from . import kernels
 
@@ -95,16 +95,11 @@ def gate_ranges(
     particle pair distance plus the area's diagonal. Gated ranges are recorded in
     ``healths[n]`` (one :class:`FilterHealth` per env), when given.
     """
-    keep_src = plausible_ranges(z_src, farthest_corner_distance(robot_particles, area).max(axis=1), model, gate_sigma)
-    k1, k2 = pairs
     x0, y0, x1, y1 = area
-    diagonal = float(np.hypot(x1 - x0, y1 - y0))
-    if k1.size:
-        pair_d = distances(robot_particles[:, :, k1], robot_particles[:, :, k2])
-        r_rr_max = pair_d.max(axis=1) + diagonal
-    else:
-        r_rr_max = 0.0
-    keep_rr = plausible_ranges(z_rr, r_rr_max, model, gate_sigma)
+    r_src, r_rr = np.empty(z_src.shape), np.empty(z_rr.shape)
+    kernels.gate_bounds(robot_particles, pairs[0], pairs[1], x0, y0, x1, y1, r_src, r_rr)
+    keep_src = plausible_ranges(z_src, r_src, model, gate_sigma)
+    keep_rr = plausible_ranges(z_rr, r_rr + float(np.hypot(x1 - x0, y1 - y0)), model, gate_sigma)
     if healths is not None:
         for n in np.flatnonzero(~(keep_src.all(axis=1) & keep_rr.all(axis=1))):
             healths[n].record_gated("source", keep_src[n])

@@ -15,6 +15,8 @@ env 0 of a batch of one.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import kernels
@@ -118,8 +120,6 @@ class BatchedRBPF(BatchedParticleBelief):
             a[do_r] = sub
         if do_r.any():
             self.log_robot_weights[do_r] = -np.log(m_r)
-            for e in np.flatnonzero(do_r):
-                self.healths[e].robot_resamples += 1
         if thr >= 1.0:
             do_s = np.ones((n, m_r), dtype=bool)
             self.log_source_weights.fill(-np.log(m_s))  # a fresh array of this cycle's _weight
@@ -128,12 +128,18 @@ class BatchedRBPF(BatchedParticleBelief):
             do_s = effective_sample_size(np.take_along_axis(self._lin_source, a[:, :, None], axis=1)) < thr * m_s
             self.log_source_weights[do_s] = -np.log(m_s)
             u_s = self._row_uniforms(do_s)
-        for e in range(n):
-            self.healths[e].source_resamples += int(do_s[e].sum())
+        self._count_resamples(do_r, do_s.sum(axis=1))
         if do_r.any() or do_s.any():
             new, robots = self._spare("store", self._source), self._spare("robots", self._robot_particles)
-            kernels.rbpf_resample(self._lin_source, u_s, do_s, self._source, new, a, self._robot_particles, robots)
+            # every env resampled both levels: all weights are equal, the estimate comes with the gather
+            log_w = self.log_robot_weights[0, 0], self.log_source_weights[0, 0, 0]
+            w = math.exp(log_w[0]) * math.exp(log_w[1]) if thr >= 1.0 else 0.0  # exactly as kernels.moments
+            mean, cov = np.empty((n, 2)), np.empty((n, 2, 2))
+            args = (self._source, new, a, self._robot_particles, robots, w, mean, cov)
+            kernels.rbpf_resample(self._lin_source, u_s, do_s, *args)
             self._source, self._robot_particles = new, robots
+            if w > 0:
+                self._estimates["source"] = (mean, cov)
 
 
 class RBPF(ParticleBelief):

@@ -100,9 +100,7 @@ class BatchedTwoStage(BatchedParticleBelief):
             b = _indices(w_s, u_s, do_s)
             self._source = np.take_along_axis(self._source, b[:, None, :, None], axis=2)
             self.log_source_weights[do_s] = -np.log(s)
-        for e in range(n):
-            self.healths[e].robot_resamples += int(do_r[e])
-            self.healths[e].source_resamples += int(do_s[e])
+        self._count_resamples(do_r, do_s)
 
 
 def _indices(w: np.ndarray, u: np.ndarray, rows: np.ndarray) -> np.ndarray:
