@@ -243,3 +243,30 @@ def test_belief_views_and_agent_observations():
     with pytest.raises(RuntimeError, match="read-only"):
         b.predict(np.zeros((3, 2)))
     assert venv.true_robot_positions.shape == (2, 3, 2) and not venv.true_robot_positions.flags.writeable
+
+
+class Wrapped:
+    """A belief that is not a ParticleBelief (no batched implementation): an RBPF inside."""
+
+    def __init__(self, config, rng=None, *, robot_starts=None):
+        self.inner = slass_env.RBPF(config, rng, robot_starts=robot_starts)
+        self.config, self.num_robots, self.health = config, config.num_robots, self.inner.health
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+
+def test_a_registered_belief_without_a_batched_implementation_runs_in_both_envs():
+    from slass_env.belief.registry import _BELIEFS
+
+    slass_env.register_belief("wrapped_rbpf", Wrapped)
+    try:
+        batched, sync = make_pair(2, num_robots=2, belief="wrapped_rbpf")
+        run_side_by_side(batched, sync, 2, steps=16, seed=1)
+        ref, _ = make_pair(2, num_robots=2)  # the same numbers as the batched RBPF
+        ob, _ = batched.reset(seed=1)
+        np.testing.assert_array_equal(ob, ref.reset(seed=1)[0])
+        assert isinstance(batched.unwrapped.belief(0), Wrapped)
+    finally:
+        _BELIEFS.pop("wrapped_rbpf")
+        slass_env.model.config.BELIEF_NAMES.discard("wrapped_rbpf")

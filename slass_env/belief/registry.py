@@ -6,10 +6,13 @@ without touching the core or the envs.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from ..model.config import BELIEF_NAMES, SLASSConfig
 from .base import ParticleBelief
+from .looped import LoopedBatch
 from .rbpf import RBPF
 from .two_stage import TwoStageFilter
 
@@ -39,17 +42,21 @@ def make_belief(config: SLASSConfig, rng: np.random.Generator | int | None = Non
     return belief_class(config.belief)(config, rng, robot_starts=robot_starts)
 
 
-def batched_belief_class(name: str) -> type:
-    """The batched implementation of belief ``name`` (its ``batched_class``), which both
-    environments run; ``ValueError`` naming the field ``belief`` if it has none."""
+def batched_belief_class(name: str):
+    """What both environments run for belief ``name``: its ``batched_class`` (a
+    :class:`~slass_env.belief.batch.BatchedParticleBelief`), or, for a class without one,
+    :class:`~slass_env.belief.looped.LoopedBatch` of it (one instance per env)."""
     cls = belief_class(name)
     batched = getattr(cls, "batched_class", None)
-    if batched is None:
-        raise ValueError(
-            f"belief {name!r} ({cls.__name__}) has no batched implementation: give it a "
-            f"batched_class (a BatchedParticleBelief subclass) to run it in the environments"
-        )
-    return batched
+    return batched if batched is not None else functools.partial(LoopedBatch, cls)
+
+
+def belief_view(name: str, batch, index: int):
+    """Env ``index`` of a batch made by :func:`batched_belief_class` as a single-env belief."""
+    cls = belief_class(name)
+    if isinstance(batch, LoopedBatch):
+        return batch.beliefs[index]
+    return cls.view(batch, index)
 
 
 def available_beliefs() -> list[str]:
@@ -64,6 +71,7 @@ __all__ = [
     "available_beliefs",
     "batched_belief_class",
     "belief_class",
+    "belief_view",
     "make_belief",
     "register_belief",
 ]

@@ -11,7 +11,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from ..belief.registry import belief_class
+from ..belief.registry import belief_view
 from ..model.checks import check_array
 from ..model.config import SLASSConfig
 from ..task.batched_core import BatchedCore, check_env_options
@@ -294,7 +294,7 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
 
     def belief(self, i: int):
         """Env ``i``'s belief as a read-only single-env view (:class:`slass_env.RBPF`, ...)."""
-        return belief_class(self.config.belief).view(self.core.belief, int(i))
+        return belief_view(self.config.belief, self.core.belief, int(i))
 
     @property
     def true_robot_positions(self) -> np.ndarray:
