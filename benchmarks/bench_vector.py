@@ -23,12 +23,10 @@ from __future__ import annotations
 
 import argparse
 import os
-import resource
 import subprocess
 import sys
 import tempfile
 import time
-import tracemalloc
 
 import gymnasium as gym
 import numpy as np
@@ -80,18 +78,26 @@ def env_steps_per_second(n: int, k: int, steps: int, repeats: int) -> tuple[floa
     return n * steps / best["vector_entry_point"], n * steps / best["sync"]
 
 
-def memory(n: int = 256, k: int = 2, steps: int = 5) -> tuple[float, float]:
-    """(tracemalloc peak MiB, peak RSS MiB of the process) of the batched env: make, reset, steps."""
-    tracemalloc.start()
-    try:
-        venv = make("vector_entry_point", n, k)
-        venv.reset(seed=0)
-        for _ in range(steps):
-            venv.step(venv.action_space.sample())
-        _, peak = tracemalloc.get_traced_memory()
-    finally:
-        tracemalloc.stop()
-    return peak / 2**20, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+_MEMORY = """
+import resource, sys, tracemalloc
+import gymnasium as gym, numpy as np, slass_env
+n, k, m = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
+tracemalloc.start()
+venv = gym.make_vec("SLASS-v0", num_envs=n, vectorization_mode="vector_entry_point", num_robots=k,
+                    num_robot_particles=m, num_source_particles=m)
+venv.reset(seed=0)
+for _ in range(5):
+    venv.step(venv.action_space.sample())
+print(tracemalloc.get_traced_memory()[1] / 2**20, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+"""
+
+
+def memory(n: int = 256, k: int = 2, particles: int = 50) -> tuple[float, float]:
+    """(tracemalloc peak MiB, peak RSS MiB) of a fresh process that makes the batched env,
+    resets it and steps it 5 times (the RSS includes Python, numpy, numba and gymnasium)."""
+    args = [sys.executable, "-c", _MEMORY, str(n), str(k), str(particles)]
+    traced, rss = subprocess.run(args, capture_output=True, text=True, check=True).stdout.split()[-2:]
+    return float(traced), float(rss)
 
 
 _FIRST_CALL = """

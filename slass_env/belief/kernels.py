@@ -166,7 +166,7 @@ def rbpf_resample(w_s, u_s, do_s, old, new, a, robots, new_robots, w, mean, cov)
         for i in range(m_r):
             new_robots[n, i] = robots[n, a[n, i]]
         x0, y0 = old[0, n, a[n, 0], 0], old[1, n, a[n, 0], 0]  # replaced by the first new particle
-        ax = ay = bxx = bxy = byy = 0.0
+        sums = (0.0, 0.0, 0.0, 0.0, 0.0)
         for i in range(m_r):
             src = a[n, i]
             if do_s[n, i]:
@@ -181,22 +181,24 @@ def rbpf_resample(w_s, u_s, do_s, old, new, a, robots, new_robots, w, mean, cov)
                 y = old[1, n, src, b[j]]
                 new[0, n, i, j] = x
                 new[1, n, i, j] = y
-                dx, dy = x - x0, y - y0
-                ax += dx
-                ay += dy
-                bxx += dx * dx
-                bxy += dx * dy
-                byy += dy * dy
+                sums = _add_moments(sums, x - x0, y - y0)
         if w > 0.0:
-            _equal_weight_moments(x0, y0, ax, ay, bxx, bxy, byy, m_r * m_s, w, mean[n], cov[n])
+            _equal_weight_moments(x0, y0, sums, m_r * m_s, w, mean[n], cov[n])
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _add_moments(sums, dx, dy):  # pragma: no cover
+    """``sums + (dx, dy, dx dx, dx dy, dy dy)``: the running sums of :func:`_equal_weight_moments`."""
+    return (sums[0] + dx, sums[1] + dy, sums[2] + dx * dx, sums[3] + dx * dy, sums[4] + dy * dy)
 
 
 @njit(cache=True, error_model="numpy")
-def _equal_weight_moments(x0, y0, ax, ay, bxx, bxy, byy, count, w, mean, cov):  # pragma: no cover
+def _equal_weight_moments(x0, y0, sums, count, w, mean, cov):  # pragma: no cover
     """Mean and covariance of ``count`` points of weight w from their sums about (x0, y0):
-    ``a = sum d``, ``b = sum d d^T``, d = point - (x0, y0). The weights sum to ``w count``
-    (1 up to round-off); the result is the weighted mean and the weighted second moment
-    about it, as the two-pass form computes them."""
+    ``sums = (sum dx, sum dy, sum dx dx, sum dx dy, sum dy dy)``, d = point - (x0, y0). The
+    weights sum to ``w count`` (1 up to round-off); the result is the weighted mean and the
+    weighted second moment about it, as the two-pass form computes them."""
+    ax, ay, bxx, bxy, byy = sums
     dmx = (w * count - 1.0) * x0 + w * ax
     dmy = (w * count - 1.0) * y0 + w * ay
     mean[0] = x0 + dmx
@@ -219,17 +221,12 @@ def moments(sx, sy, log_wr, log_ws, mean, cov):  # pragma: no cover
     for e in range(n_env):
         if _all_equal(log_wr[e]) and _all_equal(log_ws[e].ravel()):
             x0, y0 = sx[e, 0, 0], sy[e, 0, 0]
-            ax = ay = bxx = bxy = byy = 0.0
+            sums = (0.0, 0.0, 0.0, 0.0, 0.0)
             for i in range(n_rows):
                 for j in range(n):
-                    dx, dy = sx[e, i, j] - x0, sy[e, i, j] - y0
-                    ax += dx
-                    ay += dy
-                    bxx += dx * dx
-                    bxy += dx * dy
-                    byy += dy * dy
+                    sums = _add_moments(sums, sx[e, i, j] - x0, sy[e, i, j] - y0)
             w = math.exp(log_wr[e, 0]) * math.exp(log_ws[e, 0, 0])
-            _equal_weight_moments(x0, y0, ax, ay, bxx, bxy, byy, n_rows * n, w, mean[e], cov[e])
+            _equal_weight_moments(x0, y0, sums, n_rows * n, w, mean[e], cov[e])
             continue
         mx = my = 0.0
         for i in range(n_rows):
