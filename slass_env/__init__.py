@@ -10,8 +10,9 @@ then the ``slass`` command in ``slass_cli``):
    :class:`TwoStageFilter`, their registry and the readable reference filter;
 2. :mod:`slass_env.task`: :class:`SLASSCore` (one episode: world + belief + rewards) and
    the observations built from the belief;
-3. :mod:`slass_env.envs`: ``gym.make("SLASS-v0")`` (:class:`SLASSEnv`, centralised) and
-   :func:`parallel_env` / :func:`env` (PettingZoo, one agent per robot).
+3. :mod:`slass_env.envs`: ``gym.make("SLASS-v0")`` (:class:`SLASSEnv`, centralised),
+   ``gym.make_vec("SLASS-v0", num_envs=N)`` (:class:`SLASSVectorEnv`, N envs as batched
+   arrays) and :func:`parallel_env` / :func:`env` (PettingZoo, one agent per robot).
 """
 
 from gymnasium.envs.registration import register, registry
@@ -23,7 +24,11 @@ from .model.calibration import calibrate_range_model
 
 if "SLASS-v0" not in registry:
     # no TimeLimit: the env truncates at its config's max_cycles itself
-    register(id="SLASS-v0", entry_point="slass_env.envs.gym_env:SLASSEnv")
+    register(
+        id="SLASS-v0",
+        entry_point="slass_env.envs.gym_env:SLASSEnv",
+        vector_entry_point="slass_env.envs.vector_env:SLASSVectorEnv",
+    )
 
 
 def __getattr__(name: str) -> object:  # the env adapters import gymnasium/pettingzoo only when asked for
@@ -31,6 +36,10 @@ def __getattr__(name: str) -> object:  # the env adapters import gymnasium/petti
         from .envs.gym_env import SLASSEnv
 
         return SLASSEnv
+    if name == "SLASSVectorEnv":
+        from .envs.vector_env import SLASSVectorEnv
+
+        return SLASSVectorEnv
     if name in ("parallel_env", "env", "SLASSParallelEnv"):
         from .envs import pz_env
 
@@ -46,6 +55,7 @@ __all__ = [
     "SLASSConfig",
     "SLASSEnv",
     "SLASSParallelEnv",
+    "SLASSVectorEnv",
     "Scenario",
     "TwoStageFilter",
     "World",

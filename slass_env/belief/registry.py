@@ -6,10 +6,13 @@ without touching the core or the envs.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from ..model.config import BELIEF_NAMES, SLASSConfig
 from .base import ParticleBelief
+from .looped import LoopedBatch
 from .rbpf import RBPF
 from .two_stage import TwoStageFilter
 
@@ -39,6 +42,23 @@ def make_belief(config: SLASSConfig, rng: np.random.Generator | int | None = Non
     return belief_class(config.belief)(config, rng, robot_starts=robot_starts)
 
 
+def batched_belief_class(name: str):
+    """What both environments run for belief ``name``: its ``batched_class`` (a
+    :class:`~slass_env.belief.batch.BatchedParticleBelief`), or, for a class without one,
+    :class:`~slass_env.belief.looped.LoopedBatch` of it (one instance per env)."""
+    cls = belief_class(name)
+    batched = getattr(cls, "batched_class", None)
+    return batched if batched is not None else functools.partial(LoopedBatch, cls)
+
+
+def belief_view(name: str, batch, index: int):
+    """Env ``index`` of a batch made by :func:`batched_belief_class` as a single-env belief."""
+    cls = belief_class(name)
+    if isinstance(batch, LoopedBatch):
+        return batch.beliefs[index]
+    return cls.view(batch, index)
+
+
 def available_beliefs() -> list[str]:
     return sorted(_BELIEFS)
 
@@ -46,4 +66,12 @@ def available_beliefs() -> list[str]:
 register_belief("rbpf", RBPF)
 register_belief("two_stage", TwoStageFilter)
 
-__all__ = ["ParticleBelief", "available_beliefs", "belief_class", "make_belief", "register_belief"]
+__all__ = [
+    "ParticleBelief",
+    "available_beliefs",
+    "batched_belief_class",
+    "belief_class",
+    "belief_view",
+    "make_belief",
+    "register_belief",
+]

@@ -1,0 +1,397 @@
+"""The filters' hot loops, compiled with numba (``cache=True``), over a batch of N envs.
+
+Each kernel has a readable numpy twin in :mod:`slass_env.belief.kernels_numpy` with the
+same arguments, and ``tests/test_kernels.py`` holds them together. Every loop runs over
+one env's rows in a fixed order, so a row's result does not depend on how many envs are
+in the batch: the single env (N = 1) and the batched env give the same numbers.
+
+Kernels (their loops vectorise: :mod:`~slass_env.belief.vmath` has the exp and log):
+    :func:`source_loglik`     eq. (1) for every source particle and robot, the filters' hot loop;
+    :func:`normalise_rows`    log-sum-exp normalisation of rows of log weights (eq. 8-9);
+    :func:`systematic_rows`   systematic resampling of rows from given uniforms;
+    :func:`rbpf_resample`     the RBPF's source level, composed with the robot level into one gather;
+    :func:`moments`           weighted mean and covariance of the source estimate;
+    :func:`robot_moments`     weighted mean and covariance of each robot's estimate;
+    :func:`gate_bounds`       the outlier gate's largest plausible distances;
+    :func:`predict_particles` eq. (4) for the robot particles and the source jitter, drawn
+                              from an env's generator (the very stream numpy would draw);
+                              :func:`predict_batch` for many envs in one call;
+    :func:`draw_uniforms`     the resampling uniforms of many envs in one call.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, typed
+
+from .vmath import vexp, vlog
+
+
+@njit(cache=True, error_model="numpy")
+def source_loglik(acc, sx, sy, rx, ry, z, keep, rows_per_env, alpha0, alpha, sigma_z2, floor):  # pragma: no cover
+    """``acc[r, j] -= sum_k (log var + (z_k - mean)^2 / var)`` over the kept robots (eq. 1).
+
+    ``acc, sx, sy (R, S)``: row r holds the source hypotheses of env ``r // rows_per_env``;
+    ``rx, ry (R, K)`` the robot positions the row is conditioned on; ``z, keep (E, K)`` the
+    env's ranges and gate mask. One log per particle, of the product of its K variances
+    (vectorised, :func:`~slass_env.belief.vmath.vlog`); a row whose products leave
+    [1e-300, 1e300] takes one ``math.log`` per variance instead.
+    """
+    n_rows, n_src = acc.shape
+    n_rob = rx.shape[1]
+    prod = np.empty(n_src)
+    for r in range(n_rows):
+        e = r // rows_per_env
+        for j in range(n_src):
+            prod[j] = 1.0
+        for k in range(n_rob):
+            if not keep[e, k]:
+                continue
+            xk, yk, zk = rx[r, k], ry[r, k], z[e, k]
+            for j in range(n_src):
+                dx = sx[r, j] - xk
+                dy = sy[r, j] - yk
+                dist = math.sqrt(dx * dx + dy * dy)
+                var = max(dist * sigma_z2, floor)
+                resid = zk - (alpha0 + alpha * dist)
+                acc[r, j] -= resid * resid / var
+                prod[j] *= var
+        ok = True
+        for j in range(n_src):
+            ok &= (prod[j] < 1e300) & (prod[j] > 1e-300)
+        if ok:
+            for j in range(n_src):
+                acc[r, j] -= vlog(prod[j])
+            continue
+        for k in range(n_rob):  # a product near over- or underflow: one log per variance
+            if keep[e, k]:
+                for j in range(n_src):
+                    dx = sx[r, j] - rx[r, k]
+                    dy = sy[r, j] - ry[r, k]
+                    acc[r, j] -= math.log(max(math.sqrt(dx * dx + dy * dy) * sigma_z2, floor))
+
+
+@njit(cache=True, error_model="numpy")
+def normalise_rows(a, b, scale, out_log, out_lin):  # pragma: no cover
+    """Rows of ``v = a + scale * b`` normalised in the log domain; returns each row's log-sum-exp.
+
+    ``out_log = v - lse`` and ``out_lin = exp(v - lse)`` (the linear weights, for
+    resampling without a second exp). A row with a NaN or +inf, or entirely -inf, gets
+    ``lse = -inf``, ``out_log = v`` and ``out_lin = 0``: the caller decides how to recover.
+    Three passes over each row, in cache: maximum, exp (:func:`~slass_env.belief.vmath.vexp`)
+    and sum, normalisation. ``out_log`` may be ``a`` itself.
+    """
+    n_rows, n = a.shape
+    lse = np.empty(n_rows)
+    for r in range(n_rows):
+        bad = False
+        for j in range(n):
+            x = a[r, j] + scale * b[r, j]
+            out_log[r, j] = x
+            bad |= (x != x) | (x == np.inf)
+        top = _max(out_log[r])
+        if bad or top == -np.inf:
+            lse[r] = -np.inf
+            for j in range(n):
+                out_lin[r, j] = 0.0
+            continue
+        lin = out_lin[r]
+        for j in range(n):
+            lin[j] = vexp(out_log[r, j] - top)
+        total = _sum(lin)
+        log_s = math.log(total)
+        inv = 1.0 / total
+        for j in range(n):
+            out_log[r, j] = (out_log[r, j] - top) - log_s
+            out_lin[r, j] *= inv
+        lse[r] = log_s + top
+    return lse
+
+
+@njit(cache=True, error_model="numpy")
+def _sweep(w, u, out, cnt):  # pragma: no cover
+    """Systematic indices of the normalised weights ``w (M,)`` with the uniform ``u`` into ``out``.
+
+    Pointers (u + j) / M, j = 0..M-1: particle k is copied ``floor(M C_k - u) -
+    floor(M C_{k-1} - u)`` times, C the cumulative weights with C_{M-1} set to 1 (so that
+    exactly M copies are made): exactly
+    :func:`~slass_env.belief.resampling.systematic_resample_rows` on one row. Without
+    branches: ``cnt (M + 1,)`` counts where each particle's copies end, and index j is the
+    number of particles whose copies end at or before j.
+    """
+    m = w.shape[0]
+    base = math.floor(-u) + 1.0
+    for q in range(m + 1):
+        cnt[q] = 0
+    c = 0.0
+    for k in range(m):
+        c += w[k]
+        edge = math.floor((1.0 if k == m - 1 else c) * m - u) - base + 1.0
+        cnt[min(max(int(edge), 0), m)] += 1
+    total = 0
+    for j in range(m):
+        total += cnt[j]
+        out[j] = total
+
+
+@njit(cache=True, error_model="numpy")
+def systematic_rows(w, u, out):  # pragma: no cover
+    """Row-wise systematic resampling: ``out[r] = indices of w[r] (M,) with uniform u[r]``."""
+    cnt = np.empty(w.shape[1] + 1, dtype=np.intp)
+    for r in range(w.shape[0]):
+        _sweep(w[r], u[r], out[r], cnt)
+
+
+@njit(cache=True, error_model="numpy")
+def rbpf_resample(w_s, u_s, do_s, old, new, a, robots, new_robots, w, mean, cov):  # pragma: no cover
+    """The RBPF's source level within each new robot particle, and one gather (section III).
+
+    ``a (N, M_r)`` the robot-level indices (identity where that level was not resampled);
+    ``w_s (N, M_r, M_s)`` the source weights of the rows before it; ``u_s, do_s (N, M_r)``
+    a uniform and a resample flag per new row; ``old, new (2, N, M_r, M_s)`` the source
+    store before and after. New source particle (n, i, j) is old (n, a_i, b_ij), b_i the
+    systematic indices of row a_i's weights: one gather for both levels. The robot
+    particles ``robots (N, M_r, K, 2)`` are gathered into ``new_robots``. With ``w > 0``
+    (every particle of every env now has the joint weight w), the source estimate of the
+    new particles goes to ``mean (N, 2)``, ``cov (N, 2, 2)`` in the same pass (sums about an
+    old particle of the env, so that the covariance keeps its digits).
+    """
+    n_env, m_r = a.shape
+    m_s = w_s.shape[2]
+    b = np.empty(m_s, dtype=np.intp)
+    cnt = np.empty(m_s + 1, dtype=np.intp)
+    for n in range(n_env):
+        for i in range(m_r):
+            new_robots[n, i] = robots[n, a[n, i]]
+        x0, y0 = old[0, n, a[n, 0], 0], old[1, n, a[n, 0], 0]  # replaced by the first new particle
+        sums = (0.0, 0.0, 0.0, 0.0, 0.0)
+        for i in range(m_r):
+            src = a[n, i]
+            if do_s[n, i]:
+                _sweep(w_s[n, src], u_s[n, i], b, cnt)
+            else:
+                for j in range(m_s):
+                    b[j] = j
+            if i == 0:
+                x0, y0 = old[0, n, src, b[0]], old[1, n, src, b[0]]
+            for j in range(m_s):
+                x = old[0, n, src, b[j]]
+                y = old[1, n, src, b[j]]
+                new[0, n, i, j] = x
+                new[1, n, i, j] = y
+                sums = _add_moments(sums, x - x0, y - y0)
+        if w > 0.0:
+            _equal_weight_moments(x0, y0, sums, m_r * m_s, w, mean[n], cov[n])
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _add_moments(sums, dx, dy):  # pragma: no cover
+    """``sums + (dx, dy, dx dx, dx dy, dy dy)``: the running sums of :func:`_equal_weight_moments`."""
+    return (sums[0] + dx, sums[1] + dy, sums[2] + dx * dx, sums[3] + dx * dy, sums[4] + dy * dy)
+
+
+@njit(cache=True, error_model="numpy")
+def _equal_weight_moments(x0, y0, sums, count, w, mean, cov):  # pragma: no cover
+    """Mean and covariance of ``count`` points of weight w from their sums about (x0, y0):
+    ``sums = (sum dx, sum dy, sum dx dx, sum dx dy, sum dy dy)``, d = point - (x0, y0). The
+    weights sum to ``w count`` (1 up to round-off); the result is the weighted mean and the
+    weighted second moment about it, as the two-pass form computes them."""
+    ax, ay, bxx, bxy, byy = sums
+    dmx = (w * count - 1.0) * x0 + w * ax
+    dmy = (w * count - 1.0) * y0 + w * ay
+    mean[0] = x0 + dmx
+    mean[1] = y0 + dmy
+    cov[0, 0] = w * (bxx - 2.0 * dmx * ax + count * dmx * dmx)
+    cov[1, 1] = w * (byy - 2.0 * dmy * ay + count * dmy * dmy)
+    cov[0, 1] = cov[1, 0] = w * (bxy - dmx * ay - dmy * ax + count * dmx * dmy)
+
+
+@njit(cache=True, error_model="numpy")
+def moments(sx, sy, log_wr, log_ws, mean, cov):  # pragma: no cover
+    """Source estimate of N envs: ``sx, sy (N, R, S)``, joint weights exp(log_wr[n, i]) exp(log_ws[n, i, j]).
+
+    Writes ``mean (N, 2)`` and ``cov (N, 2, 2)``: two passes (the mean, then the centred
+    second moments); an env whose weights are all equal (every env right after
+    resampling) takes the one-pass sums of :func:`rbpf_resample` about its first particle,
+    so that the estimate is the same whichever kernel made it.
+    """
+    n_env, n_rows, n = log_ws.shape
+    for e in range(n_env):
+        if _all_equal(log_wr[e]) and _all_equal(log_ws[e].ravel()):
+            x0, y0 = sx[e, 0, 0], sy[e, 0, 0]
+            sums = (0.0, 0.0, 0.0, 0.0, 0.0)
+            for i in range(n_rows):
+                for j in range(n):
+                    sums = _add_moments(sums, sx[e, i, j] - x0, sy[e, i, j] - y0)
+            w = math.exp(log_wr[e, 0]) * math.exp(log_ws[e, 0, 0])
+            _equal_weight_moments(x0, y0, sums, n_rows * n, w, mean[e], cov[e])
+            continue
+        mx = my = 0.0
+        for i in range(n_rows):
+            wr = math.exp(log_wr[e, i])
+            for j in range(n):
+                wj = wr * math.exp(log_ws[e, i, j])
+                mx += wj * sx[e, i, j]
+                my += wj * sy[e, i, j]
+        cxx = cxy = cyy = 0.0
+        for i in range(n_rows):
+            wr = math.exp(log_wr[e, i])
+            for j in range(n):
+                wj = wr * math.exp(log_ws[e, i, j])
+                dx, dy = sx[e, i, j] - mx, sy[e, i, j] - my
+                cxx += wj * dx * dx
+                cxy += wj * dx * dy
+                cyy += wj * dy * dy
+        mean[e, 0], mean[e, 1] = mx, my
+        cov[e, 0, 0], cov[e, 1, 1] = cxx, cyy
+        cov[e, 0, 1] = cov[e, 1, 0] = cxy
+
+
+@njit(cache=True, error_model="numpy")
+def _all_equal(x):  # pragma: no cover
+    first = x[0]
+    for v in x:
+        if v != first:
+            return False
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _sum(x):  # pragma: no cover
+    """Sum of a row, four running sums (no reassociation by the compiler needed)."""
+    s0 = s1 = s2 = s3 = 0.0
+    n = x.shape[0]
+    j = 0
+    while j + 4 <= n:
+        s0 += x[j]
+        s1 += x[j + 1]
+        s2 += x[j + 2]
+        s3 += x[j + 3]
+        j += 4
+    while j < n:
+        s0 += x[j]
+        j += 1
+    return (s0 + s1) + (s2 + s3)
+
+
+@njit(cache=True, error_model="numpy")
+def _max(x):  # pragma: no cover
+    """Largest entry of a row without NaN, four running maxima."""
+    m0 = m1 = m2 = m3 = -np.inf
+    n = x.shape[0]
+    j = 0
+    while j + 4 <= n:
+        m0 = max(m0, x[j])
+        m1 = max(m1, x[j + 1])
+        m2 = max(m2, x[j + 2])
+        m3 = max(m3, x[j + 3])
+        j += 4
+    while j < n:
+        m0 = max(m0, x[j])
+        j += 1
+    return max(max(m0, m1), max(m2, m3))
+
+
+@njit(cache=True, error_model="numpy")
+def robot_moments(points, log_w, mean, cov):  # pragma: no cover
+    """Robot estimates of N envs: ``points (N, M, K, 2)``, weights exp(log_w (N, M)).
+
+    Writes ``mean (N, K, 2)`` and ``cov (N, K, 2, 2)``.
+    """
+    n_env, m, n_rob, _ = points.shape
+    w = np.empty(m)
+    for e in range(n_env):
+        for i in range(m):
+            w[i] = math.exp(log_w[e, i])
+        for k in range(n_rob):
+            mx = 0.0
+            my = 0.0
+            for i in range(m):
+                mx += w[i] * points[e, i, k, 0]
+                my += w[i] * points[e, i, k, 1]
+            cxx = 0.0
+            cxy = 0.0
+            cyy = 0.0
+            for i in range(m):
+                dx = points[e, i, k, 0] - mx
+                dy = points[e, i, k, 1] - my
+                cxx += w[i] * dx * dx
+                cxy += w[i] * dx * dy
+                cyy += w[i] * dy * dy
+            mean[e, k, 0] = mx
+            mean[e, k, 1] = my
+            cov[e, k, 0, 0] = cxx
+            cov[e, k, 0, 1] = cxy
+            cov[e, k, 1, 0] = cxy
+            cov[e, k, 1, 1] = cyy
+
+
+@njit(cache=True, error_model="numpy")
+def gate_bounds(robots, k1, k2, x0, y0, x1, y1, r_src, r_rr):  # pragma: no cover
+    """The outlier gate's largest plausible distances of N envs, over the robot particles
+    ``robots (N, M_r, K, 2)``: ``r_src (N, K)`` from each robot to the farthest corner of
+    the area (x0, y0, x1, y1), ``r_rr (N, P)`` between the robots of each pair (k1, k2)."""
+    n_env, m_r, n_rob, _ = robots.shape
+    for n in range(n_env):
+        for k in range(n_rob):
+            top = 0.0
+            for i in range(m_r):
+                x, y = robots[n, i, k, 0], robots[n, i, k, 1]
+                top = max(top, math.hypot(max(abs(x - x0), abs(x - x1)), max(abs(y - y0), abs(y - y1))))
+            r_src[n, k] = top
+        for p in range(k1.shape[0]):
+            top = 0.0
+            for i in range(m_r):
+                dx = robots[n, i, k1[p], 0] - robots[n, i, k2[p], 0]
+                dy = robots[n, i, k1[p], 1] - robots[n, i, k2[p], 1]
+                top = max(top, math.sqrt(dx * dx + dy * dy))
+            r_rr[n, p] = top
+
+
+@njit(cache=True, error_model="numpy")
+def predict_particles(rng, robots, controls, moving, sigma_c, source, sigma_s):  # pragma: no cover
+    """One env's prediction, in place (eq. 4 and the source jitter of section IV).
+
+    ``robots (M_r, K, 2) += controls + sigma_c * n * moving_k``, n ~ N(0, 1) drawn in C
+    order (what ``rng.standard_normal(robots.shape)`` would draw); then, if ``sigma_s > 0``,
+    ``source (A, B, C) += sigma_s * n`` in C order of its logical shape. Numba's generator
+    draws the same numbers as numpy's from the same state, and advances it.
+    """
+    m_r, n_rob, _ = robots.shape
+    for i in range(m_r):
+        for k in range(n_rob):
+            for d in range(2):
+                noise = rng.standard_normal() * sigma_c
+                noise *= moving[k]
+                robots[i, k, d] = (robots[i, k, d] + controls[k, d]) + noise
+    if sigma_s > 0:
+        n0, n1, n2 = source.shape
+        for i in range(n0):
+            for j in range(n1):
+                for c in range(n2):
+                    source[i, j, c] += rng.standard_normal() * sigma_s
+
+
+def generator_list(rngs) -> typed.List:
+    """The generators as one ``numba.typed.List``, for :func:`predict_batch` and :func:`draw_uniforms`
+    (its items are the very generators: the kernels' draws advance them)."""
+    return typed.List(rngs)
+
+
+@njit(cache=True, error_model="numpy")
+def predict_batch(rngs, envs, robots, controls, moving, sigma_c, sources, sigma_s):  # pragma: no cover
+    """:func:`predict_particles` for each env n in ``envs``, with generator ``rngs[n]`` (a
+    ``numba.typed.List``: one call for the batch, no per-env call overhead)."""
+    for n in envs:
+        predict_particles(rngs[n], robots[n], controls[n], moving[n], sigma_c, sources[n], sigma_s)
+
+
+@njit(cache=True, error_model="numpy")
+def draw_uniforms(rngs, counts, out):  # pragma: no cover
+    """``out[n, :counts[n]]`` = the next ``counts[n]`` uniforms of ``rngs[n]`` (``Generator.random``)."""
+    for n in range(counts.shape[0]):
+        rng = rngs[n]
+        for i in range(counts[n]):
+            out[n, i] = rng.random()

@@ -1,0 +1,253 @@
+"""Each compiled kernel (slass_env.belief.kernels) against its readable numpy twin
+(slass_env.belief.kernels_numpy), on random batches; the batched filter against N single
+filters, and its random-number use against numpy's."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from slass_env import RBPF, SLASSConfig, TwoStageFilter
+from slass_env.belief import BatchedRBPF, BatchedTwoStage, kernels
+from slass_env.belief import kernels_numpy as twins
+from slass_env.belief.kernels_numpy import _Fixed
+from slass_env.belief.likelihood import accumulate_range_loglik
+from slass_env.belief.resampling import systematic_resample, systematic_resample_rows
+from slass_env.model import RangeModel
+
+RTOL = 1e-12
+
+
+def random_rows(rng, n_env=3, rows=4, cols=7, k=2):
+    sx, sy = rng.uniform(0, 150, (2, n_env * rows, cols))
+    rx, ry = rng.uniform(0, 20, (2, n_env * rows, k))
+    z = rng.uniform(-1, 200, (n_env, k))
+    keep = rng.random((n_env, k)) < 0.8
+    return sx, sy, rx, ry, z, keep
+
+
+@pytest.mark.parametrize("k", [1, 2, 3, 5])
+@pytest.mark.parametrize("alpha0, alpha", [(0.0, 1.0), (0.5, 1.1)])
+def test_source_loglik_equals_twin(k, alpha0, alpha):
+    rng = np.random.default_rng(k)
+    sx, sy, rx, ry, z, keep = random_rows(rng, k=k)
+    a = rng.normal(size=sx.shape)
+    b = a.copy()
+    accumulate_range_loglik(a, sx, sy, rx, ry, z, keep, RangeModel(alpha0, alpha, 0.1, 0.01))
+    twins.source_loglik(b, sx, sy, rx, ry, z, keep, 4, alpha0, alpha, 0.1, 0.01)
+    np.testing.assert_allclose(a, b, rtol=RTOL, atol=1e-12)
+
+
+def test_source_loglik_falls_back_when_the_variances_product_overflows():
+    """Variances of 1e140 each (robots 1e141 m away): their product overflows, the sum of their logs does not."""
+    sx = np.zeros((1, 3))
+    rx = np.full((1, 3), 1e141)
+    z = np.full((1, 3), 1e141)
+    keep = np.ones((1, 3), dtype=bool)
+    a, b = np.zeros((1, 3)), np.zeros((1, 3))
+    accumulate_range_loglik(a, sx, sx, rx, rx, z, keep, RangeModel())
+    twins.source_loglik(b, sx, sx, rx, rx, z, keep, 1, 0.0, 1.0, 0.1, 0.01)
+    assert np.all(np.isfinite(a))
+    np.testing.assert_allclose(a, b, rtol=1e-12)
+
+
+def test_normalise_rows_equals_twin_with_faulty_rows():
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(6, 9)) * 50
+    b = rng.normal(size=(6, 9)) * 300
+    a[1] = -np.inf  # a row explaining nothing
+    b[2, 3] = np.nan  # a NaN likelihood
+    a[3, 0] = np.inf
+    b[4] = -1e6  # every weight underflows in linear scale
+    out = [np.empty_like(a) for _ in range(4)]
+    lse = kernels.normalise_rows(a, b, 0.5, out[0], out[1])
+    lse_twin = twins.normalise_rows(a, b, 0.5, out[2], out[3])
+    np.testing.assert_array_equal(np.isfinite(lse), [True, False, False, False, True, True])
+    np.testing.assert_allclose(lse, lse_twin, rtol=RTOL)
+    good = np.isfinite(lse)
+    np.testing.assert_allclose(out[0][good], out[2][good], rtol=RTOL, atol=1e-9)
+    np.testing.assert_allclose(out[1], out[3], rtol=1e-10, atol=1e-300)
+    np.testing.assert_allclose(out[1][good].sum(axis=1), 1.0, atol=1e-12)
+
+
+def test_systematic_rows_equals_the_numpy_resampling_exactly():
+    """The compiled row resampling is systematic_resample_rows exactly (the same uniforms, one
+    per row), and agrees with the searchsorted form systematic_resample on generic weights."""
+    rng = np.random.default_rng(1)
+    w = rng.dirichlet(np.ones(11) * 0.3, size=40)
+    w[0] = 0.0
+    w[0, 4] = 1.0  # degenerate
+    w[1] = 1 / 11 - 1e-15  # a hair short of 1 in all
+    u = rng.random(40)
+    u[2] = np.nextafter(1.0, 0.0)
+    u[3] = 0.0
+    out = np.empty(w.shape, dtype=np.intp)
+    kernels.systematic_rows(w, u, out)
+    twin = np.empty_like(out)
+    twins.systematic_rows(w, u, twin)
+    np.testing.assert_array_equal(out, twin)
+    np.testing.assert_array_equal(out, systematic_resample_rows(w, _Fixed(u)))
+    for r in range(4, 40):
+        np.testing.assert_array_equal(out[r], systematic_resample(w[r], _Fixed(u[r])))
+
+
+def test_rbpf_resample_equals_twin():
+    rng = np.random.default_rng(2)
+    n, m_r, m_s = 3, 5, 6
+    w_s = rng.dirichlet(np.ones(m_s), size=(n, m_r))
+    u_s = rng.random((n, m_r))
+    do_s = rng.random((n, m_r)) < 0.7
+    a = np.stack([np.sort(rng.integers(0, m_r, m_r)) for _ in range(n)]).astype(np.intp)
+    old = rng.normal(size=(2, n, m_r, m_s))
+    new, new_twin = np.empty_like(old), np.empty_like(old)
+    robots = rng.normal(size=(n, m_r, 2, 2))
+    new_robots, new_robots_twin = np.empty_like(robots), np.empty_like(robots)
+    est = [np.empty((n, 2)), np.empty((n, 2, 2)), np.empty((n, 2)), np.empty((n, 2, 2))]
+    w = 1.0 / (m_r * m_s)
+    kernels.rbpf_resample(w_s, u_s, do_s, old, new, a, robots, new_robots, w, est[0], est[1])
+    twins.rbpf_resample(w_s, u_s, do_s, old, new_twin, a, robots, new_robots_twin, w, est[2], est[3])
+    np.testing.assert_array_equal(new, new_twin)
+    np.testing.assert_allclose(est[0], est[2], rtol=1e-12)
+    np.testing.assert_allclose(est[1], est[3], rtol=1e-10)
+    np.testing.assert_array_equal(new_robots, new_robots_twin)
+    np.testing.assert_array_equal(new_robots[1, 2], robots[1, a[1, 2]])
+
+
+def test_moments_equal_twins():
+    rng = np.random.default_rng(3)
+    n, r, s, k = 2, 4, 5, 3
+    sx, sy = rng.normal(size=(2, n, r, s)) * 30
+    log_wr = np.log(rng.dirichlet(np.ones(r), size=n))
+    log_ws = np.log(rng.dirichlet(np.ones(s), size=(n, r)))
+    log_ws[1, 2] = -np.log(s)  # a uniform row takes the shortcut
+    got = [np.empty((n, 2)), np.empty((n, 2, 2)), np.empty((n, 2)), np.empty((n, 2, 2))]
+    kernels.moments(sx, sy, log_wr, log_ws, got[0], got[1])
+    twins.moments(sx, sy, log_wr, log_ws, got[2], got[3])
+    np.testing.assert_allclose(got[0], got[2], rtol=1e-12)
+    np.testing.assert_allclose(got[1], got[3], rtol=1e-10)
+    pts = rng.normal(size=(n, r, k, 2))
+    got = [np.empty((n, k, 2)), np.empty((n, k, 2, 2)), np.empty((n, k, 2)), np.empty((n, k, 2, 2))]
+    kernels.robot_moments(pts, log_wr, got[0], got[1])
+    twins.robot_moments(pts, log_wr, got[2], got[3])
+    np.testing.assert_allclose(got[0], got[2], rtol=1e-12)
+    np.testing.assert_allclose(got[1], got[3], rtol=1e-10)
+
+
+@pytest.mark.parametrize("layout", ["rbpf", "two_stage"])
+def test_predict_particles_draws_what_numpy_draws(layout):
+    """The compiled prediction consumes the generator exactly as numpy does and leaves it there."""
+    robots = np.random.default_rng(0).normal(size=(6, 2, 2))
+    store = np.random.default_rng(1).normal(size=(2, 3, 6, 4) if layout == "rbpf" else (3, 1, 24, 2))
+    block = store[:, 1] if layout == "rbpf" else store[1]
+    c = np.array([[0.6, 0.8], [0.0, 0.0]])
+    moving = np.array([1.0, 0.0])
+    a, b = np.random.default_rng(7), np.random.default_rng(7)
+    r1, s1 = robots.copy(), store.copy()
+    r2, s2 = robots.copy(), store.copy()
+    blk1 = s1[:, 1] if layout == "rbpf" else s1[1]
+    blk2 = s2[:, 1] if layout == "rbpf" else s2[1]
+    kernels.predict_particles(a, r1, c, moving, 0.2, blk1, 0.3)
+    twins.predict_particles(b, r2, c, moving, 0.2, blk2, 0.3)
+    np.testing.assert_array_equal(r1, r2)
+    np.testing.assert_array_equal(s1, s2)
+    assert a.bit_generator.state == b.bit_generator.state
+    assert block.shape == blk1.shape
+
+
+@pytest.mark.parametrize("batched, single", [(BatchedRBPF, RBPF), (BatchedTwoStage, TwoStageFilter)])
+@pytest.mark.parametrize("k, thr", [(1, 1.0), (2, 1.0), (3, 1.0), (2, 0.5)])
+def test_batched_filter_equals_single_filters_bit_for_bit(batched, single, k, thr):
+    """N envs in one batch (with a partial update of two of them) give exactly what N single filters give."""
+    cfg = SLASSConfig.paper(k, num_robot_particles=12, num_source_particles=9, resample_threshold=thr)
+    n, p = 4, k * (k - 1) // 2
+    rng = np.random.default_rng(k)
+    batch = batched(cfg, [np.random.default_rng(s) for s in range(n)])
+    singles = [single(cfg, np.random.default_rng(s)) for s in range(n)]
+    for cycle in range(6):
+        c = rng.uniform(-1, 1, (n, k, 2))
+        c[:, 0] *= cycle % 3 != 0  # sometimes a stopped robot
+        z_src, z_rr = rng.uniform(50, 150, (n, k)), rng.uniform(3, 10, (n, p))
+        envs = [1, 3] if cycle == 4 else list(range(n))
+        batch.predict(c, envs)
+        batch.update(z_src[envs], z_rr[envs], envs=envs if cycle == 4 else None)
+        for e in envs:
+            singles[e].predict(c[e])
+            singles[e].update(z_src[e], z_rr[e])
+        means, covs = batch.source_estimates()
+        for e, f in enumerate(singles):
+            view = single.view(batch, e)
+            np.testing.assert_array_equal(view.robot_particles, f.robot_particles)
+            np.testing.assert_array_equal(view.source_particles, f.source_particles)
+            np.testing.assert_array_equal(view.log_source_weights, f.log_source_weights)
+            np.testing.assert_array_equal(means[e], f.source_estimate()[0])
+            np.testing.assert_array_equal(covs[e], f.source_estimate()[1])
+            assert view.health.as_dict() == f.health.as_dict()
+            assert batch.rngs[e].bit_generator.state == f.rng.bit_generator.state
+    with pytest.raises(RuntimeError, match="read-only"):
+        single.view(batch, 0).update(z_src[0], z_rr[0])
+
+
+def test_vectorised_exp_and_log_within_one_ulp_of_numpy():
+    from numba import njit
+
+    from slass_env.belief.vmath import vexp, vlog
+
+    @njit
+    def apply_exp(x, out):
+        for i in range(x.shape[0]):
+            out[i] = vexp(x[i])
+
+    @njit
+    def apply_log(x, out):
+        for i in range(x.shape[0]):
+            out[i] = vlog(x[i])
+
+    rng = np.random.default_rng(0)
+    x = np.concatenate([-rng.random(20000) * 50, -rng.random(2000) * 760, rng.random(2000) * 709, [0.0, -np.inf]])
+    got = np.empty_like(x)
+    apply_exp(x, got)
+    ref = np.exp(x)
+    normal = ref > 1e-300
+    assert np.max(np.abs(got - ref)[normal] / np.spacing(ref[normal])) <= 1.0
+    assert np.max(np.abs(got - ref)[~normal]) < 1e-307 and got[-1] == 0.0
+    y = np.concatenate([rng.random(20000) * 1e4 + 1e-3, 10 ** rng.uniform(-299, 299, 2000), [1.0, 2.0, np.sqrt(2)]])
+    got = np.empty_like(y)
+    apply_log(y, got)
+    ref = np.log(y)
+    nz = ref != 0
+    assert np.max(np.abs(got - ref)[nz] / np.spacing(np.abs(ref[nz]))) <= 1.0 and got[-3] == 0.0
+
+
+def test_batch_kernels_with_one_generator_list_draw_as_the_per_env_calls(monkeypatch):
+    """The typed-list path (many envs) and the per-env path give the same numbers."""
+    import slass_env.belief.batch as batch_module
+
+    cfg = SLASSConfig.paper(2, num_robot_particles=8, num_source_particles=6)
+    rng = np.random.default_rng(3)
+    c, z_src, z_rr = rng.uniform(-1, 1, (3, 2, 2)), rng.uniform(60, 140, (3, 2)), rng.uniform(3, 9, (3, 1))
+    states = []
+    for threshold in (1, 100):
+        monkeypatch.setattr(batch_module, "TYPED_LIST_MIN_ENVS", threshold)
+        for cls in (BatchedRBPF, BatchedTwoStage):
+            b = cls(cfg, [np.random.default_rng(s) for s in range(3)])
+            b.predict(c)
+            b.update(z_src, z_rr)
+            states.append((np.array(b._robot_particles), np.array(b._source), [r.bit_generator.state for r in b.rngs]))
+    for x, y in zip(states[:2], states[2:]):
+        np.testing.assert_array_equal(x[0], y[0])
+        np.testing.assert_array_equal(x[1], y[1])
+        assert x[2] == y[2]
+
+
+@pytest.mark.parametrize("k", [1, 2, 3])
+def test_gate_bounds_equal_twin(k):
+    from slass_env.model import pair_indices
+
+    robots = np.random.default_rng(k).normal(50, 80, (3, 7, k, 2))
+    k1, k2 = pair_indices(k)
+    p = len(k1)
+    got = [np.empty((3, k)), np.empty((3, p)), np.empty((3, k)), np.empty((3, p))]
+    kernels.gate_bounds(robots, k1, k2, 0.0, 0.0, 150.0, 150.0, got[0], got[1])
+    twins.gate_bounds(robots, k1, k2, 0.0, 0.0, 150.0, 150.0, got[2], got[3])
+    np.testing.assert_allclose(got[0], got[2], rtol=1e-14)
+    np.testing.assert_allclose(got[1], got[3], rtol=1e-14)
