@@ -16,10 +16,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from benchmarks import bench_decision, bench_filter, bench_mi
+    from benchmarks import bench_decision, bench_filter, bench_mi, bench_vector
 
     argv = ["--quick"] if args.quick else []
     bench_filter.main(argv)
     bench_mi.main(argv)
     bench_decision.main(argv)
+    bench_vector.main(argv)
     return 0

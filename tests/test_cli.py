@@ -259,7 +259,7 @@ TRAIN_CASES = {  # name: (argv after "train", what the error must name, a regex)
     "bad_particles": (["ppo-shared", "--num-robot-particles", "0"], "num.robot.particles"),
     "zero_timesteps": (["ppo", "--total-timesteps", "0"], "total.timesteps"),
     "negative_timesteps": (["sac", "--total-timesteps", "-5"], "total.timesteps"),
-    "zero_envs": (["ppo", "--n-envs", "0"], "n.envs"),
+    "zero_envs": (["ppo", "--num-envs", "0"], "num.envs"),
     "zero_batch": (["ppo", "--batch-size", "0"], "batch.size"),
     "zero_n_steps": (["ppo", "--n-steps", "0"], "n.steps"),
     "nan_learning_rate": (["ppo", "--learning-rate", "nan"], "learning.rate"),

@@ -14,10 +14,10 @@ pytest.importorskip("stable_baselines3")
 import torch  # noqa: E402
 from stable_baselines3 import PPO, SAC  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecMonitor  # noqa: E402
-from train.common import RandomSourceEnv  # noqa: E402
 
 import slass_env  # noqa: E402
 from slass_env import SLASSConfig, SLASSEnv  # noqa: E402
+from train.envs import RandomSourceEnv  # noqa: E402
 from train.sb3_vec_env import mixed_source_hook, sb3_agents_vec_env, sb3_vec_env  # noqa: E402
 
 torch.set_num_threads(1)

@@ -185,7 +185,8 @@ def test_shared_sections_written_once_and_grouped_in_help():
     assert issubclass(ppo_central.Args, PPOArgs) and issubclass(ppo_shared.Args, PPOArgs)
     # a script overrides a shared default where it differs
     assert [m.Args().total_timesteps for m in (ppo_central, sac_central, ppo_shared)] == [200_000, 60_000, 400_000]
-    assert (ppo_central.Args().n_steps, ppo_shared.Args().n_steps) == (2048, 1024)
+    assert (ppo_central.Args().n_steps, ppo_shared.Args().n_steps) == (256, 128)
+    assert (ppo_central.Args().num_envs, sac_central.Args().num_envs) == (16, 4)
 
 
 def test_direct_args_are_checked_before_anything_is_written(tmp_path):

@@ -41,7 +41,13 @@ class EnvArgs:
     randomize_source: bool = arg(True, "draw the source anew each training episode (else always the paper's)")
     paper_source_fraction: float = arg(0.25, "with randomize_source: share of episodes with the paper's source")
     source_min_distance: float = arg(20.0, "with randomize_source: minimum distance source - robot starts (m)")
-    n_envs: int = arg(1, "training envs (DummyVecEnv, one process)")
+    num_envs: int = arg(16, "training envs, advanced together (one process)")
+    vec_env: str = arg(
+        "batched",
+        "'batched': the native batched vector env (one array computation for all envs); 'dummy': one env "
+        "after the other (SB3 DummyVecEnv, or SuperSuit for ppo-shared), as in 0.1",
+        ("batched", "dummy"),
+    )
 
 
 @dataclass

@@ -112,7 +112,7 @@ FLAG_RANGES = {
     "eval_num_source_particles": (1, None, True),
     "paper_source_fraction": (0.0, 1.0, True),
     "source_min_distance": (0.0, None, True),
-    "n_envs": (1, 1000, True),
+    "num_envs": (1, 1000, True),
     "learning_rate": (0.0, None, False),
     "n_steps": (1, None, True),
     "batch_size": (1, None, True),

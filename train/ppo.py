@@ -18,7 +18,7 @@ class PPOArgs(NetArgs):
     """PPO."""
 
     learning_rate: float = arg(3e-4, "Adam learning rate")
-    n_steps: int = arg(2048, "rollout length per env between updates")
+    n_steps: int = arg(256, "rollout length per env between updates (times num_envs steps an update)")
     batch_size: int = arg(64, "minibatch size")
     n_epochs: int = arg(10, "epochs per update")
     gamma: float = arg(0.99, "discount factor")

@@ -17,10 +17,11 @@ from typing import Any
 
 from slass_env.model.config import SLASSConfig
 from train.args import EnvArgs, EvalArgs, RunArgs
-from train.envs import check_configs, make_gym_env, train_env_seed
+from train.envs import check_configs, train_env_seed
 from train.flags import arg, parse_args
 from train.ppo import PPOArgs, make_ppo, monitor_and_normalize
 from train.run import run_training
+from train.sb3_vec_env import central_venv
 
 PROG = "slass train ppo"
 
@@ -33,10 +34,8 @@ class Args(RunArgs, EnvArgs, EvalArgs, PPOArgs):
 
 
 def make_venv(args: Args, config: SLASSConfig) -> Any:
-    """DummyVecEnv of ``n_envs`` centralised envs, seeded train_env_seed(seed, i), monitored."""
-    from stable_baselines3.common.vec_env import DummyVecEnv
-
-    venv = DummyVecEnv([lambda: make_gym_env(args, config) for _ in range(args.n_envs)])
+    """``num_envs`` centralised envs (batched, or SB3's DummyVecEnv), seeded train_env_seed(seed, i), monitored."""
+    venv = central_venv(args, config)
     venv.seed(train_env_seed(args.seed, 0))  # env i gets train_env_seed(seed, 0) + i at the first reset
     return monitor_and_normalize(args, venv)
 

@@ -39,8 +39,7 @@ class Args(RunArgs, EnvArgs, EvalArgs, PPOArgs):
     """PPO with one network shared by every robot."""
 
     total_timesteps: int = arg(400_000, "agent-steps to train for (SuperSuit counts each robot: K per control cycle)")
-    n_envs: int = arg(1, "PettingZoo envs concatenated (each gives K agent-envs), one process")
-    n_steps: int = arg(1024, "rollout length per agent-env between updates (K * n_envs agent-envs)")
+    n_steps: int = arg(128, "rollout length per agent-env between updates (K * num_envs agent-envs)")
     reward_sharing: str = arg(
         "individual", "'team' (every robot gets the team reward) or 'individual' (own progress)", ("team", "individual")
     )
@@ -110,12 +109,20 @@ def _sb3_wrapper_class():
 
 
 def make_venv(args: Args, config: SLASSConfig) -> Any:
-    """K * n_envs agent-envs: SuperSuit's Markov vector env of each PettingZoo env, concatenated."""
+    """K * num_envs agent-envs: the batched env's robots as one batch (``--vec-env batched``),
+    or SuperSuit's Markov vector env of each PettingZoo env, concatenated (``dummy``)."""
+    if args.vec_env == "batched":
+        from train.sb3_vec_env import mixed_source_hook, sb3_agents_vec_env
+
+        hook = mixed_source_hook(args.num_envs, args.paper_source_fraction) if args.randomize_source else None
+        venv = sb3_agents_vec_env(args.num_envs, config, reward_sharing=args.reward_sharing, options_hook=hook)
+        venv.seed(train_env_seed(args.seed, 0))  # env p gets train_env_seed(seed, 0) + p
+        return monitor_and_normalize(args, venv)
     import supersuit as ss
 
     par_env = make_parallel_env(args, config)
     markov = ss.pettingzoo_env_to_vec_env_v1(par_env)
-    concat = ss.concat_vec_envs_v1(markov, args.n_envs, num_cpus=0, base_class="gymnasium")
+    concat = ss.concat_vec_envs_v1(markov, args.num_envs, num_cpus=0, base_class="gymnasium")
     venv = _sb3_wrapper_class()(concat)
     # ConcatVecEnv.reset(seed=s) resets its PettingZoo env p with seed s + p (the copies are cloudpickled
     # from one env, so without this they would share one random stream); PPO's own first reset() continues.

@@ -102,7 +102,7 @@ def run_metadata(
         "libraries": library_versions(),
         **git_commit(),
         "seed": args.seed,
-        "train_env_seeds": [train_env_seed(args.seed, i) for i in range(min(getattr(args, "n_envs", 1), 1000))],
+        "train_env_seeds": [train_env_seed(args.seed, i) for i in range(min(getattr(args, "num_envs", 1), 1000))],
         "eval_seeds": {s.name: [s.seeds[0], s.seeds[-1]] for s in (eval_cb.eval_sets if eval_cb else [])},
         "train_config": _jsonable(dataclasses.asdict(args)),
         "train_env_config": config.to_dict(),

@@ -17,9 +17,10 @@ from typing import Any
 
 from slass_env.model.config import SLASSConfig
 from train.args import EnvArgs, EvalArgs, NetArgs, RunArgs, features_kwargs
-from train.envs import check_configs, make_gym_env, train_env_seed
+from train.envs import check_configs, train_env_seed
 from train.flags import arg, parse_args
 from train.run import run_training, tensorboard_dir
+from train.sb3_vec_env import central_venv
 
 PROG = "slass train sac"
 
@@ -29,6 +30,7 @@ class Args(RunArgs, EnvArgs, EvalArgs, NetArgs):
     """SAC."""
 
     total_timesteps: int = arg(60_000, "env steps (control cycles) to train for")
+    num_envs: int = arg(4, "training envs, advanced together (one process); SAC takes one gradient step per batch")
     learning_rate: float = arg(3e-4, "Adam learning rate (actor, critics, entropy coefficient)")
     buffer_size: int = arg(100_000, "replay buffer size (transitions)")
     learning_starts: int = arg(2_000, "uniform random actions for this many steps before learning")
@@ -41,11 +43,10 @@ class Args(RunArgs, EnvArgs, EvalArgs, NetArgs):
 
 
 def make_venv(args: Args, config: SLASSConfig) -> Any:
-    """DummyVecEnv of ``n_envs`` centralised envs, seeded train_env_seed(seed, i), with VecMonitor."""
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
+    """``num_envs`` centralised envs (batched, or SB3's DummyVecEnv), with VecMonitor."""
+    from stable_baselines3.common.vec_env import VecMonitor
 
-    venv = DummyVecEnv([lambda: make_gym_env(args, config) for _ in range(args.n_envs)])
-    return VecMonitor(venv)
+    return VecMonitor(central_venv(args, config))
 
 
 def make_model(args: Args, venv: Any) -> Any:

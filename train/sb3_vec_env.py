@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -59,11 +60,27 @@ def sb3_agents_vec_env(
     return _classes()[1](venv, reward_sharing)
 
 
+def central_venv(args: Any, config: SLASSConfig) -> Any:
+    """An SB3 VecEnv of ``args.num_envs`` centralised envs: the batched vector env
+    (``args.vec_env == "batched"``, the default) or a DummyVecEnv of single envs. Both give
+    the same episodes for the same seeds (tested)."""
+    hook_or_none = None
+    if args.vec_env == "batched":
+        if args.randomize_source:
+            hook_or_none = mixed_source_hook(args.num_envs, args.paper_source_fraction)
+        return sb3_vec_env(args.num_envs, config, options_hook=hook_or_none)
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from train.envs import make_gym_env
+
+    return DummyVecEnv([lambda: make_gym_env(args, config) for _ in range(args.num_envs)])
+
+
 def mixed_source_hook(num_envs: int, paper_fraction: float) -> Callable:
     """The training scripts' random sources for a batched env: env i's own
-    :class:`~train.common.MixedSourceChooser` (the paper's source with probability
+    :class:`~train.envs.MixedSourceChooser` (the paper's source with probability
     ``paper_fraction``, else ``"random"``), seeded from env i's reset seed."""
-    from train.common import MixedSourceChooser  # train.common imports SB3
+    from train.envs import MixedSourceChooser
 
     choosers = [MixedSourceChooser(paper_fraction) for _ in range(num_envs)]
     return functools.partial(_choose, choosers)
