@@ -27,6 +27,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -43,7 +44,7 @@ PRESETS = {1: (30, 30), 2: (50, 50), 3: (60, 60)}
 NUM_ENVS = (1, 16, 64, 256)
 
 
-def make(mode: str, n: int, k: int, **kw):
+def make(mode: str, n: int, k: int, **kw: Any) -> gym.vector.VectorEnv:
     m_r, m_s = PRESETS[k]
     return gym.make_vec(
         "SLASS-v0",

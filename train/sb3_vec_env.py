@@ -18,15 +18,22 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from slass_env.envs.vector_env import SLASSVectorEnv
 from slass_env.model.config import SLASSConfig
 
+if TYPE_CHECKING:
+    from stable_baselines3.common.vec_env import VecEnv
 
-def sb3_vec_env(num_envs: int, config: SLASSConfig | None = None, *, options_hook=None, **config_fields):
+    from slass_env.envs.vector_env import OptionsHook
+
+
+def sb3_vec_env(
+    num_envs: int, config: SLASSConfig | None = None, *, options_hook: OptionsHook | None = None, **config_fields: Any
+) -> VecEnv:
     """An SB3 ``VecEnv`` of ``num_envs`` centralised ``SLASS-v0`` envs, batched.
 
     Spaces: ``SLASS-v0``'s single observation and action spaces. ``options_hook(i, seed,
@@ -42,9 +49,9 @@ def sb3_agents_vec_env(
     config: SLASSConfig | None = None,
     *,
     reward_sharing: str = "team",
-    options_hook=None,
-    **config_fields,
-):
+    options_hook: OptionsHook | None = None,
+    **config_fields: Any,
+) -> VecEnv:
     """An SB3 ``VecEnv`` of the ``num_envs * K`` robots of ``num_envs`` batched envs.
 
     Agent-env ``n * K + k`` is robot k of env n (SuperSuit's order): the PettingZoo env's

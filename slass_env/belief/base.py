@@ -14,6 +14,7 @@ from __future__ import annotations
 from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..model.checks import check_array, check_controls, check_ranges
 from ..model.config import SLASSConfig
@@ -49,9 +50,9 @@ class Belief(Protocol):
     @property
     def source_weights(self) -> np.ndarray: ...
 
-    def predict(self, controls) -> None: ...
+    def predict(self, controls: ArrayLike) -> None: ...
 
-    def update(self, source_ranges, robot_ranges=None) -> None: ...
+    def update(self, source_ranges: ArrayLike, robot_ranges: ArrayLike | None = None) -> None: ...
 
     def robot_estimate(self) -> tuple[np.ndarray, np.ndarray]: ...
 
@@ -88,7 +89,7 @@ class ParticleBelief:
         config: SLASSConfig,
         rng: np.random.Generator | int | None = None,
         *,
-        robot_starts=None,
+        robot_starts: ArrayLike | None = None,
         gate_sigma: float = 8.0,
     ):
         if not isinstance(config, SLASSConfig):
@@ -139,7 +140,7 @@ class ParticleBelief:
         return self._batch.log_robot_weights[self._i]
 
     @log_robot_weights.setter
-    def log_robot_weights(self, value) -> None:
+    def log_robot_weights(self, value: ArrayLike) -> None:
         self._batch.log_robot_weights[self._i] = value
         self._batch._estimates = {}
 
@@ -149,7 +150,7 @@ class ParticleBelief:
         return self._batch.log_source_weights[self._i]
 
     @log_source_weights.setter
-    def log_source_weights(self, value) -> None:
+    def log_source_weights(self, value: ArrayLike) -> None:
         self._batch.log_source_weights[self._i] = value
         self._batch._estimates = {}
 
@@ -157,7 +158,7 @@ class ParticleBelief:
     source_weights = property(lambda self: np.exp(self.log_source_weights), doc="normalised source weights (R, S)")
 
     # ----------------------------------------------------------------- filtering
-    def predict(self, controls) -> None:
+    def predict(self, controls: ArrayLike) -> None:
         """Propagate the particles by the applied ``controls (K, 2)`` (eq. 4-5).
 
         Robot particles move by the motion model (a zero control means the robot stood
@@ -166,7 +167,7 @@ class ParticleBelief:
         batch = self._mutable()
         batch._predict(check_controls(controls, self.num_robots)[None])
 
-    def update(self, source_ranges, robot_ranges=None) -> None:
+    def update(self, source_ranges: ArrayLike, robot_ranges: ArrayLike | None = None) -> None:
         """Weight by the ranges of one cycle (eq. 2, 8-9), normalise and resample.
 
         ``source_ranges (K,)``: source -> robot k; ``robot_ranges (K(K-1)/2,)``: pairs in

@@ -17,6 +17,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..model.checks import MAX_COORDINATE, check_array
 from ..model.config import SLASSConfig
@@ -59,7 +60,7 @@ class BatchedParticleBelief(ABC):
         config: SLASSConfig,
         rngs: Sequence[np.random.Generator | int | None],
         *,
-        robot_starts=None,
+        robot_starts: ArrayLike | None = None,
         gate_sigma: float = 8.0,
     ):
         if not isinstance(config, SLASSConfig):
@@ -128,7 +129,9 @@ class BatchedParticleBelief(ABC):
         """Resampling of both levels of every env, as the config's ``resample_threshold`` says."""
 
     # ----------------------------------------------------------------- episodes
-    def reinit(self, envs: Sequence[int], rngs: Sequence[np.random.Generator], robot_starts) -> None:
+    def reinit(
+        self, envs: Sequence[int], rngs: Sequence[np.random.Generator], robot_starts: Sequence[ArrayLike]
+    ) -> None:
         """Start the listed envs afresh: generator ``rngs[j]`` and starts ``robot_starts[j]``
         for env ``envs[j]`` (the prior is drawn from it, as a new single filter would)."""
         m_r, (_, s) = self.num_robot_particles, self._source_sets()
@@ -146,7 +149,7 @@ class BatchedParticleBelief(ABC):
         self._estimates = {}
 
     # ----------------------------------------------------------------- filtering
-    def predict(self, controls, envs: Sequence[int] | None = None) -> None:
+    def predict(self, controls: ArrayLike, envs: Sequence[int] | None = None) -> None:
         """Propagate the envs' particles by the applied ``controls (N, K, 2)`` (eq. 4-5).
 
         Only ``envs`` (default: all) move; a zero control means the robot stood still (no
@@ -171,7 +174,9 @@ class BatchedParticleBelief(ABC):
         for n in envs:
             kernels.predict_particles(self.rngs[n], rp[n], c[n], moving[n], sigma_c, blocks[n], sigma_s)
 
-    def update(self, source_ranges, robot_ranges=None, envs: Sequence[int] | None = None) -> None:
+    def update(
+        self, source_ranges: ArrayLike, robot_ranges: ArrayLike | None = None, envs: Sequence[int] | None = None
+    ) -> None:
         """Weight by one cycle's ranges (eq. 2, 8-9), normalise and resample.
 
         ``source_ranges (N, K)``, ``robot_ranges (N, K(K-1)/2)`` (may be omitted for K = 1),

@@ -22,6 +22,7 @@ Kernels (their loops vectorise: :mod:`~slass_env.belief.vmath` has the exp and l
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 
 import numpy as np
 from numba import njit, typed
@@ -30,7 +31,20 @@ from .vmath import vexp, vlog
 
 
 @njit(cache=True, error_model="numpy")
-def source_loglik(acc, sx, sy, rx, ry, z, keep, rows_per_env, alpha0, alpha, sigma_z2, floor):  # pragma: no cover
+def source_loglik(
+    acc: np.ndarray,
+    sx: np.ndarray,
+    sy: np.ndarray,
+    rx: np.ndarray,
+    ry: np.ndarray,
+    z: np.ndarray,
+    keep: np.ndarray,
+    rows_per_env: int,
+    alpha0: float,
+    alpha: float,
+    sigma_z2: float,
+    floor: float,
+) -> None:  # pragma: no cover
     """``acc[r, j] -= sum_k (log var + (z_k - mean)^2 / var)`` over the kept robots (eq. 1).
 
     ``acc, sx, sy (R, S)``: row r holds the source hypotheses of env ``r // rows_per_env``;
@@ -74,7 +88,9 @@ def source_loglik(acc, sx, sy, rx, ry, z, keep, rows_per_env, alpha0, alpha, sig
 
 
 @njit(cache=True, error_model="numpy")
-def normalise_rows(a, b, scale, out_log, out_lin):  # pragma: no cover
+def normalise_rows(
+    a: np.ndarray, b: np.ndarray, scale: float, out_log: np.ndarray, out_lin: np.ndarray
+) -> np.ndarray:  # pragma: no cover
     """Rows of ``v = a + scale * b`` normalised in the log domain; returns each row's log-sum-exp.
 
     ``out_log = v - lse`` and ``out_lin = exp(v - lse)`` (the linear weights, for
@@ -137,7 +153,7 @@ def _sweep(w, u, out, cnt):  # pragma: no cover
 
 
 @njit(cache=True, error_model="numpy")
-def systematic_rows(w, u, out):  # pragma: no cover
+def systematic_rows(w: np.ndarray, u: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
     """Row-wise systematic resampling: ``out[r] = indices of w[r] (M,) with uniform u[r]``."""
     cnt = np.empty(w.shape[1] + 1, dtype=np.intp)
     for r in range(w.shape[0]):
@@ -145,7 +161,19 @@ def systematic_rows(w, u, out):  # pragma: no cover
 
 
 @njit(cache=True, error_model="numpy")
-def rbpf_resample(w_s, u_s, do_s, old, new, a, robots, new_robots, w, mean, cov):  # pragma: no cover
+def rbpf_resample(
+    w_s: np.ndarray,
+    u_s: np.ndarray,
+    do_s: np.ndarray,
+    old: np.ndarray,
+    new: np.ndarray,
+    a: np.ndarray,
+    robots: np.ndarray,
+    new_robots: np.ndarray,
+    w: float,
+    mean: np.ndarray,
+    cov: np.ndarray,
+) -> None:  # pragma: no cover
     """The RBPF's source level within each new robot particle, and one gather (section III).
 
     ``a (N, M_r)`` the robot-level indices (identity where that level was not resampled);
@@ -209,7 +237,9 @@ def _equal_weight_moments(x0, y0, sums, count, w, mean, cov):  # pragma: no cove
 
 
 @njit(cache=True, error_model="numpy")
-def moments(sx, sy, log_wr, log_ws, mean, cov):  # pragma: no cover
+def moments(
+    sx: np.ndarray, sy: np.ndarray, log_wr: np.ndarray, log_ws: np.ndarray, mean: np.ndarray, cov: np.ndarray
+) -> None:  # pragma: no cover
     """Source estimate of N envs: ``sx, sy (N, R, S)``, joint weights exp(log_wr[n, i]) exp(log_ws[n, i, j]).
 
     Writes ``mean (N, 2)`` and ``cov (N, 2, 2)``: two passes (the mean, then the centred
@@ -295,7 +325,7 @@ def _max(x):  # pragma: no cover
 
 
 @njit(cache=True, error_model="numpy")
-def robot_moments(points, log_w, mean, cov):  # pragma: no cover
+def robot_moments(points: np.ndarray, log_w: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> None:  # pragma: no cover
     """Robot estimates of N envs: ``points (N, M, K, 2)``, weights exp(log_w (N, M)).
 
     Writes ``mean (N, K, 2)`` and ``cov (N, K, 2, 2)``.
@@ -329,7 +359,17 @@ def robot_moments(points, log_w, mean, cov):  # pragma: no cover
 
 
 @njit(cache=True, error_model="numpy")
-def gate_bounds(robots, k1, k2, x0, y0, x1, y1, r_src, r_rr):  # pragma: no cover
+def gate_bounds(
+    robots: np.ndarray,
+    k1: np.ndarray,
+    k2: np.ndarray,
+    x0: float,
+    y0: float,
+    x1: float,
+    y1: float,
+    r_src: np.ndarray,
+    r_rr: np.ndarray,
+) -> None:  # pragma: no cover
     """The outlier gate's largest plausible distances of N envs, over the robot particles
     ``robots (N, M_r, K, 2)``: ``r_src (N, K)`` from each robot to the farthest corner of
     the area (x0, y0, x1, y1), ``r_rr (N, P)`` between the robots of each pair (k1, k2)."""
@@ -351,7 +391,15 @@ def gate_bounds(robots, k1, k2, x0, y0, x1, y1, r_src, r_rr):  # pragma: no cove
 
 
 @njit(cache=True, error_model="numpy")
-def predict_particles(rng, robots, controls, moving, sigma_c, source, sigma_s):  # pragma: no cover
+def predict_particles(
+    rng: np.random.Generator,
+    robots: np.ndarray,
+    controls: np.ndarray,
+    moving: np.ndarray,
+    sigma_c: float,
+    source: np.ndarray,
+    sigma_s: float,
+) -> None:  # pragma: no cover
     """One env's prediction, in place (eq. 4 and the source jitter of section IV).
 
     ``robots (M_r, K, 2) += controls + sigma_c * n * moving_k``, n ~ N(0, 1) drawn in C
@@ -374,14 +422,23 @@ def predict_particles(rng, robots, controls, moving, sigma_c, source, sigma_s): 
                     source[i, j, c] += rng.standard_normal() * sigma_s
 
 
-def generator_list(rngs) -> typed.List:
+def generator_list(rngs: Iterable[np.random.Generator]) -> typed.List:
     """The generators as one ``numba.typed.List``, for :func:`predict_batch` and :func:`draw_uniforms`
     (its items are the very generators: the kernels' draws advance them)."""
     return typed.List(rngs)
 
 
 @njit(cache=True, error_model="numpy")
-def predict_batch(rngs, envs, robots, controls, moving, sigma_c, sources, sigma_s):  # pragma: no cover
+def predict_batch(
+    rngs: typed.List,
+    envs: np.ndarray,
+    robots: np.ndarray,
+    controls: np.ndarray,
+    moving: np.ndarray,
+    sigma_c: float,
+    sources: np.ndarray,
+    sigma_s: float,
+) -> None:  # pragma: no cover
     """:func:`predict_particles` for each env n in ``envs``, with generator ``rngs[n]`` (a
     ``numba.typed.List``: one call for the batch, no per-env call overhead)."""
     for n in envs:
@@ -389,7 +446,7 @@ def predict_batch(rngs, envs, robots, controls, moving, sigma_c, sources, sigma_
 
 
 @njit(cache=True, error_model="numpy")
-def draw_uniforms(rngs, counts, out):  # pragma: no cover
+def draw_uniforms(rngs: typed.List, counts: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
     """``out[n, :counts[n]]`` = the next ``counts[n]`` uniforms of ``rngs[n]`` (``Generator.random``)."""
     for n in range(counts.shape[0]):
         rng = rngs[n]

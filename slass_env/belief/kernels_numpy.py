@@ -8,6 +8,8 @@ kernel is in doubt; the filters run the compiled ones.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from ..model.geometry import distances, farthest_corner_distance
@@ -16,7 +18,20 @@ from .likelihood import normalise_log
 from .resampling import systematic_resample_rows
 
 
-def source_loglik(acc, sx, sy, rx, ry, z, keep, rows_per_env, alpha0, alpha, sigma_z2, floor) -> None:
+def source_loglik(
+    acc: np.ndarray,
+    sx: np.ndarray,
+    sy: np.ndarray,
+    rx: np.ndarray,
+    ry: np.ndarray,
+    z: np.ndarray,
+    keep: np.ndarray,
+    rows_per_env: int,
+    alpha0: float,
+    alpha: float,
+    sigma_z2: float,
+    floor: float,
+) -> None:
     """``acc -= sum_k kept (log var + (z_k - mean)^2 / var)`` (eq. 1), as
     :func:`slass_env.belief.likelihood.accumulate_range_loglik` (:func:`kernels.source_loglik`)."""
     model = RangeModel(alpha0, alpha, sigma_z2, floor)
@@ -28,7 +43,7 @@ def source_loglik(acc, sx, sy, rx, ry, z, keep, rows_per_env, alpha0, alpha, sig
         acc -= np.where(keep[env, k : k + 1], terms, 0.0)
 
 
-def normalise_rows(a, b, scale, out_log, out_lin) -> np.ndarray:
+def normalise_rows(a: np.ndarray, b: np.ndarray, scale: float, out_log: np.ndarray, out_lin: np.ndarray) -> np.ndarray:
     """Rows of ``a + scale * b`` normalised in the log domain (:func:`normalise_log`), as
     :func:`kernels.normalise_rows`."""
     v = a + scale * b
@@ -40,12 +55,24 @@ def normalise_rows(a, b, scale, out_log, out_lin) -> np.ndarray:
     return lse
 
 
-def systematic_rows(w, u, out) -> None:
+def systematic_rows(w: np.ndarray, u: np.ndarray, out: np.ndarray) -> None:
     """``out[r]`` = systematic indices of ``w[r]`` with the uniform ``u[r]`` (:func:`systematic_resample_rows`)."""
     out[...] = systematic_resample_rows(w, _Fixed(u))
 
 
-def rbpf_resample(w_s, u_s, do_s, old, new, a, robots, new_robots, w, mean, cov) -> None:
+def rbpf_resample(
+    w_s: np.ndarray,
+    u_s: np.ndarray,
+    do_s: np.ndarray,
+    old: np.ndarray,
+    new: np.ndarray,
+    a: np.ndarray,
+    robots: np.ndarray,
+    new_robots: np.ndarray,
+    w: float,
+    mean: np.ndarray,
+    cov: np.ndarray,
+) -> None:
     """Each new row's source set, then one gather, and the estimate of the new particles
     of weight ``w`` when ``w > 0`` (:func:`kernels.rbpf_resample`)."""
     n_env, m_r = a.shape
@@ -65,7 +92,9 @@ def rbpf_resample(w_s, u_s, do_s, old, new, a, robots, new_robots, w, mean, cov)
             mean[e], cov[e] = weighted_mean_cov(pts, np.full(pts.shape[0], w))
 
 
-def moments(sx, sy, log_wr, log_ws, mean, cov) -> None:
+def moments(
+    sx: np.ndarray, sy: np.ndarray, log_wr: np.ndarray, log_ws: np.ndarray, mean: np.ndarray, cov: np.ndarray
+) -> None:
     """Weighted mean (N, 2) and covariance (N, 2, 2) of the source particles (:func:`weighted_mean_cov`)."""
     w = np.exp(log_wr)[:, :, None] * np.exp(log_ws)
     for e in range(w.shape[0]):
@@ -73,32 +102,59 @@ def moments(sx, sy, log_wr, log_ws, mean, cov) -> None:
         mean[e], cov[e] = weighted_mean_cov(pts, w[e].ravel())
 
 
-def robot_moments(points, log_w, mean, cov) -> None:
+def robot_moments(points: np.ndarray, log_w: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> None:
     """Weighted mean (N, K, 2) and covariance (N, K, 2, 2) of each robot (:func:`weighted_mean_cov`)."""
     for e in range(points.shape[0]):
         mean[e], cov[e] = weighted_mean_cov(points[e], np.exp(log_w[e]))
 
 
-def gate_bounds(robots, k1, k2, x0, y0, x1, y1, r_src, r_rr) -> None:
+def gate_bounds(
+    robots: np.ndarray,
+    k1: np.ndarray,
+    k2: np.ndarray,
+    x0: float,
+    y0: float,
+    x1: float,
+    y1: float,
+    r_src: np.ndarray,
+    r_rr: np.ndarray,
+) -> None:
     """The gate's farthest-corner (N, K) and pair (N, P) distances (:func:`kernels.gate_bounds`)."""
     r_src[...] = farthest_corner_distance(robots, (x0, y0, x1, y1)).max(axis=1)
     if len(k1):
         r_rr[...] = distances(robots[:, :, k1], robots[:, :, k2]).max(axis=1)
 
 
-def predict_batch(rngs, envs, robots, controls, moving, sigma_c, sources, sigma_s) -> None:
+def predict_batch(
+    rngs: Sequence[np.random.Generator],
+    envs: np.ndarray,
+    robots: np.ndarray,
+    controls: np.ndarray,
+    moving: np.ndarray,
+    sigma_c: float,
+    sources: np.ndarray,
+    sigma_s: float,
+) -> None:
     """:func:`predict_particles` for each env n in ``envs`` with ``rngs[n]``."""
     for n in envs:
         predict_particles(rngs[n], robots[n], controls[n], moving[n], sigma_c, sources[n], sigma_s)
 
 
-def draw_uniforms(rngs, counts, out) -> None:
+def draw_uniforms(rngs: Sequence[np.random.Generator], counts: np.ndarray, out: np.ndarray) -> None:
     """``out[n, :counts[n]] = rngs[n].random(counts[n])``."""
     for n, c in enumerate(counts):
         out[n, :c] = rngs[n].random(c)
 
 
-def predict_particles(rng, robots, controls, moving, sigma_c, source, sigma_s) -> None:
+def predict_particles(
+    rng: np.random.Generator,
+    robots: np.ndarray,
+    controls: np.ndarray,
+    moving: np.ndarray,
+    sigma_c: float,
+    source: np.ndarray,
+    sigma_s: float,
+) -> None:
     """eq. (4) on the robot particles and the source jitter, in place, drawn as the kernel draws."""
     noise = rng.standard_normal(robots.shape) * sigma_c
     noise *= moving[:, None]

@@ -3,11 +3,17 @@ the outlier gate. One implementation each, shared by every belief."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from ..model.geometry import distances
 from ..model.range_model import RangeModel
 from . import kernels
+
+if TYPE_CHECKING:
+    from .health import FilterHealth
 
 
 def normalise_log(logw: np.ndarray, axis: int = -1) -> tuple[np.ndarray, np.ndarray]:
@@ -37,7 +43,16 @@ def range_terms(z: np.ndarray, r: np.ndarray, model: RangeModel) -> tuple[np.nda
     return np.log(var), resid * resid / var
 
 
-def accumulate_range_loglik(acc, sx, sy, rx, ry, z, keep, model: RangeModel) -> None:
+def accumulate_range_loglik(
+    acc: np.ndarray,
+    sx: np.ndarray,
+    sy: np.ndarray,
+    rx: np.ndarray,
+    ry: np.ndarray,
+    z: np.ndarray,
+    keep: np.ndarray,
+    model: RangeModel,
+) -> None:
     """``acc -= sum_k (log var + (z_k - mean)^2 / var)`` over the kept robots (eq. 1), in place.
 
     The filters' hot loop, for a batch of E envs: ``acc, sx, sy (R, S)`` are R rows of
@@ -53,7 +68,13 @@ def accumulate_range_loglik(acc, sx, sy, rx, ry, z, keep, model: RangeModel) -> 
     )
 
 
-def pair_log_likelihood(z_rr, robot_particles, pairs, keep, model: RangeModel) -> np.ndarray:
+def pair_log_likelihood(
+    z_rr: np.ndarray,
+    robot_particles: np.ndarray,
+    pairs: tuple[np.ndarray, np.ndarray],
+    keep: np.ndarray,
+    model: RangeModel,
+) -> np.ndarray:
     """log p(z_rr | x^(i)) up to a constant over the kept pair ranges (eq. 1-2), per env.
 
     ``z_rr, keep (N, P)``, ``robot_particles (N, M_r, K, 2)``: returns ``(N, M_r)`` (the
@@ -86,7 +107,14 @@ def plausible_ranges(z: np.ndarray, r_max: np.ndarray | float, model: RangeModel
 
 
 def gate_ranges(
-    z_src, z_rr, robot_particles, pairs, area, model: RangeModel, gate_sigma: float, healths=None
+    z_src: np.ndarray,
+    z_rr: np.ndarray,
+    robot_particles: np.ndarray,
+    pairs: tuple[np.ndarray, np.ndarray],
+    area: tuple[float, float, float, float],
+    model: RangeModel,
+    gate_sigma: float,
+    healths: Sequence[FilterHealth] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Masks ``(N, K)``, ``(N, P)`` of the source and robot ranges to use this cycle (:func:`plausible_ranges`).
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..model.config import SLASSConfig
 
@@ -18,7 +19,7 @@ class LoopedBatch:
     paper's beliefs have compiled batched implementations instead (``batched_class``).
     """
 
-    def __init__(self, cls: type, config: SLASSConfig, rngs: Sequence, *, robot_starts=None):
+    def __init__(self, cls: type, config: SLASSConfig, rngs: Sequence, *, robot_starts: ArrayLike | None = None):
         self.cls, self.config = cls, config
         self.num_envs = len(rngs)
         starts = config.starts_array if robot_starts is None else np.asarray(robot_starts, dtype=float)
@@ -29,7 +30,7 @@ class LoopedBatch:
     def healths(self) -> list:
         return [b.health for b in self.beliefs]
 
-    def reinit(self, envs: Sequence[int], rngs: Sequence, robot_starts) -> None:
+    def reinit(self, envs: Sequence[int], rngs: Sequence, robot_starts: Sequence[ArrayLike]) -> None:
         for j, n in enumerate(envs):
             self.beliefs[n] = self.cls(self.config, rngs[j], robot_starts=robot_starts[j])
 

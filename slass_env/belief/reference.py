@@ -28,6 +28,7 @@ Extra, for the tests: ``weight(source_ranges, robot_ranges)`` does the weight st
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.special import logsumexp
 
 from ..model.config import SLASSConfig
@@ -74,7 +75,7 @@ class ReferenceRBPF:
         return np.exp(self.log_source_weights)
 
     # ----------------------------------------------------------------- prediction
-    def predict(self, controls) -> None:
+    def predict(self, controls: ArrayLike) -> None:
         """x^(i)_k <- x^(i)_k + c_k + n, n ~ N(0, sigma_c^2 I), no error for c_k = 0 (eq. 3-4);
         source particles x0^(i,j) <- x0^(i,j) + N(0, sigma_s^2 I)."""
         cfg = self.config
@@ -103,7 +104,9 @@ class ReferenceRBPF:
             raise ValueError("ranges must be finite")
         return z_src, z_rr
 
-    def log_likelihoods(self, source_ranges, robot_ranges=None) -> tuple[np.ndarray, np.ndarray]:
+    def log_likelihoods(
+        self, source_ranges: ArrayLike, robot_ranges: ArrayLike | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """``(ll_src (M_r, M_s), ll_rr (M_r,))``: log p(z_src | x^(i), x0^(i,j)) summed over
         the K source ranges, and log p(z_rr | x^(i)) summed over the pairs (eq. 1-2)."""
         cfg = self.config
@@ -123,7 +126,7 @@ class ReferenceRBPF:
             ll_rr += model.log_likelihood(z_rr[p], r)
         return ll_src, ll_rr
 
-    def weight(self, source_ranges, robot_ranges=None) -> None:
+    def weight(self, source_ranges: ArrayLike, robot_ranges: ArrayLike | None = None) -> None:
         """The weight step (eq. 8-9), without resampling:
 
         w^(i,j) <- w^(i,j) p(z_src | x^(i), x0^(i,j)), normalised over j;
@@ -153,7 +156,7 @@ class ReferenceRBPF:
         self.source_particles = new_sources
         self.log_source_weights = np.full((M_r, M_s), -np.log(M_s))
 
-    def update(self, source_ranges, robot_ranges=None) -> None:
+    def update(self, source_ranges: ArrayLike, robot_ranges: ArrayLike | None = None) -> None:
         self.weight(source_ranges, robot_ranges)
         self.resample()
 

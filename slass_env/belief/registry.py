@@ -7,14 +7,21 @@ without touching the core or the envs.
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..model.config import BELIEF_NAMES, SLASSConfig
 from .base import ParticleBelief
 from .looped import LoopedBatch
 from .rbpf import RBPF
 from .two_stage import TwoStageFilter
+
+if TYPE_CHECKING:
+    from .base import Belief
+    from .batch import BatchedParticleBelief
 
 _BELIEFS: dict[str, type] = {}
 
@@ -37,12 +44,14 @@ def belief_class(name: str) -> type:
     return _BELIEFS[name]
 
 
-def make_belief(config: SLASSConfig, rng: np.random.Generator | int | None = None, *, robot_starts=None):
+def make_belief(
+    config: SLASSConfig, rng: np.random.Generator | int | None = None, *, robot_starts: ArrayLike | None = None
+) -> Belief:
     """The belief chosen by ``config.belief``, its robot particles on ``robot_starts``."""
     return belief_class(config.belief)(config, rng, robot_starts=robot_starts)
 
 
-def batched_belief_class(name: str):
+def batched_belief_class(name: str) -> Callable[..., BatchedParticleBelief | LoopedBatch]:
     """What both environments run for belief ``name``: its ``batched_class`` (a
     :class:`~slass_env.belief.batch.BatchedParticleBelief`), or, for a class without one,
     :class:`~slass_env.belief.looped.LoopedBatch` of it (one instance per env)."""
@@ -51,7 +60,7 @@ def batched_belief_class(name: str):
     return batched if batched is not None else functools.partial(LoopedBatch, cls)
 
 
-def belief_view(name: str, batch, index: int):
+def belief_view(name: str, batch: BatchedParticleBelief | LoopedBatch, index: int) -> Belief:
     """Env ``index`` of a batch made by :func:`batched_belief_class` as a single-env belief."""
     cls = belief_class(name)
     if isinstance(batch, LoopedBatch):

@@ -42,7 +42,7 @@ def _as_float(typingctx, x):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def vexp(x):  # pragma: no cover - compiled
+def vexp(x: float) -> float:  # pragma: no cover - compiled
     """e**x: x = k ln2 + r, |r| <= ln2 / 2, exp(r) by its Taylor series to r**13, times 2**k
     built from the exponent bits in two halves (so results down to the subnormals are reached)."""
     x = min(max(x, -746.0), 709.0)
@@ -69,7 +69,7 @@ def vexp(x):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def vlog(x):  # pragma: no cover - compiled
+def vlog(x: float) -> float:  # pragma: no cover - compiled
     """log x for normal x > 0: x = 2**e m, m in [sqrt(1/2), sqrt(2)), log m = 2 atanh(s),
     s = (m - 1) / (m + 1), by its series to s**21."""
     bits = _as_int(x)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
@@ -10,12 +11,16 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
+from numpy.typing import ArrayLike
 
 from ..belief.registry import belief_view
 from ..model.checks import check_array
 from ..model.config import SLASSConfig
 from ..task.batched_core import BatchedCore, check_env_options
 from .vector_info import vector_info
+
+if TYPE_CHECKING:
+    from ..belief.base import Belief
 
 #: ``options_hook(env_index, seed, options) -> options``: called for every env reset.
 OptionsHook = Callable[[int, "int | None", "dict | None"], "dict | None"]
@@ -133,7 +138,7 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
         autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
         options_hook: OptionsHook | None = None,
         render_mode: str | None = None,
-        **config_fields,
+        **config_fields: Any,
     ):
         if config is not None and config_fields:
             raise ValueError(f"pass either config or SLASSConfig fields, not both (got {sorted(config_fields)})")
@@ -175,7 +180,9 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
         return self._np_randoms[i]
 
     # ------------------------------------------------------------------ gym API
-    def reset(self, *, seed: int | Sequence[int | None] | None = None, options: dict | Sequence | None = None):
+    def reset(
+        self, *, seed: int | Sequence[int | None] | None = None, options: dict | Sequence | None = None
+    ) -> tuple[np.ndarray, dict]:
         n = self.num_envs
         seeds = self._seeds(seed)
         envs, per_env = self._reset_options(options)
@@ -197,7 +204,7 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
         mask[envs] = True
         return self.core.centralised_observations(), vector_info(self.core.infos(), mask)
 
-    def step(self, actions):
+    def step(self, actions: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
         if self.core.world is None:
             raise RuntimeError("call reset() before step()")
         n = self.num_envs
@@ -292,7 +299,7 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
         """(N, K, D_agent) the per-robot observations of the current state (the PettingZoo env's)."""
         return self.core.agent_observations()
 
-    def belief(self, i: int):
+    def belief(self, i: int) -> Belief:
         """Env ``i``'s belief as a read-only single-env view (:class:`slass_env.RBPF`, ...)."""
         return belief_view(self.config.belief, self.core.belief, int(i))
 

@@ -51,7 +51,13 @@ class BatchedWorld:
         self.cycle = np.zeros(n, dtype=np.int64)
         self.reset_envs(range(n), self.measurement_rngs, self.motion_rngs, scenarios)
 
-    def reset_envs(self, envs: Sequence[int], measurement_rngs, motion_rngs, scenarios) -> None:
+    def reset_envs(
+        self,
+        envs: Sequence[int],
+        measurement_rngs: Sequence[np.random.Generator],
+        motion_rngs: Sequence[np.random.Generator],
+        scenarios: Sequence[Scenario | None],
+    ) -> None:
         """Start the listed envs afresh: env ``envs[j]`` gets the j-th generators and scenario
         (``None``: the config's fixed starts and source)."""
         cfg = self.config

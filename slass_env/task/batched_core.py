@@ -100,7 +100,12 @@ class BatchedCore:
         self.belief._update(self.source_ranges, self.robot_ranges)
         self._distances = self.world.distances_to_source()
 
-    def reset_envs(self, envs: Sequence[int], rngs, options=None) -> None:
+    def reset_envs(
+        self,
+        envs: Sequence[int],
+        rngs: Sequence[np.random.Generator],
+        options: Sequence[dict | None] | None = None,
+    ) -> None:
         """Start a new episode in the listed envs only (the others are left as they are)."""
         envs = list(envs)
         options = [None] * len(envs) if options is None else list(options)
@@ -132,7 +137,13 @@ class BatchedCore:
         return w.success | (w.cycle >= self.config.max_cycles)
 
     # ------------------------------------------------------------------ one cycle
-    def step(self, directions: np.ndarray, reset: Sequence[int] = (), rngs=(), options=None) -> BatchedOutcome:
+    def step(
+        self,
+        directions: np.ndarray,
+        reset: Sequence[int] = (),
+        rngs: Sequence[np.random.Generator] = (),
+        options: Sequence[dict | None] | None = None,
+    ) -> BatchedOutcome:
         """One control cycle of every env, the robots heading along ``directions (N, K, 2)``
         (finite, checked by the caller); the envs in ``reset`` start a new episode instead
         (``rngs[j]``, ``options[j]`` for env ``reset[j]``; their directions are ignored)."""

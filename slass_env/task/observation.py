@@ -10,11 +10,16 @@ at once (leading env axis); one env is the case N = 1.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..model.config import SLASSConfig
 from ..model.geometry import pair_indices
+
+if TYPE_CHECKING:
+    from ..belief.base import Belief
 
 
 @dataclass(frozen=True)
@@ -113,7 +118,14 @@ class ObservationBuilder:
             time_left=time_left,
         )
 
-    def centralised_batch(self, estimates, source_ranges, robot_ranges, stopped, cycle) -> np.ndarray:
+    def centralised_batch(
+        self,
+        estimates: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+        source_ranges: ArrayLike,
+        robot_ranges: ArrayLike,
+        stopped: ArrayLike,
+        cycle: ArrayLike,
+    ) -> np.ndarray:
         """(N, D) centralised observations of N envs (arguments as :meth:`_summary`)."""
         s = self._summary(estimates, source_ranges, robot_ranges, stopped, cycle)
         n = s["robots"].shape[0]
@@ -129,7 +141,14 @@ class ObservationBuilder:
         ]
         return self._finish(parts, self.global_bounds)
 
-    def per_agent_batch(self, estimates, source_ranges, robot_ranges, stopped, cycle) -> np.ndarray:
+    def per_agent_batch(
+        self,
+        estimates: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+        source_ranges: ArrayLike,
+        robot_ranges: ArrayLike,
+        stopped: ArrayLike,
+        cycle: ArrayLike,
+    ) -> np.ndarray:
         """(N, K, D_agent) per-robot observations of N envs (arguments as :meth:`_summary`)."""
         s = self._summary(estimates, source_ranges, robot_ranges, stopped, cycle)
         n, k = s["robots"].shape[:2]
@@ -154,11 +173,15 @@ class ObservationBuilder:
             out.append(self._finish(parts, self.agent_bounds))
         return np.stack(out, axis=1)
 
-    def centralised(self, belief, source_ranges, robot_ranges, stopped, cycle) -> np.ndarray:
+    def centralised(
+        self, belief: Belief, source_ranges: ArrayLike, robot_ranges: ArrayLike, stopped: ArrayLike, cycle: int
+    ) -> np.ndarray:
         """The centralised observation of one env from its ``belief`` (a :class:`Belief`)."""
         return self.centralised_batch(*_one(belief, source_ranges, robot_ranges, stopped, cycle))[0]
 
-    def per_agent(self, belief, source_ranges, robot_ranges, stopped, cycle) -> list[np.ndarray]:
+    def per_agent(
+        self, belief: Belief, source_ranges: ArrayLike, robot_ranges: ArrayLike, stopped: ArrayLike, cycle: int
+    ) -> list[np.ndarray]:
         """The K per-robot observations of one env from its ``belief``."""
         return list(self.per_agent_batch(*_one(belief, source_ranges, robot_ranges, stopped, cycle))[0])
 
