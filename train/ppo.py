@@ -19,7 +19,7 @@ class PPOArgs(NetArgs):
 
     learning_rate: float = arg(3e-4, "Adam learning rate")
     n_steps: int = arg(256, "rollout length per env between updates (times num_envs steps an update)")
-    batch_size: int = arg(64, "minibatch size")
+    batch_size: int = arg(256, "minibatch size (16 minibatches an epoch at the default num_envs x n_steps)")
     n_epochs: int = arg(10, "epochs per update")
     gamma: float = arg(0.99, "discount factor")
     gae_lambda: float = arg(0.95, "GAE lambda")
