@@ -124,6 +124,7 @@ def test_run_help_exits_0(capsys):
         assert flag in out
 
 
+@pytest.mark.slow
 def test_run_end_to_end_writes_summary_and_figure_deterministically(tmp_path, capsys):
     summaries = []
     for i in range(2):

@@ -226,6 +226,7 @@ def test_sigkill_of_the_sweep_leaves_no_orphaned_workers(tmp_path):
             os.killpg(proc.pid, signal.SIGKILL)
 
 
+@pytest.mark.slow
 def test_ray_worker_sigkilled_mid_trial_is_retried(tmp_path, reference):
     pytest.importorskip("ray", reason="Ray is an optional extra (pip install 'slass[ray]')")
     out = tmp_path / "out"

@@ -248,7 +248,7 @@ def assert_paired_close(a, b, slack):
     [
         (SLASSConfig.paper(1), 30, 60),
         (small_config(2, 30, 30), 30, 60),
-        (SLASSConfig.paper(2), 14, 80),
+        pytest.param(SLASSConfig.paper(2), 14, 80, marks=pytest.mark.slow),
         (small_config(3, 40, 40), 12, 60),
     ],
     ids=["K1-paper-30x30", "K2-30x30", "K2-paper-100x100", "K3-40x40"],

@@ -871,6 +871,7 @@ def _rss_bytes() -> int:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
 
+@pytest.mark.slow
 def test_no_memory_growth_quick():
     """3000 random steps of SLASS-v0 (K = 2, 8 x 8 particles, 100-cycle episodes): after an
     1800-step warm-up, the memory traced at episode boundaries over the last 800 steps

@@ -49,7 +49,14 @@ def same_params(a: dict, b: dict) -> bool:
     return a.keys() == b.keys() and all(np.array_equal(a[k].numpy(), b[k].numpy()) for k in a)
 
 
-@pytest.mark.parametrize("module,route", [(ppo_central, "central"), (sac_central, "central"), (ppo_shared, "shared")])
+@pytest.mark.parametrize(
+    "module,route",
+    [
+        pytest.param(ppo_central, "central", marks=pytest.mark.slow),
+        (sac_central, "central"),
+        pytest.param(ppo_shared, "shared", marks=pytest.mark.slow),
+    ],
+)
 def test_smoke_run_writes_model_metadata_checkpoints_and_eval(module, route, tmp_path):
     args = tiny_args(module, tmp_path, eval_freq=100, checkpoint_freq=100, run_name="run")
     out = module.train(args, argv=["--tiny"])
