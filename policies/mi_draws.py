@@ -15,7 +15,7 @@ import functools
 import numpy as np
 from scipy.special import chdtr, chdtri, ndtri
 
-__all__ = ["common_draws", "draw_table"]
+__all__ = ["common_draws", "draw_table", "draw_tables"]
 
 
 def radical_inverse(n: np.ndarray, base: int) -> np.ndarray:
@@ -46,6 +46,14 @@ def common_draws(n_outer: int, n_draws: int, num_robots: int, seed: int, slot: i
     if n_outer * n_draws * num_robots <= 65536:
         return _cached_draw_table(n_outer, n_draws, num_robots, seed, slot)
     return draw_table(n_outer, n_draws, num_robots, seed, slot)
+
+
+@functools.lru_cache(maxsize=64)
+def draw_tables(n_outer: int, n_draws: int, num_robots: int, seed: int, n_slots: int) -> np.ndarray:
+    """The tables of slots ``0 .. n_slots - 1`` stacked, ``(n_slots, n_outer, n_draws, K)`` (cached, read-only)."""
+    out = np.stack([common_draws(n_outer, n_draws, num_robots, seed, slot) for slot in range(n_slots)])
+    out.setflags(write=False)
+    return out
 
 
 def _stratified_radii(k: int, n_pts: int, shift: float) -> np.ndarray:

@@ -7,7 +7,9 @@ for a chunk of robot particles, the per-component quantities of the range model 
 :class:`Components`), the weighted sum of ``-log gamma_own(z_p) = log p_i(z_p) -
 log(w_j N_j(z_p))`` over a block of points by one batched log-sum-exp
 (:func:`point_terms`), and the chain rule from the component means and variances to the
-robot positions (:func:`position_gradient`).
+robot positions (:func:`position_gradient`). :func:`row_terms` puts them together per row
+of a :class:`~policies.mi_selection.Design`, in chunks: the readable numpy reference of
+the fused kernel :func:`policies.mi_kernel.row_terms_numba`, which computes the same.
 """
 
 from __future__ import annotations
@@ -16,7 +18,9 @@ import numpy as np
 
 from slass_env.model.range_model import LOG_2PI, RangeModel
 
-__all__ = ["Components", "point_terms", "position_gradient"]
+from .mi_selection import Design
+
+__all__ = ["Components", "point_terms", "position_gradient", "row_terms"]
 
 
 class Components:
@@ -104,3 +108,36 @@ def position_gradient(c: Components, dt_mu: np.ndarray, dt_var: np.ndarray, mode
     dr = -(model.alpha * dt_mu + np.where(floored, 0.0, model.sigma_z2) * dt_var)  # dI/dr, (B, U, K)
     dr = np.where(c.valid[..., None] & (c.r > 0), dr / np.where(c.r > 0, c.r, 1.0), 0.0)
     return np.einsum("buk,bukd->bkd", dr, c.diff)
+
+
+def row_terms(
+    x: np.ndarray, design: Design, model: RangeModel, want_grad: bool, chunk_elements: int
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Per design row ``b``: ``I_b = H(W_b) - T_b`` (B,) and ``dI_b / dx_b`` (B, K, 2), by numpy.
+
+    ``x (B, K, 2)`` are the positions of the design's robot particles. Rows, and points
+    within a row if need be, are taken in chunks so that the (points x components)
+    array never exceeds ``chunk_elements`` entries.
+    """
+    comp, cw, counts, pidx, pw, eps = design.comp, design.cw, design.counts, design.pidx, design.pw, design.eps
+    rows = max(1, chunk_elements // max(1, pidx.shape[1] * comp.shape[1]))
+    values = np.empty(x.shape[0])
+    grad = np.zeros_like(x) if want_grad else None
+    for start in range(0, x.shape[0], rows):
+        sl = slice(start, start + rows)
+        nb = int(counts[sl].max())
+        c = Components(x[sl], comp[sl, :nb], cw[sl, :nb], model)
+        block = max(1, chunk_elements // (pidx.shape[1] * nb))
+        t = np.zeros(c.h_w.shape)
+        dt_mu = dt_var = 0.0
+        for p0 in range(0, pidx.shape[1], block):
+            pb = slice(p0, p0 + block)
+            t_b, dm, dv = point_terms(c, pidx[sl, pb], pw[sl, pb], eps[sl, pb], want_grad)
+            t += t_b
+            if want_grad:
+                dt_mu = dt_mu + dm
+                dt_var = dt_var + dv
+        values[sl] = c.h_w - t
+        if want_grad:
+            grad[sl] = position_gradient(c, dt_mu, dt_var, model)
+    return values, grad

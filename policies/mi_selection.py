@@ -11,17 +11,32 @@ positions, so the estimate stays a smooth function of them):
   (:func:`merge_sources`);
 * the components that carry sample points and the standard-normal draws of each point
   (:func:`outer_points`, the draws from :mod:`policies.mi_draws`).
+
+:func:`sample_design` makes all three choices at once, as a :class:`Design`: it depends
+on the weights and source particles only, so one design serves every evaluation of
+eq. (10) at other robot positions (the controller's ascent, eq. 11).
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
+import numba as nb
 import numpy as np
 
 from slass_env.belief.resampling import systematic_picks, systematic_select
 
-from .mi_draws import common_draws
+from .mi_draws import common_draws, draw_tables
 
-__all__ = ["merge_sources", "outer_points", "select_robots"]
+__all__ = [
+    "Design",
+    "merge_sources",
+    "merge_sources_numba",
+    "outer_points",
+    "outer_points_numba",
+    "sample_design",
+    "select_robots",
+]
 
 
 def select_robots(w: np.ndarray, n_robot: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -48,6 +63,10 @@ for _bit in range(10):
 del _bit
 
 
+_HASH_X, _HASH_Y = 0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F  # multiplicative hashes of the position bits
+_KEY_LAST = np.iinfo(np.int64).max  # the sort key of zero-weight particles
+
+
 def _morton(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Z-order index of the integer cells ``(x, y)``, ``0 <= x, y < 2^10``."""
     return _SPREAD[x] | (_SPREAD[y] << 1)
@@ -72,9 +91,9 @@ def merge_sources(s: np.ndarray, ws: np.ndarray, merge: bool) -> tuple[np.ndarra
     # sort key: Morton code (20 bits), then 43 bits of a hash of the exact position so
     # that exact duplicates are adjacent; zero-weight particles last
     bits = np.ascontiguousarray(s).view(np.uint64)
-    hsh = (bits[..., 0] * np.uint64(0x9E3779B97F4A7C15)) ^ (bits[..., 1] * np.uint64(0xC2B2AE3D27D4EB4F))
+    hsh = (bits[..., 0] * np.uint64(_HASH_X)) ^ (bits[..., 1] * np.uint64(_HASH_Y))
     key = (_morton(q[..., 0], q[..., 1]) << 43) | (hsh >> np.uint64(21)).astype(np.int64)
-    key[~valid] = np.iinfo(np.int64).max
+    key[~valid] = _KEY_LAST
     order = np.argsort(key, axis=1, kind="stable")
     rows = np.arange(b)[:, None]
     ss = s[rows, order]
@@ -94,6 +113,52 @@ def merge_sources(s: np.ndarray, ws: np.ndarray, merge: bool) -> tuple[np.ndarra
     return ss[rows, first], merged_w, counts
 
 
+@nb.njit(cache=True, nogil=True)
+def _merge_rows(s, wn, merge, spread):  # pragma: no cover - compiled
+    """:func:`merge_sources` after the weight normalisation, one row at a time (same keys, same order, same sums)."""
+    b, m = wn.shape
+    comp = np.empty((b, m, 2))
+    cw = np.zeros((b, m))
+    counts = np.zeros(b, dtype=np.int64)
+    bits = s.view(np.uint64)
+    key = np.empty(m, dtype=np.int64)
+    for r in range(b):
+        lo_x, hi_x = s[r, :, 0].min(), s[r, :, 0].max()
+        lo_y, hi_y = s[r, :, 1].min(), s[r, :, 1].max()
+        sc_x = _MORTON_CELLS / max(hi_x - lo_x, 1e-300)
+        sc_y = _MORTON_CELLS / max(hi_y - lo_y, 1e-300)
+        for j in range(m):
+            if not wn[r, j] > 0:
+                key[j] = _KEY_LAST
+                continue
+            qx = np.int64(min(max((s[r, j, 0] - lo_x) * sc_x, 0.0), _MORTON_CELLS - 1.0))
+            qy = np.int64(min(max((s[r, j, 1] - lo_y) * sc_y, 0.0), _MORTON_CELLS - 1.0))
+            h = (bits[r, j, 0] * np.uint64(_HASH_X)) ^ (bits[r, j, 1] * np.uint64(_HASH_Y))
+            key[j] = ((spread[qx] | (spread[qy] << 1)) << 43) | np.int64(h >> np.uint64(21))
+        order = np.argsort(key, kind="mergesort")
+        g = -1
+        for i in range(m):
+            j = order[i]
+            if not wn[r, j] > 0:
+                break  # zero weights sort last
+            if g < 0 or not merge or s[r, j, 0] != comp[r, g, 0] or s[r, j, 1] != comp[r, g, 1]:
+                g += 1
+                comp[r, g, 0] = s[r, j, 0]
+                comp[r, g, 1] = s[r, j, 1]
+            cw[r, g] += wn[r, j]
+        counts[r] = g + 1
+        for gg in range(g + 1, m):  # padding repeats the first component
+            comp[r, gg, 0] = comp[r, 0, 0]
+            comp[r, gg, 1] = comp[r, 0, 1]
+    u = counts.max()
+    return np.ascontiguousarray(comp[:, :u]), np.ascontiguousarray(cw[:, :u]), counts
+
+
+def merge_sources_numba(s: np.ndarray, ws: np.ndarray, merge: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`merge_sources` by a numba loop: the same arrays, bit for bit (compared in the tests)."""
+    return _merge_rows(np.ascontiguousarray(s, dtype=np.float64), ws / ws.sum(axis=1, keepdims=True), merge, _SPREAD)
+
+
 def outer_points(
     cw: np.ndarray, counts: np.ndarray, slots: np.ndarray, n_outer: int, n_draws: int, k: int, seed: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -108,6 +173,7 @@ def outer_points(
     b = cw.shape[0]
     many = counts > n_outer
     p = n_outer * n_draws if np.any(many) else int(np.max(counts * (n_draws * (n_outer // counts))))
+    tables = np.stack([common_draws(n_outer, n_draws, k, seed, int(slot)) for slot in slots])  # (B, O, D, K)
     pidx = np.zeros((b, p), dtype=np.intp)
     pw = np.zeros((b, p))
     eps = np.zeros((b, p, k))
@@ -115,17 +181,104 @@ def outer_points(
         picks = systematic_picks(cw[many], n_outer, normalise=True)  # (b', O)
         pidx[many] = np.repeat(picks, n_draws, axis=1)
         pw[many] = 1.0 / p
-    for row in range(b):
-        c = int(counts[row])
-        table = common_draws(n_outer, n_draws, k, seed, int(slots[row]))  # (n_outer, n_draws, K)
-        if c > n_outer:
-            eps[row] = table.reshape(-1, k)
-        else:
-            # component j takes the table's slots j, j + c, j + 2c, ...
-            m = n_outer // c
-            per = m * n_draws
-            q = c * per
-            pidx[row, :q] = np.repeat(np.arange(c), per)
-            pw[row, :q] = np.repeat(cw[row, :c] / per, per)
-            eps[row, :q] = table[: m * c].reshape(m, c, n_draws, k).transpose(1, 0, 2, 3).reshape(q, k)
+        eps[many] = tables[many].reshape(-1, p, k)
+    few = np.flatnonzero(~many)
+    if few.size:
+        # a row of c <= n_outer components: m = n_outer // c picks of each, n_draws points
+        # each; point i is of component j = i // (m n_draws), and component j takes the
+        # table's slots j, j + c, j + 2c, ...
+        c = counts[few, None]
+        per = (n_outer // c) * n_draws
+        i = np.arange(p)[None, :]
+        used = i < c * per
+        j = np.where(used, i // per, 0)
+        slot = np.where(used, (i % per) // n_draws * c + j, 0)
+        pidx[few] = j
+        pw[few] = np.where(used, np.take_along_axis(cw[few], j, axis=1) / per, 0.0)
+        eps[few] = np.where(used[..., None], tables[few[:, None], slot, i % n_draws], 0.0)
     return pidx, pw, eps
+
+
+@nb.njit(cache=True, nogil=True)
+def _outer_rows(cw, counts, tables, n_outer, n_draws, p):  # pragma: no cover - compiled
+    """:func:`outer_points` one row at a time, with the rows' tables of draws ``(B, O, D, K)``: the same arrays."""
+    b, u = cw.shape
+    k = tables.shape[3]
+    pidx = np.zeros((b, p), dtype=np.int64)
+    pw = np.zeros((b, p))
+    eps = np.zeros((b, p, k))
+    cum = np.empty(u)
+    for r in range(b):
+        c = counts[r]
+        if c > n_outer:
+            acc = 0.0  # systematic picks with offset 1/2 on the normalised cumulative weights
+            for j in range(u):
+                acc += cw[r, j]
+                cum[j] = acc
+            for j in range(u):
+                cum[j] /= acc
+            for i in range(n_outer):
+                pick = min(np.searchsorted(cum, (i + 0.5) / n_outer, side="right"), u - 1)
+                for d in range(n_draws):
+                    q = i * n_draws + d
+                    pidx[r, q] = pick
+                    pw[r, q] = 1.0 / p
+                    eps[r, q] = tables[r, i, d]
+        else:
+            per = (n_outer // c) * n_draws
+            for q in range(c * per):
+                j = q // per
+                pidx[r, q] = j
+                pw[r, q] = cw[r, j] / per
+                eps[r, q] = tables[r, (q % per) // n_draws * c + j, q % n_draws]
+    return pidx, pw, eps
+
+
+def outer_points_numba(
+    cw: np.ndarray, counts: np.ndarray, slots: np.ndarray, n_outer: int, n_draws: int, k: int, seed: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`outer_points` by a numba loop: the same arrays, bit for bit (compared in the tests)."""
+    p = n_outer * n_draws if np.any(counts > n_outer) else int(np.max(counts * (n_draws * (n_outer // counts))))
+    tables = draw_tables(n_outer, n_draws, k, seed, int(np.max(slots)) + 1)[slots]
+    return _outer_rows(np.ascontiguousarray(cw), counts.astype(np.int64), tables, n_outer, n_draws, p)
+
+
+class Design(NamedTuple):
+    """The Monte Carlo sample design of eq. (10) for one belief, rows = selected robot particles.
+
+    ``idx (B,)`` the selected robot particles and ``weight (B,)`` their weights in eq. (10);
+    ``comp (B, U, 2)``, ``cw (B, U)`` (0 = padding) and ``counts (B,)`` the merged source
+    components; ``pidx``, ``pw (B, P)`` and ``eps (B, P, K)`` the sample points
+    (:func:`outer_points`), of which the first ``npts (B,)`` of each row are used (the rest
+    is padding of weight 0). Integer arrays are int64, every array C-contiguous.
+    """
+
+    idx: np.ndarray
+    weight: np.ndarray
+    comp: np.ndarray
+    cw: np.ndarray
+    counts: np.ndarray
+    pidx: np.ndarray
+    pw: np.ndarray
+    eps: np.ndarray
+    npts: np.ndarray
+
+
+def sample_design(
+    w: np.ndarray,
+    s: np.ndarray,
+    ws: np.ndarray,
+    k: int,
+    n_robot: int,
+    n_outer: int,
+    n_draws: int,
+    seed: int,
+    merge: bool,
+) -> Design:
+    """:func:`select_robots`, :func:`merge_sources` and :func:`outer_points` for ``K = k`` robots."""
+    idx, wt, slots = select_robots(w, n_robot)
+    comp, cw, counts = merge_sources_numba(s[idx], ws[idx], merge)
+    pidx, pw, eps = outer_points_numba(cw, counts, slots, n_outer, n_draws, k, seed)
+    npts = np.where(counts > n_outer, n_outer * n_draws, counts * (n_draws * (n_outer // counts)))
+    arrays = (idx, wt, comp, cw, counts, pidx, pw, eps, npts)
+    return Design(*(np.ascontiguousarray(a, dtype=np.int64 if a.dtype.kind in "iu" else np.float64) for a in arrays))

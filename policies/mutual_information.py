@@ -70,38 +70,50 @@ both public functions (:data:`DEFAULT_MC_OPTIONS`):
     ``numpy.random.default_rng([seed, slot])`` (``seed`` default 0). Same inputs, same
     bits; distinct slots have distinct tables, so their small quadrature errors average
     out over the robot particles.
-``chunk_elements`` (default 2**20): memory bound.
-    The log-sum-exp over the mixture and its derivatives are evaluated by batched matrix
-    products on at most ``chunk_elements`` (point, component) pairs at a time (chunks of
-    robot particles, and of points within one if needed). The K-fold pairwise terms
-    (e.g. 300 x 300 x 300 x 3 at K = 3) are never materialised; at the defaults a K = 3
-    (300, 300) call peaks at ~10 MB.
+``chunk_elements`` (default 2**20): memory bound of the numpy reference.
+    The readable numpy evaluation (``backend="numpy"``, :func:`policies.mi_mixture.row_terms`)
+    forms the log-sum-exp over the mixture and its derivatives by batched matrix products
+    on at most ``chunk_elements`` (point, component) pairs at a time (chunks of robot
+    particles, and of points within one if needed). The default fused numba kernel
+    (:mod:`policies.mi_kernel`) streams the points and needs O(K M_s) memory per robot
+    particle whatever the option. The K-fold pairwise terms (e.g. 300 x 300 x 300 x 3 at
+    K = 3) are never materialised.
 
 Cost is linear in ``n_robot * n_outer * n_draws`` times the number of merged source
 components (plus O(n_robot M_s K) for the components). The value is computed in float64;
-log-sum-exp terms below exp(-700) (~1e-304 of the largest) are clipped, which keeps
-numpy's exp off its slow underflow path.
+log-sum-exp terms below exp(-700) (~1e-304 of the largest) are clipped.
 
 The gradient is analytic: the exact derivative of the returned estimate (points included),
 so it matches central finite differences of :func:`mutual_information` to round-off (about
 1e-7 relative). The only non-smooth points are the model's own (the variance floor, a
 robot exactly on a source particle).
 
+The sample design (robot particles, merged components, points and draws) depends on the
+weights and source particles only: :class:`MutualInformationObjective` builds it once and
+evaluates eq. (10) at any robot positions, bit for bit what the two functions return
+(they build a one-use objective). The controller's ascent (eq. 11) evaluates one belief
+at several controls this way.
+
 Accuracy and cost at the defaults, measured (``tests/test_mutual_information.py``,
 ``benchmarks/bench_mi.py``) against brute-force Monte Carlo (1e5 samples, plain
 definition) on broad (uniform), concentrated and multimodal beliefs, close, spread and
 near-source robot layouts, with and without resampling duplicates, at the paper's
 particle counts (30, 30) K = 1, (100, 100) K = 2, (300, 300) K = 3: every error is below
-half the tolerance max(5 %, 0.05 nats), RMS about 0.015-0.02 nats. One value-and-gradient
-call takes about 0.8, 2.3 and 6 ms at K = 1, 2, 3 and peaks at 1, 3.3 and 10 MB (the
-first call of a process also builds the ``n_robot`` tables of draws, ~0.4 ms each). For
+half the tolerance max(5 %, 0.05 nats), RMS about 0.015-0.02 nats. On this 2-core
+machine one value-and-gradient evaluation of a prepared objective takes about 0.1, 0.45
+and 1.8 ms at K = 1, 2, 3 (the value alone about two thirds of that); building the
+design adds about 0.1, 0.25 and 0.6 ms; a call peaks below 1 MB. The first call of a
+process loads the compiled kernels from numba's cache (or compiles them, a few seconds,
+once per machine) and builds the ``n_robot`` tables of draws (~0.4 ms each). For
 comparison the zeroth-order Taylor form (log p at the component means) under-estimates
 by 20-45 % on broad and multimodal beliefs at K = 3 and goes negative on concentrated ones.
 
 Code: :mod:`policies.mi_selection` chooses the robot particles, merged source components
-and outer picks; :mod:`policies.mi_draws` builds the tables of ``eps``;
-:mod:`policies.mi_mixture` evaluates the log-sum-exp over the mixture and its derivatives.
-This module checks the arguments, chunks the work and sums eq. (10).
+and outer picks (the :class:`~policies.mi_selection.Design`); :mod:`policies.mi_draws`
+builds the tables of ``eps``; :mod:`policies.mi_kernel` evaluates the log-sum-exp over the
+mixture and its derivatives in one fused numba pass, :mod:`policies.mi_mixture` the same
+with numpy (the readable reference). This module checks the arguments, holds the design
+and sums eq. (10).
 """
 
 from __future__ import annotations
@@ -112,12 +124,14 @@ import numpy as np
 
 from slass_env.model.range_model import RangeModel
 
-from .mi_mixture import Components, point_terms, position_gradient
-from .mi_selection import merge_sources, outer_points, select_robots
+from .mi_kernel import row_terms_numba
+from .mi_mixture import row_terms
+from .mi_selection import Design, sample_design
 
 __all__ = [
     "DEFAULT_MC_OPTIONS",
     "DEFAULT_RANGE_MODEL",
+    "MutualInformationObjective",
     "mutual_information",
     "mutual_information_and_gradient",
 ]
@@ -134,41 +148,42 @@ DEFAULT_MC_OPTIONS: dict[str, Any] = {
     "merge_duplicates": True,
 }
 
+#: The evaluations of the design rows: the fused numba kernel, and its readable numpy reference.
+BACKENDS = {"numba": row_terms_numba, "numpy": row_terms}
+
 # --------------------------------------------------------------------------- helpers
 
 
-def _validate(
-    robot_positions: Any,
-    robot_weights: Any,
-    source_particles: Any,
-    source_weights: Any,
-    range_model: Any,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _positions(robot_positions: Any, m_r: int | None = None) -> np.ndarray:
+    x = np.asarray(robot_positions, dtype=np.float64)
+    if x.ndim != 3 or x.shape[2] != 2 or x.shape[0] < 1 or x.shape[1] < 1 or x.shape[0] != (m_r or x.shape[0]):
+        want = "(M_r, K, 2)" if m_r is None else f"({m_r}, K, 2)"
+        raise ValueError(f"robot_positions must have shape {want}, got {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError("robot_positions must be finite")
+    return x
+
+
+def _belief(
+    robot_weights: Any, source_particles: Any, source_weights: Any, range_model: Any, m_r: int | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Arrays as float64, after checking shapes, finiteness, signs and non-zero weights.
 
     The range model checks its own numbers (:class:`~slass_env.model.RangeModel`).
     """
     if not isinstance(range_model, RangeModel):
         raise TypeError(f"range_model must be a slass_env.model.RangeModel, got {type(range_model).__name__}")
-    x = np.asarray(robot_positions, dtype=np.float64)
     w = np.asarray(robot_weights, dtype=np.float64)
     s = np.asarray(source_particles, dtype=np.float64)
     ws = np.asarray(source_weights, dtype=np.float64)
-    if x.ndim != 3 or x.shape[2] != 2 or x.shape[0] < 1 or x.shape[1] < 1:
-        raise ValueError(f"robot_positions must have shape (M_r, K, 2), got {x.shape}")
-    m_r = x.shape[0]
-    if w.shape != (m_r,):
-        raise ValueError(f"robot_weights must have shape ({m_r},), got {w.shape}")
+    m_r = w.shape[0] if m_r is None and w.ndim == 1 and w.shape[0] >= 1 else m_r
+    if m_r is None or w.shape != (m_r,):
+        raise ValueError(f"robot_weights must have shape ({m_r or 'M_r'},), got {w.shape}")
     if s.ndim != 3 or s.shape[0] != m_r or s.shape[2] != 2 or s.shape[1] < 1:
         raise ValueError(f"source_particles must have shape ({m_r}, M_s, 2), got {s.shape}")
     if ws.shape != s.shape[:2]:
         raise ValueError(f"source_weights must have shape {s.shape[:2]}, got {ws.shape}")
-    for name, arr in (
-        ("robot_positions", x),
-        ("robot_weights", w),
-        ("source_particles", s),
-        ("source_weights", ws),
-    ):
+    for name, arr in (("robot_weights", w), ("source_particles", s), ("source_weights", ws)):
         if not np.all(np.isfinite(arr)):
             raise ValueError(f"{name} must be finite")
     if np.any(w < 0):
@@ -179,7 +194,7 @@ def _validate(
         raise ValueError("robot_weights are all zero")
     if np.any((w > 0) & ~(ws.sum(axis=1) > 0)):
         raise ValueError("source_weights are all zero for a robot particle of positive weight")
-    return x, w, s, ws
+    return w, s, ws
 
 
 def _options(mc_options: dict[str, Any]) -> dict[str, Any]:
@@ -195,52 +210,85 @@ def _options(mc_options: dict[str, Any]) -> dict[str, Any]:
     return opts
 
 
-def _evaluate(
-    robot_positions: Any,
-    robot_weights: Any,
-    source_particles: Any,
-    source_weights: Any,
-    range_model: RangeModel,
-    mc_options: dict[str, Any],
-    want_grad: bool,
-) -> tuple[float, np.ndarray | None]:
-    x, w, s, ws = _validate(robot_positions, robot_weights, source_particles, source_weights, range_model)
-    opts = _options(mc_options)
-    n_outer, n_draws = int(opts["n_outer"]), int(opts["n_draws"])
-    chunk = int(opts["chunk_elements"])
-    seed = int(opts["seed"])
-    k = x.shape[1]
-    idx, wt, slots = select_robots(w, int(opts["n_robot"]))
-    comp, cw, counts = merge_sources(s[idx], ws[idx], bool(opts["merge_duplicates"]))
-
-    # chunks of robot particles, and of points within a row if need be, so that the
-    # (points x components) array never exceeds chunk_elements entries
-    u_all = comp.shape[1]
-    rows = max(1, chunk // max(1, n_outer * n_draws * u_all))
-    total = 0.0
-    grad = np.zeros_like(x) if want_grad else None
-    for start in range(0, idx.size, rows):
-        sl = slice(start, start + rows)
-        nb = int(counts[sl].max())
-        c = Components(x[idx[sl]], comp[sl, :nb], cw[sl, :nb], range_model)
-        pidx, pw, eps = outer_points(cw[sl, :nb], counts[sl], slots[sl], n_outer, n_draws, k, seed)
-        block = max(1, chunk // (pidx.shape[0] * nb))
-        t = np.zeros(pidx.shape[0])
-        dt_mu = dt_var = 0.0
-        for p0 in range(0, pidx.shape[1], block):
-            pb = slice(p0, p0 + block)
-            t_b, dm, dv = point_terms(c, pidx[:, pb], pw[:, pb], eps[:, pb], want_grad)
-            t += t_b
-            if want_grad:
-                dt_mu = dt_mu + dm
-                dt_var = dt_var + dv
-        total += float(np.dot(wt[sl], c.h_w - t))
-        if want_grad:
-            grad[idx[sl]] += wt[sl, None, None] * position_gradient(c, dt_mu, dt_var, range_model)
-    return total, grad
-
-
 # --------------------------------------------------------------------------- public
+
+
+class MutualInformationObjective:
+    """Eq. (10) as a function of the robot positions, for one belief: the controller's objective (eq. 11).
+
+    The Monte Carlo sample design (robot particles, merged source components, sample
+    points and their draws; :func:`policies.mi_selection.sample_design`) depends on the
+    weights and source particles only. It is built once, at the first evaluation (for
+    that call's K), and reused by every later one, so an optimiser over the controls pays
+    only for the evaluation itself. ``objective.value(x)`` equals
+    ``mutual_information(x, robot_weights, source_particles, source_weights, ...)`` bit
+    for bit, and likewise for :meth:`value_and_gradient`.
+
+    Args:
+        robot_weights, source_particles, source_weights, range_model, **mc_options: as in
+            :func:`mutual_information`.
+        backend: ``"numba"`` (default), the fused kernel :mod:`policies.mi_kernel`, or
+            ``"numpy"``, its readable reference (:func:`policies.mi_mixture.row_terms`);
+            they agree to round-off (about 1e-13 relative).
+    """
+
+    def __init__(
+        self,
+        robot_weights: np.ndarray,
+        source_particles: np.ndarray,
+        source_weights: np.ndarray,
+        *,
+        range_model: RangeModel = DEFAULT_RANGE_MODEL,
+        backend: str = "numba",
+        **mc_options: Any,
+    ):
+        self._w, self._s, self._ws = _belief(robot_weights, source_particles, source_weights, range_model, None)
+        self._opts = _options(mc_options)
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {sorted(BACKENDS)}, got {backend!r}")
+        self._rows = BACKENDS[backend]
+        self.range_model = range_model
+        self._designs: dict[int, Design] = {}
+
+    def design(self, k: int) -> Design:
+        """The sample design for ``k`` robots (built on first use)."""
+        if k not in self._designs:
+            o = self._opts
+            self._designs[k] = sample_design(
+                self._w, self._s, self._ws, k, int(o["n_robot"]), int(o["n_outer"]), int(o["n_draws"]),
+                int(o["seed"]), bool(o["merge_duplicates"]),
+            )  # fmt: skip
+        return self._designs[k]
+
+    def _evaluate(self, robot_positions: Any, want_grad: bool) -> tuple[float, np.ndarray | None]:
+        x = _positions(robot_positions, self._w.shape[0])
+        d = self.design(x.shape[1])
+        values, g = self._rows(x[d.idx], d, self.range_model, want_grad, int(self._opts["chunk_elements"]))
+        total = float(np.dot(d.weight, values))
+        if not want_grad:
+            return total, None
+        grad = np.zeros_like(x)
+        grad[d.idx] = d.weight[:, None, None] * g
+        return total, grad
+
+    def value(self, robot_positions: np.ndarray) -> float:
+        """Eq. (10) at ``robot_positions (M_r, K, 2)``, as :func:`mutual_information`."""
+        return self._evaluate(robot_positions, False)[0]
+
+    def value_and_gradient(self, robot_positions: np.ndarray) -> tuple[float, np.ndarray]:
+        """Eq. (10) and its gradient, as :func:`mutual_information_and_gradient`."""
+        value, grad = self._evaluate(robot_positions, True)
+        assert grad is not None
+        return value, grad
+
+
+def _objective(robot_positions, robot_weights, source_particles, source_weights, range_model, mc_options):
+    x = _positions(robot_positions)
+    if np.shape(robot_weights) != (x.shape[0],):
+        raise ValueError(f"robot_weights must have shape ({x.shape[0]},), got {np.shape(robot_weights)}")
+    return x, MutualInformationObjective(
+        robot_weights, source_particles, source_weights, range_model=range_model, **mc_options
+    )
 
 
 def mutual_information(
@@ -268,7 +316,8 @@ def mutual_information(
 
     Returns:
         The estimate of ``sum_i w^(i) [H(p_i(z)) - sum_j w^(i,j) H(z | j)]``, a
-        deterministic function of the inputs.
+        deterministic function of the inputs. To evaluate one belief at many positions,
+        build a :class:`MutualInformationObjective` once.
 
     Raises:
         ValueError: naming the argument, on a shape mismatch, non-finite or negative
@@ -277,10 +326,8 @@ def mutual_information(
         TypeError: on an unknown Monte Carlo option, or a ``range_model`` that is not a
             :class:`~slass_env.model.RangeModel`.
     """
-    value, _ = _evaluate(
-        robot_positions, robot_weights, source_particles, source_weights, range_model, mc_options, want_grad=False
-    )
-    return value
+    x, objective = _objective(robot_positions, robot_weights, source_particles, source_weights, range_model, mc_options)
+    return objective.value(x)
 
 
 def mutual_information_and_gradient(
@@ -301,8 +348,5 @@ def mutual_information_and_gradient(
         particles the Monte Carlo subsample did not select have zero gradient. For controls ``c``
         applied to every robot particle (eq. 11), ``dI/dc_k = grad[:, k].sum(axis=0)``.
     """
-    value, grad = _evaluate(
-        robot_positions, robot_weights, source_particles, source_weights, range_model, mc_options, want_grad=True
-    )
-    assert grad is not None
-    return value, grad
+    x, objective = _objective(robot_positions, robot_weights, source_particles, source_weights, range_model, mc_options)
+    return objective.value_and_gradient(x)
