@@ -3,17 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
-from threadpoolctl import ThreadpoolController
 
 from slass_env.belief.resampling import systematic_select
 
 from .base import Decision, Policy
-from .mutual_information import mutual_information, mutual_information_and_gradient
+from .mi_ascent import quasi_newton_ascent
+from .mutual_information import MutualInformationObjective
 from .projection import feasible_directions
-
-#: BLAS threads fight over the small batched products of the objective (and with the other
-#: workers of a sweep): a decision runs on one BLAS thread, 2-8x faster on this 2-core machine.
-_BLAS = ThreadpoolController()
 
 
 class MIGradientPolicy(Policy):
@@ -22,7 +18,9 @@ class MIGradientPolicy(Policy):
     Objective (eq. 10-11): I(c) = sum_i w^(i) I(x0; z_{N+1,0} | robots = x^(i) + c), the
     belief read through ``belief.source_hypotheses()`` (for the RBPF every robot
     particle with its own source set; for the two-stage belief the robot estimate with
-    its single source set), evaluated by :func:`policies.mutual_information`.
+    its single source set), evaluated by one
+    :class:`policies.mutual_information.MutualInformationObjective` per decision (its sample
+    design is built once and shared by every evaluation of the decision).
 
     Variables: one heading per moving robot, c_k = step_length * u_k, ||u_k|| = 1
     (stopped robots keep c_k = 0).
@@ -41,7 +39,14 @@ class MIGradientPolicy(Policy):
            stopped robot only needs d_min, so it never locks the others out of the
            stop radius);
         3. a step that does not increase I is rejected and eta halved; the best feasible
-           controls seen are returned.
+           controls seen are returned;
+        4. the ascent stops early once the first-order gain of the next projected step,
+           ``g . (P(c + eta g) - c)``, is below ``tolerance`` (default 1e-4 nats, far
+           below the Monte Carlo error of the objective, about 0.02 nats RMS): the
+           previous decision's controls are usually already there, and a decision then
+           costs two evaluations instead of eight. ``tolerance=0`` always runs the
+           ``iterations`` steps.
+    Only the kept start needs the gradient: the other is evaluated by value.
     When the constraint cannot be met (robots already closer than d_min - 2 m), the
     projection takes the headings that maximise the smallest separation, and
     ``last_feasible`` is False for that cycle.
@@ -54,7 +59,14 @@ class MIGradientPolicy(Policy):
     name = "mi"
     requires_belief = "rbpf"
 
-    def __init__(self, iterations: int = 6, step_angle: float = 0.5, separation_margin: float = 1.0, **mc_options):
+    def __init__(
+        self,
+        iterations: int = 6,
+        step_angle: float = 0.5,
+        separation_margin: float = 1.0,
+        angle_tolerance: float = 0.01,
+        **mc_options,
+    ):
         if int(iterations) < 0:
             raise ValueError(f"iterations must be >= 0, got {iterations!r}")
         if not step_angle > 0:
@@ -63,7 +75,10 @@ class MIGradientPolicy(Policy):
             raise ValueError(f"separation_margin must be >= 0, got {separation_margin!r}")
         self.iterations = int(iterations)
         self.step_angle = float(step_angle)
+        if not angle_tolerance >= 0:
+            raise ValueError(f"angle_tolerance must be >= 0, got {angle_tolerance!r}")
         self.separation_margin = float(separation_margin)
+        self.angle_tolerance = float(angle_tolerance)
         self.mc_options = mc_options
         self.last_feasible = True
         self.last_mi = float("nan")
@@ -71,6 +86,8 @@ class MIGradientPolicy(Policy):
     def reset(self, config, seed=None) -> None:
         super().reset(config, seed)
         self._previous = None
+        self._curvature = None  # the ascent's estimate of -d2I/dtheta2, the next decision's warm start
+        self._curvature_moving = None
 
     def describe(self) -> dict:
         return {
@@ -78,6 +95,7 @@ class MIGradientPolicy(Policy):
             "iterations": self.iterations,
             "step_angle": self.step_angle,
             "separation_margin": self.separation_margin,
+            "angle_tolerance": self.angle_tolerance,
             **self.mc_options,
         }
 
@@ -86,10 +104,6 @@ class MIGradientPolicy(Policy):
         return belief.source_hypotheses()
 
     def _act(self, decision: Decision) -> np.ndarray:
-        with _BLAS.limit(limits=1, user_api="blas"):
-            return self._ascent(decision)
-
-    def _ascent(self, decision: Decision) -> np.ndarray:
         cfg = decision.config
         step = cfg.step_length
         moving = ~decision.stopped
@@ -99,44 +113,44 @@ class MIGradientPolicy(Policy):
         robots, _ = decision.belief.robot_estimate()
         source, _ = decision.belief.source_estimate()
         hyp_robots, hyp_w, src, src_w = self._hypotheses(decision.belief)
-        kw = dict(range_model=cfg.range_model, **self.mc_options)
+        mi = MutualInformationObjective(hyp_w, src, src_w, range_model=cfg.range_model, **self.mc_options)
 
         def project(c):
             return feasible_directions(robots, c, moving, cfg.d_min, step, self.separation_margin, as_controls=True)
 
-        def objective(c, grad=True):
-            x = hyp_robots + c[None]
-            if grad:
-                value, g = mutual_information_and_gradient(x, hyp_w, src, src_w, **kw)
-                g = g.sum(axis=0)
-                g[~moving] = 0.0
-                return value, g
-            return mutual_information(x, hyp_w, src, src_w, **kw), None
+        def objective(c):
+            value, g = mi.value_and_gradient(hyp_robots + c[None])
+            g = g.sum(axis=0)
+            g[~moving] = 0.0
+            return value, g
 
-        toward = project(source[None, :] - robots)
-        starts = [toward]
-        if self._previous is not None:
-            starts.append(project(np.where(moving[:, None], self._previous, 0.0)))
-        best_c, best_feasible = starts[0]
-        best_val, best_g = objective(best_c)
-        if len(starts) > 1:
-            val, g = objective(starts[1][0])
-            if val > best_val:
-                (best_c, best_feasible), best_val, best_g = starts[1], val, g
-        cur_c, cur_val, cur_g = best_c, best_val, best_g
-        chord = self.step_angle * step
-        for _ in range(self.iterations):
-            gmax = np.max(np.linalg.norm(cur_g, axis=1))
-            if not np.isfinite(gmax) or gmax <= 0:
-                break
-            cand, feasible = project(cur_c + (chord / gmax) * cur_g)
-            val, g = objective(cand)
-            if val > cur_val:
-                cur_c, cur_val, cur_g = cand, val, g
-                if val > best_val:
-                    best_c, best_val, best_feasible = cand, val, feasible
+        # the two starts; the one that is not kept needs no gradient
+        best_c, best_feasible = project(source[None, :] - robots)
+        if self._previous is None:
+            best_val, best_g = objective(best_c)
+        else:
+            prev_c, prev_feasible = project(np.where(moving[:, None], self._previous, 0.0))
+            prev_val, prev_g = objective(prev_c)
+            toward_val = mi.value(hyp_robots + best_c[None])
+            if prev_val > toward_val:
+                best_c, best_feasible, best_val, best_g = prev_c, prev_feasible, prev_val, prev_g
             else:
-                chord *= 0.5
+                best_val, best_g = objective(best_c)
+        warm = self._curvature if self._curvature_moving is not None and np.array_equal(
+            self._curvature_moving, moving
+        ) else None  # fmt: skip
+        (best_c, best_val, best_feasible), self._curvature = quasi_newton_ascent(
+            objective,
+            project,
+            (best_c, best_val, best_g, best_feasible),
+            moving,
+            step,
+            iterations=self.iterations,
+            trust=self.step_angle,
+            angle_tolerance=self.angle_tolerance,
+            curvature=warm,
+        )
+        self._curvature_moving = moving.copy()
         self._previous = best_c.copy()
         self.last_feasible = bool(best_feasible)
         self.last_mi = float(best_val)
