@@ -114,6 +114,27 @@ def merge_sources(s: np.ndarray, ws: np.ndarray, merge: bool) -> tuple[np.ndarra
 
 
 @nb.njit(cache=True, nogil=True)
+def _radix_argsort(key, order, spare, count):  # pragma: no cover - compiled
+    """Stable argsort of non-negative int64 ``key`` (LSD radix, 8 bits a pass): ``np.argsort(key, kind="stable")``."""
+    m = key.size
+    for i in range(m):
+        order[i] = i
+    for shift in range(0, 64, 8):
+        count[:] = 0
+        for i in range(m):
+            count[(key[order[i]] >> shift) & 255] += 1
+        total = 0
+        for d in range(256):
+            total, count[d] = total + count[d], total
+        for i in range(m):
+            d = (key[order[i]] >> shift) & 255
+            spare[count[d]] = order[i]
+            count[d] += 1
+        order, spare = spare, order
+    return order  # eight passes: the buffer it started in
+
+
+@nb.njit(cache=True, nogil=True)
 def _merge_rows(s, wn, merge, spread):  # pragma: no cover - compiled
     """:func:`merge_sources` after the weight normalisation, one row at a time (same keys, same order, same sums)."""
     b, m = wn.shape
@@ -122,6 +143,7 @@ def _merge_rows(s, wn, merge, spread):  # pragma: no cover - compiled
     counts = np.zeros(b, dtype=np.int64)
     bits = s.view(np.uint64)
     key = np.empty(m, dtype=np.int64)
+    order, spare, count = np.empty(m, dtype=np.int64), np.empty(m, dtype=np.int64), np.empty(256, dtype=np.int64)
     for r in range(b):
         lo_x, hi_x = s[r, :, 0].min(), s[r, :, 0].max()
         lo_y, hi_y = s[r, :, 1].min(), s[r, :, 1].max()
@@ -135,7 +157,7 @@ def _merge_rows(s, wn, merge, spread):  # pragma: no cover - compiled
             qy = np.int64(min(max((s[r, j, 1] - lo_y) * sc_y, 0.0), _MORTON_CELLS - 1.0))
             h = (bits[r, j, 0] * np.uint64(_HASH_X)) ^ (bits[r, j, 1] * np.uint64(_HASH_Y))
             key[j] = ((spread[qx] | (spread[qy] << 1)) << 43) | np.int64(h >> np.uint64(21))
-        order = np.argsort(key, kind="mergesort")
+        order = _radix_argsort(key, order, spare, count)
         g = -1
         for i in range(m):
             j = order[i]

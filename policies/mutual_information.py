@@ -165,7 +165,7 @@ def _positions(robot_positions: Any, m_r: int | None = None) -> np.ndarray:
 
 
 def _belief(
-    robot_weights: Any, source_particles: Any, source_weights: Any, range_model: Any, m_r: int | None
+    robot_weights: Any, source_particles: Any, source_weights: Any, range_model: Any
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Arrays as float64, after checking shapes, finiteness, signs and non-zero weights.
 
@@ -176,9 +176,9 @@ def _belief(
     w = np.asarray(robot_weights, dtype=np.float64)
     s = np.asarray(source_particles, dtype=np.float64)
     ws = np.asarray(source_weights, dtype=np.float64)
-    m_r = w.shape[0] if m_r is None and w.ndim == 1 and w.shape[0] >= 1 else m_r
-    if m_r is None or w.shape != (m_r,):
-        raise ValueError(f"robot_weights must have shape ({m_r or 'M_r'},), got {w.shape}")
+    if w.ndim != 1 or w.shape[0] < 1:
+        raise ValueError(f"robot_weights must have shape (M_r,), got {w.shape}")
+    m_r = w.shape[0]
     if s.ndim != 3 or s.shape[0] != m_r or s.shape[2] != 2 or s.shape[1] < 1:
         raise ValueError(f"source_particles must have shape ({m_r}, M_s, 2), got {s.shape}")
     if ws.shape != s.shape[:2]:
@@ -242,7 +242,7 @@ class MutualInformationObjective:
         backend: str = "numba",
         **mc_options: Any,
     ):
-        self._w, self._s, self._ws = _belief(robot_weights, source_particles, source_weights, range_model, None)
+        self._w, self._s, self._ws = _belief(robot_weights, source_particles, source_weights, range_model)
         self._opts = _options(mc_options)
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {sorted(BACKENDS)}, got {backend!r}")

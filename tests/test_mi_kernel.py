@@ -10,7 +10,13 @@ from test_mutual_information import MODEL, PAPER_COUNTS, make_belief
 from policies.mi_ascent import heading_gradient, quasi_newton_ascent
 from policies.mi_draws import common_draws
 from policies.mi_kernel import _exp_inplace
-from policies.mi_selection import merge_sources, merge_sources_numba, outer_points, select_robots
+from policies.mi_selection import (
+    merge_sources,
+    merge_sources_numba,
+    outer_points,
+    outer_points_numba,
+    select_robots,
+)
 from policies.mutual_information import (
     MutualInformationObjective,
     mutual_information,
@@ -128,14 +134,17 @@ def _outer_points_loop(cw, counts, slots, n_outer, n_draws, k, seed):
 
 
 @pytest.mark.parametrize("n_outer,n_draws", [(48, 2), (8, 4), (100, 2)])
-def test_outer_points_are_the_per_row_loop(n_outer, n_draws):
+def test_outer_points_numpy_and_numba_are_the_per_row_loop(n_outer, n_draws):
     for x, w, s, ws in _selection_cases():
         idx, _, slots = select_robots(w, 24)
         _, cw, counts = merge_sources(s[idx], ws[idx], True)
         ref = _outer_points_loop(cw, counts, slots, n_outer, n_draws, x.shape[1], 0)
-        out = outer_points(cw, counts, slots, n_outer, n_draws, x.shape[1], 0)
-        for a, b in zip(ref, out):
-            assert a.shape == b.shape and np.array_equal(a, b)
+        for out in (
+            outer_points(cw, counts, slots, n_outer, n_draws, x.shape[1], 0),
+            outer_points_numba(cw, counts, slots, n_outer, n_draws, x.shape[1], 0),
+        ):
+            for a, b in zip(ref, out):
+                assert a.shape == b.shape and np.array_equal(a, b)
 
 
 def test_objective_reuses_its_design_and_equals_the_functions_bit_for_bit():
