@@ -2,16 +2,23 @@
 
 For the paper's configurations (K = 1: 30x30, K = 2: 100x100, K = 3: 300x300) an episode of
 the Gymnasium env runs under the MI policy; on every cycle the policy's decision and the
-env's belief update (predict + update) are timed. Printed: medians, their ratio (issue
-target at K = 3: decision <= 10x update), and the tracemalloc peak of one decision. The
-two-stage policy on its own belief and flocking are timed the same way.
+env's belief update (predict + update) are timed, one after the other, so both see the
+same machine load. Printed: medians, their ratio (issue targets: decision <= 2x update at
+K = 3, <= 3x at K = 1, 2), the tracemalloc peak of one decision, and the numba compile
+time of the MI kernels (in a subprocess with an empty cache; later processes load the
+compiled kernels from numba's cache, the "first call" column). The two-stage policy on its
+own belief and flocking are timed the same way.
 
-    python -m benchmarks.bench_decision [--quick] [--cycles N]
+    python -m benchmarks.bench_decision [--quick] [--cycles N] [--no-compile]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
+import sys
+import tempfile
 import time
 import tracemalloc
 
@@ -20,6 +27,25 @@ import numpy as np
 from policies import Decision, make
 from slass_env import SLASSConfig
 from slass_env.envs.gym_env import SLASSEnv
+
+#: One MI decision at K = 3, run by a fresh interpreter (compiles or loads every MI kernel).
+_FIRST_DECISION = """
+import time
+t0 = time.perf_counter()
+import numpy as np
+from policies import Decision, make
+from slass_env import SLASSConfig
+from slass_env.envs.gym_env import SLASSEnv
+t1 = time.perf_counter()
+config = SLASSConfig.paper(3)
+env = SLASSEnv(config=config)
+obs, _ = env.reset(seed=0)
+policy = make("mi")
+policy.reset(config, seed=0)
+t2 = time.perf_counter()
+policy.act(Decision.from_env(env, obs))
+print(time.perf_counter() - t2)
+"""
 
 
 def _decision(env: SLASSEnv, obs) -> Decision:
@@ -31,6 +57,18 @@ def _decision(env: SLASSEnv, obs) -> Decision:
         cycle=env.core.world.cycle,
         config=env.config,
     )
+
+
+def first_decision_seconds(empty_cache: bool) -> float:
+    """Wall time of the first MI decision (K = 3) of a fresh process; with ``empty_cache`` numba compiles."""
+    env = dict(os.environ)
+    with tempfile.TemporaryDirectory() as cache:
+        if empty_cache:
+            env["NUMBA_CACHE_DIR"] = cache
+        out = subprocess.run(
+            [sys.executable, "-c", _FIRST_DECISION], env=env, capture_output=True, text=True, check=True
+        )
+    return float(out.stdout.strip().splitlines()[-1])
 
 
 def measure(policy_name: str, k: int, cycles: int, seed: int = 0) -> dict:
@@ -78,9 +116,14 @@ def measure(policy_name: str, k: int, cycles: int, seed: int = 0) -> dict:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="bench_decision", description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="fewer cycles")
-    p.add_argument("--cycles", type=int, default=None, help="cycles per measurement (default 40, quick 12)")
+    p.add_argument("--cycles", type=int, default=None, help="cycles per measurement (default 60, quick 15)")
+    p.add_argument("--no-compile", action="store_true", help="skip the two fresh-process measurements")
     args = p.parse_args(argv)
-    cycles = args.cycles or (12 if args.quick else 40)
+    cycles = args.cycles or (15 if args.quick else 60)
+    if not args.no_compile:
+        cold, warm = first_decision_seconds(empty_cache=True), first_decision_seconds(empty_cache=False)
+        print(f"First MI decision (K = 3) of a fresh process: {cold:.2f} s with an empty numba cache (JIT compile)")
+        print(f"                                              {warm:.2f} s with the kernels in numba's cache")
     print(f"\nControl decision vs RBPF predict+update, same run, medians over {cycles} cycles (paper configs)")
     print(f"{'policy':<10} {'K':>2} {'update ms':>10} {'decision ms':>12} {'ratio':>7} {'decision peak MB':>17}")
     for name, ks in (("mi", (1, 2, 3)), ("two-stage", (2,)), ("flocking", (2,))):
@@ -88,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
             m = measure(name, k, cycles)
             print(
                 f"{name:<10} {k:>2} {m['update_ms']:>10.2f} {m['decision_ms']:>12.2f} "
-                f"{m['decision_ms'] / m['update_ms']:>6.1f}x {m['peak_mb']:>17.1f}"
+                f"{m['decision_ms'] / m['update_ms']:>6.2f}x {m['peak_mb']:>17.1f}"
             )
     return 0
 

@@ -2,8 +2,11 @@
 
 Run as ``python -m benchmarks.bench_mi`` (from the repository root). For K = 1, 2, 3 at the
 paper's particle counts (M_r, M_s) = (30, 30), (100, 100), (300, 300) it prints, per
-realistic belief, the best and median wall time of one value-and-gradient evaluation
-and its peak traced memory (tracemalloc). Beliefs:
+realistic belief, the best and median wall time of one ``mutual_information_and_gradient``
+call (which builds the sample design), the median of one evaluation of a prepared
+:class:`~policies.mutual_information.MutualInformationObjective` (what the controller's
+ascent pays per step) by the numba kernel and by the numpy reference, all measured in
+turn in one run, and the call's peak traced memory (tracemalloc). Beliefs:
 
 * ``broad``: the initial belief, source particles uniform on [0, 150]^2, robot particles
   at the start formation (jittered by 1 m);
@@ -27,7 +30,11 @@ import tracemalloc
 
 import numpy as np
 
-from policies.mutual_information import DEFAULT_MC_OPTIONS, mutual_information_and_gradient
+from policies.mutual_information import (
+    DEFAULT_MC_OPTIONS,
+    MutualInformationObjective,
+    mutual_information_and_gradient,
+)
 from slass_env import RBPF, SLASSConfig
 from slass_env.model import measure, motion_step, unit_controls
 
@@ -75,19 +82,28 @@ def rbpf_belief(k: int, cycles: int = 15, seed: int = 0):
 
 
 def bench(belief, options, repeats: int = 15):
-    mutual_information_and_gradient(*belief, **options)  # warm-up (tables of draws, imports)
-    times = []
+    """(value, best call, median call, median prepared numba, median prepared numpy [s], peak call [bytes])."""
+    x, w, s, ws = belief
+    prepared = {b: MutualInformationObjective(w, s, ws, backend=b, **options) for b in ("numba", "numpy")}
+    mutual_information_and_gradient(*belief, **options)  # warm-up (tables of draws, numba cache, imports)
+    for objective in prepared.values():
+        objective.value_and_gradient(x)
+    calls, evals = [], {b: [] for b in prepared}
     for _ in range(repeats):
         t0 = time.perf_counter()
         value, _ = mutual_information_and_gradient(*belief, **options)
-        times.append(time.perf_counter() - t0)
+        calls.append(time.perf_counter() - t0)
+        for b, objective in prepared.items():
+            t0 = time.perf_counter()
+            objective.value_and_gradient(x)
+            evals[b].append(time.perf_counter() - t0)
     tracemalloc.start()
     try:
         mutual_information_and_gradient(*belief, **options)
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
-    return value, float(np.min(times)), float(np.median(times)), peak
+    return value, np.min(calls), np.median(calls), np.median(evals["numba"]), np.median(evals["numpy"]), peak
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -101,17 +117,17 @@ def main(argv: list[str] | None = None) -> int:
         key, _, val = arg.partition("=")
         options[key] = type(DEFAULT_MC_OPTIONS.get(key, 0))(val) if key != "merge_duplicates" else val == "True"
     print(f"Monte Carlo options: {dict(DEFAULT_MC_OPTIONS, **options)}")
-    head = f"{'K':>2} {'(M_r, M_s)':>11} {'belief':<24} {'MI [nats]':>9} {'best [ms]':>9}"
-    print(f"{head} {'median [ms]':>11} {'peak [MB]':>9}")
+    head = f"{'K':>2} {'(M_r, M_s)':>11} {'belief':<24} {'MI [nats]':>9} {'call best':>9} {'median':>7}"
+    print(f"{head} {'prepared numba':>14} {'numpy':>7} {'peak [MB]':>9}   (times in ms)")
     for k, (m_r, m_s) in PAPER_COUNTS.items():
         beliefs = {
             kind: synthetic(kind, k, m_r, m_s) for kind in ("broad", "concentrated-resampled", "multimodal-near")
         }
         beliefs["rbpf"] = rbpf_belief(k)
         for name, belief in beliefs.items():
-            value, best, median, peak = bench(belief, options, repeats)
-            row = f"{k:>2} {str((m_r, m_s)):>11} {name:<24} {value:9.4f} {best * 1e3:9.2f}"
-            print(f"{row} {median * 1e3:11.2f} {peak / 1e6:9.2f}")
+            value, best, median, numba, numpy_, peak = bench(belief, options, repeats)
+            row = f"{k:>2} {str((m_r, m_s)):>11} {name:<24} {value:9.4f} {best * 1e3:9.2f} {median * 1e3:7.2f}"
+            print(f"{row} {numba * 1e3:14.2f} {numpy_ * 1e3:7.2f} {peak / 1e6:9.2f}")
     return 0
 
 
