@@ -16,7 +16,9 @@ caller's ``project``. A step that does not increase ``I`` is rejected and the ca
 The ascent stops when the Newton step, or the step left after the projection, is below
 ``angle_tolerance`` radians per robot.
 ``B`` is returned to be the warm start of the next decision, whose objective has nearly
-the same curvature: a decision then usually takes one step.
+the same curvature: a decision then usually takes one step. A ``B`` that no step of the
+decision updated is returned times 0.8, so that a stale, too stiff curvature (Newton steps
+below the tolerance) cannot freeze the headings.
 """
 
 from __future__ import annotations
@@ -87,6 +89,7 @@ def quasi_newton_ascent(
     if not np.all(np.isfinite(grad)) or not np.any(grad):
         return best, curvature
     b = curvature if _usable(curvature, idx.size) else np.eye(idx.size) * (np.max(np.abs(grad)) / trust)
+    updated = False
     for _ in range(iterations):
         s = np.linalg.solve(b, grad)
         size = np.max(np.abs(s))
@@ -114,7 +117,10 @@ def quasi_newton_ascent(
         if sy > 1e-12 * np.linalg.norm(taken) * np.linalg.norm(y):
             bs = b @ taken
             b = b - np.outer(bs, bs) / float(taken @ bs) + np.outer(y, y) / sy
+            updated = True
         cur_c, cur_val, grad = cand, val, new_grad
         if val > best[1]:
             best = (cand, val, cand_feasible)
-    return best, b
+    # a curvature that no step has checked is relaxed for the next decision: a stale, too
+    # large B (Newton steps below the tolerance) would otherwise never be corrected
+    return best, (b if updated else 0.8 * b)

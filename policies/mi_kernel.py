@@ -4,8 +4,8 @@ Computes, per selected robot particle ``b``, what :func:`policies.mi_mixture.row
 computes with numpy (the readable reference, compared in ``tests/test_mi_kernel.py``):
 ``I_b = H(W_b) - T_b`` with ``T_b = sum_p pw_p (log p_b(z_p) - log(w_j N_j(z_p)))`` at
 the sample points ``z_p = mu_j + sqrt(v_j) eps_p`` of eq. (10), and ``dI_b / dx_b`` through
-the range model of eq. (1). The differences to the reference are round-off (about 1e-15
-relative):
+the range model of eq. (1). The differences to the reference are round-off (below 1e-12
+relative, tested):
 
 * the log-sum-exp runs over the row's own merged components, not its padding (the
   reference's padding terms are exp(-700) ~ 1e-304 of the largest);
@@ -14,11 +14,16 @@ relative):
   own ``exp`` is a scalar libm call);
 * sums run in another order (vectorised).
 
-One point at a time, the loops run over the row's components (contiguous, k-major
-``(K, U)`` arrays): the exponents, their ``exp``, the sums ``p(z)`` and ``dp/dz``, then,
-with the responsibility ``gamma_j = e_j / sum e`` known, the responsibility-weighted
-moments of the gradient are added in place. Nothing of size (points x components) is
-stored, so memory is O(K U) per row whatever ``chunk_elements`` is.
+Four points at a time, the loops run over the row's U components (contiguous, k-major
+``(K, U)`` arrays): the exponents ``L_pj - shift_p``, their ``exp``, the sums giving
+``p(z_p)`` and ``d log p / dz``, then, with the responsibilities ``gamma_pj = e_pj /
+sum_j e_pj`` known, the responsibility-weighted moments of the gradient are added in
+place. Nothing of size (points x components) is stored: memory is O(K U) per row,
+whatever ``chunk_elements`` is. The sample design (:class:`policies.mi_selection.Design`)
+comes in as built; only the robot positions change between calls.
+
+Compiled with ``cache=True``: the first process on a machine compiles (about 10 s on
+this 2-core machine, ``benchmarks/bench_decision.py``); later ones load the cache.
 """
 
 from __future__ import annotations
@@ -150,7 +155,7 @@ def _row(
 ):  # pragma: no cover - compiled
     """I_b = H(W) - T of one robot particle (returned), and dI_b/dx_b into ``grad_out`` (K, 2) if ``want_grad``.
 
-    Workspace: ``f`` (12, K, U) (see :func:`_components`; f[8:12] accumulate dT/dmu,
+    Workspace: ``f`` (13, K, U) (see :func:`_components`; f[8:12] accumulate dT/dmu,
     dT/dvar and the moments gz, gzz), ``v`` (3, U) (lj, g1, lc), ``ebuf`` and ``bits`` (4 U),
     ``zc`` (K, 4), ``lane`` (5, 4). Points are taken four at a time, so that every pass over
     the components serves four points; a last incomplete group is padded with weight 0.
@@ -159,11 +164,8 @@ def _row(
     h_w, lc_max = _components(x, comp, cw, u, alpha0, alpha, s2, floor, f, v[0], v[2])
     inv_v, muc, muv, nhalf_iv, sd = f[4], f[5], f[6], f[7], f[12]
     dt_mu, dt_var, gz, gzz = f[8], f[9], f[10], f[11]
-    lj, g1, lc = (
-        v[0],
-        v[1],
-        v[2],
-    )  # g1, gz, gzz: sum_p pw_p gamma_pj (1, z_p, z_p^2), the moments of dT/d(mu, var) at fixed z
+    # g1, gz, gzz: sum_p pw_p gamma_pj (1, z_p, z_p^2), the moments of dT/d(mu, var) at fixed z
+    lj, g1, lc = v[0], v[1], v[2]
     for j in range(u):
         g1[j] = 0.0
     for kk in range(k):
