@@ -237,3 +237,20 @@ def test_quasi_newton_keeps_stopped_robots_and_never_returns_a_worse_value():
         objective, project, (c0, v0, g0, True), moving, 1.0, iterations=1, trust=3.0, angle_tolerance=1e-3
     )
     assert value >= v0
+
+
+# --------------------------------------------------------------------------- the policy
+
+
+def test_mi_policy_options_and_same_seed_same_episode():
+    import policies
+    import slass_env
+
+    with pytest.raises(ValueError, match="angle_tolerance"):
+        policies.make("mi", angle_tolerance=-1.0)
+    assert policies.make("mi", angle_tolerance=0.02).describe()["angle_tolerance"] == 0.02
+    config = slass_env.SLASSConfig(num_robots=2, max_cycles=25)
+    a, b = (policies.run_episode(config, policies.make("mi"), seed=5) for _ in range(2))
+    assert np.array_equal(np.array(a.true_positions), np.array(b.true_positions))
+    assert np.array_equal(np.array(a.source_estimates), np.array(b.source_estimates))
+    assert all(a.planned_feasible)
