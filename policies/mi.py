@@ -113,7 +113,10 @@ class MIGradientPolicy(Policy):
         robots, _ = decision.belief.robot_estimate()
         source, _ = decision.belief.source_estimate()
         hyp_robots, hyp_w, src, src_w = self._hypotheses(decision.belief)
-        mi = MutualInformationObjective(hyp_w, src, src_w, range_model=cfg.range_model, **self.mc_options)
+        # the filter's own belief: its values need no second scan (the filter reports its health)
+        mi = MutualInformationObjective(
+            hyp_w, src, src_w, range_model=cfg.range_model, check_values=False, **self.mc_options
+        )
 
         def project(c):
             return feasible_directions(robots, c, moving, cfg.d_min, step, self.separation_margin, as_controls=True)

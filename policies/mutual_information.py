@@ -165,9 +165,9 @@ def _positions(robot_positions: Any, m_r: int | None = None) -> np.ndarray:
 
 
 def _belief(
-    robot_weights: Any, source_particles: Any, source_weights: Any, range_model: Any
+    robot_weights: Any, source_particles: Any, source_weights: Any, range_model: Any, check_values: bool = True
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Arrays as float64, after checking shapes, finiteness, signs and non-zero weights.
+    """Arrays as float64, after checking shapes and (``check_values``) finiteness, signs and non-zero weights.
 
     The range model checks its own numbers (:class:`~slass_env.model.RangeModel`).
     """
@@ -183,6 +183,8 @@ def _belief(
         raise ValueError(f"source_particles must have shape ({m_r}, M_s, 2), got {s.shape}")
     if ws.shape != s.shape[:2]:
         raise ValueError(f"source_weights must have shape {s.shape[:2]}, got {ws.shape}")
+    if not check_values:
+        return w, s, ws
     for name, arr in (("robot_weights", w), ("source_particles", s), ("source_weights", ws)):
         if not np.all(np.isfinite(arr)):
             raise ValueError(f"{name} must be finite")
@@ -230,6 +232,10 @@ class MutualInformationObjective:
         backend: ``"numba"`` (default), the fused kernel :mod:`policies.mi_kernel`, or
             ``"numpy"``, its readable reference (:func:`policies.mi_mixture.row_terms`);
             they agree to round-off (about 1e-13 relative).
+        check_values: with False, only the shapes are checked, not the values (finite,
+            non-negative, non-zero sums), which saves a pass over the particles; for a
+            caller that knows its belief valid, like the controller on its own filter.
+            Invalid values then give a NaN or meaningless result instead of an error.
     """
 
     def __init__(
@@ -240,9 +246,10 @@ class MutualInformationObjective:
         *,
         range_model: RangeModel = DEFAULT_RANGE_MODEL,
         backend: str = "numba",
+        check_values: bool = True,
         **mc_options: Any,
     ):
-        self._w, self._s, self._ws = _belief(robot_weights, source_particles, source_weights, range_model)
+        self._w, self._s, self._ws = _belief(robot_weights, source_particles, source_weights, range_model, check_values)
         self._opts = _options(mc_options)
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {sorted(BACKENDS)}, got {backend!r}")

@@ -159,6 +159,7 @@ def test_objective_reuses_its_design_and_equals_the_functions_bit_for_bit():
         )
     assert objective.value(x) == v and np.array_equal(objective.value_and_gradient(x)[1], g)
     assert objective.design(3) is objective.design(3)
+    assert MutualInformationObjective(w, s, ws, check_values=False).value(x) == v  # the same, unchecked
     with pytest.raises(ValueError, match="robot_positions"):
         objective.value(x[:10])
     with pytest.raises(ValueError, match="backend"):
