@@ -100,9 +100,10 @@ definition) on broad (uniform), concentrated and multimodal beliefs, close, spre
 near-source robot layouts, with and without resampling duplicates, at the paper's
 particle counts (30, 30) K = 1, (100, 100) K = 2, (300, 300) K = 3: every error is below
 half the tolerance max(5 %, 0.05 nats), RMS about 0.015-0.02 nats. On this 2-core
-machine one value-and-gradient evaluation of a prepared objective takes about 0.1, 0.45
-and 1.8 ms at K = 1, 2, 3 (the value alone about two thirds of that); building the
-design adds about 0.1, 0.25 and 0.6 ms; a call peaks below 1 MB. The first call of a
+machine one value-and-gradient evaluation of a prepared objective takes about 0.2,
+0.3-0.9 and 0.7-2.4 ms at K = 1, 2, 3 (the value alone about two thirds of that, the
+numpy reference 3-4 times as long); a one-shot call, the design included, about 0.45,
+0.7-1.4 and 1.5-3.3 ms; a call peaks below 1 MB. The first call of a
 process loads the compiled kernels from numba's cache (or compiles them, a few seconds,
 once per machine) and builds the ``n_robot`` tables of draws (~0.4 ms each). For
 comparison the zeroth-order Taylor form (log p at the component means) under-estimates
