@@ -77,9 +77,9 @@ def measure(policy_name: str, k: int, cycles: int, seed: int = 0) -> dict:
     env = SLASSEnv(config=config)
     obs, _ = env.reset(seed=seed)
     policy.reset(config, seed=seed)
-    belief = env.belief
+    belief = env.core.batch.belief  # the filter the env steps (its N = 1 batch)
     decide, update = [], []
-    real_update, real_predict = belief.update, belief.predict
+    real_update, real_predict = belief._update, belief._predict
 
     def timed(fn):
         def wrapper(*a, **kw):
@@ -89,7 +89,7 @@ def measure(policy_name: str, k: int, cycles: int, seed: int = 0) -> dict:
 
         return wrapper
 
-    belief.update, belief.predict = timed(real_update), timed(real_predict)
+    belief._update, belief._predict = timed(real_update), timed(real_predict)
     peak = 0.0
     for n in range(cycles):
         d = _decision(env, obs)
@@ -105,6 +105,8 @@ def measure(policy_name: str, k: int, cycles: int, seed: int = 0) -> dict:
         if term or trunc:
             break
     # update holds predict and update times in turn: pair them into one cycle
+    if len(update) < 2:
+        raise RuntimeError("the env's filter steps were not timed")
     cycle_times = np.add(update[0::2][: len(update) // 2], update[1::2][: len(update) // 2])
     return {
         "decision_ms": float(np.median(decide) * 1e3),
