@@ -48,17 +48,6 @@ print(time.perf_counter() - t2)
 """
 
 
-def _decision(env: SLASSEnv, obs) -> Decision:
-    return Decision(
-        observation=obs,
-        agent_observations=tuple(env.core.agent_observations()),
-        belief=env.belief,
-        stopped=np.array(env.stopped),
-        cycle=env.core.world.cycle,
-        config=env.config,
-    )
-
-
 def first_decision_seconds(empty_cache: bool) -> float:
     """Wall time of the first MI decision (K = 3) of a fresh process; with ``empty_cache`` numba compiles."""
     env = dict(os.environ)
@@ -92,7 +81,7 @@ def measure(policy_name: str, k: int, cycles: int, seed: int = 0) -> dict:
     belief._update, belief._predict = timed(real_update), timed(real_predict)
     peak = 0.0
     for n in range(cycles):
-        d = _decision(env, obs)
+        d = Decision.from_env(env, obs)
         if n == 1:  # one decision under tracemalloc (slower, so not in the timings)
             tracemalloc.start()
             policy.act(d)

@@ -379,7 +379,7 @@ def test_non_finite_inputs_raise(index, name):
 
 
 def test_bad_options_raise():
-    with pytest.raises(TypeError, match="n_samples"):
+    with pytest.raises(ValueError, match="n_samples"):
         mutual_information(*_good(), n_samples=3)
     with pytest.raises(ValueError, match="n_draws"):
         mutual_information(*_good(), n_draws=3)

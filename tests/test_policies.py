@@ -13,17 +13,6 @@ from slass_env import SLASSConfig
 from slass_env.envs.gym_env import SLASSEnv
 
 
-def _decision(env: SLASSEnv, obs) -> Decision:
-    return Decision(
-        observation=obs,
-        agent_observations=tuple(env.core.agent_observations()),
-        belief=env.belief,
-        stopped=np.array(env.stopped),
-        cycle=env.core.world.cycle,
-        config=env.config,
-    )
-
-
 def _planned_ok(rec, d_min):
     """The planned positions (estimates + controls) kept d_min on every cycle: the policy said so."""
     return all(rec.planned_feasible)
@@ -83,7 +72,7 @@ def test_flocking_heads_straight_for_the_estimate():
     pol = make("flocking")
     pol.reset(env.config, seed=0)
     for _ in range(30):
-        d = pol.act(_decision(env, obs))
+        d = pol.act(Decision.from_env(env, obs))
         robots, _ = env.belief.robot_estimate()
         source, _ = env.belief.source_estimate()
         want = (source - robots) / np.linalg.norm(source - robots, axis=1, keepdims=True)
@@ -156,5 +145,5 @@ def test_stopped_robots_get_zero_controls():
             break
         obs, *_ = env.step(np.array([-1.0, 0.0, 0.0, 0.0], dtype=np.float32))
     assert env.stopped[0] and not env.stopped[1]
-    d = pol.act(_decision(env, obs))
+    d = pol.act(Decision.from_env(env, obs))
     assert np.array_equal(d[0], [0.0, 0.0]) and np.linalg.norm(d[1]) > 0.99

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import os
 import sys
-import tracemalloc
 
 import numpy as np
 import pytest
@@ -893,18 +892,9 @@ def test_two_stage_is_used_by_the_estimator_field():
 # ================================================================ (g) memory
 @pytest.mark.parametrize("cls", FILTERS)
 def test_memory_k3_paper(cls):
+    from benchmarks.bench_filter import memory_peak
+
     cfg = SLASSConfig.paper(3)
     log, truth, src = simulate(cfg, seed=0, n_cycles=3)
-    tracemalloc.start()
-    try:
-        f = cls(cfg, 0)
-        for c, z_src, z_rr in log:
-            if c is not None:
-                f.predict(c)
-            f.update(z_src, z_rr)
-            f.source_estimate()
-            f.robot_estimate()
-        _, peak = tracemalloc.get_traced_memory()
-    finally:
-        tracemalloc.stop()
-    assert peak < 100 * 2**20, f"peak {peak / 2**20:.1f} MB"
+    peak = memory_peak(cls, cfg, log)
+    assert peak < 100, f"peak {peak:.1f} MB"

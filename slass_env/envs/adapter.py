@@ -9,6 +9,7 @@ from ..belief.base import Belief
 from ..model.config import SLASSConfig
 from ..task.core import SLASSCore
 from .render import Renderer
+from .truth import truth_view
 
 
 class CoreAdapter:
@@ -40,29 +41,14 @@ class CoreAdapter:
         """The belief object (:class:`slass_env.RBPF` or :class:`slass_env.TwoStageFilter`)."""
         return self.core.belief
 
-    @property
-    def true_robot_positions(self) -> np.ndarray:
-        """Ground truth (K, 2), a read-only copy: for evaluation, never for observations."""
-        return _frozen(self.core.world.robot_positions)
-
-    @property
-    def true_source_position(self) -> np.ndarray:
-        """Ground truth (2,), a read-only copy."""
-        return _frozen(self.core.world.source_position)
-
-    @property
-    def stopped(self) -> np.ndarray:
-        """(K,) robots that have stopped within the stop radius, a read-only copy."""
-        return _frozen(self.core.world.stopped)
+    true_robot_positions = truth_view(
+        "robot_positions", "Ground truth (K, 2), a read-only copy (for evaluation, not observations)."
+    )
+    true_source_position = truth_view("source_position", "Ground truth (2,), a read-only copy.")
+    stopped = truth_view("stopped", "(K,) robots that have stopped within the stop radius, a read-only copy.")
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
         if self._renderer is not None:  # a matplotlib figure does not pickle: the copy draws anew
             state["_renderer"] = Renderer(self.render_mode, self.metadata["render_fps"])
         return state
-
-
-def _frozen(a: np.ndarray) -> np.ndarray:
-    c = np.array(a, copy=True)
-    c.flags.writeable = False
-    return c

@@ -17,6 +17,7 @@ from ..belief.registry import belief_view
 from ..model.checks import check_array
 from ..model.config import SLASSConfig
 from ..task.batched_core import BatchedCore, check_env_options
+from .truth import truth_view
 from .vector_info import vector_info
 
 if TYPE_CHECKING:
@@ -303,23 +304,6 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
         """Env ``i``'s belief as a read-only single-env view (:class:`slass_env.RBPF`, ...)."""
         return belief_view(self.config.belief, self.core.belief, int(i))
 
-    @property
-    def true_robot_positions(self) -> np.ndarray:
-        """Ground truth (N, K, 2), a read-only copy: for evaluation, never for observations."""
-        return _frozen(self.core.world.robot_positions)
-
-    @property
-    def true_source_position(self) -> np.ndarray:
-        """Ground truth (N, 2), a read-only copy."""
-        return _frozen(self.core.world.source_position)
-
-    @property
-    def stopped(self) -> np.ndarray:
-        """(N, K) robots that have stopped within the stop radius, a read-only copy."""
-        return _frozen(self.core.world.stopped)
-
-
-def _frozen(a: np.ndarray) -> np.ndarray:
-    c = np.array(a, copy=True)
-    c.flags.writeable = False
-    return c
+    true_robot_positions = truth_view("robot_positions", "Ground truth (N, K, 2), a read-only copy (evaluation only).")
+    true_source_position = truth_view("source_position", "Ground truth (N, 2), a read-only copy.")
+    stopped = truth_view("stopped", "(N, K) robots that have stopped within the stop radius, a read-only copy.")
