@@ -395,7 +395,7 @@ def test_range_model_is_one_value_object():
     with pytest.raises(TypeError, match="range_model"):
         mutual_information(*belief, range_model=(0.5, 1.2, 0.3, 0.05))
     for loose in ("sigma2", "sigma_z2", "alpha0", "variance_floor"):  # the old loose scalars are rejected
-        with pytest.raises(TypeError, match=loose):
+        with pytest.raises(ValueError, match=loose):
             mutual_information(*belief, **{loose: 0.1})
     # its numbers are checked where it is built
     with pytest.raises(ValueError, match="variance_floor"):
