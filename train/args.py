@@ -24,6 +24,7 @@ class RunArgs:
     progress: bool = arg(True, "show a tqdm progress bar")
     torch_deterministic: bool = arg(True, "torch.use_deterministic_algorithms (same seed -> same weights)")
     checkpoint_freq: int = arg(50_000, "save a checkpoint every this many timesteps (0: never)")
+    resume: bool = arg(False, "continue the run in <out>/<run_name> from its latest checkpoint (if any)")
 
 
 @dataclass

@@ -176,3 +176,20 @@ class SeededEvalCallback(BaseCallback):
         if self.verbose:
             print(f"[eval @ {self.num_timesteps}] " + json.dumps(res), file=sys.stderr)
         return res
+
+    def state(self) -> dict:
+        """What a resumed run needs (:mod:`train.resume`): history, best score and timestep."""
+        return {"history": self.history, "best_score": self.best_score, "best_timestep": self.best_timestep}
+
+    def restore(self, state: dict | None, timesteps: int) -> None:
+        """Continue from a checkpoint's :meth:`state` at ``timesteps``; the best weights are
+        read back from ``best_path``."""
+        from stable_baselines3.common.save_util import load_from_zip_file
+
+        if state:
+            self.history = list(state["history"])
+            self.best_score = float(state["best_score"])
+            self.best_timestep = state["best_timestep"]
+            if self.best_timestep is not None and self.best_path is not None and Path(self.best_path).exists():
+                self.best_state = load_from_zip_file(str(self.best_path), device="cpu")[1]["policy"]
+        self._next = (int(timesteps) // self.eval_freq + 1) * self.eval_freq if self.eval_freq > 0 else 0

@@ -52,10 +52,11 @@ def run_training(
     Returns ``{"model", "run_dir", "model_path", "metadata"}`` (``model_path``: the shipped
     agent's ``.pt``, e.g. ``run_dir/best_model.pt``).
     """
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+    from stable_baselines3.common.callbacks import CallbackList
 
     from train.evaluation import SeededEvalCallback, TqdmCallback, common_eval_sets
     from train.record import run_metadata, write_record
+    from train.resume import ResumableCheckpoint, restore
 
     seed_everything(args.seed, args.torch_deterministic)
     run_name = args.run_name or f"{algo.lower()}_{route}_K{args.num_robots}_s{args.seed}"
@@ -67,29 +68,38 @@ def run_training(
     venv = make_venv(args, config)
     model = make_model(args, venv)
 
-    callbacks = [TqdmCallback(disable=not args.progress, desc=run_name)]
-    if args.checkpoint_freq > 0:
-        callbacks.append(
-            CheckpointCallback(
-                save_freq=max(args.checkpoint_freq // venv.num_envs, 1),
-                save_path=str(run_dir / "checkpoints"),
-                name_prefix=algo.lower(),
-            )
-        )
+    resumed = restore(model, run_dir / "checkpoints") if args.resume else None
+    done = model.num_timesteps if resumed else 0
+    seconds_before = float(resumed["train_seconds"]) if resumed else 0.0
+
     eval_cb = None
     if args.eval_freq > 0 and args.n_eval_episodes > 0:
         eval_cb = SeededEvalCallback(route, common_eval_sets(args), args.eval_freq, run_dir / "best_model.zip")
-        callbacks.append(eval_cb)
+        if resumed:
+            eval_cb.restore(resumed["eval"], done)
+    callbacks = [TqdmCallback(disable=not args.progress, desc=run_name)]
+    if eval_cb is not None:
+        callbacks.append(eval_cb)  # before the checkpoint, so that a checkpoint holds the evaluation of its step
+    if args.checkpoint_freq > 0:
+        callbacks.append(
+            ResumableCheckpoint(
+                args.checkpoint_freq // venv.num_envs, run_dir / "checkpoints", algo.lower(), eval_cb, seconds_before
+            )
+        )
 
     t0 = time.perf_counter()
-    model.learn(
-        total_timesteps=args.total_timesteps, callback=CallbackList(callbacks), tb_log_name=run_name, progress_bar=False
+    model.learn(  # 0 steps left (a resumed run that had reached its total): only the callbacks' set-up
+        total_timesteps=max(args.total_timesteps - done, 0),
+        callback=CallbackList(callbacks),
+        tb_log_name=run_name,
+        reset_num_timesteps=resumed is None,
+        progress_bar=False,
     )
-    train_seconds = time.perf_counter() - t0
+    train_seconds = seconds_before + time.perf_counter() - t0
     model.save(str(run_dir / "final_model.zip"))  # SB3 checkpoints (.zip) to resume training; agents: .pt
     if eval_cb is not None:
         eval_cb.run_eval()  # the final evaluation; also updates best_model.zip if the final model is best
-    total_seconds = time.perf_counter() - t0
+    total_seconds = seconds_before + time.perf_counter() - t0
     venv.close()
 
     best_state = eval_cb.best_state if eval_cb is not None else None
@@ -107,6 +117,7 @@ def run_training(
         argv=argv,
         seconds=(total_seconds, train_seconds),
     )
+    metadata["resumed_from"] = int(resumed["timesteps"]) if resumed else None
     model_path = write_record(run_dir, model, metadata, best_state, args.ship_as)
     print(f"{run_name}: {model.num_timesteps} timesteps in {total_seconds:.0f} s; model {model_path}", file=sys.stderr)
     return {"model": model, "run_dir": run_dir, "model_path": model_path, "metadata": metadata}

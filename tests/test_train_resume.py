@@ -1,0 +1,90 @@
+"""``slass train ... --resume``: a run killed mid-way continues from its latest checkpoint."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from test_train import params, same_params, tiny_args  # noqa: E402
+
+from train import ppo_central, sac_central  # noqa: E402
+from train.envs import train_config  # noqa: E402
+from train.resume import restore  # noqa: E402
+
+
+@pytest.mark.parametrize("module", [sac_central, ppo_central])
+def test_resume_continues_the_checkpointed_weights_optimiser_and_history(module, tmp_path):
+    first = tiny_args(module, tmp_path, run_name="run", checkpoint_freq=64, eval_freq=64, num_envs=4)
+    a = module.train(first)["model"]
+    state = json.loads((tmp_path / "run" / "checkpoints" / "state.json").read_text())
+    assert 0 < state["timesteps"] <= a.num_timesteps and state["eval"]["history"]
+    # a fresh model restored from the checkpoint holds its weights and step count
+    fresh = module.make_model(first, module.make_venv(first, train_config(first)))
+    restored = restore(fresh, tmp_path / "run" / "checkpoints")
+    assert restored["timesteps"] == fresh.num_timesteps == state["timesteps"]
+    ckpt = module.make_model(first, fresh.get_env())
+    ckpt.set_parameters(str(tmp_path / "run" / "checkpoints" / state["model"]))
+    assert same_params(params(fresh), params(ckpt))
+    if module is sac_central:
+        # every transition but the step being taken (SB3 stores it after the callbacks)
+        stored = fresh.replay_buffer.size() * first.num_envs
+        assert state["timesteps"] - first.num_envs <= stored <= state["timesteps"]
+        from stable_baselines3.common.save_util import load_from_zip_file
+
+        saved = load_from_zip_file(str(tmp_path / "run" / "checkpoints" / state["model"]))[2]["log_ent_coef"]
+        assert float(fresh.log_ent_coef.detach()) == float(saved.detach()) != 0.0  # the tuned entropy coefficient too
+    more = dataclasses.replace(first, total_timesteps=3 * a.num_timesteps, resume=True)
+    out = module.train(more)
+    meta = json.loads((tmp_path / "run" / "metadata.json").read_text())
+    assert meta["resumed_from"] == state["timesteps"]
+    assert out["model"].num_timesteps >= more.total_timesteps
+    assert len(meta["eval_history"]) > len(state["eval"]["history"])  # the history went on
+    assert meta["eval_history"][: len(state["eval"]["history"])] == state["eval"]["history"]
+
+
+def test_resume_refuses_a_checkpoint_of_another_model(tmp_path):
+    sac_central.train(tiny_args(sac_central, tmp_path, run_name="run", checkpoint_freq=64, num_envs=4))
+    other = tiny_args(sac_central, tmp_path, run_name="run", num_robots=3, resume=True, num_envs=4)
+    with pytest.raises(ValueError, match="does not fit"):
+        sac_central.train(other)
+
+
+def test_resume_without_a_checkpoint_starts_afresh(tmp_path):
+    out = sac_central.train(tiny_args(sac_central, tmp_path, run_name="run", resume=True, num_envs=4))
+    assert json.loads((out["run_dir"] / "metadata.json").read_text())["resumed_from"] is None
+
+
+@pytest.mark.slow
+def test_a_killed_run_resumes_and_finishes(tmp_path):
+    cmd = [sys.executable, "-m", "slass_cli", "train", "sac", "--out", str(tmp_path), "--run-name", "run",
+           "--num-robots", "2", "--num-robot-particles", "10", "--num-source-particles", "10", "--max-cycles", "50",
+           "--num-envs", "4", "--learning-starts", "100", "--batch-size", "32", "--buffer-size", "5000",
+           "--net-arch", "16", "16", "--eval-freq", "0", "--checkpoint-freq", "200", "--no-progress",
+           "--total-timesteps", "1000000"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    state_path = tmp_path / "run" / "checkpoints" / "state.json"
+    deadline = time.time() + 240
+    while not (state_path.exists() and json.loads(state_path.read_text())["timesteps"] >= 400):
+        assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+        assert time.time() < deadline, "no checkpoint within 240 s"
+        time.sleep(0.5)
+    os.killpg(proc.pid, signal.SIGKILL)  # the real fault: no clean-up runs
+    proc.wait()
+    reached = json.loads(state_path.read_text())["timesteps"]
+    total = reached + 200
+    cmd[cmd.index("1000000")] = str(total)
+    res = subprocess.run([*cmd, "--resume"], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    meta = json.loads((tmp_path / "run" / "metadata.json").read_text())
+    assert meta["resumed_from"] == reached and meta["total_timesteps"] >= total
+    assert np.isfinite(meta["wall_time_s"])

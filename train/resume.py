@@ -1,0 +1,107 @@
+"""Checkpoints that a killed training run resumes from (``slass train ... --resume``).
+
+Every ``checkpoint_freq`` timesteps :class:`ResumableCheckpoint` writes, into
+``run_dir/checkpoints/``, the SB3 model (``<algo>_<steps>_steps.zip``: weights and
+optimiser state), for an off-policy algorithm its replay buffer, and ``state.json``: the
+timesteps reached, the training wall time so far and the evaluation history (with the
+best score and its timestep). ``state.json`` is written last and atomically, so it always
+names a complete checkpoint.
+
+:func:`restore` loads the checkpoint that ``state.json`` names into a freshly built model
+and returns the saved state; :func:`train.run.run_training` then learns the remaining
+``total_timesteps - timesteps`` without resetting the step counter (so schedules and
+TensorBoard continue where they stopped). A resumed run continues the same weights,
+optimiser and replay buffer, but not the envs' mid-episode state and random streams: its
+weights are not bit-identical to an uninterrupted run's, and its metadata says
+``resumed_from``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.save_util import load_from_zip_file, recursive_setattr
+
+STATE = "state.json"
+
+
+def _write_json(path: Path, data: dict) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(data, indent=1))
+    os.replace(tmp, path)
+
+
+class ResumableCheckpoint(BaseCallback):
+    """Every ``save_freq`` calls (one per vec-env step): model, replay buffer, ``state.json``.
+
+    ``eval_cb`` (a :class:`train.evaluation.SeededEvalCallback` or None) provides the
+    evaluation history; ``seconds_before`` is the wall time of earlier segments of a
+    resumed run.
+    """
+
+    def __init__(self, save_freq: int, path: Path, prefix: str, eval_cb: Any = None, seconds_before: float = 0.0):
+        super().__init__()
+        self.save_freq = max(int(save_freq), 1)
+        self.path = Path(path)
+        self.prefix = prefix
+        self.eval_cb = eval_cb
+        self.seconds_before = float(seconds_before)
+        self._t0 = time.perf_counter()
+
+    def _on_step(self) -> bool:
+        if self.n_calls % self.save_freq == 0:
+            self.save()
+        return True
+
+    def save(self) -> Path:
+        """Write a complete checkpoint now; returns the model zip."""
+        self.path.mkdir(parents=True, exist_ok=True)
+        steps = int(self.model.num_timesteps)
+        model_path = self.path / f"{self.prefix}_{steps}_steps.zip"
+        self.model.save(str(model_path))
+        buffer = None
+        if getattr(self.model, "replay_buffer", None) is not None:
+            buffer = self.path / f"{self.prefix}_replay_buffer.pkl"  # one, overwritten: it can be large
+            self.model.save_replay_buffer(str(buffer))
+        state = {
+            "timesteps": steps,
+            "model": model_path.name,
+            "replay_buffer": buffer.name if buffer else None,
+            "train_seconds": self.seconds_before + time.perf_counter() - self._t0,
+            "eval": self.eval_cb.state() if self.eval_cb is not None else None,
+        }
+        _write_json(self.path / STATE, state)
+        return model_path
+
+
+def restore(model: Any, checkpoints: Path) -> dict | None:
+    """Load the checkpoint named by ``checkpoints/state.json`` into ``model``; None if there is none.
+
+    Raises:
+        ValueError: the state names a file that is missing or does not fit the model
+            (another algorithm, network or K).
+    """
+    state_path = Path(checkpoints) / STATE
+    if not state_path.exists():
+        return None
+    state = json.loads(state_path.read_text())
+    model_path = state_path.parent / state["model"]
+    if not model_path.exists():
+        raise ValueError(f"--resume: {state_path} names {model_path.name}, which is missing")
+    try:
+        _, params, variables = load_from_zip_file(str(model_path), device=model.device)
+        model.set_parameters(params, exact_match=True, device=model.device)  # weights and optimisers
+    except Exception as e:  # noqa: BLE001 - any mismatch is the user's wrong run directory
+        raise ValueError(f"--resume: {model_path} does not fit this run's model ({e})") from None
+    for name, value in (variables or {}).items():  # e.g. SAC's log_ent_coef
+        if value is not None:
+            recursive_setattr(model, f"{name}.data", value.data)
+    if state.get("replay_buffer"):
+        model.load_replay_buffer(str(state_path.parent / state["replay_buffer"]))
+    model.num_timesteps = int(state["timesteps"])
+    return state
