@@ -52,6 +52,14 @@ class SLASSParallelEnv(CoreAdapter, ParallelEnv):
     | stopped          | K        | [0, 1]   | stopped flags: own first, then the others in order      |
     | time_left        | 1        | [0, 1]   | remaining cycles / max_cycles                           |
 
+    With ``agent_observation="neighbours"`` the layout is ``Box(low, high, (32,), float32)``
+    for every K (one policy for teams of any size, invariant to the others' order): own
+    estimate, own std, source relative, source cov, source range (as above, 10 entries),
+    own stopped flag, time left, then the ``MAX_NEIGHBOURS = 4`` nearest others by
+    estimated distance, nearest first: their relative estimates (8, [-3, 3]), measured
+    ranges (4, [-1, 2]), stopped flags (4) and presence flags (4; 0 pads a team of fewer
+    than 5). ``env.unwrapped.observation_table()`` prints the table with exact indices.
+
     ## Stopped robots
 
     A robot within ``stop_radius`` stops moving but keeps measuring (section IV), so it
@@ -126,6 +134,10 @@ class SLASSParallelEnv(CoreAdapter, ParallelEnv):
 
     def action_space(self, agent: str) -> spaces.Box:
         return self._action_spaces[agent]
+
+    def observation_table(self) -> str:
+        """A markdown table of the per-agent observation, with exact indices."""
+        return self.core.obs_builder.table(self.core.obs_builder.agent_blocks)
 
     def state(self) -> np.ndarray:
         """The centralised observation of :class:`slass_env.SLASSEnv` (for centralised critics)."""

@@ -77,6 +77,11 @@ class SLASSConfig:
         max_cycles: episode length limit, 500 control cycles.
         source_min_distance: with ``source_position="random"``, the least distance (m)
             between the drawn source and every start; 20 m.
+        agent_observation: the per-robot observation (PettingZoo agents and the
+            shared-parameter training route; the centralised one does not change):
+            ``"indexed"`` (default: the other robots in index order, its size grows with
+            K) or ``"neighbours"`` (the nearest ``MAX_NEIGHBOURS = 4`` others by estimated
+            distance, padded, one size for every K: one policy for teams of any size).
 
     Belief (eq. 6-9)
         num_robot_particles: M_r; ``None`` follows the paper's preset for ``num_robots``.
@@ -112,6 +117,7 @@ class SLASSConfig:
     d_min: float = 4.0
     max_cycles: int = 500
     source_min_distance: float = 20.0
+    agent_observation: str = "indexed"
     # belief
     num_robot_particles: int | None = None
     num_source_particles: int | None = None
@@ -209,6 +215,10 @@ class SLASSConfig:
 # ---------------------------------------------------------------------- validation
 
 
+#: The per-robot observation layouts (:mod:`slass_env.task.observation`).
+AGENT_OBSERVATIONS = ("indexed", "neighbours")
+
+
 def _set(cfg: SLASSConfig, name: str, value: Any) -> None:
     object.__setattr__(cfg, name, value)
 
@@ -263,6 +273,8 @@ def _validate_task(cfg: SLASSConfig) -> None:
     for name in ("stop_radius", "d_min", "source_min_distance"):
         _number(cfg, name, low=0.0)
     _count(cfg, "max_cycles")
+    if cfg.agent_observation not in AGENT_OBSERVATIONS:
+        raise ValueError(f"agent_observation must be one of {AGENT_OBSERVATIONS}, got {cfg.agent_observation!r}")
     if cfg.random_source:
         check_random_source_feasible(cfg.area, cfg.starts_array, cfg.source_min_distance, cfg.stop_radius)
     else:

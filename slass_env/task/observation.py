@@ -59,6 +59,26 @@ def _blocks_agent(k: int) -> list[Block]:
     ]
 
 
+#: Others a robot sees in the ``"neighbours"`` layout (teams of up to 5 are seen whole).
+MAX_NEIGHBOURS = 4
+
+
+def _blocks_neighbours(m: int = MAX_NEIGHBOURS) -> list[Block]:
+    return [
+        Block("own_estimate", 2, -2.0, 2.0, "own estimated (x, y), (x - centre) / L"),
+        Block("own_std", 2, 0.0, 1.0, "std of the own estimate along x and y, / L"),
+        Block("source_relative", 2, -3.0, 3.0, "source estimate minus own estimate, / L"),
+        Block("source_cov", 3, -1.0, 1.0, "source estimate (std_x / L, std_y / L, correlation)"),
+        Block("source_range", 1, -1.0, 2.0, "latest measured source range to this robot, / D"),
+        Block("own_stopped", 1, 0.0, 1.0, "1 if this robot has stopped"),
+        Block("time_left", 1, 0.0, 1.0, "remaining cycles / max_cycles"),
+        Block("neighbours_relative", 2 * m, -3.0, 3.0, "nearest others' estimates minus own, nearest first, / L"),
+        Block("neighbours_range", m, -1.0, 2.0, "latest measured range to each of them, / D"),
+        Block("neighbours_stopped", m, 0.0, 1.0, "1 if that neighbour has stopped"),
+        Block("neighbours_present", m, 0.0, 1.0, "1 for a neighbour, 0 for padding (fewer than 4 others)"),
+    ]
+
+
 class ObservationBuilder:
     """Builds the centralised (Gymnasium) and per-robot (PettingZoo) observations."""
 
@@ -71,7 +91,8 @@ class ObservationBuilder:
         self.scale = max(x1 - x0, y1 - y0) / 2
         self.diag = config.area_diagonal
         self.global_blocks = _blocks_global(k, len(self.k1))
-        self.agent_blocks = _blocks_agent(k)
+        self.neighbours = config.agent_observation == "neighbours"
+        self.agent_blocks = _blocks_neighbours() if self.neighbours else _blocks_agent(k)
         self.global_bounds = self.bounds(self.global_blocks)
         self.agent_bounds = self.bounds(self.agent_blocks)
 
@@ -156,6 +177,8 @@ class ObservationBuilder:
         rr = np.zeros((n, k, k))
         rr[:, self.k1, self.k2] = s["rr"]
         rr[:, self.k2, self.k1] = s["rr"]
+        if self.neighbours:
+            return self._neighbours(s, rr)
         out = []
         for i in range(k):
             others = [j for j in range(k) if j != i]
@@ -172,6 +195,37 @@ class ObservationBuilder:
             ]
             out.append(self._finish(parts, self.agent_bounds))
         return np.stack(out, axis=1)
+
+    def _neighbours(self, s: dict, rr: np.ndarray) -> np.ndarray:
+        """The ``"neighbours"`` layout: each robot sees the nearest ``MAX_NEIGHBOURS``
+        others by estimated distance (ties: lower index first), nearest first, padded with
+        zeros (``present = 0``): invariant to the others' order and of one size for every K."""
+        n, k = s["robots"].shape[:2]
+        m, used = MAX_NEIGHBOURS, min(MAX_NEIGHBOURS, k - 1)
+        rel = s["robots"][:, None, :, :] - s["robots"][:, :, None, :]  # (N, K, K, 2): j relative to i
+        dist = np.hypot(rel[..., 0], rel[..., 1])
+        dist[:, np.arange(k), np.arange(k)] = np.inf  # never oneself
+        order = np.argsort(dist, axis=-1, kind="stable")[:, :, :used]  # (N, K, used)
+        pad = lambda a: np.concatenate([a, np.zeros((*a.shape[:2], m - used, *a.shape[3:]))], axis=2)  # noqa: E731
+        near_rel = pad(np.take_along_axis(rel, order[..., None], axis=2))
+        near_rr = pad(np.take_along_axis(rr, order, axis=2))
+        stopped = np.broadcast_to(s["stopped"][:, None, :], (n, k, k))
+        near_stopped = pad(np.take_along_axis(stopped, order, axis=2))
+        present = pad(np.ones((n, k, used)))
+        parts = [
+            s["robots"],
+            s["robot_std"],
+            s["source_rel"],
+            np.broadcast_to(s["source_cov"][:, None, :], (n, k, 3)),
+            s["src"][:, :, None],
+            s["stopped"][:, :, None],
+            np.broadcast_to(s["time_left"][:, None, :], (n, k, 1)),
+            near_rel.reshape(n, k, 2 * m),
+            near_rr,
+            near_stopped,
+            present,
+        ]
+        return self._finish(parts, self.agent_bounds)
 
     def centralised(
         self, belief: Belief, source_ranges: ArrayLike, robot_ranges: ArrayLike, stopped: ArrayLike, cycle: int
