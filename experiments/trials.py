@@ -122,6 +122,8 @@ def make_policy(spec: str, robots: int) -> Policy:
         if not option:
             raise ValueError("policy spec 'sb3' needs a model: sb3:PATH_OR_NAME (e.g. sb3:ppo_K{K})")
         return make("sb3", model=option)
+    if name == "learned" and not option:
+        return make("learned", num_robots=robots)  # the agent recommended for this K
     if option:
         raise ValueError(f"policy spec {spec!r}: only sb3 takes an option")
     return make(name)
@@ -132,7 +134,11 @@ def policy_identity(spec: str, robots: int) -> tuple[Policy, str]:
     content hash, never its path) and what :meth:`Policy.describe` reports."""
     policy = make_policy(spec, robots)
     name, option = split_spec(spec, robots)
-    options = {"model_sha256": model_fingerprint(option)} if name == "sb3" else {}
+    if name == "learned":
+        from policies.sb3_policy import recommended_model
+
+        option = recommended_model(robots)
+    options = {"model_sha256": model_fingerprint(option)} if name in ("sb3", "learned") else {}
     described = {k: v for k, v in policy.describe().items() if k != "path"}
     return policy, json.dumps({"name": name, "options": options, "describe": described}, sort_keys=True, default=str)
 

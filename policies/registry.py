@@ -37,7 +37,15 @@ def _sb3(**kw):
     return SB3Policy(**kw)
 
 
-_REGISTRY = {"mi": _mi, "flocking": _flocking, "two-stage": _two_stage, "random": _random, "sb3": _sb3}
+def _learned(num_robots: int | None = None, **kw):
+    from .sb3_policy import SB3Policy, recommended_model
+
+    if num_robots is None:
+        raise ValueError("policy 'learned' needs num_robots=K: it loads the agent recommended for K")
+    return SB3Policy(model=recommended_model(num_robots), **kw)
+
+
+_REGISTRY = {"learned": _learned, "mi": _mi, "flocking": _flocking, "two-stage": _two_stage, "random": _random, "sb3": _sb3}
 
 
 def available() -> list[str]:
@@ -46,7 +54,10 @@ def available() -> list[str]:
 
 
 def make(name: str, **options: Any) -> Policy:
-    """Build the policy called ``name`` ("mi", "flocking", "two-stage", "random", "sb3").
+    """Build the policy called ``name`` ("mi", "flocking", "two-stage", "random", "sb3", "learned").
+
+    ``make("learned", num_robots=K)`` is the shipped agent recommended for K
+    (:func:`policies.sb3_policy.recommended_model`); ``make("sb3", model=NAME)`` any agent.
 
     Unknown names raise ``ValueError`` listing the known ones; unknown options raise
     ``ValueError`` naming them.

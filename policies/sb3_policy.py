@@ -47,6 +47,20 @@ def shipped_models() -> list[str]:
     return sorted({p.stem for p in MODELS_DIR.iterdir() if p.suffix in (".pt", ".zip")})
 
 
+def recommended_model(num_robots: int) -> str:
+    """The shipped agent recommended for a team of ``num_robots`` (``models/recommended.json``).
+
+    Raises:
+        ValueError: naming ``num_robots`` and the team sizes that have a recommended agent.
+    """
+    import json
+
+    agents = json.loads((MODELS_DIR / "recommended.json").read_text())["agents"]
+    if isinstance(num_robots, bool) or str(num_robots) not in agents:
+        raise ValueError(f"num_robots: no learned agent is recommended for K = {num_robots!r}; for K in {sorted(agents)}")
+    return agents[str(num_robots)]
+
+
 def resolve_model_path(path: str | Path) -> Path:
     """A model file from a path (``.pt``, its ``.json``, or a legacy ``.zip``) or a shipped-model
     name (``NAME.pt`` before ``NAME.zip``); ``FileNotFoundError`` naming it."""

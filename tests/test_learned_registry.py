@@ -1,0 +1,47 @@
+"""``policies.make("learned", num_robots=K)``: the shipped agent recommended for K, in every front end."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+pytest.importorskip("torch")
+
+import policies  # noqa: E402
+from experiments.trials import policy_identity  # noqa: E402
+from policies.sb3_policy import MODELS_DIR, recommended_model, shipped_models  # noqa: E402
+from slass_env import SLASSConfig  # noqa: E402
+
+
+def test_every_recommended_agent_is_shipped_and_fits_its_k():
+    agents = json.loads((MODELS_DIR / "recommended.json").read_text())["agents"]
+    assert set(agents) >= {"1", "2", "3"}
+    for k, name in agents.items():
+        assert name in shipped_models()
+        policy = policies.make("learned", num_robots=int(k))
+        policy.check(SLASSConfig(num_robots=int(k)))  # trained for this K
+        assert policy.describe()["path"].endswith(f"{name}.pt")
+
+
+def test_learned_needs_a_k_that_has_an_agent():
+    with pytest.raises(ValueError, match="num_robots"):
+        policies.make("learned")
+    with pytest.raises(ValueError, match="K = 9"):
+        recommended_model(9)
+
+
+def test_compare_identity_of_learned_is_the_recommended_models_content():
+    _, learned = policy_identity("learned", 2)
+    _, by_name = policy_identity(f"sb3:{recommended_model(2)}", 2)
+    assert json.loads(learned)["options"] == json.loads(by_name)["options"]  # the same model hash
+
+
+def test_slass_compare_refuses_learned_for_a_k_without_an_agent(tmp_path, capsys):
+    from slass_cli.main import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["compare", "--policies", "learned", "--robots", "9", "--trials", "1", "--out", str(tmp_path / "o")])
+    assert e.value.code == 2
+    assert "K = 9" in capsys.readouterr().err
+    assert not (tmp_path / "o" / "trials").exists()
