@@ -45,7 +45,14 @@ def _learned(num_robots: int | None = None, **kw):
     return SB3Policy(model=recommended_model(num_robots), **kw)
 
 
-_REGISTRY = {"learned": _learned, "mi": _mi, "flocking": _flocking, "two-stage": _two_stage, "random": _random, "sb3": _sb3}
+_REGISTRY = {
+    "learned": _learned,
+    "mi": _mi,
+    "flocking": _flocking,
+    "two-stage": _two_stage,
+    "random": _random,
+    "sb3": _sb3,
+}
 
 
 def available() -> list[str]:

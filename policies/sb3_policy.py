@@ -57,7 +57,9 @@ def recommended_model(num_robots: int) -> str:
 
     agents = json.loads((MODELS_DIR / "recommended.json").read_text())["agents"]
     if isinstance(num_robots, bool) or str(num_robots) not in agents:
-        raise ValueError(f"num_robots: no learned agent is recommended for K = {num_robots!r}; for K in {sorted(agents)}")
+        raise ValueError(
+            f"num_robots: no learned agent is recommended for K = {num_robots!r}; for K in {sorted(agents)}"
+        )
     return agents[str(num_robots)]
 
 
