@@ -62,7 +62,7 @@ def first_decision_seconds(empty_cache: bool) -> float:
 
 def measure(policy_name: str, k: int, cycles: int, seed: int = 0) -> dict:
     policy = make(policy_name)
-    config = SLASSConfig.paper(k).replace(belief=policy.requires_belief)
+    config = policy.episode_config(SLASSConfig.paper(k))
     env = SLASSEnv(config=config)
     obs, _ = env.reset(seed=seed)
     policy.reset(config, seed=seed)

@@ -99,9 +99,7 @@ def trial_specs(
     specs = []
     for policy, k in cells:
         built, policy_id = policy_identity(policy, k)
-        config = trial_config(k, cycles, sources[0])
-        if built.requires_belief is not None:  # the trial runs on the belief the policy reads
-            config = config.replace(belief=built.requires_belief)
+        config = built.episode_config(trial_config(k, cycles, sources[0]))  # the belief the policy reads
         built.check(config)  # e.g. a learned agent trained for another K
         specs += [
             TrialSpec(policy, k, i, trial_seed(seed, i), cycles, source=sources[i], policy_id=policy_id)

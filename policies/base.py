@@ -78,6 +78,20 @@ class Policy(ABC):
     #: the belief the policy reads (``SLASSConfig.belief``): ``"rbpf"``, ``"two_stage"``, or
     #: ``None`` for a policy that reads only the observation (any belief)
     requires_belief: str | None = "rbpf"
+    #: the per-robot observation layout the policy reads (``SLASSConfig.agent_observation``),
+    #: or ``None`` for a policy that does not read the per-robot observations
+    requires_agent_observation: str | None = None
+
+    def episode_config(self, config: SLASSConfig) -> SLASSConfig:
+        """``config`` with the belief and the per-robot observation this policy reads
+        (neither changes the world: every policy meets the same trial)."""
+        changes = {}
+        if self.requires_belief is not None and config.belief != self.requires_belief:
+            changes["belief"] = self.requires_belief
+        need = self.requires_agent_observation
+        if need is not None and config.agent_observation != need:
+            changes["agent_observation"] = need
+        return config.replace(**changes) if changes else config
 
     def reset(self, config: SLASSConfig, seed: int | None = None) -> None:
         """Start an episode of ``config``; ``seed`` seeds the policy's own randomness."""
@@ -94,6 +108,12 @@ class Policy(ABC):
             raise ValueError(
                 f"belief: policy {self.name!r} reads the {self.requires_belief!r} belief, but the episode's config "
                 f"has belief={config.belief!r}; make the env with belief={self.requires_belief!r}"
+            )
+        need = self.requires_agent_observation
+        if need is not None and config.agent_observation != need:
+            raise ValueError(
+                f"agent_observation: policy {self.name!r} reads the {need!r} per-robot observation, but the "
+                f"episode's config has agent_observation={config.agent_observation!r} (see Policy.episode_config)"
             )
 
     def act(self, decision: Decision) -> np.ndarray:

@@ -48,10 +48,8 @@ class EpisodeRecord:
 
 
 def make_env(config: SLASSConfig, policy: Policy, render_mode: str | None = None) -> SLASSEnv:
-    """The Gymnasium env of ``config`` with the belief the policy needs."""
-    if policy.requires_belief is not None and config.belief != policy.requires_belief:
-        config = config.replace(belief=policy.requires_belief)
-    return SLASSEnv(render_mode=render_mode, config=config)
+    """The Gymnasium env of ``config`` with the belief and observation the policy reads."""
+    return SLASSEnv(render_mode=render_mode, config=policy.episode_config(config))
 
 
 def run_episode(

@@ -253,6 +253,9 @@ class SB3Policy(Policy):
         if route is not None and route not in ROUTES:
             raise ValueError(f"route must be one of {ROUTES}, got {route!r}")
         self.route = route
+        if route == "shared":  # the per-robot layout it was trained on (agents before 0.2: "indexed")
+            trained = self.metadata.get("train_env_config") or {}
+            self.requires_agent_observation = trained.get("agent_observation", "indexed")
         self.obs_shape = tuple(net.observation_space.shape)
         self.act_shape = tuple(net.action_space.shape)
         self._space = net.observation_space, net.action_space
@@ -321,7 +324,7 @@ class SB3Policy(Policy):
 
     def _check(self, config) -> str:
         """The route for episodes of ``config``; ``ValueError`` if the model's spaces do not fit."""
-        key = (config.num_robots, tuple(config.area))
+        key = (config.num_robots, tuple(config.area), config.agent_observation)
         if key in self._checked:
             return self._checked[key]
         from slass_env.envs.gym_env import SLASSEnv

@@ -101,3 +101,26 @@ def test_pettingzoo_env_runs_with_neighbours_and_prints_its_table():
         obs, *_ = env.step({a: env.action_space(a).sample() for a in env.agents})
     table = env.unwrapped.observation_table()
     assert "neighbours_present" in table and "| 28..31 |" in table
+
+
+@pytest.mark.slow
+def test_a_shared_neighbours_agent_runs_at_every_k_and_compare_gives_it_its_layout(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    from policies import run_episode
+    from policies.sb3_policy import SB3Policy
+    from train import ppo_shared
+
+    args = ppo_shared.Args(
+        num_robots=2, num_robot_particles=10, num_source_particles=10, max_cycles=30, total_timesteps=256,
+        n_steps=32, batch_size=32, n_epochs=1, net_arch=(16, 16), num_envs=2, eval_freq=0, checkpoint_freq=0,
+        progress=False, out=str(tmp_path), run_name="run", agent_observation="neighbours",
+    )  # fmt: skip
+    out = ppo_shared.train(args)
+    policy = SB3Policy(path=out["model_path"])
+    assert policy.requires_agent_observation == "neighbours" and policy.obs_shape == (32,)
+    for k in (1, 3, 5):  # Ks it never trained on; the default config's layout is switched for it
+        config = SLASSConfig(num_robots=k, num_robot_particles=10, num_source_particles=10, max_cycles=15)
+        with pytest.raises(ValueError, match="agent_observation"):
+            policy.check(config)
+        rec = run_episode(config, policy, seed=k)
+        assert rec.cycles == 15 or rec.success

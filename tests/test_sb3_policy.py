@@ -145,7 +145,7 @@ def test_route_inferred_from_spaces_without_metadata(tmp_path):
             config=TINY,
         )
         assert policy.act(d).shape == (2, 2)
-        assert policy._checked[(2, TINY.area)] == route
+        assert policy._checked[(2, TINY.area, TINY.agent_observation)] == route
 
 
 def test_missing_model_raises_file_not_found_naming_the_path(tmp_path):

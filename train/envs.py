@@ -44,12 +44,13 @@ def train_config(args: Any) -> SLASSConfig:
         reward_separation=args.reward_separation,
         reward_time=args.reward_time,
         source_min_distance=args.source_min_distance,
+        agent_observation=getattr(args, "agent_observation", "indexed"),
     )
 
 
 def eval_config(args: Any) -> SLASSConfig:
     """The evaluation episodes' config: the paper's (particle counts overridable)."""
-    over = {}
+    over = {"agent_observation": getattr(args, "agent_observation", "indexed")}
     if args.eval_num_robot_particles is not None:
         over["num_robot_particles"] = args.eval_num_robot_particles
     if args.eval_num_source_particles is not None:

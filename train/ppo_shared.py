@@ -40,6 +40,11 @@ class Args(RunArgs, EnvArgs, EvalArgs, PPOArgs):
 
     total_timesteps: int = arg(400_000, "agent-steps to train for (SuperSuit counts each robot: K per control cycle)")
     n_steps: int = arg(128, "rollout length per agent-env between updates (K * num_envs agent-envs)")
+    agent_observation: str = arg(
+        "indexed",
+        "per-robot observation: 'indexed' (the others in index order; one K) or 'neighbours' (the 4 nearest, any K)",
+        ("indexed", "neighbours"),
+    )
     reward_sharing: str = arg(
         "individual", "'team' (every robot gets the team reward) or 'individual' (own progress)", ("team", "individual")
     )
