@@ -1,0 +1,113 @@
+"""The training campaign behind the shipped agents: every (algorithm, K, seed) run, in order,
+resumable.
+
+    python -m train.campaign --out runs/v2            # run (or continue) every run of the plan
+    python -m train.campaign --out runs/v2 --dry-run  # print the commands only
+    python -m train.campaign --out runs/v2 --only ppo_central_K2
+
+A run whose ``metadata.json`` exists is finished and skipped; any other is started with
+``--resume``, so after a kill (or the end of a session) the same command continues each run
+from its latest checkpoint (:mod:`train.resume`). Runs go one after the other (each uses one
+core, torch on one thread); start a second campaign with ``--only`` on the other core.
+
+The plan (:data:`PLAN`): centralised PPO and SAC for K = 1, 2, 3 and a shared-parameter PPO
+over agents with the ``"neighbours"`` per-robot observation (one network for any K), each
+with training seeds 0, 1, 2; random sources over the whole area in 75 % of the episodes
+(the paper's in 25 %), the separation penalty in the reward (``reward_separation = 1`` per
+pair closer than d_min per cycle), cheaper training filters (the observation means the
+same) and evaluation on fixed seeds never used for training (:mod:`train.evaluation`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+#: Flags shared by every run of the plan.
+COMMON = [
+    "--reward-separation", "1.0",
+    "--eval-freq", "250000",
+    "--n-eval-episodes", "10",
+    "--n-eval-random-source", "20",
+    "--checkpoint-freq", "100000",
+    "--no-progress",
+]  # fmt: skip
+
+#: Training filter per K (robot x source particles) and the evaluation filter during training.
+PARTICLES = {1: (30, 30, None), 2: (50, 50, None), 3: (60, 60, 100)}
+
+
+@dataclass(frozen=True)
+class Run:
+    algo: str  # slass train ALGO
+    k: int
+    seed: int
+    steps: int
+    extra: tuple[str, ...] = ()
+
+    @property
+    def group(self) -> str:
+        """``<algo>_K<k>``: the runs that differ only by seed."""
+        return f"{self.algo.replace('-', '_')}_K{self.k}"
+
+    @property
+    def name(self) -> str:
+        return f"{self.group}_s{self.seed}"
+
+    def argv(self, out: Path) -> list[str]:
+        m_r, m_s, m_eval = PARTICLES[self.k]
+        flags = ["--num-robots", str(self.k), "--num-robot-particles", str(m_r), "--num-source-particles", str(m_s)]
+        if m_eval is not None:
+            flags += ["--eval-num-robot-particles", str(m_eval), "--eval-num-source-particles", str(m_eval)]
+        return [
+            self.algo,
+            *flags,
+            "--seed", str(self.seed),
+            "--total-timesteps", str(self.steps),
+            "--out", str(out),
+            "--run-name", self.name,
+            *COMMON,
+            *self.extra,
+        ]  # fmt: skip
+
+
+SEEDS = (0, 1, 2)
+PLAN: list[Run] = (
+    [Run("ppo", k, s, 1_500_000) for s in SEEDS for k in (1, 2, 3)]
+    + [Run("ppo-shared", 3, s, 3_000_000, ("--agent-observation", "neighbours")) for s in SEEDS]
+    + [Run("sac", k, s, 200_000) for s in SEEDS for k in (1, 2, 3)]
+)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m train.campaign", description=__doc__.splitlines()[0])
+    p.add_argument("--out", required=True, help="directory of the runs")
+    p.add_argument("--only", default="", help="comma-separated run groups or names (e.g. ppo_K2,sac_K1_s0)")
+    p.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
+    args = p.parse_args(argv)
+    out = Path(args.out)
+    only = {s for s in args.only.split(",") if s}
+    known = {r.group for r in PLAN} | {r.name for r in PLAN}
+    if only - known:
+        p.error(f"--only: unknown run(s) {sorted(only - known)}; known groups: {sorted({r.group for r in PLAN})}")
+    for run in PLAN:
+        if only and run.group not in only and run.name not in only:
+            continue
+        if (out / run.name / "metadata.json").exists():
+            print(f"{run.name}: done", flush=True)
+            continue
+        cmd = [sys.executable, "-m", "slass_cli", "train", *run.argv(out), "--resume"]
+        print(" ".join(cmd[2:]), flush=True)
+        if not args.dry_run:
+            res = subprocess.run(cmd)
+            if res.returncode != 0:
+                print(f"{run.name}: exit {res.returncode}", file=sys.stderr, flush=True)
+                return res.returncode
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
