@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from slass_env.belief.rbpf import RBPF
 from slass_env.belief.resampling import systematic_select
 from slass_env.model.config import SLASSConfig
 
@@ -104,8 +105,12 @@ class MIGradientPolicy(Policy):
         }
 
     def _hypotheses(self, belief):
-        """The belief as eq. (10) reads it (:meth:`RBPF.source_hypotheses`)."""
-        return belief.source_hypotheses()
+        """The belief as eq. (10) reads it (:meth:`RBPF.source_hypotheses`), and whether its
+        source weights are logs: an RBPF's log weights are passed as they are, so that only
+        the rows the Monte Carlo selects are exponentiated."""
+        if isinstance(belief, RBPF) and type(belief).source_hypotheses is RBPF.source_hypotheses:
+            return belief.robot_particles, belief.robot_weights, belief.source_particles, belief.log_source_weights, True
+        return (*belief.source_hypotheses(), False)
 
     def _act(self, decision: Decision) -> np.ndarray:
         cfg = decision.config
@@ -116,11 +121,12 @@ class MIGradientPolicy(Policy):
             return np.zeros((cfg.num_robots, 2))
         robots, _ = decision.belief.robot_estimate()
         source, _ = decision.belief.source_estimate()
-        hyp_robots, hyp_w, src, src_w = self._hypotheses(decision.belief)
+        hyp_robots, hyp_w, src, src_w, log_w = self._hypotheses(decision.belief)
         # the filter's own belief: its values need no second scan (the filter reports its health)
         mi = MutualInformationObjective(
-            hyp_w, src, src_w, range_model=cfg.range_model, check_values=False, **self.mc_options
-        )
+            hyp_w, src, src_w, range_model=cfg.range_model, check_values=False, log_source_weights=log_w,
+            **self.mc_options,
+        )  # fmt: skip
 
         def project(c):
             return feasible_directions(robots, c, moving, cfg.d_min, step, self.separation_margin, as_controls=True)
@@ -193,6 +199,6 @@ class TwoStagePolicy(MIGradientPolicy):
         robots, robot_w, src, src_w = belief.source_hypotheses()
         n = self.max_source_components
         if src.shape[1] <= n:
-            return robots, robot_w, src, src_w
+            return robots, robot_w, src, src_w, False
         idx, counts = systematic_select(src_w[0] / src_w[0].sum(), n)
-        return robots, robot_w, src[:, idx], (counts / n)[None, :]
+        return robots, robot_w, src[:, idx], (counts / n)[None, :], False

@@ -43,6 +43,7 @@ _LOG_2PI = math.log(2.0 * math.pi)
 _LOG2E = 1.4426950408889634
 _LN2_HI = 6.93147180369123816490e-01  # ln 2 in two parts (Cody-Waite): n * _LN2_HI is exact
 _LN2_LO = 1.90821492927058770002e-10
+_SHIFTER = 6755399441055744.0 + 1023.0  # 1.5 * 2^52 + the exponent bias: n + _SHIFTER holds n + 1023 in its low bits
 
 # No reassociation where the order of operations matters (the exp's range reduction);
 # reassociation only in the reductions, so that LLVM vectorises them.
@@ -53,7 +54,12 @@ _F_BLOCKS = 13  # (K, U) blocks of the workspace of _row
 
 @nb.njit(**_EXACT)
 def _exp_inplace(ex, bits, u):  # pragma: no cover - compiled
-    """ex[:u] <- exp(max(ex, -700)) (ex <= 600): x = n ln2 + r, |r| <= ln2 / 2, exp(r) by Horner, times 2^n."""
+    """ex[:u] <- exp(max(ex, -700)) (ex <= 600): x = n ln2 + r, |r| <= ln2 / 2, exp(r) by Horner, times 2^n.
+
+    2^n is built without a float -> int64 conversion (which AVX2 lacks, so LLVM would
+    scalarise it): ``n + _SHIFTER`` (exact) has ``n + 1023`` in its low mantissa bits, and
+    shifting its bit pattern left by 52 leaves exactly the exponent field of 2^n.
+    """
     fb = bits.view(np.float64)
     for j in range(u):
         x = max(ex[j], -700.0)
@@ -73,7 +79,9 @@ def _exp_inplace(ex, bits, u):  # pragma: no cover - compiled
         p = p * r + 0.5
         p = p * r + 1.0
         ex[j] = p * r + 1.0
-        bits[j] = (np.int64(n) + 1023) << 52  # 2^n, built in the exponent bits
+        fb[j] = n + _SHIFTER
+    for j in range(u):
+        bits[j] = bits[j] << 52  # 2^n, built in the exponent bits
     for j in range(u):
         ex[j] *= fb[j]
 

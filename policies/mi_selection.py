@@ -296,10 +296,15 @@ def sample_design(
     n_draws: int,
     seed: int,
     merge: bool,
+    *,
+    log_weights: bool = False,
 ) -> Design:
-    """:func:`select_robots`, :func:`merge_sources` and :func:`outer_points` for ``K = k`` robots."""
+    """:func:`select_robots`, :func:`merge_sources` and :func:`outer_points` for ``K = k`` robots.
+
+    With ``log_weights``, ``ws`` are log source weights, exponentiated on the selected rows only.
+    """
     idx, wt, slots = select_robots(w, n_robot)
-    comp, cw, counts = merge_sources_numba(s[idx], ws[idx], merge)
+    comp, cw, counts = merge_sources_numba(s[idx], np.exp(ws[idx]) if log_weights else ws[idx], merge)
     pidx, pw, eps = outer_points_numba(cw, counts, slots, n_outer, n_draws, k, seed)
     npts = np.where(counts > n_outer, n_outer * n_draws, counts * (n_draws * (n_outer // counts)))
     arrays = (idx, wt, comp, cw, counts, pidx, pw, eps, npts)

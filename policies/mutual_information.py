@@ -167,11 +167,18 @@ def _positions(robot_positions: Any, m_r: int | None = None) -> np.ndarray:
 
 
 def _belief(
-    robot_weights: Any, source_particles: Any, source_weights: Any, range_model: Any, check_values: bool = True
+    robot_weights: Any,
+    source_particles: Any,
+    source_weights: Any,
+    range_model: Any,
+    check_values: bool = True,
+    log_source_weights: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Arrays as float64, after checking shapes and (``check_values``) finiteness, signs and non-zero weights.
 
-    The range model checks its own numbers (:class:`~slass_env.model.RangeModel`).
+    With ``log_source_weights`` the source weights are their logs (checked as such:
+    ``exp`` of them must pass the checks). The range model checks its own numbers
+    (:class:`~slass_env.model.RangeModel`).
     """
     if not isinstance(range_model, RangeModel):
         raise TypeError(f"range_model must be a slass_env.model.RangeModel, got {type(range_model).__name__}")
@@ -187,16 +194,20 @@ def _belief(
         raise ValueError(f"source_weights must have shape {s.shape[:2]}, got {ws.shape}")
     if not check_values:
         return w, s, ws
+    if log_source_weights:  # exp(log w) is finite and non-negative iff log w is not NaN nor +inf
+        if np.any(np.isnan(ws)) or np.any(ws == np.inf):
+            raise ValueError("source_weights (log) must be finite or -inf")
     for name, arr in (("robot_weights", w), ("source_particles", s), ("source_weights", ws)):
-        if not np.all(np.isfinite(arr)):
+        if not (log_source_weights and name == "source_weights") and not np.all(np.isfinite(arr)):
             raise ValueError(f"{name} must be finite")
     if np.any(w < 0):
         raise ValueError("robot_weights must be non-negative")
-    if np.any(ws < 0):
+    if not log_source_weights and np.any(ws < 0):
         raise ValueError("source_weights must be non-negative")
     if not w.sum() > 0:
         raise ValueError("robot_weights are all zero")
-    if np.any((w > 0) & ~(ws.sum(axis=1) > 0)):
+    row_positive = np.any(ws > -np.inf, axis=1) if log_source_weights else ws.sum(axis=1) > 0
+    if np.any((w > 0) & ~row_positive):
         raise ValueError("source_weights are all zero for a robot particle of positive weight")
     return w, s, ws
 
@@ -248,6 +259,11 @@ class MutualInformationObjective:
             non-negative, non-zero sums), which saves a pass over the particles; for a
             caller that knows its belief valid, like the controller on its own filter.
             Invalid values then give a NaN or meaningless result instead of an error.
+        log_source_weights: with True, ``source_weights`` are the logs of the source
+            weights (-inf for a zero weight), as a filter stores them; only the rows of
+            the robot particles the design selects are exponentiated (``exp`` of the whole
+            (M_r, M_s) array is about 0.5 ms at K = 3, M_r = M_s = 300). The result is bit
+            for bit that of ``source_weights=np.exp(log_weights)``.
     """
 
     def __init__(
@@ -259,9 +275,13 @@ class MutualInformationObjective:
         range_model: RangeModel = DEFAULT_RANGE_MODEL,
         backend: str = "numba",
         check_values: bool = True,
+        log_source_weights: bool = False,
         **mc_options: Any,
     ):
-        self._w, self._s, self._ws = _belief(robot_weights, source_particles, source_weights, range_model, check_values)
+        self._w, self._s, self._ws = _belief(
+            robot_weights, source_particles, source_weights, range_model, check_values, bool(log_source_weights)
+        )
+        self._log_ws = bool(log_source_weights)
         self._opts = check_mc_options(mc_options)
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {sorted(BACKENDS)}, got {backend!r}")
@@ -275,7 +295,7 @@ class MutualInformationObjective:
             o = self._opts
             self._designs[k] = sample_design(
                 self._w, self._s, self._ws, k, int(o["n_robot"]), int(o["n_outer"]), int(o["n_draws"]),
-                int(o["seed"]), bool(o["merge_duplicates"]),
+                int(o["seed"]), bool(o["merge_duplicates"]), log_weights=self._log_ws,
             )  # fmt: skip
         return self._designs[k]
 

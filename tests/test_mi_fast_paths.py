@@ -1,0 +1,51 @@
+"""The fast paths of the MI controller give the results of the plain ones, bit for bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from policies.mutual_information import MutualInformationObjective, mutual_information_and_gradient
+from slass_env.model import RangeModel
+
+MODEL = RangeModel(alpha0=0.0, alpha=1.0, sigma_z2=0.1, variance_floor=0.01)
+
+
+def _belief(k, m_r, m_s, seed, zeros=True):
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(0.0, 30.0, (m_r, k, 2))
+    w = rng.uniform(0.5, 1.5, m_r)
+    s = rng.uniform(0.0, 150.0, (m_r, m_s, 2))
+    s[:, 1::3] = s[:, ::3][:, : s[:, 1::3].shape[1]]  # resampling duplicates
+    ws = rng.uniform(0.5, 1.5, (m_r, m_s))
+    if zeros:
+        ws[rng.random((m_r, m_s)) < 0.2] = 0.0
+    return x, w, s, ws
+
+
+@pytest.mark.parametrize("k,m_r,m_s", [(1, 30, 30), (2, 100, 100), (3, 60, 300)])
+def test_log_source_weights_give_the_same_bits(k, m_r, m_s):
+    x, w, s, ws = _belief(k, m_r, m_s, seed=k)
+    with np.errstate(divide="ignore"):
+        log_ws = np.log(ws)
+    value, grad = mutual_information_and_gradient(x, w, s, np.exp(log_ws), range_model=MODEL)
+    for check in (True, False):
+        obj = MutualInformationObjective(w, s, log_ws, range_model=MODEL, log_source_weights=True, check_values=check)
+        v2, g2 = obj.value_and_gradient(x)
+        assert v2 == value
+        assert np.array_equal(g2, grad)
+
+
+@pytest.mark.parametrize(
+    "bad,match",
+    [(np.nan, "source_weights"), (np.inf, "source_weights"), ("row", "all zero")],
+)
+def test_log_source_weights_are_checked(bad, match):
+    x, w, s, ws = _belief(2, 5, 7, seed=3, zeros=False)
+    log_ws = np.log(ws)
+    if bad == "row":
+        log_ws[2] = -np.inf
+    else:
+        log_ws[1, 3] = bad
+    with pytest.raises(ValueError, match=match):
+        MutualInformationObjective(w, s, log_ws, range_model=MODEL, log_source_weights=True)
