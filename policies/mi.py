@@ -109,7 +109,8 @@ class MIGradientPolicy(Policy):
         source weights are logs: an RBPF's log weights are passed as they are, so that only
         the rows the Monte Carlo selects are exponentiated."""
         if isinstance(belief, RBPF) and type(belief).source_hypotheses is RBPF.source_hypotheses:
-            return belief.robot_particles, belief.robot_weights, belief.source_particles, belief.log_source_weights, True
+            b = belief
+            return b.robot_particles, b.robot_weights, b.source_particles, b.log_source_weights, True
         return (*belief.source_hypotheses(), False)
 
     def _act(self, decision: Decision) -> np.ndarray:
