@@ -8,6 +8,9 @@ central robot does not know the true ones) plus the controls.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
+import numba as nb
 import numpy as np
 
 #: Candidate headings searched by the projection (every 2.5 degrees).
@@ -33,6 +36,7 @@ def project_controls(
     step_length: float,
     margin: float = 0.0,
     sweeps: int = 3,
+    backend: str = "numba",
 ) -> tuple[np.ndarray, bool]:
     """Nearest feasible controls to ``controls (K, 2)`` (norm ``step_length`` or 0).
 
@@ -50,17 +54,33 @@ def project_controls(
     it takes the heading that maximises its smallest planned distance to the others.
 
     Returns ``(controls, feasible)``, feasible meaning every planned pair >= d_min (eq. 12).
+
+    ``backend="numba"`` (default) runs the sweeps and the checks in compiled loops
+    (:func:`_project_fast`, a few microseconds instead of 0.1-0.2 ms at K = 3, called
+    several times per MI decision); ``"numpy"`` is the readable reference
+    (:func:`_project`). Both return the same bits (compared in the tests).
     """
     k = positions.shape[0]
     c = np.where(moving[:, None], controls, 0.0).astype(float)
     if k < 2:
         return c, True
+    if backend not in ("numba", "numpy"):
+        raise ValueError(f"backend must be 'numba' or 'numpy', got {backend!r}")
+    fast = backend == "numba"
+    positions = np.ascontiguousarray(positions, dtype=np.float64)
     both_moving = moving[:, None] & moving[None, :]
     for extra in (margin, 0.0) if margin > 0 else (0.0,):
         need = np.where(both_moving, d_min + extra, d_min)
+        if fast:
+            out = _project_fast(positions, c, moving, need, step_length, sweeps)
+            if _separation_ok_nb(positions + out, need):
+                return out, True
+            continue
         out = _project(positions, c, moving, need, step_length, sweeps)
         if separation_ok(positions + out, need):
             return out, True
+    if fast:
+        return out, bool(_separation_ok_nb(positions + out, np.full((k, k), float(d_min))))
     return out, separation_ok(positions + out, d_min)
 
 
@@ -118,3 +138,77 @@ def _project(positions, c, moving, need, step_length, sweeps):
         if separation_ok(positions + c, need):
             break
     return c
+
+
+@lru_cache(maxsize=16)
+def _ring(step_length: float) -> tuple[np.ndarray, np.ndarray]:
+    """The candidate headings of :func:`_project` and their controls (H, 2), as it computes them (read-only)."""
+    angles = 2 * np.pi * np.arange(NUM_HEADINGS) / NUM_HEADINGS
+    ring = step_length * np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    angles.flags.writeable = ring.flags.writeable = False
+    return angles, ring
+
+
+def _project_fast(positions, c, moving, need, step_length, sweeps):
+    """:func:`_project` with the sweeps in :func:`_sweeps_nb` (the angular gaps numpy's, so the same bits)."""
+    c = c.copy()
+    if _separation_ok_nb(positions + c, need):
+        return c
+    angles, ring = _ring(float(step_length))
+    desired = np.arctan2(c[:, 1], c[:, 0])
+    gap = np.abs(np.angle(np.exp(1j * (angles[None, :] - desired[:, None]))))  # (K, H)
+    _sweeps_nb(positions, c, np.flatnonzero(moving), np.ascontiguousarray(need, dtype=np.float64), ring, gap, sweeps)
+    return c
+
+
+@nb.njit(cache=True, nogil=True)
+def _separation_ok_nb(p, need):  # pragma: no cover - compiled
+    """:func:`separation_ok` with a (K, K) ``need``."""
+    k = p.shape[0]
+    for i in range(k):
+        for j in range(i + 1, k):
+            if not np.hypot(p[i, 0] - p[j, 0], p[i, 1] - p[j, 1]) >= need[i, j]:
+                return False
+    return True
+
+
+@nb.njit(cache=True, nogil=True)
+def _sweeps_nb(positions, c, movers, need, ring, gap, sweeps):  # pragma: no cover - compiled
+    """The Gauss-Seidel sweeps of :func:`_project` on ``c`` in place (first minimum / maximum, as argmin / argmax)."""
+    k = positions.shape[0]
+    h_n = ring.shape[0]
+    planned = np.empty((k, 2))
+    for _ in range(sweeps):
+        for r in movers:
+            for o in range(k):
+                planned[o, 0] = positions[o, 0] + c[o, 0]
+                planned[o, 1] = positions[o, 1] + c[o, 1]
+            fine = True
+            for o in range(k):
+                if o != r and not np.hypot(planned[r, 0] - planned[o, 0], planned[r, 1] - planned[o, 1]) >= need[r, o]:
+                    fine = False
+            if fine:
+                continue
+            best_ok, best_gap = -1, np.inf
+            best_any, best_margin = -1, -np.inf
+            for h in range(h_n):
+                cx = positions[r, 0] + ring[h, 0]
+                cy = positions[r, 1] + ring[h, 1]
+                ok = True
+                worst = np.inf
+                for o in range(k):
+                    if o == r:
+                        continue
+                    d = np.hypot(cx - planned[o, 0], cy - planned[o, 1])
+                    if not d >= need[r, o]:
+                        ok = False
+                    worst = min(worst, d - need[r, o])
+                if ok and (best_ok < 0 or gap[r, h] < best_gap):
+                    best_ok, best_gap = h, gap[r, h]
+                if best_any < 0 or worst > best_margin:
+                    best_any, best_margin = h, worst
+            h = best_ok if best_ok >= 0 else best_any
+            c[r, 0] = ring[h, 0]
+            c[r, 1] = ring[h, 1]
+        if _separation_ok_nb(positions + c, need):
+            break

@@ -49,3 +49,22 @@ def test_log_source_weights_are_checked(bad, match):
         log_ws[1, 3] = bad
     with pytest.raises(ValueError, match=match):
         MutualInformationObjective(w, s, log_ws, range_model=MODEL, log_source_weights=True)
+
+
+def test_compiled_projection_is_the_numpy_reference():
+    from policies.projection import project_controls
+
+    rng = np.random.default_rng(0)
+    infeasible = 0
+    for _ in range(3000):
+        k = int(rng.integers(1, 6))
+        pos = rng.uniform(0.0, float(rng.choice([2.0, 5.0, 10.0, 30.0])), (k, 2))
+        c = rng.normal(size=(k, 2))
+        c *= 2.0 / np.linalg.norm(c, axis=1, keepdims=True)
+        moving = rng.random(k) < 0.8
+        d_min, margin = float(rng.choice([2.0, 4.0, 5.0])), float(rng.choice([0.0, 1.0]))
+        ref, ok_ref = project_controls(pos, c, moving, d_min, 2.0, margin=margin, backend="numpy")
+        out, ok = project_controls(pos, c, moving, d_min, 2.0, margin=margin)
+        assert np.array_equal(out, ref) and ok == ok_ref
+        infeasible += not ok
+    assert infeasible > 100  # the no-feasible-heading branch is exercised too
