@@ -103,7 +103,10 @@ class Policy(ABC):
         decision whose cycle went back) is reset first, with seed 0, so that the same
         episode gives the same decisions; call :meth:`reset` to choose the seed.
         """
-        if getattr(self, "config", None) != decision.config or decision.cycle < getattr(self, "_last_cycle", 0):
+        config = getattr(self, "config", None)
+        if (config is not decision.config and config != decision.config) or decision.cycle < getattr(
+            self, "_last_cycle", 0
+        ):
             self.reset(decision.config, seed=0)
         self._last_cycle = decision.cycle
         return self._act(decision)

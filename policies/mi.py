@@ -90,6 +90,7 @@ class MIGradientPolicy(Policy):
 
     def reset(self, config: SLASSConfig, seed: int | None = None) -> None:
         super().reset(config, seed)
+        self._range_model = config.range_model  # built once (a property that validates a new object)
         self._previous = None
         self._curvature = None  # the ascent's estimate of -d2I/dtheta2, the next decision's warm start
         self._curvature_moving = None
@@ -125,7 +126,7 @@ class MIGradientPolicy(Policy):
         hyp_robots, hyp_w, src, src_w, log_w = self._hypotheses(decision.belief)
         # the filter's own belief: its values need no second scan (the filter reports its health)
         mi = MutualInformationObjective(
-            hyp_w, src, src_w, range_model=cfg.range_model, check_values=False, log_source_weights=log_w,
+            hyp_w, src, src_w, range_model=self._range_model, check_values=False, log_source_weights=log_w,
             **self.mc_options,
         )  # fmt: skip
 
@@ -133,8 +134,7 @@ class MIGradientPolicy(Policy):
             return feasible_directions(robots, c, moving, cfg.d_min, step, self.separation_margin, as_controls=True)
 
         def objective(c):
-            value, g = mi.value_and_gradient(hyp_robots + c[None])
-            g = g.sum(axis=0)
+            value, g = mi.control_terms(hyp_robots, c)
             g[~moving] = 0.0
             return value, g
 
@@ -145,7 +145,7 @@ class MIGradientPolicy(Policy):
         else:
             prev_c, prev_feasible = project(np.where(moving[:, None], self._previous, 0.0))
             prev_val, prev_g = objective(prev_c)
-            toward_val = mi.value(hyp_robots + best_c[None])
+            toward_val = mi.control_terms(hyp_robots, best_c, want_grad=False)[0]
             if prev_val > toward_val:
                 best_c, best_feasible, best_val, best_g = prev_c, prev_feasible, prev_val, prev_g
             else:

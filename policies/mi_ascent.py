@@ -91,7 +91,7 @@ def quasi_newton_ascent(
     b = curvature if _usable(curvature, idx.size) else np.eye(idx.size) * (np.max(np.abs(grad)) / trust)
     updated = False
     for _ in range(iterations):
-        s = np.linalg.solve(b, grad)
+        s = grad / b[0, 0] if idx.size == 1 else np.linalg.solve(b, grad)  # the same bits for n = 1
         size = np.max(np.abs(s))
         if not np.isfinite(size) or size < angle_tolerance:
             break

@@ -310,6 +310,24 @@ class MutualInformationObjective:
         grad[d.idx] = d.weight[:, None, None] * g
         return total, grad
 
+    def control_terms(self, robot_particles: np.ndarray, controls: np.ndarray, want_grad: bool = True):
+        """Eq. (10) after the controls ``c (K, 2)`` move every robot particle (eq. 11), and dI/dc (K, 2).
+
+        The same numbers as ``value_and_gradient(robot_particles + c)``, with the gradient
+        summed over the particles (``grad.sum(axis=0)``; None without ``want_grad``), but
+        only the design's particles are moved and no (M_r, K, 2) gradient is formed: the
+        controller's objective (:class:`policies.mi.MIGradientPolicy`). The arguments are
+        trusted (the caller's own belief and finite controls): only their shapes are used.
+        """
+        d = self.design(controls.shape[0])
+        x = robot_particles[d.idx] + controls[None]
+        values, g = self._rows(x, d, self.range_model, want_grad, int(self._opts["chunk_elements"]))
+        total = float(np.dot(d.weight, values))
+        if not want_grad:
+            return total, None
+        # the rows in particle order, as the sum over the full array adds them (its other rows are zeros)
+        return total, np.sum(d.weight[:, None, None] * g, axis=0)
+
     def value(self, robot_positions: np.ndarray) -> float:
         """Eq. (10) at ``robot_positions (M_r, K, 2)``, as :func:`mutual_information`."""
         return self._evaluate(robot_positions, False)[0]

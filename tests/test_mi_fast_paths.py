@@ -68,3 +68,14 @@ def test_compiled_projection_is_the_numpy_reference():
         assert np.array_equal(out, ref) and ok == ok_ref
         infeasible += not ok
     assert infeasible > 100  # the no-feasible-heading branch is exercised too
+
+
+@pytest.mark.parametrize("k,m_r,m_s", [(1, 30, 30), (3, 60, 300)])
+def test_control_terms_are_value_and_gradient_at_moved_particles(k, m_r, m_s):
+    x, w, s, ws = _belief(k, m_r, m_s, seed=10 + k)
+    c = np.random.default_rng(k).normal(size=(k, 2))
+    obj = MutualInformationObjective(w, s, ws, range_model=MODEL)
+    value, grad = obj.value_and_gradient(x + c[None])
+    v2, g2 = obj.control_terms(x, c)
+    assert v2 == value == obj.control_terms(x, c, want_grad=False)[0]
+    assert np.array_equal(g2, grad.sum(axis=0))
