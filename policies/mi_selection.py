@@ -36,6 +36,7 @@ __all__ = [
     "outer_points_numba",
     "sample_design",
     "select_robots",
+    "select_robots_numba",
 ]
 
 
@@ -52,6 +53,47 @@ def select_robots(w: np.ndarray, n_robot: int) -> tuple[np.ndarray, np.ndarray, 
         return positive, w[positive], np.arange(positive.size)
     idx, counts = systematic_select(w, n_robot, normalise=True)
     first = np.cumsum(counts) - counts  # the picks are in particle order
+    return idx, counts / n_robot, first
+
+
+@nb.njit(cache=True, nogil=True)
+def _systematic_rows(wn, n_robot):  # pragma: no cover - compiled
+    """The systematic picks of :func:`select_robots` on normalised weights ``wn``, merged: indices, counts, first picks.
+
+    As ``systematic_select(wn, n_robot, normalise=True)``: sequential cumulative sum (as
+    ``np.cumsum``), divided by its last value, picks at ``(i + 1/2) / n_robot`` by a
+    right-sided search, clipped to the last particle.
+    """
+    m = wn.size
+    cum = np.empty(m)
+    acc = 0.0
+    for j in range(m):
+        acc += wn[j]
+        cum[j] = acc
+    total = cum[m - 1]
+    for j in range(m):
+        cum[j] /= total
+    idx = np.empty(n_robot, dtype=np.int64)
+    counts = np.zeros(n_robot, dtype=np.int64)
+    first = np.empty(n_robot, dtype=np.int64)
+    n_sel = 0
+    for i in range(n_robot):
+        pick = min(np.searchsorted(cum, (i + 0.5) / n_robot, side="right"), m - 1)
+        if n_sel == 0 or idx[n_sel - 1] != pick:  # picks are non-decreasing
+            idx[n_sel] = pick
+            first[n_sel] = i
+            n_sel += 1
+        counts[n_sel - 1] += 1
+    return idx[:n_sel], counts[:n_sel], first[:n_sel]
+
+
+def select_robots_numba(w: np.ndarray, n_robot: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`select_robots` with the systematic selection compiled: the same arrays (compared in the tests)."""
+    w = w / w.sum()
+    positive = np.flatnonzero(w > 0)
+    if positive.size <= n_robot:
+        return positive, w[positive], np.arange(positive.size)
+    idx, counts, first = _systematic_rows(w, n_robot)
     return idx, counts / n_robot, first
 
 
@@ -114,27 +156,6 @@ def merge_sources(s: np.ndarray, ws: np.ndarray, merge: bool) -> tuple[np.ndarra
 
 
 @nb.njit(cache=True, nogil=True)
-def _radix_argsort(key, order, spare, count):  # pragma: no cover - compiled
-    """Stable argsort of non-negative int64 ``key`` (LSD radix, 8 bits a pass): ``np.argsort(key, kind="stable")``."""
-    m = key.size
-    for i in range(m):
-        order[i] = i
-    for shift in range(0, 64, 8):
-        count[:] = 0
-        for i in range(m):
-            count[(key[order[i]] >> shift) & 255] += 1
-        total = 0
-        for d in range(256):
-            total, count[d] = total + count[d], total
-        for i in range(m):
-            d = (key[order[i]] >> shift) & 255
-            spare[count[d]] = order[i]
-            count[d] += 1
-        order, spare = spare, order
-    return order  # eight passes: the buffer it started in
-
-
-@nb.njit(cache=True, nogil=True)
 def _merge_rows(s, wn, merge, spread):  # pragma: no cover - compiled
     """:func:`merge_sources` after the weight normalisation, one row at a time (same keys, same order, same sums)."""
     b, m = wn.shape
@@ -143,7 +164,6 @@ def _merge_rows(s, wn, merge, spread):  # pragma: no cover - compiled
     counts = np.zeros(b, dtype=np.int64)
     bits = s.view(np.uint64)
     key = np.empty(m, dtype=np.int64)
-    order, spare, count = np.empty(m, dtype=np.int64), np.empty(m, dtype=np.int64), np.empty(256, dtype=np.int64)
     for r in range(b):
         lo_x, hi_x = s[r, :, 0].min(), s[r, :, 0].max()
         lo_y, hi_y = s[r, :, 1].min(), s[r, :, 1].max()
@@ -157,7 +177,7 @@ def _merge_rows(s, wn, merge, spread):  # pragma: no cover - compiled
             qy = np.int64(min(max((s[r, j, 1] - lo_y) * sc_y, 0.0), _MORTON_CELLS - 1.0))
             h = (bits[r, j, 0] * np.uint64(_HASH_X)) ^ (bits[r, j, 1] * np.uint64(_HASH_Y))
             key[j] = ((spread[qx] | (spread[qy] << 1)) << 43) | np.int64(h >> np.uint64(21))
-        order = _radix_argsort(key, order, spare, count)
+        order = np.argsort(key, kind="mergesort")  # stable (as kind="stable"); faster than a radix sort on a row
         g = -1
         for i in range(m):
             j = order[i]
@@ -303,7 +323,7 @@ def sample_design(
 
     With ``log_weights``, ``ws`` are log source weights, exponentiated on the selected rows only.
     """
-    idx, wt, slots = select_robots(w, n_robot)
+    idx, wt, slots = select_robots_numba(w, n_robot)
     comp, cw, counts = merge_sources_numba(s[idx], np.exp(ws[idx]) if log_weights else ws[idx], merge)
     pidx, pw, eps = outer_points_numba(cw, counts, slots, n_outer, n_draws, k, seed)
     npts = np.where(counts > n_outer, n_outer * n_draws, counts * (n_draws * (n_outer // counts)))

@@ -79,3 +79,21 @@ def test_control_terms_are_value_and_gradient_at_moved_particles(k, m_r, m_s):
     v2, g2 = obj.control_terms(x, c)
     assert v2 == value == obj.control_terms(x, c, want_grad=False)[0]
     assert np.array_equal(g2, grad.sum(axis=0))
+
+
+def test_compiled_robot_selection_is_select_robots():
+    from policies.mi_selection import select_robots, select_robots_numba
+
+    rng = np.random.default_rng(4)
+    for m_r in (5, 24, 25, 30, 100, 300):
+        for case in range(20):
+            w = rng.uniform(0.0, 1.0, m_r) ** (1 + 5 * case % 7)
+            w[rng.random(m_r) < 0.2] = 0.0
+            if case % 5 == 0:
+                w[:] = 0.0
+                w[rng.integers(0, m_r, 3)] = 1.0  # a few heavy particles: several picks each
+            if not w.sum() > 0:
+                w[0] = 1.0
+            for n in (1, 7, 24):
+                for a, b in zip(select_robots(w, n), select_robots_numba(w, n)):
+                    assert np.array_equal(a, b) and a.dtype.kind == b.dtype.kind
