@@ -68,6 +68,8 @@ def project_controls(
         raise ValueError(f"backend must be 'numba' or 'numpy', got {backend!r}")
     fast = backend == "numba"
     positions = np.ascontiguousarray(positions, dtype=np.float64)
+    if fast and _feasible_as_is(positions, c, moving, float(d_min), float(margin) if margin > 0 else 0.0):
+        return c, True  # the usual case: the first projection would keep every control
     both_moving = moving[:, None] & moving[None, :]
     for extra in (margin, 0.0) if margin > 0 else (0.0,):
         need = np.where(both_moving, d_min + extra, d_min)
@@ -159,6 +161,21 @@ def _project_fast(positions, c, moving, need, step_length, sweeps):
     gap = np.abs(np.angle(np.exp(1j * (angles[None, :] - desired[:, None]))))  # (K, H)
     _sweeps_nb(positions, c, np.flatnonzero(moving), np.ascontiguousarray(need, dtype=np.float64), ring, gap, sweeps)
     return c
+
+
+@nb.njit(cache=True, nogil=True)
+def _feasible_as_is(positions, c, moving, d_min, margin):  # pragma: no cover - compiled
+    """``separation_ok(positions + c, need)`` for the first ``need`` of :func:`project_controls`
+    (``d_min + margin`` between two moving robots, ``d_min`` otherwise), without forming it."""
+    k = positions.shape[0]
+    for i in range(k):
+        for j in range(i + 1, k):
+            need = d_min + margin if moving[i] and moving[j] else d_min
+            dx = (positions[i, 0] + c[i, 0]) - (positions[j, 0] + c[j, 0])
+            dy = (positions[i, 1] + c[i, 1]) - (positions[j, 1] + c[j, 1])
+            if not np.hypot(dx, dy) >= need:
+                return False
+    return True
 
 
 @nb.njit(cache=True, nogil=True)
