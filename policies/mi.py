@@ -30,8 +30,12 @@ class MIGradientPolicy(Policy):
     (stopped robots keep c_k = 0).
 
     Algorithm, per decision:
-        1. start from the better (in I) of two feasible starts: the previous decision's
-           controls and the headings toward the source estimate;
+        1. start from the previous decision's controls (warm start); on the first
+           decision, and when the set of moving robots changed, from the headings toward
+           the source estimate. With ``toward_start=True`` every decision starts from the
+           better (in I) of the two (one more evaluation of eq. 10, by value: about a
+           fifth of a decision; near the source it wins on some cycles, by ~1e-5 nats and
+           a few degrees of heading);
         2. ``iterations`` (default 6) ascent steps: c <- P(c + eta g), g = dI/dc =
            sum_i dI/dx^(i) (the gradient with respect to the predicted robot positions);
            eta is set so that the largest per-robot change of c is ``step_angle``
@@ -69,6 +73,7 @@ class MIGradientPolicy(Policy):
         step_angle: float = 0.5,
         separation_margin: float = 1.0,
         angle_tolerance: float = 0.01,
+        toward_start: bool = False,
         **mc_options: Any,
     ) -> None:
         if int(iterations) < 0:
@@ -83,6 +88,9 @@ class MIGradientPolicy(Policy):
             raise ValueError(f"angle_tolerance must be >= 0, got {angle_tolerance!r}")
         self.separation_margin = float(separation_margin)
         self.angle_tolerance = float(angle_tolerance)
+        if not isinstance(toward_start, (bool, np.bool_)):
+            raise ValueError(f"toward_start must be a bool, got {toward_start!r}")
+        self.toward_start = bool(toward_start)
         check_mc_options(mc_options)  # refused here, not at the first decision
         self.mc_options = mc_options
         self.last_feasible = True
@@ -102,6 +110,7 @@ class MIGradientPolicy(Policy):
             "step_angle": self.step_angle,
             "separation_margin": self.separation_margin,
             "angle_tolerance": self.angle_tolerance,
+            "toward_start": self.toward_start,
             **self.mc_options,
         }
 
@@ -138,11 +147,17 @@ class MIGradientPolicy(Policy):
             g[~moving] = 0.0
             return value, g
 
-        # the two starts; the one that is not kept needs no gradient
-        best_c, best_feasible = project(source[None, :] - robots)
-        if self._previous is None:
+        same_movers = self._curvature_moving is not None and np.array_equal(self._curvature_moving, moving)
+        if self._previous is not None and same_movers and not self.toward_start:
+            # warm start: the previous decision's controls
+            best_c, best_feasible = project(np.where(moving[:, None], self._previous, 0.0))
+            best_val, best_g = objective(best_c)
+        elif self._previous is None:
+            best_c, best_feasible = project(source[None, :] - robots)
             best_val, best_g = objective(best_c)
         else:
+            # the two starts; the one that is not kept needs no gradient
+            best_c, best_feasible = project(source[None, :] - robots)
             prev_c, prev_feasible = project(np.where(moving[:, None], self._previous, 0.0))
             prev_val, prev_g = objective(prev_c)
             toward_val = mi.control_terms(hyp_robots, best_c, want_grad=False)[0]
@@ -150,9 +165,7 @@ class MIGradientPolicy(Policy):
                 best_c, best_feasible, best_val, best_g = prev_c, prev_feasible, prev_val, prev_g
             else:
                 best_val, best_g = objective(best_c)
-        warm = self._curvature if self._curvature_moving is not None and np.array_equal(
-            self._curvature_moving, moving
-        ) else None  # fmt: skip
+        warm = self._curvature if same_movers else None
         (best_c, best_val, best_feasible), self._curvature = quasi_newton_ascent(
             objective,
             project,

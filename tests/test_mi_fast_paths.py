@@ -97,3 +97,15 @@ def test_compiled_robot_selection_is_select_robots():
             for n in (1, 7, 24):
                 for a, b in zip(select_robots(w, n), select_robots_numba(w, n)):
                     assert np.array_equal(a, b) and a.dtype.kind == b.dtype.kind
+
+
+def test_toward_start_option():
+    import policies
+    import slass_env
+
+    with pytest.raises(ValueError, match="toward_start"):
+        policies.make("mi", toward_start="yes")
+    assert policies.make("mi").describe()["toward_start"] is False
+    config = slass_env.SLASSConfig(num_robots=2, max_cycles=15)
+    a, b = (policies.run_episode(config, policies.make("mi", toward_start=True), seed=2) for _ in range(2))
+    assert np.array_equal(np.array(a.true_positions), np.array(b.true_positions))
