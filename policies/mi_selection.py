@@ -265,14 +265,17 @@ def _outer_rows(cw, counts, tables, n_outer, n_draws, p):  # pragma: no cover - 
                     q = i * n_draws + d
                     pidx[r, q] = pick
                     pw[r, q] = 1.0 / p
-                    eps[r, q] = tables[r, i, d]
+                    for kk in range(k):  # element by element: a slice assignment per point is slow
+                        eps[r, q, kk] = tables[r, i, d, kk]
         else:
             per = (n_outer // c) * n_draws
             for q in range(c * per):
                 j = q // per
                 pidx[r, q] = j
                 pw[r, q] = cw[r, j] / per
-                eps[r, q] = tables[r, (q % per) // n_draws * c + j, q % n_draws]
+                slot, d = (q % per) // n_draws * c + j, q % n_draws
+                for kk in range(k):
+                    eps[r, q, kk] = tables[r, slot, d, kk]
     return pidx, pw, eps
 
 
