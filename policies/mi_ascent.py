@@ -46,6 +46,8 @@ def _turn(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def _usable(b: np.ndarray | None, n: int) -> bool:
     if b is None or b.shape != (n, n) or not np.all(np.isfinite(b)):
         return False
+    if n == 1:
+        return bool(b[0, 0] > 0)  # what the Cholesky factorisation of a 1 x 1 matrix checks
     try:
         np.linalg.cholesky(b)
     except np.linalg.LinAlgError:
