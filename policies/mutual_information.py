@@ -310,7 +310,9 @@ class MutualInformationObjective:
         grad[d.idx] = d.weight[:, None, None] * g
         return total, grad
 
-    def control_terms(self, robot_particles: np.ndarray, controls: np.ndarray, want_grad: bool = True):
+    def control_terms(
+        self, robot_particles: np.ndarray, controls: np.ndarray, want_grad: bool = True
+    ) -> tuple[float, np.ndarray | None]:
         """Eq. (10) after the controls ``c (K, 2)`` move every robot particle (eq. 11), and dI/dc (K, 2).
 
         The same numbers as ``value_and_gradient(robot_particles + c)``, with the gradient
