@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from slass_env.belief.rbpf import RBPF
 from slass_env.belief.resampling import systematic_select
 from slass_env.model.config import SLASSConfig
 
@@ -29,8 +30,12 @@ class MIGradientPolicy(Policy):
     (stopped robots keep c_k = 0).
 
     Algorithm, per decision:
-        1. start from the better (in I) of two feasible starts: the previous decision's
-           controls and the headings toward the source estimate;
+        1. start from the previous decision's controls (warm start); on the first
+           decision, and when the set of moving robots changed, from the headings toward
+           the source estimate. With ``toward_start=True`` every decision starts from the
+           better (in I) of the two (one more evaluation of eq. 10, by value: about a
+           fifth of a decision; near the source it wins on some cycles, by ~1e-5 nats and
+           a few degrees of heading);
         2. ``iterations`` (default 6) ascent steps: c <- P(c + eta g), g = dI/dc =
            sum_i dI/dx^(i) (the gradient with respect to the predicted robot positions);
            eta is set so that the largest per-robot change of c is ``step_angle``
@@ -68,6 +73,7 @@ class MIGradientPolicy(Policy):
         step_angle: float = 0.5,
         separation_margin: float = 1.0,
         angle_tolerance: float = 0.01,
+        toward_start: bool = False,
         **mc_options: Any,
     ) -> None:
         if int(iterations) < 0:
@@ -82,6 +88,9 @@ class MIGradientPolicy(Policy):
             raise ValueError(f"angle_tolerance must be >= 0, got {angle_tolerance!r}")
         self.separation_margin = float(separation_margin)
         self.angle_tolerance = float(angle_tolerance)
+        if not isinstance(toward_start, (bool, np.bool_)):
+            raise ValueError(f"toward_start must be a bool, got {toward_start!r}")
+        self.toward_start = bool(toward_start)
         check_mc_options(mc_options)  # refused here, not at the first decision
         self.mc_options = mc_options
         self.last_feasible = True
@@ -89,6 +98,7 @@ class MIGradientPolicy(Policy):
 
     def reset(self, config: SLASSConfig, seed: int | None = None) -> None:
         super().reset(config, seed)
+        self._range_model = config.range_model  # built once (a property that validates a new object)
         self._previous = None
         self._curvature = None  # the ascent's estimate of -d2I/dtheta2, the next decision's warm start
         self._curvature_moving = None
@@ -100,12 +110,18 @@ class MIGradientPolicy(Policy):
             "step_angle": self.step_angle,
             "separation_margin": self.separation_margin,
             "angle_tolerance": self.angle_tolerance,
+            "toward_start": self.toward_start,
             **self.mc_options,
         }
 
     def _hypotheses(self, belief):
-        """The belief as eq. (10) reads it (:meth:`RBPF.source_hypotheses`)."""
-        return belief.source_hypotheses()
+        """The belief as eq. (10) reads it (:meth:`RBPF.source_hypotheses`), and whether its
+        source weights are logs: an RBPF's log weights are passed as they are, so that only
+        the rows the Monte Carlo selects are exponentiated."""
+        if isinstance(belief, RBPF) and type(belief).source_hypotheses is RBPF.source_hypotheses:
+            b = belief
+            return b.robot_particles, b.robot_weights, b.source_particles, b.log_source_weights, True
+        return (*belief.source_hypotheses(), False)
 
     def _act(self, decision: Decision) -> np.ndarray:
         cfg = decision.config
@@ -116,36 +132,40 @@ class MIGradientPolicy(Policy):
             return np.zeros((cfg.num_robots, 2))
         robots, _ = decision.belief.robot_estimate()
         source, _ = decision.belief.source_estimate()
-        hyp_robots, hyp_w, src, src_w = self._hypotheses(decision.belief)
+        hyp_robots, hyp_w, src, src_w, log_w = self._hypotheses(decision.belief)
         # the filter's own belief: its values need no second scan (the filter reports its health)
         mi = MutualInformationObjective(
-            hyp_w, src, src_w, range_model=cfg.range_model, check_values=False, **self.mc_options
-        )
+            hyp_w, src, src_w, range_model=self._range_model, check_values=False, log_source_weights=log_w,
+            **self.mc_options,
+        )  # fmt: skip
 
         def project(c):
             return feasible_directions(robots, c, moving, cfg.d_min, step, self.separation_margin, as_controls=True)
 
         def objective(c):
-            value, g = mi.value_and_gradient(hyp_robots + c[None])
-            g = g.sum(axis=0)
+            value, g = mi.control_terms(hyp_robots, c)
             g[~moving] = 0.0
             return value, g
 
-        # the two starts; the one that is not kept needs no gradient
-        best_c, best_feasible = project(source[None, :] - robots)
-        if self._previous is None:
+        same_movers = self._curvature_moving is not None and np.array_equal(self._curvature_moving, moving)
+        if self._previous is not None and same_movers and not self.toward_start:
+            # warm start: the previous decision's controls
+            best_c, best_feasible = project(np.where(moving[:, None], self._previous, 0.0))
+            best_val, best_g = objective(best_c)
+        elif self._previous is None:
+            best_c, best_feasible = project(source[None, :] - robots)
             best_val, best_g = objective(best_c)
         else:
+            # the two starts; the one that is not kept needs no gradient
+            best_c, best_feasible = project(source[None, :] - robots)
             prev_c, prev_feasible = project(np.where(moving[:, None], self._previous, 0.0))
             prev_val, prev_g = objective(prev_c)
-            toward_val = mi.value(hyp_robots + best_c[None])
+            toward_val = mi.control_terms(hyp_robots, best_c, want_grad=False)[0]
             if prev_val > toward_val:
                 best_c, best_feasible, best_val, best_g = prev_c, prev_feasible, prev_val, prev_g
             else:
                 best_val, best_g = objective(best_c)
-        warm = self._curvature if self._curvature_moving is not None and np.array_equal(
-            self._curvature_moving, moving
-        ) else None  # fmt: skip
+        warm = self._curvature if same_movers else None
         (best_c, best_val, best_feasible), self._curvature = quasi_newton_ascent(
             objective,
             project,
@@ -193,6 +213,6 @@ class TwoStagePolicy(MIGradientPolicy):
         robots, robot_w, src, src_w = belief.source_hypotheses()
         n = self.max_source_components
         if src.shape[1] <= n:
-            return robots, robot_w, src, src_w
+            return robots, robot_w, src, src_w, False
         idx, counts = systematic_select(src_w[0] / src_w[0].sum(), n)
-        return robots, robot_w, src[:, idx], (counts / n)[None, :]
+        return robots, robot_w, src[:, idx], (counts / n)[None, :], False

@@ -46,6 +46,8 @@ def _turn(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def _usable(b: np.ndarray | None, n: int) -> bool:
     if b is None or b.shape != (n, n) or not np.all(np.isfinite(b)):
         return False
+    if n == 1:
+        return bool(b[0, 0] > 0)  # what the Cholesky factorisation of a 1 x 1 matrix checks
     try:
         np.linalg.cholesky(b)
     except np.linalg.LinAlgError:
@@ -91,7 +93,7 @@ def quasi_newton_ascent(
     b = curvature if _usable(curvature, idx.size) else np.eye(idx.size) * (np.max(np.abs(grad)) / trust)
     updated = False
     for _ in range(iterations):
-        s = np.linalg.solve(b, grad)
+        s = grad / b[0, 0] if idx.size == 1 else np.linalg.solve(b, grad)  # the same bits for n = 1
         size = np.max(np.abs(s))
         if not np.isfinite(size) or size < angle_tolerance:
             break
