@@ -8,7 +8,9 @@ resumable.
 A run whose ``metadata.json`` exists is finished and skipped; any other is started with
 ``--resume``, so after a kill (or the end of a session) the same command continues each run
 from its latest checkpoint (:mod:`train.resume`). Runs go one after the other (each uses one
-core, torch on one thread); start a second campaign with ``--only`` on the other core.
+core, torch on one thread); a second campaign on the same ``--out`` (the other core) takes
+the runs the first is not running: each run is locked (``<out>/<run>.lock``, ``fcntl``)
+while it trains.
 
 The plan (:data:`PLAN`): centralised PPO and SAC for K = 1, 2, 3 and a shared-parameter PPO
 over agents with the ``"neighbours"`` per-robot observation (one network for any K), each
@@ -21,6 +23,7 @@ same) and evaluation on fixed seeds never used for training (:mod:`train.evaluat
 from __future__ import annotations
 
 import argparse
+import fcntl
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -101,11 +104,21 @@ def main(argv: list[str] | None = None) -> int:
             continue
         cmd = [sys.executable, "-m", "slass_cli", "train", *run.argv(out), "--resume"]
         print(" ".join(cmd[2:]), flush=True)
-        if not args.dry_run:
+        if args.dry_run:
+            continue
+        out.mkdir(parents=True, exist_ok=True)
+        with open(out / f"{run.name}.lock", "w") as lock:
+            try:
+                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                print(f"{run.name}: running in another campaign, skipped", flush=True)
+                continue
+            if (out / run.name / "metadata.json").exists():  # finished while we waited
+                continue
             res = subprocess.run(cmd)
-            if res.returncode != 0:
-                print(f"{run.name}: exit {res.returncode}", file=sys.stderr, flush=True)
-                return res.returncode
+        if res.returncode != 0:
+            print(f"{run.name}: exit {res.returncode}", file=sys.stderr, flush=True)
+            return res.returncode
     return 0
 
 
