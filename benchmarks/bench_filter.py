@@ -50,7 +50,13 @@ def simulate_episode(cfg: SLASSConfig, seed: int, n_cycles: int, spread: int = 2
 
 
 def time_filter(cls, cfg: SLASSConfig, log: list, repeats: int) -> float:
-    """Mean seconds per predict + update over the log (first update included), over repeats."""
+    """Mean seconds per predict + update over the log (first update included), over repeats,
+    after one untimed pass (the first pass of a process loads the compiled kernels)."""
+    warm = cls(cfg, np.random.default_rng(repeats))
+    for c, z_src, z_rr in log[:3]:
+        if c is not None:
+            warm.predict(c)
+        warm.update(z_src, z_rr)
     per_cycle = []
     for r in range(repeats):
         f = cls(cfg, np.random.default_rng(r))
