@@ -33,6 +33,7 @@ import math
 import numba as nb
 import numpy as np
 
+from slass_env.belief.vmath import exp_taylor
 from slass_env.model.range_model import RangeModel
 
 from .mi_selection import Design
@@ -65,20 +66,7 @@ def _exp_inplace(ex, bits, u):  # pragma: no cover - compiled
         x = max(ex[j], -700.0)
         n = np.floor(x * _LOG2E + 0.5)
         r = (x - n * _LN2_HI) - n * _LN2_LO
-        p = 1.0 / 6227020800.0
-        p = p * r + 1.0 / 479001600.0
-        p = p * r + 1.0 / 39916800.0
-        p = p * r + 1.0 / 3628800.0
-        p = p * r + 1.0 / 362880.0
-        p = p * r + 1.0 / 40320.0
-        p = p * r + 1.0 / 5040.0
-        p = p * r + 1.0 / 720.0
-        p = p * r + 1.0 / 120.0
-        p = p * r + 1.0 / 24.0
-        p = p * r + 1.0 / 6.0
-        p = p * r + 0.5
-        p = p * r + 1.0
-        ex[j] = p * r + 1.0
+        ex[j] = exp_taylor(r)
         fb[j] = n + _SHIFTER
     for j in range(u):
         bits[j] = bits[j] << 52  # 2^n, built in the exponent bits

@@ -41,13 +41,10 @@ def _as_float(typingctx, x):  # pragma: no cover - compiled
     return types.float64(types.int64), codegen
 
 
-@njit(cache=True, error_model="numpy")
-def vexp(x: float) -> float:  # pragma: no cover - compiled
-    """e**x: x = k ln2 + r, |r| <= ln2 / 2, exp(r) by its Taylor series to r**13, times 2**k
-    built from the exponent bits in two halves (so results down to the subnormals are reached)."""
-    x = min(max(x, -746.0), 709.0)
-    k = math.floor(x * INV_LN2 + 0.5)
-    r = (x - k * LN2_HI) - k * LN2_LO
+@njit(inline="always")
+def exp_taylor(r: float) -> float:  # pragma: no cover - compiled
+    """exp(r) for |r| <= ln2 / 2 by its Taylor series to r**13, in Horner form (inlined into
+    its callers, so it is compiled under their flags)."""
     p = 1.0 / 6227020800.0
     p = p * r + 1.0 / 479001600.0
     p = p * r + 1.0 / 39916800.0
@@ -61,7 +58,17 @@ def vexp(x: float) -> float:  # pragma: no cover - compiled
     p = p * r + 1.0 / 6.0
     p = p * r + 0.5
     p = p * r + 1.0
-    p = p * r + 1.0
+    return p * r + 1.0
+
+
+@njit(cache=True, error_model="numpy")
+def vexp(x: float) -> float:  # pragma: no cover - compiled
+    """e**x: x = k ln2 + r, |r| <= ln2 / 2, exp(r) by its Taylor series to r**13, times 2**k
+    built from the exponent bits in two halves (so results down to the subnormals are reached)."""
+    x = min(max(x, -746.0), 709.0)
+    k = math.floor(x * INV_LN2 + 0.5)
+    r = (x - k * LN2_HI) - k * LN2_LO
+    p = exp_taylor(r)
     ki = int(k)
     k1 = ki >> 1
     k2 = ki - k1
