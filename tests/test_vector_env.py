@@ -270,3 +270,12 @@ def test_a_registered_belief_without_a_batched_implementation_runs_in_both_envs(
     finally:
         _BELIEFS.pop("wrapped_rbpf")
         slass_env.model.config.BELIEF_NAMES.discard("wrapped_rbpf")
+
+
+def test_vector_env_prints_the_single_envs_observation_table():
+    import gymnasium as gym
+
+    envs = gym.make_vec("SLASS-v0", num_envs=2, vectorization_mode="vector_entry_point", **SMALL)
+    single = gym.make("SLASS-v0", **SMALL)
+    assert envs.observation_table() == single.unwrapped.observation_table()
+    assert "time_left" in envs.observation_table()

@@ -46,22 +46,12 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
     ``single_action_space = Box(-1, 1, (2K,), float32)``: a direction per robot, flattened
     (as ``SLASS-v0``); ``action_space`` its batch, ``(N, 2K)``. ``single_observation_space``
     is ``SLASS-v0``'s ``Box(low, high, (7K + 3 + K(K-1)/2 + 1 + K,), float32)``;
-    ``observation_space`` its batch, ``(N, ...)``. Observations come from the belief only
-    (L = 75 m, half the area's side; D = 212 m, its diagonal):
+    ``observation_space`` its batch, ``(N, ...)``. Observations come from the belief only;
+    their table is :class:`slass_env.SLASSEnv`'s (``help(slass_env.SLASSEnv)``, or
+    ``envs.observation_table()`` with exact indices).
 
-    | entries          | size     | bounds   | meaning                                             |
-    |------------------|----------|----------|-----------------------------------------------------|
-    | robot_estimates  | 2K       | [-2, 2]  | estimated (x, y) of each robot, (x - centre) / L    |
-    | robot_std        | 2K       | [0, 1]   | std of each robot estimate along x and y, / L       |
-    | source_relative  | 2K       | [-3, 3]  | source estimate minus each robot's estimate, / L    |
-    | source_cov       | 3        | [-1, 1]  | source estimate (std_x / L, std_y / L, correlation) |
-    | source_ranges    | K        | [-1, 2]  | latest measured source -> robot ranges, / D         |
-    | robot_ranges     | K(K-1)/2 | [-1, 2]  | latest measured pair ranges (0,1), (0,2), ..., / D  |
-    | stopped          | K        | [0, 1]   | 1 if the robot has stopped within the stop radius   |
-    | time_left        | 1        | [0, 1]   | remaining cycles / max_cycles                       |
-
-    ``agent_observations()`` gives the PettingZoo env's per-robot observations, ``(N, K, 11
-    + 3(K-1) + K)``, of the same state (for shared-parameter training); with
+    ``agent_observations()`` gives the PettingZoo env's per-robot observations, ``(N, K,
+    D_agent)`` in the config's ``agent_observation`` layout, of the same state (for shared-parameter training); with
     ``record_final_agent_observations = True``, SAME_STEP autoresets keep the ended envs'
     final ones in ``final_agent_observations`` (rows of the ended envs).
 
@@ -296,6 +286,10 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
         return options if self.options_hook is None else self.options_hook(i, seed, options)
 
     # ------------------------------------------------------------------ views
+    def observation_table(self) -> str:
+        """A markdown table of one env's observation, with exact indices (as ``SLASS-v0``'s)."""
+        return self.core.obs_builder.table(self.core.obs_builder.global_blocks)
+
     def agent_observations(self) -> np.ndarray:
         """(N, K, D_agent) the per-robot observations of the current state (the PettingZoo env's)."""
         return self.core.agent_observations()
