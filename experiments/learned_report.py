@@ -13,7 +13,9 @@ others, each with its 95 % two-level bootstrap CI over training seeds and trials
 (:mod:`experiments.rl_stats`). ``--runs`` adds the learning curves: the success rate on the
 fixed evaluation seeds vs env steps, mean and 95 % CI over seeds, one PNG per K.
 
-Writes ``report.md``, ``report.json`` and ``learning_curves_K<k>.png`` into ``--out``.
+Writes ``report.md``, ``report.json``, ``learning_curves_K<k>.png`` and, for
+random-source results, ``success_map_K<k>.png`` (each trial's source coloured by the share
+of seeds that reached it) into ``--out``.
 """
 
 from __future__ import annotations
@@ -60,6 +62,7 @@ def read_trials(results_csv: Path) -> list[dict]:
             t["success"] = int(row["success"])
             t["cycles"] = int(row["cycles_to_finish"])
             t["error"] = float(row["source_error"])
+            t["source"] = (float(row["source_x"]), float(row["source_y"]))
     for t in trials.values():
         t["decision_ms"] = float(np.mean(t.pop("dec")))
     return list(trials.values())
@@ -156,6 +159,40 @@ def plot_curves(curves: dict[str, dict], out: Path) -> list[Path]:
     return written
 
 
+def plot_success_maps(trials: list[dict], out: Path, name: str) -> list[Path]:
+    """Per K, one panel per policy group: each trial's source, coloured by the share of the
+    group's seeds that reached it (where the learned agents still fail)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    by_k: dict[int, dict[str, dict[int, list]]] = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
+    for t in trials:
+        group, _ = agent_of(t["policy"])
+        by_k[t["robots"]][group][t["trial"]].append(t)
+    written = []
+    for k, groups in sorted(by_k.items()):
+        names = sorted(groups)
+        fig, axes = plt.subplots(1, len(names), figsize=(3.6 * len(names), 3.6), squeeze=False)
+        for ax, group in zip(axes[0], names, strict=True):
+            pts = [(ts[0]["source"], np.mean([t["success"] for t in ts])) for ts in groups[group].values()]
+            xy = np.array([p[0] for p in pts])
+            share = np.array([p[1] for p in pts])
+            sc = ax.scatter(xy[:, 0], xy[:, 1], c=share, cmap="RdYlGn", vmin=0, vmax=1, s=18, edgecolors="k", lw=0.3)
+            ax.set_title(f"{group}: {100 * share.mean():.0f} %", fontsize=9)
+            ax.set_xlim(0, 150)
+            ax.set_ylim(0, 150)
+            ax.set_aspect("equal")
+        fig.colorbar(sc, ax=axes[0].tolist(), shrink=0.8, label="share of seeds that succeeded")
+        fig.suptitle(f"K = {k}: success by source position ({name})", fontsize=10)
+        path = out / f"success_map_K{k}.png"
+        fig.savefig(path, dpi=110, bbox_inches="tight")
+        plt.close(fig)
+        written.append(path)
+    return written
+
+
 def _fmt(stat: tuple[float, float, float], pct: bool = False, digits: int = 1) -> str:
     point, low, high = stat
     if not math.isfinite(point):
@@ -186,16 +223,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--runs", default=None, help="training runs folder (learning curves)")
     p.add_argument("--out", required=True, help="output folder")
     args = p.parse_args(argv)
-    rows = []
+    rows, random_trials = [], []
     for folder in map(Path, args.results):
         csv_path, summary = folder / "results.csv", folder / "summary.json"
         if not csv_path.is_file() or not summary.is_file():
             p.error(f"--results: {folder} is not a finished slass compare output (results.csv, summary.json)")
         setting = json.loads(summary.read_text())["meta"].get("source_setting") or "paper"
-        rows += summarise(read_trials(csv_path), "paper" if setting in (None, "paper") else str(setting))
+        trials = read_trials(csv_path)
+        rows += summarise(trials, "paper" if setting in (None, "paper") else str(setting))
+        if setting == "random":
+            random_trials += trials
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     figures = plot_curves(learning_curves(Path(args.runs)), out) if args.runs else []
+    if random_trials:
+        figures += plot_success_maps(random_trials, out, "random sources")
     (out / "report.json").write_text(json.dumps({"rows": rows, "command": " ".join(sys.argv)}, indent=1))
     (out / "report.md").write_text(markdown(rows) + "\n")
     print(markdown(rows))

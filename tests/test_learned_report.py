@@ -60,7 +60,7 @@ def test_report_groups_agents_by_run_and_seed(tmp_path):
         specs.append(f"sb3:{run / 'best_model.pt'}")
     out = tmp_path / "cmp"
     code = slass(["compare", "--policies", ",".join(["flocking", *specs]), "--robots", "1", "--trials", "3",
-                  "--cycles", "40", "--out", str(out), "--no-progress"])  # fmt: skip
+                  "--cycles", "40", "--source", "random", "--out", str(out), "--no-progress"])  # fmt: skip
     assert code == 0
     assert learned_report.main(["--results", str(out), "--runs", str(runs), "--out", str(tmp_path / "rep")]) == 0
     rows = json.loads((tmp_path / "rep" / "report.json").read_text())["rows"]
@@ -71,7 +71,8 @@ def test_report_groups_agents_by_run_and_seed(tmp_path):
     point, low, high = groups["sac_K1"]["success_rate"]
     assert 0 <= low <= point <= high <= 1
     assert (tmp_path / "rep" / "learning_curves_K1.png").stat().st_size > 10_000
-    assert "| paper | 1 | sac_K1 | 2 |" in (tmp_path / "rep" / "report.md").read_text()
+    assert "| random | 1 | sac_K1 | 2 |" in (tmp_path / "rep" / "report.md").read_text()
+    assert (tmp_path / "rep" / "success_map_K1.png").stat().st_size > 10_000
 
 
 def test_report_refuses_a_folder_that_is_not_a_compare_output(tmp_path, capsys):
