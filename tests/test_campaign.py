@@ -24,7 +24,7 @@ def test_plan_covers_every_algorithm_k_and_three_seeds():
 def test_dry_run_prints_resumable_commands(tmp_path, capsys):
     assert campaign.main(["--out", str(tmp_path), "--dry-run", "--only", "ppo_K2"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
-    assert len(lines) == 3 and all(line.endswith("--resume") and "--reward-separation 1.0" in line for line in lines)
+    assert len(lines) == 3 and all(line.endswith("--resume") and "--reward-separation 1.0 " in line for line in lines)
     assert not list(tmp_path.iterdir())  # nothing written
 
 

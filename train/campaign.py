@@ -15,8 +15,8 @@ while it trains.
 The plan (:data:`PLAN`): centralised PPO and SAC for K = 1, 2, 3 and a shared-parameter PPO
 over agents with the ``"neighbours"`` per-robot observation (one network for any K), each
 with training seeds 0, 1, 2; random sources over the whole area in 75 % of the episodes
-(the paper's in 25 %), the separation penalty in the reward (``reward_separation = 1`` per
-pair closer than d_min per cycle), cheaper training filters (the observation means the
+(the paper's in 25 %), the separation penalty in the reward (:data:`SEPARATION` per pair
+closer than d_min per cycle), cheaper training filters (the observation means the
 same) and evaluation on fixed seeds never used for training (:mod:`train.evaluation`).
 """
 
@@ -31,7 +31,6 @@ from pathlib import Path
 
 #: Flags shared by every run of the plan.
 COMMON = [
-    "--reward-separation", "1.0",
     "--eval-freq", "250000",
     "--n-eval-episodes", "10",
     "--n-eval-random-source", "20",
@@ -68,6 +67,7 @@ class Run:
         return [
             self.algo,
             *flags,
+            "--reward-separation", str(SEPARATION.get(self.k, 1.0)),
             "--seed", str(self.seed),
             "--total-timesteps", str(self.steps),
             "--out", str(out),
@@ -78,6 +78,10 @@ class Run:
 
 
 SEEDS = (0, 1, 2)
+#: K = 3 learns nothing with a penalty of 1 per close pair and cycle (0 % success after 750k
+#: steps, seed 0: three robots cannot all stop inside the 5 m radius often without coming
+#: closer than 4 m, and the agent learned to stay away); 0.2 there.
+SEPARATION = {1: 1.0, 2: 1.0, 3: 0.2}
 PLAN: list[Run] = (
     [Run("ppo", k, s, 1_500_000) for s in SEEDS for k in (1, 2, 3)]
     + [Run("ppo-shared", 3, s, 3_000_000, ("--agent-observation", "neighbours")) for s in SEEDS]
