@@ -98,7 +98,7 @@ def mi_route(extra: dict) -> str:
     return h.hexdigest()
 
 
-def main(argv=None) -> None:
+def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default="{}", help="extra SLASSConfig fields as JSON")
     args = ap.parse_args(argv)
