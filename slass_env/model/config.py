@@ -70,6 +70,14 @@ class SLASSConfig:
             singular there); 0.01 m^2, the variance of a 0.1 m range.
         sigma_c2: control error variance per axis (eq. 4); E||n||^2 = 2 sigma_c2 = 0.05.
         step_length: ||c|| (m per cycle), 1.
+        nlos_probability: p, beyond the paper: each measured range (source -> robot and
+            robot <-> robot) is, independently with probability p, a non-line-of-sight
+            (NLOS) range, biased by +U(0, ``nlos_bias_max``) m on top of eq. (1). 0 (the
+            default) is the paper's model, with the very random numbers of it; p > 0
+            draws the NLOS variates from a child generator of each episode's
+            measurement generator, so the Gaussian noise is the same for every p.
+        nlos_bias_max: b, the largest NLOS bias (m), 30; ``nlos_bias_max=0`` draws the
+            NLOS variates but biases nothing.
 
     Task (the episode)
         stop_radius: a robot this close to the source stops moving (m), 5.
@@ -93,6 +101,20 @@ class SLASSConfig:
         resample_threshold: resample a level when its effective sample size falls below
             this fraction of its particle count; 1.0 (the default) resamples both levels
             on every cycle, as the paper does.
+        likelihood: the range likelihood both particle filters weight with. ``"gaussian"``
+            (the default): the paper's eq. (1), N(z; alpha0 + alpha r, var(r)).
+            ``"robust"``: a Gaussian / NLOS-outlier mixture, for ranges that may carry a
+            positive bias (see ``nlos_probability``)::
+
+                p(z | r) = (1 - eps) N(z; m, v) + eps q(z - m),
+                q(e) = (Phi(e / sqrt(v)) - Phi((e - B) / sqrt(v))) / B,
+
+            m = alpha0 + alpha r, v = var(r) (eq. 1 with its floor), Phi the standard
+            normal CDF: q is the density of the eq. (1) noise plus a bias uniform on
+            [0, B] (the NLOS model above, exactly, when eps = p and B = b). The MI
+            controller's objective keeps the Gaussian eq. (1) either way.
+        robust_outlier_weight: eps of ``"robust"``, in [0, 1); 0.1.
+        robust_outlier_range: B of ``"robust"`` (m), > 0; 30.
 
     Reward (see the environments' docstrings)
         reward_progress: weight of the decrease of the mean distance to the source (per m).
@@ -112,6 +134,8 @@ class SLASSConfig:
     range_variance_floor: float = 0.01
     sigma_c2: float = 0.025
     step_length: float = 1.0
+    nlos_probability: float = 0.0
+    nlos_bias_max: float = 30.0
     # task
     stop_radius: float = 5.0
     d_min: float = 4.0
@@ -124,6 +148,9 @@ class SLASSConfig:
     belief: str = "rbpf"
     sigma_s2: float = 0.1
     resample_threshold: float = 1.0
+    likelihood: str = "gaussian"
+    robust_outlier_weight: float = 0.1
+    robust_outlier_range: float = 30.0
     # rewards
     reward_progress: float = 1.0
     reward_success: float = 10.0
@@ -218,6 +245,9 @@ class SLASSConfig:
 #: The per-robot observation layouts (:mod:`slass_env.task.observation`).
 AGENT_OBSERVATIONS = ("indexed", "neighbours")
 
+#: The filters' range likelihoods (:mod:`slass_env.belief.likelihood`).
+LIKELIHOODS = ("gaussian", "robust")
+
 
 def _set(cfg: SLASSConfig, name: str, value: Any) -> None:
     object.__setattr__(cfg, name, value)
@@ -248,7 +278,7 @@ def _number(
 
 
 def _validate_model(cfg: SLASSConfig) -> None:
-    """num_robots, the geometry (area, starts, source) and the range and motion models."""
+    """num_robots, the geometry (area, starts, source), the range and motion models, NLOS faults."""
     _count(cfg, "num_robots")
     if cfg.num_robots > MAX_ROBOTS:
         raise ValueError(f"num_robots must be at most {MAX_ROBOTS}, got {cfg.num_robots}")
@@ -266,6 +296,10 @@ def _validate_model(cfg: SLASSConfig) -> None:
             raise ValueError(f"source_position must be an (x, y) pair or 'random', got {cfg.source_position!r}")
     else:
         _set(cfg, "source_position", check_source("source_position", cfg.source_position, cfg.area))
+    _number(cfg, "nlos_probability", low=0.0)
+    if cfg.nlos_probability > 1.0:
+        raise ValueError(f"nlos_probability must be in [0, 1], got {cfg.nlos_probability!r}")
+    _number(cfg, "nlos_bias_max", low=0.0)
 
 
 def _validate_task(cfg: SLASSConfig) -> None:
@@ -282,7 +316,8 @@ def _validate_task(cfg: SLASSConfig) -> None:
 
 
 def _validate_belief(cfg: SLASSConfig) -> None:
-    """Particle counts (the paper's preset when None), the belief's name, jitter, resampling."""
+    """Particle counts (the paper's preset when None), the belief's name, jitter, resampling,
+    the likelihood."""
     _count(cfg, "num_robot_particles", allow_none=True)
     _count(cfg, "num_source_particles", allow_none=True)
     m_r, m_s = default_particles(cfg.num_robots)
@@ -301,6 +336,12 @@ def _validate_belief(cfg: SLASSConfig) -> None:
     _number(cfg, "resample_threshold", low=0.0)
     if cfg.resample_threshold > 1.0:
         raise ValueError(f"resample_threshold must be in [0, 1], got {cfg.resample_threshold!r}")
+    if not isinstance(cfg.likelihood, str) or cfg.likelihood not in LIKELIHOODS:
+        raise ValueError(f"likelihood must be one of {LIKELIHOODS}, got {cfg.likelihood!r}")
+    _number(cfg, "robust_outlier_weight", low=0.0)
+    if cfg.robust_outlier_weight >= 1.0:
+        raise ValueError(f"robust_outlier_weight must be in [0, 1), got {cfg.robust_outlier_weight!r}")
+    _number(cfg, "robust_outlier_range", low=0.0, strict=True)
 
 
 def _validate_rewards(cfg: SLASSConfig) -> None:

@@ -26,6 +26,17 @@ class BatchedWorld:
     ``motion_rngs[n]`` the control errors (eq. 3, 2K standard normals a cycle). Only those
     draws loop over the envs.
 
+    NLOS faults (``config.nlos_probability`` p > 0, beyond the paper): each of the
+    K + K(K-1)/2 ranges of a cycle is, independently with probability p, biased by
+    +U(0, ``nlos_bias_max``). Env n draws them from ``nlos_rngs[n]``, 2 (K + K(K-1)/2)
+    uniforms a cycle (whether each range is NLOS, then each bias, in range order, whatever
+    p is), by default the first child of its measurement generator
+    (``measurement_rngs[n].spawn(1)[0]``, made at reset): the eq. (1) noise is the same
+    as with p = 0, and a range that is NLOS at p is NLOS at every larger p too. With
+    p = 0 nothing is drawn and no generator is made: the paper's model, bit for bit.
+    ``nlos_bias (N, K + K(K-1)/2)`` holds the latest cycle's biases (0 for a line-of-sight
+    range), source ranges first.
+
     Stop rule (section IV): a robot within ``stop_radius`` of the source stops for good:
     its control is set to zero and it no longer moves, but it keeps measuring.
     """
@@ -36,6 +47,7 @@ class BatchedWorld:
         measurement_rngs: Sequence[np.random.Generator],
         motion_rngs: Sequence[np.random.Generator],
         scenarios: Sequence[Scenario | None],
+        nlos_rngs: Sequence[np.random.Generator] | None = None,
     ):
         self.config = config
         self.range_model = config.range_model
@@ -44,12 +56,14 @@ class BatchedWorld:
         self._pairs = pair_indices(k)
         self.measurement_rngs = list(measurement_rngs)
         self.motion_rngs = list(motion_rngs)
+        self.nlos_rngs: list[np.random.Generator | None] = [None] * n
+        self.nlos_bias = np.zeros((n, k + num_pairs(k)))
         self.scenarios: list[Scenario] = [None] * n  # type: ignore[list-item]
         self.robot_positions = np.empty((n, k, 2))
         self.source_position = np.empty((n, 2))
         self.stopped = np.zeros((n, k), dtype=bool)
         self.cycle = np.zeros(n, dtype=np.int64)
-        self.reset_envs(range(n), self.measurement_rngs, self.motion_rngs, scenarios)
+        self.reset_envs(range(n), self.measurement_rngs, self.motion_rngs, scenarios, nlos_rngs)
 
     def reset_envs(
         self,
@@ -57,9 +71,11 @@ class BatchedWorld:
         measurement_rngs: Sequence[np.random.Generator],
         motion_rngs: Sequence[np.random.Generator],
         scenarios: Sequence[Scenario | None],
+        nlos_rngs: Sequence[np.random.Generator] | None = None,
     ) -> None:
         """Start the listed envs afresh: env ``envs[j]`` gets the j-th generators and scenario
-        (``None``: the config's fixed starts and source)."""
+        (``None``: the config's fixed starts and source). With NLOS faults, ``nlos_rngs[j]``
+        (default: ``measurement_rngs[j].spawn(1)[0]``) draws them."""
         cfg = self.config
         envs = list(envs)
         for j, n in enumerate(envs):
@@ -67,6 +83,9 @@ class BatchedWorld:
             self.scenarios[n] = sc
             self.measurement_rngs[n] = measurement_rngs[j]
             self.motion_rngs[n] = motion_rngs[j]
+            if cfg.nlos_probability > 0:
+                self.nlos_rngs[n] = measurement_rngs[j].spawn(1)[0] if nlos_rngs is None else nlos_rngs[j]
+                self.nlos_bias[n] = 0.0
             self.robot_positions[n] = sc.robot_starts
             self.source_position[n] = sc.source_position
         self.cycle[envs] = 0
@@ -102,7 +121,8 @@ class BatchedWorld:
 
         Returns ``(source_ranges (n, K), robot_ranges (n, K(K-1)/2))``, one row per listed
         env; each env draws its source ranges first, then the pair ranges
-        (:func:`~slass_env.model.range_model.measure`).
+        (:func:`~slass_env.model.range_model.measure`). With NLOS faults the biases are
+        added after (:meth:`_nlos_biases`).
         """
         order = range(self.num_envs) if envs is None else envs
         idx = slice(None) if envs is None else np.asarray(envs, dtype=np.intp)
@@ -113,7 +133,20 @@ class BatchedWorld:
         r = np.concatenate([self.distances_to_source()[idx], self.pair_distances()[idx]], axis=1)
         mean, var = self.range_model.mean_variance(r)
         z = mean + np.sqrt(var) * noise
+        if self.config.nlos_probability > 0:
+            z += self._nlos_biases(order, idx)
         return z[:, :k], z[:, k:]
+
+    def _nlos_biases(self, order: Sequence[int], idx) -> np.ndarray:
+        """(n, K + P) this cycle's NLOS biases of the listed envs (also kept in ``nlos_bias``):
+        per env, K + P uniforms u (NLOS when u < p), then K + P uniforms v (bias b v)."""
+        cfg = self.config
+        u = np.empty((len(order), 2, self.nlos_bias.shape[1]))
+        for j, n in enumerate(order):
+            self.nlos_rngs[n].random(out=u[j])
+        bias = np.where(u[:, 0] < cfg.nlos_probability, cfg.nlos_bias_max * u[:, 1], 0.0)
+        self.nlos_bias[idx] = bias
+        return bias
 
     # ------------------------------------------------------------ ground-truth metrics
     def distances_to_source(self) -> np.ndarray:
@@ -159,7 +192,9 @@ class World:
     Two generators drive it, so that a seeded trial sees the same noise whatever the
     policy does (common random numbers): ``measurement_rng`` draws the range noise
     (eq. 1, K + K(K-1)/2 standard normals a cycle, source ranges first), ``motion_rng``
-    the control errors (eq. 3, 2K standard normals a cycle).
+    the control errors (eq. 3, 2K standard normals a cycle); with NLOS faults
+    (``config.nlos_probability > 0``) ``nlos_rng`` (default: ``measurement_rng.spawn(1)[0]``)
+    draws them (see :class:`BatchedWorld`).
 
     ``scenario`` gives the starts and the source; ``None`` takes the config's fixed ones.
 
@@ -176,8 +211,10 @@ class World:
         measurement_rng: np.random.Generator,
         motion_rng: np.random.Generator,
         scenario: Scenario | None = None,
+        nlos_rng: np.random.Generator | None = None,
     ) -> None:
-        self._bind(BatchedWorld(config, [measurement_rng], [motion_rng], [scenario]), 0)
+        nlos = None if nlos_rng is None else [nlos_rng]
+        self._bind(BatchedWorld(config, [measurement_rng], [motion_rng], [scenario], nlos), 0)
 
     @classmethod
     def view(cls, batch: BatchedWorld, index: int = 0) -> World:
@@ -209,6 +246,8 @@ class World:
     scenario = property(lambda self: self._batch.scenarios[self._i], doc="the episode's Scenario")
     measurement_rng = property(lambda self: self._batch.measurement_rngs[self._i], doc="range-noise generator")
     motion_rng = property(lambda self: self._batch.motion_rngs[self._i], doc="control-error generator")
+    nlos_rng = property(lambda self: self._batch.nlos_rngs[self._i], doc="NLOS generator (None without NLOS)")
+    nlos_bias = property(lambda self: self._batch.nlos_bias[self._i], doc="(K + P,) the latest NLOS biases")
 
     def controls_from_directions(self, directions: np.ndarray) -> np.ndarray:
         """Unit-norm controls (times ``step_length``) along ``directions (K, 2)``; zero for stopped robots."""
