@@ -11,7 +11,7 @@ from slass_env import RBPF, SLASSConfig, TwoStageFilter
 from slass_env.belief import BatchedRBPF, BatchedTwoStage, kernels
 from slass_env.belief import kernels_numpy as twins
 from slass_env.belief.kernels_numpy import _Fixed
-from slass_env.belief.likelihood import accumulate_range_loglik
+from slass_env.belief.likelihood import RobustLikelihood, accumulate_range_loglik
 from slass_env.belief.resampling import systematic_resample, systematic_resample_rows
 from slass_env.model import RangeModel
 
@@ -36,6 +36,23 @@ def test_source_loglik_equals_twin(k, alpha0, alpha):
     accumulate_range_loglik(a, sx, sy, rx, ry, z, keep, RangeModel(alpha0, alpha, 0.1, 0.01))
     twins.source_loglik(b, sx, sy, rx, ry, z, keep, 4, alpha0, alpha, 0.1, 0.01)
     np.testing.assert_allclose(a, b, rtol=RTOL, atol=1e-12)
+
+
+@pytest.mark.parametrize("k", [1, 2, 3])
+@pytest.mark.parametrize("eps, b", [(0.1, 30.0), (0.0, 30.0), (0.5, 2.0), (0.9, 500.0)])
+def test_source_loglik_robust_equals_twin(k, eps, b):
+    """The robust likelihood's kernel against its twin, residuals from far below the mean to
+    hundreds of standard deviations above it (both tails, log erfc's series, erf across 0)."""
+    rng = np.random.default_rng(10 * k)
+    sx, sy, rx, ry, z, keep = random_rows(rng, k=k, cols=40)
+    z[0, 0], z[-1, -1] = 1e4, -50.0
+    a = rng.normal(size=sx.shape)
+    b_ = a.copy()
+    model = RangeModel(0.5, 1.1, 0.1, 0.01)
+    accumulate_range_loglik(a, sx, sy, rx, ry, z, keep, model, RobustLikelihood(eps, b))
+    twins.source_loglik_robust(b_, sx, sy, rx, ry, z, keep, 4, 0.5, 1.1, 0.1, 0.01, eps, b)
+    assert np.all(np.isfinite(a))
+    np.testing.assert_allclose(a, b_, rtol=1e-11, atol=1e-11)
 
 
 def test_source_loglik_falls_back_when_the_variances_product_overflows():

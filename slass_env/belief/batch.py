@@ -24,7 +24,7 @@ from ..model.config import SLASSConfig
 from ..model.geometry import num_pairs, pair_indices
 from . import kernels
 from .health import FilterHealth
-from .likelihood import gate_ranges
+from .likelihood import RobustLikelihood, gate_ranges
 from .resampling import effective_sample_size
 
 #: From this many envs on, the generators go to the kernels as one ``numba.typed.List``
@@ -48,7 +48,8 @@ class BatchedParticleBelief(ABC):
     (``robot_starts`` (K, 2) for all or (N, K, 2); default ``config.robot_starts``), source
     particles i.i.d. uniform over ``config.area``, uniform weights. :meth:`predict` is
     eq. (4)-(5) and the source jitter; :meth:`update` the outlier gate, the subclass's
-    ``_weight`` (eq. 8-9) and ``_resample``. Estimates are cached until the particles change.
+    ``_weight`` (eq. 8-9, with the config's ``likelihood``: ``self.robust`` is ``None``
+    for the paper's Gaussian one) and ``_resample``. Estimates are cached until the particles change.
 
     Subclasses keep the source particles in ``self._source`` in their kernels' layout and
     implement ``_source_sets``, ``_empty_store``, ``_init_source``, ``_source_blocks``,
@@ -72,6 +73,7 @@ class BatchedParticleBelief(ABC):
             raise ValueError("rngs: a batch needs at least one env (one generator each)")
         self.config = config
         self.range_model = config.range_model
+        self.robust = RobustLikelihood.from_config(config)  # None: the paper's Gaussian eq. (1)
         self.gate_sigma = float(gate_sigma)
         self.num_envs = n = len(rngs)
         self.num_robots = k = config.num_robots

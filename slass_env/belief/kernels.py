@@ -7,6 +7,7 @@ in the batch: the single env (N = 1) and the batched env give the same numbers.
 
 Kernels (their loops vectorise: :mod:`~slass_env.belief.vmath` has the exp and log):
     :func:`source_loglik`     eq. (1) for every source particle and robot, the filters' hot loop;
+    :func:`source_loglik_robust` the same with the robust (Gaussian / NLOS-outlier) likelihood;
     :func:`normalise_rows`    log-sum-exp normalisation of rows of log weights (eq. 8-9);
     :func:`systematic_rows`   systematic resampling of rows from given uniforms;
     :func:`rbpf_resample`     the RBPF's source level, composed with the robot level into one gather;
@@ -85,6 +86,92 @@ def source_loglik(
                     dx = sx[r, j] - rx[r, k]
                     dy = sy[r, j] - ry[r, k]
                     acc[r, j] -= math.log(max(math.sqrt(dx * dx + dy * dy) * sigma_z2, floor))
+
+
+_LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
+_INV_SQRT2 = 1.0 / math.sqrt(2.0)
+_LOG_SQRT_PI = 0.5 * math.log(math.pi)
+
+#: From this argument on, log erfc(x) takes its asymptotic series (erfc(20) ~ 5e-176).
+LOG_ERFC_SERIES_FROM = 20.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _log_erfc(x: float) -> float:  # pragma: no cover
+    """log erfc(x) for x >= 0: ``math.log(math.erfc(x))`` below 20, else the asymptotic series
+    -x^2 - log(x sqrt(pi)) + log(1 - t + 3 t^2 - 15 t^3), t = 1 / (2 x^2) (relative error < 3e-10;
+    no underflow however far out)."""
+    if x < LOG_ERFC_SERIES_FROM:
+        return math.log(math.erfc(x))
+    t = 0.5 / (x * x)
+    return -(x * x) - (math.log(x) + _LOG_SQRT_PI) + math.log1p(t * (-1.0 + t * (3.0 - 15.0 * t)))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _log_uniform_noise(lo: float, hi: float) -> float:  # pragma: no cover
+    """log(Phi(sqrt 2 hi) - Phi(sqrt 2 lo)) + log 2, lo < hi: from the tail it lies in (erfc),
+    or by erf across 0, so that it keeps its digits (-inf when it is 0 to double precision)."""
+    if lo >= 0.0:
+        a, c = lo, hi
+    elif hi <= 0.0:
+        a, c = -hi, -lo
+    else:
+        return math.log(math.erf(hi) - math.erf(lo))
+    la = _log_erfc(a)
+    return la + math.log1p(-math.exp(_log_erfc(c) - la))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _robust_term(e: float, var: float, log_1m_eps: float, log_eps: float, b: float) -> float:  # pragma: no cover
+    """``-2 log p - log 2 pi`` of the robust likelihood for the residual ``e = z - mean`` and
+    variance ``var``: p = (1 - eps) N(e; 0, var) + eps (Phi(e / s) - Phi((e - b) / s)) / b."""
+    log_gauss = log_1m_eps - 0.5 * (math.log(var) + e * e / var)
+    if log_eps == -np.inf:
+        return -2.0 * log_gauss
+    s = math.sqrt(var)
+    lo, hi = (e - b) / s * _INV_SQRT2, e / s * _INV_SQRT2
+    log_out = log_eps + _LOG_SQRT_2PI - math.log(2.0 * b) + _log_uniform_noise(lo, hi)
+    top, low = max(log_gauss, log_out), min(log_gauss, log_out)
+    return -2.0 * (top + math.log1p(math.exp(low - top)))
+
+
+@njit(cache=True, error_model="numpy")
+def source_loglik_robust(
+    acc: np.ndarray,
+    sx: np.ndarray,
+    sy: np.ndarray,
+    rx: np.ndarray,
+    ry: np.ndarray,
+    z: np.ndarray,
+    keep: np.ndarray,
+    rows_per_env: int,
+    alpha0: float,
+    alpha: float,
+    sigma_z2: float,
+    floor: float,
+    eps: float,
+    outlier_range: float,
+) -> None:  # pragma: no cover
+    """:func:`source_loglik` with the robust likelihood: ``acc[r, j] -= sum_k kept terms``,
+    ``terms = -2 log p(z_k | dist) - log 2 pi`` of the Gaussian / NLOS-outlier mixture
+    (:class:`~slass_env.belief.likelihood.RobustLikelihood`; eps the outlier weight, the
+    outliers' bias uniform on [0, outlier_range])."""
+    n_rows, n_src = acc.shape
+    n_rob = rx.shape[1]
+    log_1m_eps = math.log1p(-eps)
+    log_eps = math.log(eps) if eps > 0 else -np.inf
+    for r in range(n_rows):
+        e = r // rows_per_env
+        for k in range(n_rob):
+            if not keep[e, k]:
+                continue
+            xk, yk, zk = rx[r, k], ry[r, k], z[e, k]
+            for j in range(n_src):
+                dx = sx[r, j] - xk
+                dy = sy[r, j] - yk
+                dist = math.sqrt(dx * dx + dy * dy)
+                var = max(dist * sigma_z2, floor)
+                acc[r, j] -= _robust_term(zk - (alpha0 + alpha * dist), var, log_1m_eps, log_eps, outlier_range)
 
 
 @njit(cache=True, error_model="numpy")

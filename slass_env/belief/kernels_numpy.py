@@ -14,7 +14,7 @@ import numpy as np
 
 from ..model.geometry import distances, farthest_corner_distance
 from ..model.range_model import RangeModel
-from .likelihood import normalise_log
+from .likelihood import RobustLikelihood, normalise_log, robust_range_terms
 from .resampling import systematic_resample_rows
 
 
@@ -40,6 +40,33 @@ def source_loglik(
         dist = np.hypot(sx - rx[:, k : k + 1], sy - ry[:, k : k + 1])
         mean, var = model.mean_variance(dist)
         terms = np.log(var) + (z[env, k : k + 1] - mean) ** 2 / var
+        acc -= np.where(keep[env, k : k + 1], terms, 0.0)
+
+
+def source_loglik_robust(
+    acc: np.ndarray,
+    sx: np.ndarray,
+    sy: np.ndarray,
+    rx: np.ndarray,
+    ry: np.ndarray,
+    z: np.ndarray,
+    keep: np.ndarray,
+    rows_per_env: int,
+    alpha0: float,
+    alpha: float,
+    sigma_z2: float,
+    floor: float,
+    eps: float,
+    outlier_range: float,
+) -> None:
+    """``acc -= sum_k kept (-2 log p(z_k | dist) - log 2 pi)`` of the robust likelihood
+    (:func:`~slass_env.belief.likelihood.robust_range_terms`), as :func:`kernels.source_loglik_robust`."""
+    model = RangeModel(alpha0, alpha, sigma_z2, floor)
+    robust = RobustLikelihood(eps, outlier_range)
+    env = np.arange(acc.shape[0]) // rows_per_env
+    for k in range(rx.shape[1]):
+        dist = np.hypot(sx - rx[:, k : k + 1], sy - ry[:, k : k + 1])
+        terms = robust_range_terms(z[env, k : k + 1], dist, model, robust)
         acc -= np.where(keep[env, k : k + 1], terms, 0.0)
 
 

@@ -1,19 +1,101 @@
 """The filters' likelihood kernels (eq. 1 over particles), log-weight normalisation and
-the outlier gate. One implementation each, shared by every belief."""
+the outlier gate. One implementation each, shared by every belief.
+
+Two range likelihoods (``SLASSConfig.likelihood``): the paper's Gaussian eq. (1), and
+``"robust"`` (:class:`RobustLikelihood`), a Gaussian / NLOS-outlier mixture. Both are
+computed as the "terms" ``-2 log p(z | r) - log 2 pi``, which is ``log var + d2`` for the
+Gaussian (d2 the squared standardised residual); the weights take ``-terms / 2``.
+"""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
+from scipy.special import erf, erfc
 
 from ..model.geometry import distances
 from ..model.range_model import RangeModel
 from . import kernels
 
 if TYPE_CHECKING:
+    from ..model.config import SLASSConfig
     from .health import FilterHealth
+
+
+class RobustLikelihood(NamedTuple):
+    """The ``"robust"`` range likelihood: a Gaussian / NLOS-outlier mixture.
+
+    p(z | r) = (1 - eps) N(z; m, v) + eps q(z - m), q(e) = (Phi(e / s) - Phi((e - B) / s)) / B,
+
+    with m = alpha0 + alpha r, v = s^2 = max(r sigma_z2, floor) (eq. 1) and Phi the standard
+    normal CDF. q is the density of the eq. (1) noise plus a bias uniform on [0, B]: a
+    non-line-of-sight range can only be too long, by up to B. A range 30 m too long costs
+    the Gaussian ~ 30^2 / (2 v) nats (~ 45 at r = 100 m) and at most ~ log(1/eps) + log(B / s)
+    here (~ 4), so one NLOS range no longer wipes out the particles near the truth.
+    ``weight`` is eps (``robust_outlier_weight``), ``outlier_range`` B (``robust_outlier_range``).
+    """
+
+    weight: float
+    outlier_range: float
+
+    @classmethod
+    def from_config(cls, config: SLASSConfig) -> RobustLikelihood | None:
+        """The config's robust likelihood, or ``None`` for the paper's Gaussian one."""
+        if config.likelihood != "robust":
+            return None
+        return cls(float(config.robust_outlier_weight), float(config.robust_outlier_range))
+
+
+_LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
+_INV_SQRT2 = 1.0 / math.sqrt(2.0)
+
+
+def robust_range_terms(z: np.ndarray, r: np.ndarray, model: RangeModel, robust: RobustLikelihood) -> np.ndarray:
+    """``-2 log p(z | r) - log 2 pi`` of the robust likelihood (:class:`RobustLikelihood`), elementwise.
+
+    The numpy form of the compiled :func:`slass_env.belief.kernels.source_loglik_robust`
+    (same formulas): the mixture by log-add-exp; the outlier density's CDF difference
+    from the tail it lies in (log erfc, with its asymptotic series beyond 20 so that it
+    never underflows), or by erf across 0.
+    """
+    eps, b = robust
+    mean, var = model.mean_variance(r)
+    e = z - mean
+    log_gauss = math.log1p(-eps) - 0.5 * (np.log(var) + e * e / var)
+    if eps == 0:
+        return -2.0 * log_gauss
+    s = np.sqrt(var)
+    lo, hi = (e - b) / s * _INV_SQRT2, e / s * _INV_SQRT2
+    log_out = math.log(eps) + _LOG_SQRT_2PI - math.log(2.0 * b) + _log_uniform_noise(lo, hi)
+    top, low = np.maximum(log_gauss, log_out), np.minimum(log_gauss, log_out)
+    return -2.0 * (top + np.log1p(np.exp(low - top)))
+
+
+def _log_erfc(x: np.ndarray) -> np.ndarray:
+    """log erfc(x) for x >= 0 (:func:`slass_env.belief.kernels._log_erfc`)."""
+    x = np.asarray(x, dtype=float)
+    near = x < kernels.LOG_ERFC_SERIES_FROM
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xs = np.where(near, kernels.LOG_ERFC_SERIES_FROM, x)
+        t = 0.5 / (xs * xs)
+        series = -(xs * xs) - (np.log(xs) + 0.5 * math.log(math.pi)) + np.log1p(t * (-1.0 + t * (3.0 - 15.0 * t)))
+        return np.where(near, np.log(erfc(np.where(near, x, 0.0))), series)
+
+
+def _log_uniform_noise(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """log(erfc(lo) - erfc(hi)) (:func:`slass_env.belief.kernels._log_uniform_noise`), lo < hi."""
+    lo, hi = np.broadcast_arrays(np.asarray(lo, dtype=float), np.asarray(hi, dtype=float))
+    upper, lower = lo >= 0.0, hi <= 0.0
+    a = np.where(upper, lo, np.where(lower, -hi, 0.0))
+    c = np.where(upper, hi, np.where(lower, -lo, 1.0))
+    la = _log_erfc(a)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tails = la + np.log1p(-np.exp(_log_erfc(c) - la))
+        across = np.log(erf(hi) - erf(lo))
+    return np.where(upper | lower, tails, across)
 
 
 def normalise_log(logw: np.ndarray, axis: int = -1) -> tuple[np.ndarray, np.ndarray]:
@@ -52,6 +134,7 @@ def accumulate_range_loglik(
     z: np.ndarray,
     keep: np.ndarray,
     model: RangeModel,
+    robust: RobustLikelihood | None = None,
 ) -> None:
     """``acc -= sum_k (log var + (z_k - mean)^2 / var)`` over the kept robots (eq. 1), in place.
 
@@ -60,12 +143,16 @@ def accumulate_range_loglik(
     ``rx, ry (R, K)`` the robot positions each row is conditioned on; ``z, keep (E, K)``
     the env's source ranges and gate mask. The arithmetic of
     :meth:`slass_env.model.RangeModel.log_likelihood` (times -2, without the constant),
-    compiled: :func:`slass_env.belief.kernels.source_loglik`.
+    compiled: :func:`slass_env.belief.kernels.source_loglik`. With ``robust``, the terms
+    of the robust likelihood (:func:`robust_range_terms`) instead:
+    :func:`slass_env.belief.kernels.source_loglik_robust`.
     """
     rpe = acc.shape[0] // z.shape[0]
-    kernels.source_loglik(
-        acc, sx, sy, rx, ry, z, keep, rpe, model.alpha0, model.alpha, model.sigma_z2, model.variance_floor
-    )
+    args = (acc, sx, sy, rx, ry, z, keep, rpe, model.alpha0, model.alpha, model.sigma_z2, model.variance_floor)
+    if robust is None:
+        kernels.source_loglik(*args)
+    else:
+        kernels.source_loglik_robust(*args, robust.weight, robust.outlier_range)
 
 
 def pair_log_likelihood(
@@ -74,17 +161,22 @@ def pair_log_likelihood(
     pairs: tuple[np.ndarray, np.ndarray],
     keep: np.ndarray,
     model: RangeModel,
+    robust: RobustLikelihood | None = None,
 ) -> np.ndarray:
     """log p(z_rr | x^(i)) up to a constant over the kept pair ranges (eq. 1-2), per env.
 
     ``z_rr, keep (N, P)``, ``robot_particles (N, M_r, K, 2)``: returns ``(N, M_r)`` (the
-    unbatched shapes ``(P,)``, ``(M_r, K, 2)`` -> ``(M_r,)`` work too).
+    unbatched shapes ``(P,)``, ``(M_r, K, 2)`` -> ``(M_r,)`` work too). With ``robust``,
+    the robust likelihood (:func:`robust_range_terms`).
     """
     k1, k2 = pairs
     if k1.size == 0:
         return np.zeros(robot_particles.shape[:-2])
     z = np.where(keep, z_rr, 0.0)[..., None, :]  # a gated range (1e300, say) is never squared
-    log_var, d2 = range_terms(z, distances(robot_particles[..., k1, :], robot_particles[..., k2, :]), model)
+    r = distances(robot_particles[..., k1, :], robot_particles[..., k2, :])
+    if robust is not None:
+        return -0.5 * np.sum(np.where(keep[..., None, :], robust_range_terms(z, r, model, robust), 0.0), axis=-1)
+    log_var, d2 = range_terms(z, r, model)
     return -0.5 * np.sum(np.where(keep[..., None, :], log_var + d2, 0.0), axis=-1)
 
 

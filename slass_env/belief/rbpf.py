@@ -68,10 +68,10 @@ class BatchedRBPF(BatchedParticleBelief):
         acc.fill(0.0)
         sx, sy = self._source[0].reshape(n * m_r, m_s), self._source[1].reshape(n * m_r, m_s)
         rx, ry = rp[..., 0].reshape(n * m_r, k), rp[..., 1].reshape(n * m_r, k)
-        accumulate_range_loglik(acc, sx, sy, rx, ry, z_src, keep_src, model)
+        accumulate_range_loglik(acc, sx, sy, rx, ry, z_src, keep_src, model, self.robust)
         # robot -> robot ranges, (N, M_r)
         ll_rr = np.ascontiguousarray(
-            np.broadcast_to(pair_log_likelihood(z_rr, rp, self._pairs, keep_rr, model), (n, m_r))
+            np.broadcast_to(pair_log_likelihood(z_rr, rp, self._pairs, keep_rr, model, self.robust), (n, m_r))
         )
         # eq. 9 (source level; the -log(2 pi)/2 terms cancel) and the robot level:
         # log sum_j w_prev^(i,j) p(z | i, j)

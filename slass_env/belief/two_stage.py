@@ -51,7 +51,7 @@ class BatchedTwoStage(BatchedParticleBelief):
         # stage 1: robots from the inter-robot ranges
         has_rr = keep_rr.any(axis=1)
         if has_rr.any():
-            ll_rr = pair_log_likelihood(z_rr, self._robot_particles, self._pairs, keep_rr, model)
+            ll_rr = pair_log_likelihood(z_rr, self._robot_particles, self._pairs, keep_rr, model, self.robust)
             ll_rr = np.ascontiguousarray(np.broadcast_to(ll_rr, (n, m_r)))
             log_wr, lin_r = self._spare("log_wr", self.log_robot_weights), self._scratch("lin_r", (n, m_r))
             lse = kernels.normalise_rows(self.log_robot_weights, ll_rr, 1.0, log_wr, lin_r)
@@ -69,7 +69,7 @@ class BatchedTwoStage(BatchedParticleBelief):
             acc.fill(0.0)
             src = self._source[:, 0]
             rx, ry = robots[..., 0], robots[..., 1]
-            accumulate_range_loglik(acc, src[..., 0], src[..., 1], rx, ry, z_src, keep_src, model)
+            accumulate_range_loglik(acc, src[..., 0], src[..., 1], rx, ry, z_src, keep_src, model, self.robust)
             old = self.log_source_weights[:, 0]
             log_ws, lin_s = self._spare("log_ws", self.log_source_weights), self._scratch("lin_s", (n, 1, s))
             lse = kernels.normalise_rows(old, acc, 0.5, log_ws[:, 0], lin_s[:, 0])
