@@ -1,0 +1,125 @@
+"""The MI controller under NLOS faults: success and final source error per (p, likelihood).
+
+Every cell (NLOS probability p x the filters' likelihood) runs the same trials, trial i
+with world seed :func:`experiments.trials.trial_seed` ``(base_seed, i)`` (common random
+numbers: the eq. (1) noise is the same in every cell, and a range that is NLOS at p is NLOS
+at every larger p), on the paper's preset for K robots::
+
+    python -m experiments.nlos_sweep --trials 50 --out results/nlos --workers 2
+
+Trials are appended to ``OUT/trials.jsonl`` as they finish (a rerun skips those done);
+``OUT/table.md`` gets the table: success rate with a 95 % percentile-bootstrap interval,
+mean and median final source error (the belief's estimate against the truth at the
+episode's end), mean cycles.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import numpy as np
+
+from .trials import trial_seed
+
+#: One BLAS / OpenMP thread per worker process: the workers are the parallelism.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+
+def run_one(robots: int, p: float, likelihood: str, trial: int, base_seed: int) -> dict:
+    """One MI episode of the cell (p, likelihood); its result as a JSON-ready dict."""
+    from policies import make
+    from policies.rollout import run_episode
+    from slass_env import SLASSConfig
+
+    cfg = SLASSConfig.paper(robots, nlos_probability=p, likelihood=likelihood)
+    seed = trial_seed(base_seed, trial)
+    rec = run_episode(cfg, make("mi"), seed)
+    return {
+        "robots": robots,
+        "p": p,
+        "likelihood": likelihood,
+        "trial": trial,
+        "seed": seed,
+        "success": bool(rec.success),
+        "cycles": int(rec.cycles),
+        "final_error": float(rec.source_error[-1]),
+    }
+
+
+def bootstrap_ci(x: np.ndarray, n_boot: int = 10_000, seed: int = 0) -> tuple[float, float]:
+    """95 % percentile-bootstrap interval of the mean of ``x``."""
+    rng = np.random.default_rng(seed)
+    means = rng.choice(x, size=(n_boot, x.size), replace=True).mean(axis=1)
+    lo, hi = np.percentile(means, [2.5, 97.5])
+    return float(lo), float(hi)
+
+
+def table(rows: list[dict], probabilities: list[float], likelihoods: list[str]) -> str:
+    """The markdown table of the cells, in sweep order."""
+    out = [
+        "| p | likelihood | trials | success | 95 % CI | final error mean (m) | median (m) | cycles |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for p in probabilities:
+        for lik in likelihoods:
+            cell = [r for r in rows if r["p"] == p and r["likelihood"] == lik]
+            if not cell:
+                continue
+            s = np.array([r["success"] for r in cell], dtype=float)
+            e = np.array([r["final_error"] for r in cell])
+            c = np.array([r["cycles"] for r in cell])
+            lo, hi = bootstrap_ci(s)
+            out.append(
+                f"| {p:g} | {lik} | {len(cell)} | {100 * s.mean():.0f} % | [{100 * lo:.0f}, {100 * hi:.0f}] % "
+                f"| {e.mean():.2f} | {np.median(e):.2f} | {c.mean():.0f} |"
+            )
+    return "\n".join(out) + "\n"
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", type=int, default=50)
+    ap.add_argument("--out", default="results/nlos")
+    ap.add_argument("--workers", type=int, default=1, help="worker processes (the sweep's brief: 2 at most)")
+    ap.add_argument("--robots", type=int, default=2)
+    ap.add_argument("--probabilities", default="0,0.05,0.1,0.2")
+    ap.add_argument("--likelihoods", default="gaussian,robust")
+    ap.add_argument("--base-seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    probabilities = [float(x) for x in args.probabilities.split(",")]
+    likelihoods = args.likelihoods.split(",")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    log = out / "trials.jsonl"
+    rows = [json.loads(line) for line in log.read_text().splitlines()] if log.exists() else []
+    done = {(r["robots"], r["p"], r["likelihood"], r["trial"]) for r in rows}
+    jobs = [
+        (args.robots, p, lik, i, args.base_seed)
+        for i in range(args.trials)  # trial-major: every cell fills up at the same pace
+        for p in probabilities
+        for lik in likelihoods
+        if (args.robots, p, lik, i) not in done
+    ]
+    print(f"{len(jobs)} trials to run ({len(rows)} done), {args.workers} worker(s)", flush=True)
+    with ProcessPoolExecutor(max_workers=args.workers) as pool, log.open("a") as f:
+        futures = [pool.submit(run_one, *job) for job in jobs]
+        for n, fut in enumerate(as_completed(futures), 1):
+            r = fut.result()
+            rows.append(r)
+            f.write(json.dumps(r) + "\n")
+            f.flush()
+            if n % 20 == 0 or n == len(futures):
+                print(f"{n}/{len(futures)}", flush=True)
+    rows = [r for r in rows if r["robots"] == args.robots and r["trial"] < args.trials]
+    md = table(rows, probabilities, likelihoods)
+    (out / "table.md").write_text(f"MI, K = {args.robots}, paper preset, trials 0..{args.trials - 1}\n\n" + md)
+    print(md)
+
+
+if __name__ == "__main__":
+    main()
