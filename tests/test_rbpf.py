@@ -562,7 +562,7 @@ def test_non_finite_likelihood_resets_and_is_recorded(cls, module, monkeypatch):
     f, truth, src = warmed_up(cfg, n_cycles=5, cls=cls)
     wr, ws = f.robot_weights.copy(), f.source_weights.copy()
 
-    def nan_pairs(z, robot_particles, pairs, keep, model):
+    def nan_pairs(z, robot_particles, pairs, keep, model, robust=None):
         return np.full(robot_particles.shape[0], np.nan)
 
     def nan_accumulate(acc, *args):

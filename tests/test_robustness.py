@@ -577,7 +577,8 @@ def test_env_reports_weight_reset_when_every_likelihood_is_nan(monkeypatch, beli
     a = np.array([1.0, 0.0, 0.0, 1.0], np.float32)
     env.step(a)
     real = module.pair_log_likelihood
-    monkeypatch.setattr(module, "pair_log_likelihood", lambda z, rp, pairs, keep, model: np.full(rp.shape[0], np.nan))
+    nan = lambda z, rp, pairs, keep, model, robust=None: np.full(rp.shape[0], np.nan)  # noqa: E731
+    monkeypatch.setattr(module, "pair_log_likelihood", nan)
     obs, _r, *_, info = env.step(a)
     assert info["filter"]["weight_resets"] >= 1
     assert_in_space(obs, env.observation_space)
