@@ -38,11 +38,11 @@ def _sb3(**kw):
 
 
 def _learned(num_robots: int | None = None, **kw):
-    from .sb3_policy import SB3Policy, recommended_model
+    from .sb3_policy import SB3Policy, recommended_agent
 
     if num_robots is None:
         raise ValueError("policy 'learned' needs num_robots=K: it loads the agent recommended for K")
-    return SB3Policy(model=recommended_model(num_robots), **kw)
+    return SB3Policy(**{**recommended_agent(num_robots), **kw})
 
 
 _REGISTRY = {
@@ -64,7 +64,7 @@ def make(name: str, **options: Any) -> Policy:
     """Build the policy called ``name`` ("mi", "flocking", "two-stage", "random", "sb3", "learned").
 
     ``make("learned", num_robots=K)`` is the shipped agent recommended for K
-    (:func:`policies.sb3_policy.recommended_model`); ``make("sb3", model=NAME)`` any agent.
+    (:func:`policies.sb3_policy.recommended_agent`); ``make("sb3", model=NAME)`` any agent.
 
     Unknown names raise ``ValueError`` listing the known ones; unknown options raise
     ``ValueError`` naming them.

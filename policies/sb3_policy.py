@@ -47,8 +47,10 @@ def shipped_models() -> list[str]:
     return sorted({p.stem for p in MODELS_DIR.iterdir() if p.suffix in (".pt", ".zip")})
 
 
-def recommended_model(num_robots: int) -> str:
-    """The shipped agent recommended for a team of ``num_robots`` (``models/recommended.json``).
+def recommended_agent(num_robots: int) -> dict:
+    """The shipped agent recommended for a team of ``num_robots`` (``models/recommended.json``):
+    ``{"model": NAME, **options}`` (e.g. ``"project": True``, the d_min projection of eq. 12
+    on its actions), the keyword arguments of :class:`SB3Policy`.
 
     Raises:
         ValueError: naming ``num_robots`` and the team sizes that have a recommended agent.
@@ -60,7 +62,13 @@ def recommended_model(num_robots: int) -> str:
         raise ValueError(
             f"num_robots: no learned agent is recommended for K = {num_robots!r}; for K in {sorted(agents)}"
         )
-    return agents[str(num_robots)]
+    entry = agents[str(num_robots)]
+    return dict(entry) if isinstance(entry, dict) else {"model": entry}
+
+
+def recommended_model(num_robots: int) -> str:
+    """The name of the shipped agent recommended for ``num_robots`` (:func:`recommended_agent`)."""
+    return recommended_agent(num_robots)["model"]
 
 
 def resolve_model_path(path: str | Path) -> Path:
