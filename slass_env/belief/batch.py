@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike
 from ..model.checks import MAX_COORDINATE, check_array
 from ..model.config import SLASSConfig
 from ..model.geometry import num_pairs, pair_indices
-from . import kernels
+from . import kernels, recovery
 from .health import FilterHealth
 from .likelihood import RobustLikelihood, gate_ranges
 from .resampling import effective_sample_size
@@ -200,9 +200,42 @@ class BatchedParticleBelief(ABC):
             self._put(envs, sub)
             return
         self._estimates = {}
+        if self.config.source_recovery:
+            self._recover(z_src, z_rr)
         self._weight(z_src, z_rr)
         self._estimates = {}
         self._resample()  # may leave the estimates of the resampled particles in the cache
+
+    def _recover(self, z_src: np.ndarray, z_rr: np.ndarray) -> None:
+        """The source recovery of ``SLASSConfig(source_recovery=True)``, before the weight step.
+
+        Per env: the statistic d of the cycle's gated source ranges against the prior
+        belief (:func:`~slass_env.belief.recovery.innovation_statistic`); after
+        ``recovery_patience`` cycles in a row with d > ``recovery_threshold``, points drawn
+        from ``rngs[n]`` where the ranges put the source
+        (:func:`~slass_env.belief.recovery.range_posterior_points`) replace the
+        ``round(recovery_fraction * S)`` lowest-weighted particles of every source set
+        (:func:`~slass_env.belief.recovery.inject`). Nothing is drawn unless it fires.
+        """
+        cfg, model = self.config, self.range_model
+        keep_src, _ = gate_ranges(z_src, z_rr, self._robot_particles, self._pairs, cfg.area, model, self.gate_sigma)
+        r_mean, r_cov = self.robot_estimates()
+        s_mean, s_cov = self.source_estimates()
+        d = recovery.innovation_statistic(z_src, keep_src, r_mean, r_cov, s_mean, s_cov, model)
+        sets, s = self._source_sets()
+        count = max(1, min(s, round(cfg.recovery_fraction * s)))
+        for n, h in enumerate(self.healths):
+            h.recovery_streak = h.recovery_streak + 1 if d[n] > cfg.recovery_threshold else 0
+            if h.recovery_streak < cfg.recovery_patience:
+                continue
+            h.recovery_streak = 0
+            pts = recovery.range_posterior_points(
+                self.rngs[n], z_src[n], keep_src[n], r_mean[n], r_cov[n], model, cfg.area, sets * count
+            )
+            if pts is not None:
+                recovery.inject(self.source_view(n), self.log_source_weights[n], pts, count)
+                h.recoveries += 1
+        self._estimates = {}
 
     def _gate(self, z_src: np.ndarray, z_rr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The outlier gate of this cycle (:func:`~slass_env.belief.likelihood.gate_ranges`)."""

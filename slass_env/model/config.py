@@ -115,6 +115,32 @@ class SLASSConfig:
             controller's objective keeps the Gaussian eq. (1) either way.
         robust_outlier_weight: eps of ``"robust"``, in [0, 1); 0.1.
         robust_outlier_range: B of ``"robust"`` (m), > 0; 30.
+        source_recovery: beyond the paper, off by default (``False`` is the paper's filter,
+            bit for bit, with the very random numbers of it). ``True``: before each
+            update the filter checks the cycle's source ranges against its prior belief,
+            and when they disagree for ``recovery_patience`` cycles in a row it re-injects
+            source particles where the ranges put the source. The check: with the robot
+            estimates x_k, Sigma_k and the source estimate s, Sigma_s (weighted means and
+            covariances), r_k = ||s - x_k||, g_k = (s - x_k) / r_k, the innovation
+            e_k = z_k - (alpha0 + alpha r_k) and its variance
+            S_k = var(r_k) + alpha^2 g_k^T (Sigma_s + Sigma_k) g_k (var of eq. 1 with its
+            floor), the statistic is d = mean_k e_k^2 / S_k over the source ranges that
+            pass the outlier gate; the cycle is inconsistent when d > ``recovery_threshold``.
+            The re-injection: points are drawn from the ranges' posterior of the source
+            under a uniform prior on ``area`` (a ring around the robot estimate with the
+            shortest range, radius (z - alpha0) / alpha plus Gaussian noise, candidates
+            outside the area dropped, the rest weighted by the other robots' range
+            likelihoods and resampled); in every source set, the
+            ``round(recovery_fraction * S)`` lowest-weighted particles (at least one) are
+            replaced by such points, which together get the weight share they replace
+            (the others are rescaled to the rest), and the cycle's update then weights
+            them as usual. Draws come from the filter's generator, only when it fires;
+            ``info["filter"]["recoveries"]`` counts the firings.
+        recovery_threshold: the threshold on d (a mean of squared standardised
+            innovations, ~1 for a consistent belief), > 0; 9 (three standard deviations).
+        recovery_patience: consecutive inconsistent cycles that fire the re-injection
+            (the count restarts after it fires), integer >= 1; 5.
+        recovery_fraction: share of each source set re-injected, in (0, 1]; 0.2.
 
     Reward (see the environments' docstrings)
         reward_progress: weight of the decrease of the mean distance to the source (per m).
@@ -151,6 +177,10 @@ class SLASSConfig:
     likelihood: str = "gaussian"
     robust_outlier_weight: float = 0.1
     robust_outlier_range: float = 30.0
+    source_recovery: bool = False
+    recovery_threshold: float = 9.0
+    recovery_patience: int = 5
+    recovery_fraction: float = 0.2
     # rewards
     reward_progress: float = 1.0
     reward_success: float = 10.0
@@ -317,7 +347,7 @@ def _validate_task(cfg: SLASSConfig) -> None:
 
 def _validate_belief(cfg: SLASSConfig) -> None:
     """Particle counts (the paper's preset when None), the belief's name, jitter, resampling,
-    the likelihood."""
+    the likelihood, the source recovery."""
     _count(cfg, "num_robot_particles", allow_none=True)
     _count(cfg, "num_source_particles", allow_none=True)
     m_r, m_s = default_particles(cfg.num_robots)
@@ -342,6 +372,14 @@ def _validate_belief(cfg: SLASSConfig) -> None:
     if cfg.robust_outlier_weight >= 1.0:
         raise ValueError(f"robust_outlier_weight must be in [0, 1), got {cfg.robust_outlier_weight!r}")
     _number(cfg, "robust_outlier_range", low=0.0, strict=True)
+    if not isinstance(cfg.source_recovery, (bool, np.bool_)):
+        raise ValueError(f"source_recovery must be True or False, got {cfg.source_recovery!r}")
+    _set(cfg, "source_recovery", bool(cfg.source_recovery))
+    _number(cfg, "recovery_threshold", low=0.0, strict=True)
+    _count(cfg, "recovery_patience")
+    _number(cfg, "recovery_fraction", low=0.0, strict=True)
+    if cfg.recovery_fraction > 1.0:
+        raise ValueError(f"recovery_fraction must be in (0, 1], got {cfg.recovery_fraction!r}")
 
 
 def _validate_rewards(cfg: SLASSConfig) -> None:
