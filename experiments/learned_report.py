@@ -223,16 +223,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--runs", default=None, help="training runs folder (learning curves)")
     p.add_argument("--out", required=True, help="output folder")
     args = p.parse_args(argv)
-    rows, random_trials = [], []
+    by_setting: dict[str, list[dict]] = defaultdict(list)
     for folder in map(Path, args.results):
         csv_path, summary = folder / "results.csv", folder / "summary.json"
         if not csv_path.is_file() or not summary.is_file():
             p.error(f"--results: {folder} is not a finished slass compare output (results.csv, summary.json)")
         setting = json.loads(summary.read_text())["meta"].get("source_setting") or "paper"
-        trials = read_trials(csv_path)
-        rows += summarise(trials, "paper" if setting in (None, "paper") else str(setting))
-        if setting == "random":
-            random_trials += trials
+        by_setting["paper" if setting in (None, "paper") else str(setting)] += read_trials(csv_path)
+    # the seeds of one group may come from several folders: pooled per source setting
+    rows = [row for setting, trials in by_setting.items() for row in summarise(trials, setting)]
+    random_trials = by_setting.get("random", [])
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     figures = plot_curves(learning_curves(Path(args.runs)), out) if args.runs else []
