@@ -129,16 +129,24 @@ def make_policy(spec: str, robots: int) -> Policy:
     return make(name)
 
 
-def policy_identity(spec: str, robots: int) -> tuple[Policy, str]:
-    """(the policy, the canonical JSON of its identity): its name, its options (a model's
-    content hash, never its path) and what :meth:`Policy.describe` reports."""
-    policy = make_policy(spec, robots)
+def model_of(spec: str, robots: int) -> str | None:
+    """The model file (path or shipped name) a learned-agent spec loads for K = ``robots``;
+    None for a scripted policy."""
     name, option = split_spec(spec, robots)
     if name == "learned":
         from policies.sb3_policy import recommended_model
 
-        option = recommended_model(robots)
-    options = {"model_sha256": model_fingerprint(option)} if name in ("sb3", "learned") else {}
+        return recommended_model(robots)
+    return option if name == "sb3" else None
+
+
+def policy_identity(spec: str, robots: int) -> tuple[Policy, str]:
+    """(the policy, the canonical JSON of its identity): its name, its options (a model's
+    content hash, never its path) and what :meth:`Policy.describe` reports."""
+    policy = make_policy(spec, robots)
+    name, _ = split_spec(spec, robots)
+    model = model_of(spec, robots)
+    options = {"model_sha256": model_fingerprint(model)} if model is not None else {}
     described = {k: v for k, v in policy.describe().items() if k != "path"}
     return policy, json.dumps({"name": name, "options": options, "describe": described}, sort_keys=True, default=str)
 
@@ -161,7 +169,7 @@ def _check_model_unchanged(spec: TrialSpec) -> None:
     planned = json.loads(spec.policy_id).get("options", {}).get("model_sha256") if spec.policy_id else None
     if planned is None:
         return
-    if model_fingerprint(split_spec(spec.policy, spec.robots)[1]) != planned:
+    if model_fingerprint(model_of(spec.policy, spec.robots)) != planned:
         raise ValueError(f"the model file of {spec.policy!r} changed after the sweep was planned")
 
 

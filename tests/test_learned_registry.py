@@ -17,11 +17,14 @@ from slass_env import SLASSConfig  # noqa: E402
 def test_every_recommended_agent_is_shipped_and_fits_its_k():
     agents = json.loads((MODELS_DIR / "recommended.json").read_text())["agents"]
     assert set(agents) >= {"1", "2", "3"}
-    for k, name in agents.items():
-        assert name in shipped_models()
+    for k, entry in agents.items():
+        name = recommended_model(int(k))
+        assert name == (entry["model"] if isinstance(entry, dict) else entry) and name in shipped_models()
         policy = policies.make("learned", num_robots=int(k))
         policy.check(SLASSConfig(num_robots=int(k)))  # trained for this K
         assert policy.describe()["path"].endswith(f"{name}.pt")
+        if isinstance(entry, dict) and entry.get("project"):
+            assert policy.describe()["project"] is True  # the recommended options are applied
 
 
 def test_learned_needs_a_k_that_has_an_agent():
@@ -45,3 +48,14 @@ def test_slass_compare_refuses_learned_for_a_k_without_an_agent(tmp_path, capsys
     assert e.value.code == 2
     assert "K = 9" in capsys.readouterr().err
     assert not (tmp_path / "o" / "trials").exists()
+
+
+def test_slass_compare_runs_learned_trials(tmp_path):
+    from slass_cli.main import main
+
+    out = tmp_path / "o"
+    code = main(["compare", "--policies", "learned", "--robots", "1,2", "--trials", "2", "--cycles", "15",
+                 "--out", str(out), "--no-progress"])  # fmt: skip
+    summary = json.loads((out / "summary.json").read_text())
+    assert code == 0 and summary["meta"]["errors"] == 0
+    assert {(c["policy"], c["robots"]) for c in summary["cells"]} == {("learned", 1), ("learned", 2)}
