@@ -25,6 +25,7 @@ import csv
 import json
 import math
 import re
+import shlex
 import sys
 from collections import defaultdict
 from pathlib import Path
@@ -238,7 +239,8 @@ def main(argv: list[str] | None = None) -> int:
     figures = plot_curves(learning_curves(Path(args.runs)), out) if args.runs else []
     if random_trials:
         figures += plot_success_maps(random_trials, out, "random sources")
-    (out / "report.json").write_text(json.dumps({"rows": rows, "command": " ".join(sys.argv)}, indent=1))
+    command = "python -m experiments.learned_report " + shlex.join(sys.argv[1:] if argv is None else argv)
+    (out / "report.json").write_text(json.dumps({"rows": rows, "command": command}, indent=1))
     (out / "report.md").write_text(markdown(rows) + "\n")
     print(markdown(rows))
     for f in figures:
