@@ -16,18 +16,13 @@ episode's end), mean cycles.
 from __future__ import annotations
 
 import argparse
-import json
-import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
 
+from .summary import bootstrap_ci
+from .sweep_log import load_rows, run_logged
 from .trials import trial_seed
-
-#: One BLAS / OpenMP thread per worker process: the workers are the parallelism.
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
 def run_one(robots: int, p: float, likelihood: str, trial: int, base_seed: int) -> dict:
@@ -51,14 +46,6 @@ def run_one(robots: int, p: float, likelihood: str, trial: int, base_seed: int) 
     }
 
 
-def bootstrap_ci(x: np.ndarray, n_boot: int = 10_000, seed: int = 0) -> tuple[float, float]:
-    """95 % percentile-bootstrap interval of the mean of ``x``."""
-    rng = np.random.default_rng(seed)
-    means = rng.choice(x, size=(n_boot, x.size), replace=True).mean(axis=1)
-    lo, hi = np.percentile(means, [2.5, 97.5])
-    return float(lo), float(hi)
-
-
 def table(rows: list[dict], probabilities: list[float], likelihoods: list[str]) -> str:
     """The markdown table of the cells, in sweep order."""
     out = [
@@ -73,7 +60,7 @@ def table(rows: list[dict], probabilities: list[float], likelihoods: list[str]) 
             s = np.array([r["success"] for r in cell], dtype=float)
             e = np.array([r["final_error"] for r in cell])
             c = np.array([r["cycles"] for r in cell])
-            lo, hi = bootstrap_ci(s)
+            lo, hi = bootstrap_ci(s, np.mean)
             out.append(
                 f"| {p:g} | {lik} | {len(cell)} | {100 * s.mean():.0f} % | [{100 * lo:.0f}, {100 * hi:.0f}] % "
                 f"| {e.mean():.2f} | {np.median(e):.2f} | {c.mean():.0f} |"
@@ -96,7 +83,7 @@ def main(argv: list[str] | None = None) -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     log = out / "trials.jsonl"
-    rows = [json.loads(line) for line in log.read_text().splitlines()] if log.exists() else []
+    rows = load_rows(log)
     done = {(r["robots"], r["p"], r["likelihood"], r["trial"]) for r in rows}
     jobs = [
         (args.robots, p, lik, i, args.base_seed)
@@ -105,16 +92,7 @@ def main(argv: list[str] | None = None) -> None:
         for lik in likelihoods
         if (args.robots, p, lik, i) not in done
     ]
-    print(f"{len(jobs)} trials to run ({len(rows)} done), {args.workers} worker(s)", flush=True)
-    with ProcessPoolExecutor(max_workers=args.workers) as pool, log.open("a") as f:
-        futures = [pool.submit(run_one, *job) for job in jobs]
-        for n, fut in enumerate(as_completed(futures), 1):
-            r = fut.result()
-            rows.append(r)
-            f.write(json.dumps(r) + "\n")
-            f.flush()
-            if n % 20 == 0 or n == len(futures):
-                print(f"{n}/{len(futures)}", flush=True)
+    rows += run_logged(run_one, jobs, log, args.workers)
     rows = [r for r in rows if r["robots"] == args.robots and r["trial"] < args.trials]
     md = table(rows, probabilities, likelihoods)
     (out / "table.md").write_text(f"MI, K = {args.robots}, paper preset, trials 0..{args.trials - 1}\n\n" + md)

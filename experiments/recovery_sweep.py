@@ -15,19 +15,13 @@ often recovery fired (episodes with a firing, and firings per episode).
 from __future__ import annotations
 
 import argparse
-import json
-import os
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
 
-from .nlos_sweep import bootstrap_ci
+from .summary import bootstrap_ci
+from .sweep_log import load_rows, run_logged
 from .trials import trial_seed
-
-#: One BLAS / OpenMP thread per worker process: the workers are the parallelism.
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
 def run_one(robots: int, policy: str, recovery: bool, trial: int, base_seed: int) -> dict:
@@ -67,7 +61,7 @@ def table(rows: list[dict], policies: list[str]) -> str:
             s = np.array([r["success"] for r in cell], dtype=float)
             e = np.array([r["final_error"] for r in cell])
             f = np.array([r["recoveries"] for r in cell])
-            lo, hi = bootstrap_ci(s)
+            lo, hi = bootstrap_ci(s, np.mean)
             p90, p99 = np.percentile(e, [90, 99])
             out.append(
                 f"| {policy} | {'on' if recovery else 'off'} | {len(cell)} | {100 * s.mean():.0f} % "
@@ -90,7 +84,7 @@ def main(argv: list[str] | None = None) -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     log = out / "trials.jsonl"
-    rows = [json.loads(line) for line in log.read_text().splitlines()] if log.exists() else []
+    rows = load_rows(log)
     done = {(r["robots"], r["policy"], r["recovery"], r["trial"]) for r in rows}
     jobs = [
         (args.robots, policy, recovery, i, args.base_seed)
@@ -99,16 +93,7 @@ def main(argv: list[str] | None = None) -> None:
         for recovery in (False, True)
         if (args.robots, policy, recovery, i) not in done
     ]
-    print(f"{len(jobs)} trials to run ({len(rows)} done), {args.workers} worker(s)", flush=True)
-    with ProcessPoolExecutor(max_workers=args.workers) as pool, log.open("a") as f:
-        futures = [pool.submit(run_one, *job) for job in jobs]
-        for n, fut in enumerate(as_completed(futures), 1):
-            r = fut.result()
-            rows.append(r)
-            f.write(json.dumps(r) + "\n")
-            f.flush()
-            if n % 20 == 0 or n == len(futures):
-                print(f"{n}/{len(futures)}", flush=True)
+    rows += run_logged(run_one, jobs, log, args.workers)
     rows = [r for r in rows if r["robots"] == args.robots and r["trial"] < args.trials]
     md = table(rows, policies)
     head = (

@@ -11,7 +11,7 @@ from numpy.typing import ArrayLike
 
 from ..model.checks import check_array
 from ..model.config import SLASSConfig
-from ..model.scenario import check_options
+from ..model.episode import check_options
 from .adapter import CoreAdapter
 
 

@@ -14,7 +14,7 @@ from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from ..model.checks import check_array
 from ..model.config import SLASSConfig
-from ..model.scenario import check_options
+from ..model.episode import check_options
 from .adapter import CoreAdapter
 
 #: How the reward is shared among the agents.

@@ -5,10 +5,11 @@
 """
 
 from .config import SLASSConfig, default_particles
+from .episode import draw_scenario
 from .geometry import distances, num_pairs, pair_indices
 from .motion import motion_step, unit_controls
 from .range_model import RangeModel, measure
-from .scenario import Scenario, default_starts, draw_scenario
+from .scenario import Scenario, default_starts
 from .world import World
 
 __all__ = [

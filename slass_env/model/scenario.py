@@ -1,22 +1,18 @@
 """The scenario of an episode: where the robots start and where the source is.
 
 A :class:`Scenario` is data the task core owns: the config says how to make one
-(a fixed source, or ``source_position="random"``), :func:`draw_scenario` makes the one of
+(a fixed source, or ``source_position="random"``), :func:`slass_env.model.episode.draw_scenario` makes the one of
 an episode from the reset's generator and the reset's ``options`` (per-episode
 ``source_position`` / ``robot_starts`` overrides, validated like the config).
 """
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
-
-if TYPE_CHECKING:  # config.py imports this module
-    from .config import SLASSConfig
 
 #: The paper's robot start positions for robots 1..3 (section IV).
 PAPER_STARTS: tuple[tuple[float, float], ...] = ((0.0, 0.0), (5.0, 0.0), (0.0, 5.0))
@@ -188,51 +184,3 @@ def draw_random_source(
         if ok.size:
             return cand[ok[0]].copy()
     raise RuntimeError(f"no source found {min_distance} m from every start after {_ATTEMPTS * _CANDIDATES} draws")
-
-
-def check_options(config: SLASSConfig, options: dict | None, *, warn: bool = False) -> dict:
-    """Validated reset ``options`` (``source_position``, ``robot_starts``) for ``config``.
-
-    Each value is checked as the config's field is (``ValueError`` naming it); ``None``
-    values and missing keys mean "as the config says". Returns the resolved
-    ``source_position`` (a (2,) array or ``"random"``) and, when given, ``robot_starts``.
-    Nothing is drawn. ``warn``: warn about unknown keys (the env adapters do, once a reset).
-    """
-    if options is None:
-        options = {}
-    if not isinstance(options, dict):
-        raise ValueError(f"options must be a dict, got {type(options).__name__}")
-    unknown = sorted(set(options) - set(OPTION_NAMES))
-    if unknown and warn:  # other tools' options pass through (PettingZoo's API test sends some); say so
-        warnings.warn(f"ignoring unknown reset option(s) {unknown}; SLASS reads {list(OPTION_NAMES)}", stacklevel=3)
-    out: dict = {}
-    starts = np.array(config.robot_starts)
-    if options.get("robot_starts") is not None:
-        out["robot_starts"] = np.array(check_starts("robot_starts", options["robot_starts"], config.num_robots))
-        starts = out["robot_starts"]
-    source = options.get("source_position")
-    source = config.source_position if source is None else source
-    if isinstance(source, str) and source == RANDOM:
-        check_random_source_feasible(config.area, starts, config.source_min_distance, config.stop_radius)
-        out["source_position"] = RANDOM
-    else:
-        src = np.array(check_source("source_position", source, config.area))
-        check_starts_clear_of_source(starts, src, config.stop_radius)
-        out["source_position"] = src
-    return out
-
-
-def draw_scenario(config: SLASSConfig, rng: np.random.Generator, options: dict | None = None) -> Scenario:
-    """The scenario of one episode of ``config``.
-
-    ``options`` may hold ``source_position`` (an (x, y) pair inside the area, or
-    ``"random"``) and ``robot_starts`` (K distinct pairs), validated by
-    :func:`check_options`; whatever it leaves out comes from the config. A random source
-    is drawn from ``rng`` (:func:`draw_random_source`); a fixed one draws nothing.
-    """
-    opts = check_options(config, options)
-    starts = opts.get("robot_starts", np.array(config.robot_starts, dtype=float))
-    source = opts["source_position"]
-    if isinstance(source, str):
-        source = draw_random_source(config.area, starts, config.source_min_distance, rng)
-    return Scenario(np.array(starts, dtype=float), np.array(source, dtype=float))

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..belief.registry import batched_belief_class
 from ..model.config import SLASSConfig
-from ..model.scenario import check_options, draw_scenario
+from ..model.episode import check_options, draw_scenario
 from ..model.world import BatchedWorld
 from .observation import ObservationBuilder
 

@@ -22,7 +22,8 @@ from ..belief.base import Belief
 from ..belief.registry import belief_class, belief_view
 from ..model.checks import check_array
 from ..model.config import SLASSConfig
-from ..model.scenario import Scenario, check_options
+from ..model.episode import check_options
+from ..model.scenario import Scenario
 from ..model.world import World
 from .batched_core import BatchedCore
 from .observation import ObservationBuilder
