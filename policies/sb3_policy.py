@@ -261,9 +261,10 @@ class SB3Policy(Policy):
         if route is not None and route not in ROUTES:
             raise ValueError(f"route must be one of {ROUTES}, got {route!r}")
         self.route = route
-        if route == "shared":  # the per-robot layout it was trained on (agents before 0.2: "indexed")
+        if route == "shared" and self.metadata:  # the per-robot layout it was trained on (before 0.2: "indexed")
             trained = self.metadata.get("train_env_config") or {}
             self.requires_agent_observation = trained.get("agent_observation", "indexed")
+        # a model in memory (a zip, or during training) has no record: it runs on the episode's layout
         self.obs_shape = tuple(net.observation_space.shape)
         self.act_shape = tuple(net.action_space.shape)
         self._space = net.observation_space, net.action_space

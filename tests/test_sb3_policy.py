@@ -388,3 +388,15 @@ def test_convert_zip_gives_a_safe_agent_with_the_same_actions(tmp_path):
     a = run_episode(TINY, SB3Policy(model=model), seed=5)
     b = run_episode(TINY, SB3Policy(model=out), seed=5)
     assert np.array_equal(np.array(a.true_positions), np.array(b.true_positions))
+
+
+def test_a_shared_model_in_memory_runs_on_the_episodes_neighbours_layout():
+    """The training-time evaluation hands the model in memory (no record) to SB3Policy: it
+    must run on the evaluation config's "neighbours" layout, not switch it to "indexed"
+    (which killed every ppo-shared --agent-observation neighbours run at its first evaluation)."""
+    cfg = TINY.replace(num_robots=3, agent_observation="neighbours")
+    model = untrained("shared", cfg)
+    policy = SB3Policy(model=model, route="shared")
+    assert policy.episode_config(cfg).agent_observation == "neighbours"
+    rec = run_episode(cfg, policy, seed=0)
+    assert rec.cycles >= 1
