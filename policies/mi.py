@@ -10,8 +10,10 @@ from slass_env.belief.rbpf import RBPF
 from slass_env.belief.resampling import systematic_select
 from slass_env.model.config import SLASSConfig
 
+from .approach import approach_directions, slots_needed
 from .base import Decision, Policy
 from .mi_ascent import quasi_newton_ascent
+from .mi_decentralised import DecentralisedState, decide_decentralised
 from .mutual_information import MutualInformationObjective, check_mc_options
 from .projection import feasible_directions
 
@@ -55,6 +57,14 @@ class MIGradientPolicy(Policy):
            costs two evaluations instead of eight. ``tolerance=0`` always runs the
            ``iterations`` steps.
     Only the kept start needs the gradient: the other is evaluated by value.
+    A team larger than :func:`policies.approach.random_arrival_capacity` (K >= 5 with the
+    paper's radius) would jam on the stop ring; its robots near the source take approach
+    slots instead of the ascent's controls (:mod:`policies.approach`), projected the same
+    way. Smaller teams, the paper's, are untouched.
+
+    On a decentralised config (``SLASSConfig(decentralised=True)``) every robot decides
+    for itself on its own belief, in a sequential greedy round
+    (:mod:`policies.mi_decentralised`), with the same ascent and options.
     When the constraint cannot be met (robots already closer than d_min - 2 m), the
     projection takes the headings that maximise the smallest separation, and
     ``last_feasible`` is False for that cycle.
@@ -99,6 +109,8 @@ class MIGradientPolicy(Policy):
     def reset(self, config: SLASSConfig, seed: int | None = None) -> None:
         super().reset(config, seed)
         self._range_model = config.range_model  # built once (a property that validates a new object)
+        self._decentralised = DecentralisedState(config.num_robots)
+        self._slots = slots_needed(config.num_robots, config.stop_radius, config.d_min, config.step_length)
         self._previous = None
         self._curvature = None  # the ascent's estimate of -d2I/dtheta2, the next decision's warm start
         self._curvature_moving = None
@@ -125,13 +137,15 @@ class MIGradientPolicy(Policy):
 
     def _act(self, decision: Decision) -> np.ndarray:
         cfg = decision.config
+        if cfg.decentralised:
+            return decide_decentralised(self, decision, self._decentralised, self._slots)
         step = cfg.step_length
         moving = ~decision.stopped
         if not moving.any():
             self.last_feasible = True
             return np.zeros((cfg.num_robots, 2))
         robots, _ = decision.belief.robot_estimate()
-        source, _ = decision.belief.source_estimate()
+        source, source_cov = decision.belief.source_estimate()
         hyp_robots, hyp_w, src, src_w, log_w = self._hypotheses(decision.belief)
         # the filter's own belief: its values need no second scan (the filter reports its health)
         mi = MutualInformationObjective(
@@ -179,8 +193,16 @@ class MIGradientPolicy(Policy):
         )
         self._curvature_moving = moving.copy()
         self._previous = best_c.copy()
-        self.last_feasible = bool(best_feasible)
         self.last_mi = float(best_val)
+        if self._slots:
+            slot_dirs, in_zone = approach_directions(
+                robots, source, float(np.sqrt(np.trace(source_cov))), decision.stopped,
+                cfg.stop_radius, cfg.d_min, step,
+            )  # fmt: skip
+            if in_zone.any():
+                wanted = np.where(in_zone[:, None], slot_dirs * step, best_c)
+                best_c, best_feasible = project(wanted)
+        self.last_feasible = bool(best_feasible)
         return best_c / step
 
 

@@ -229,3 +229,41 @@ def _sweeps_nb(positions, c, movers, need, ring, gap, sweeps):  # pragma: no cov
             c[r, 1] = ring[h, 1]
         if _separation_ok_nb(positions + c, need):
             break
+
+
+def project_one(
+    positions: np.ndarray, controls: np.ndarray, robot: int, need: np.ndarray, step_length: float
+) -> tuple[np.ndarray, bool]:
+    """Project robot ``robot``'s control alone, the others' ``controls`` fixed (eq. 12).
+
+    The decentralised controller's projection (:mod:`policies.mi_decentralised`): the row
+    ``robot`` of ``controls (K, 2)`` is scaled to ``step_length`` and, if its planned
+    position is closer to another's than ``need[j]`` (``(K,)`` metres), replaced by the
+    feasible heading of :func:`project_controls`'s grid closest in angle (the one that
+    maximises the smallest margin if none is). Returns ``(controls, feasible)``, feasible
+    meaning robot ``robot``'s planned position keeps ``need`` from every other's.
+    """
+    positions = np.ascontiguousarray(positions, dtype=np.float64)
+    c = np.array(controls, dtype=np.float64)
+    norm = float(np.hypot(c[robot, 0], c[robot, 1]))
+    c[robot] = c[robot] * (step_length / norm) if norm > 0 else (step_length, 0.0)
+    k = positions.shape[0]
+    if k < 2:
+        return c, True
+    need = np.asarray(need, dtype=np.float64)
+    mat = np.zeros((k, k))
+    mat[robot, :] = need
+    mat[:, robot] = need
+    planned = positions + c
+
+    def ok(p):
+        d = np.hypot(*(p[robot] - np.delete(p, robot, axis=0)).T)
+        return bool(np.all(d >= np.delete(need, robot)))
+
+    if ok(planned):
+        return c, True
+    angles, ring = _ring(float(step_length))
+    desired = np.arctan2(c[:, 1], c[:, 0])
+    gap = np.abs(np.angle(np.exp(1j * (angles[None, :] - desired[:, None]))))
+    _sweeps_nb(positions, c, np.array([robot], dtype=np.intp), mat, ring, gap, 1)
+    return c, ok(positions + c)

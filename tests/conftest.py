@@ -25,6 +25,10 @@ def no_warnings():
 #: marked slow here, so that ``make test`` stays under 3 minutes; CI runs them in its
 #: second step (``make test-slow``). A test file may also mark its own tests slow.
 SLOW_TESTS = {
+    "tests/test_decentralised.py::test_decentralised_mi_reaches_the_source[fields0]",
+    "tests/test_decentralised.py::test_decentralised_mi_reaches_the_source[fields1]",
+    "tests/test_approach.py::test_mi_teams_beyond_the_paper_reach_the_source[7]",
+    "tests/test_approach.py::test_mi_teams_beyond_the_paper_reach_the_source[10]",
     "tests/test_cli.py::test_installed_slass_script_exit_codes",
     "tests/test_compare.py::test_outputs_and_worker_count_do_not_change_results",
     "tests/test_compare.py::test_resume_after_losing_trials_gives_identical_results",

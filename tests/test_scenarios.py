@@ -260,8 +260,11 @@ def test_large_teams_build_quickly_and_absurd_sizes_are_refused():
         num_source_particles=2,
         area=(0, 0, 400, 400),
         source_position=(390.0, 390.0),
+        stop_radius=5.0,  # the default stop ring of 1000 robots would be 717 m: it holds them 4.5 m apart
     )
     assert len(big.robot_starts) == 1000
+    with pytest.raises(ValueError, match="stop_radius"):
+        big.replace(stop_radius=None)
     with pytest.raises(ValueError, match="num_robots"):
         SLASSConfig(num_robots=10**6)
     with pytest.raises(ValueError, match="num_robot_particles x num_source_particles"):

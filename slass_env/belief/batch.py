@@ -92,6 +92,9 @@ class BatchedParticleBelief(ABC):
         self._estimates: dict = {}
         self._typed_rngs = None
         self._work: dict = {}
+        #: ``(source (E, K), pairs (E, P))`` masks of the ranges the next update may use, for
+        #: the E envs it updates (``None``: all); the decentralised belief sets it.
+        self.observed: tuple[np.ndarray, np.ndarray] | None = None
         starts = config.starts_array if robot_starts is None else robot_starts
         shape = (n, k, 2) if np.ndim(starts) == 3 else (k, 2)
         starts = np.broadcast_to(check_array("robot_starts", starts, shape), (n, k, 2))
@@ -162,10 +165,12 @@ class BatchedParticleBelief(ABC):
             raise ValueError(f"controls must be at most {MAX_COORDINATE:g} m per component")
         self._predict(c, envs)
 
-    def _predict(self, c: np.ndarray, envs: Sequence[int] | None = None) -> None:
+    def _predict(self, c: np.ndarray, envs: Sequence[int] | None = None, noise_scale: np.ndarray | None = None) -> None:
+        """``noise_scale (N, K)`` (default: 1 for a moving robot, 0 for a zero control)
+        multiplies each robot's control-error standard deviation."""
         cfg = self.config
         self._estimates = {}
-        moving = np.any(c != 0.0, axis=-1).astype(float)
+        moving = np.any(c != 0.0, axis=-1).astype(float) if noise_scale is None else np.asarray(noise_scale, float)
         sigma_c = float(np.sqrt(cfg.sigma_c2))
         sigma_s = float(np.sqrt(cfg.sigma_s2)) if cfg.sigma_s2 > 0 else 0.0
         envs = np.arange(self.num_envs) if envs is None else np.asarray(envs, dtype=np.intp)
@@ -196,6 +201,7 @@ class BatchedParticleBelief(ABC):
     def _update(self, z_src: np.ndarray, z_rr: np.ndarray, envs: Sequence[int] | None = None) -> None:
         if envs is not None and len(envs) < self.num_envs:
             sub = self._subset(envs)
+            sub.observed = self.observed
             sub._update(z_src, z_rr)
             self._put(envs, sub)
             return
@@ -219,6 +225,8 @@ class BatchedParticleBelief(ABC):
         """
         cfg, model = self.config, self.range_model
         keep_src, _ = gate_ranges(z_src, z_rr, self._robot_particles, self._pairs, cfg.area, model, self.gate_sigma)
+        if self.observed is not None:
+            keep_src = keep_src & self.observed[0]
         r_mean, r_cov = self.robot_estimates()
         s_mean, s_cov = self.source_estimates()
         d = recovery.innovation_statistic(z_src, keep_src, r_mean, r_cov, s_mean, s_cov, model)
@@ -243,7 +251,16 @@ class BatchedParticleBelief(ABC):
             h.last_gated = []
         cfg = self.config
         rp = self._robot_particles
-        return gate_ranges(z_src, z_rr, rp, self._pairs, cfg.area, self.range_model, self.gate_sigma, self.healths)
+        if self.observed is None:
+            return gate_ranges(z_src, z_rr, rp, self._pairs, cfg.area, self.range_model, self.gate_sigma, self.healths)
+        # ranges not received are neither used nor counted as gated
+        obs_src, obs_rr = self.observed
+        z_src, z_rr = np.where(obs_src, z_src, 0.0), np.where(obs_rr, z_rr, 0.0)
+        keep_src, keep_rr = gate_ranges(z_src, z_rr, rp, self._pairs, cfg.area, self.range_model, self.gate_sigma)
+        for n in np.flatnonzero(~((keep_src | ~obs_src).all(axis=1) & (keep_rr | ~obs_rr).all(axis=1))):
+            self.healths[n].record_gated("source", keep_src[n] | ~obs_src[n])
+            self.healths[n].record_gated("robot", keep_rr[n] | ~obs_rr[n])
+        return keep_src & obs_src, keep_rr & obs_rr
 
     def _draw_uniforms(self, counts: np.ndarray, width: int) -> np.ndarray:
         """(N, width): row n holds the next ``counts[n]`` uniforms of env n's generator (0 after)."""

@@ -76,7 +76,8 @@ class SLASSEnv(CoreAdapter, gym.Env):
 
     ## Episode end
 
-    Terminated when every robot is within ``stop_radius`` (5 m) of the source (success).
+    Terminated when every robot is within ``stop_radius`` of the source (success; 5 m, the
+    paper's, up to K = 6, larger for larger teams: :func:`slass_env.model.scenario.default_stop_radius`).
     Truncated after ``max_cycles`` (500) cycles, by the env itself: ``gym.make`` adds no
     ``TimeLimit`` (``max_episode_steps`` is not set), so ``gym.make("SLASS-v0",
     max_cycles=800)`` runs 800 cycles and ``time_left`` reaches 0 on the last one.
@@ -106,7 +107,8 @@ class SLASSEnv(CoreAdapter, gym.Env):
     ## Version history
 
     * v0 (0.2.0): ``estimator`` renamed ``belief``; random sources and reset options;
-      ``is_success``; the time limit follows ``max_cycles``; stepping an ended episode raises.
+      ``is_success``; the time limit follows ``max_cycles``; stepping an ended episode raises;
+      the default ``stop_radius`` grows with K for teams of more than 6 robots.
     * v0 (0.1.0): first release.
     """
 

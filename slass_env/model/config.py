@@ -25,6 +25,7 @@ from .scenario import (
     check_starts,
     check_starts_clear_of_source,
     default_starts,
+    default_stop_radius,
 )
 
 #: The paper's particle counts (M_r, M_s) for K = 1, 2, 3 (section IV).
@@ -78,9 +79,20 @@ class SLASSConfig:
             measurement generator, so the Gaussian noise is the same for every p.
         nlos_bias_max: b, the largest NLOS bias (m), 30; ``nlos_bias_max=0`` draws the
             NLOS variates but biases nothing.
+        decentralised: beyond the paper: every robot keeps its own RBPF, updated from the
+            ranges it takes part in and the messages it hears (``docs/decentralised.md``,
+            :mod:`slass_env.belief.decentralised`); False (default): the paper's one central
+            filter. Needs ``belief="rbpf"``.
+        communication_radius: with ``decentralised``, a robot hears the messages of the
+            robots within this distance (m, true positions); ``None`` (default): everyone.
+        message_dropout: with ``decentralised``, each message is lost independently with
+            this probability, in [0, 1); 0.
 
     Task (the episode)
-        stop_radius: a robot this close to the source stops moving (m), 5.
+        stop_radius: a robot this close to the source stops moving (m). ``None``:
+            :func:`slass_env.model.scenario.default_stop_radius`, the paper's 5 m up to
+            K = 6 (with d_min = 4), the smallest radius whose stop ring holds K robots
+            d_min + 0.5 m apart for larger teams (K = 7: 5.69, 8: 6.38, 10: 7.78 m).
         d_min: minimum tolerated distance between two robots (eq. 12), 4 m.
         max_cycles: episode length limit, 500 control cycles.
         source_min_distance: with ``source_position="random"``, the least distance (m)
@@ -162,8 +174,11 @@ class SLASSConfig:
     step_length: float = 1.0
     nlos_probability: float = 0.0
     nlos_bias_max: float = 30.0
+    decentralised: bool = False
+    communication_radius: float | None = None
+    message_dropout: float = 0.0
     # task
-    stop_radius: float = 5.0
+    stop_radius: float | None = None
     d_min: float = 4.0
     max_cycles: int = 500
     source_min_distance: float = 20.0
@@ -217,17 +232,21 @@ class SLASSConfig:
     def replace(self, **changes: Any) -> SLASSConfig:
         """A copy with some fields changed (validated again).
 
-        Fields that were derived from ``num_robots`` (the default starts and the particle
-        preset) follow a change of ``num_robots`` unless they are changed too.
+        Fields that were derived from ``num_robots`` (the default starts, the particle
+        preset and the stop radius, which also follows ``d_min`` and ``step_length``)
+        follow a change of ``num_robots`` unless they are changed too.
         """
         fields = self.to_dict()
         k_new = changes.get("num_robots", self.num_robots)
+        derived: dict[str, Any] = {}
         if k_new != self.num_robots:
-            derived = {"robot_starts": tuple(default_starts(self.num_robots))}
+            derived["robot_starts"] = tuple(default_starts(self.num_robots))
             derived["num_robot_particles"], derived["num_source_particles"] = default_particles(self.num_robots)
-            for name, value in derived.items():
-                if name not in changes and getattr(self, name) == value:
-                    fields[name] = None
+        if k_new != self.num_robots or "d_min" in changes or "step_length" in changes:
+            derived["stop_radius"] = default_stop_radius(self.num_robots, self.d_min, self.step_length)
+        for name, value in derived.items():
+            if name not in changes and getattr(self, name) == value:
+                fields[name] = None
         return type(self).from_kwargs(**{**fields, **changes})
 
     def to_dict(self) -> dict[str, Any]:
@@ -330,12 +349,25 @@ def _validate_model(cfg: SLASSConfig) -> None:
     if cfg.nlos_probability > 1.0:
         raise ValueError(f"nlos_probability must be in [0, 1], got {cfg.nlos_probability!r}")
     _number(cfg, "nlos_bias_max", low=0.0)
+    if not isinstance(cfg.decentralised, (bool, np.bool_)):
+        raise ValueError(f"decentralised must be True or False, got {cfg.decentralised!r}")
+    _set(cfg, "decentralised", bool(cfg.decentralised))
+    if cfg.communication_radius is not None:
+        _number(cfg, "communication_radius", low=0.0, strict=True)
+    _number(cfg, "message_dropout", low=0.0)
+    if cfg.message_dropout >= 1.0:
+        raise ValueError(f"message_dropout must be in [0, 1), got {cfg.message_dropout!r}")
+    if cfg.decentralised and cfg.belief != "rbpf":
+        raise ValueError(f"decentralised needs belief='rbpf' (one RBPF per robot), got belief={cfg.belief!r}")
 
 
 def _validate_task(cfg: SLASSConfig) -> None:
     """The stop radius, d_min, the episode length, and the scenario's feasibility."""
-    for name in ("stop_radius", "d_min", "source_min_distance"):
+    for name in ("d_min", "source_min_distance"):
         _number(cfg, name, low=0.0)
+    if cfg.stop_radius is None:
+        _set(cfg, "stop_radius", default_stop_radius(cfg.num_robots, cfg.d_min, cfg.step_length))
+    _number(cfg, "stop_radius", low=0.0)
     _count(cfg, "max_cycles")
     if cfg.agent_observation not in AGENT_OBSERVATIONS:
         raise ValueError(f"agent_observation must be one of {AGENT_OBSERVATIONS}, got {cfg.agent_observation!r}")

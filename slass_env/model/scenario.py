@@ -56,6 +56,41 @@ def default_starts(num_robots: int, spacing: float = 5.0) -> tuple[tuple[float, 
     return tuple(starts)
 
 
+#: The paper's stop radius (section IV), m.
+PAPER_STOP_RADIUS = 5.0
+
+#: Room (m) beyond d_min between two neighbouring approach slots on the stop ring.
+SLOT_SLACK = 0.5
+
+
+def slot_ring_radius(stop_radius: float, step_length: float) -> float:
+    """Radius of the ring on which robots stop: ``stop_radius - step_length / 2``.
+
+    A robot stops on the first cycle it is within ``stop_radius``; it moves ``step_length``
+    a cycle, so it stops between ``stop_radius - step_length`` and ``stop_radius`` from the
+    source, in the middle on average.
+    """
+    return max(float(stop_radius) - 0.5 * float(step_length), 0.0)
+
+
+def default_stop_radius(num_robots: int, d_min: float = 4.0, step_length: float = 1.0) -> float:
+    """The stop radius of a team of ``num_robots``: the paper's 5 m while it can hold them.
+
+    Robots stop where they enter the stop disc, on the ring of :func:`slot_ring_radius`,
+    so a team fits only if K robots fit on that ring ``d_min`` apart (plus
+    :data:`SLOT_SLACK` for localisation error): chord 2 rho sin(pi / K) >= d_min + slack.
+    With the paper's 5 m and d_min = 4 that holds up to K = 6; a larger team gets the
+    smallest radius whose ring holds it (K = 7: 5.69 m, 8: 6.38 m, 10: 7.78 m), otherwise
+    success (every robot within the radius) would be impossible without violating d_min
+    (at most 8 points 4 m apart fit in a 5 m disc at all).
+    """
+    k = int(num_robots)
+    if k < 2:
+        return PAPER_STOP_RADIUS
+    needed = (float(d_min) + SLOT_SLACK) / (2.0 * np.sin(np.pi / k)) + 0.5 * float(step_length)
+    return max(PAPER_STOP_RADIUS, round(float(needed), 2))
+
+
 def finite_lengths(name: str, value: Any, shape: tuple[int, ...], what: str) -> np.ndarray:
     """``value`` as a float array of ``shape`` with finite entries of at most
     :data:`MAX_LENGTH` m, or a ``ValueError`` naming ``name`` (``what`` says what is expected)."""

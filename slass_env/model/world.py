@@ -10,6 +10,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from .communication import heard_links
 from .config import SLASSConfig
 from .geometry import distances, num_pairs, pair_indices
 from .motion import unit_controls
@@ -63,6 +64,8 @@ class BatchedWorld:
         self.source_position = np.empty((n, 2))
         self.stopped = np.zeros((n, k), dtype=bool)
         self.cycle = np.zeros(n, dtype=np.int64)
+        self.link_rngs: list[np.random.Generator | None] = [None] * n
+        self.heard = np.ones((n, k, k), dtype=bool)
         self.reset_envs(range(n), self.measurement_rngs, self.motion_rngs, scenarios, nlos_rngs)
 
     def reset_envs(
@@ -86,10 +89,31 @@ class BatchedWorld:
             if cfg.nlos_probability > 0:
                 self.nlos_rngs[n] = measurement_rngs[j].spawn(1)[0] if nlos_rngs is None else nlos_rngs[j]
                 self.nlos_bias[n] = 0.0
+            if cfg.decentralised and cfg.message_dropout > 0:
+                self.link_rngs[n] = motion_rngs[j].spawn(1)[0]
             self.robot_positions[n] = sc.robot_starts
             self.source_position[n] = sc.source_position
         self.cycle[envs] = 0
         self.stopped[envs] = self.distances_to_source()[envs] <= cfg.stop_radius
+        self._links(envs)
+
+    def _links(self, envs: Sequence[int] | None) -> None:
+        """This cycle's message links (decentralised only, :func:`~slass_env.model.communication.heard_links`):
+        true distances within ``communication_radius``, losses drawn from ``link_rngs[n]``
+        (a child of the motion generator, made at reset only when ``message_dropout > 0``:
+        K x K uniforms a cycle)."""
+        cfg = self.config
+        if not cfg.decentralised:
+            return
+        order = list(range(self.num_envs)) if envs is None else list(envs)
+        idx = np.asarray(order, dtype=np.intp)
+        k = cfg.num_robots
+        u = None
+        if cfg.message_dropout > 0:
+            u = np.empty((len(order), k, k))
+            for j, n in enumerate(order):
+                self.link_rngs[n].random(out=u[j])
+        self.heard[idx] = heard_links(self.robot_positions[idx], cfg.communication_radius, cfg.message_dropout, u)
 
     def controls_from_directions(self, directions: np.ndarray) -> np.ndarray:
         """Unit-norm controls (times ``step_length``) along ``directions (N, K, 2)``; zero for stopped robots."""
@@ -115,6 +139,7 @@ class BatchedWorld:
         self.robot_positions[idx] = self.robot_positions[idx] + controls + noise
         self.stopped[idx] |= self.distances_to_source()[idx] <= cfg.stop_radius
         self.cycle[idx] += 1
+        self._links(envs)
 
     def measure(self, envs: Sequence[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The K source ranges and K(K-1)/2 robot ranges of this cycle (eq. 1-2) of ``envs`` (default all).
@@ -248,6 +273,7 @@ class World:
     motion_rng = property(lambda self: self._batch.motion_rngs[self._i], doc="control-error generator")
     nlos_rng = property(lambda self: self._batch.nlos_rngs[self._i], doc="NLOS generator (None without NLOS)")
     nlos_bias = property(lambda self: self._batch.nlos_bias[self._i], doc="(K + P,) the latest NLOS biases")
+    heard = property(lambda self: self._batch.heard[self._i], doc="(K, K) this cycle's message links (decentralised)")
 
     def controls_from_directions(self, directions: np.ndarray) -> np.ndarray:
         """Unit-norm controls (times ``step_length``) along ``directions (K, 2)``; zero for stopped robots."""

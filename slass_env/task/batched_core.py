@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..belief.decentralised import BatchedDecentralisedRBPF
 from ..belief.registry import batched_belief_class
 from ..model.config import SLASSConfig
 from ..model.episode import check_options, draw_scenario
@@ -62,7 +63,7 @@ class BatchedCore:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         self.config = config
         self.num_envs = int(num_envs)
-        self.belief_class = batched_belief_class(config.belief)
+        self.belief_class = BatchedDecentralisedRBPF if config.decentralised else batched_belief_class(config.belief)
         self.obs_builder = ObservationBuilder(config)
         self.world: BatchedWorld | None = None
         self.belief = None
@@ -95,6 +96,8 @@ class BatchedCore:
         self.world = BatchedWorld(self.config, meas, motion, scenarios)
         starts = np.stack([s.robot_starts for s in scenarios])
         self.belief = self.belief_class(self.config, filt, robot_starts=starts)
+        if self.config.decentralised:  # the messages of the cycle: the world's links, the robots' stopped flags
+            self.belief.heard, self.belief.stopped = self.world.heard, self.world.stopped
         self.violations_total = np.zeros(n, dtype=np.int64)
         self.source_ranges, self.robot_ranges = self._measure(None)
         self.belief._update(self.source_ranges, self.robot_ranges)
@@ -205,10 +208,23 @@ class BatchedCore:
         )
 
     def agent_observations(self) -> np.ndarray:
-        """(N, K, D_agent) the per-robot observations (the PettingZoo env's), from the beliefs."""
+        """(N, K, D_agent) the per-robot observations (the PettingZoo env's), from the beliefs.
+
+        Decentralised: robot k's from its own filter and the stopped flags it knows (a
+        robot's observation holds only its own ranges)."""
         w = self.world
         z_src, z_rr = self.source_ranges, self.robot_ranges
-        return self.obs_builder.per_agent_batch(self.estimates(), z_src, z_rr, w.stopped, w.cycle)
+        if not self.config.decentralised:
+            return self.obs_builder.per_agent_batch(self.estimates(), z_src, z_rr, w.stopped, w.cycle)
+        n, k = self.num_envs, self.config.num_robots
+        own = np.arange(k)
+        stopped = self.belief.known_stopped.copy()
+        stopped[:, own, own] = w.stopped
+        rep = [np.repeat(a, k, axis=0) for a in (z_src, z_rr, w.cycle)]
+        obs = self.obs_builder.per_agent_batch(
+            self.belief.robot_own_estimates(), rep[0], rep[1], stopped.reshape(n * k, k), rep[2]
+        )
+        return obs.reshape(n, k, k, -1)[:, own, own]
 
     def infos(self) -> dict:
         """Ground-truth metrics of every env as arrays with a leading env axis (never observed).

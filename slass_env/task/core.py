@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..belief.base import Belief
+from ..belief.decentralised import DecentralisedBelief
 from ..belief.registry import belief_class, belief_view
 from ..model.checks import check_array
 from ..model.config import SLASSConfig
@@ -80,7 +81,10 @@ class SLASSCore:
         check_options(self.config, options)  # refuse bad options before any state changes
         self.world = None  # the reset's measurement makes the new episode's World view
         self.batch.reset([rng], [options])
-        self.belief = belief_view(self.config.belief, self.batch.belief, 0)
+        if self.config.decentralised:
+            self.belief = DecentralisedBelief(self.batch.belief, 0)
+        else:
+            self.belief = belief_view(self.config.belief, self.batch.belief, 0)
         self.scenario = self.world.scenario
         self.trails = [self.world.robot_positions.copy()]  # for rendering, bounded by max_cycles
 
