@@ -26,7 +26,8 @@ class Decision:
     observation: the centralised (Gymnasium) observation vector, float32.
     agent_observations: the per-robot (PettingZoo) observation vectors.
     belief: the belief (:class:`slass_env.Belief`: the RBPF or the two-stage filter).
-    stopped: (K,) bool, robots that have stopped within the stop radius.
+    stopped: (K,) bool, robots that have stopped for good (by the config's ``stop_rule``:
+        within the stop radius, or the belief's stop probability reached ``stop_confidence``).
     cycle: control cycle index n (0 at the first decision).
     config: the episode's :class:`SLASSConfig`.
     """

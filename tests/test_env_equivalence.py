@@ -129,6 +129,32 @@ def test_gym_and_parallel_envs_give_the_same_trajectory(k, belief):
     assert episodes == 4 and ends == 4
 
 
+@pytest.mark.parametrize("k,belief", [(1, "rbpf"), (3, "rbpf"), (2, "two_stage")])
+def test_gym_and_parallel_envs_agree_under_the_belief_stop_rule(k, belief):
+    """stop_rule="belief": the same stops, stop probabilities and episode ends in both envs."""
+    cfg = dict(num_robots=k, belief=belief, stop_rule="belief", stop_confidence=0.5, max_cycles=60, **SMALL)
+    cfg["source_position"] = (20.0, 20.0)
+    genv, penv = gym.make("SLASS-v0", **cfg), slass_env.parallel_env(**cfg)
+    g = genv.unwrapped
+    for seed in (4, 5):
+        genv.reset(seed=seed)
+        penv.reset(seed=seed)
+        while True:
+            d = g.true_source_position - g.true_robot_positions
+            a = (d / 50.0).ravel().astype(np.float32)
+            g_obs, g_r, g_term, g_trunc, g_info = genv.step(a)
+            p_obs, p_r, p_term, p_trunc, p_infos = penv.step({f"robot_{i}": a[2 * i : 2 * i + 2] for i in range(k)})
+            assert_worlds_agree(g, penv)
+            assert_observations_agree(k, g_obs, p_obs)
+            assert_infos_agree(k, g_info, p_infos)  # stop_probability included
+            assert "stop_probability" in p_infos["robot_0"]
+            assert all(r == g_r for r in p_r.values()) and all(t is g_term for t in p_term.values())
+            if g_term or g_trunc:
+                assert penv.agents == []
+                break
+        assert g_term, "the belief rule ended the episode"
+
+
 @pytest.mark.parametrize("k", [2, 3])
 def test_same_success_in_both_envs(k):
     starts = ((107.0, 100.0), (100.0, 108.0), (94.0, 95.0))[:k]

@@ -52,8 +52,9 @@ def assert_info_equal(a: dict, b: dict, path="info"):
             np.testing.assert_array_equal(a[key], b[key], err_msg=f"{path}[{key}]")
 
 
-def run_side_by_side(batched, sync, k, steps, seed=0, rng_seed=1):
-    """Step both with the same actions; returns the number of episode ends seen."""
+def run_side_by_side(batched, sync, k, steps, seed=0, rng_seed=1, terminated=None):
+    """Step both with the same actions; returns the number of episode ends seen (and
+    appends the number of terminations to the list ``terminated`` when given)."""
     ob, ib = batched.reset(seed=seed)
     os_, is_ = sync.reset(seed=seed)
     np.testing.assert_array_equal(ob, os_)
@@ -68,6 +69,8 @@ def run_side_by_side(batched, sync, k, steps, seed=0, rng_seed=1):
         assert rb[1].dtype == rs[1].dtype == np.float64
         assert_info_equal(rb[4], rs[4])
         ends += int(np.sum(rb[2] | rb[3]))
+        if terminated is not None:
+            terminated.append(int(np.sum(rb[2])))
     return ends
 
 
@@ -84,27 +87,46 @@ def test_batched_equals_sync_over_episodes_with_autoreset(k, belief):
     assert ends >= 3, "the comparison ran through episode ends and autoresets"
 
 
+@pytest.mark.parametrize("k,belief,confidence", [(2, "rbpf", 0.5), (3, "two_stage", 0.9)])
+def test_batched_equals_sync_over_episodes_with_autoreset_under_the_belief_stop_rule(k, belief, confidence):
+    """stop_rule="belief": the robots stop when the belief is confident, episodes end then."""
+    kw = dict(num_robots=k, belief=belief, stop_rule="belief", stop_confidence=confidence)
+    batched, sync = make_pair(3, **{**kw, "source_position": (20.0, 20.0), "stop_radius": 8.0, "max_cycles": 40})
+    terminated = []
+    ends = run_side_by_side(batched, sync, k, steps=70, seed=k, terminated=terminated)
+    assert ends >= 3, "the comparison ran through episode ends and autoresets"
+    assert sum(terminated) >= 2, "episodes ended by the belief's stops"
+    info = batched.step(seeking_actions(batched, np.random.default_rng(0), k))[4]
+    assert info["stop_probability"].shape == (3, k) and info["_stop_probability"].all()
+
+
 def test_batched_equals_sync_with_the_batch_kernels_for_many_envs():
     """From 8 envs on the generators go to the kernels as one typed list: same numbers."""
     batched, sync = make_pair(9, num_robots=2, source_position="random")
     run_side_by_side(batched, sync, 2, steps=18, seed=5)
 
 
+@pytest.mark.parametrize("stop_rule", ["true", "belief"])
 @pytest.mark.parametrize("mode", [AutoresetMode.SAME_STEP, AutoresetMode.DISABLED])
-def test_other_autoreset_modes_equal_sync(mode):
-    batched, sync = make_pair(3, mode=mode, num_robots=2, source_position=(20.0, 20.0), stop_radius=8.0)
+def test_other_autoreset_modes_equal_sync(mode, stop_rule):
+    kw = dict(num_robots=2, source_position=(20.0, 20.0), stop_radius=8.0, stop_rule=stop_rule, stop_confidence=0.5)
+    steps = 30
+    if stop_rule == "belief":  # the belief takes longer to be sure than the truth
+        kw["max_cycles"], steps = 40, 60
+    batched, sync = make_pair(3, mode=mode, **kw)
     assert batched.metadata["autoreset_mode"] == mode
     ob, _ = batched.reset(seed=3)
     sync.reset(seed=3)
     rng = np.random.default_rng(0)
-    saw_end = False
-    for _ in range(30):
+    saw_end, terminated = False, 0
+    for _ in range(steps):
         a = seeking_actions(batched, rng, 2)
         rb, rs = batched.step(a), sync.step(a)
         for x, y in zip(rb[:4], rs[:4]):
             np.testing.assert_array_equal(x, y)
         assert_info_equal(rb[4], rs[4])
         done = rb[2] | rb[3]
+        terminated += int(rb[2].sum())
         if done.any():
             saw_end = True
             if mode == AutoresetMode.DISABLED:
@@ -112,7 +134,7 @@ def test_other_autoreset_modes_equal_sync(mode):
                 os_, is_ = sync.reset(options={"reset_mask": done.copy()})
                 np.testing.assert_array_equal(ob, os_)
                 assert_info_equal(ib, is_)
-    assert saw_end
+    assert saw_end and (terminated >= 1 or stop_rule == "true")
 
 
 def test_make_vec_defaults_to_the_vector_entry_point_with_the_single_spaces():

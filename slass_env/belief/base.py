@@ -31,7 +31,11 @@ class Belief(Protocol):
     ``robot_estimate()`` -> ``(mean (K, 2), cov (K, 2, 2))``; ``source_estimate()`` ->
     ``(mean (2,), cov (2, 2))``; ``source_hypotheses()`` -> the particle views the MI
     controller reads (eq. 10): ``(robot_positions (R, K, 2), robot_weights (R,),
-    source_particles (R, S, 2), source_weights (R, S))``; ``health`` the recovery record.
+    source_particles (R, S, 2), source_weights (R, S))``; ``stop_probability(radius)`` ->
+    ``(K,)`` the probability that each robot is within ``radius`` (default
+    ``config.stop_radius``) of the source, P_k = sum_i w^(i) sum_j w^(i,j)
+    [||x_k^(i) - x0^(i,j)|| <= radius] over those hypotheses (``stop_rule="belief"``);
+    ``health`` the recovery record.
     """
 
     config: SLASSConfig
@@ -59,6 +63,8 @@ class Belief(Protocol):
     def source_estimate(self) -> tuple[np.ndarray, np.ndarray]: ...
 
     def source_hypotheses(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]: ...
+
+    def stop_probability(self, radius: float | None = None) -> np.ndarray: ...
 
 
 def readonly(a: np.ndarray) -> np.ndarray:
@@ -199,6 +205,11 @@ class ParticleBelief:
         """Weighted mean (2,) and covariance (2, 2) of the source position."""
         mean, cov = self._batch.source_estimates()
         return mean[self._i].copy(), cov[self._i].copy()
+
+    def stop_probability(self, radius: float | None = None) -> np.ndarray:
+        """(K,) the probability that each robot is within ``radius`` (default
+        ``config.stop_radius``) of the source (:meth:`BatchedParticleBelief.stop_probabilities`)."""
+        return self._batch.stop_probabilities(radius)[self._i].copy()
 
     def robot_ess(self) -> float:
         """Effective sample size of the robot level."""

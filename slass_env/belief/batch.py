@@ -26,6 +26,7 @@ from . import kernels, recovery
 from .health import FilterHealth
 from .likelihood import RobustLikelihood, gate_ranges
 from .resampling import effective_sample_size
+from .stopping import stop_probability_xy
 
 #: From this many envs on, the generators go to the kernels as one ``numba.typed.List``
 #: (one call for the batch; building it costs ~14 us a generator, and ~1 s of compilation
@@ -53,7 +54,7 @@ class BatchedParticleBelief(ABC):
 
     Subclasses keep the source particles in ``self._source`` in their kernels' layout and
     implement ``_source_sets``, ``_empty_store``, ``_init_source``, ``_source_blocks``,
-    ``source_view``, ``_source_moment_inputs``, ``_weight``, ``_resample``.
+    ``source_view``, ``_source_moment_inputs``, ``_set_robots``, ``_weight``, ``_resample``.
     """
 
     def __init__(
@@ -121,6 +122,10 @@ class BatchedParticleBelief(ABC):
     @abstractmethod
     def _source_moment_inputs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(sx, sy (N, R, S), log set weights (N, R), log_source_weights)`` for the estimate."""
+
+    @abstractmethod
+    def _set_robots(self) -> np.ndarray:
+        """(N, R, K, 2): the robot positions each source set is conditioned on (a view or shared)."""
 
     @abstractmethod
     def _weight(self, z_src: np.ndarray, z_rr: np.ndarray) -> None:
@@ -369,6 +374,27 @@ class BatchedParticleBelief(ABC):
             return mean, cov
 
         return self._cached("source", compute)
+
+    def stop_probabilities(self, radius: float | None = None) -> np.ndarray:
+        """(N, K) the belief's probability that each robot is within ``radius`` (default
+        ``config.stop_radius``) of the source (shared, do not modify)::
+
+            P_k = sum_i w^(i) sum_j w^(i,j) [ ||x_k^(i) - x0^(i,j)|| <= radius ]
+
+        over the source sets and the robot positions they are conditioned on (the RBPF:
+        its robot particles; the two-stage belief: its stage-1 estimate), see
+        :mod:`slass_env.belief.stopping`. ``SLASSConfig(stop_rule="belief")`` stops robot k
+        when P_k >= ``stop_confidence``.
+        """
+        r = float(self.config.stop_radius if radius is None else radius)
+
+        def compute():
+            sx, sy, log_set_w, log_ws = self._source_moment_inputs()
+            robots = self._set_robots()
+            w, ws = np.exp(log_set_w), np.exp(log_ws)
+            return stop_probability_xy(robots[..., 0], robots[..., 1], w, sx, sy, ws, r)
+
+        return self._cached(("stop", r), compute)
 
     def robot_ess(self) -> np.ndarray:
         """(N,) effective sample size of each env's robot level."""

@@ -8,6 +8,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..model.config import SLASSConfig
+from .stopping import stop_probability
 
 
 class LoopedBatch:
@@ -49,3 +50,15 @@ class LoopedBatch:
     def source_estimates(self) -> tuple[np.ndarray, np.ndarray]:
         means, covs = zip(*(b.source_estimate() for b in self.beliefs))
         return np.stack(means), np.stack(covs)
+
+    def stop_probabilities(self, radius: float | None = None) -> np.ndarray:
+        """(N, K) each belief's ``stop_probability(radius)``; for a belief without one, the
+        sum over its :meth:`source_hypotheses` (:func:`~slass_env.belief.stopping.stop_probability`)."""
+        r = self.config.stop_radius if radius is None else radius
+        rows = []
+        for b in self.beliefs:
+            if hasattr(b, "stop_probability"):
+                rows.append(np.asarray(b.stop_probability(r), dtype=float))
+            else:
+                rows.append(stop_probability(*(np.asarray(a)[None] for a in b.source_hypotheses()), r)[0])
+        return np.stack(rows)

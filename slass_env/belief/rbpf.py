@@ -57,6 +57,9 @@ class BatchedRBPF(BatchedParticleBelief):
     def _source_moment_inputs(self):
         return self._source[0], self._source[1], self.log_robot_weights, self.log_source_weights
 
+    def _set_robots(self) -> np.ndarray:
+        return self._robot_particles
+
     def _weight(self, z_src: np.ndarray, z_rr: np.ndarray) -> None:
         """eq. (8)-(9) for every env, in the log domain, with the outlier gate and recovery."""
         self._estimates = {}

@@ -42,6 +42,9 @@ class BatchedTwoStage(BatchedParticleBelief):
     def _source_moment_inputs(self):
         return self._source[..., 0], self._source[..., 1], np.zeros((self.num_envs, 1)), self.log_source_weights
 
+    def _set_robots(self) -> np.ndarray:
+        return self.robot_estimates()[0][:, None]  # the stage-1 estimate carries the one source set
+
     def _weight(self, z_src: np.ndarray, z_rr: np.ndarray) -> None:
         """Stage 1 with ``robot_ranges``, then stage 2 with ``source_ranges`` from the stage-1 mean."""
         self._estimates = {}

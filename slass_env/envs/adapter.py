@@ -45,7 +45,7 @@ class CoreAdapter:
         "robot_positions", "Ground truth (K, 2), a read-only copy (for evaluation, not observations)."
     )
     true_source_position = truth_view("source_position", "Ground truth (2,), a read-only copy.")
-    stopped = truth_view("stopped", "(K,) robots that have stopped within the stop radius, a read-only copy.")
+    stopped = truth_view("stopped", "(K,) robots that have stopped (by the stop rule), a read-only copy.")
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()

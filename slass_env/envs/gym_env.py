@@ -48,7 +48,7 @@ class SLASSEnv(CoreAdapter, gym.Env):
     | source_cov       | 3        | [-1, 1]  | source estimate (std_x / L, std_y / L, correlation) |
     | source_ranges    | K        | [-1, 2]  | latest measured source -> robot ranges, / D         |
     | robot_ranges     | K(K-1)/2 | [-1, 2]  | latest measured pair ranges (0,1), (0,2), ..., / D  |
-    | stopped          | K        | [0, 1]   | 1 if the robot has stopped within the stop radius   |
+    | stopped          | K        | [0, 1]   | 1 if the robot has stopped (by the stop rule)       |
     | time_left        | 1        | [0, 1]   | remaining cycles / max_cycles                       |
 
     (``env.unwrapped.observation_table()`` prints the same table with exact indices.)
@@ -57,7 +57,8 @@ class SLASSEnv(CoreAdapter, gym.Env):
 
     A team reward per cycle, from the ground truth:
     ``reward_progress * mean_k(d_k(n-1) - d_k(n))`` (the mean decrease of the distances to
-    the source, in m) ``+ reward_success`` on the cycle every robot has stopped
+    the source, in m) ``+ reward_success`` on the cycle the episode succeeds (every robot
+    stopped, truly within ``stop_radius``)
     ``- reward_separation * #pairs closer than d_min - reward_time``. Defaults 1, 10, 0, 0:
     separations below ``d_min`` are counted in ``info`` and are not penalised unless
     ``reward_separation > 0``.
@@ -76,7 +77,24 @@ class SLASSEnv(CoreAdapter, gym.Env):
 
     ## Episode end
 
-    Terminated when every robot is within ``stop_radius`` (5 m) of the source (success).
+    A robot stops for good (its control is zero, it keeps measuring) by the config's
+    ``stop_rule``:
+
+    * ``"true"`` (default, the paper's rule): when its true distance to the source is at
+      most ``stop_radius`` (5 m);
+    * ``"belief"``: when the belief says it is within ``stop_radius`` with probability at
+      least ``stop_confidence`` (0.9), P_k = sum_i w^(i) sum_j w^(i,j)
+      [||x_k^(i) - x0^(i,j)|| <= stop_radius] over the belief's robot and source particles
+      (``env.unwrapped.belief.stop_probability()``), evaluated after each cycle's filter
+      update (not the reset's), so the robot stands still from the next cycle.
+
+    Terminated when every robot has stopped. Success (``info["success"]``,
+    ``is_success``, the ``reward_success`` bonus) is the truth's under either rule: every
+    robot stopped and truly within ``stop_radius`` of the source. Under the true rule
+    termination is success; under the belief rule a robot stopped outside the radius (a
+    false stop) cannot move again, so the episode terminates, once every robot has
+    stopped, as a failure (``success`` False).
+
     Truncated after ``max_cycles`` (500) cycles, by the env itself: ``gym.make`` adds no
     ``TimeLimit`` (``max_episode_steps`` is not set), so ``gym.make("SLASS-v0",
     max_cycles=800)`` runs 800 cycles and ``time_left`` reaches 0 on the last one.
@@ -87,9 +105,11 @@ class SLASSEnv(CoreAdapter, gym.Env):
     ``cycle``, ``distances`` (K,) true distances to the source, ``source_error`` (m) of the
     source estimate, ``robot_errors`` (K,), ``min_separation`` (m, inf for K = 1),
     ``separation_violations`` (pairs closer than d_min this cycle),
-    ``separation_violations_total``, ``stopped`` (K,), ``success``, ``source_position``
-    (2,) the true source, ``filter`` (the belief's recovery record: gated outlier ranges,
-    weight resets, resampling counts); on the last step of an episode also
+    ``separation_violations_total``, ``stopped`` (K,), ``success`` (every robot stopped
+    within ``stop_radius`` of the true source), ``source_position`` (2,) the true source,
+    ``filter`` (the belief's recovery record: gated outlier ranges, weight resets,
+    resampling counts); with ``stop_rule="belief"`` ``stop_probability`` (K,), each
+    robot's P_k after the latest update; on the last step of an episode also
     ``is_success`` (what Stable-Baselines3's ``Monitor`` and ``EvalCallback`` read).
     The unwrapped env exposes ``true_robot_positions`` (K, 2), ``true_source_position``
     (2,) (read-only copies) and ``belief`` for evaluation and scripted policies.
@@ -105,7 +125,8 @@ class SLASSEnv(CoreAdapter, gym.Env):
 
     ## Version history
 
-    * v0 (0.2.0): ``estimator`` renamed ``belief``; random sources and reset options;
+    * v0 (0.2.0): ``stop_rule="belief"`` (``stop_confidence``, ``info["stop_probability"]``);
+      ``estimator`` renamed ``belief``; random sources and reset options;
       ``is_success``; the time limit follows ``max_cycles``; stepping an ended episode raises.
     * v0 (0.1.0): first release.
     """

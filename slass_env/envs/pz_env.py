@@ -62,7 +62,9 @@ class SLASSParallelEnv(CoreAdapter, ParallelEnv):
 
     ## Stopped robots
 
-    A robot within ``stop_radius`` stops moving but keeps measuring (section IV), so it
+    A robot within ``stop_radius`` stops moving but keeps measuring (section IV); with
+    ``stop_rule="belief"``, a robot the belief puts within ``stop_radius`` with
+    probability >= ``stop_confidence`` (see :class:`slass_env.SLASSEnv`). It
     stays in ``env.agents`` until the episode ends: it keeps observing and receiving the
     reward, its actions are ignored (its ``stopped`` flag tells a policy so). Every agent
     is present from reset to the end, which is what SuperSuit's vector-env conversion for
@@ -72,18 +74,22 @@ class SLASSParallelEnv(CoreAdapter, ParallelEnv):
 
     ``reward_sharing="team"`` (default): every agent gets the team reward of
     :class:`slass_env.SLASSEnv`. ``"individual"``: agent k gets
-    ``reward_progress * (d_k(n-1) - d_k(n)) + reward_success`` on the cycle it stops
-    ``- reward_separation * #its pairs closer than d_min - reward_time``. Python floats.
+    ``reward_progress * (d_k(n-1) - d_k(n)) + reward_success`` on the cycle it stops truly
+    within ``stop_radius`` ``- reward_separation * #its pairs closer than d_min -
+    reward_time``. Python floats.
 
     ## Episode end
 
-    All agents terminate together when every robot has stopped (success); all are
-    truncated after ``max_cycles`` cycles. ``agents`` is then empty.
+    All agents terminate together when every robot has stopped (a success when every robot
+    is truly within ``stop_radius``; under ``stop_rule="belief"`` a robot stopped outside
+    it makes it a failure, ``success`` False); all are truncated after ``max_cycles``
+    cycles. ``agents`` is then empty.
 
     ## Info (per agent)
 
     The ground-truth metrics of :class:`slass_env.SLASSEnv` (one dict per agent, with
-    ``is_success`` on the last step), plus ``distance``, the agent's own true distance to
+    ``is_success`` on the last step, ``stop_probability`` under ``stop_rule="belief"``),
+    plus ``distance``, the agent's own true distance to
     the source. The env exposes ``true_robot_positions``, ``true_source_position`` and
     ``belief`` as the Gymnasium env.
 

@@ -58,14 +58,17 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
     ## Rewards
 
     Per env, ``SLASS-v0``'s team reward: ``reward_progress * mean_k(d_k(n-1) - d_k(n)) +
-    reward_success`` on the cycle every robot has stopped ``- reward_separation * #pairs
+    reward_success`` on the cycle the episode succeeds ``- reward_separation * #pairs
     closer than d_min - reward_time``; ``last_robot_rewards`` (N, K) holds the individual
     rewards of the latest step. 0 for an env on its autoreset step.
 
     ## Episode end
 
-    Env i terminates when all its robots are within ``stop_radius`` of the source, and is
-    truncated after ``max_cycles`` cycles (no ``TimeLimit``).
+    As ``SLASS-v0``'s: env i terminates when all its robots have stopped (by the config's
+    ``stop_rule``: the true distance, or the belief's ``stop_probability`` >=
+    ``stop_confidence`` after the cycle's update), and is truncated after ``max_cycles``
+    cycles (no ``TimeLimit``). Its ``success`` is the truth's: every robot stopped within
+    ``stop_radius`` of the true source (a belief stop outside it is a failure).
 
     ## Autoreset
 
@@ -98,7 +101,8 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
     ``distances`` (N, K), ``source_error``, ``robot_errors`` (N, K), ``min_separation``,
     ``separation_violations``, ``separation_violations_total``, ``stopped`` (N, K),
     ``success``, ``source_position`` (N, 2), ``filter`` (a dict of such arrays,
-    ``last_gated`` an object array of lists), and ``is_success`` for the envs whose episode
+    ``last_gated`` an object array of lists), with ``stop_rule="belief"``
+    ``stop_probability`` (N, K), and ``is_success`` for the envs whose episode
     ended on this step. ``true_robot_positions``, ``true_source_position``, ``stopped`` and
     ``belief(i)`` (a read-only single-env view of env i's filter) serve evaluation and
     scripted policies.
@@ -300,4 +304,4 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
 
     true_robot_positions = truth_view("robot_positions", "Ground truth (N, K, 2), a read-only copy (evaluation only).")
     true_source_position = truth_view("source_position", "Ground truth (N, 2), a read-only copy.")
-    stopped = truth_view("stopped", "(N, K) robots that have stopped within the stop radius, a read-only copy.")
+    stopped = truth_view("stopped", "(N, K) robots that have stopped (by the stop rule), a read-only copy.")

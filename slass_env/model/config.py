@@ -90,6 +90,18 @@ class SLASSConfig:
             ``"indexed"`` (default: the other robots in index order, its size grows with
             K) or ``"neighbours"`` (the nearest ``MAX_NEIGHBOURS = 4`` others by estimated
             distance, padded, one size for every K: one policy for teams of any size).
+        stop_rule: when a robot stops, for good (it keeps measuring). ``"true"`` (the
+            default, the paper's rule, bit for bit): when its true distance to the source
+            is at most ``stop_radius``. ``"belief"`` (beyond the paper): when the belief's
+            probability that it is within ``stop_radius`` of the source,
+            P_k = sum_i w^(i) sum_j w^(i,j) [||x_k^(i) - x0^(i,j)|| <= stop_radius]
+            (:meth:`~slass_env.belief.Belief.stop_probability`), is at least
+            ``stop_confidence``, evaluated after each cycle's filter update (not the
+            reset's: an episode has at least one cycle). The episode ends when every robot
+            has stopped; its success stays the truth's (every robot within
+            ``stop_radius`` of the true source at the end): a robot the belief stopped
+            outside the radius makes the episode a failure, and ends it once all stopped.
+        stop_confidence: the confidence of ``stop_rule="belief"``, in (0, 1); 0.9.
 
     Belief (eq. 6-9)
         num_robot_particles: M_r; ``None`` follows the paper's preset for ``num_robots``.
@@ -144,7 +156,8 @@ class SLASSConfig:
 
     Reward (see the environments' docstrings)
         reward_progress: weight of the decrease of the mean distance to the source (per m).
-        reward_success: bonus when every robot has stopped within ``stop_radius``.
+        reward_success: bonus when the episode succeeds (every robot has stopped, within
+            ``stop_radius`` of the true source).
         reward_separation: penalty per robot pair closer than ``d_min`` on a cycle.
         reward_time: penalty per cycle while the episode runs.
     """
@@ -168,6 +181,8 @@ class SLASSConfig:
     max_cycles: int = 500
     source_min_distance: float = 20.0
     agent_observation: str = "indexed"
+    stop_rule: str = "true"
+    stop_confidence: float = 0.9
     # belief
     num_robot_particles: int | None = None
     num_source_particles: int | None = None
@@ -275,6 +290,9 @@ class SLASSConfig:
 #: The per-robot observation layouts (:mod:`slass_env.task.observation`).
 AGENT_OBSERVATIONS = ("indexed", "neighbours")
 
+#: The stop rules (``SLASSConfig.stop_rule``): the true distance (the paper's), or the belief's.
+STOP_RULES = ("true", "belief")
+
 #: The filters' range likelihoods (:mod:`slass_env.belief.likelihood`).
 LIKELIHOODS = ("gaussian", "robust")
 
@@ -339,6 +357,11 @@ def _validate_task(cfg: SLASSConfig) -> None:
     _count(cfg, "max_cycles")
     if cfg.agent_observation not in AGENT_OBSERVATIONS:
         raise ValueError(f"agent_observation must be one of {AGENT_OBSERVATIONS}, got {cfg.agent_observation!r}")
+    if not isinstance(cfg.stop_rule, str) or cfg.stop_rule not in STOP_RULES:
+        raise ValueError(f"stop_rule must be one of {STOP_RULES}, got {cfg.stop_rule!r}")
+    _number(cfg, "stop_confidence", low=0.0, strict=True)
+    if cfg.stop_confidence >= 1.0:
+        raise ValueError(f"stop_confidence must be in (0, 1), got {cfg.stop_confidence!r}")
     if cfg.random_source:
         check_random_source_feasible(cfg.area, cfg.starts_array, cfg.source_min_distance, cfg.stop_radius)
     else:

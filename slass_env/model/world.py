@@ -38,7 +38,12 @@ class BatchedWorld:
     range), source ranges first.
 
     Stop rule (section IV): a robot within ``stop_radius`` of the source stops for good:
-    its control is set to zero and it no longer moves, but it keeps measuring.
+    its control is set to zero and it no longer moves, but it keeps measuring. With
+    ``config.stop_rule="belief"`` the world does not apply it: the task core, which holds
+    the belief, stops robots with :meth:`stop` (the robots do not know the truth), and
+    ``stopped`` starts all False. Either way the episode's success is the truth's:
+    :attr:`success` needs every robot stopped and within ``stop_radius`` of the source
+    (under the true rule the second follows from the first: a stopped robot stays put).
     """
 
     def __init__(
@@ -89,7 +94,10 @@ class BatchedWorld:
             self.robot_positions[n] = sc.robot_starts
             self.source_position[n] = sc.source_position
         self.cycle[envs] = 0
-        self.stopped[envs] = self.distances_to_source()[envs] <= cfg.stop_radius
+        if cfg.stop_rule == "true":
+            self.stopped[envs] = self.distances_to_source()[envs] <= cfg.stop_radius
+        else:
+            self.stopped[envs] = False
 
     def controls_from_directions(self, directions: np.ndarray) -> np.ndarray:
         """Unit-norm controls (times ``step_length``) along ``directions (N, K, 2)``; zero for stopped robots."""
@@ -98,7 +106,8 @@ class BatchedWorld:
         return c
 
     def move(self, controls: np.ndarray, envs: Sequence[int] | None = None) -> None:
-        """Apply ``controls (N, K, 2)`` with control error (eq. 3) to ``envs`` (default all), then the stop rule.
+        """Apply ``controls (N, K, 2)`` with control error (eq. 3) to ``envs`` (default all), then the true
+        stop rule (``config.stop_rule="true"``; with ``"belief"`` the task core calls :meth:`stop`).
 
         x_n = x_{n-1} + c + n, n ~ N(0, sigma_c^2 I) (:func:`~slass_env.model.motion.motion_step`),
         no error for a zero control (a stopped robot stays put).
@@ -113,8 +122,14 @@ class BatchedWorld:
         noise *= np.sqrt(cfg.sigma_c2)
         noise *= np.any(controls != 0.0, axis=-1)[..., None]
         self.robot_positions[idx] = self.robot_positions[idx] + controls + noise
-        self.stopped[idx] |= self.distances_to_source()[idx] <= cfg.stop_radius
+        if cfg.stop_rule == "true":
+            self.stopped[idx] |= self.distances_to_source()[idx] <= cfg.stop_radius
         self.cycle[idx] += 1
+
+    def stop(self, robots: np.ndarray) -> None:
+        """Stop the robots of the ``(N, K)`` bool mask for good (``stop_rule="belief"``: the
+        task core decides from the belief); robots already stopped stay stopped."""
+        self.stopped |= np.asarray(robots, dtype=bool)
 
     def measure(self, envs: Sequence[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The K source ranges and K(K-1)/2 robot ranges of this cycle (eq. 1-2) of ``envs`` (default all).
@@ -180,10 +195,20 @@ class BatchedWorld:
         """(N,) number of robot pairs closer than d_min now."""
         return self.pair_close().sum(axis=1)
 
+    def within_radius(self) -> np.ndarray:
+        """(N, K) bool: the robot is truly within ``stop_radius`` of the source now."""
+        return self.distances_to_source() <= self.config.stop_radius
+
+    @property
+    def all_stopped(self) -> np.ndarray:
+        """(N,) every robot of the env has stopped: the episode ends (terminated)."""
+        return self.stopped.all(axis=1)
+
     @property
     def success(self) -> np.ndarray:
-        """(N,) every robot of the env has stopped within the stop radius."""
-        return self.stopped.all(axis=1)
+        """(N,) every robot of the env has stopped, truly within the stop radius (a robot
+        that the belief rule stopped outside it is a failure)."""
+        return self.all_stopped & self.within_radius().all(axis=1)
 
 
 class World:
@@ -199,7 +224,9 @@ class World:
     ``scenario`` gives the starts and the source; ``None`` takes the config's fixed ones.
 
     Stop rule (section IV): a robot within ``stop_radius`` of the source stops for good:
-    its control is set to zero and it no longer moves, but it keeps measuring.
+    its control is set to zero and it no longer moves, but it keeps measuring; with
+    ``config.stop_rule="belief"`` the task core stops robots from the belief instead
+    (see :class:`BatchedWorld`). :attr:`success` is the truth's under either rule.
 
     This is env 0 of a :class:`BatchedWorld` of one env (:meth:`view` shows env i of any
     batch): the very code, and random numbers, of the batched env.
@@ -239,7 +266,7 @@ class World:
 
     robot_positions = _row("robot_positions", "(K, 2) true robot positions (a view of the batch's row)")
     source_position = _row("source_position", "(2,) true source position")
-    stopped = _row("stopped", "(K,) robots stopped within the stop radius")
+    stopped = _row("stopped", "(K,) robots that have stopped (for good)")
     del _row
 
     cycle = property(lambda self: int(self._batch.cycle[self._i]), doc="control cycles since the start")
@@ -291,6 +318,11 @@ class World:
         return int(np.sum(self.pair_close()))
 
     @property
-    def success(self) -> bool:
-        """Every robot has stopped within the stop radius."""
+    def all_stopped(self) -> bool:
+        """Every robot has stopped: the episode ends (terminated)."""
         return bool(self.stopped.all())
+
+    @property
+    def success(self) -> bool:
+        """Every robot has stopped, truly within the stop radius."""
+        return self.all_stopped and bool(np.all(self.distances_to_source() <= self.config.stop_radius))

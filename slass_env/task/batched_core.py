@@ -5,9 +5,13 @@
     1. the directions become unit-norm controls (zero for stopped robots);
     2. the robots move with control error (eq. 3), the belief predicts (lines 6-8);
     3. the robots measure all ranges (eq. 2), the belief weights and resamples (lines 1-4);
-    4. the stop rule, the rewards and the episode end are evaluated on the ground truth.
+    4. the stop rule (the truth's, applied by the world in step 2, or with
+       ``stop_rule="belief"`` the belief's, applied here after the update: a moving robot
+       stops for good when P_k >= ``stop_confidence``), the rewards and the episode end;
+       rewards and success are evaluated on the ground truth.
 Envs that are (auto)reset within a step skip 1-2 and start a new episode instead; every
-env's update of step 3 then runs in one batched update.
+env's update of step 3 then runs in one batched update (their stop rule waits for their
+first cycle).
 
 Random numbers: env n's episode draws one integer from that env's generator at its reset,
 ``SeedSequence(entropy).spawn(4)`` gives the world's measurement noise, its control
@@ -52,9 +56,16 @@ class BatchedCore:
     """Worlds, beliefs and task bookkeeping of N envs, one episode at a time each.
 
     Arrays with a leading env axis: ``source_ranges (N, K)``, ``robot_ranges (N, P)`` (the
-    latest readings), ``violations_total (N,)``; ``world`` (:class:`BatchedWorld`) and
-    ``belief`` (the config's batched belief) hold the rest. ``measure`` may replace the
-    world's measurement (the single env routes it through its :class:`World` view).
+    latest readings), ``violations_total (N,)``, and with ``stop_rule="belief"``
+    ``stop_probability (N, K)`` (P_k after the latest update, ``None`` under the true rule);
+    ``world`` (:class:`BatchedWorld`) and ``belief`` (the config's batched belief) hold the
+    rest. ``measure`` may replace the world's measurement (the single env routes it
+    through its :class:`World` view).
+
+    Episode end and success: an env terminates when every robot has stopped; it succeeds
+    when, in addition, every robot is truly within ``stop_radius`` (the same under the
+    true rule; under the belief rule a robot stopped outside the radius ends the episode,
+    once all have stopped, as a failure: ``success`` False, no ``reward_success``).
     """
 
     def __init__(self, config: SLASSConfig, num_envs: int, measure: Callable | None = None):
@@ -66,6 +77,8 @@ class BatchedCore:
         self.obs_builder = ObservationBuilder(config)
         self.world: BatchedWorld | None = None
         self.belief = None
+        self.stop_probability: np.ndarray | None = None
+        self._belief_stop = config.stop_rule == "belief"
         self._measure_hook = measure
 
     # ------------------------------------------------------------------ episodes
@@ -99,6 +112,8 @@ class BatchedCore:
         self.source_ranges, self.robot_ranges = self._measure(None)
         self.belief._update(self.source_ranges, self.robot_ranges)
         self._distances = self.world.distances_to_source()
+        if self._belief_stop:
+            self.stop_probability = self.belief.stop_probabilities(self.config.stop_radius).copy()
 
     def reset_envs(
         self,
@@ -115,6 +130,8 @@ class BatchedCore:
         self.source_ranges[envs], self.robot_ranges[envs] = z_src, z_rr
         self.belief._update(z_src, z_rr, envs)
         self._distances[envs] = self.world.distances_to_source()[envs]
+        if self._belief_stop:
+            self.stop_probability[envs] = self.belief.stop_probabilities(self.config.stop_radius)[envs]
 
     def _start(self, envs: list[int], rngs, options) -> None:
         """New episodes' worlds and beliefs in ``envs`` (no measurement yet)."""
@@ -130,11 +147,11 @@ class BatchedCore:
 
     @property
     def done(self) -> np.ndarray:
-        """(N,) the env's episode has ended (success, or ``max_cycles`` reached)."""
+        """(N,) the env's episode has ended (every robot stopped, or ``max_cycles`` reached)."""
         w = self.world
         if w is None:
             return np.zeros(self.num_envs, dtype=bool)
-        return w.success | (w.cycle >= self.config.max_cycles)
+        return w.all_stopped | (w.cycle >= self.config.max_cycles)
 
     # ------------------------------------------------------------------ one cycle
     def step(
@@ -167,23 +184,26 @@ class BatchedCore:
         self.belief._predict(controls, moving)
         self.source_ranges, self.robot_ranges = self._measure(None)
         self.belief._update(self.source_ranges, self.robot_ranges)
+        if self._belief_stop:
+            self._stop_from_belief(stepping)
 
         d_prev, d = self._distances, world.distances_to_source()
         self._distances = d
         progress = d_prev - d
         just_stopped = world.stopped & ~was_stopped
+        within = d <= cfg.stop_radius  # under the true rule every robot that stopped is within
         violations = world.separation_violations()
-        terminated = world.success & stepping
+        terminated = world.all_stopped & stepping
         truncated = ~terminated & stepping & (world.cycle >= cfg.max_cycles)
         team = (
             cfg.reward_progress * np.mean(progress, axis=1)
-            + np.where(terminated, cfg.reward_success, 0.0)
+            + np.where(terminated & within.all(axis=1), cfg.reward_success, 0.0)
             - cfg.reward_separation * violations
             - cfg.reward_time
         )
         individual = (
             cfg.reward_progress * progress
-            + cfg.reward_success * just_stopped
+            + cfg.reward_success * (just_stopped & within)
             - cfg.reward_separation * world.close_pairs_per_robot()
             - cfg.reward_time
         )
@@ -191,6 +211,13 @@ class BatchedCore:
         team[~stepping] = 0.0
         individual[~stepping] = 0.0
         return BatchedOutcome(team, individual, terminated, truncated)
+
+    def _stop_from_belief(self, stepping: np.ndarray) -> None:
+        """``stop_rule="belief"``: after the cycle's update, stop for good the moving robots of
+        the stepping envs whose P_k >= ``stop_confidence`` (they stand still from the next cycle)."""
+        p = self.belief.stop_probabilities(self.config.stop_radius).copy()
+        self.stop_probability = p
+        self.world.stop((p >= self.config.stop_confidence) & stepping[:, None])
 
     # ------------------------------------------------------------------ views
     def estimates(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -216,8 +243,9 @@ class BatchedCore:
         Keys as the single env's ``info``: ``cycle``, ``distances``, ``source_error``,
         ``robot_errors``, ``min_separation``, ``separation_violations``,
         ``separation_violations_total``, ``stopped``, ``success``, ``source_position``,
-        ``filter`` (a dict of arrays; ``last_gated`` an object array of lists); ``done`` marks
-        the envs whose episode has ended (their ``is_success`` is ``success``).
+        ``filter`` (a dict of arrays; ``last_gated`` an object array of lists), and with
+        ``stop_rule="belief"`` ``stop_probability`` (N, K); ``done`` marks the envs whose
+        episode has ended (their ``is_success`` is ``success``).
         """
         w = self.world
         r_mean, _, s_mean, _ = self.estimates()
@@ -226,7 +254,7 @@ class BatchedCore:
         gated = np.empty(self.num_envs, dtype=object)
         gated[:] = [h["last_gated"] for h in health]
         filt["last_gated"] = gated
-        return {
+        out = {
             "cycle": w.cycle.copy(),
             "distances": w.distances_to_source(),
             "source_error": np.linalg.norm(s_mean - w.source_position, axis=-1),
@@ -240,3 +268,6 @@ class BatchedCore:
             "filter": filt,
             "done": self.done,
         }
+        if self.stop_probability is not None:
+            out["stop_probability"] = self.stop_probability.copy()
+        return out

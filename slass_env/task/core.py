@@ -9,7 +9,8 @@ One control cycle (Algorithm 1), as :meth:`SLASSCore.step` runs it:
     1. the directions become unit-norm controls (zero for stopped robots);
     2. the robots move with control error (eq. 3), the belief predicts (lines 6-8);
     3. the robots measure all ranges (eq. 2), the belief weights and resamples (lines 1-4);
-    4. the stop rule, the rewards and the episode end are evaluated on the ground truth.
+    4. the stop rule (the truth's, or with ``stop_rule="belief"`` the belief's, after the
+       update), the rewards and the episode end; rewards and success from the ground truth.
 """
 
 from __future__ import annotations
@@ -90,7 +91,7 @@ class SLASSCore:
 
     @property
     def done(self) -> bool:
-        """The episode has ended (success, or ``max_cycles`` reached)."""
+        """The episode has ended (every robot stopped, or ``max_cycles`` reached)."""
         return self.world is not None and bool(self.batch.done[0])
 
     source_ranges = property(lambda self: self.batch.source_ranges[0], doc="(K,) latest source ranges")
@@ -137,6 +138,8 @@ def env_info(infos: dict, n: int) -> dict:
         "source_position": infos["source_position"][n].copy(),
         "filter": {key: (list(v[n]) if key == "last_gated" else int(v[n])) for key, v in filt.items()},
     }
+    if "stop_probability" in infos:  # stop_rule="belief"
+        info["stop_probability"] = infos["stop_probability"][n].copy()
     if infos["done"][n]:
         info["is_success"] = bool(infos["success"][n])  # what SB3's Monitor / EvalCallback read
     return info

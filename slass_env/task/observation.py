@@ -39,7 +39,7 @@ def _blocks_global(k: int, p: int) -> list[Block]:
         Block("source_cov", 3, -1.0, 1.0, "source estimate (std_x / L, std_y / L, correlation)"),
         Block("source_ranges", k, -1.0, 2.0, "latest measured source -> robot ranges, / D"),
         Block("robot_ranges", p, -1.0, 2.0, "latest measured robot pair ranges (0,1), (0,2), ..., / D"),
-        Block("stopped", k, 0.0, 1.0, "1 if the robot has stopped within the stop radius"),
+        Block("stopped", k, 0.0, 1.0, "1 if the robot has stopped (by the stop rule)"),
         Block("time_left", 1, 0.0, 1.0, "remaining cycles / max_cycles"),
     ]
 
