@@ -187,3 +187,16 @@ def test_decentralised_mi_reaches_the_source(fields):
     cfg = SLASSConfig(num_robots=2, decentralised=True, **fields)
     rec = run_episode(cfg, make("mi"), seed=1)
     assert rec.success and rec.source_error[-1] < 6.0
+
+
+def test_belief_stop_rule_reads_each_robots_own_belief():
+    cfg = SLASSConfig(num_robots=2, decentralised=True, stop_rule="belief", **SMALL)
+    env = SLASSEnv(config=cfg)
+    env.reset(seed=0)
+    core = env.unwrapped.core
+    p = core.batch.belief.stop_probabilities()
+    for k in range(2):
+        own = core.belief.robot_belief(k)
+        assert p[0, k] == own.stop_probability()[k]
+    _, _, _, _, info = env.step(env.action_space.sample())
+    assert info["stop_probability"].shape == (2,)

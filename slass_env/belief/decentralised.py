@@ -238,6 +238,15 @@ class BatchedDecentralisedRBPF:
         d = mean - m[:, None, :]
         return m, cov.mean(axis=1) + np.einsum("nki,nkj->nij", d, d) / k
 
+    def stop_probabilities(self, radius: float | None = None) -> np.ndarray:
+        """(N, K): robot k's own belief that it is within ``radius`` of the source
+        (:meth:`~slass_env.belief.batch.BatchedParticleBelief.stop_probabilities` of its filter):
+        with ``stop_rule="belief"`` each robot decides its stop on its own belief."""
+        p = self.inner.stop_probabilities(radius)
+        n, k = self.num_envs, self.num_robots
+        own = np.arange(k)
+        return p.reshape(n, k, k)[:, own, own]
+
     def robot_own_estimates(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Each robot's full estimates, as ``(N K, K, 2)``, ``(N K, K, 2, 2)``, ``(N K, 2)``,
         ``(N K, 2, 2)`` (row ``n K + k``: robot k of env n): the per-agent observations' input."""
@@ -277,6 +286,10 @@ class DecentralisedBelief:
     @property
     def health(self) -> FilterHealth:
         return self._batch.healths[self._i]
+
+    def stop_probability(self, radius: float | None = None) -> np.ndarray:
+        """(K,): each robot's own belief that it is within ``radius`` (default the stop radius)."""
+        return self._batch.stop_probabilities(radius)[self._i].copy()
 
     def robot_estimate(self) -> tuple[np.ndarray, np.ndarray]:
         mean, cov = self._batch.robot_estimates()
