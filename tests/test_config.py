@@ -221,3 +221,15 @@ def test_every_field_has_a_name_and_valid_values_pass():
             num_robots=k, belief=est, resample_threshold=0.0, d_min=0.0, sigma_c2=0.0, sigma_s2=0.0, stop_radius=0.0
         )
         assert c.belief == est
+
+
+def test_two_stage_budget_sets_the_source_set_and_is_validated():
+    from slass_env import TwoStageFilter
+
+    base = dict(num_robots=2, belief="two_stage", num_robot_particles=7, num_source_particles=5)
+    total = TwoStageFilter(SLASSConfig(**base), 0)
+    per = TwoStageFilter(SLASSConfig(**base, two_stage_budget="per_hypothesis"), 0)
+    assert total.source_particles.shape == (1, 35, 2)
+    assert per.source_particles.shape == (1, 5, 2)
+    with pytest.raises(ValueError, match="two_stage_budget"):
+        SLASSConfig(**base, two_stage_budget="matched")

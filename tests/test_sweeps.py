@@ -36,3 +36,43 @@ def test_recovery_sweep_reruns_a_torn_trial(tmp_path, capsys):
     rows = load_rows(log)
     assert sorted(r["recovery"] for r in rows) == [False, True]
     assert json.loads(lines[1]) in rows  # the rerun gives the same result (seeded)
+
+
+def test_team_size_sweep_runs_resumes_and_draws(tmp_path, capsys):
+    from experiments import team_size
+
+    argv = ["--robots", "1", "--trials", "1", "--out", str(tmp_path)]
+    team_size.main(argv)
+    rows = load_rows(tmp_path / "trials.jsonl")
+    assert sorted(r["source"] for r in rows) == ["paper", "random"] and rows[0]["stop_radius"] == 5.0
+    assert "| paper | 1 | 5 | 1 |" in (tmp_path / "table.md").read_text()
+    assert (tmp_path / "team_size.png").stat().st_size > 0
+    team_size.main(argv)
+    assert "0 trials to run" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as e:
+        team_size.main(["--robots", "x"])
+    assert e.value.code == 2
+
+
+def test_decentralised_sweep_counts_messages(tmp_path):
+    from experiments import decentralised
+
+    decentralised.main(["--robots", "2", "--modes", "central,radius 30 m", "--trials", "1", "--out", str(tmp_path)])
+    rows = {r["mode"]: r for r in load_rows(tmp_path / "trials.jsonl")}
+    assert rows["central"]["bytes_per_robot_cycle"] == 0
+    assert rows["radius 30 m"]["bytes_per_robot_cycle"] == 49  # 35 + 4 (K - 1) + 10
+    assert 0.0 <= rows["radius 30 m"]["received_per_robot_cycle"] <= 1.0
+    assert "| 2 | radius 30 m | 1 |" in (tmp_path / "table.md").read_text()
+    with pytest.raises(SystemExit) as e:
+        decentralised.main(["--modes", "nope", "--out", str(tmp_path)])
+    assert e.value.code == 2
+
+
+def test_two_stage_budget_sweep_holds_finished_trials_at_their_final_error(tmp_path):
+    from experiments import two_stage_budget
+
+    two_stage_budget.main(["--trials", "1", "--cycles", "30", "--out", str(tmp_path)])
+    rows = load_rows(tmp_path / "trials.jsonl")
+    assert len(rows) == 4
+    curve = two_stage_budget.rmse_curve([{"source_error": [3.0, 2.0]}, {"source_error": [4.0, 1.0, 0.0]}], 3)
+    assert curve.tolist() == pytest.approx([5 / 2**0.5, (5 / 2) ** 0.5, 2 / 2**0.5, 2 / 2**0.5])

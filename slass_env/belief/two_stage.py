@@ -24,6 +24,8 @@ class BatchedTwoStage(BatchedParticleBelief):
     """
 
     def _source_sets(self) -> tuple[int, int]:
+        if self.config.two_stage_budget == "per_hypothesis":
+            return 1, self.config.num_source_particles
         return 1, self.config.num_robot_particles * self.config.num_source_particles
 
     def _empty_store(self, n: int, r: int, s: int) -> np.ndarray:
@@ -130,6 +132,8 @@ class TwoStageFilter(ParticleBelief):
     stage-1 weighted mean as if it were the truth. It has as many source hypotheses as
     the RBPF holds in all (M_r x M_s), so the comparison isolates the factorisation (the
     RBPF conditions each source set on its own robot hypothesis), not the particle budget.
+    ``SLASSConfig(two_stage_budget="per_hypothesis")`` gives it M_s particles instead, the
+    RBPF's budget per robot hypothesis.
 
     State arrays, in the RBPF's shapes where they mean the same:
         robot_particles (M_r, K, 2), robot_weights (M_r,),

@@ -121,6 +121,10 @@ class SLASSConfig:
         belief: ``"rbpf"`` (the paper's filter, eq. 6-9) or ``"two_stage"`` (the
             benchmark's robot filter followed by a source filter); any name registered
             with :func:`slass_env.belief.register_belief`.
+        two_stage_budget: the source particles of the two-stage belief: ``"total"``
+            (default: M_r x M_s in its one source set, as many as the RBPF holds in all)
+            or ``"per_hypothesis"`` (M_s, the RBPF's budget per robot hypothesis), so the
+            paper's Fig. 2b ordering can be tested both ways.
         sigma_s2: source-particle jitter variance per axis (section IV), 0.1.
         resample_threshold: resample a level when its effective sample size falls below
             this fraction of its particle count; 1.0 (the default) resamples both levels
@@ -202,6 +206,7 @@ class SLASSConfig:
     num_robot_particles: int | None = None
     num_source_particles: int | None = None
     belief: str = "rbpf"
+    two_stage_budget: str = "total"
     sigma_s2: float = 0.1
     resample_threshold: float = 1.0
     likelihood: str = "gaussian"
@@ -312,6 +317,9 @@ AGENT_OBSERVATIONS = ("indexed", "neighbours")
 #: The stop rules (``SLASSConfig.stop_rule``): the true distance (the paper's), or the belief's.
 STOP_RULES = ("true", "belief")
 
+#: The two-stage belief's source budgets.
+TWO_STAGE_BUDGETS = ("total", "per_hypothesis")
+
 #: The filters' range likelihoods (:mod:`slass_env.belief.likelihood`).
 LIKELIHOODS = ("gaussian", "robust")
 
@@ -417,6 +425,8 @@ def _validate_belief(cfg: SLASSConfig) -> None:
         )
     if not isinstance(cfg.belief, str) or cfg.belief not in BELIEF_NAMES:
         raise ValueError(f"belief must be one of {sorted(BELIEF_NAMES)}, got {cfg.belief!r}")
+    if cfg.two_stage_budget not in TWO_STAGE_BUDGETS:
+        raise ValueError(f"two_stage_budget must be one of {TWO_STAGE_BUDGETS}, got {cfg.two_stage_budget!r}")
     _number(cfg, "sigma_s2", low=0.0)
     _number(cfg, "resample_threshold", low=0.0)
     if cfg.resample_threshold > 1.0:
