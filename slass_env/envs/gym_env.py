@@ -133,7 +133,9 @@ class SLASSEnv(CoreAdapter, gym.Env):
     <<<<<<< HEAD
         * v0 (0.2.0): ``estimator`` renamed ``belief``; random sources and reset options;
           ``is_success``; the time limit follows ``max_cycles``; stepping an ended episode raises;
-          the default ``stop_radius`` grows with K for teams of more than 6 robots.
+          the default ``stop_radius`` grows with K for teams of more than 6 robots;
+      ``decentralised=True`` (one belief per robot; the observation is then the team's view:
+      each robot's estimate of itself and the mixture of their source estimates).
     =======
         * v0 (0.2.0): ``stop_rule="belief"`` (``stop_confidence``, ``info["stop_probability"]``);
           ``estimator`` renamed ``belief``; random sources and reset options;

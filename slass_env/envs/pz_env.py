@@ -60,6 +60,10 @@ class SLASSParallelEnv(CoreAdapter, ParallelEnv):
     ranges (4, [-1, 2]), stopped flags (4) and presence flags (4; 0 pads a team of fewer
     than 5). ``env.unwrapped.observation_table()`` prints the table with exact indices.
 
+    With ``decentralised=True`` (``docs/decentralised.md``) every agent's observation comes
+    from its own RBPF, fed by the messages it heard: its estimates of itself, of the others
+    and of the source are its own, and the others' stopped flags those it was told.
+
     ## Stopped robots
 
     A robot within ``stop_radius`` stops moving but keeps measuring (section IV); with
