@@ -113,6 +113,45 @@ def feasible_directions(
     return (controls if as_controls else controls / step_length), feasible
 
 
+@nb.njit(cache=True, nogil=True)
+def feasible_directions_as_is(
+    positions: np.ndarray,
+    directions: np.ndarray,
+    moving: np.ndarray,
+    d_min: float,
+    step_length: float,
+    margin: float,
+    out: np.ndarray,
+) -> bool:  # pragma: no cover - compiled
+    """:func:`feasible_directions`'s usual case, compiled (for a caller in numba code, or with
+    float64 (K, 2) ``positions``, ``directions``, ``out`` and a bool (K,) ``moving``).
+
+    Writes into ``out`` the actions :func:`feasible_directions` returns when
+    :func:`project_controls` keeps every control as it is (its :func:`_feasible_as_is`
+    check: every planned pair at least ``d_min + margin`` apart, ``d_min`` with a robot that
+    does not move), and returns True; returns False when the controls need the projection
+    (``out`` then holds them unprojected: call :func:`feasible_directions`). The same
+    operations in the same order as the numpy path, so the same bits (tested):
+    ``step * d / ||d||`` (``||d||`` as ``np.linalg.norm``'s, 1 for a zero row), zero for a
+    robot that does not move, divided by ``step``.
+    """
+    k = directions.shape[0]
+    c = np.zeros((k, 2))
+    for r in range(k):
+        if moving[r]:
+            dx, dy = directions[r, 0], directions[r, 1]
+            norm = np.sqrt(dx * dx + dy * dy)
+            norm = norm if norm > 0 else 1.0
+            c[r, 0] = step_length * dx / norm
+            c[r, 1] = step_length * dy / norm
+    for r in range(k):
+        out[r, 0] = c[r, 0] / step_length
+        out[r, 1] = c[r, 1] / step_length
+    if k < 2:
+        return True
+    return _feasible_as_is(positions, c, moving, d_min, margin if margin > 0 else 0.0)
+
+
 def _project(positions, c, moving, need, step_length, sweeps):
     k = positions.shape[0]
     c = c.copy()

@@ -18,7 +18,11 @@ trusted one into the safe format.
 With ``deterministic=True`` (the default) the policy network's mean action is computed by a
 small NumPy forward pass copied from the torch weights at load time (checked against
 ``predict`` on sample observations; it falls back to ``predict`` when the architecture is
-not a plain MLP), which keeps a decision in the tens of microseconds.
+not a plain MLP). A central agent on flat observations runs it for one observation, with the
+d_min projection's usual case (nothing to project), as one numba kernel
+(:mod:`policies.mlp_kernel`; the NumPy pass is its reference, the actions equal to float32
+rounding; ``kernel=False`` keeps the NumPy pass): a decision takes 10-25 microseconds after
+an env step, 70-220 times less than MI's (``slass bench``).
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ import numpy as np
 from slass_env.model.config import SLASSConfig
 
 from .base import Decision, Policy
+from .mlp_kernel import PackedMLP, central_decision, central_directions
 from .projection import feasible_directions
 from .sb3_format import UNTRUSTED_ZIP, load_agent, load_zip, read_metadata, save_agent
 
@@ -38,6 +43,11 @@ from .sb3_format import UNTRUSTED_ZIP, load_agent, load_zip, read_metadata, save
 MODELS_DIR = Path(__file__).resolve().parent / "models"
 
 ROUTES = ("central", "shared")
+
+#: A direction shorter than this is no move (the projection leaves the robot in place).
+MIN_DIRECTION_NORM = 1e-8
+
+_F32, _BOOL = np.dtype(np.float32), np.dtype(np.bool_)
 
 
 def shipped_models() -> list[str]:
@@ -118,6 +128,13 @@ class _NumpyMLP:
         self.layers = layers  # [(W (in, out), b) | "tanh" | "relu"]
         self.squash = squash
         self.low, self.high = low, high
+
+    def packed(self) -> PackedMLP | None:
+        """These layers as one numba kernel for one flat observation (:class:`policies.mlp_kernel.PackedMLP`,
+        this class its reference); None with a features extractor or layers it does not pack."""
+        if self.pre is not None:
+            return None
+        return PackedMLP.from_layers(self.layers, self.squash, self.low, self.high)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         x = np.asarray(obs, dtype=np.float32)
@@ -204,6 +221,11 @@ class SB3Policy(Policy):
     algorithm: of a legacy zip, ``"PPO"``, ``"SAC"``, ...; default: read from the zip.
     route: ``"central"`` or ``"shared"``; default from the agent's JSON, else from the spaces.
     fast: use the NumPy forward pass for deterministic actions (default True).
+    kernel: with ``fast``, run a central agent's decision as one compiled kernel
+        (:mod:`policies.mlp_kernel`, default True); False keeps the NumPy forward pass, whose
+        float32 sums round differently: the same actions to float32 rounding, but an
+        episode's trajectory drifts apart from there (the evaluations in ``docs/learned``
+        were run on the NumPy path, and reproduce with ``kernel=False``).
     project: pass the network's directions through the d_min projection of eq. (12)
         (:func:`policies.projection.project_controls`, on the estimated positions, with
         ``separation_margin``), as the scripted policies do; off by default: the raw
@@ -223,6 +245,7 @@ class SB3Policy(Policy):
         route: str | None = None,
         model: Any = None,
         fast: bool = True,
+        kernel: bool = True,
         project: bool = False,
         separation_margin: float = 0.5,
         trust: bool = False,
@@ -270,7 +293,12 @@ class SB3Policy(Policy):
         self._forward = _NumpyMLP.from_policy(net) if (fast and self.deterministic) else None
         if self._forward is not None and not self._forward_matches():
             self._forward = None
+        # one observation of a central agent on flat observations: the fused kernel
+        self._kernel = self._forward.packed() if (self._forward is not None and kernel) else None
+        if self._kernel is not None and not self._kernel_matches():
+            self._kernel = None
         self._checked: dict = {}
+        self._route_config, self._route = None, None  # the last config's route (_route_of)
         self.config = None
 
     # ------------------------------------------------------------------ Policy API
@@ -299,8 +327,26 @@ class SB3Policy(Policy):
 
     def _act(self, decision: Decision) -> np.ndarray:
         cfg = decision.config
+        route = self._route if cfg is self._route_config else self._route_of(cfg)
+        kernel = self._kernel if route == "central" else None
+        if kernel is not None:  # the NumPy path below in one compiled call (a few microseconds)
+            obs, stopped = decision.observation, decision.stopped
+            if obs.__class__ is not np.ndarray or obs.dtype is not _F32 or obs.ndim != 1:
+                obs = np.asarray(obs, dtype=np.float32).reshape(-1)
+            if stopped.__class__ is not np.ndarray or stopped.dtype is not _BOOL:
+                stopped = np.asarray(stopped, dtype=bool)
+            if not (self.project and cfg.num_robots > 1):
+                return central_directions(obs, kernel.params, kernel.layout, stopped)
+            robots = np.ascontiguousarray(decision.belief.robot_estimate()[0], dtype=float)
+            margin = self.separation_margin
+            args = (robots, cfg.d_min, cfg.step_length, margin, MIN_DIRECTION_NORM)
+            directions, done = central_decision(obs, kernel.params, kernel.layout, stopped, *args)
+            if not done:  # the controls need the projection proper
+                moving = ~stopped & (np.linalg.norm(directions, axis=1) > MIN_DIRECTION_NORM)
+                directions, done = feasible_directions(robots, directions, moving, cfg.d_min, cfg.step_length, margin)
+            self.last_feasible = done
+            return directions
         k = cfg.num_robots
-        route = self._check(cfg)
         if route == "central":
             obs = np.asarray(decision.observation, dtype=np.float32).reshape(1, -1)
             directions = self._predict(obs).reshape(k, 2)
@@ -311,7 +357,7 @@ class SB3Policy(Policy):
         stopped = np.asarray(decision.stopped, dtype=bool)
         directions[stopped] = 0.0
         if self.project and k > 1:
-            moving = ~stopped & (np.linalg.norm(directions, axis=1) > 1e-8)
+            moving = ~stopped & (np.linalg.norm(directions, axis=1) > MIN_DIRECTION_NORM)
             robots, _ = decision.belief.robot_estimate()
             directions, self.last_feasible = feasible_directions(
                 robots, directions, moving, cfg.d_min, cfg.step_length, margin=self.separation_margin
@@ -329,6 +375,18 @@ class SB3Policy(Policy):
         obs = _sample_observations(self._space[0], 8)
         expected, _ = self.model.predict(obs, deterministic=True)
         return bool(np.allclose(self._forward(obs), expected, atol=1e-4))
+
+    def _kernel_matches(self) -> bool:
+        """The kernel gives the NumPy pass's actions (to float32 rounding) on sample observations."""
+        obs = _sample_observations(self._space[0], 8)
+        one = np.stack([self._kernel.forward(o) for o in obs])
+        return bool(np.allclose(one, self._forward(obs), rtol=1e-5, atol=1e-5))
+
+    def _route_of(self, config: SLASSConfig) -> str:
+        """:meth:`_check`'s route, remembered for the config object (a decision's, the same all episode)."""
+        route = self._check(config)
+        self._route_config, self._route = config, route
+        return route
 
     def _check(self, config) -> str:
         """The route for episodes of ``config``; ``ValueError`` if the model's spaces do not fit."""

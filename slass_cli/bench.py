@@ -9,18 +9,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "bench",
         help="print filter, controller and env speed figures",
-        description="Benchmarks: RBPF update vs the reference, MI objective and decision, env steps/s.",
+        description="Benchmarks: RBPF update vs the reference, MI objective and decision, learned vs MI decision, "
+        "env steps/s.",
     )
     p.add_argument("--quick", action="store_true", help="fewer repetitions")
     p.set_defaults(handler=cmd_bench)
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from benchmarks import bench_decision, bench_filter, bench_mi, bench_vector
+    from benchmarks import bench_decision, bench_filter, bench_learned, bench_mi, bench_vector
 
     argv = ["--quick"] if args.quick else []
     bench_filter.main(argv)
     bench_mi.main(argv)
     bench_decision.main(argv)
+    bench_learned.main(argv)
     bench_vector.main(argv)
     return 0

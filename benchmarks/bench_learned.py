@@ -1,0 +1,84 @@
+"""The learned agents' decision beside MI's, measured in one run as the trials record it.
+
+For the paper's configurations (K = 1: 30x30, K = 2: 100x100, K = 3: 300x300) each policy
+runs its own seeded episode of the Gymnasium env, and ``policy.act`` is timed as
+``policies.run_episode`` (``experiments/trials.py``'s ``decision_ms``) times it: right
+after the env's step and ``Decision.from_env`` (the observation is the env's, the same for
+every policy, so it is not counted). Policies: MI, the shipped learned agent
+(``policies.make("learned", num_robots=K)``, with its d_min projection) and that agent on
+its NumPy path (the readable reference of its compiled kernel: the decision as it was
+before the kernel). They take turns in blocks of cycles, so all three see the same machine
+load. Printed: median decision times and MI / learned (the issue's goal: >= 100x at every K).
+
+    python -m benchmarks.bench_learned [--quick] [--cycles N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from policies import Decision, make
+from slass_env import SLASSConfig
+from slass_env.envs.gym_env import SLASSEnv
+
+#: The issue's goal: a learned decision at least this many times cheaper than MI's.
+GOAL = 100.0
+
+
+def measure(k: int, cycles: int, block: int = 10, seed: int = 0) -> dict:
+    """Median decision times (ms) at K = ``k`` of MI (``mi_ms``), the learned agent
+    (``learned_ms``) and its NumPy path (``numpy_ms``), ``cycles`` decisions each."""
+    numpy_path = make("learned", num_robots=k, kernel=False)  # the NumPy forward pass, as before the kernel
+    runs = {}
+    for name, policy in (("mi", make("mi")), ("learned", make("learned", num_robots=k)), ("numpy", numpy_path)):
+        config = policy.episode_config(SLASSConfig.paper(k))
+        env = SLASSEnv(config=config)
+        obs, _ = env.reset(seed=seed)
+        policy.act(Decision.from_env(env, obs))  # a first call loads numba's cache
+        policy.reset(config, seed=seed)
+        runs[name] = {"policy": policy, "env": env, "obs": obs, "times": [], "episodes": 0}
+    while min(len(r["times"]) for r in runs.values()) < cycles:
+        for r in runs.values():
+            policy, env, obs = r["policy"], r["env"], r["obs"]
+            for _ in range(block):
+                d = Decision.from_env(env, obs)
+                t0 = time.perf_counter()
+                action = policy.act(d)
+                r["times"].append(time.perf_counter() - t0)
+                obs, _, term, trunc, _ = env.step(np.asarray(action, dtype=float).ravel())
+                if term or trunc:
+                    r["episodes"] += 1
+                    obs, _ = env.reset(seed=seed + r["episodes"])
+                    policy.reset(env.config, seed=seed + r["episodes"])
+            r["obs"] = obs
+    return {f"{name}_ms": float(np.median(r["times"][:cycles]) * 1e3) for name, r in runs.items()}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="bench_learned", description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="fewer cycles")
+    p.add_argument("--cycles", type=int, default=None, help="decisions per policy and K (default 120, quick 30)")
+    args = p.parse_args(argv)
+    cycles = args.cycles or (30 if args.quick else 120)
+    try:
+        import stable_baselines3  # noqa: F401  (the learned agents' networks load through it)
+    except ImportError:
+        print("\nLearned vs MI decision: skipped (stable-baselines3 is not installed: pip install slass[rl])")
+        return 0
+    print(f"\nLearned vs MI decision (policy.act, each in its own episode, same run), medians over {cycles} cycles")
+    print(f"{'K':>2} {'MI ms':>8} {'learned us':>11} {'NumPy path us':>14} {'MI / learned':>13} {'goal':>6}")
+    for k in (1, 2, 3):
+        m = measure(k, cycles)
+        ratio = m["mi_ms"] / m["learned_ms"]
+        print(
+            f"{k:>2} {m['mi_ms']:>8.3f} {m['learned_ms'] * 1e3:>11.1f} {m['numpy_ms'] * 1e3:>14.1f} "
+            f"{ratio:>12.0f}x {'met' if ratio >= GOAL else 'NOT met':>7}"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

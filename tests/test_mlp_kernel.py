@@ -1,0 +1,250 @@
+"""The learned agents' compiled decision (:mod:`policies.mlp_kernel`) against its readable
+references: the NumPy MLP (:class:`policies.sb3_policy._NumpyMLP`) to float32 rounding,
+:func:`policies.projection.feasible_directions` bit for bit, and, for the shipped agents,
+the NumPy path of :class:`policies.sb3_policy.SB3Policy` and SB3's ``model.predict`` on real
+env decisions."""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+import pytest
+
+from policies.mlp_kernel import PackedMLP, _tanh, central_decision, central_directions
+from policies.projection import feasible_directions, feasible_directions_as_is
+from policies.sb3_policy import MIN_DIRECTION_NORM, _NumpyMLP
+
+#: float32 rounding of the actions (in [-1, 1] or the bounds): the sums run in another order
+F32_ATOL = 2e-6
+
+
+def random_mlp(sizes, activation="tanh", squash=False, seed=0, out_bound=1.0):
+    """A :class:`_NumpyMLP` of random float32 weights, ``sizes`` = (inputs, hidden..., outputs)."""
+    rng = np.random.default_rng(seed)
+    layers = []
+    for i, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:])):
+        w = rng.normal(0, 1.5 / np.sqrt(n_in), (n_in, n_out)).astype(np.float32)
+        b = rng.normal(0, 0.3, n_out).astype(np.float32)
+        layers.append((w, b))
+        if i < len(sizes) - 2:
+            layers.append(activation)
+    low = np.full(sizes[-1], -out_bound, dtype=np.float32)
+    return _NumpyMLP(layers, squash, low, -low)
+
+
+@nb.njit
+def _tanh_all(x):
+    out = np.empty_like(x)
+    for i in range(x.shape[0]):
+        out[i] = _tanh(x[i])
+    return out
+
+
+def ulps(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.abs(a.view(np.int32).astype(np.int64) - b.view(np.int32).astype(np.int64))
+
+
+def test_vectorised_tanh_is_the_correctly_rounded_float32_tanh_within_one_ulp():
+    rng = np.random.default_rng(0)
+    edges = [0.0, -0.0, 2.0**-10, -(2.0**-10), np.nextafter(2.0**-10, 0), 1e-30, 1e-8, 0.5, 9.0, 19.99, 20.0, 25.0]
+    x = np.concatenate([rng.normal(0, 3, 200_000), rng.normal(0, 1e-3, 20_000), np.linspace(-30, 30, 20_001), edges])
+    x = x.astype(np.float32)
+    exact = np.tanh(x.astype(np.float64)).astype(np.float32)
+    mine = _tanh_all(x)
+    assert ulps(mine, exact).max() <= 1 and np.mean(mine != exact) < 1e-4
+    assert ulps(mine, np.tanh(x)).max() <= 1  # and numpy's own float32 tanh
+    assert np.isnan(_tanh_all(np.array([np.nan], dtype=np.float32))[0])
+    assert _tanh_all(np.array([40.0, -40.0], dtype=np.float32)).tolist() == [1.0, -1.0]
+
+
+@pytest.mark.parametrize(
+    "sizes, activation, squash",
+    [
+        ((12, 64, 64, 2), "tanh", False),  # the shipped agents' shape (K = 1)
+        ((31, 64, 64, 6), "tanh", False),  # K = 3
+        ((7, 16, 5, 33, 4), "relu", False),  # uneven widths, a hidden layer narrower than the input
+        ((9, 32, 32, 4), "relu", True),  # SAC's squash
+        ((5, 3), "tanh", False),  # one linear layer
+    ],
+)
+def test_packed_forward_is_the_numpy_reference_to_float32_rounding(sizes, activation, squash):
+    ref = random_mlp(sizes, activation, squash, seed=len(sizes), out_bound=1.0 if not squash else 2.5)
+    packed = ref.packed()
+    assert packed is not None and packed.num_inputs == sizes[0] and packed.num_outputs == sizes[-1]
+    obs = np.random.default_rng(1).uniform(-3, 3, (500, sizes[0])).astype(np.float32)
+    one = np.stack([packed.forward(o) for o in obs])
+    assert one.dtype == np.float32
+    np.testing.assert_allclose(one, ref(obs), rtol=0, atol=F32_ATOL * (2.5 if squash else 1.0))
+    if not squash:  # some actions saturate at the bounds: the clip is the reference's
+        assert np.all(np.abs(one) <= 1.0) and np.all(one == np.clip(one, ref.low, ref.high))
+
+
+def test_layers_it_does_not_pack_keep_the_numpy_reference():
+    w, b = np.ones((3, 4), np.float32), np.zeros(4, np.float32)
+    w2, b2 = np.ones((4, 2), np.float32), np.zeros(2, np.float32)
+    low, high = -np.ones(2, np.float32), np.ones(2, np.float32)
+    assert PackedMLP.from_layers([(w, b), "tanh", (w2, b2)], False, low, high) is not None
+    for layers in (
+        ["tanh", (w, b), (w2, b2)],  # an activation first
+        [(w, b), "tanh", "relu", (w2, b2)],  # two in a row
+        [(w, b), "gelu", (w2, b2)],  # unknown
+        [(w, b), (w, b)],  # shapes that do not chain
+        [],
+    ):
+        assert PackedMLP.from_layers(layers, False, low, high) is None
+    assert PackedMLP.from_layers([(w, b)], False, low, high) is None  # bounds of another size
+    pre = _NumpyMLP([(w, b)], False, -np.ones(4, np.float32), np.ones(4, np.float32), pre=lambda x: x)
+    assert pre.packed() is None  # a features extractor: NumPy only
+
+
+def test_central_directions_zero_the_stopped_robots_and_refuse_other_sizes():
+    ref = random_mlp((21, 64, 64, 4))
+    packed = ref.packed()
+    obs = np.random.default_rng(2).uniform(-2, 2, 21).astype(np.float32)
+    action = packed.forward(obs).astype(np.float64).reshape(2, 2)
+    for stopped in ([False, False], [True, False], [True, True]):
+        stopped = np.array(stopped)
+        d = central_directions(obs, packed.params, packed.layout, stopped)
+        assert d.dtype == np.float64 and d.shape == (2, 2)
+        np.testing.assert_array_equal(d, np.where(stopped[:, None], 0.0, action))
+    with pytest.raises(ValueError, match="observation"):
+        central_directions(obs[:-1], packed.params, packed.layout, np.zeros(2, bool))
+    with pytest.raises(ValueError, match="stopped"):
+        central_directions(obs, packed.params, packed.layout, np.zeros(3, bool))
+    with pytest.raises(ValueError, match="positions"):
+        central_decision(obs, packed.params, packed.layout, np.zeros(2, bool), np.zeros((3, 2)), 4.0, 1.0, 1.0, 1e-8)
+    with pytest.raises(ValueError, match="values"):
+        packed.forward(obs[:5])
+
+
+def _projection_cases(seed: int, n: int):
+    """(positions, directions, moving, d_min, step, margin): spread teams (feasible as they are)
+    and huddled ones (projected), with stopped robots and zero directions."""
+    rng = np.random.default_rng(seed)
+    for i in range(n):
+        k = 1 + i % 4
+        spread = 3.0 if i % 3 == 0 else 30.0
+        positions = rng.uniform(0, spread, (k, 2))
+        directions = rng.normal(0, 1, (k, 2)) * rng.choice([1e-3, 1.0, 7.0], (k, 1))
+        if i % 5 == 0:
+            directions[0] = 0.0
+        moving = rng.random(k) < 0.8
+        yield positions, directions, moving, 4.0, rng.choice([1.0, 0.7]), rng.choice([0.0, 0.5, 1.0])
+
+
+def test_feasible_directions_as_is_is_feasible_directions_bit_for_bit():
+    outcomes = set()
+    for positions, directions, moving, d_min, step, margin in _projection_cases(0, 400):
+        out = np.empty_like(directions)
+        as_is = feasible_directions_as_is(positions, directions, moving, d_min, step, margin, out)
+        expected, feasible = feasible_directions(positions, directions, moving, d_min, step, margin=margin)
+        outcomes.add(as_is)
+        if as_is:  # the usual case: the same actions, to the bit
+            assert feasible and np.array_equal(out, expected) and np.array_equal(np.signbit(out), np.signbit(expected))
+        else:  # it needs the projection: out holds the unprojected actions
+            norm = np.linalg.norm(directions, axis=1, keepdims=True)
+            unprojected = np.where(moving[:, None], step * directions / np.where(norm > 0, norm, 1.0), 0.0) / step
+            np.testing.assert_array_equal(out, unprojected)
+    assert outcomes == {True, False}
+
+
+def test_central_decision_is_the_numpy_path_of_sb3_policy():
+    """Network, stopped rows, moving flags, projection: as :meth:`SB3Policy._act`'s NumPy path."""
+    ref = random_mlp((31, 64, 64, 6), seed=3)
+    packed = ref.packed()
+    rng = np.random.default_rng(4)
+    done_seen = set()
+    for i in range(300):
+        obs = rng.uniform(-2, 2, 31).astype(np.float32)
+        stopped = rng.random(3) < 0.2
+        positions = rng.uniform(0, 6.0 if i % 2 else 40.0, (3, 2))
+        out, done = central_decision(obs, packed.params, packed.layout, stopped, positions, 4.0, 1.0, 1.0, 1e-8)
+        directions = central_directions(obs, packed.params, packed.layout, stopped)
+        moving = ~stopped & (np.linalg.norm(directions, axis=1) > MIN_DIRECTION_NORM)
+        expected, _ = feasible_directions(positions, directions, moving, 4.0, 1.0, margin=1.0)
+        done_seen.add(done)
+        np.testing.assert_array_equal(out, expected if done else directions)
+    assert done_seen == {True, False}
+
+
+# ------------------------------------------------------------------ the shipped agents
+def _episode_decisions(k: int, cycles: int, seed: int = 0):
+    """Decisions of a seeded paper-config episode (K = 3 with fewer particles), driven by the agent."""
+    from policies import Decision, make
+    from slass_env import SLASSConfig
+    from slass_env.envs.gym_env import SLASSEnv
+
+    config = SLASSConfig.paper(k) if k < 3 else SLASSConfig.paper(3, num_robot_particles=60, num_source_particles=60)
+    driver = make("learned", num_robots=k)
+    env = SLASSEnv(config=driver.episode_config(config))
+    obs, _ = env.reset(seed=seed)
+    driver.reset(env.config, seed=seed)
+    for _ in range(cycles):
+        d = Decision.from_env(env, obs)
+        yield d
+        obs, _, term, trunc, _ = env.step(driver.act(d).ravel())
+        if term or trunc:
+            return
+
+
+@pytest.mark.parametrize("k", [1, 2, 3])
+def test_shipped_agents_decide_as_their_numpy_path_and_sb3_predict(k):
+    pytest.importorskip("stable_baselines3")
+    from policies import make
+
+    fast = make("learned", num_robots=k)
+    numpy_path = make("learned", num_robots=k, kernel=False)
+    torch_path = make("learned", num_robots=k, fast=False)  # SB3's model.predict
+    assert fast._kernel is not None and torch_path._kernel is None and torch_path._forward is None
+    for d in _episode_decisions(k, 40):
+        a = fast.act(d)
+        b = numpy_path.act(d)
+        c = torch_path.act(d)
+        assert a.shape == (k, 2) and a.dtype == np.float64
+        np.testing.assert_allclose(a, b, rtol=0, atol=F32_ATOL)
+        np.testing.assert_allclose(a, c, rtol=0, atol=F32_ATOL)
+        assert fast.last_feasible == numpy_path.last_feasible
+
+
+class _Huddle:
+    """A belief whose robot estimates are closer than d_min: the projection has work to do."""
+
+    def __init__(self, positions):
+        self.positions = positions
+
+    def robot_estimate(self):
+        return self.positions.copy(), np.zeros((len(self.positions), 2, 2))
+
+
+def test_a_decision_that_needs_the_projection_is_the_numpy_paths():
+    pytest.importorskip("stable_baselines3")
+    from dataclasses import replace
+
+    from policies import make
+
+    fast = make("learned", num_robots=3)
+    numpy_path = make("learned", num_robots=3, kernel=False)
+    kernel, feasible = fast._kernel, set()
+    for i, d in enumerate(_episode_decisions(3, 6)):
+        positions = np.array([[10.0, 10.0], [12.0, 10.0], [10.0, 12.5 + 0.1 * i]])
+        args = (d.stopped, positions, 4.0, 1.0, 1.0, MIN_DIRECTION_NORM)
+        _, done = central_decision(d.observation, kernel.params, kernel.layout, *args)
+        assert not done  # the kernel hands the decision to feasible_directions
+        huddled = replace(d, belief=_Huddle(positions))
+        a, b = fast.act(huddled), numpy_path.act(huddled)
+        feasible.add(fast.last_feasible)
+        np.testing.assert_allclose(a, b, rtol=0, atol=F32_ATOL)
+        assert fast.last_feasible == numpy_path.last_feasible
+    assert feasible == {True, False}  # the projection succeeds, or cannot keep d_min from so close
+    stopped = replace(huddled, stopped=np.array([True, False, True]))
+    assert np.array_equal(fast.act(stopped)[[0, 2]], np.zeros((2, 2)))
+
+
+def test_the_kernel_is_used_only_for_deterministic_fast_agents_unless_turned_off():
+    pytest.importorskip("stable_baselines3")
+    from policies import make
+
+    assert make("learned", num_robots=2)._kernel is not None
+    assert make("learned", num_robots=2, kernel=False)._kernel is None
+    assert make("learned", num_robots=2, deterministic=False)._kernel is None
+    assert make("learned", num_robots=2, fast=False)._kernel is None
