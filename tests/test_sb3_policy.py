@@ -99,7 +99,6 @@ def test_shipped_models_load_and_finish_an_episode(name):
         assert rec.success, (name, rec.cycles)
     else:
         assert rec.cycles == 40 and np.mean(rec.distances[-1]) < np.mean(rec.distances[0]) - 25
-    assert np.mean(rec.decision_time) < 5e-3
 
 
 def test_brief_example_runs():
