@@ -83,6 +83,75 @@ def test_with_every_link_each_robot_runs_an_exact_rbpf_on_every_range():
     np.testing.assert_array_equal(dec.inner.log_source_weights[1], central.log_source_weights[0])
 
 
+def test_the_move_that_stops_a_robot_is_predicted():
+    """The true stop rule flags a robot stopped after the move that took it within the
+    radius: every filter still moves it by that control (robot k's equals the central RBPF
+    on robot k's generator through the stop, with every link)."""
+    k = 3
+    cfg, dec = _filters(k)
+    centrals = [BatchedRBPF(cfg.replace(decentralised=False), [g]) for g in np.random.default_rng(7).spawn(k)]
+    rng = np.random.default_rng(0)
+    for t in range(6):
+        c = rng.normal(size=(1, k, 2))
+        c /= np.linalg.norm(c, axis=-1, keepdims=True)
+        if t > 3:
+            c[0, 0] = 0.0  # robot 0 stands still once stopped
+        if t == 3:
+            dec.stopped = np.array([[True, False, False]])  # this move took robot 0 within the radius
+        z_src, z_rr = rng.uniform(90, 140, (1, k)), rng.uniform(3, 9, (1, 3))
+        dec._predict(c)
+        dec._update(z_src, z_rr)
+        for central in centrals:
+            central._predict(c)
+            central._update(z_src, z_rr)
+    for robot, central in enumerate(centrals):
+        np.testing.assert_array_equal(dec.inner._robot_particles[robot], central._robot_particles[0])
+
+
+def test_the_directions_of_an_env_starting_a_new_episode_are_ignored():
+    """BatchedCore.step ignores the directions of the envs it resets: they must not reach
+    the new episode's filters as 'the last control heard' (robots 5 m apart, 5.5 m radius:
+    heard on the reset cycle, out of range after)."""
+    from slass_env.task.batched_core import BatchedCore
+
+    cfg = SLASSConfig(num_robots=3, decentralised=True, communication_radius=5.5, source_position=(20.0, 20.0), **SMALL)
+    runs = []
+    for junk in (0.0, 1.0):
+        core = BatchedCore(cfg, 2)
+        core.reset([np.random.default_rng(s) for s in (0, 1)])
+        d = np.ones((2, 3, 2))
+        core.step(d)
+        d_reset = d.copy()
+        d_reset[0] = junk
+        core.step(d_reset, reset=[0], rngs=[np.random.default_rng(5)])
+        spread = np.array([[[-1.0, -1.0], [1.0, -0.2], [-0.2, 1.0]]] * 2)
+        for _ in range(3):
+            core.step(spread)
+        runs.append(core.belief)
+    a, b = runs
+    np.testing.assert_array_equal(a.known_controls, b.known_controls)
+    np.testing.assert_array_equal(a.inner._robot_particles, b.inner._robot_particles)
+
+
+def test_vector_env_belief_view_and_rendering_on_a_decentralised_config():
+    from slass_env.envs.vector_env import SLASSVectorEnv
+
+    cfg = SLASSConfig(num_robots=3, decentralised=True, communication_radius=20.0, **SMALL)
+    venv = SLASSVectorEnv(config=cfg, num_envs=2)
+    venv.reset(seed=0)
+    venv.step(np.ones((2, 6), dtype=np.float32))
+    b = venv.belief(1)
+    assert isinstance(b, DecentralisedBelief)
+    np.testing.assert_array_equal(b.robot_estimate()[0], venv.core.estimates()[0][1])
+    np.testing.assert_array_equal(b.source_estimate()[0], venv.core.estimates()[2][1])
+    env = SLASSEnv(config=cfg.replace(num_robots=2), render_mode="rgb_array")
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    frame = env.render()
+    assert frame.ndim == 3 and frame.shape[2] == 3
+    env.close()
+
+
 def test_a_robot_never_uses_ranges_it_did_not_receive():
     k = 3
     runs = []

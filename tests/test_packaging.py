@@ -76,3 +76,18 @@ def test_wheel_carries_benchmarks_command_agents_and_type_markers(tmp_path):
         assert needed in names, needed
     assert any(n.startswith("policies/models/") for n in names)
     assert not any(n.startswith("tests/") for n in names)
+
+
+
+def test_no_merge_conflict_markers_are_left_in_the_sources():
+    """A merge once committed its conflict markers inside SLASSEnv's docstring."""
+    paths = [*ROOT.glob("*.md")]
+    for sub in ("slass_env", "policies", "experiments", "train", "slass_cli", "benchmarks", "docs", "tests"):
+        paths += [p for p in (ROOT / sub).rglob("*") if p.suffix in (".py", ".md") and p.is_file()]
+    bad = [
+        f"{path.relative_to(ROOT)}:{n}"
+        for path in sorted(paths)
+        for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1)
+        if line.lstrip().startswith(("<<<<<<< ", ">>>>>>> "))
+    ]
+    assert not bad, bad

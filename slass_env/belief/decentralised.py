@@ -165,10 +165,17 @@ class BatchedDecentralisedRBPF:
         """
         n, k = self.num_envs, self.num_robots
         heard = self.heard
+        if envs is not None:  # an env starting a new episode this cycle hears nothing (its controls are ignored)
+            mask = np.zeros(n, dtype=bool)
+            mask[list(envs)] = True
+            heard = heard & mask[:, None, None]
         applied = np.broadcast_to(c[:, None, :, :], (n, k, k, 2))
         self.known_controls = np.where(heard[..., None], applied, self.known_controls)
+        # a robot heard moved by the control it announced, even when that move stopped it
+        # (its stopped flag is the one after the move); one not heard stands still if k knew it had stopped
+        unheard = np.where(self.known_stopped[..., None], 0.0, self.known_controls)
+        controls = np.where(heard[..., None], applied, unheard)
         self.known_stopped |= heard & self.stopped[:, None, :]
-        controls = np.where(self.known_stopped[..., None], 0.0, self.known_controls)
         moving = np.any(controls != 0.0, axis=-1)
         scale = np.where(heard, moving.astype(float), np.where(self.known_stopped, 0.0, self._unheard_scale))
         rows = None if envs is None else self.rows(envs)

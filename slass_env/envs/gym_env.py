@@ -18,128 +18,119 @@ from .adapter import CoreAdapter
 class SLASSEnv(CoreAdapter, gym.Env):
     """## Description
 
-        K robots without GNSS localise themselves and a stationary RF source from range
-        measurements alone (Xu, Zhang, Chen, "RF-Based Simultaneous Localization and Source
-        Seeking for Multi-Robot Systems"), and must reach the source. One agent controls all
-        robots. The robots' positions and the source are tracked by a belief (the paper's
-        Rao-Blackwellised particle filter, or the two-stage benchmark filter); the observation
-        is a summary of that belief and of the latest ranges, never the ground truth.
+    K robots without GNSS localise themselves and a stationary RF source from range
+    measurements alone (Xu, Zhang, Chen, "RF-Based Simultaneous Localization and Source
+    Seeking for Multi-Robot Systems"), and must reach the source. One agent controls all
+    robots. The robots' positions and the source are tracked by a belief (the paper's
+    Rao-Blackwellised particle filter, or the two-stage benchmark filter); the observation
+    is a summary of that belief and of the latest ranges, never the ground truth.
 
-        ## Action space
+    ## Action space
 
-        ``Box(-1, 1, (2K,), float32)``: a direction ``(dx_k, dy_k)`` per robot, flattened
-        robot by robot. Robot k moves ``step_length`` (1 m) along it, as the paper's
-        ||c|| = 1, with control error N(0, sigma_c^2 I); a direction of norm below 1e-8 means
-        stay (no move, no error). Stopped robots do not move whatever the action. NaN, inf or
-        wrong-shape actions raise ``ValueError`` and change nothing.
+    ``Box(-1, 1, (2K,), float32)``: a direction ``(dx_k, dy_k)`` per robot, flattened
+    robot by robot. Robot k moves ``step_length`` (1 m) along it, as the paper's
+    ||c|| = 1, with control error N(0, sigma_c^2 I); a direction of norm below 1e-8 means
+    stay (no move, no error). Stopped robots do not move whatever the action. NaN, inf or
+    wrong-shape actions raise ``ValueError`` and change nothing.
 
-        ## Observation space
+    ## Observation space
 
-        ``Box(low, high, (7K + 3 + K(K-1)/2 + 1 + K,), float32)``, from the belief only.
-        Lengths are normalised by L = half the larger side of the area (75 m), positions are
-        relative to the area's centre, ranges are divided by the area's diagonal D (212 m);
-        every entry is clipped into its bounds.
+    ``Box(low, high, (7K + 3 + K(K-1)/2 + 1 + K,), float32)``, from the belief only.
+    Lengths are normalised by L = half the larger side of the area (75 m), positions are
+    relative to the area's centre, ranges are divided by the area's diagonal D (212 m);
+    every entry is clipped into its bounds.
 
-        | entries          | size     | bounds   | meaning                                             |
-        |------------------|----------|----------|-----------------------------------------------------|
-        | robot_estimates  | 2K       | [-2, 2]  | estimated (x, y) of each robot, (x - centre) / L    |
-        | robot_std        | 2K       | [0, 1]   | std of each robot estimate along x and y, / L       |
-        | source_relative  | 2K       | [-3, 3]  | source estimate minus each robot's estimate, / L    |
-        | source_cov       | 3        | [-1, 1]  | source estimate (std_x / L, std_y / L, correlation) |
-        | source_ranges    | K        | [-1, 2]  | latest measured source -> robot ranges, / D         |
-        | robot_ranges     | K(K-1)/2 | [-1, 2]  | latest measured pair ranges (0,1), (0,2), ..., / D  |
-        | stopped          | K        | [0, 1]   | 1 if the robot has stopped (by the stop rule)       |
-        | time_left        | 1        | [0, 1]   | remaining cycles / max_cycles                       |
+    | entries          | size     | bounds   | meaning                                             |
+    |------------------|----------|----------|-----------------------------------------------------|
+    | robot_estimates  | 2K       | [-2, 2]  | estimated (x, y) of each robot, (x - centre) / L    |
+    | robot_std        | 2K       | [0, 1]   | std of each robot estimate along x and y, / L       |
+    | source_relative  | 2K       | [-3, 3]  | source estimate minus each robot's estimate, / L    |
+    | source_cov       | 3        | [-1, 1]  | source estimate (std_x / L, std_y / L, correlation) |
+    | source_ranges    | K        | [-1, 2]  | latest measured source -> robot ranges, / D         |
+    | robot_ranges     | K(K-1)/2 | [-1, 2]  | latest measured pair ranges (0,1), (0,2), ..., / D  |
+    | stopped          | K        | [0, 1]   | 1 if the robot has stopped (by the stop rule)       |
+    | time_left        | 1        | [0, 1]   | remaining cycles / max_cycles                       |
 
-        (``env.unwrapped.observation_table()`` prints the same table with exact indices.)
+    (``env.unwrapped.observation_table()`` prints the same table with exact indices.)
 
-        ## Rewards
+    ## Rewards
 
-        A team reward per cycle, from the ground truth:
-        ``reward_progress * mean_k(d_k(n-1) - d_k(n))`` (the mean decrease of the distances to
-        the source, in m) ``+ reward_success`` on the cycle the episode succeeds (every robot
-        stopped, truly within ``stop_radius``)
-        ``- reward_separation * #pairs closer than d_min - reward_time``. Defaults 1, 10, 0, 0:
-        separations below ``d_min`` are counted in ``info`` and are not penalised unless
-        ``reward_separation > 0``.
+    A team reward per cycle, from the ground truth:
+    ``reward_progress * mean_k(d_k(n-1) - d_k(n))`` (the mean decrease of the distances to
+    the source, in m) ``+ reward_success`` on the cycle the episode succeeds (every robot
+    stopped, truly within ``stop_radius``)
+    ``- reward_separation * #pairs closer than d_min - reward_time``. Defaults 1, 10, 0, 0:
+    separations below ``d_min`` are counted in ``info`` and are not penalised unless
+    ``reward_separation > 0``.
 
-        ## Starting state
+    ## Starting state
 
-        Robots at ``robot_starts`` (paper: (0,0), (5,0), (0,5)), the source at
-        ``source_position`` (paper: (100, 100)); with ``source_position="random"`` the source
-        is drawn at every reset from the reset seed, uniform over ``area`` and at least
-        ``source_min_distance`` (20 m) from every start. ``reset(options={"source_position":
-        (x, y), "robot_starts": [...]})`` overrides either for one episode (validated like the
-        config; the next reset without options is back to the config's scenario). The belief
-        starts with every robot particle on the true starts and the source particles uniform
-        on the area, and is updated with the first cycle's ranges before the first
-        observation.
+    Robots at ``robot_starts`` (paper: (0,0), (5,0), (0,5)), the source at
+    ``source_position`` (paper: (100, 100)); with ``source_position="random"`` the source
+    is drawn at every reset from the reset seed, uniform over ``area`` and at least
+    ``source_min_distance`` (20 m) from every start. ``reset(options={"source_position":
+    (x, y), "robot_starts": [...]})`` overrides either for one episode (validated like the
+    config; the next reset without options is back to the config's scenario). The belief
+    starts with every robot particle on the true starts and the source particles uniform
+    on the area, and is updated with the first cycle's ranges before the first
+    observation.
 
-        ## Episode end
+    ## Episode end
 
-    <<<<<<< HEAD
-        Terminated when every robot is within ``stop_radius`` of the source (success; 5 m, the
-        paper's, up to K = 6, larger for larger teams: :func:`slass_env.model.scenario.default_stop_radius`).
-    =======
-        A robot stops for good (its control is zero, it keeps measuring) by the config's
-        ``stop_rule``:
+    A robot stops for good (its control is zero, it keeps measuring) by the config's
+    ``stop_rule``:
 
-        * ``"true"`` (default, the paper's rule): when its true distance to the source is at
-          most ``stop_radius`` (5 m);
-        * ``"belief"``: when the belief says it is within ``stop_radius`` with probability at
-          least ``stop_confidence`` (0.9), P_k = sum_i w^(i) sum_j w^(i,j)
-          [||x_k^(i) - x0^(i,j)|| <= stop_radius] over the belief's robot and source particles
-          (``env.unwrapped.belief.stop_probability()``), evaluated after each cycle's filter
-          update (not the reset's), so the robot stands still from the next cycle.
+    * ``"true"`` (default, the paper's rule): when its true distance to the source is at
+      most ``stop_radius`` (5 m, the paper's, up to K = 6; larger for
+      larger teams: :func:`slass_env.model.scenario.default_stop_radius`);
+    * ``"belief"``: when the belief says it is within ``stop_radius`` with probability at
+      least ``stop_confidence`` (0.9), P_k = sum_i w^(i) sum_j w^(i,j)
+      [||x_k^(i) - x0^(i,j)|| <= stop_radius] over the belief's robot and source particles
+      (``env.unwrapped.belief.stop_probability()``), evaluated after each cycle's filter
+      update (not the reset's), so the robot stands still from the next cycle.
 
-        Terminated when every robot has stopped. Success (``info["success"]``,
-        ``is_success``, the ``reward_success`` bonus) is the truth's under either rule: every
-        robot stopped and truly within ``stop_radius`` of the source. Under the true rule
-        termination is success; under the belief rule a robot stopped outside the radius (a
-        false stop) cannot move again, so the episode terminates, once every robot has
-        stopped, as a failure (``success`` False).
+    Terminated when every robot has stopped. Success (``info["success"]``,
+    ``is_success``, the ``reward_success`` bonus) is the truth's under either rule: every
+    robot stopped and truly within ``stop_radius`` of the source. Under the true rule
+    termination is success; under the belief rule a robot stopped outside the radius (a
+    false stop) cannot move again, so the episode terminates, once every robot has
+    stopped, as a failure (``success`` False).
 
-    >>>>>>> beliefstop
-        Truncated after ``max_cycles`` (500) cycles, by the env itself: ``gym.make`` adds no
-        ``TimeLimit`` (``max_episode_steps`` is not set), so ``gym.make("SLASS-v0",
-        max_cycles=800)`` runs 800 cycles and ``time_left`` reaches 0 on the last one.
-        Stepping an ended episode raises ``RuntimeError``: call ``reset()``.
+    Truncated after ``max_cycles`` (500) cycles, by the env itself: ``gym.make`` adds no
+    ``TimeLimit`` (``max_episode_steps`` is not set), so ``gym.make("SLASS-v0",
+    max_cycles=800)`` runs 800 cycles and ``time_left`` reaches 0 on the last one.
+    Stepping an ended episode raises ``RuntimeError``: call ``reset()``.
 
-        ## Info
+    ## Info
 
-        ``cycle``, ``distances`` (K,) true distances to the source, ``source_error`` (m) of the
-        source estimate, ``robot_errors`` (K,), ``min_separation`` (m, inf for K = 1),
-        ``separation_violations`` (pairs closer than d_min this cycle),
-        ``separation_violations_total``, ``stopped`` (K,), ``success`` (every robot stopped
-        within ``stop_radius`` of the true source), ``source_position`` (2,) the true source,
-        ``filter`` (the belief's recovery record: gated outlier ranges, weight resets,
-        resampling counts); with ``stop_rule="belief"`` ``stop_probability`` (K,), each
-        robot's P_k after the latest update; on the last step of an episode also
-        ``is_success`` (what Stable-Baselines3's ``Monitor`` and ``EvalCallback`` read).
-        The unwrapped env exposes ``true_robot_positions`` (K, 2), ``true_source_position``
-        (2,) (read-only copies) and ``belief`` for evaluation and scripted policies.
+    ``cycle``, ``distances`` (K,) true distances to the source, ``source_error`` (m) of the
+    source estimate, ``robot_errors`` (K,), ``min_separation`` (m, inf for K = 1),
+    ``separation_violations`` (pairs closer than d_min this cycle),
+    ``separation_violations_total``, ``stopped`` (K,), ``success`` (every robot stopped
+    within ``stop_radius`` of the true source), ``source_position`` (2,) the true source,
+    ``filter`` (the belief's recovery record: gated outlier ranges, weight resets,
+    resampling counts); with ``stop_rule="belief"`` ``stop_probability`` (K,), each
+    robot's P_k after the latest update; on the last step of an episode also
+    ``is_success`` (what Stable-Baselines3's ``Monitor`` and ``EvalCallback`` read).
+    The unwrapped env exposes ``true_robot_positions`` (K, 2), ``true_source_position``
+    (2,) (read-only copies) and ``belief`` for evaluation and scripted policies.
 
-        ## Arguments
+    ## Arguments
 
-        Every :class:`slass_env.SLASSConfig` field is a keyword argument (``num_robots``,
-        ``d_min``, ``num_robot_particles``, ``num_source_particles``, ``belief``,
-        ``source_position``, the reward weights, ...), or pass ``config=SLASSConfig(...)``;
-        plus ``render_mode`` in ``{None, "rgb_array", "human"}``::
+    Every :class:`slass_env.SLASSConfig` field is a keyword argument (``num_robots``,
+    ``d_min``, ``num_robot_particles``, ``num_source_particles``, ``belief``,
+    ``source_position``, the reward weights, ...), or pass ``config=SLASSConfig(...)``;
+    plus ``render_mode`` in ``{None, "rgb_array", "human"}``::
 
-            env = gym.make("SLASS-v0", num_robots=3, belief="two_stage", source_position="random")
+        env = gym.make("SLASS-v0", num_robots=3, belief="two_stage", source_position="random")
 
-        ## Version history
+    ## Version history
 
-    <<<<<<< HEAD
-        * v0 (0.2.0): ``estimator`` renamed ``belief``; random sources and reset options;
-          ``is_success``; the time limit follows ``max_cycles``; stepping an ended episode raises;
-          the default ``stop_radius`` grows with K for teams of more than 6 robots.
-    =======
-        * v0 (0.2.0): ``stop_rule="belief"`` (``stop_confidence``, ``info["stop_probability"]``);
-          ``estimator`` renamed ``belief``; random sources and reset options;
-          ``is_success``; the time limit follows ``max_cycles``; stepping an ended episode raises.
-    >>>>>>> beliefstop
-        * v0 (0.1.0): first release.
+    * v0 (0.2.0): ``stop_rule="belief"`` (``stop_confidence``, ``info["stop_probability"]``);
+      ``estimator`` renamed ``belief``; random sources and reset options;
+      ``is_success``; the time limit follows ``max_cycles``; stepping an ended episode raises;
+      the default ``stop_radius`` grows with K for teams of more than 6 robots.
+    * v0 (0.1.0): first release.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}

@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from ..belief.decentralised import DecentralisedBelief
+
 _WARNED_NO_DISPLAY = False
 
 COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive")
@@ -55,7 +57,10 @@ class Renderer:
         cfg, world, belief = core.config, core.world, core.belief
         x0, y0, x1, y1 = cfg.area
         ax.add_patch(_rectangle(x0, y0, x1 - x0, y1 - y0))
-        sp = belief.source_particles.reshape(-1, 2)
+        if isinstance(belief, DecentralisedBelief):  # every robot's own source particles
+            sp = np.concatenate([belief.robot_belief(k).source_particles.reshape(-1, 2) for k in range(cfg.num_robots)])
+        else:
+            sp = belief.source_particles.reshape(-1, 2)
         if sp.shape[0] > MAX_SOURCE_POINTS:
             sp = sp[:: int(np.ceil(sp.shape[0] / MAX_SOURCE_POINTS))]
         ax.scatter(sp[:, 0], sp[:, 1], s=1, c="0.6", alpha=0.4, label="source particles")

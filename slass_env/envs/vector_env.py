@@ -13,6 +13,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 from numpy.typing import ArrayLike
 
+from ..belief.decentralised import DecentralisedBelief
 from ..belief.registry import belief_view
 from ..model.checks import check_array
 from ..model.config import SLASSConfig
@@ -300,6 +301,8 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
 
     def belief(self, i: int) -> Belief:
         """Env ``i``'s belief as a read-only single-env view (:class:`slass_env.RBPF`, ...)."""
+        if self.config.decentralised:  # the team's view and each robot's own filter
+            return DecentralisedBelief(self.core.belief, int(i))
         return belief_view(self.config.belief, self.core.belief, int(i))
 
     true_robot_positions = truth_view("robot_positions", "Ground truth (N, K, 2), a read-only copy (evaluation only).")
