@@ -11,8 +11,9 @@ K >= 5). With fewer robots than :func:`random_arrival_capacity` that cannot happ
 whatever the arrival order, and the controller is left as it is.
 
 With more, the robots near the source take **slots**: K headings equally spaced around the
-source estimate (the phase set by the first robot to stop, or before that by the robot
-nearest the source), each stopped robot holding the slot nearest its bearing. Every moving
+source estimate (the phase fitted to the stopped robots' bearings, :func:`slot_phase`, or
+before any has stopped the bearing of the robot nearest the source), each stopped robot
+holding the slot nearest its bearing. Every moving
 robot within the approach zone (``stop_radius + d_min + 2 step_length`` of the source
 estimate, once the source estimate's spread is below d_min) takes the free slot nearest
 in angle (the nearest robot choosing first) and moves to it: along the outer ring of radius
@@ -54,6 +55,20 @@ def slots_needed(num_robots: int, stop_radius: float, d_min: float, step_length:
     return num_robots > random_arrival_capacity(stop_radius, d_min, step_length)
 
 
+def slot_phase(bearing: np.ndarray, stopped: np.ndarray, mover_dist: np.ndarray, k: int) -> float:
+    """The bearing of slot 0: fitted to every stopped robot's bearing, the circular mean of
+    ``k * bearing`` divided by ``k`` (one stopped robot: its own bearing, modulo the slot
+    spacing), so that it neither depends on the robots' indices nor jumps when another robot
+    stops (it moves by that robot's arrival error / the number stopped); before any has
+    stopped, the bearing of the nearest mover (``mover_dist``: inf for robots not in the zone)."""
+    if stopped.any():
+        z = np.sum(np.exp(1j * k * bearing[stopped]))
+        if abs(z) > 1e-9:
+            return float(np.angle(z)) / k
+        return float(bearing[np.flatnonzero(stopped)[0]])  # evenly spread: any of them fits
+    return float(bearing[int(np.argmin(mover_dist))])
+
+
 def approach_directions(
     robots: np.ndarray,
     source: np.ndarray,
@@ -81,9 +96,7 @@ def approach_directions(
     in_zone = ~stopped & (dist < outer + 2.0 * step_length) & (source_spread < d_min)
     if not in_zone.any():
         return directions, in_zone
-    # the slots: phase from the first stopped robot (lowest index), else the nearest mover
-    anchor = int(np.flatnonzero(stopped)[0]) if stopped.any() else int(np.argmin(np.where(in_zone, dist, np.inf)))
-    slots = bearing[anchor] + 2.0 * np.pi * np.arange(k) / k
+    slots = _wrap(slot_phase(bearing, stopped, np.where(in_zone, dist, np.inf), k) + 2.0 * np.pi * np.arange(k) / k)
     taken = np.zeros(k, dtype=bool)
     for r in np.flatnonzero(stopped):
         gap = np.abs(_wrap(slots - bearing[r]))

@@ -125,3 +125,40 @@ def test_mi_teams_beyond_the_paper_reach_the_source(k):
     rec = run_episode(cfg, make("mi"), seed=3)
     assert rec.success
     assert np.max(rec.distances[-1]) <= cfg.stop_radius
+
+
+def _ring_point(angle, radius):
+    return radius * np.array([math.cos(angle), math.sin(angle)])
+
+
+def test_slot_phase_fits_every_stopped_robot_not_the_lowest_index():
+    """K = 10: robot 5 stopped first at bearing 0, robot 2 later at its slot (36 degrees),
+    5 degrees off. The slots must not follow robot 2 alone because its index is lower: a
+    mover then enters 31 degrees from robot 5, 4.02 m from it (d_min 4, the slots are 4.5 m
+    apart); fitted to both it keeps 4.19 m, and relabelling the robots changes nothing."""
+    k = 10
+    radius = default_stop_radius(k)
+    rho = slot_ring_radius(radius, 1.0)
+    far = np.radians([-70, -150, 150, 110, 200, 250, 280, -20])
+
+    def entry(first, second):
+        robots = np.zeros((k, 2))
+        stopped = np.zeros(k, dtype=bool)
+        robots[first], robots[second] = _ring_point(0.0, rho), _ring_point(math.radians(41), rho)
+        stopped[[first, second]] = True
+        movers = [i for i in range(k) if not stopped[i]]
+        for i, a in zip(movers, far):
+            robots[i] = _ring_point(a, radius + 4.0)
+        mover = movers[-1]  # comes in at -20 degrees
+        for _ in range(40):
+            d, zone = approach_directions(robots, np.zeros(2), 0.5, stopped, radius, 4.0, 1.0)
+            assert zone[mover]
+            robots[mover] = robots[mover] + d[mover]
+            if np.hypot(*robots[mover]) <= radius:
+                return robots[mover], np.hypot(*(robots[mover] - robots[first]))
+        raise AssertionError("the mover never entered")
+
+    p_a, gap_a = entry(5, 2)
+    p_b, gap_b = entry(2, 5)
+    assert gap_a >= 4.15 and gap_b >= 4.15
+    np.testing.assert_allclose(p_a, p_b, atol=1e-9)
