@@ -32,6 +32,8 @@ SMALL = dict(num_robot_particles=12, num_source_particles=10)
         ({"communication_radius": float("nan")}, "communication_radius"),
         ({"message_dropout": 1.0}, "message_dropout"),
         ({"message_dropout": -0.1}, "message_dropout"),
+        ({"decentralised": True, "sigma_c2": 0.0, "communication_radius": 10.0}, "sigma_c2"),
+        ({"decentralised": True, "sigma_c2": 0.0, "message_dropout": 0.1}, "sigma_c2"),
     ],
 )
 def test_bad_fields_are_refused_naming_them(fields, name):

@@ -377,6 +377,12 @@ def _validate_model(cfg: SLASSConfig) -> None:
         raise ValueError(f"message_dropout must be in [0, 1), got {cfg.message_dropout!r}")
     if cfg.decentralised and cfg.belief != "rbpf":
         raise ValueError(f"decentralised needs belief='rbpf' (one RBPF per robot), got belief={cfg.belief!r}")
+    if cfg.decentralised and cfg.sigma_c2 == 0 and (cfg.communication_radius is not None or cfg.message_dropout > 0):
+        # a robot not heard is predicted with sigma_c widened by unheard_sigma / sigma_c: no spread at sigma_c = 0
+        raise ValueError(
+            "sigma_c2 must be > 0 with decentralised=True and a communication_radius or message_dropout "
+            "(the robots a robot does not hear are predicted with a control error scaled from sigma_c)"
+        )
 
 
 def _validate_task(cfg: SLASSConfig) -> None:
