@@ -78,7 +78,6 @@ def test_wheel_carries_benchmarks_command_agents_and_type_markers(tmp_path):
     assert not any(n.startswith("tests/") for n in names)
 
 
-
 def test_no_merge_conflict_markers_are_left_in_the_sources():
     """A merge once committed its conflict markers inside SLASSEnv's docstring."""
     paths = [*ROOT.glob("*.md")]
