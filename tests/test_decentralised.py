@@ -28,10 +28,12 @@ SMALL = dict(num_robot_particles=12, num_source_particles=10)
     [
         ({"decentralised": "yes"}, "decentralised"),
         ({"decentralised": True, "belief": "two_stage"}, "decentralised"),
-        ({"communication_radius": 0.0}, "communication_radius"),
-        ({"communication_radius": float("nan")}, "communication_radius"),
-        ({"message_dropout": 1.0}, "message_dropout"),
-        ({"message_dropout": -0.1}, "message_dropout"),
+        ({"communication_radius": 30.0}, "communication_radius"),  # without decentralised=True
+        ({"message_dropout": 0.2}, "message_dropout"),
+        ({"decentralised": True, "communication_radius": 0.0}, "communication_radius"),
+        ({"decentralised": True, "communication_radius": float("nan")}, "communication_radius"),
+        ({"decentralised": True, "message_dropout": 1.0}, "message_dropout"),
+        ({"decentralised": True, "message_dropout": -0.1}, "message_dropout"),
         ({"decentralised": True, "sigma_c2": 0.0, "communication_radius": 10.0}, "sigma_c2"),
         ({"decentralised": True, "sigma_c2": 0.0, "message_dropout": 0.1}, "sigma_c2"),
     ],

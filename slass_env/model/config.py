@@ -383,6 +383,9 @@ def _validate_model(cfg: SLASSConfig) -> None:
     _number(cfg, "message_dropout", low=0.0)
     if cfg.message_dropout >= 1.0:
         raise ValueError(f"message_dropout must be in [0, 1), got {cfg.message_dropout!r}")
+    if not cfg.decentralised and (cfg.communication_radius is not None or cfg.message_dropout > 0):
+        name = "communication_radius" if cfg.communication_radius is not None else "message_dropout"
+        raise ValueError(f"{name} applies only with decentralised=True (the central filter hears every range)")
     if cfg.decentralised and cfg.belief != "rbpf":
         raise ValueError(f"decentralised needs belief='rbpf' (one RBPF per robot), got belief={cfg.belief!r}")
     if cfg.decentralised and cfg.sigma_c2 == 0 and (cfg.communication_radius is not None or cfg.message_dropout > 0):
