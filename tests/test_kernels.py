@@ -171,6 +171,32 @@ def test_predict_particles_draws_what_numpy_draws(layout):
     assert block.shape == blk1.shape
 
 
+@pytest.mark.parametrize("bit_generator", [np.random.PCG64, np.random.MT19937, np.random.Philox])
+def test_standard_normals_are_numpys(bit_generator):
+    """The compiled ziggurat draws numpy's very numbers (signs of zeros included) and leaves the
+    generator where numpy leaves it: 10^6 draws (some 15,000 leave the fast path, 250 to the tail)
+    in pieces of several shapes, the batch call too."""
+    from numba import typed
+
+    for seed in range(3):
+        a, b = np.random.Generator(bit_generator(seed)), np.random.Generator(bit_generator(seed))
+        for shape in [(1,), (7,), (3, 5, 2), (10**6,)]:
+            got, ref = np.empty(shape), np.empty(shape)
+            kernels.standard_normals(a, got)
+            twins.standard_normals(b, ref)
+            np.testing.assert_array_equal(got, ref)
+            np.testing.assert_array_equal(np.signbit(got), np.signbit(ref))
+            np.testing.assert_array_equal(a.integers(0, 2**63, 3), b.integers(0, 2**63, 3))  # left at the same state
+    rngs = [np.random.default_rng(s) for s in range(4)]
+    same = [np.random.default_rng(s) for s in range(4)]
+    envs = np.array([2, 0, 3])
+    got, ref = np.empty((3, 4, 2)), np.empty((3, 4, 2))
+    kernels.normals_batch(typed.List(rngs), envs, got)
+    twins.normals_batch(same, envs, ref)
+    np.testing.assert_array_equal(got, ref)
+    assert [r.bit_generator.state for r in rngs] == [r.bit_generator.state for r in same]
+
+
 @pytest.mark.parametrize("batched, single", [(BatchedRBPF, RBPF), (BatchedTwoStage, TwoStageFilter)])
 @pytest.mark.parametrize("k, thr", [(1, 1.0), (2, 1.0), (3, 1.0), (2, 0.5)])
 def test_batched_filter_equals_single_filters_bit_for_bit(batched, single, k, thr):

@@ -167,6 +167,17 @@ def predict_batch(
         predict_particles(rngs[n], robots[n], controls[n], moving[n], sigma_c, sources[n], sigma_s)
 
 
+def standard_normals(rng: np.random.Generator, out: np.ndarray) -> None:
+    """``out[...] = rng.standard_normal(out.shape)`` (:func:`kernels.standard_normals`)."""
+    out[...] = rng.standard_normal(out.shape)
+
+
+def normals_batch(rngs: Sequence[np.random.Generator], envs: np.ndarray, out: np.ndarray) -> None:
+    """``out[j] = rngs[envs[j]].standard_normal(out[j].shape)`` (:func:`kernels.normals_batch`)."""
+    for j, n in enumerate(envs):
+        standard_normals(rngs[n], out[j])
+
+
 def draw_uniforms(rngs: Sequence[np.random.Generator], counts: np.ndarray, out: np.ndarray) -> None:
     """``out[n, :counts[n]] = rngs[n].random(counts[n])``."""
     for n, c in enumerate(counts):
