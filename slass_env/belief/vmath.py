@@ -64,15 +64,23 @@ def exp_taylor(r: float) -> float:  # pragma: no cover - compiled
 @njit(cache=True, error_model="numpy")
 def vexp(x: float) -> float:  # pragma: no cover - compiled
     """e**x: x = k ln2 + r, |r| <= ln2 / 2, exp(r) by its Taylor series to r**13, times 2**k
-    built from the exponent bits in two halves (so results down to the subnormals are reached)."""
+    built from the exponent bits in two halves (so results down to the subnormals are reached).
+
+    x <= -746 gives 0 (what the formula gives there, its product rounding to zero), by a
+    select on a result computed from x = 0: a product that underflows takes the CPU's slow
+    subnormal path, three times the cost of the whole loop (and weights e**-1000 below the
+    best are the common case in a filter)."""
     x = min(max(x, -746.0), 709.0)
+    zero = x <= -746.0
+    x = 0.0 if zero else x
     k = math.floor(x * INV_LN2 + 0.5)
     r = (x - k * LN2_HI) - k * LN2_LO
     p = exp_taylor(r)
     ki = int(k)
     k1 = ki >> 1
     k2 = ki - k1
-    return p * _as_float((k1 + 1023) << 52) * _as_float((k2 + 1023) << 52)
+    y = p * _as_float((k1 + 1023) << 52) * _as_float((k2 + 1023) << 52)
+    return 0.0 if zero else y
 
 
 @njit(cache=True, error_model="numpy")
