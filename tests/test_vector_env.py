@@ -238,10 +238,11 @@ def test_stepping_an_ended_env_raises_when_autoreset_is_disabled():
         SLASSVectorEnv(2, num_robots=1).step(np.zeros((2, 2)))
 
 
-def test_pickled_mid_episode_continues_identically():
-    venv = SLASSVectorEnv(3, num_robots=2, source_position="random", **SMALL)
+@pytest.mark.parametrize("n", [3, 9])  # 9: the generators also go to the kernels as typed lists
+def test_pickled_mid_episode_continues_identically(n):
+    venv = SLASSVectorEnv(n, num_robots=2, source_position="random", **SMALL)
     venv.reset(seed=2)
-    a = np.random.default_rng(0).uniform(-1, 1, (20, 3, 4)).astype(np.float32)
+    a = np.random.default_rng(0).uniform(-1, 1, (20, n, 4)).astype(np.float32)
     for x in a[:5]:
         venv.step(x)
     twin = pickle.loads(pickle.dumps(venv))

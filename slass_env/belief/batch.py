@@ -22,16 +22,12 @@ from numpy.typing import ArrayLike
 from ..model.checks import MAX_COORDINATE, check_array
 from ..model.config import SLASSConfig
 from ..model.geometry import num_pairs, pair_indices
+from ..model.normals import TYPED_LIST_MIN_ENVS
 from . import kernels, recovery
 from .health import FilterHealth
 from .likelihood import RobustLikelihood, gate_ranges
 from .resampling import effective_sample_size
 from .stopping import stop_probability_xy
-
-#: From this many envs on, the generators go to the kernels as one ``numba.typed.List``
-#: (one call for the batch; building it costs ~14 us a generator, and ~1 s of compilation
-#: once per process); below, one kernel call per env.
-TYPED_LIST_MIN_ENVS = 8
 
 
 def as_rng(rng: np.random.Generator | int | None) -> np.random.Generator:

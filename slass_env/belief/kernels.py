@@ -19,20 +19,19 @@ Kernels (their loops vectorise: :mod:`~slass_env.belief.vmath` has the exp and l
                               :func:`predict_batch` for many envs in one call;
     :func:`standard_normals`  numpy's ``Generator.standard_normal`` (its ziggurat, the same
                               numbers), twice as fast as numba's: every kernel's normals;
-                              :func:`normals_batch` for many envs in one call;
+                              :func:`normals_batch` for many envs in one call (both from
+                              :mod:`slass_env.model.normals`, which the world draws with too);
     :func:`draw_uniforms`     the resampling uniforms of many envs in one call.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
 
 import numpy as np
 from numba import njit, typed
-from numba.np.random._constants import fi_double, ki_double, wi_double, ziggurat_nor_inv_r, ziggurat_nor_r
-from numba.np.random.generator_core import next_double, next_uint64
 
+from ..model.normals import _standard_normal, generator_list, normals_batch, standard_normals
 from .vmath import vexp, vlog
 
 
@@ -483,59 +482,6 @@ def gate_bounds(
 
 
 @njit(cache=True, error_model="numpy")
-def _zig_reject(bitgen, idx: int, rabs: int, x: float) -> tuple[bool, float]:  # pragma: no cover
-    """The ziggurat's rare branch (about 1 draw in 70): the tail beyond r (layer 0) or the
-    wedge test of layer ``idx``; ``(accepted, value)``, exactly numpy's (and numba's) steps."""
-    if idx == 0:
-        while True:
-            xx = -ziggurat_nor_inv_r * np.log1p(-next_double(bitgen))
-            yy = -np.log1p(-next_double(bitgen))
-            if yy + yy > xx * xx:
-                break
-        return True, (-(ziggurat_nor_r + xx) if (rabs >> 8) & 0x1 else ziggurat_nor_r + xx)
-    if (fi_double[idx - 1] - fi_double[idx]) * next_double(bitgen) + fi_double[idx] < np.exp(-0.5 * x * x):
-        return True, x
-    return False, 0.0
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _standard_normal(bitgen) -> float:  # pragma: no cover
-    """One ``Generator.standard_normal()`` from ``rng.bit_generator``: numpy's ziggurat
-    (``random_standard_normal``, as numba's ``Generator.standard_normal`` has it), the same
-    64-bit draws and the same numbers. Its fast path is written without a branch on the
-    random sign bit (a multiply by +-1, exact, -0.0 included): that mispredicted branch made
-    half the cost of numba's version."""
-    while True:
-        r = next_uint64(bitgen)
-        idx = r & 0xFF
-        r >>= 8
-        rabs = (r >> 1) & 0x000FFFFFFFFFFFFF
-        x = (1.0 - 2.0 * (r & 0x1)) * (rabs * wi_double[idx])
-        if rabs < ki_double[idx]:
-            return x
-        ok, v = _zig_reject(bitgen, idx, rabs, x)
-        if ok:
-            return v
-
-
-@njit(cache=True, error_model="numpy")
-def standard_normals(rng: np.random.Generator, out: np.ndarray) -> None:  # pragma: no cover
-    """``out[...] = rng.standard_normal(out.shape)`` (C order of a C-contiguous ``out``): the
-    very numbers and generator state numpy leaves, see :func:`_standard_normal`."""
-    flat = out.reshape(-1)
-    bitgen = rng.bit_generator
-    for i in range(flat.shape[0]):
-        flat[i] = _standard_normal(bitgen)
-
-
-@njit(cache=True, error_model="numpy")
-def normals_batch(rngs: typed.List, envs: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
-    """``out[j] = rngs[envs[j]].standard_normal(out[j].shape)`` for every j (one call for the batch)."""
-    for j in range(envs.shape[0]):
-        standard_normals(rngs[envs[j]], out[j])
-
-
-@njit(cache=True, error_model="numpy")
 def predict_particles(
     rng: np.random.Generator,
     robots: np.ndarray,
@@ -568,12 +514,6 @@ def predict_particles(
                     source[i, j, c] += _standard_normal(bitgen) * sigma_s
 
 
-def generator_list(rngs: Iterable[np.random.Generator]) -> typed.List:
-    """The generators as one ``numba.typed.List``, for :func:`predict_batch` and :func:`draw_uniforms`
-    (its items are the very generators: the kernels' draws advance them)."""
-    return typed.List(rngs)
-
-
 @njit(cache=True, error_model="numpy")
 def predict_batch(
     rngs: typed.List,
@@ -598,3 +538,21 @@ def draw_uniforms(rngs: typed.List, counts: np.ndarray, out: np.ndarray) -> None
         rng = rngs[n]
         for i in range(counts[n]):
             out[n, i] = rng.random()
+
+
+__all__ = [
+    "source_loglik",
+    "source_loglik_robust",
+    "normalise_rows",
+    "systematic_rows",
+    "rbpf_resample",
+    "moments",
+    "robot_moments",
+    "gate_bounds",
+    "predict_particles",
+    "predict_batch",
+    "draw_uniforms",
+    "standard_normals",
+    "normals_batch",
+    "generator_list",
+]

@@ -14,6 +14,7 @@ from .communication import heard_links
 from .config import SLASSConfig
 from .geometry import distances, num_pairs, pair_indices
 from .motion import unit_controls
+from .normals import TYPED_LIST_MIN_ENVS, generator_list, normals_batch
 from .scenario import Scenario
 
 
@@ -71,6 +72,7 @@ class BatchedWorld:
         self.cycle = np.zeros(n, dtype=np.int64)
         self.link_rngs: list[np.random.Generator | None] = [None] * n
         self.heard = np.ones((n, k, k), dtype=bool)
+        self._typed_rngs: dict[str, object] = {}  # "motion", "measurement": the generators as typed lists
         self.reset_envs(range(n), self.measurement_rngs, self.motion_rngs, scenarios, nlos_rngs)
 
     def reset_envs(
@@ -91,6 +93,9 @@ class BatchedWorld:
             self.scenarios[n] = sc
             self.measurement_rngs[n] = measurement_rngs[j]
             self.motion_rngs[n] = motion_rngs[j]
+            if self._typed_rngs:
+                self._typed_rngs["measurement"][n] = measurement_rngs[j]
+                self._typed_rngs["motion"][n] = motion_rngs[j]
             if cfg.nlos_probability > 0:
                 self.nlos_rngs[n] = measurement_rngs[j].spawn(1)[0] if nlos_rngs is None else nlos_rngs[j]
                 self.nlos_bias[n] = 0.0
@@ -136,13 +141,11 @@ class BatchedWorld:
         x_n = x_{n-1} + c + n, n ~ N(0, sigma_c^2 I) (:func:`~slass_env.model.motion.motion_step`),
         no error for a zero control (a stopped robot stays put).
         """
-        cfg, k = self.config, self.config.num_robots
+        cfg = self.config
         order = range(self.num_envs) if envs is None else envs
         idx = slice(None) if envs is None else np.asarray(envs, dtype=np.intp)
         controls = np.where(self.stopped[idx, :, None], 0.0, controls[idx])
-        noise = np.empty(controls.shape)
-        for j, n in enumerate(order):
-            noise[j] = self.motion_rngs[n].standard_normal((k, 2))
+        noise = self._normals("motion", order, controls.shape)
         noise *= np.sqrt(cfg.sigma_c2)
         noise *= np.any(controls != 0.0, axis=-1)[..., None]
         self.robot_positions[idx] = self.robot_positions[idx] + controls + noise
@@ -167,15 +170,32 @@ class BatchedWorld:
         order = range(self.num_envs) if envs is None else envs
         idx = slice(None) if envs is None else np.asarray(envs, dtype=np.intp)
         k, p = self.config.num_robots, num_pairs(self.config.num_robots)
-        noise = np.empty((len(order), k + p))
-        for j, n in enumerate(order):
-            self.measurement_rngs[n].standard_normal(out=noise[j])
+        noise = self._normals("measurement", order, (len(order), k + p))
         r = np.concatenate([self.distances_to_source()[idx], self.pair_distances()[idx]], axis=1)
         mean, var = self.range_model.mean_variance(r)
         z = mean + np.sqrt(var) * noise
         if self.config.nlos_probability > 0:
             z += self._nlos_biases(order, idx)
         return z[:, :k], z[:, k:]
+
+    def _normals(self, stream: str, order: Sequence[int], shape: tuple) -> np.ndarray:
+        """``shape`` standard normals, row j from the ``stream`` ("motion", "measurement")
+        generator of env ``order[j]``: ``rng.standard_normal(shape[1:])``'s numbers, from
+        :func:`~slass_env.model.normals.normals_batch` in one call for many envs."""
+        rngs = self.motion_rngs if stream == "motion" else self.measurement_rngs
+        out = np.empty(shape)
+        if len(order) < TYPED_LIST_MIN_ENVS:
+            for j, n in enumerate(order):
+                rngs[n].standard_normal(out=out[j])
+            return out
+        if not self._typed_rngs:
+            self._typed_rngs = {"motion": generator_list(self.motion_rngs),
+                                "measurement": generator_list(self.measurement_rngs)}  # fmt: skip
+        normals_batch(self._typed_rngs[stream], np.asarray(order, dtype=np.intp), out)
+        return out
+
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "_typed_rngs": {}}  # a typed list does not pickle (rebuilt on use)
 
     def _nlos_biases(self, order: Sequence[int], idx) -> np.ndarray:
         """(n, K + P) this cycle's NLOS biases of the listed envs (also kept in ``nlos_bias``):
