@@ -28,40 +28,46 @@ from numba.np.random.generator_core import next_double, next_uint64
 TYPED_LIST_MIN_ENVS = 8
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _zig_layer(r: int) -> tuple[int, int, float]:  # pragma: no cover
+    """A 64-bit draw as the ziggurat reads it: ``(layer, |mantissa|, candidate)``; the
+    candidate's sign is a multiply by +-1 (exact, -0.0 included), not a branch on the
+    random sign bit: that mispredicted branch made half the cost of numba's version."""
+    idx = r & 0xFF
+    r >>= 8
+    rabs = (r >> 1) & 0x000FFFFFFFFFFFFF
+    return idx, rabs, (1.0 - 2.0 * (r & 0x1)) * (rabs * wi_double[idx])
+
+
 @njit(cache=True, error_model="numpy")
-def _zig_reject(bitgen, idx: int, rabs: int, x: float) -> tuple[bool, float]:  # pragma: no cover
-    """The ziggurat's rare branch (about 1 draw in 70): the tail beyond r (layer 0) or the
-    wedge test of layer ``idx``; ``(accepted, value)``, exactly numpy's (and numba's) steps."""
-    if idx == 0:
-        while True:
-            xx = -ziggurat_nor_inv_r * np.log1p(-next_double(bitgen))
-            yy = -np.log1p(-next_double(bitgen))
-            if yy + yy > xx * xx:
-                break
-        return True, (-(ziggurat_nor_r + xx) if (rabs >> 8) & 0x1 else ziggurat_nor_r + xx)
-    if (fi_double[idx - 1] - fi_double[idx]) * next_double(bitgen) + fi_double[idx] < np.exp(-0.5 * x * x):
-        return True, x
-    return False, 0.0
+def _zig_slow(bitgen, idx: int, rabs: int, x: float) -> float:  # pragma: no cover
+    """The ziggurat's rare branch (about 1 draw in 70), out of line: the tail beyond r
+    (layer 0) or the wedge test of layer ``idx``, and fresh draws until one is accepted;
+    exactly numpy's (and numba's) steps."""
+    while True:
+        if idx == 0:
+            while True:
+                xx = -ziggurat_nor_inv_r * np.log1p(-next_double(bitgen))
+                yy = -np.log1p(-next_double(bitgen))
+                if yy + yy > xx * xx:
+                    break
+            return -(ziggurat_nor_r + xx) if (rabs >> 8) & 0x1 else ziggurat_nor_r + xx
+        if (fi_double[idx - 1] - fi_double[idx]) * next_double(bitgen) + fi_double[idx] < np.exp(-0.5 * x * x):
+            return x
+        idx, rabs, x = _zig_layer(next_uint64(bitgen))
+        if rabs < ki_double[idx]:
+            return x
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _standard_normal(bitgen) -> float:  # pragma: no cover
     """One ``Generator.standard_normal()`` from ``rng.bit_generator``: numpy's ziggurat
     (``random_standard_normal``, as numba's ``Generator.standard_normal`` has it), the same
-    64-bit draws and the same numbers. Its fast path is written without a branch on the
-    random sign bit (a multiply by +-1, exact, -0.0 included): that mispredicted branch made
-    half the cost of numba's version."""
-    while True:
-        r = next_uint64(bitgen)
-        idx = r & 0xFF
-        r >>= 8
-        rabs = (r >> 1) & 0x000FFFFFFFFFFFFF
-        x = (1.0 - 2.0 * (r & 0x1)) * (rabs * wi_double[idx])
-        if rabs < ki_double[idx]:
-            return x
-        ok, v = _zig_reject(bitgen, idx, rabs, x)
-        if ok:
-            return v
+    64-bit draws and the same numbers; the fast path inline, the rest in :func:`_zig_slow`."""
+    idx, rabs, x = _zig_layer(next_uint64(bitgen))
+    if rabs < ki_double[idx]:
+        return x
+    return _zig_slow(bitgen, idx, rabs, x)
 
 
 @njit(cache=True, error_model="numpy")
