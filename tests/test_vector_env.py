@@ -302,3 +302,15 @@ def test_vector_env_prints_the_single_envs_observation_table():
     single = gym.make("SLASS-v0", **SMALL)
     assert envs.observation_table() == single.unwrapped.observation_table()
     assert "time_left" in envs.observation_table()
+
+
+def test_filter_info_is_the_health_record():
+    """info["filter"] holds every field of the filter's FilterHealth record, in its order."""
+    env = gym.make("SLASS-v0", num_robots=2, **SMALL)
+    env.reset(seed=0)
+    for _ in range(3):
+        info = env.step(env.action_space.sample())[4]
+    assert list(info["filter"]) == [k for k in env.unwrapped.belief.health.as_dict() if k != "last_gated"] + [
+        "last_gated"
+    ]
+    assert info["filter"] == env.unwrapped.belief.health.as_dict()

@@ -23,8 +23,8 @@ def _masked(value: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return out
 
 
-def _add(out: dict, key: str, value: np.ndarray, mask: np.ndarray) -> None:
-    out[key] = value if mask.all() else _masked(value, mask)
+def _add(out: dict, key: str, value: np.ndarray, mask: np.ndarray, full: bool) -> None:
+    out[key] = value if full else _masked(value, mask)
     out["_" + key] = mask.copy()
 
 
@@ -36,16 +36,17 @@ def vector_info(infos: dict, mask: np.ndarray) -> dict:
     envs' infos; ``is_success`` is present for the masked envs whose episode has ended.
     """
     out: dict = {}
+    full = bool(mask.all())
     for key, value in infos.items():
         if key == "done":
             continue
         if key == "filter":
             sub: dict = {}
             for fkey, fvalue in value.items():
-                _add(sub, fkey, fvalue, mask)
+                _add(sub, fkey, fvalue, mask, full)
             out["filter"], out["_filter"] = sub, mask.copy()
             continue
-        _add(out, key, np.asarray(value, dtype=SCALAR_DTYPES.get(key)), mask)
+        _add(out, key, np.asarray(value, dtype=SCALAR_DTYPES.get(key)), mask, full)
     ended = mask & infos["done"]
     if ended.any():
         out["is_success"] = np.where(ended, infos["success"], False)

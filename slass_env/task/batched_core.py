@@ -44,6 +44,17 @@ class BatchedOutcome:
     truncated: np.ndarray
 
 
+#: The counters of :class:`~slass_env.belief.health.FilterHealth` in ``info["filter"]`` (as ``as_dict``).
+HEALTH_COUNTS = (
+    "gated_ranges",
+    "weight_resets",
+    "robot_resamples",
+    "source_resamples",
+    "recoveries",
+    "recovery_streak",
+)
+
+
 def check_env_options(config: SLASSConfig, options: Sequence[dict | None], envs: Sequence[int]) -> None:
     """``ValueError`` naming the env and the option for the first bad one of ``options[j]`` (env ``envs[j]``)."""
     for n, opts in zip(envs, options):
@@ -265,10 +276,11 @@ class BatchedCore:
         """
         w = self.world
         r_mean, _, s_mean, _ = self.estimates()
-        health = [h.as_dict() for h in self.belief.healths]
-        filt = {key: np.array([h[key] for h in health], dtype=np.int64) for key in health[0] if key != "last_gated"}
+        healths = self.belief.healths
+        counts = np.array([[getattr(h, key) for key in HEALTH_COUNTS] for h in healths], dtype=np.int64)
+        filt = {key: counts[:, j] for j, key in enumerate(HEALTH_COUNTS)}  # FilterHealth.as_dict's, as arrays
         gated = np.empty(self.num_envs, dtype=object)
-        gated[:] = [h["last_gated"] for h in health]
+        gated[:] = [list(h.last_gated) for h in healths]
         filt["last_gated"] = gated
         out = {
             "cycle": w.cycle.copy(),
