@@ -36,6 +36,13 @@ def test_source_loglik_equals_twin(k, alpha0, alpha):
     accumulate_range_loglik(a, sx, sy, rx, ry, z, keep, RangeModel(alpha0, alpha, 0.1, 0.01))
     twins.source_loglik(b, sx, sy, rx, ry, z, keep, 4, alpha0, alpha, 0.1, 0.01)
     np.testing.assert_allclose(a, b, rtol=RTOL, atol=1e-12)
+    # from zero, whatever the array held: the same as on a zeroed array
+    c, d = np.full(sx.shape, np.nan), np.zeros(sx.shape)
+    accumulate_range_loglik(c, sx, sy, rx, ry, z, keep, RangeModel(alpha0, alpha, 0.1, 0.01), None, True)
+    accumulate_range_loglik(d, sx, sy, rx, ry, z, keep, RangeModel(alpha0, alpha, 0.1, 0.01))
+    np.testing.assert_array_equal(c, d)
+    twins.source_loglik(b, sx, sy, rx, ry, z, keep, 4, alpha0, alpha, 0.1, 0.01, True)
+    np.testing.assert_allclose(c, b, rtol=RTOL, atol=1e-12)
 
 
 @pytest.mark.parametrize("k", [1, 2, 3])
@@ -53,6 +60,12 @@ def test_source_loglik_robust_equals_twin(k, eps, b):
     twins.source_loglik_robust(b_, sx, sy, rx, ry, z, keep, 4, 0.5, 1.1, 0.1, 0.01, eps, b)
     assert np.all(np.isfinite(a))
     np.testing.assert_allclose(a, b_, rtol=1e-11, atol=1e-11)
+    c, d = np.full(sx.shape, np.nan), np.zeros(sx.shape)
+    accumulate_range_loglik(c, sx, sy, rx, ry, z, keep, model, RobustLikelihood(eps, b), True)
+    accumulate_range_loglik(d, sx, sy, rx, ry, z, keep, model, RobustLikelihood(eps, b))
+    np.testing.assert_array_equal(c, d)
+    twins.source_loglik_robust(b_, sx, sy, rx, ry, z, keep, 4, 0.5, 1.1, 0.1, 0.01, eps, b, True)
+    np.testing.assert_allclose(c, b_, rtol=1e-11, atol=1e-11)
 
 
 def test_source_loglik_falls_back_when_the_variances_product_overflows():
@@ -121,8 +134,12 @@ def test_rbpf_resample_equals_twin():
     new_robots, new_robots_twin = np.empty_like(robots), np.empty_like(robots)
     est = [np.empty((n, 2)), np.empty((n, 2, 2)), np.empty((n, 2)), np.empty((n, 2, 2))]
     w = 1.0 / (m_r * m_s)
-    kernels.rbpf_resample(w_s, u_s, do_s, old, new, a, robots, new_robots, w, est[0], est[1])
-    twins.rbpf_resample(w_s, u_s, do_s, old, new_twin, a, robots, new_robots_twin, w, est[2], est[3])
+    log_ws, log_ws_twin = np.zeros((n, m_r, m_s)), np.zeros((n, m_r, m_s))
+    kernels.rbpf_resample(w_s, u_s, do_s, old, new, a, robots, new_robots, w, est[0], est[1], log_ws, -np.log(m_s))
+    twins.rbpf_resample(w_s, u_s, do_s, old, new_twin, a, robots, new_robots_twin, w, est[2], est[3], log_ws_twin,
+                        -np.log(m_s))  # fmt: skip
+    np.testing.assert_array_equal(log_ws, log_ws_twin)
+    np.testing.assert_array_equal(log_ws, -np.log(m_s))
     np.testing.assert_array_equal(new, new_twin)
     np.testing.assert_allclose(est[0], est[2], rtol=1e-12)
     np.testing.assert_allclose(est[1], est[3], rtol=1e-10)

@@ -49,6 +49,7 @@ def source_loglik(
     alpha: float,
     sigma_z2: float,
     floor: float,
+    zero: bool = False,
 ) -> None:  # pragma: no cover
     """``acc[r, j] -= sum_k (log var + (z_k - mean)^2 / var)`` over the kept robots (eq. 1).
 
@@ -56,7 +57,8 @@ def source_loglik(
     ``rx, ry (R, K)`` the robot positions the row is conditioned on; ``z, keep (E, K)`` the
     env's ranges and gate mask. One log per particle, of the product of its K variances
     (vectorised, :func:`~slass_env.belief.vmath.vlog`); a row whose products leave
-    [1e-300, 1e300] takes one ``math.log`` per variance instead.
+    [1e-300, 1e300] takes one ``math.log`` per variance instead. With ``zero``, each row
+    of ``acc`` starts from 0 (set as the row is reached: no separate pass over ``acc``).
     """
     n_rows, n_src = acc.shape
     n_rob = rx.shape[1]
@@ -65,6 +67,9 @@ def source_loglik(
         e = r // rows_per_env
         for j in range(n_src):
             prod[j] = 1.0
+        if zero:
+            for j in range(n_src):
+                acc[r, j] = 0.0
         for k in range(n_rob):
             if not keep[e, k]:
                 continue
@@ -155,17 +160,21 @@ def source_loglik_robust(
     floor: float,
     eps: float,
     outlier_range: float,
+    zero: bool = False,
 ) -> None:  # pragma: no cover
     """:func:`source_loglik` with the robust likelihood: ``acc[r, j] -= sum_k kept terms``,
     ``terms = -2 log p(z_k | dist) - log 2 pi`` of the Gaussian / NLOS-outlier mixture
     (:class:`~slass_env.belief.likelihood.RobustLikelihood`; eps the outlier weight, the
-    outliers' bias uniform on [0, outlier_range])."""
+    outliers' bias uniform on [0, outlier_range]); ``zero`` as :func:`source_loglik`'s."""
     n_rows, n_src = acc.shape
     n_rob = rx.shape[1]
     log_1m_eps = math.log1p(-eps)
     log_eps = math.log(eps) if eps > 0 else -np.inf
     for r in range(n_rows):
         e = r // rows_per_env
+        if zero:
+            for j in range(n_src):
+                acc[r, j] = 0.0
         for k in range(n_rob):
             if not keep[e, k]:
                 continue
@@ -264,6 +273,8 @@ def rbpf_resample(
     w: float,
     mean: np.ndarray,
     cov: np.ndarray,
+    log_ws: np.ndarray,
+    log_s: float,
 ) -> None:  # pragma: no cover
     """The RBPF's source level within each new robot particle, and one gather (section III).
 
@@ -275,7 +286,8 @@ def rbpf_resample(
     particles ``robots (N, M_r, K, 2)`` are gathered into ``new_robots``. With ``w > 0``
     (every particle of every env now has the joint weight w), the source estimate of the
     new particles goes to ``mean (N, 2)``, ``cov (N, 2, 2)`` in the same pass (sums about an
-    old particle of the env, so that the covariance keeps its digits).
+    old particle of the env, so that the covariance keeps its digits), and the source log
+    weights ``log_ws (N, M_r, M_s)`` are set to ``log_s`` (-log M_s) as the rows are written.
     """
     n_env, m_r = a.shape
     m_s = w_s.shape[2]
@@ -301,6 +313,9 @@ def rbpf_resample(
                 new[0, n, i, j] = x
                 new[1, n, i, j] = y
                 sums = _add_moments(sums, x - x0, y - y0)
+            if w > 0.0:
+                for j in range(m_s):
+                    log_ws[n, i, j] = log_s
         if w > 0.0:
             _equal_weight_moments(x0, y0, sums, m_r * m_s, w, mean[n], cov[n])
 

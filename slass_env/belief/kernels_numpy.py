@@ -31,9 +31,12 @@ def source_loglik(
     alpha: float,
     sigma_z2: float,
     floor: float,
+    zero: bool = False,
 ) -> None:
-    """``acc -= sum_k kept (log var + (z_k - mean)^2 / var)`` (eq. 1), as
-    :func:`slass_env.belief.likelihood.accumulate_range_loglik` (:func:`kernels.source_loglik`)."""
+    """``acc -= sum_k kept (log var + (z_k - mean)^2 / var)`` (eq. 1), from ``acc = 0`` with
+    ``zero``, as :func:`slass_env.belief.likelihood.accumulate_range_loglik` (:func:`kernels.source_loglik`)."""
+    if zero:
+        acc[...] = 0.0
     model = RangeModel(alpha0, alpha, sigma_z2, floor)
     env = np.arange(acc.shape[0]) // rows_per_env
     for k in range(rx.shape[1]):
@@ -58,9 +61,13 @@ def source_loglik_robust(
     floor: float,
     eps: float,
     outlier_range: float,
+    zero: bool = False,
 ) -> None:
     """``acc -= sum_k kept (-2 log p(z_k | dist) - log 2 pi)`` of the robust likelihood
-    (:func:`~slass_env.belief.likelihood.robust_range_terms`), as :func:`kernels.source_loglik_robust`."""
+    (:func:`~slass_env.belief.likelihood.robust_range_terms`), from ``acc = 0`` with ``zero``,
+    as :func:`kernels.source_loglik_robust`."""
+    if zero:
+        acc[...] = 0.0
     model = RangeModel(alpha0, alpha, sigma_z2, floor)
     robust = RobustLikelihood(eps, outlier_range)
     env = np.arange(acc.shape[0]) // rows_per_env
@@ -99,9 +106,11 @@ def rbpf_resample(
     w: float,
     mean: np.ndarray,
     cov: np.ndarray,
+    log_ws: np.ndarray,
+    log_s: float,
 ) -> None:
     """Each new row's source set, then one gather, and the estimate of the new particles
-    of weight ``w`` when ``w > 0`` (:func:`kernels.rbpf_resample`)."""
+    of weight ``w`` and their log weights ``log_s`` when ``w > 0`` (:func:`kernels.rbpf_resample`)."""
     n_env, m_r = a.shape
     new_robots[...] = np.take_along_axis(robots, a[:, :, None, None], axis=1)
     m_s = w_s.shape[2]
@@ -114,6 +123,7 @@ def rbpf_resample(
     envs = np.arange(n_env)[:, None, None]
     new[...] = old[:, envs, a[:, :, None], b]
     if w > 0:
+        log_ws[...] = log_s
         for e in range(n_env):
             pts = new[:, e].reshape(2, -1).T
             mean[e], cov[e] = weighted_mean_cov(pts, np.full(pts.shape[0], w))

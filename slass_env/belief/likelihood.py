@@ -135,8 +135,10 @@ def accumulate_range_loglik(
     keep: np.ndarray,
     model: RangeModel,
     robust: RobustLikelihood | None = None,
+    zero: bool = False,
 ) -> None:
-    """``acc -= sum_k (log var + (z_k - mean)^2 / var)`` over the kept robots (eq. 1), in place.
+    """``acc -= sum_k (log var + (z_k - mean)^2 / var)`` over the kept robots (eq. 1), in place
+    (``zero``: from ``acc = 0``, whatever it held, set row by row in the same pass).
 
     The filters' hot loop, for a batch of E envs: ``acc, sx, sy (R, S)`` are R rows of
     hypothesised source coordinates, the rows of env e being ``e * R/E ... (e + 1) * R/E - 1``;
@@ -150,9 +152,9 @@ def accumulate_range_loglik(
     rpe = acc.shape[0] // z.shape[0]
     args = (acc, sx, sy, rx, ry, z, keep, rpe, model.alpha0, model.alpha, model.sigma_z2, model.variance_floor)
     if robust is None:
-        kernels.source_loglik(*args)
+        kernels.source_loglik(*args, zero)
     else:
-        kernels.source_loglik_robust(*args, robust.weight, robust.outlier_range)
+        kernels.source_loglik_robust(*args, robust.weight, robust.outlier_range, zero)
 
 
 def pair_log_likelihood(

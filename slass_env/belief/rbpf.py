@@ -67,11 +67,10 @@ class BatchedRBPF(BatchedParticleBelief):
         model, rp = self.range_model, self._robot_particles
         keep_src, keep_rr = self._gate(z_src, z_rr)
         # source -> robot ranges over every (env, robot particle) row of M_s source particles
-        acc = self._scratch("acc", (n * m_r, m_s))
-        acc.fill(0.0)
+        acc = self._scratch("acc", (n * m_r, m_s))  # zeroed by the pass, row by row
         sx, sy = self._source[0].reshape(n * m_r, m_s), self._source[1].reshape(n * m_r, m_s)
         rx, ry = rp[..., 0].reshape(n * m_r, k), rp[..., 1].reshape(n * m_r, k)
-        accumulate_range_loglik(acc, sx, sy, rx, ry, z_src, keep_src, model, self.robust)
+        accumulate_range_loglik(acc, sx, sy, rx, ry, z_src, keep_src, model, self.robust, True)
         # robot -> robot ranges, (N, M_r)
         ll_rr = np.ascontiguousarray(
             np.broadcast_to(pair_log_likelihood(z_rr, rp, self._pairs, keep_rr, model, self.robust), (n, m_r))
@@ -123,9 +122,9 @@ class BatchedRBPF(BatchedParticleBelief):
             a[do_r] = sub
         if do_r.any():
             self.log_robot_weights[do_r] = -np.log(m_r)
-        if thr >= 1.0:
+        log_s = -np.log(m_s)
+        if thr >= 1.0:  # the source log weights (a fresh array of this cycle's _weight) become log_s in the gather
             do_s = np.ones((n, m_r), dtype=bool)
-            self.log_source_weights.fill(-np.log(m_s))  # a fresh array of this cycle's _weight
         else:
             self.log_source_weights = np.take_along_axis(self.log_source_weights, a[:, :, None], axis=1)
             do_s = effective_sample_size(np.take_along_axis(self._lin_source, a[:, :, None], axis=1)) < thr * m_s
@@ -135,10 +134,9 @@ class BatchedRBPF(BatchedParticleBelief):
         if do_r.any() or do_s.any():
             new, robots = self._spare("store", self._source), self._spare("robots", self._robot_particles)
             # every env resampled both levels: all weights are equal, the estimate comes with the gather
-            log_w = self.log_robot_weights[0, 0], self.log_source_weights[0, 0, 0]
-            w = math.exp(log_w[0]) * math.exp(log_w[1]) if thr >= 1.0 else 0.0  # exactly as kernels.moments
+            w = math.exp(self.log_robot_weights[0, 0]) * math.exp(log_s) if thr >= 1.0 else 0.0  # as kernels.moments
             mean, cov = np.empty((n, 2)), np.empty((n, 2, 2))
-            args = (self._source, new, a, self._robot_particles, robots, w, mean, cov)
+            args = (self._source, new, a, self._robot_particles, robots, w, mean, cov, self.log_source_weights, log_s)
             kernels.rbpf_resample(self._lin_source, u_s, do_s, *args)
             self._source, self._robot_particles = new, robots
             if w > 0:
