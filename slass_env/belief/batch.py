@@ -24,7 +24,7 @@ from ..model.config import SLASSConfig
 from ..model.geometry import num_pairs, pair_indices
 from ..model.normals import TYPED_LIST_MIN_ENVS
 from . import kernels, recovery
-from .health import FilterHealth
+from .health import COUNTS, FilterHealth, HealthTable
 from .likelihood import RobustLikelihood, gate_ranges
 from .resampling import effective_sample_size
 from .stopping import stop_probability_xy
@@ -79,7 +79,9 @@ class BatchedParticleBelief(ABC):
         r, s = self._source_sets()
         self.num_source_particles = s
         self.rngs: list[np.random.Generator] = list(rngs)
-        self.healths: list[FilterHealth] = [FilterHealth() for _ in range(n)]
+        #: the envs' records, views of the rows of ``health_table`` (counted with array operations)
+        self.health_table = HealthTable(n)
+        self.healths: list[FilterHealth] = self.health_table.records()
         self._robot_particles = np.empty((n, m_r, k, 2))
         self._source = self._empty_store(n, r, s)
         self.log_robot_weights = np.empty((n, m_r))
@@ -145,7 +147,10 @@ class BatchedParticleBelief(ABC):
             self.rngs[n] = rngs[j]
             if self._typed_rngs is not None:
                 self._typed_rngs[n] = rngs[j]
-            self.healths[n] = FilterHealth()
+            self.healths[n]._detach()  # the old record keeps its episode's numbers
+            self.health_table.counts[n] = 0
+            self.health_table.last_gated[n] = []
+            self.healths[n] = FilterHealth._view(self.health_table, n)
             self._robot_particles[n] = robot_starts[j]
             self._init_source(n)
             self.log_robot_weights[n] = -np.log(m_r)
@@ -248,8 +253,7 @@ class BatchedParticleBelief(ABC):
 
     def _gate(self, z_src: np.ndarray, z_rr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The outlier gate of this cycle (:func:`~slass_env.belief.likelihood.gate_ranges`)."""
-        for h in self.healths:
-            h.last_gated = []
+        self.health_table.clear_gated()
         cfg = self.config
         rp = self._robot_particles
         if self.observed is None:
@@ -324,14 +328,13 @@ class BatchedParticleBelief(ABC):
             lin[n] = np.exp(old[n])
 
     def _count_resets(self, reset: np.ndarray) -> None:
-        for n in np.flatnonzero(reset):
-            self.healths[n].weight_resets += 1
+        self.health_table.counts[:, COUNTS.index("weight_resets")] += np.asarray(reset, dtype=bool)
 
     def _count_resamples(self, robot: np.ndarray, source: np.ndarray) -> None:
         """Add to each env's record: ``robot[n]`` robot-level and ``source[n]`` source-set resamplings."""
-        for h, r, s in zip(self.healths, robot.tolist(), np.asarray(source).tolist()):
-            h.robot_resamples += int(r)
-            h.source_resamples += int(s)
+        counts = self.health_table.counts
+        counts[:, COUNTS.index("robot_resamples")] += np.asarray(robot, dtype=np.int64)
+        counts[:, COUNTS.index("source_resamples")] += np.asarray(source, dtype=np.int64)
 
     # ----------------------------------------------------------------- sub-batches
     def _subset(self, envs: Sequence[int]) -> BatchedParticleBelief:
@@ -341,7 +344,8 @@ class BatchedParticleBelief(ABC):
         sub.__dict__.update(self.__dict__)
         sub.num_envs = len(envs)
         sub.rngs = [self.rngs[n] for n in envs]
-        sub.healths = [self.healths[n] for n in envs]
+        sub.health_table = self.health_table.take(envs)
+        sub.healths = sub.health_table.records()
         sub._typed_rngs = None
         sub._work = {}
         for name in ("_robot_particles", "log_robot_weights", "log_source_weights", "_lin_robot", "_lin_source"):
@@ -355,6 +359,7 @@ class BatchedParticleBelief(ABC):
         for name in ("_robot_particles", "log_robot_weights", "log_source_weights", "_lin_robot", "_lin_source"):
             getattr(self, name)[envs] = getattr(sub, name)
         self._source[self._store_index(envs)] = sub._source
+        self.health_table.put(envs, sub.health_table)
         self._estimates = {}
 
     def _store_index(self, envs: list[int]):

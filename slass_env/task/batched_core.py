@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..belief.decentralised import BatchedDecentralisedRBPF
+from ..belief.health import COUNTS as HEALTH_COUNTS
 from ..belief.registry import batched_belief_class
 from ..model.config import SLASSConfig
 from ..model.episode import check_options, draw_scenario
@@ -42,17 +43,6 @@ class BatchedOutcome:
     robot_rewards: np.ndarray
     terminated: np.ndarray
     truncated: np.ndarray
-
-
-#: The counters of :class:`~slass_env.belief.health.FilterHealth` in ``info["filter"]`` (as ``as_dict``).
-HEALTH_COUNTS = (
-    "gated_ranges",
-    "weight_resets",
-    "robot_resamples",
-    "source_resamples",
-    "recoveries",
-    "recovery_streak",
-)
 
 
 def check_env_options(config: SLASSConfig, options: Sequence[dict | None], envs: Sequence[int]) -> None:
@@ -276,11 +266,16 @@ class BatchedCore:
         """
         w = self.world
         r_mean, _, s_mean, _ = self.estimates()
-        healths = self.belief.healths
-        counts = np.array([[getattr(h, key) for key in HEALTH_COUNTS] for h in healths], dtype=np.int64)
+        table = getattr(self.belief, "health_table", None)  # the records as arrays, or one record per env
+        if table is not None:
+            counts, gated_lists = table.counts.copy(), table.last_gated
+        else:
+            healths = self.belief.healths
+            counts = np.array([[getattr(h, key) for key in HEALTH_COUNTS] for h in healths], dtype=np.int64)
+            gated_lists = [h.last_gated for h in healths]
         filt = {key: counts[:, j] for j, key in enumerate(HEALTH_COUNTS)}  # FilterHealth.as_dict's, as arrays
         gated = np.empty(self.num_envs, dtype=object)
-        gated[:] = [list(h.last_gated) for h in healths]
+        gated[:] = [list(g) for g in gated_lists]
         filt["last_gated"] = gated
         out = {
             "cycle": w.cycle.copy(),
