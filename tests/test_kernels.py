@@ -311,3 +311,24 @@ def test_gate_bounds_equal_twin(k):
     twins.gate_bounds(robots, k1, k2, 0.0, 0.0, 150.0, 150.0, got[2], got[3])
     np.testing.assert_allclose(got[0], got[2], rtol=1e-14)
     np.testing.assert_allclose(got[1], got[3], rtol=1e-14)
+
+
+def test_gate_corner_distance_is_the_largest_hypot_even_for_near_ties():
+    """The kernel's shortcut (hypot only near the largest squared distance) gives exactly the
+    plain maximum of math.hypot, with many particles within an ulp of one another."""
+    import math
+
+    rng = np.random.default_rng(5)
+    theta = rng.uniform(0.68, 0.89, (4, 200))  # on a circle about the far corner (150, 150): near ties
+    radius = 120.0 * (1.0 + rng.integers(-3, 4, (4, 200)) * 2.0**-52)
+    robots = np.stack([150.0 - radius * np.cos(theta), 150.0 - radius * np.sin(theta)], axis=-1)[:, :, None, :]
+    robots = np.concatenate([robots, rng.normal(75, 40, (4, 200, 1, 2))], axis=2)
+    k1, k2 = np.array([0]), np.array([1])
+    r_src, r_rr = np.empty((4, 2)), np.empty((4, 1))
+    kernels.gate_bounds(robots, k1, k2, 0.0, 0.0, 150.0, 150.0, r_src, r_rr)
+    for n in range(4):
+        for k in range(2):
+            plain = max(
+                math.hypot(max(abs(x), abs(x - 150.0)), max(abs(y), abs(y - 150.0))) for x, y in robots[n, :, k]
+            )
+            assert r_src[n, k] == plain

@@ -464,6 +464,12 @@ def robot_moments(points: np.ndarray, log_w: np.ndarray, mean: np.ndarray, cov: 
             cov[e, k, 1, 1] = cyy
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _corner_offsets(x, y, x0, y0, x1, y1):  # pragma: no cover
+    """The offsets of (x, y) to the farthest corner of the area, per axis."""
+    return max(abs(x - x0), abs(x - x1)), max(abs(y - y0), abs(y - y1))
+
+
 @njit(cache=True, error_model="numpy")
 def gate_bounds(
     robots: np.ndarray,
@@ -478,14 +484,25 @@ def gate_bounds(
 ) -> None:  # pragma: no cover
     """The outlier gate's largest plausible distances of N envs, over the robot particles
     ``robots (N, M_r, K, 2)``: ``r_src (N, K)`` from each robot to the farthest corner of
-    the area (x0, y0, x1, y1), ``r_rr (N, P)`` between the robots of each pair (k1, k2)."""
+    the area (x0, y0, x1, y1), ``r_rr (N, P)`` between the robots of each pair (k1, k2).
+
+    The corner distance is the largest ``math.hypot`` over the particles, taken only over
+    those whose squared distance (a vectorised pass) is within a relative 1e-9 of the
+    largest: the particle of the largest hypot is always among them (both are within a few
+    ulp of the true distance), so the result is the plain loop's, at M_r / (a few) calls."""
     n_env, m_r, n_rob, _ = robots.shape
     for n in range(n_env):
         for k in range(n_rob):
+            s_top = 0.0
+            for i in range(m_r):
+                dx, dy = _corner_offsets(robots[n, i, k, 0], robots[n, i, k, 1], x0, y0, x1, y1)
+                s_top = max(s_top, dx * dx + dy * dy)
+            near = s_top * (1.0 - 1e-9)
             top = 0.0
             for i in range(m_r):
-                x, y = robots[n, i, k, 0], robots[n, i, k, 1]
-                top = max(top, math.hypot(max(abs(x - x0), abs(x - x1)), max(abs(y - y0), abs(y - y1))))
+                dx, dy = _corner_offsets(robots[n, i, k, 0], robots[n, i, k, 1], x0, y0, x1, y1)
+                if dx * dx + dy * dy >= near:
+                    top = max(top, math.hypot(dx, dy))
             r_src[n, k] = top
         for p in range(k1.shape[0]):
             top = 0.0
