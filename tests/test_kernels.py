@@ -36,6 +36,13 @@ def test_source_loglik_equals_twin(k, alpha0, alpha):
     accumulate_range_loglik(a, sx, sy, rx, ry, z, keep, RangeModel(alpha0, alpha, 0.1, 0.01))
     twins.source_loglik(b, sx, sy, rx, ry, z, keep, 4, alpha0, alpha, 0.1, 0.01)
     np.testing.assert_allclose(a, b, rtol=RTOL, atol=1e-12)
+    # from zero, whatever the array held: the same as on a zeroed array
+    c, d = np.full(sx.shape, np.nan), np.zeros(sx.shape)
+    accumulate_range_loglik(c, sx, sy, rx, ry, z, keep, RangeModel(alpha0, alpha, 0.1, 0.01), None, True)
+    accumulate_range_loglik(d, sx, sy, rx, ry, z, keep, RangeModel(alpha0, alpha, 0.1, 0.01))
+    np.testing.assert_array_equal(c, d)
+    twins.source_loglik(b, sx, sy, rx, ry, z, keep, 4, alpha0, alpha, 0.1, 0.01, True)
+    np.testing.assert_allclose(c, b, rtol=RTOL, atol=1e-12)
 
 
 @pytest.mark.parametrize("k", [1, 2, 3])
@@ -53,6 +60,12 @@ def test_source_loglik_robust_equals_twin(k, eps, b):
     twins.source_loglik_robust(b_, sx, sy, rx, ry, z, keep, 4, 0.5, 1.1, 0.1, 0.01, eps, b)
     assert np.all(np.isfinite(a))
     np.testing.assert_allclose(a, b_, rtol=1e-11, atol=1e-11)
+    c, d = np.full(sx.shape, np.nan), np.zeros(sx.shape)
+    accumulate_range_loglik(c, sx, sy, rx, ry, z, keep, model, RobustLikelihood(eps, b), True)
+    accumulate_range_loglik(d, sx, sy, rx, ry, z, keep, model, RobustLikelihood(eps, b))
+    np.testing.assert_array_equal(c, d)
+    twins.source_loglik_robust(b_, sx, sy, rx, ry, z, keep, 4, 0.5, 1.1, 0.1, 0.01, eps, b, True)
+    np.testing.assert_allclose(c, b_, rtol=1e-11, atol=1e-11)
 
 
 def test_source_loglik_falls_back_when_the_variances_product_overflows():
@@ -121,8 +134,12 @@ def test_rbpf_resample_equals_twin():
     new_robots, new_robots_twin = np.empty_like(robots), np.empty_like(robots)
     est = [np.empty((n, 2)), np.empty((n, 2, 2)), np.empty((n, 2)), np.empty((n, 2, 2))]
     w = 1.0 / (m_r * m_s)
-    kernels.rbpf_resample(w_s, u_s, do_s, old, new, a, robots, new_robots, w, est[0], est[1])
-    twins.rbpf_resample(w_s, u_s, do_s, old, new_twin, a, robots, new_robots_twin, w, est[2], est[3])
+    log_ws, log_ws_twin = np.zeros((n, m_r, m_s)), np.zeros((n, m_r, m_s))
+    kernels.rbpf_resample(w_s, u_s, do_s, old, new, a, robots, new_robots, w, est[0], est[1], log_ws, -np.log(m_s))
+    twins.rbpf_resample(w_s, u_s, do_s, old, new_twin, a, robots, new_robots_twin, w, est[2], est[3], log_ws_twin,
+                        -np.log(m_s))  # fmt: skip
+    np.testing.assert_array_equal(log_ws, log_ws_twin)
+    np.testing.assert_array_equal(log_ws, -np.log(m_s))
     np.testing.assert_array_equal(new, new_twin)
     np.testing.assert_allclose(est[0], est[2], rtol=1e-12)
     np.testing.assert_allclose(est[1], est[3], rtol=1e-10)
@@ -169,6 +186,32 @@ def test_predict_particles_draws_what_numpy_draws(layout):
     np.testing.assert_array_equal(s1, s2)
     assert a.bit_generator.state == b.bit_generator.state
     assert block.shape == blk1.shape
+
+
+@pytest.mark.parametrize("bit_generator", [np.random.PCG64, np.random.MT19937, np.random.Philox])
+def test_standard_normals_are_numpys(bit_generator):
+    """The compiled ziggurat draws numpy's very numbers (signs of zeros included) and leaves the
+    generator where numpy leaves it: 10^6 draws (some 15,000 leave the fast path, 250 to the tail)
+    in pieces of several shapes, the batch call too."""
+    from numba import typed
+
+    for seed in range(3):
+        a, b = np.random.Generator(bit_generator(seed)), np.random.Generator(bit_generator(seed))
+        for shape in [(1,), (7,), (3, 5, 2), (10**6,)]:
+            got, ref = np.empty(shape), np.empty(shape)
+            kernels.standard_normals(a, got)
+            twins.standard_normals(b, ref)
+            np.testing.assert_array_equal(got, ref)
+            np.testing.assert_array_equal(np.signbit(got), np.signbit(ref))
+            np.testing.assert_array_equal(a.integers(0, 2**63, 3), b.integers(0, 2**63, 3))  # left at the same state
+    rngs = [np.random.default_rng(s) for s in range(4)]
+    same = [np.random.default_rng(s) for s in range(4)]
+    envs = np.array([2, 0, 3])
+    got, ref = np.empty((3, 4, 2)), np.empty((3, 4, 2))
+    kernels.normals_batch(typed.List(rngs), envs, got)
+    twins.normals_batch(same, envs, ref)
+    np.testing.assert_array_equal(got, ref)
+    assert [r.bit_generator.state for r in rngs] == [r.bit_generator.state for r in same]
 
 
 @pytest.mark.parametrize("batched, single", [(BatchedRBPF, RBPF), (BatchedTwoStage, TwoStageFilter)])
@@ -268,3 +311,24 @@ def test_gate_bounds_equal_twin(k):
     twins.gate_bounds(robots, k1, k2, 0.0, 0.0, 150.0, 150.0, got[2], got[3])
     np.testing.assert_allclose(got[0], got[2], rtol=1e-14)
     np.testing.assert_allclose(got[1], got[3], rtol=1e-14)
+
+
+def test_gate_corner_distance_is_the_largest_hypot_even_for_near_ties():
+    """The kernel's shortcut (hypot only near the largest squared distance) gives exactly the
+    plain maximum of math.hypot, with many particles within an ulp of one another."""
+    import math
+
+    rng = np.random.default_rng(5)
+    theta = rng.uniform(0.68, 0.89, (4, 200))  # on a circle about the far corner (150, 150): near ties
+    radius = 120.0 * (1.0 + rng.integers(-3, 4, (4, 200)) * 2.0**-52)
+    robots = np.stack([150.0 - radius * np.cos(theta), 150.0 - radius * np.sin(theta)], axis=-1)[:, :, None, :]
+    robots = np.concatenate([robots, rng.normal(75, 40, (4, 200, 1, 2))], axis=2)
+    k1, k2 = np.array([0]), np.array([1])
+    r_src, r_rr = np.empty((4, 2)), np.empty((4, 1))
+    kernels.gate_bounds(robots, k1, k2, 0.0, 0.0, 150.0, 150.0, r_src, r_rr)
+    for n in range(4):
+        for k in range(2):
+            plain = max(
+                math.hypot(max(abs(x), abs(x - 150.0)), max(abs(y), abs(y - 150.0))) for x, y in robots[n, :, k]
+            )
+            assert r_src[n, k] == plain

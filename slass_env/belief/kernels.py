@@ -17,17 +17,21 @@ Kernels (their loops vectorise: :mod:`~slass_env.belief.vmath` has the exp and l
     :func:`predict_particles` eq. (4) for the robot particles and the source jitter, drawn
                               from an env's generator (the very stream numpy would draw);
                               :func:`predict_batch` for many envs in one call;
+    :func:`standard_normals`  numpy's ``Generator.standard_normal`` (its ziggurat, the same
+                              numbers), twice as fast as numba's: every kernel's normals;
+                              :func:`normals_batch` for many envs in one call (both from
+                              :mod:`slass_env.model.normals`, which the world draws with too);
     :func:`draw_uniforms`     the resampling uniforms of many envs in one call.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
 
 import numpy as np
 from numba import njit, typed
 
+from ..model.normals import _standard_normal, generator_list, normals_batch, standard_normals
 from .vmath import vexp, vlog
 
 
@@ -45,6 +49,7 @@ def source_loglik(
     alpha: float,
     sigma_z2: float,
     floor: float,
+    zero: bool = False,
 ) -> None:  # pragma: no cover
     """``acc[r, j] -= sum_k (log var + (z_k - mean)^2 / var)`` over the kept robots (eq. 1).
 
@@ -52,7 +57,8 @@ def source_loglik(
     ``rx, ry (R, K)`` the robot positions the row is conditioned on; ``z, keep (E, K)`` the
     env's ranges and gate mask. One log per particle, of the product of its K variances
     (vectorised, :func:`~slass_env.belief.vmath.vlog`); a row whose products leave
-    [1e-300, 1e300] takes one ``math.log`` per variance instead.
+    [1e-300, 1e300] takes one ``math.log`` per variance instead. With ``zero``, each row
+    of ``acc`` starts from 0 (set as the row is reached: no separate pass over ``acc``).
     """
     n_rows, n_src = acc.shape
     n_rob = rx.shape[1]
@@ -61,6 +67,9 @@ def source_loglik(
         e = r // rows_per_env
         for j in range(n_src):
             prod[j] = 1.0
+        if zero:
+            for j in range(n_src):
+                acc[r, j] = 0.0
         for k in range(n_rob):
             if not keep[e, k]:
                 continue
@@ -151,17 +160,21 @@ def source_loglik_robust(
     floor: float,
     eps: float,
     outlier_range: float,
+    zero: bool = False,
 ) -> None:  # pragma: no cover
     """:func:`source_loglik` with the robust likelihood: ``acc[r, j] -= sum_k kept terms``,
     ``terms = -2 log p(z_k | dist) - log 2 pi`` of the Gaussian / NLOS-outlier mixture
     (:class:`~slass_env.belief.likelihood.RobustLikelihood`; eps the outlier weight, the
-    outliers' bias uniform on [0, outlier_range])."""
+    outliers' bias uniform on [0, outlier_range]); ``zero`` as :func:`source_loglik`'s."""
     n_rows, n_src = acc.shape
     n_rob = rx.shape[1]
     log_1m_eps = math.log1p(-eps)
     log_eps = math.log(eps) if eps > 0 else -np.inf
     for r in range(n_rows):
         e = r // rows_per_env
+        if zero:
+            for j in range(n_src):
+                acc[r, j] = 0.0
         for k in range(n_rob):
             if not keep[e, k]:
                 continue
@@ -260,6 +273,8 @@ def rbpf_resample(
     w: float,
     mean: np.ndarray,
     cov: np.ndarray,
+    log_ws: np.ndarray,
+    log_s: float,
 ) -> None:  # pragma: no cover
     """The RBPF's source level within each new robot particle, and one gather (section III).
 
@@ -271,7 +286,8 @@ def rbpf_resample(
     particles ``robots (N, M_r, K, 2)`` are gathered into ``new_robots``. With ``w > 0``
     (every particle of every env now has the joint weight w), the source estimate of the
     new particles goes to ``mean (N, 2)``, ``cov (N, 2, 2)`` in the same pass (sums about an
-    old particle of the env, so that the covariance keeps its digits).
+    old particle of the env, so that the covariance keeps its digits), and the source log
+    weights ``log_ws (N, M_r, M_s)`` are set to ``log_s`` (-log M_s) as the rows are written.
     """
     n_env, m_r = a.shape
     m_s = w_s.shape[2]
@@ -297,6 +313,9 @@ def rbpf_resample(
                 new[0, n, i, j] = x
                 new[1, n, i, j] = y
                 sums = _add_moments(sums, x - x0, y - y0)
+            if w > 0.0:
+                for j in range(m_s):
+                    log_ws[n, i, j] = log_s
         if w > 0.0:
             _equal_weight_moments(x0, y0, sums, m_r * m_s, w, mean[n], cov[n])
 
@@ -445,6 +464,12 @@ def robot_moments(points: np.ndarray, log_w: np.ndarray, mean: np.ndarray, cov: 
             cov[e, k, 1, 1] = cyy
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _corner_offsets(x, y, x0, y0, x1, y1):  # pragma: no cover
+    """The offsets of (x, y) to the farthest corner of the area, per axis."""
+    return max(abs(x - x0), abs(x - x1)), max(abs(y - y0), abs(y - y1))
+
+
 @njit(cache=True, error_model="numpy")
 def gate_bounds(
     robots: np.ndarray,
@@ -459,14 +484,25 @@ def gate_bounds(
 ) -> None:  # pragma: no cover
     """The outlier gate's largest plausible distances of N envs, over the robot particles
     ``robots (N, M_r, K, 2)``: ``r_src (N, K)`` from each robot to the farthest corner of
-    the area (x0, y0, x1, y1), ``r_rr (N, P)`` between the robots of each pair (k1, k2)."""
+    the area (x0, y0, x1, y1), ``r_rr (N, P)`` between the robots of each pair (k1, k2).
+
+    The corner distance is the largest ``math.hypot`` over the particles, taken only over
+    those whose squared distance (a vectorised pass) is within a relative 1e-9 of the
+    largest: the particle of the largest hypot is always among them (both are within a few
+    ulp of the true distance), so the result is the plain loop's, at M_r / (a few) calls."""
     n_env, m_r, n_rob, _ = robots.shape
     for n in range(n_env):
         for k in range(n_rob):
+            s_top = 0.0
+            for i in range(m_r):
+                dx, dy = _corner_offsets(robots[n, i, k, 0], robots[n, i, k, 1], x0, y0, x1, y1)
+                s_top = max(s_top, dx * dx + dy * dy)
+            near = s_top * (1.0 - 1e-9)
             top = 0.0
             for i in range(m_r):
-                x, y = robots[n, i, k, 0], robots[n, i, k, 1]
-                top = max(top, math.hypot(max(abs(x - x0), abs(x - x1)), max(abs(y - y0), abs(y - y1))))
+                dx, dy = _corner_offsets(robots[n, i, k, 0], robots[n, i, k, 1], x0, y0, x1, y1)
+                if dx * dx + dy * dy >= near:
+                    top = max(top, math.hypot(dx, dy))
             r_src[n, k] = top
         for p in range(k1.shape[0]):
             top = 0.0
@@ -491,14 +527,15 @@ def predict_particles(
 
     ``robots (M_r, K, 2) += controls + sigma_c * n * moving_k``, n ~ N(0, 1) drawn in C
     order (what ``rng.standard_normal(robots.shape)`` would draw); then, if ``sigma_s > 0``,
-    ``source (A, B, C) += sigma_s * n`` in C order of its logical shape. Numba's generator
-    draws the same numbers as numpy's from the same state, and advances it.
+    ``source (A, B, C) += sigma_s * n`` in C order of its logical shape. The normals are
+    numpy's from the same state (:func:`_standard_normal`), and advance it.
     """
     m_r, n_rob, _ = robots.shape
+    bitgen = rng.bit_generator
     for i in range(m_r):
         for k in range(n_rob):
             for d in range(2):
-                noise = rng.standard_normal() * sigma_c
+                noise = _standard_normal(bitgen) * sigma_c
                 noise *= moving[k]
                 robots[i, k, d] = (robots[i, k, d] + controls[k, d]) + noise
     if sigma_s > 0:
@@ -506,13 +543,7 @@ def predict_particles(
         for i in range(n0):
             for j in range(n1):
                 for c in range(n2):
-                    source[i, j, c] += rng.standard_normal() * sigma_s
-
-
-def generator_list(rngs: Iterable[np.random.Generator]) -> typed.List:
-    """The generators as one ``numba.typed.List``, for :func:`predict_batch` and :func:`draw_uniforms`
-    (its items are the very generators: the kernels' draws advance them)."""
-    return typed.List(rngs)
+                    source[i, j, c] += _standard_normal(bitgen) * sigma_s
 
 
 @njit(cache=True, error_model="numpy")
@@ -539,3 +570,21 @@ def draw_uniforms(rngs: typed.List, counts: np.ndarray, out: np.ndarray) -> None
         rng = rngs[n]
         for i in range(counts[n]):
             out[n, i] = rng.random()
+
+
+__all__ = [
+    "source_loglik",
+    "source_loglik_robust",
+    "normalise_rows",
+    "systematic_rows",
+    "rbpf_resample",
+    "moments",
+    "robot_moments",
+    "gate_bounds",
+    "predict_particles",
+    "predict_batch",
+    "draw_uniforms",
+    "standard_normals",
+    "normals_batch",
+    "generator_list",
+]

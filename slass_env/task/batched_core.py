@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..belief.decentralised import BatchedDecentralisedRBPF
+from ..belief.health import COUNTS as HEALTH_COUNTS
 from ..belief.registry import batched_belief_class
 from ..model.config import SLASSConfig
 from ..model.episode import check_options, draw_scenario
@@ -265,10 +266,16 @@ class BatchedCore:
         """
         w = self.world
         r_mean, _, s_mean, _ = self.estimates()
-        health = [h.as_dict() for h in self.belief.healths]
-        filt = {key: np.array([h[key] for h in health], dtype=np.int64) for key in health[0] if key != "last_gated"}
+        table = getattr(self.belief, "health_table", None)  # the records as arrays, or one record per env
+        if table is not None:
+            counts, gated_lists = table.counts.copy(), table.last_gated
+        else:
+            healths = self.belief.healths
+            counts = np.array([[getattr(h, key) for key in HEALTH_COUNTS] for h in healths], dtype=np.int64)
+            gated_lists = [h.last_gated for h in healths]
+        filt = {key: counts[:, j] for j, key in enumerate(HEALTH_COUNTS)}  # FilterHealth.as_dict's, as arrays
         gated = np.empty(self.num_envs, dtype=object)
-        gated[:] = [h["last_gated"] for h in health]
+        gated[:] = [list(g) for g in gated_lists]
         filt["last_gated"] = gated
         out = {
             "cycle": w.cycle.copy(),
