@@ -205,10 +205,11 @@ def test_a_worker_sigkilled_mid_trial_costs_only_that_trial(tmp_path, reference)
 
 
 def test_sigkill_of_the_sweep_leaves_no_orphaned_workers(tmp_path):
-    # trials of ~7 s (random never reaches the source): the workers are mid-trial when the sweep dies,
-    # so only their parent watch (not a closed pipe at the trial's end) can stop them in time
+    # trials of ~15-30 s (random never reaches the source; 500 cycles took ~7 s before the
+    # faster kernels, ~2 s after): the workers are mid-trial when the sweep dies, so only
+    # their parent watch (not a closed pipe at the trial's end) can stop them in time
     out = tmp_path / "out"
-    argv = ["--policies", "random", "--robots", "3", "--cycles", "500", "--trials", "4", "--no-progress"]
+    argv = ["--policies", "random", "--robots", "3", "--cycles", "5000", "--trials", "4", "--no-progress"]
     proc = sweep(argv + ["--workers", "2", "--out", str(out)])
     workers: list[int] = []
     try:
