@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .summary import bootstrap_ci
 from .sweep_log import load_rows, run_logged
+from .sweep_report import success_and_time_figure, success_text
 from .trials import trial_seed
 
 #: The modes compared: name -> config fields.
@@ -89,11 +89,9 @@ def table(rows: list[dict]) -> str:
             cell = [r for r in rows if r["robots"] == k and r["mode"] == mode]
             if not cell:
                 continue
-            s = np.array([r["success"] for r in cell], dtype=float)
-            lo, hi = bootstrap_ci(s, np.mean)
             cyc = [r["cycles"] for r in cell if r["success"]]
             out.append(
-                f"| {k} | {mode} | {len(cell)} | {100 * s.mean():.0f} % | [{100 * lo:.0f}, {100 * hi:.0f}] % "
+                f"| {k} | {mode} | {len(cell)} | {success_text(cell)} "
                 f"| {np.mean(cyc) if cyc else float('nan'):.0f} | {np.mean([r['final_error'] for r in cell]):.2f} "
                 f"| {np.mean([r['decision_ms_per_robot'] for r in cell]):.1f} "
                 f"| {cell[0]['bytes_per_robot_cycle'] or '-'} "
@@ -106,35 +104,14 @@ def table(rows: list[dict]) -> str:
 
 def figure(rows: list[dict], path: Path) -> None:
     """Success (with CIs) and per-robot decision time vs K, one line per mode."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (a, b) = plt.subplots(1, 2, figsize=(9, 3.4))
-    for mode in MODES:
-        ks = sorted({r["robots"] for r in rows if r["mode"] == mode})
-        if not ks:
-            continue
-        succ, err, dec = [], [[], []], []
-        for k in ks:
-            cell = [r for r in rows if r["robots"] == k and r["mode"] == mode]
-            s = np.array([r["success"] for r in cell], dtype=float)
-            lo, hi = bootstrap_ci(s, np.mean)
-            succ.append(100 * s.mean())
-            err[0].append(100 * (s.mean() - lo))
-            err[1].append(100 * (hi - s.mean()))
-            dec.append(np.mean([r["decision_ms_per_robot"] for r in cell]))
-        a.errorbar(ks, succ, yerr=err, marker="o", capsize=3, label=mode)
-        b.plot(ks, dec, marker="o", label=mode)
-    a.set(xlabel="robots K", ylabel="success (%)", ylim=(0, 105), title="MI: success (95 % CI)")
-    b.set(xlabel="robots K", ylabel="ms", title="decision time per robot")
-    for ax in (a, b):
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    series = {
+        mode: [
+            (k, [r for r in rows if r["robots"] == k and r["mode"] == mode])
+            for k in sorted({r["robots"] for r in rows if r["mode"] == mode})
+        ]
+        for mode in MODES
+    }
+    success_and_time_figure(series, "decision_ms_per_robot", "decision time per robot", path)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .summary import bootstrap_ci
 from .sweep_log import load_rows, run_logged
+from .sweep_report import success_and_time_figure, success_text
 from .trials import trial_seed
 
 #: Trials per K: the issue's 20 up to K = 5 and 10 above.
@@ -69,12 +69,10 @@ def table(rows: list[dict]) -> str:
             cell = [r for r in rows if r["robots"] == k and r["source"] == source]
             if not cell:
                 continue
-            s = np.array([r["success"] for r in cell], dtype=float)
-            lo, hi = bootstrap_ci(s, np.mean)
             cyc = [r["cycles"] for r in cell if r["success"]]
             out.append(
-                f"| {source} | {k} | {cell[0]['stop_radius']:g} | {len(cell)} | {100 * s.mean():.0f} % "
-                f"| [{100 * lo:.0f}, {100 * hi:.0f}] % | {np.mean(cyc) if cyc else float('nan'):.0f} "
+                f"| {source} | {k} | {cell[0]['stop_radius']:g} | {len(cell)} | {success_text(cell)} "
+                f"| {np.mean(cyc) if cyc else float('nan'):.0f} "
                 f"| {np.mean([r['final_error'] for r in cell]):.2f} | {np.mean([r['decision_ms'] for r in cell]):.1f} "
                 f"| {np.mean([r['separation_violations'] for r in cell]):.1f} |"
             )
@@ -83,34 +81,14 @@ def table(rows: list[dict]) -> str:
 
 def figure(rows: list[dict], path: Path) -> None:
     """Success rate and mean decision time vs K, one line per source setting."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (a, b) = plt.subplots(1, 2, figsize=(9, 3.4))
-    for source, marker in (("paper", "o"), ("random", "s")):
-        ks = sorted({r["robots"] for r in rows if r["source"] == source})
-        if not ks:
-            continue
-        succ, lo, hi, dec = [], [], [], []
-        for k in ks:
-            s = np.array([r["success"] for r in rows if r["robots"] == k and r["source"] == source], dtype=float)
-            c = bootstrap_ci(s, np.mean)
-            succ.append(100 * s.mean())
-            lo.append(100 * (s.mean() - c[0]))
-            hi.append(100 * (c[1] - s.mean()))
-            dec.append(np.mean([r["decision_ms"] for r in rows if r["robots"] == k and r["source"] == source]))
-        a.errorbar(ks, succ, yerr=[lo, hi], marker=marker, capsize=3, label=f"{source} source")
-        b.plot(ks, dec, marker=marker, label=f"{source} source")
-    a.set(xlabel="robots K", ylabel="success (%)", ylim=(0, 105), title="MI: success (95 % CI)")
-    b.set(xlabel="robots K", ylabel="ms", title="MI: mean decision time")
-    for ax in (a, b):
-        ax.grid(alpha=0.3)
-        ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    series = {
+        f"{source} source": [
+            (k, [r for r in rows if r["robots"] == k and r["source"] == source])
+            for k in sorted({r["robots"] for r in rows if r["source"] == source})
+        ]
+        for source in ("paper", "random")
+    }
+    success_and_time_figure(series, "decision_ms", "MI: mean decision time", path)
 
 
 def main(argv: list[str] | None = None) -> None:

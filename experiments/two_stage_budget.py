@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .summary import bootstrap_ci
 from .sweep_log import load_rows, run_logged
+from .sweep_report import success_rate
 from .trials import trial_seed
 
 #: The cells: name -> (policy, config fields).
@@ -72,11 +72,10 @@ def table(rows: list[dict], max_cycles: int) -> str:
         cell_rows = [r for r in rows if r["cell"] == cell]
         if not cell_rows:
             continue
-        s = np.array([r["success"] for r in cell_rows], dtype=float)
-        lo, hi = bootstrap_ci(s, np.mean)
+        rate, lo, hi = success_rate(cell_rows)
         curve = rmse_curve(cell_rows, max_cycles)
         out.append(
-            f"| {cell} | {len(cell_rows)} | {100 * s.mean():.0f} % [{100 * lo:.0f}, {100 * hi:.0f}] | "
+            f"| {cell} | {len(cell_rows)} | {rate:.0f} % [{lo:.0f}, {hi:.0f}] | "
             + " | ".join(f"{curve[c]:.1f}" for c in cps)
             + " |"
         )

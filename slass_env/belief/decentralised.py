@@ -46,7 +46,7 @@ from numpy.typing import ArrayLike
 from ..model.config import SLASSConfig
 from ..model.geometry import pair_indices
 from .base import readonly
-from .health import FilterHealth
+from .health import COUNTS, FilterHealth, HealthTable
 from .rbpf import RBPF, BatchedRBPF
 
 #: Bytes of a measurement message besides the pair ranges: id (2), control (2 x 4),
@@ -128,18 +128,23 @@ class BatchedDecentralisedRBPF:
         return RBPF.view(self.inner, env * self.num_robots + robot)
 
     @property
+    def health_table(self) -> HealthTable:
+        """Per env, the robots' filter records summed (``recovery_streak``: the longest;
+        ``last_gated``: robot 0's), derived from the inner filters' table."""
+        n, k = self.num_envs, self.num_robots
+        inner = self.inner.health_table
+        per_robot = inner.counts.reshape(n, k, -1)
+        table = HealthTable(n)
+        table.counts = per_robot.sum(axis=1)
+        streak = COUNTS.index("recovery_streak")
+        table.counts[:, streak] = per_robot[:, :, streak].max(axis=1)
+        table.last_gated = [list(inner.last_gated[e * k]) for e in range(n)]
+        return table
+
+    @property
     def healths(self) -> list[FilterHealth]:
-        """Per env: the robots' filter records summed (``last_gated`` from robot 0's)."""
-        k, out = self.num_robots, []
-        for n in range(self.num_envs):
-            hs = self.inner.healths[n * k : (n + 1) * k]
-            h = FilterHealth()
-            for name in ("gated_ranges", "weight_resets", "robot_resamples", "source_resamples", "recoveries"):
-                setattr(h, name, sum(getattr(x, name) for x in hs))
-            h.last_gated = list(hs[0].last_gated)
-            h.recovery_streak = max(x.recovery_streak for x in hs)
-            out.append(h)
-        return out
+        """Per env, a view of :attr:`health_table` (a snapshot: the filters count in theirs)."""
+        return self.health_table.records()
 
     # ------------------------------------------------------------------ episodes
     def reinit(
