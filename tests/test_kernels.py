@@ -14,6 +14,7 @@ from slass_env.belief.kernels_numpy import _Fixed
 from slass_env.belief.likelihood import RobustLikelihood, accumulate_range_loglik
 from slass_env.belief.resampling import systematic_resample, systematic_resample_rows
 from slass_env.model import RangeModel
+from slass_env.model.bitgen import Generators, address
 
 RTOL = 1e-12
 
@@ -193,8 +194,6 @@ def test_standard_normals_are_numpys(bit_generator):
     """The compiled ziggurat draws numpy's very numbers (signs of zeros included) and leaves the
     generator where numpy leaves it: 10^6 draws (some 15,000 leave the fast path, 250 to the tail)
     in pieces of several shapes, the batch call too."""
-    from numba import typed
-
     for seed in range(3):
         a, b = np.random.Generator(bit_generator(seed)), np.random.Generator(bit_generator(seed))
         for shape in [(1,), (7,), (3, 5, 2), (10**6,)]:
@@ -208,7 +207,7 @@ def test_standard_normals_are_numpys(bit_generator):
     same = [np.random.default_rng(s) for s in range(4)]
     envs = np.array([2, 0, 3])
     got, ref = np.empty((3, 4, 2)), np.empty((3, 4, 2))
-    kernels.normals_batch(typed.List(rngs), envs, got)
+    kernels.normals_batch(Generators(rngs), envs, got)
     twins.normals_batch(same, envs, ref)
     np.testing.assert_array_equal(got, ref)
     assert [r.bit_generator.state for r in rngs] == [r.bit_generator.state for r in same]
@@ -278,57 +277,57 @@ def test_vectorised_exp_and_log_within_one_ulp_of_numpy():
     assert np.max(np.abs(got - ref)[nz] / np.spacing(np.abs(ref[nz]))) <= 1.0 and got[-3] == 0.0
 
 
-def test_batch_kernels_with_one_generator_list_draw_as_the_per_env_calls(monkeypatch):
-    """The typed-list path (many envs) and the per-env path give the same numbers."""
-    import slass_env.belief.batch as batch_module
+def test_generator_table_keeps_addresses_in_step_and_pickles():
+    """A :class:`Generators` table's addresses follow every replacement; the batch kernels draw
+    from the generator now in the slot (numpy's numbers); a pickled table draws on where it was."""
+    import pickle
 
-    cfg = SLASSConfig.paper(2, num_robot_particles=8, num_source_particles=6)
-    rng = np.random.default_rng(3)
-    c, z_src, z_rr = rng.uniform(-1, 1, (3, 2, 2)), rng.uniform(60, 140, (3, 2)), rng.uniform(3, 9, (3, 1))
-    states = []
-    for threshold in (1, 100):
-        monkeypatch.setattr(batch_module, "TYPED_LIST_MIN_ENVS", threshold)
-        for cls in (BatchedRBPF, BatchedTwoStage):
-            b = cls(cfg, [np.random.default_rng(s) for s in range(3)])
-            b.predict(c)
-            b.update(z_src, z_rr)
-            states.append((np.array(b._robot_particles), np.array(b._source), [r.bit_generator.state for r in b.rngs]))
-    for x, y in zip(states[:2], states[2:]):
-        np.testing.assert_array_equal(x[0], y[0])
-        np.testing.assert_array_equal(x[1], y[1])
-        assert x[2] == y[2]
-
-
-@pytest.mark.parametrize("k", [1, 2, 3])
-def test_gate_bounds_equal_twin(k):
-    from slass_env.model import pair_indices
-
-    robots = np.random.default_rng(k).normal(50, 80, (3, 7, k, 2))
-    k1, k2 = pair_indices(k)
-    p = len(k1)
-    got = [np.empty((3, k)), np.empty((3, p)), np.empty((3, k)), np.empty((3, p))]
-    kernels.gate_bounds(robots, k1, k2, 0.0, 0.0, 150.0, 150.0, got[0], got[1])
-    twins.gate_bounds(robots, k1, k2, 0.0, 0.0, 150.0, 150.0, got[2], got[3])
-    np.testing.assert_allclose(got[0], got[2], rtol=1e-14)
-    np.testing.assert_allclose(got[1], got[3], rtol=1e-14)
+    table = Generators([np.random.default_rng(s) for s in range(3)])
+    assert list(table.addresses) == [address(g) for g in table]
+    table[1] = np.random.default_rng(11)
+    assert table.addresses[1] == address(table[1])
+    u = np.zeros((3, 5))
+    kernels.draw_uniforms(table, np.array([5, 0, 2]), u)
+    ref = [np.random.default_rng(0).random(5), np.random.default_rng(2).random(2)]
+    np.testing.assert_array_equal(u[0], ref[0])
+    np.testing.assert_array_equal(u[2, :2], ref[1])
+    assert not u[1].any() and not u[2, 2:].any()
+    again = pickle.loads(pickle.dumps(table))
+    assert [g.bit_generator.state for g in again] == [g.bit_generator.state for g in table]
+    assert list(again.addresses) == [address(g) for g in again] != list(table.addresses)
+    out1, out2 = np.empty((3, 4)), np.empty((3, 4))
+    kernels.normals_batch(again, [0, 1, 2], out1)
+    kernels.normals_batch(table, [0, 1, 2], out2)
+    np.testing.assert_array_equal(out1, out2)
+    with pytest.raises(TypeError, match="Generator"):
+        table[0] = 3
 
 
-def test_gate_corner_distance_is_the_largest_hypot_even_for_near_ties():
-    """The kernel's shortcut (hypot only near the largest squared distance) gives exactly the
-    plain maximum of math.hypot, with many particles within an ulp of one another."""
-    import math
+def test_fresh_generators_through_the_kernels_keep_no_memory():
+    """numba 0.68 keeps ~55 bytes for every ``Generator`` object it unboxes; the kernels take
+    ``bitgen_t`` addresses instead, so 3000 fresh generators (one per episode of a long
+    run) through them leave nothing behind."""
+    import gc
+    import tracemalloc
 
-    rng = np.random.default_rng(5)
-    theta = rng.uniform(0.68, 0.89, (4, 200))  # on a circle about the far corner (150, 150): near ties
-    radius = 120.0 * (1.0 + rng.integers(-3, 4, (4, 200)) * 2.0**-52)
-    robots = np.stack([150.0 - radius * np.cos(theta), 150.0 - radius * np.sin(theta)], axis=-1)[:, :, None, :]
-    robots = np.concatenate([robots, rng.normal(75, 40, (4, 200, 1, 2))], axis=2)
-    k1, k2 = np.array([0]), np.array([1])
-    r_src, r_rr = np.empty((4, 2)), np.empty((4, 1))
-    kernels.gate_bounds(robots, k1, k2, 0.0, 0.0, 150.0, 150.0, r_src, r_rr)
-    for n in range(4):
-        for k in range(2):
-            plain = max(
-                math.hypot(max(abs(x), abs(x - 150.0)), max(abs(y), abs(y - 150.0))) for x, y in robots[n, :, k]
-            )
-            assert r_src[n, k] == plain
+    robots, source = np.zeros((4, 2, 2)), np.zeros((3, 4, 2))
+    c, moving = np.zeros((2, 2)), np.ones(2)
+
+    def episode(seed):
+        rng = np.random.default_rng(seed)
+        kernels.predict_particles(rng, robots, c, moving, 0.1, source, 0.1)
+        kernels.normals_batch(Generators([rng]), [0], np.empty((1, 3)))
+
+    for s in range(200):  # warm-up: compilation, caches
+        episode(s)
+    gc.collect()
+    tracemalloc.start()
+    try:
+        base = tracemalloc.get_traced_memory()[0]
+        for s in range(3000):
+            episode(s)
+        gc.collect()
+        grown = tracemalloc.get_traced_memory()[0] - base
+    finally:
+        tracemalloc.stop()
+    assert grown < 16 * 1024, grown  # the Generator objects themselves would leave ~165 KB

@@ -19,10 +19,10 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ..model.bitgen import Generators
 from ..model.checks import MAX_COORDINATE, check_array
 from ..model.config import SLASSConfig
 from ..model.geometry import num_pairs, pair_indices
-from ..model.normals import TYPED_LIST_MIN_ENVS
 from . import kernels, recovery
 from .health import COUNTS, FilterHealth, HealthTable
 from .likelihood import RobustLikelihood, gate_ranges
@@ -78,7 +78,7 @@ class BatchedParticleBelief(ABC):
         self._pairs = pair_indices(k)
         r, s = self._source_sets()
         self.num_source_particles = s
-        self.rngs: list[np.random.Generator] = list(rngs)
+        self.rngs = Generators(rngs)
         #: the envs' records, views of the rows of ``health_table`` (counted with array operations)
         self.health_table = HealthTable(n)
         self.healths: list[FilterHealth] = self.health_table.records()
@@ -89,7 +89,6 @@ class BatchedParticleBelief(ABC):
         self._lin_robot = np.empty((n, m_r))  # linear weights of the latest weight step, for resampling
         self._lin_source = np.empty((n, r, s))
         self._estimates: dict = {}
-        self._typed_rngs = None
         self._work: dict = {}
         #: ``(source (E, K), pairs (E, P))`` masks of the ranges the next update may use, for
         #: the E envs it updates (``None``: all); the decentralised belief sets it.
@@ -145,8 +144,6 @@ class BatchedParticleBelief(ABC):
         m_r, (_, s) = self.num_robot_particles, self._source_sets()
         for j, n in enumerate(envs):
             self.rngs[n] = rngs[j]
-            if self._typed_rngs is not None:
-                self._typed_rngs[n] = rngs[j]
             self.healths[n]._detach()  # the old record keeps its episode's numbers
             self.health_table.counts[n] = 0
             self.health_table.last_gated[n] = []
@@ -181,11 +178,7 @@ class BatchedParticleBelief(ABC):
         sigma_s = float(np.sqrt(cfg.sigma_s2)) if cfg.sigma_s2 > 0 else 0.0
         envs = np.arange(self.num_envs) if envs is None else np.asarray(envs, dtype=np.intp)
         rp, blocks = self._robot_particles, self._source_blocks()
-        if envs.size >= TYPED_LIST_MIN_ENVS:
-            kernels.predict_batch(self._rng_list(), envs, rp, c, moving, sigma_c, blocks, sigma_s)
-            return
-        for n in envs:
-            kernels.predict_particles(self.rngs[n], rp[n], c[n], moving[n], sigma_c, blocks[n], sigma_s)
+        kernels.predict_batch(self.rngs, envs, rp, c, moving, sigma_c, blocks, sigma_s)
 
     def update(
         self, source_ranges: ArrayLike, robot_ranges: ArrayLike | None = None, envs: Sequence[int] | None = None
@@ -270,11 +263,7 @@ class BatchedParticleBelief(ABC):
     def _draw_uniforms(self, counts: np.ndarray, width: int) -> np.ndarray:
         """(N, width): row n holds the next ``counts[n]`` uniforms of env n's generator (0 after)."""
         u = np.zeros((self.num_envs, width))
-        if self.num_envs >= TYPED_LIST_MIN_ENVS:
-            kernels.draw_uniforms(self._rng_list(), counts.astype(np.intp), u)
-            return u
-        for n in np.flatnonzero(counts):
-            self.rngs[n].random(out=u[n, : counts[n]])
+        kernels.draw_uniforms(self.rngs, counts, u)
         return u
 
     def _uniforms(self, envs: np.ndarray) -> np.ndarray:
@@ -291,15 +280,8 @@ class BatchedParticleBelief(ABC):
             out[n, rows[n]] = u[n, : rows[n].sum()]
         return out
 
-    def _rng_list(self):
-        """The generators as one ``numba.typed.List`` for the batch kernels (built once, kept in step)."""
-        if self._typed_rngs is None:
-            self._typed_rngs = kernels.generator_list(self.rngs)
-        return self._typed_rngs
-
     def __getstate__(self) -> dict:
-        # a typed list does not pickle (rebuilt on use); work arrays are rebuilt too
-        return {**self.__dict__, "_typed_rngs": None, "_work": {}}
+        return {**self.__dict__, "_work": {}}  # work arrays are rebuilt on use
 
     # ----------------------------------------------------------------- work arrays
     def _scratch(self, name: str, shape: tuple) -> np.ndarray:
@@ -343,10 +325,9 @@ class BatchedParticleBelief(ABC):
         sub = object.__new__(type(self))
         sub.__dict__.update(self.__dict__)
         sub.num_envs = len(envs)
-        sub.rngs = [self.rngs[n] for n in envs]
+        sub.rngs = Generators([self.rngs[n] for n in envs])
         sub.health_table = self.health_table.take(envs)
         sub.healths = sub.health_table.records()
-        sub._typed_rngs = None
         sub._work = {}
         for name in ("_robot_particles", "log_robot_weights", "log_source_weights", "_lin_robot", "_lin_source"):
             setattr(sub, name, getattr(self, name)[envs])

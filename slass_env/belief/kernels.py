@@ -27,11 +27,13 @@ Kernels (their loops vectorise: :mod:`~slass_env.belief.vmath` has the exp and l
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
-from numba import njit, typed
+from numba import njit
 
-from ..model.normals import _standard_normal, generator_list, normals_batch, standard_normals
+from ..model.bitgen import address, addresses, next_double
+from ..model.normals import _standard_normal, normals_batch, standard_normals
 from .vmath import vexp, vlog
 
 
@@ -514,8 +516,8 @@ def gate_bounds(
 
 
 @njit(cache=True, error_model="numpy")
-def predict_particles(
-    rng: np.random.Generator,
+def _predict_particles(
+    bitgen: int,
     robots: np.ndarray,
     controls: np.ndarray,
     moving: np.ndarray,
@@ -523,15 +525,7 @@ def predict_particles(
     source: np.ndarray,
     sigma_s: float,
 ) -> None:  # pragma: no cover
-    """One env's prediction, in place (eq. 4 and the source jitter of section IV).
-
-    ``robots (M_r, K, 2) += controls + sigma_c * n * moving_k``, n ~ N(0, 1) drawn in C
-    order (what ``rng.standard_normal(robots.shape)`` would draw); then, if ``sigma_s > 0``,
-    ``source (A, B, C) += sigma_s * n`` in C order of its logical shape. The normals are
-    numpy's from the same state (:func:`_standard_normal`), and advance it.
-    """
     m_r, n_rob, _ = robots.shape
-    bitgen = rng.bit_generator
     for i in range(m_r):
         for k in range(n_rob):
             for d in range(2):
@@ -547,8 +541,8 @@ def predict_particles(
 
 
 @njit(cache=True, error_model="numpy")
-def predict_batch(
-    rngs: typed.List,
+def _predict_batch(
+    bitgens: np.ndarray,
     envs: np.ndarray,
     robots: np.ndarray,
     controls: np.ndarray,
@@ -557,19 +551,56 @@ def predict_batch(
     sources: np.ndarray,
     sigma_s: float,
 ) -> None:  # pragma: no cover
-    """:func:`predict_particles` for each env n in ``envs``, with generator ``rngs[n]`` (a
-    ``numba.typed.List``: one call for the batch, no per-env call overhead)."""
     for n in envs:
-        predict_particles(rngs[n], robots[n], controls[n], moving[n], sigma_c, sources[n], sigma_s)
+        _predict_particles(bitgens[n], robots[n], controls[n], moving[n], sigma_c, sources[n], sigma_s)
 
 
 @njit(cache=True, error_model="numpy")
-def draw_uniforms(rngs: typed.List, counts: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
-    """``out[n, :counts[n]]`` = the next ``counts[n]`` uniforms of ``rngs[n]`` (``Generator.random``)."""
+def _draw_uniforms(bitgens: np.ndarray, counts: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
     for n in range(counts.shape[0]):
-        rng = rngs[n]
         for i in range(counts[n]):
-            out[n, i] = rng.random()
+            out[n, i] = next_double(bitgens[n])
+
+
+def predict_particles(
+    rng: np.random.Generator,
+    robots: np.ndarray,
+    controls: np.ndarray,
+    moving: np.ndarray,
+    sigma_c: float,
+    source: np.ndarray,
+    sigma_s: float,
+) -> None:
+    """One env's prediction, in place (eq. 4 and the source jitter of section IV).
+
+    ``robots (M_r, K, 2) += controls + sigma_c * n * moving_k``, n ~ N(0, 1) drawn in C
+    order (what ``rng.standard_normal(robots.shape)`` would draw); then, if ``sigma_s > 0``,
+    ``source (A, B, C) += sigma_s * n`` in C order of its logical shape. The normals are
+    numpy's from the same state (:func:`_standard_normal`), and advance it.
+    """
+    _predict_particles(address(rng), robots, controls, moving, sigma_c, source, sigma_s)
+
+
+def predict_batch(
+    rngs: Sequence[np.random.Generator],
+    envs: np.ndarray,
+    robots: np.ndarray,
+    controls: np.ndarray,
+    moving: np.ndarray,
+    sigma_c: float,
+    sources: np.ndarray,
+    sigma_s: float,
+) -> None:
+    """:func:`predict_particles` for each env n in ``envs`` with generator ``rngs[n]``, in one
+    compiled call (``rngs`` best a :class:`~slass_env.model.bitgen.Generators`)."""
+    _predict_batch(
+        addresses(rngs), np.asarray(envs, dtype=np.intp), robots, controls, moving, sigma_c, sources, sigma_s
+    )
+
+
+def draw_uniforms(rngs: Sequence[np.random.Generator], counts: np.ndarray, out: np.ndarray) -> None:
+    """``out[n, :counts[n]]`` = the next ``counts[n]`` uniforms of ``rngs[n]`` (``Generator.random``)."""
+    _draw_uniforms(addresses(rngs), np.asarray(counts, dtype=np.intp), out)
 
 
 __all__ = [
@@ -586,5 +617,4 @@ __all__ = [
     "draw_uniforms",
     "standard_normals",
     "normals_batch",
-    "generator_list",
 ]

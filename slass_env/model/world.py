@@ -10,11 +10,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from .bitgen import Generators
 from .communication import heard_links
 from .config import SLASSConfig
 from .geometry import distances, num_pairs, pair_indices
 from .motion import unit_controls
-from .normals import TYPED_LIST_MIN_ENVS, generator_list, normals_batch
+from .normals import normals_batch
 from .scenario import Scenario
 
 
@@ -61,8 +62,8 @@ class BatchedWorld:
         self.num_envs = n = len(scenarios)
         k = config.num_robots
         self._pairs = pair_indices(k)
-        self.measurement_rngs = list(measurement_rngs)
-        self.motion_rngs = list(motion_rngs)
+        self.measurement_rngs = Generators(measurement_rngs)
+        self.motion_rngs = Generators(motion_rngs)
         self.nlos_rngs: list[np.random.Generator | None] = [None] * n
         self.nlos_bias = np.zeros((n, k + num_pairs(k)))
         self.scenarios: list[Scenario] = [None] * n  # type: ignore[list-item]
@@ -72,7 +73,6 @@ class BatchedWorld:
         self.cycle = np.zeros(n, dtype=np.int64)
         self.link_rngs: list[np.random.Generator | None] = [None] * n
         self.heard = np.ones((n, k, k), dtype=bool)
-        self._typed_rngs: dict[str, object] = {}  # "motion", "measurement": the generators as typed lists
         self.reset_envs(range(n), self.measurement_rngs, self.motion_rngs, scenarios, nlos_rngs)
 
     def reset_envs(
@@ -93,9 +93,6 @@ class BatchedWorld:
             self.scenarios[n] = sc
             self.measurement_rngs[n] = measurement_rngs[j]
             self.motion_rngs[n] = motion_rngs[j]
-            if self._typed_rngs:
-                self._typed_rngs["measurement"][n] = measurement_rngs[j]
-                self._typed_rngs["motion"][n] = motion_rngs[j]
             if cfg.nlos_probability > 0:
                 self.nlos_rngs[n] = measurement_rngs[j].spawn(1)[0] if nlos_rngs is None else nlos_rngs[j]
                 self.nlos_bias[n] = 0.0
@@ -184,18 +181,8 @@ class BatchedWorld:
         :func:`~slass_env.model.normals.normals_batch` in one call for many envs."""
         rngs = self.motion_rngs if stream == "motion" else self.measurement_rngs
         out = np.empty(shape)
-        if len(order) < TYPED_LIST_MIN_ENVS:
-            for j, n in enumerate(order):
-                rngs[n].standard_normal(out=out[j])
-            return out
-        if not self._typed_rngs:
-            self._typed_rngs = {"motion": generator_list(self.motion_rngs),
-                                "measurement": generator_list(self.measurement_rngs)}  # fmt: skip
-        normals_batch(self._typed_rngs[stream], np.asarray(order, dtype=np.intp), out)
+        normals_batch(rngs, order, out)
         return out
-
-    def __getstate__(self) -> dict:
-        return {**self.__dict__, "_typed_rngs": {}}  # a typed list does not pickle (rebuilt on use)
 
     def _nlos_biases(self, order: Sequence[int], idx) -> np.ndarray:
         """(n, K + P) this cycle's NLOS biases of the listed envs (also kept in ``nlos_bias``):
