@@ -14,7 +14,7 @@ from slass_env.belief.kernels_numpy import _Fixed
 from slass_env.belief.likelihood import RobustLikelihood, accumulate_range_loglik
 from slass_env.belief.resampling import systematic_resample, systematic_resample_rows
 from slass_env.model import RangeModel
-from slass_env.model.bitgen import Generators, address
+from slass_env.model.bitgen import Generators, address, pcg64_inline_ok, stream_address
 
 RTOL = 1e-12
 
@@ -189,7 +189,7 @@ def test_predict_particles_draws_what_numpy_draws(layout):
     assert block.shape == blk1.shape
 
 
-@pytest.mark.parametrize("bit_generator", [np.random.PCG64, np.random.MT19937, np.random.Philox])
+@pytest.mark.parametrize("bit_generator", [np.random.PCG64, np.random.MT19937, np.random.Philox, np.random.PCG64DXSM])
 def test_standard_normals_are_numpys(bit_generator):
     """The compiled ziggurat draws numpy's very numbers (signs of zeros included) and leaves the
     generator where numpy leaves it: 10^6 draws (some 15,000 leave the fast path, 250 to the tail)
@@ -203,14 +203,20 @@ def test_standard_normals_are_numpys(bit_generator):
             np.testing.assert_array_equal(got, ref)
             np.testing.assert_array_equal(np.signbit(got), np.signbit(ref))
             np.testing.assert_array_equal(a.integers(0, 2**63, 3), b.integers(0, 2**63, 3))  # left at the same state
-    rngs = [np.random.default_rng(s) for s in range(4)]
-    same = [np.random.default_rng(s) for s in range(4)]
-    envs = np.array([2, 0, 3])
-    got, ref = np.empty((3, 4, 2)), np.empty((3, 4, 2))
+    kinds = [np.random.PCG64, bit_generator, np.random.PCG64, bit_generator]  # the two paths in one batch
+    rngs = [np.random.Generator(b(s)) for s, b in enumerate(kinds)]
+    same = [np.random.Generator(b(s)) for s, b in enumerate(kinds)]
+    envs = np.array([2, 0, 3, 0])
+    got, ref = np.empty((4, 4, 2)), np.empty((4, 4, 2))
     kernels.normals_batch(Generators(rngs), envs, got)
     twins.normals_batch(same, envs, ref)
     np.testing.assert_array_equal(got, ref)
-    assert [r.bit_generator.state for r in rngs] == [r.bit_generator.state for r in same]
+    for r, q in zip(rngs, same):  # left at the same states
+        np.testing.assert_array_equal(r.integers(0, 2**63, 3), q.integers(0, 2**63, 3))
+    u, v = np.zeros((4, 9)), np.zeros((4, 9))
+    kernels.draw_uniforms(Generators(rngs), np.array([9, 3, 0, 5]), u)
+    twins.draw_uniforms(same, np.array([9, 3, 0, 5]), v)
+    np.testing.assert_array_equal(u, v)
 
 
 @pytest.mark.parametrize("batched, single", [(BatchedRBPF, RBPF), (BatchedTwoStage, TwoStageFilter)])
@@ -283,9 +289,13 @@ def test_generator_table_keeps_addresses_in_step_and_pickles():
     import pickle
 
     table = Generators([np.random.default_rng(s) for s in range(3)])
-    assert list(table.addresses) == [address(g) for g in table]
+    assert pcg64_inline_ok()  # numpy's PCG64 is served inline here: the low bit of its addresses
+    assert list(table.addresses) == [address(g) | 1 for g in table]
     table[1] = np.random.default_rng(11)
+    assert table.addresses[1] == address(table[1]) | 1
+    table[1] = np.random.Generator(np.random.MT19937(11))  # through the function pointers
     assert table.addresses[1] == address(table[1])
+    table[1] = np.random.default_rng(11)
     u = np.zeros((3, 5))
     kernels.draw_uniforms(table, np.array([5, 0, 2]), u)
     ref = [np.random.default_rng(0).random(5), np.random.default_rng(2).random(2)]
@@ -294,7 +304,7 @@ def test_generator_table_keeps_addresses_in_step_and_pickles():
     assert not u[1].any() and not u[2, 2:].any()
     again = pickle.loads(pickle.dumps(table))
     assert [g.bit_generator.state for g in again] == [g.bit_generator.state for g in table]
-    assert list(again.addresses) == [address(g) for g in again] != list(table.addresses)
+    assert list(again.addresses) == [stream_address(g) for g in again] != list(table.addresses)
     out1, out2 = np.empty((3, 4)), np.empty((3, 4))
     kernels.normals_batch(again, [0, 1, 2], out1)
     kernels.normals_batch(table, [0, 1, 2], out2)

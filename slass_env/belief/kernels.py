@@ -32,7 +32,7 @@ from collections.abc import Sequence
 import numpy as np
 from numba import njit
 
-from ..model.bitgen import address, addresses, next_double
+from ..model.bitgen import addresses, close_stream, draw_double, open_stream, stream_address
 from ..model.normals import _standard_normal, normals_batch, standard_normals
 from .vmath import vexp, vlog
 
@@ -517,7 +517,7 @@ def gate_bounds(
 
 @njit(cache=True, error_model="numpy")
 def _predict_particles(
-    bitgen: int,
+    stream: int,
     robots: np.ndarray,
     controls: np.ndarray,
     moving: np.ndarray,
@@ -526,10 +526,12 @@ def _predict_particles(
     sigma_s: float,
 ) -> None:  # pragma: no cover
     m_r, n_rob, _ = robots.shape
+    st = open_stream(stream)
     for i in range(m_r):
         for k in range(n_rob):
             for d in range(2):
-                noise = _standard_normal(bitgen) * sigma_c
+                x, st = _standard_normal(st)
+                noise = x * sigma_c
                 noise *= moving[k]
                 robots[i, k, d] = (robots[i, k, d] + controls[k, d]) + noise
     if sigma_s > 0:
@@ -537,12 +539,14 @@ def _predict_particles(
         for i in range(n0):
             for j in range(n1):
                 for c in range(n2):
-                    source[i, j, c] += _standard_normal(bitgen) * sigma_s
+                    x, st = _standard_normal(st)
+                    source[i, j, c] += x * sigma_s
+    close_stream(st)
 
 
 @njit(cache=True, error_model="numpy")
 def _predict_batch(
-    bitgens: np.ndarray,
+    streams: np.ndarray,
     envs: np.ndarray,
     robots: np.ndarray,
     controls: np.ndarray,
@@ -552,14 +556,18 @@ def _predict_batch(
     sigma_s: float,
 ) -> None:  # pragma: no cover
     for n in envs:
-        _predict_particles(bitgens[n], robots[n], controls[n], moving[n], sigma_c, sources[n], sigma_s)
+        _predict_particles(streams[n], robots[n], controls[n], moving[n], sigma_c, sources[n], sigma_s)
 
 
 @njit(cache=True, error_model="numpy")
-def _draw_uniforms(bitgens: np.ndarray, counts: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
+def _draw_uniforms(streams: np.ndarray, counts: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
     for n in range(counts.shape[0]):
+        if counts[n] == 0:
+            continue
+        st = open_stream(streams[n])
         for i in range(counts[n]):
-            out[n, i] = next_double(bitgens[n])
+            out[n, i], st = draw_double(st)
+        close_stream(st)
 
 
 def predict_particles(
@@ -578,7 +586,7 @@ def predict_particles(
     ``source (A, B, C) += sigma_s * n`` in C order of its logical shape. The normals are
     numpy's from the same state (:func:`_standard_normal`), and advance it.
     """
-    _predict_particles(address(rng), robots, controls, moving, sigma_c, source, sigma_s)
+    _predict_particles(stream_address(rng), robots, controls, moving, sigma_c, source, sigma_s)
 
 
 def predict_batch(

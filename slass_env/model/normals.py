@@ -22,7 +22,7 @@ import numpy as np
 from numba import njit
 from numba.np.random._constants import fi_double, ki_double, wi_double, ziggurat_nor_inv_r, ziggurat_nor_r
 
-from .bitgen import address, addresses, next_double, next_uint64
+from .bitgen import addresses, close_stream, draw_double, draw_uint64, open_stream, stream_address
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -37,53 +37,61 @@ def _zig_layer(r: int) -> tuple[int, int, float]:  # pragma: no cover
 
 
 @njit(cache=True, error_model="numpy")
-def _zig_slow(bitgen: int, idx: int, rabs: int, x: float) -> float:  # pragma: no cover
+def _zig_slow(st: tuple, idx: int, rabs: int, x: float) -> tuple:  # pragma: no cover
     """The ziggurat's rare branch (about 1 draw in 70), out of line: the tail beyond r
     (layer 0) or the wedge test of layer ``idx``, and fresh draws until one is accepted;
-    exactly numpy's (and numba's) steps."""
+    exactly numpy's (and numba's) steps. Returns (the normal, the stream after it)."""
     while True:
         if idx == 0:
             while True:
-                xx = -ziggurat_nor_inv_r * np.log1p(-next_double(bitgen))
-                yy = -np.log1p(-next_double(bitgen))
+                u, st = draw_double(st)
+                xx = -ziggurat_nor_inv_r * np.log1p(-u)
+                u, st = draw_double(st)
+                yy = -np.log1p(-u)
                 if yy + yy > xx * xx:
                     break
-            return -(ziggurat_nor_r + xx) if (rabs >> 8) & 0x1 else ziggurat_nor_r + xx
-        if (fi_double[idx - 1] - fi_double[idx]) * next_double(bitgen) + fi_double[idx] < np.exp(-0.5 * x * x):
-            return x
-        idx, rabs, x = _zig_layer(next_uint64(bitgen))
+            return (-(ziggurat_nor_r + xx) if (rabs >> 8) & 0x1 else ziggurat_nor_r + xx), st
+        u, st = draw_double(st)
+        if (fi_double[idx - 1] - fi_double[idx]) * u + fi_double[idx] < np.exp(-0.5 * x * x):
+            return x, st
+        r, st = draw_uint64(st)
+        idx, rabs, x = _zig_layer(r)
         if rabs < ki_double[idx]:
-            return x
+            return x, st
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _standard_normal(bitgen: int) -> float:  # pragma: no cover
-    """One ``Generator.standard_normal()`` from the ``bitgen_t`` at address ``bitgen``: numpy's ziggurat
-    (``random_standard_normal``, as numba's ``Generator.standard_normal`` has it), the same
-    64-bit draws and the same numbers; the fast path inline, the rest in :func:`_zig_slow`."""
-    idx, rabs, x = _zig_layer(next_uint64(bitgen))
+def _standard_normal(st: tuple) -> tuple:  # pragma: no cover
+    """One ``Generator.standard_normal()`` from an open stream (:mod:`~slass_env.model.bitgen`):
+    numpy's ziggurat (``random_standard_normal``, as numba's ``Generator.standard_normal``
+    has it), the same 64-bit draws and the same numbers; the fast path inline, the rest in
+    :func:`_zig_slow`. Returns (the normal, the stream after it)."""
+    r, st = draw_uint64(st)
+    idx, rabs, x = _zig_layer(r)
     if rabs < ki_double[idx]:
-        return x
-    return _zig_slow(bitgen, idx, rabs, x)
+        return x, st
+    return _zig_slow(st, idx, rabs, x)
 
 
 @njit(cache=True, error_model="numpy")
-def _standard_normals(bitgen: int, out: np.ndarray) -> None:  # pragma: no cover
+def _standard_normals(stream: int, out: np.ndarray) -> None:  # pragma: no cover
     flat = out.reshape(-1)
+    st = open_stream(stream)
     for i in range(flat.shape[0]):
-        flat[i] = _standard_normal(bitgen)
+        flat[i], st = _standard_normal(st)
+    close_stream(st)
 
 
 @njit(cache=True, error_model="numpy")
-def _normals_batch(bitgens: np.ndarray, envs: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
+def _normals_batch(streams: np.ndarray, envs: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
     for j in range(envs.shape[0]):
-        _standard_normals(bitgens[envs[j]], out[j])
+        _standard_normals(streams[envs[j]], out[j])
 
 
 def standard_normals(rng: np.random.Generator, out: np.ndarray) -> None:
     """``out[...] = rng.standard_normal(out.shape)`` (C order of a C-contiguous ``out``): the
     very numbers and generator state numpy leaves, see :func:`_standard_normal`."""
-    _standard_normals(address(rng), out)
+    _standard_normals(stream_address(rng), out)
 
 
 def normals_batch(rngs: Sequence[np.random.Generator], envs: np.ndarray, out: np.ndarray) -> None:
