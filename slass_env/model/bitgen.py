@@ -16,9 +16,9 @@ XSL-RR; as two interleaved chains, see :func:`_pcg_step`), writing the state bac
 close: half the cost of a call through the function pointer, no memory round trip per
 draw. Other bit generators go through their ``bitgen_t`` functions. A stream address
 carries the path in its low bit (set for PCG64; ``bitgen_t`` structs are pointer-aligned),
-and the inline path is checked against numpy once per process (:func:`pcg64_inline_ok`); if it ever disagrees (a numpy built
-without 128-bit integers lays the state out differently), every generator takes the
-function pointers.
+and the inline path is checked against numpy once per process (:func:`pcg64_inline_ok`);
+if it ever disagrees (a numpy built without 128-bit integers lays the state out
+differently), every generator takes the function pointers.
 
 :class:`Generators` keeps N generators together with their stream addresses (an
 ``uintp`` array for the kernels): the generators stay referenced as long as the
