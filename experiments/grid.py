@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .trials import TrialSpec, paper_config, policy_identity, trial_config, trial_seed
+from .trials import TrialSpec, paper_config, policy_identity, sb3_option, trial_config, trial_seed
 
 #: The third word of the seed sequence of trial i's random source (base seed, i, this).
 SOURCE_STREAM = 0x50C3
@@ -36,6 +36,11 @@ def parse_policies(text: str) -> list[str]:
             raise ValueError(f"--policies: unknown policy {name!r}; available: {available()}")
         if name == "sb3" and not option:
             raise ValueError("--policies: sb3 needs a model, e.g. sb3:ppo_K{K}")
+        if name == "sb3":
+            try:
+                sb3_option(option)
+            except ValueError as e:
+                raise ValueError(f"--policies: {e}") from None
         if option and name != "sb3":
             raise ValueError(f"--policies: policy spec {s!r}: only sb3 takes an option")
     return specs

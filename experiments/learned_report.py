@@ -42,11 +42,13 @@ def agent_of(policy: str) -> tuple[str, int]:
     """(group, training seed) of a compare policy spec; a scripted policy is its own group, seed 0."""
     name, _, option = policy.partition(":")
     if name == "sb3" and option:
+        option, plus, flag = option.partition("+")
+        suffix = plus + flag  # "+project": its own group
         run = Path(option).parent.name if Path(option).suffix else Path(option).name
         m = RUN_NAME.match(run)
         if m:
-            return m["group"], int(m["seed"])
-        return Path(option).stem, 0
+            return m["group"] + suffix, int(m["seed"])
+        return Path(option).stem + suffix, 0
     return policy, 0
 
 

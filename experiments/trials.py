@@ -51,7 +51,8 @@ TIMING_COLUMNS = ("decision_ms", "trial_wall_s", "trial_cpu_s")
 @dataclass(frozen=True, order=True)
 class TrialSpec:
     """One trial of the grid. ``policy`` is a spec string: ``name`` or ``name:option``
-    (``sb3:ppo_K{K}``: the model name with K substituted). ``source`` is the trial's fixed
+    (``sb3:ppo_K{K}``: the model name with K substituted; ``sb3:MODEL+project``: with the
+    d_min projection). ``source`` is the trial's fixed
     source (``None``: the config's, the paper's (100, 100)); ``policy_id`` the canonical
     JSON of the policy's identity (:func:`policy_identity`), with a learned agent's model
     content hash."""
@@ -113,6 +114,22 @@ def split_spec(spec: str, robots: int) -> tuple[str, str]:
     return name, option.replace("{K}", str(robots))
 
 
+#: ``sb3:MODEL+project``: the agent's directions through the d_min projection of eq. (12),
+#: with the margin the shipped agents use (``policies/models/recommended.json``)
+PROJECT_SUFFIX = "+project"
+PROJECT_OPTIONS = {"project": True, "separation_margin": 1.0}
+
+
+def sb3_option(option: str) -> tuple[str, dict]:
+    """(model, SB3Policy options) of an sb3 spec's option: ``MODEL`` or ``MODEL+project``."""
+    model, plus, flag = option.partition("+")
+    if plus and flag != PROJECT_SUFFIX[1:]:
+        raise ValueError(f"policy spec sb3:{option}: the only suffix is {PROJECT_SUFFIX!r}, got '+{flag}'")
+    if not model:
+        raise ValueError("policy spec 'sb3' needs a model: sb3:PATH_OR_NAME (e.g. sb3:ppo_K{K})")
+    return model, dict(PROJECT_OPTIONS) if plus else {}
+
+
 def make_policy(spec: str, robots: int) -> Policy:
     """Build the policy named by a spec string (see :class:`TrialSpec`)."""
     from policies import make
@@ -121,7 +138,8 @@ def make_policy(spec: str, robots: int) -> Policy:
     if name == "sb3":
         if not option:
             raise ValueError("policy spec 'sb3' needs a model: sb3:PATH_OR_NAME (e.g. sb3:ppo_K{K})")
-        return make("sb3", model=option)
+        model, options = sb3_option(option)
+        return make("sb3", model=model, **options)
     if name == "learned" and not option:
         return make("learned", num_robots=robots)  # the agent recommended for this K
     if option:
@@ -137,7 +155,7 @@ def model_of(spec: str, robots: int) -> str | None:
         from policies.sb3_policy import recommended_model
 
         return recommended_model(robots)
-    return option if name == "sb3" else None
+    return sb3_option(option)[0] if name == "sb3" else None
 
 
 def policy_identity(spec: str, robots: int) -> tuple[Policy, str]:

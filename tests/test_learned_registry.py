@@ -59,3 +59,27 @@ def test_slass_compare_runs_learned_trials(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert code == 0 and summary["meta"]["errors"] == 0
     assert {(c["policy"], c["robots"]) for c in summary["cells"]} == {("learned", 1), ("learned", 2)}
+
+
+def test_sb3_spec_with_the_project_suffix_runs_the_projection(tmp_path, capsys):
+    """``sb3:MODEL+project``: the agent with the d_min projection (the shipped agents' margin),
+    a policy of its own in a sweep's identity; any other suffix is a usage error."""
+    from experiments.learned_report import agent_of
+    from experiments.trials import make_policy, model_of, sb3_option
+    from slass_cli.main import main
+
+    projected, raw = make_policy("sb3:ppo_v2_K{K}+project", 2), make_policy("sb3:ppo_v2_K{K}", 2)
+    assert projected.describe()["project"] is True and projected.separation_margin == 1.0
+    assert raw.describe()["project"] is False
+    assert model_of("sb3:ppo_v2_K{K}+project", 2) == "ppo_v2_K2"
+    assert policy_identity("sb3:ppo_v2_K2+project", 2) != policy_identity("sb3:ppo_v2_K2", 2)
+    assert agent_of("sb3:runs/v2/ppo_shared_K3_s1/best_model.pt+project") == ("ppo_shared_K3+project", 1)
+    assert agent_of("sb3:runs/v2/ppo_shared_K3_s1/best_model.pt") == ("ppo_shared_K3", 1)
+    with pytest.raises(ValueError, match="suffix"):
+        sb3_option("ppo_v2_K2+fast")
+    with pytest.raises(SystemExit) as e:
+        main(["compare", "--policies", "sb3:ppo_v2_K2+fast", "--robots", "2", "--trials", "1",
+              "--out", str(tmp_path / "o")])  # fmt: skip
+    assert e.value.code == 2
+    assert "+project" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
