@@ -115,19 +115,35 @@ def split_spec(spec: str, robots: int) -> tuple[str, str]:
 
 
 #: ``sb3:MODEL+project``: the agent's directions through the d_min projection of eq. (12),
-#: with the margin the shipped agents use (``policies/models/recommended.json``)
+#: with the margin the shipped agents use (``policies/models/recommended.json``);
+#: ``sb3:MODEL+project=M``: with a margin of M metres
 PROJECT_SUFFIX = "+project"
 PROJECT_OPTIONS = {"project": True, "separation_margin": 1.0}
 
 
 def sb3_option(option: str) -> tuple[str, dict]:
-    """(model, SB3Policy options) of an sb3 spec's option: ``MODEL`` or ``MODEL+project``."""
+    """(model, SB3Policy options) of an sb3 spec's option: ``MODEL``, ``MODEL+project`` or
+    ``MODEL+project=M`` (the projection with margin M >= 0)."""
     model, plus, flag = option.partition("+")
-    if plus and flag != PROJECT_SUFFIX[1:]:
-        raise ValueError(f"policy spec sb3:{option}: the only suffix is {PROJECT_SUFFIX!r}, got '+{flag}'")
     if not model:
         raise ValueError("policy spec 'sb3' needs a model: sb3:PATH_OR_NAME (e.g. sb3:ppo_K{K})")
-    return model, dict(PROJECT_OPTIONS) if plus else {}
+    if not plus:
+        return model, {}
+    name, eq, value = flag.partition("=")
+    if name != PROJECT_SUFFIX[1:] or (eq and not value):
+        raise ValueError(
+            f"policy spec sb3:{option}: the only suffix is {PROJECT_SUFFIX!r} (or '+project=M'), got '+{flag}'"
+        )
+    options = dict(PROJECT_OPTIONS)
+    if eq:
+        try:
+            margin = float(value)
+        except ValueError:
+            margin = -1.0
+        if not margin >= 0 or not np.isfinite(margin):
+            raise ValueError(f"policy spec sb3:{option}: the margin M of '+project=M' must be a number >= 0")
+        options["separation_margin"] = margin
+    return model, options
 
 
 def make_policy(spec: str, robots: int) -> Policy:

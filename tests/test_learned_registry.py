@@ -83,3 +83,13 @@ def test_sb3_spec_with_the_project_suffix_runs_the_projection(tmp_path, capsys):
     assert e.value.code == 2
     assert "+project" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_project_suffix_takes_a_margin():
+    from experiments.trials import make_policy, sb3_option
+
+    assert sb3_option("ppo_v2_K2+project=2.5") == ("ppo_v2_K2", {"project": True, "separation_margin": 2.5})
+    assert make_policy("sb3:ppo_v2_K2+project=0", 2).separation_margin == 0.0
+    for bad in ("ppo_v2_K2+project=", "ppo_v2_K2+project=-1", "ppo_v2_K2+project=x", "ppo_v2_K2+project=nan"):
+        with pytest.raises(ValueError, match="suffix|margin"):
+            sb3_option(bad)
