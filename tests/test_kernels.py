@@ -341,3 +341,28 @@ def test_fresh_generators_through_the_kernels_keep_no_memory():
     finally:
         tracemalloc.stop()
     assert grown < 16 * 1024, grown  # the Generator objects themselves would leave ~165 KB
+
+
+def test_batch_kernels_reject_generator_indices_out_of_range():
+    """Compiled code does not check indices: an env index past the table would read an
+    address out of bounds and draw through (and write back into) stray memory, a crash
+    (a numba typed list raised ``IndexError``). The batch kernels check first."""
+    table = Generators([np.random.default_rng(0), np.random.Generator(np.random.MT19937(1))])
+    import pickle
+
+    before = pickle.dumps([g.bit_generator.state for g in table])
+    with pytest.raises(IndexError):
+        kernels.normals_batch(table, [0, 7], np.empty((2, 4)))
+    with pytest.raises(IndexError):
+        kernels.normals_batch(table, [0, 1], np.empty((1, 4)))
+    with pytest.raises(IndexError):
+        kernels.draw_uniforms(table, np.array([1, 1, 1]), np.zeros((3, 2)))
+    with pytest.raises(IndexError):
+        kernels.draw_uniforms(table, np.array([1, 3]), np.zeros((2, 2)))
+    robots, c, moving, source = np.zeros((2, 4, 2, 2)), np.zeros((2, 2, 2)), np.ones((2, 2)), np.zeros((2, 3, 4, 2))
+    with pytest.raises(IndexError):
+        kernels.predict_batch(table, np.array([2]), robots, c, moving, 0.1, source, 0.1)
+    assert pickle.dumps([g.bit_generator.state for g in table]) == before  # nothing drawn
+    out = np.empty((1, 4))
+    kernels.normals_batch(table, [-2], out)  # as a list's index: the first
+    np.testing.assert_array_equal(out[0], np.random.default_rng(0).standard_normal(4))

@@ -32,7 +32,7 @@ from collections.abc import Sequence
 import numpy as np
 from numba import njit
 
-from ..model.bitgen import addresses, close_stream, draw_double, open_stream, stream_address
+from ..model.bitgen import addresses, check_rows, close_stream, draw_double, open_stream, stream_address
 from ..model.normals import _standard_normal, normals_batch, standard_normals
 from .vmath import vexp, vlog
 
@@ -555,12 +555,18 @@ def _predict_batch(
     sources: np.ndarray,
     sigma_s: float,
 ) -> None:  # pragma: no cover
+    check_rows(streams, envs)
     for n in envs:
         _predict_particles(streams[n], robots[n], controls[n], moving[n], sigma_c, sources[n], sigma_s)
 
 
 @njit(cache=True, error_model="numpy")
 def _draw_uniforms(streams: np.ndarray, counts: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
+    if counts.shape[0] > streams.shape[0] or counts.shape[0] > out.shape[0]:
+        raise IndexError("more counts than generators or output rows")
+    for n in range(counts.shape[0]):
+        if counts[n] > out.shape[1]:
+            raise IndexError("a count beyond the output's width")
     for n in range(counts.shape[0]):
         if counts[n] == 0:
             continue

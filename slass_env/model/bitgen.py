@@ -194,6 +194,17 @@ def close_stream(st: tuple) -> None:  # pragma: no cover - compiled
         _pcg_store(st[0], st[2], st[3])
 
 
+@njit(cache=True, inline="always")
+def check_rows(streams: np.ndarray, rows: np.ndarray) -> None:  # pragma: no cover - compiled
+    """``IndexError`` unless every row index is one of ``streams`` (as a list's, negatives from
+    the end): compiled code does not check indices, and a stray one would read an address
+    out of bounds and draw through (and write back into) whatever memory it points at."""
+    n = streams.shape[0]
+    for i in range(rows.shape[0]):
+        if rows[i] < -n or rows[i] >= n:
+            raise IndexError("generator index out of range")
+
+
 @njit(cache=True)
 def _check_draws(stream: int, out: np.ndarray, doubles: np.ndarray) -> None:  # pragma: no cover - compiled
     st = open_stream(stream)

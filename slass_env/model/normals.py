@@ -22,7 +22,7 @@ import numpy as np
 from numba import njit
 from numba.np.random._constants import fi_double, ki_double, wi_double, ziggurat_nor_inv_r, ziggurat_nor_r
 
-from .bitgen import addresses, close_stream, draw_double, draw_uint64, open_stream, stream_address
+from .bitgen import addresses, check_rows, close_stream, draw_double, draw_uint64, open_stream, stream_address
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -84,6 +84,9 @@ def _standard_normals(stream: int, out: np.ndarray) -> None:  # pragma: no cover
 
 @njit(cache=True, error_model="numpy")
 def _normals_batch(streams: np.ndarray, envs: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
+    check_rows(streams, envs)
+    if out.shape[0] < envs.shape[0]:
+        raise IndexError("fewer output rows than envs")
     for j in range(envs.shape[0]):
         _standard_normals(streams[envs[j]], out[j])
 
