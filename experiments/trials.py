@@ -115,8 +115,8 @@ def split_spec(spec: str, robots: int) -> tuple[str, str]:
 
 
 #: ``sb3:MODEL+project``: the agent's directions through the d_min projection of eq. (12),
-#: with the margin the shipped agents use (``policies/models/recommended.json``);
-#: ``sb3:MODEL+project=M``: with a margin of M metres
+#: with MI's margin of 1 m; ``sb3:MODEL+project=M``: with a margin of M metres (the
+#: shipped agents' own margins are in ``policies/models/recommended.json``)
 PROJECT_SUFFIX = "+project"
 PROJECT_OPTIONS = {"project": True, "separation_margin": 1.0}
 
@@ -124,7 +124,10 @@ PROJECT_OPTIONS = {"project": True, "separation_margin": 1.0}
 def sb3_option(option: str) -> tuple[str, dict]:
     """(model, SB3Policy options) of an sb3 spec's option: ``MODEL``, ``MODEL+project`` or
     ``MODEL+project=M`` (the projection with margin M >= 0)."""
-    model, plus, flag = option.partition("+")
+    model, plus, flag = option.rpartition("+") if "+" in option else (option, "", "")
+    is_suffix = flag == "project" or flag.startswith("project=")
+    if plus and not is_suffix and ("/" in flag or flag.endswith((".pt", ".zip", ".json"))):
+        model, plus, flag = option, "", ""  # a '+' inside the model's path, no suffix
     if not model:
         raise ValueError("policy spec 'sb3' needs a model: sb3:PATH_OR_NAME (e.g. sb3:ppo_K{K})")
     if not plus:

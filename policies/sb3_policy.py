@@ -311,6 +311,8 @@ class SB3Policy(Policy):
             "route": self.route,
             "deterministic": self.deterministic,
             "project": self.project,
+            # the margin changes the decisions: a sweep keeps trials of two margins apart
+            "separation_margin": self.separation_margin if self.project else None,
             "num_robots": self.metadata.get("num_robots"),
             # the compiled decision agrees with the NumPy pass to float32 rounding only, so
             # trials of the two are kept apart (a resumed sweep never mixes them)

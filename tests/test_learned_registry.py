@@ -93,3 +93,14 @@ def test_project_suffix_takes_a_margin():
     for bad in ("ppo_v2_K2+project=", "ppo_v2_K2+project=-1", "ppo_v2_K2+project=x", "ppo_v2_K2+project=nan"):
         with pytest.raises(ValueError, match="suffix|margin"):
             sb3_option(bad)
+
+
+def test_project_suffix_parsing_keeps_a_plus_inside_a_path_and_the_margin_in_the_identity():
+    from experiments.trials import sb3_option
+
+    assert sb3_option("runs/a+b/best_model.pt") == ("runs/a+b/best_model.pt", {})
+    assert sb3_option("runs/a+b/best_model.pt+project")[0] == "runs/a+b/best_model.pt"
+    one = policies.make("sb3", model="ppo_v2_K2", project=True, separation_margin=1.0).describe()
+    two = policies.make("sb3", model="ppo_v2_K2", project=True, separation_margin=2.0).describe()
+    raw = policies.make("sb3", model="ppo_v2_K2", separation_margin=2.0).describe()
+    assert one != two and one["separation_margin"] == 1.0 and raw["separation_margin"] is None
