@@ -222,17 +222,26 @@ def markdown(rows: list[dict]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m experiments.learned_report", description=__doc__.splitlines()[0])
-    p.add_argument("--results", nargs="+", required=True, help="slass compare output folders")
+    p.add_argument(
+        "--results",
+        nargs="+",
+        required=True,
+        help="slass compare output folders; a trial (policy, K, index, source setting) in a later folder replaces "
+        "the same trial of an earlier one",
+    )
     p.add_argument("--runs", default=None, help="training runs folder (learning curves)")
     p.add_argument("--out", required=True, help="output folder")
     args = p.parse_args(argv)
-    by_setting: dict[str, list[dict]] = defaultdict(list)
+    latest: dict[str, dict[tuple, dict]] = defaultdict(dict)
     for folder in map(Path, args.results):
         csv_path, summary = folder / "results.csv", folder / "summary.json"
         if not csv_path.is_file() or not summary.is_file():
             p.error(f"--results: {folder} is not a finished slass compare output (results.csv, summary.json)")
         setting = json.loads(summary.read_text())["meta"].get("source_setting") or "paper"
-        by_setting["paper" if setting in (None, "paper") else str(setting)] += read_trials(csv_path)
+        setting = "paper" if setting in (None, "paper") else str(setting)
+        for t in read_trials(csv_path):  # a later folder's run of the same trial wins
+            latest[setting][(t["policy"], t["robots"], t["trial"])] = t
+    by_setting = {setting: list(trials.values()) for setting, trials in latest.items()}
     # the seeds of one group may come from several folders: pooled per source setting
     rows = [row for setting, trials in by_setting.items() for row in summarise(trials, setting)]
     random_trials = by_setting.get("random", [])

@@ -73,6 +73,10 @@ def test_report_groups_agents_by_run_and_seed(tmp_path):
     assert (tmp_path / "rep" / "learning_curves_K1.png").stat().st_size > 10_000
     assert "| random | 1 | sac_K1 | 2 |" in (tmp_path / "rep" / "report.md").read_text()
     assert (tmp_path / "rep" / "success_map_K1.png").stat().st_size > 10_000
+    # a folder given twice: its trials replace themselves (a rerun folder replaces an older one's trials)
+    assert learned_report.main(["--results", str(out), str(out), "--out", str(tmp_path / "rep2")]) == 0
+    rows = json.loads((tmp_path / "rep2" / "report.json").read_text())["rows"]
+    assert {r["group"]: r["trials_per_seed"] for r in rows} == {"flocking": [3], "sac_K1": [3, 3]}
 
 
 def test_report_refuses_a_folder_that_is_not_a_compare_output(tmp_path, capsys):
