@@ -124,3 +124,82 @@ def test_a_shared_neighbours_agent_runs_at_every_k_and_compare_gives_it_its_layo
             policy.check(config)
         rec = run_episode(config, policy, seed=k)
         assert rec.cycles == 15 or rec.success
+
+
+def test_mixed_teams_vec_env_is_its_teams_side_by_side():
+    """Teams of K = 1 and 3 in one SB3 VecEnv: the same observations, rewards, ends and
+    infos as the two vector envs stepped on their own (seeded from consecutive seeds)."""
+    pytest.importorskip("stable_baselines3")
+    from train.sb3_vec_env import mixed_teams_vec_env, sb3_agents_vec_env
+
+    def teams():
+        cfgs = [SLASSConfig(num_robots=k, num_robot_particles=8, num_source_particles=8, max_cycles=12,
+                            agent_observation="neighbours") for k in (1, 3)]  # fmt: skip
+        return [sb3_agents_vec_env(2, c, reward_sharing="individual") for c in cfgs]
+
+    mixed, alone = mixed_teams_vec_env(teams()), teams()
+    assert mixed.num_envs == 2 * 1 + 2 * 3 and mixed.observation_space == alone[0].observation_space
+    mixed.seed(50)
+    alone[0].seed(50)
+    alone[1].seed(52)  # the second team's batched envs go on from the first's two
+    obs = mixed.reset()
+    np.testing.assert_array_equal(obs, np.concatenate([v.reset() for v in alone]))
+    rng = np.random.default_rng(0)
+    ended = np.zeros(mixed.num_envs, dtype=bool)
+    for _ in range(15):  # over an episode end (12 cycles) and its autoreset
+        a = rng.uniform(-1, 1, (mixed.num_envs, 2)).astype(np.float32)
+        o, r, d, infos = mixed.step(a)
+        parts = [v.step(x) for v, x in zip(alone, (a[:2], a[2:]), strict=True)]
+        np.testing.assert_array_equal(o, np.concatenate([p[0] for p in parts]))
+        np.testing.assert_array_equal(r, np.concatenate([p[1] for p in parts]))
+        np.testing.assert_array_equal(d, np.concatenate([p[2] for p in parts]))
+        assert [i["distance"] for i in infos] == [i["distance"] for p in parts for i in p[3]]
+        assert all(mixed.observation_space.contains(x) for x in o)
+        ended |= d
+    assert ended.all()  # every episode ended (and restarted) on the way
+    assert len(mixed.get_attr("num_envs")) == mixed.num_envs
+
+
+def test_mixed_teams_vec_env_refuses_teams_of_other_spaces():
+    pytest.importorskip("stable_baselines3")
+    from train.sb3_vec_env import mixed_teams_vec_env, sb3_agents_vec_env
+
+    indexed = [sb3_agents_vec_env(1, SLASSConfig(num_robots=k, num_robot_particles=8, num_source_particles=8))
+               for k in (2, 3)]  # fmt: skip
+    with pytest.raises(ValueError, match="neighbours"):
+        mixed_teams_vec_env(indexed)
+
+
+@pytest.mark.slow
+def test_train_ppo_shared_team_sizes_flag(tmp_path, capsys):
+    """``--team-sizes 1,2,3`` trains one agent on the three team sizes at once (its agent-envs
+    K * num_envs each); bad lists and the layouts that cannot mix exit 2 before anything is written."""
+    pytest.importorskip("stable_baselines3")
+    from policies import run_episode
+    from policies.sb3_policy import SB3Policy
+    from slass_cli.main import main
+
+    base = ["train", "ppo-shared", "--num-robots", "2", "--num-robot-particles", "8", "--num-source-particles", "8",
+            "--max-cycles", "20", "--total-timesteps", "192", "--n-steps", "8", "--batch-size", "48",
+            "--n-epochs", "1", "--net-arch", "8", "8", "--num-envs", "2", "--eval-freq", "0",
+            "--checkpoint-freq", "0", "--no-progress", "--out", str(tmp_path)]  # fmt: skip
+    for bad, message in ((["--team-sizes", "1,x"], "integers"), (["--team-sizes", "1,3"], "num-robots"),
+                         (["--team-sizes", "0,2"], "positive"), (["--team-sizes", "1,2"], "neighbours")):  # fmt: skip
+        argv = [*base, "--run-name", "bad", *bad] + (
+            [] if message == "neighbours" else ["--agent-observation", "neighbours"]
+        )
+        try:
+            code = main(argv)
+        except SystemExit as e:  # argparse's own exit
+            code = e.code
+        assert code == 2 and message in capsys.readouterr().err
+    assert not (tmp_path / "bad").exists()
+    code = main([*base, "--run-name", "mixed", "--agent-observation", "neighbours", "--team-sizes", "1,2,3"])
+    assert code == 0
+    meta = __import__("json").loads((tmp_path / "mixed" / "metadata.json").read_text())
+    assert meta["train_config"]["team_sizes"] == "1,2,3" and meta["total_timesteps"] >= 192
+    policy = SB3Policy(path=tmp_path / "mixed" / "final_model.pt")
+    for k in (1, 4):
+        config = SLASSConfig(num_robots=k, num_robot_particles=8, num_source_particles=8, max_cycles=10)
+        rec = run_episode(config, policy, seed=k)
+        assert rec.cycles == 10 or rec.success

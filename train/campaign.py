@@ -13,8 +13,8 @@ the runs the first is not running: each run is locked (``<out>/<run>.lock``, ``f
 while it trains.
 
 The plan (:data:`PLAN`): centralised PPO and SAC for K = 1, 2, 3 and a shared-parameter PPO
-over agents with the ``"neighbours"`` per-robot observation (one network for any K), each
-with training seeds 0, 1, 2; random sources over the whole area in 75 % of the episodes
+over agents with the ``"neighbours"`` per-robot observation (one network for any K), trained
+at K = 3 and on K = 1..5 at once (``--team-sizes``), each with training seeds 0, 1, 2; random sources over the whole area in 75 % of the episodes
 (the paper's in 25 %), the separation penalty in the reward (:data:`SEPARATION` per pair
 closer than d_min per cycle), cheaper training filters (the observation means the
 same) and evaluation on fixed seeds never used for training (:mod:`train.evaluation`).
@@ -49,11 +49,12 @@ class Run:
     seed: int
     steps: int
     extra: tuple[str, ...] = ()
+    tag: str = ""  # a variant of the algorithm ("mix": trained on several team sizes)
 
     @property
     def group(self) -> str:
-        """``<algo>_K<k>``: the runs that differ only by seed."""
-        return f"{self.algo.replace('-', '_')}_K{self.k}"
+        """``<algo>[_<tag>]_K<k>``: the runs that differ only by seed."""
+        return f"{self.algo.replace('-', '_')}{'_' + self.tag if self.tag else ''}_K{self.k}"
 
     @property
     def name(self) -> str:
@@ -86,6 +87,12 @@ PLAN: list[Run] = (
     [Run("ppo", k, s, 1_500_000) for s in SEEDS for k in (1, 2, 3)]
     + [Run("ppo-shared", 3, s, 3_000_000, ("--agent-observation", "neighbours")) for s in SEEDS]
     + [Run("sac", k, s, 200_000) for s in SEEDS for k in (1, 2, 3)]
+    # one network for K = 1..5 (the agent trained at K = 3 alone does not generalise to
+    # other team sizes): every team size in every rollout; evaluations during training at K = 3
+    + [
+        Run("ppo-shared", 3, s, 3_000_000, ("--agent-observation", "neighbours", "--team-sizes", "1,2,3,4,5"), "mix")
+        for s in SEEDS
+    ]
 )
 
 

@@ -48,6 +48,40 @@ class Args(RunArgs, EnvArgs, EvalArgs, PPOArgs):
     reward_sharing: str = arg(
         "individual", "'team' (every robot gets the team reward) or 'individual' (own progress)", ("team", "individual")
     )
+    team_sizes: str = arg(
+        "",
+        "comma-separated team sizes K to train on at once (e.g. '1,2,3,4,5'; num_envs envs of each, with "
+        "--agent-observation neighbours and the batched env); '' trains on --num-robots alone",
+    )
+
+
+def team_sizes(args: Args) -> list[int]:
+    """The K of ``--team-sizes`` (``[args.num_robots]`` when empty).
+
+    Raises:
+        ValueError: naming ``team_sizes`` for a bad list, or for one without the
+            ``neighbours`` observation or the batched env, or without ``--num-robots``
+            (the K the evaluations during training run at).
+    """
+    if not args.team_sizes.strip():
+        return [args.num_robots]
+    try:
+        ks = list(dict.fromkeys(int(x) for x in args.team_sizes.split(",") if x.strip()))
+    except ValueError:
+        raise ValueError(f"team_sizes: expected comma-separated integers, got {args.team_sizes!r}") from None
+    if not ks or min(ks) < 1:
+        raise ValueError(f"team_sizes: expected positive integers, got {args.team_sizes!r}")
+    if args.agent_observation != "neighbours" or args.vec_env != "batched":
+        raise ValueError("team_sizes: several team sizes need --agent-observation neighbours and --vec-env batched")
+    if args.num_robots not in ks:
+        raise ValueError(f"team_sizes: must include --num-robots ({args.num_robots}), the K of the evaluations")
+    return ks
+
+
+def check_args(args: Args) -> None:
+    """The configs of ``args`` and its ``--team-sizes``: ``ValueError`` naming the field."""
+    check_configs(args)
+    team_sizes(args)
 
 
 def _sb3_wrapper_class():
@@ -117,10 +151,18 @@ def make_venv(args: Args, config: SLASSConfig) -> Any:
     """K * num_envs agent-envs: the batched env's robots as one batch (``--vec-env batched``),
     or SuperSuit's Markov vector env of each PettingZoo env, concatenated (``dummy``)."""
     if args.vec_env == "batched":
-        from train.sb3_vec_env import mixed_source_hook, sb3_agents_vec_env
+        from train.sb3_vec_env import mixed_source_hook, mixed_teams_vec_env, sb3_agents_vec_env
 
-        hook = mixed_source_hook(args.num_envs, args.paper_source_fraction) if args.randomize_source else None
-        venv = sb3_agents_vec_env(args.num_envs, config, reward_sharing=args.reward_sharing, options_hook=hook)
+        venvs = []
+        for k in team_sizes(args):  # the training particle counts for every K
+            cfg = config if k == config.num_robots else config.replace(
+                num_robots=k,
+                num_robot_particles=config.num_robot_particles,
+                num_source_particles=config.num_source_particles,
+            )  # fmt: skip
+            hook = mixed_source_hook(args.num_envs, args.paper_source_fraction) if args.randomize_source else None
+            venvs.append(sb3_agents_vec_env(args.num_envs, cfg, reward_sharing=args.reward_sharing, options_hook=hook))
+        venv = venvs[0] if len(venvs) == 1 else mixed_teams_vec_env(venvs)
         venv.seed(train_env_seed(args.seed, 0))  # env p gets train_env_seed(seed, 0) + p
         return monitor_and_normalize(args, venv)
     import supersuit as ss
@@ -149,7 +191,7 @@ def train(args: Args, argv: list[str] | None = None) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    train(parse_args(Args, argv, prog=PROG, description=__doc__, check=check_configs), argv)
+    train(parse_args(Args, argv, prog=PROG, description=__doc__, check=check_args), argv)
     return 0
 
 

@@ -67,6 +67,19 @@ def sb3_agents_vec_env(
     return _classes()[1](venv, reward_sharing)
 
 
+def mixed_teams_vec_env(venvs: list[VecEnv]) -> VecEnv:
+    """One SB3 ``VecEnv`` of several :func:`sb3_agents_vec_env`, one per team size K: the
+    agent-envs of the first, then of the second, ... (a shared-parameter agent trained on
+    every K at once; its per-robot observation must be of one size for all, as
+    ``agent_observation="neighbours"`` is). ``seed(s)`` gives the batched envs of all of
+    them consecutive seeds s, s + 1, ... (no two share a stream).
+
+    Raises:
+        ValueError: if the vector envs' observation or action spaces differ.
+    """
+    return _classes()[2](list(venvs))
+
+
 def central_venv(args: Any, config: SLASSConfig) -> Any:
     """An SB3 VecEnv of ``args.num_envs`` centralised envs: the batched vector env
     (``args.vec_env == "batched"``, the default) or a DummyVecEnv of single envs. Both give
@@ -234,4 +247,86 @@ def _classes():
                 agent_infos.append(info)
             return obs, rewards.astype(np.float32), np.repeat(done, k), agent_infos
 
-    return SLASSSB3VecEnv, SLASSAgentsSB3VecEnv
+    class MixedTeamsVecEnv(VecEnv):
+        """Agent-env vector envs of several team sizes as one (see :func:`mixed_teams_vec_env`)."""
+
+        def __init__(self, venvs: list) -> None:
+            if not venvs:
+                raise ValueError("mixed_teams_vec_env needs at least one vector env")
+            first = venvs[0]
+            for v in venvs[1:]:
+                same_obs = (
+                    v.observation_space.shape == first.observation_space.shape
+                    and np.array_equal(v.observation_space.low, first.observation_space.low)
+                    and np.array_equal(v.observation_space.high, first.observation_space.high)
+                )
+                if not same_obs or v.action_space != first.action_space:
+                    raise ValueError(
+                        "mixed_teams_vec_env: every team's per-robot observation and action spaces must be the same "
+                        f"(agent_observation='neighbours'), got {v.observation_space} and {first.observation_space}"
+                    )
+            self.venvs = venvs
+            self.counts = [v.num_envs for v in venvs]
+            self.edges = np.cumsum([0, *self.counts])
+            self.render_mode = None
+            super().__init__(int(self.edges[-1]), first.observation_space, first.action_space)
+
+        def _parts(self, values) -> list:
+            return [values[a:b] for a, b in zip(self.edges[:-1], self.edges[1:], strict=True)]
+
+        def seed(self, seed: int | None = None) -> list:
+            if seed is None:
+                return [v.seed(None) for v in self.venvs]
+            out, base = [], int(seed)
+            for v in self.venvs:
+                out += v.seed(base)
+                base += v.venv.num_envs  # the next team's batched envs go on from here
+            return out
+
+        def set_options(self, options=None) -> None:
+            parts = self._parts(options) if isinstance(options, list) else [options] * len(self.venvs)
+            for v, o in zip(self.venvs, parts, strict=True):
+                v.set_options(o)
+
+        def reset(self) -> np.ndarray:
+            obs = [v.reset() for v in self.venvs]
+            self.reset_infos = [i for v in self.venvs for i in v.reset_infos]
+            return np.concatenate(obs)
+
+        def step_async(self, actions: np.ndarray) -> None:
+            for v, a in zip(self.venvs, self._parts(np.asarray(actions)), strict=True):
+                v.step_async(a)
+
+        def step_wait(self):
+            results = [v.step_wait() for v in self.venvs]
+            obs, rewards, dones, infos = zip(*results, strict=True)
+            return np.concatenate(obs), np.concatenate(rewards), np.concatenate(dones), [i for x in infos for i in x]
+
+        def close(self) -> None:
+            for v in self.venvs:
+                v.close()
+
+        def _each(self, indices) -> list[tuple[int, int]]:
+            idx = range(self.num_envs) if indices is None else ([indices] if isinstance(indices, int) else indices)
+            return [(int(np.searchsorted(self.edges, i, side="right") - 1), int(i)) for i in idx]
+
+        def get_attr(self, attr_name: str, indices=None) -> list:
+            return [self.venvs[j].get_attr(attr_name, [i - self.edges[j]])[0] for j, i in self._each(indices)]
+
+        def set_attr(self, attr_name: str, value, indices=None) -> None:
+            for v in self.venvs:
+                v.set_attr(attr_name, value)
+
+        def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list:
+            return [
+                self.venvs[j].env_method(method_name, *method_args, indices=[i - self.edges[j]], **method_kwargs)[0]
+                for j, i in self._each(indices)
+            ]
+
+        def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+            return [False] * len(self._each(indices))
+
+        def get_images(self) -> list:
+            return [None] * self.num_envs
+
+    return SLASSSB3VecEnv, SLASSAgentsSB3VecEnv, MixedTeamsVecEnv
