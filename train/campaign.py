@@ -14,10 +14,10 @@ while it trains.
 
 The plan (:data:`PLAN`): centralised PPO and SAC for K = 1, 2, 3 and a shared-parameter PPO
 over agents with the ``"neighbours"`` per-robot observation (one network for any K), trained
-at K = 3 and on K = 1..5 at once (``--team-sizes``), each with training seeds 0, 1, 2; random sources over the whole area in 75 % of the episodes
-(the paper's in 25 %), the separation penalty in the reward (:data:`SEPARATION` per pair
-closer than d_min per cycle), cheaper training filters (the observation means the
-same) and evaluation on fixed seeds never used for training (:mod:`train.evaluation`).
+at K = 3 and on K = 1..5 at once (``--team-sizes``), each with training seeds 0, 1, 2;
+random sources over the whole area in 75 % of the episodes (the paper's in 25 %), the
+separation penalty in the reward (:data:`SEPARATION` per pair closer than d_min per
+cycle), cheaper training filters (the observation means the same) and evaluation on fixed seeds never used for training (:mod:`train.evaluation`).
 """
 
 from __future__ import annotations
