@@ -17,7 +17,8 @@ over agents with the ``"neighbours"`` per-robot observation (one network for any
 at K = 3 and on K = 1..5 at once (``--team-sizes``), each with training seeds 0, 1, 2;
 random sources over the whole area in 75 % of the episodes (the paper's in 25 %), the
 separation penalty in the reward (:data:`SEPARATION` per pair closer than d_min per
-cycle), cheaper training filters (the observation means the same) and evaluation on fixed seeds never used for training (:mod:`train.evaluation`).
+cycle), cheaper training filters (the observation means the same) and evaluation on fixed
+seeds never used for training (:mod:`train.evaluation`).
 """
 
 from __future__ import annotations
