@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
+
 import pytest
 
 pytest.importorskip("torch")
@@ -104,3 +106,17 @@ def test_project_suffix_parsing_keeps_a_plus_inside_a_path_and_the_margin_in_the
     two = policies.make("sb3", model="ppo_v2_K2", project=True, separation_margin=2.0).describe()
     raw = policies.make("sb3", model="ppo_v2_K2", separation_margin=2.0).describe()
     assert one != two and one["separation_margin"] == 1.0 and raw["separation_margin"] is None
+
+
+def test_the_shipped_any_k_agent_runs_at_every_team_size():
+    """``ppo_shared_mix``: one network for K = 1..5 (the neighbours observation), loadable by name."""
+    from policies import run_episode
+
+    policy = policies.make("sb3", model="ppo_shared_mix", project=True)
+    assert policy.route == "shared" and policy.requires_agent_observation == "neighbours"
+    assert policy.metadata["train_config"]["team_sizes"] == "1,2,3,4,5"
+    for k in (1, 2, 5):
+        config = SLASSConfig(num_robots=k, num_robot_particles=10, num_source_particles=10, max_cycles=8)
+        rec = run_episode(config, policy, seed=k)
+        assert rec.cycles == 8 or rec.success
+        assert np.asarray(rec.true_positions).shape[-2:] == (k, 2)
