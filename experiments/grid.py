@@ -34,9 +34,7 @@ def parse_policies(text: str) -> list[str]:
         name, _, option = s.partition(":")
         if name not in available():
             raise ValueError(f"--policies: unknown policy {name!r}; available: {available()}")
-        if name == "sb3" and not option:
-            raise ValueError("--policies: sb3 needs a model, e.g. sb3:ppo_K{K}")
-        if name == "sb3":
+        if name == "sb3":  # a model, and at most the projection suffix
             try:
                 sb3_option(option)
             except ValueError as e:

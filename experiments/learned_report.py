@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from .rl_stats import iqm, mean, seed_trial_bootstrap
+from .trials import split_sb3_option
 
 RUN_NAME = re.compile(r"(?P<group>[A-Za-z0-9_\-]+)_s(?P<seed>\d+)$")
 D_MIN = 4.0
@@ -42,8 +43,7 @@ def agent_of(policy: str) -> tuple[str, int]:
     """(group, training seed) of a compare policy spec; a scripted policy is its own group, seed 0."""
     name, _, option = policy.partition(":")
     if name == "sb3" and option:
-        option, plus, flag = option.partition("+")
-        suffix = plus + flag  # "+project": its own group
+        option, suffix = split_sb3_option(option)  # "+project": its own group
         run = Path(option).parent.name if Path(option).suffix else Path(option).name
         m = RUN_NAME.match(run)
         if m:

@@ -117,26 +117,31 @@ def split_spec(spec: str, robots: int) -> tuple[str, str]:
 #: ``sb3:MODEL+project``: the agent's directions through the d_min projection of eq. (12),
 #: with MI's margin of 1 m; ``sb3:MODEL+project=M``: with a margin of M metres (the
 #: shipped agents' own margins are in ``policies/models/recommended.json``)
-PROJECT_SUFFIX = "+project"
+PROJECT_FLAG = "project"
 PROJECT_OPTIONS = {"project": True, "separation_margin": 1.0}
+
+
+def split_sb3_option(option: str) -> tuple[str, str]:
+    """(model, suffix) of an sb3 spec's option: the suffix after the model's last ``+``
+    (``""`` without one; a ``+`` inside a path or file name belongs to the model)."""
+    model, plus, flag = option.rpartition("+")
+    is_flag = flag == PROJECT_FLAG or flag.startswith(PROJECT_FLAG + "=")
+    if not plus or (not is_flag and ("/" in flag or flag.endswith((".pt", ".zip", ".json")))):
+        return option, ""
+    return model, plus + flag
 
 
 def sb3_option(option: str) -> tuple[str, dict]:
     """(model, SB3Policy options) of an sb3 spec's option: ``MODEL``, ``MODEL+project`` or
     ``MODEL+project=M`` (the projection with margin M >= 0)."""
-    model, plus, flag = option.rpartition("+") if "+" in option else (option, "", "")
-    is_suffix = flag == "project" or flag.startswith("project=")
-    if plus and not is_suffix and ("/" in flag or flag.endswith((".pt", ".zip", ".json"))):
-        model, plus, flag = option, "", ""  # a '+' inside the model's path, no suffix
+    model, suffix = split_sb3_option(option)
     if not model:
         raise ValueError("policy spec 'sb3' needs a model: sb3:PATH_OR_NAME (e.g. sb3:ppo_K{K})")
-    if not plus:
+    if not suffix:
         return model, {}
-    name, eq, value = flag.partition("=")
-    if name != PROJECT_SUFFIX[1:] or (eq and not value):
-        raise ValueError(
-            f"policy spec sb3:{option}: the only suffix is {PROJECT_SUFFIX!r} (or '+project=M'), got '+{flag}'"
-        )
+    name, eq, value = suffix[1:].partition("=")
+    if name != PROJECT_FLAG or (eq and not value):
+        raise ValueError(f"policy spec sb3:{option}: the only suffix is '+project' (or '+project=M'), got '{suffix}'")
     options = dict(PROJECT_OPTIONS)
     if eq:
         try:
@@ -155,8 +160,6 @@ def make_policy(spec: str, robots: int) -> Policy:
 
     name, option = split_spec(spec, robots)
     if name == "sb3":
-        if not option:
-            raise ValueError("policy spec 'sb3' needs a model: sb3:PATH_OR_NAME (e.g. sb3:ppo_K{K})")
         model, options = sb3_option(option)
         return make("sb3", model=model, **options)
     if name == "learned" and not option:

@@ -101,6 +101,9 @@ def test_project_suffix_parsing_keeps_a_plus_inside_a_path_and_the_margin_in_the
 
     assert sb3_option("runs/a+b/best_model.pt") == ("runs/a+b/best_model.pt", {})
     assert sb3_option("runs/a+b/best_model.pt+project")[0] == "runs/a+b/best_model.pt"
+    from experiments.learned_report import agent_of
+
+    assert agent_of("sb3:runs/a+b/ppo_K2_s1/best_model.pt+project=2") == ("ppo_K2+project=2", 1)
     one = policies.make("sb3", model="ppo_v2_K2", project=True, separation_margin=1.0).describe()
     two = policies.make("sb3", model="ppo_v2_K2", project=True, separation_margin=2.0).describe()
     raw = policies.make("sb3", model="ppo_v2_K2", separation_margin=2.0).describe()
