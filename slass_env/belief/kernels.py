@@ -240,13 +240,13 @@ def _sweep(w, u, out, cnt):  # pragma: no cover
     number of particles whose copies end at or before j.
     """
     m = w.shape[0]
-    base = math.floor(-u) + 1.0
+    base = np.floor(-u) + 1.0  # np.floor: a float (math.floor's int costs two conversions a step)
     for q in range(m + 1):
         cnt[q] = 0
     c = 0.0
     for k in range(m):
         c += w[k]
-        edge = math.floor((1.0 if k == m - 1 else c) * m - u) - base + 1.0
+        edge = np.floor((1.0 if k == m - 1 else c) * m - u) - base + 1.0
         cnt[min(max(int(edge), 0), m)] += 1
     total = 0
     for j in range(m):

@@ -13,8 +13,7 @@ run in one pass over data that stays in cache. Accuracy: within 2 ulp of numpy's
 
 from __future__ import annotations
 
-import math
-
+import numpy as np
 from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
@@ -23,6 +22,11 @@ LN2_HI = 6.93147180369123816490e-01  # ln 2 to 32 bits: k * LN2_HI is exact for 
 LN2_LO = 1.90821492927058770002e-10
 INV_LN2 = 1.44269504088896338700e00
 SQRT2 = 1.4142135623730951
+#: 1.5 * 2**52 and its bits: for an integer-valued double |k| < 2**51, the bits of k + MAGIC
+#: are MAGIC_BITS + k, a float <-> int64 conversion that vectorises (AVX2 has no packed one:
+#: ``int(k)`` or ``float(i)`` in a loop leaves it scalar, a third of the cost of the exp).
+MAGIC = 6755399441055744.0
+MAGIC_BITS = 0x4338000000000000
 
 
 @intrinsic
@@ -73,13 +77,14 @@ def vexp(x: float) -> float:  # pragma: no cover - compiled
     x = min(max(x, -746.0), 709.0)
     zero = x <= -746.0
     x = 0.0 if zero else x
-    k = math.floor(x * INV_LN2 + 0.5)
+    k = np.floor(x * INV_LN2 + 0.5)  # a float (math.floor's int would not vectorise)
     r = (x - k * LN2_HI) - k * LN2_LO
     p = exp_taylor(r)
-    ki = int(k)
-    k1 = ki >> 1
-    k2 = ki - k1
-    y = p * _as_float((k1 + 1023) << 52) * _as_float((k2 + 1023) << 52)
+    k1 = np.floor(k * 0.5)  # k >> 1
+    k2 = k - k1
+    e1 = (_as_int(k1 + MAGIC) - MAGIC_BITS + 1023) << 52
+    e2 = (_as_int(k2 + MAGIC) - MAGIC_BITS + 1023) << 52
+    y = p * _as_float(e1) * _as_float(e2)
     return 0.0 if zero else y
 
 
@@ -88,11 +93,11 @@ def vlog(x: float) -> float:  # pragma: no cover - compiled
     """log x for normal x > 0: x = 2**e m, m in [sqrt(1/2), sqrt(2)), log m = 2 atanh(s),
     s = (m - 1) / (m + 1), by its series to s**21."""
     bits = _as_int(x)
-    e = ((bits >> 52) & 0x7FF) - 1023
     m = _as_float((bits & 0x000FFFFFFFFFFFFF) | 0x3FF0000000000000)
     big = m > SQRT2
     m = m * 0.5 if big else m
-    e = e + 1 if big else e
+    e = _as_float(((bits >> 52) & 0x7FF) + MAGIC_BITS) - (MAGIC + 1023.0)  # the exponent, as a float
+    e = e + 1.0 if big else e
     f = m - 1.0
     s = f / (2.0 + f)
     z = s * s
