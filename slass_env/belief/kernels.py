@@ -293,11 +293,14 @@ def rbpf_resample(
     """
     n_env, m_r = a.shape
     m_s = w_s.shape[2]
+    n_rob = robots.shape[2]
     b = np.empty(m_s, dtype=np.intp)
     cnt = np.empty(m_s + 1, dtype=np.intp)
     for n in range(n_env):
-        for i in range(m_r):
-            new_robots[n, i] = robots[n, a[n, i]]
+        for i in range(m_r):  # element by element: a slice assignment makes two views a particle
+            for k in range(n_rob):
+                new_robots[n, i, k, 0] = robots[n, a[n, i], k, 0]
+                new_robots[n, i, k, 1] = robots[n, a[n, i], k, 1]
         x0, y0 = old[0, n, a[n, 0], 0], old[1, n, a[n, 0], 0]  # replaced by the first new particle
         sums = (0.0, 0.0, 0.0, 0.0, 0.0)
         for i in range(m_r):

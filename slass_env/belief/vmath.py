@@ -14,9 +14,9 @@ run in one pass over data that stays in cache. Accuracy: within 2 ulp of numpy's
 from __future__ import annotations
 
 import numpy as np
-from llvmlite import ir
-from numba import njit, types
-from numba.extending import intrinsic
+from numba import njit
+
+from ..model.bits import as_float, as_int
 
 LN2_HI = 6.93147180369123816490e-01  # ln 2 to 32 bits: k * LN2_HI is exact for |k| < 2**20
 LN2_LO = 1.90821492927058770002e-10
@@ -27,22 +27,6 @@ SQRT2 = 1.4142135623730951
 #: ``int(k)`` or ``float(i)`` in a loop leaves it scalar, a third of the cost of the exp).
 MAGIC = 6755399441055744.0
 MAGIC_BITS = 0x4338000000000000
-
-
-@intrinsic
-def _as_int(typingctx, x):  # pragma: no cover - compiled
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], ir.IntType(64))
-
-    return types.int64(types.float64), codegen
-
-
-@intrinsic
-def _as_float(typingctx, x):  # pragma: no cover - compiled
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], ir.DoubleType())
-
-    return types.float64(types.int64), codegen
 
 
 @njit(inline="always")
@@ -82,9 +66,9 @@ def vexp(x: float) -> float:  # pragma: no cover - compiled
     p = exp_taylor(r)
     k1 = np.floor(k * 0.5)  # k >> 1
     k2 = k - k1
-    e1 = (_as_int(k1 + MAGIC) - MAGIC_BITS + 1023) << 52
-    e2 = (_as_int(k2 + MAGIC) - MAGIC_BITS + 1023) << 52
-    y = p * _as_float(e1) * _as_float(e2)
+    e1 = (as_int(k1 + MAGIC) - MAGIC_BITS + 1023) << 52
+    e2 = (as_int(k2 + MAGIC) - MAGIC_BITS + 1023) << 52
+    y = p * as_float(e1) * as_float(e2)
     return 0.0 if zero else y
 
 
@@ -92,11 +76,11 @@ def vexp(x: float) -> float:  # pragma: no cover - compiled
 def vlog(x: float) -> float:  # pragma: no cover - compiled
     """log x for normal x > 0: x = 2**e m, m in [sqrt(1/2), sqrt(2)), log m = 2 atanh(s),
     s = (m - 1) / (m + 1), by its series to s**21."""
-    bits = _as_int(x)
-    m = _as_float((bits & 0x000FFFFFFFFFFFFF) | 0x3FF0000000000000)
+    bits = as_int(x)
+    m = as_float((bits & 0x000FFFFFFFFFFFFF) | 0x3FF0000000000000)
     big = m > SQRT2
     m = m * 0.5 if big else m
-    e = _as_float(((bits >> 52) & 0x7FF) + MAGIC_BITS) - (MAGIC + 1023.0)  # the exponent, as a float
+    e = as_float(((bits >> 52) & 0x7FF) + MAGIC_BITS) - (MAGIC + 1023.0)  # the exponent, as a float
     e = e + 1.0 if big else e
     f = m - 1.0
     s = f / (2.0 + f)

@@ -23,17 +23,20 @@ from numba import njit
 from numba.np.random._constants import fi_double, ki_double, wi_double, ziggurat_nor_inv_r, ziggurat_nor_r
 
 from .bitgen import addresses, check_rows, close_stream, draw_double, draw_uint64, open_stream, stream_address
+from .bits import SIGN_BIT, as_float, as_int
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _zig_layer(r: int) -> tuple[int, int, float]:  # pragma: no cover
     """A 64-bit draw as the ziggurat reads it: ``(layer, |mantissa|, candidate)``; the
-    candidate's sign is a multiply by +-1 (exact, -0.0 included), not a branch on the
-    random sign bit: that mispredicted branch made half the cost of numba's version."""
+    candidate's sign is the random sign bit put into its sign bit (what numpy's
+    ``-x``/``x`` gives, -0.0 included), not a branch on it: that mispredicted branch made
+    half the cost of numba's version."""
     idx = r & 0xFF
     r >>= 8
     rabs = (r >> 1) & 0x000FFFFFFFFFFFFF
-    return idx, rabs, (1.0 - 2.0 * (r & 0x1)) * (rabs * wi_double[idx])
+    sign = np.int64(r & 0x1) * SIGN_BIT
+    return idx, rabs, as_float(as_int(rabs * wi_double[idx]) ^ sign)
 
 
 @njit(cache=True, error_model="numpy")
