@@ -55,23 +55,24 @@ def source_loglik(
 ) -> None:  # pragma: no cover
     """``acc[r, j] -= sum_k (log var + (z_k - mean)^2 / var)`` over the kept robots (eq. 1).
 
-    ``acc, sx, sy (R, S)``: row r holds the source hypotheses of env ``r // rows_per_env``;
-    ``rx, ry (R, K)`` the robot positions the row is conditioned on; ``z, keep (E, K)`` the
-    env's ranges and gate mask. One log per particle, of the product of its K variances
-    (vectorised, :func:`~slass_env.belief.vmath.vlog`); a row whose products leave
-    [1e-300, 1e300] takes one ``math.log`` per variance instead. With ``zero``, each row
-    of ``acc`` starts from 0 (set as the row is reached: no separate pass over ``acc``).
+    ``acc, sx, sy (R, S)``: row r holds the source hypotheses of env ``r // rows_per_env``
+    (``acc`` C-contiguous); ``rx, ry (R, K)`` the robot positions the row is conditioned on;
+    ``z, keep (E, K)`` the env's ranges and gate mask. One log per particle, of the product
+    of its K variances (vectorised, :func:`~slass_env.belief.vmath.vlog`), in one pass over
+    all rows after the row-by-row passes of the robots (rows of a few dozen particles: a
+    loop per row pays its set-up and remainder each time); a row whose products leave
+    [1e-300, 1e300] takes one ``math.log`` per variance instead. With ``zero``, ``acc``
+    starts from 0.
     """
     n_rows, n_src = acc.shape
     n_rob = rx.shape[1]
-    prod = np.empty(n_src)
+    flat = acc.reshape(-1)
+    if zero:
+        flat[:] = 0.0
+    prod = np.ones((n_rows, n_src))
+    fallback = np.zeros(n_rows, dtype=np.bool_)
     for r in range(n_rows):
         e = r // rows_per_env
-        for j in range(n_src):
-            prod[j] = 1.0
-        if zero:
-            for j in range(n_src):
-                acc[r, j] = 0.0
         for k in range(n_rob):
             if not keep[e, k]:
                 continue
@@ -83,15 +84,20 @@ def source_loglik(
                 var = max(dist * sigma_z2, floor)
                 resid = zk - (alpha0 + alpha * dist)
                 acc[r, j] -= resid * resid / var
-                prod[j] *= var
+                prod[r, j] *= var
         ok = True
         for j in range(n_src):
-            ok &= (prod[j] < 1e300) & (prod[j] > 1e-300)
-        if ok:
+            ok &= (prod[r, j] < 1e300) & (prod[r, j] > 1e-300)
+        if not ok:
+            fallback[r] = True
             for j in range(n_src):
-                acc[r, j] -= vlog(prod[j])
-            continue
-        for k in range(n_rob):  # a product near over- or underflow: one log per variance
+                prod[r, j] = 1.0  # vlog(1) = 0 exactly: the pass below leaves the row as it is
+    flat_prod = prod.reshape(-1)
+    for i in range(flat.shape[0]):
+        flat[i] -= vlog(flat_prod[i])
+    for r in np.flatnonzero(fallback):  # a product near over- or underflow: one log per variance
+        e = r // rows_per_env
+        for k in range(n_rob):
             if keep[e, k]:
                 for j in range(n_src):
                     dx = sx[r, j] - rx[r, k]
@@ -198,11 +204,14 @@ def normalise_rows(
     ``out_log = v - lse`` and ``out_lin = exp(v - lse)`` (the linear weights, for
     resampling without a second exp). A row with a NaN or +inf, or entirely -inf, gets
     ``lse = -inf``, ``out_log = v`` and ``out_lin = 0``: the caller decides how to recover.
-    Three passes over each row, in cache: maximum, exp (:func:`~slass_env.belief.vmath.vexp`)
-    and sum, normalisation. ``out_log`` may be ``a`` itself.
+    Row by row: v and its maximum; then the exp (:func:`~slass_env.belief.vmath.vexp`) in
+    one pass over all rows (a loop per row of a few dozen weights pays its set-up and
+    remainder each time: a fifth of the cost); then row by row the sum and the
+    normalisation. ``out_log`` may be ``a`` itself; ``out_log`` and ``out_lin`` are C-contiguous.
     """
     n_rows, n = a.shape
     lse = np.empty(n_rows)
+    tops = np.empty(n_rows)
     for r in range(n_rows):
         bad = False
         for j in range(n):
@@ -210,14 +219,20 @@ def normalise_rows(
             out_log[r, j] = x
             bad |= (x != x) | (x == np.inf)
         top = _max(out_log[r])
-        if bad or top == -np.inf:
+        tops[r] = np.nan if bad or top == -np.inf else top  # NaN: a faulty row
+        for j in range(n):
+            out_lin[r, j] = out_log[r, j] - top
+    flat = out_lin.reshape(-1)
+    for i in range(flat.shape[0]):
+        flat[i] = vexp(flat[i])
+    for r in range(n_rows):
+        top = tops[r]
+        if top != top:
             lse[r] = -np.inf
             for j in range(n):
                 out_lin[r, j] = 0.0
             continue
         lin = out_lin[r]
-        for j in range(n):
-            lin[j] = vexp(out_log[r, j] - top)
         total = _sum(lin)
         log_s = math.log(total)
         inv = 1.0 / total
