@@ -304,7 +304,7 @@ def rbpf_resample(
     (every particle of every env now has the joint weight w), the source estimate of the
     new particles goes to ``mean (N, 2)``, ``cov (N, 2, 2)`` in the same pass (sums about an
     old particle of the env, so that the covariance keeps its digits), and the source log
-    weights ``log_ws (N, M_r, M_s)`` are set to ``log_s`` (-log M_s) as the rows are written.
+    weights ``log_ws (N, M_r, M_s)`` are set to ``log_s`` (-log M_s), an env at a time.
     """
     n_env, m_r = a.shape
     m_s = w_s.shape[2]
@@ -333,10 +333,8 @@ def rbpf_resample(
                 new[0, n, i, j] = x
                 new[1, n, i, j] = y
                 sums = _add_moments(sums, x - x0, y - y0)
-            if w > 0.0:
-                for j in range(m_s):
-                    log_ws[n, i, j] = log_s
         if w > 0.0:
+            log_ws[n] = log_s  # one fill of the env's rows, not a loop per row
             _equal_weight_moments(x0, y0, sums, m_r * m_s, w, mean[n], cov[n])
 
 

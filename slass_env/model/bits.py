@@ -13,7 +13,7 @@ from numba.extending import intrinsic
 
 
 @intrinsic
-def as_int(typingctx, x):  # pragma: no cover - compiled
+def as_int(typingctx: object, x: types.Type) -> tuple:  # pragma: no cover - compiled
     """The int64 with the bits of the float64 ``x``."""
 
     def codegen(context, builder, signature, args):
@@ -23,7 +23,7 @@ def as_int(typingctx, x):  # pragma: no cover - compiled
 
 
 @intrinsic
-def as_float(typingctx, x):  # pragma: no cover - compiled
+def as_float(typingctx: object, x: types.Type) -> tuple:  # pragma: no cover - compiled
     """The float64 with the bits of the int64 ``x``."""
 
     def codegen(context, builder, signature, args):
