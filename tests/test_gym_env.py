@@ -505,6 +505,29 @@ def test_reward_is_the_mean_progress():
         assert r == pytest.approx(2.0 * np.mean(prev - info["distances"]) - 0.25, abs=1e-12)
 
 
+@pytest.mark.parametrize("k", [1, 3])
+def test_estimate_reward_is_the_decrease_of_the_source_error(k):
+    """reward_estimate adds w (e(n-1) - e(n)), e = info["source_error"]; the episode itself
+    (observations, infos) is the same as without it, and the default w = 0 adds nothing."""
+    plain, shaped = make(k, source_position="random"), make(k, source_position="random", reward_estimate=3.0)
+    obs_p, info_p = plain.reset(seed=11)
+    obs_s, info_s = shaped.reset(seed=11)
+    rng = np.random.default_rng(3)
+    gains = []
+    for _ in range(25):
+        a = rng.uniform(-1, 1, 2 * k).astype(np.float32)
+        prev = info_s["source_error"]
+        obs_p, r_p, term, trunc, info_p = plain.step(a)
+        obs_s, r_s, _, _, info_s = shaped.step(a)
+        np.testing.assert_array_equal(obs_p, obs_s)
+        assert info_p["source_error"] == info_s["source_error"]
+        assert r_s - r_p == pytest.approx(3.0 * (prev - info_s["source_error"]), abs=1e-9)
+        gains.append(prev - info_s["source_error"])
+        if term or trunc:
+            break
+    assert np.ptp(gains) > 0.1, "the source error moved: the term was exercised"
+
+
 def test_separation_violations_counted_and_penalised():
     env = make(3, robot_starts=((50.0, 50.0), (52.0, 50.0), (20.0, 20.0)), reward_separation=1.5, reward_time=0.25)
     _, info = env.reset(seed=0)

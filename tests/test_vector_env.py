@@ -100,6 +100,15 @@ def test_batched_equals_sync_over_episodes_with_autoreset_under_the_belief_stop_
     assert info["stop_probability"].shape == (3, k) and info["_stop_probability"].all()
 
 
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+def test_batched_equals_sync_with_the_estimate_reward_over_autoresets(mode):
+    """reward_estimate: the batched env's shaping term (and its bookkeeping over resets) is the single env's."""
+    kw = dict(num_robots=2, source_position=(20.0, 20.0), stop_radius=8.0, reward_estimate=2.5)
+    batched, sync = make_pair(3, mode=mode, **kw)
+    ends = run_side_by_side(batched, sync, 2, steps=40, seed=2)
+    assert ends >= 3, "the comparison ran through episode ends and autoresets"
+
+
 def test_batched_equals_sync_with_the_batch_kernels_for_many_envs():
     """From 8 envs on the generators go to the kernels as one typed list: same numbers."""
     batched, sync = make_pair(9, num_robots=2, source_position="random")

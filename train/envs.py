@@ -43,6 +43,7 @@ def train_config(args: Any) -> SLASSConfig:
         reward_success=args.reward_success,
         reward_separation=args.reward_separation,
         reward_time=args.reward_time,
+        reward_estimate=args.reward_estimate,
         source_min_distance=args.source_min_distance,
         agent_observation=getattr(args, "agent_observation", "indexed"),
     )

@@ -116,6 +116,7 @@ def run_metadata(
             "reward_success": config.reward_success,
             "reward_separation": config.reward_separation,
             "reward_time": config.reward_time,
+            "reward_estimate": config.reward_estimate,
             "reward_sharing": getattr(args, "reward_sharing", "team"),
         },
         "eval_config": eval_config(args).to_dict(),

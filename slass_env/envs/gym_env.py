@@ -59,7 +59,9 @@ class SLASSEnv(CoreAdapter, gym.Env):
     ``reward_progress * mean_k(d_k(n-1) - d_k(n))`` (the mean decrease of the distances to
     the source, in m) ``+ reward_success`` on the cycle the episode succeeds (every robot
     stopped, truly within ``stop_radius``)
-    ``- reward_separation * #pairs closer than d_min - reward_time``. Defaults 1, 10, 0, 0:
+    ``- reward_separation * #pairs closer than d_min - reward_time``
+    ``+ reward_estimate * (e(n-1) - e(n))``, e the distance of the belief's source estimate
+    from the true source (a shaping term for training). Defaults 1, 10, 0, 0, 0:
     separations below ``d_min`` are counted in ``info`` and are not penalised unless
     ``reward_separation > 0``.
 
@@ -131,7 +133,8 @@ class SLASSEnv(CoreAdapter, gym.Env):
       ``is_success``; the time limit follows ``max_cycles``; stepping an ended episode raises;
       the default ``stop_radius`` grows with K for teams of more than 6 robots;
       ``decentralised=True`` (one belief per robot; the observation is then the team's view:
-      each robot's estimate of itself and the mixture of their source estimates).
+      each robot's estimate of itself and the mixture of their source estimates);
+      ``reward_estimate`` (the decrease of the source estimate's true error).
     * v0 (0.1.0): first release.
     """
 

@@ -80,7 +80,8 @@ class SLASSParallelEnv(CoreAdapter, ParallelEnv):
     :class:`slass_env.SLASSEnv`. ``"individual"``: agent k gets
     ``reward_progress * (d_k(n-1) - d_k(n)) + reward_success`` on the cycle it stops truly
     within ``stop_radius`` ``- reward_separation * #its pairs closer than d_min -
-    reward_time``. Python floats.
+    reward_time + reward_estimate * (e(n-1) - e(n))`` (e: the team belief's source error,
+    as in the team reward). Python floats.
 
     ## Episode end
 

@@ -60,7 +60,8 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
 
     Per env, ``SLASS-v0``'s team reward: ``reward_progress * mean_k(d_k(n-1) - d_k(n)) +
     reward_success`` on the cycle the episode succeeds ``- reward_separation * #pairs
-    closer than d_min - reward_time``; ``last_robot_rewards`` (N, K) holds the individual
+    closer than d_min - reward_time + reward_estimate * (e(n-1) - e(n))`` (e the belief's
+    source error); ``last_robot_rewards`` (N, K) holds the individual
     rewards of the latest step. 0 for an env on its autoreset step.
 
     ## Episode end

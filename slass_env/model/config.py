@@ -176,6 +176,10 @@ class SLASSConfig:
             ``stop_radius`` of the true source).
         reward_separation: penalty per robot pair closer than ``d_min`` on a cycle.
         reward_time: penalty per cycle while the episode runs.
+        reward_estimate: weight of the decrease of the true error of the belief's source
+            estimate (per m; 0: no such term, the default). A shaping term for training
+            agents that move so as to localise the source, as MI does (its information
+            gain) rather than only toward the current estimate.
     """
 
     # model
@@ -221,6 +225,7 @@ class SLASSConfig:
     reward_success: float = 10.0
     reward_separation: float = 0.0
     reward_time: float = 0.0
+    reward_estimate: float = 0.0
 
     def __post_init__(self) -> None:
         _validate_model(self)
@@ -458,5 +463,5 @@ def _validate_belief(cfg: SLASSConfig) -> None:
 
 def _validate_rewards(cfg: SLASSConfig) -> None:
     """Reward weights: finite numbers."""
-    for name in ("reward_progress", "reward_success", "reward_separation", "reward_time"):
+    for name in ("reward_progress", "reward_success", "reward_separation", "reward_time", "reward_estimate"):
         _number(cfg, name, high=1e12)

@@ -82,6 +82,7 @@ class BatchedCore:
         self.stop_probability: np.ndarray | None = None
         self._belief_stop = config.stop_rule == "belief"
         self._measure_hook = measure
+        self._source_errors: np.ndarray | None = None  # with reward_estimate: e(n) of each env
 
     # ------------------------------------------------------------------ episodes
     def _episode_streams(self, rngs: Sequence[np.random.Generator], options: Sequence[dict | None]):
@@ -116,6 +117,7 @@ class BatchedCore:
         self.source_ranges, self.robot_ranges = self._measure(None)
         self.belief._update(self.source_ranges, self.robot_ranges)
         self._distances = self.world.distances_to_source()
+        self._source_errors = self._estimate_errors() if self.config.reward_estimate else None
         if self._belief_stop:
             self.stop_probability = self.belief.stop_probabilities(self.config.stop_radius).copy()
 
@@ -134,6 +136,8 @@ class BatchedCore:
         self.source_ranges[envs], self.robot_ranges[envs] = z_src, z_rr
         self.belief._update(z_src, z_rr, envs)
         self._distances[envs] = self.world.distances_to_source()[envs]
+        if self._source_errors is not None:
+            self._source_errors[envs] = self._estimate_errors()[envs]
         if self._belief_stop:
             self.stop_probability[envs] = self.belief.stop_probabilities(self.config.stop_radius)[envs]
 
@@ -211,10 +215,19 @@ class BatchedCore:
             - cfg.reward_separation * world.close_pairs_per_robot()
             - cfg.reward_time
         )
+        if self._source_errors is not None:  # reward_estimate: the belief's source error went down (m)
+            e_prev, e = self._source_errors, self._estimate_errors()
+            self._source_errors = e
+            team += cfg.reward_estimate * (e_prev - e)
+            individual += (cfg.reward_estimate * (e_prev - e))[:, None]
         self.violations_total += np.where(stepping, violations, 0)
         team[~stepping] = 0.0
         individual[~stepping] = 0.0
         return BatchedOutcome(team, individual, terminated, truncated)
+
+    def _estimate_errors(self) -> np.ndarray:
+        """(N,) distance of the belief's source estimate from the true source (m; for ``reward_estimate``)."""
+        return np.linalg.norm(self.belief.source_estimates()[0] - self.world.source_position, axis=-1)
 
     def _stop_from_belief(self, stepping: np.ndarray) -> None:
         """``stop_rule="belief"``: after the cycle's update, stop for good the moving robots of
