@@ -94,6 +94,10 @@ PLAN: list[Run] = (
         Run("ppo-shared", 3, s, 3_000_000, ("--agent-observation", "neighbours", "--team-sizes", "1,2,3,4,5"), "mix")
         for s in SEEDS
     ]
+    # K = 1 with the belief's source error in the reward (reward_estimate): the K = 1 agents
+    # above fail by time-outs with the source estimate 10-90 m off (they head for it and
+    # hover), where MI moves to localise the source first
+    + [Run("ppo", 1, s, 1_500_000, ("--reward-estimate", "1.0"), "est") for s in SEEDS]
 )
 
 
