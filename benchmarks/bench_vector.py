@@ -1,7 +1,8 @@
 """Benchmark of the batched vector env, measured side by side in one run.
 
 Prints, for K = 1, 2, 3 at the training presets (30x30, 50x50, 60x60 particles) and
-N = 1, 16, 64, 256 envs, the env-steps per second of
+N = 1, 16, 64, 256 envs (and the goal's case, K = 2 at N = 64, five more times: the median
+and range of its ratio, as one run on a shared machine varies by +-7 %), the env-steps per second of
     * ``gym.make_vec("SLASS-v0", vectorization_mode="vector_entry_point")`` (batched) and
     * ``gym.make_vec("SLASS-v0", vectorization_mode="sync")`` (N single envs),
 on the same config, seeds and random actions, timed in alternating blocks (the best block
@@ -42,6 +43,8 @@ from .bench_filter import simulate_episode, time_filter
 #: The training presets: K -> (M_r, M_s).
 PRESETS = {1: (30, 30), 2: (50, 50), 3: (60, 60)}
 NUM_ENVS = (1, 16, 64, 256)
+#: Repeated measurements of the goal's case (K = 2, 50x50, N = 64) in a full run.
+HEADLINE_RUNS = 5
 
 
 def make(mode: str, n: int, k: int, **kw: Any) -> gym.vector.VectorEnv:
@@ -155,8 +158,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=None, help="steps per timed block")
     p.add_argument("--repeats", type=int, default=None, help="timed blocks per env kind")
     args = p.parse_args(argv)
-    steps = args.steps or (5 if args.quick else 20)
-    repeats = args.repeats or (2 if args.quick else 3)
+    steps = args.steps or (5 if args.quick else 40)
+    repeats = args.repeats or (2 if args.quick else 4)
     sizes = NUM_ENVS[:3] if args.quick else NUM_ENVS
 
     threadpool_limits(1)
@@ -170,7 +173,12 @@ def main(argv: list[str] | None = None) -> int:
             batched, sync = env_steps_per_second(n, k, steps, repeats)
             m_r, m_s = PRESETS[k]
             print(f"| {k} | {m_r}x{m_s} | {n} | {batched:,.0f} | {sync:,.0f} | {batched / sync:.1f}x |", flush=True)
-    if not args.quick:
+    if not args.quick:  # the goal's case again, in fresh envs: its spread on this machine
+        ratios = [np.divide(*env_steps_per_second(64, 2, steps, repeats)) for _ in range(HEADLINE_RUNS)]
+        print(
+            f"\nK = 2, 50x50, N = 64 (the goal: >= 10x), {HEADLINE_RUNS} more runs: median "
+            f"{np.median(ratios):.1f}x, range {min(ratios):.1f}x - {max(ratios):.1f}x"
+        )
         traced, rss = memory()
         print(
             f"\nmemory, batched N = 256, K = 2, 50x50: tracemalloc peak {traced:.0f} MiB, "
