@@ -116,41 +116,61 @@ def split_spec(spec: str, robots: int) -> tuple[str, str]:
 
 #: ``sb3:MODEL+project``: the agent's directions through the d_min projection of eq. (12),
 #: with MI's margin of 1 m; ``sb3:MODEL+project=M``: with a margin of M metres (the
-#: shipped agents' own margins are in ``policies/models/recommended.json``)
+#: shipped agents' own margins are in ``policies/models/recommended.json``);
+#: ``sb3:MODEL+approach``: with approach slots near the source for teams that need them
+#: (``SB3Policy(approach=True)``). Suffixes combine: ``sb3:MODEL+project+approach``.
 PROJECT_FLAG = "project"
+APPROACH_FLAG = "approach"
 PROJECT_OPTIONS = {"project": True, "separation_margin": 1.0}
+SB3_SUFFIXES = "'+project', '+project=M', '+approach'"
+
+
+def _is_sb3_flag(flag: str) -> bool:
+    return flag in (PROJECT_FLAG, APPROACH_FLAG) or flag.startswith(PROJECT_FLAG + "=")
 
 
 def split_sb3_option(option: str) -> tuple[str, str]:
-    """(model, suffix) of an sb3 spec's option: the suffix after the model's last ``+``
-    (``""`` without one; a ``+`` inside a path or file name belongs to the model)."""
-    model, plus, flag = option.rpartition("+")
-    is_flag = flag == PROJECT_FLAG or flag.startswith(PROJECT_FLAG + "=")
-    if not plus or (not is_flag and ("/" in flag or flag.endswith((".pt", ".zip", ".json")))):
-        return option, ""
-    return model, plus + flag
+    """(model, suffixes) of an sb3 spec's option: the ``+flag`` suffixes after the model
+    (``""`` without any; a ``+`` inside a path or file name belongs to the model; an
+    unknown suffix is kept, for :func:`sb3_option` to refuse)."""
+    model, suffix = option, ""
+    while True:
+        head, plus, flag = model.rpartition("+")
+        known = _is_sb3_flag(flag)
+        if not plus or (not known and ("/" in flag or flag.endswith((".pt", ".zip", ".json")))):
+            return model, suffix
+        model, suffix = head, plus + flag + suffix
+        if not known:
+            return model, suffix
 
 
 def sb3_option(option: str) -> tuple[str, dict]:
-    """(model, SB3Policy options) of an sb3 spec's option: ``MODEL``, ``MODEL+project`` or
-    ``MODEL+project=M`` (the projection with margin M >= 0)."""
+    """(model, SB3Policy options) of an sb3 spec's option: ``MODEL`` with any of the suffixes
+    ``+project`` / ``+project=M`` (the projection, with margin M >= 0) and ``+approach``."""
     model, suffix = split_sb3_option(option)
     if not model:
         raise ValueError("policy spec 'sb3' needs a model: sb3:PATH_OR_NAME (e.g. sb3:ppo_K{K})")
-    if not suffix:
-        return model, {}
-    name, eq, value = suffix[1:].partition("=")
-    if name != PROJECT_FLAG or (eq and not value):
-        raise ValueError(f"policy spec sb3:{option}: the only suffix is '+project' (or '+project=M'), got '{suffix}'")
-    options = dict(PROJECT_OPTIONS)
-    if eq:
-        try:
-            margin = float(value)
-        except ValueError:
-            margin = -1.0
-        if not margin >= 0 or not np.isfinite(margin):
-            raise ValueError(f"policy spec sb3:{option}: the margin M of '+project=M' must be a number >= 0")
-        options["separation_margin"] = margin
+    options: dict = {}
+    seen: set[str] = set()
+    for part in suffix.split("+")[1:]:
+        name, eq, value = part.partition("=")
+        if name not in (PROJECT_FLAG, APPROACH_FLAG) or (eq and (name != PROJECT_FLAG or not value)) or name in seen:
+            raise ValueError(
+                f"policy spec sb3:{option}: the suffixes are {SB3_SUFFIXES}, each at most once; got '{suffix}'"
+            )
+        seen.add(name)
+        if name == APPROACH_FLAG:
+            options["approach"] = True
+            continue
+        options.update(PROJECT_OPTIONS)
+        if eq:
+            try:
+                margin = float(value)
+            except ValueError:
+                margin = -1.0
+            if not margin >= 0 or not np.isfinite(margin):
+                raise ValueError(f"policy spec sb3:{option}: the margin M of '+project=M' must be a number >= 0")
+            options["separation_margin"] = margin
     return model, options
 
 

@@ -34,6 +34,7 @@ import numpy as np
 
 from slass_env.model.config import SLASSConfig
 
+from .approach import approach_directions
 from .base import Decision, Policy
 from .mlp_kernel import PackedMLP, central_decision, central_directions
 from .projection import feasible_directions
@@ -231,6 +232,12 @@ class SB3Policy(Policy):
         ``separation_margin``), as the scripted policies do; off by default: the raw
         learned policy, which does not respect d_min by construction.
     separation_margin: the projection's planning margin (m) above d_min (0.5; flocking uses 1).
+    approach: near the source, the robots of a team (K >= 2) take approach slots instead
+        of the network's directions (:mod:`policies.approach`; the projection, if on,
+        applies to the result). MI takes them only for teams larger than the stop ring
+        holds by random arrival (K >= 5 with the paper's radius); learned agents crowd
+        the ring from K = 4 on (``docs/learned``), so here they apply to every team.
+        Off by default.
     trust: allow loading a legacy SB3 ``.zip``, which unpickles (runs) code from the file.
     """
 
@@ -248,6 +255,7 @@ class SB3Policy(Policy):
         kernel: bool = True,
         project: bool = False,
         separation_margin: float = 0.5,
+        approach: bool = False,
         trust: bool = False,
     ) -> None:
         if isinstance(model, (str, Path)):
@@ -263,6 +271,7 @@ class SB3Policy(Policy):
         if not separation_margin >= 0:
             raise ValueError(f"separation_margin must be >= 0, got {separation_margin!r}")
         self.separation_margin = float(separation_margin)
+        self.approach = bool(approach)
         self.last_feasible = True
         self.metadata: dict = {}
         self.path: Path | None = None
@@ -317,6 +326,8 @@ class SB3Policy(Policy):
             # the compiled decision agrees with the NumPy pass to float32 rounding only, so
             # trials of the two are kept apart (a resumed sweep never mixes them)
             "kernel": self._kernel is not None,
+            # approach slots (only when on: the trials recorded before the option keep their identity)
+            **({"approach": True} if self.approach else {}),
         }
 
     def check(self, config: SLASSConfig) -> None:
@@ -334,7 +345,8 @@ class SB3Policy(Policy):
     def _act(self, decision: Decision) -> np.ndarray:
         cfg = decision.config
         route = self._route if cfg is self._route_config else self._route_of(cfg)
-        kernel = self._kernel if route == "central" else None
+        slots = self.approach and cfg.num_robots > 1
+        kernel = self._kernel if route == "central" and not slots else None
         if kernel is not None:  # the NumPy path below in one compiled call (a few microseconds)
             obs, stopped = decision.observation, decision.stopped
             if obs.__class__ is not np.ndarray or obs.dtype is not _F32 or obs.ndim != 1:
@@ -362,6 +374,14 @@ class SB3Policy(Policy):
         directions = np.array(directions, dtype=float)
         stopped = np.asarray(decision.stopped, dtype=bool)
         directions[stopped] = 0.0
+        if slots:  # the robots in the approach zone head for their slots (policies.approach)
+            robots, _ = decision.belief.robot_estimate()
+            source, source_cov = decision.belief.source_estimate()
+            spread = float(np.sqrt(np.trace(source_cov)))
+            slot_dirs, in_zone = approach_directions(
+                robots, source, spread, stopped, cfg.stop_radius, cfg.d_min, cfg.step_length
+            )
+            directions = np.where(in_zone[:, None], slot_dirs, directions)
         if self.project and k > 1:
             moving = ~stopped & (np.linalg.norm(directions, axis=1) > MIN_DIRECTION_NORM)
             robots, _ = decision.belief.robot_estimate()

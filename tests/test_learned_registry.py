@@ -122,3 +122,17 @@ def test_the_shipped_any_k_agent_runs_at_every_team_size():
         rec = run_episode(config, policy, seed=k)
         assert rec.cycles == 8 or rec.success
         assert np.asarray(rec.true_positions).shape[-2:] == (k, 2)
+
+
+def test_sb3_suffixes_combine_and_bad_ones_are_refused():
+    from experiments.learned_report import agent_of
+    from experiments.trials import make_policy, sb3_option
+
+    assert sb3_option("m+approach") == ("m", {"approach": True})
+    both = {"project": True, "separation_margin": 2.0, "approach": True}
+    assert sb3_option("m+project=2+approach") == ("m", both) == sb3_option("m+approach+project=2")
+    assert make_policy("sb3:ppo_v2_K2+project+approach", 2).approach is True
+    assert agent_of("sb3:runs/v2/ppo_K2_s1/best_model.pt+project+approach") == ("ppo_K2+project+approach", 1)
+    for bad in ("m+approach+approach", "m+approach=1", "m+project+project=2", "m+approach+fast"):
+        with pytest.raises(ValueError, match="suffix"):
+            sb3_option(bad)

@@ -399,3 +399,51 @@ def test_a_shared_model_in_memory_runs_on_the_episodes_neighbours_layout():
     assert policy.episode_config(cfg).agent_observation == "neighbours"
     rec = run_episode(cfg, policy, seed=0)
     assert rec.cycles >= 1
+
+
+class _Belief:
+    """A belief reduced to its estimates (what the approach slots read)."""
+
+    def __init__(self, robots, source, spread):
+        self.robots, self.source, self.cov = (
+            np.asarray(robots, float),
+            np.asarray(source, float),
+            np.eye(2) * spread**2 / 2,
+        )
+
+    def robot_estimate(self):
+        return self.robots, np.zeros((len(self.robots), 2, 2))
+
+    def source_estimate(self):
+        return self.source, self.cov
+
+
+@pytest.mark.parametrize("k", [1, 3, 5])
+def test_approach_option_takes_slots_near_the_source(k):
+    """approach=True: the robots in the approach zone head for their slots (policies.approach),
+    the others keep the network's directions; a lone robot (K = 1) keeps the network's, bit for bit."""
+    from policies.approach import approach_directions
+
+    cfg = SLASSConfig(num_robots=k, num_robot_particles=10, num_source_particles=10, max_cycles=30)
+    model = untrained("central", cfg)
+    plain, slots = SB3Policy(model=model), SB3Policy(model=model, approach=True)
+    assert slots.describe()["approach"] is True and "approach" not in plain.describe()
+    env = SLASSEnv(config=cfg)
+    obs, _ = env.reset(seed=0)
+    source = np.array([100.0, 100.0])
+    robots = source + np.array([[6.0 + 3 * i, 2.0 * i] for i in range(k)])  # the first ones near the ring
+    robots[-1] = (20.0, 20.0) if k > 1 else robots[-1]  # far away: not in the zone
+    stopped = np.zeros(k, dtype=bool)
+    d = Decision(obs, tuple(env.core.agent_observations()), _Belief(robots, source, 1.0), stopped, 0, cfg)
+    for p in (plain, slots):
+        p.reset(cfg, seed=0)
+    a_plain, a_slots = plain.act(d), slots.act(d)
+    if k == 1:
+        np.testing.assert_array_equal(a_plain, a_slots)
+        return
+    want, in_zone = approach_directions(robots, source, 1.0, stopped, cfg.stop_radius, cfg.d_min, cfg.step_length)
+    assert in_zone[:2].all() and not in_zone[-1]
+    np.testing.assert_allclose(a_slots[in_zone], want[in_zone])
+    numpy_path = SB3Policy(model=model, kernel=False)  # the slots' route (the kernel agrees to float32 rounding)
+    numpy_path.reset(cfg, seed=0)
+    np.testing.assert_array_equal(a_slots[~in_zone], numpy_path.act(d)[~in_zone])
