@@ -69,6 +69,28 @@ def slot_phase(bearing: np.ndarray, stopped: np.ndarray, mover_dist: np.ndarray,
     return float(bearing[int(np.argmin(mover_dist))])
 
 
+def near_the_zone(
+    robots: np.ndarray,
+    source: np.ndarray,
+    source_spread: float,
+    stopped: np.ndarray,
+    stop_radius: float,
+    d_min: float,
+    step_length: float,
+) -> bool:
+    """False only when :func:`approach_directions` would find no moving robot in its zone:
+    a cheap test before it (Python floats on K robots, a 1e-6 m margin on the zone's radius),
+    so that a caller pays for the slots only near the source."""
+    if not source_spread < d_min:
+        return False
+    reach = stop_radius + d_min + 2.0 * step_length + 1e-6
+    sx, sy = float(source[0]), float(source[1])
+    for r in range(len(stopped)):
+        if not stopped[r] and math.hypot(float(robots[r][0]) - sx, float(robots[r][1]) - sy) < reach:
+            return True
+    return False
+
+
 def approach_directions(
     robots: np.ndarray,
     source: np.ndarray,

@@ -34,7 +34,7 @@ import numpy as np
 
 from slass_env.model.config import SLASSConfig
 
-from .approach import approach_directions
+from .approach import approach_directions, near_the_zone
 from .base import Decision, Policy
 from .mlp_kernel import PackedMLP, central_decision, central_directions
 from .projection import feasible_directions
@@ -345,14 +345,16 @@ class SB3Policy(Policy):
     def _act(self, decision: Decision) -> np.ndarray:
         cfg = decision.config
         route = self._route if cfg is self._route_config else self._route_of(cfg)
-        slots = self.approach and cfg.num_robots > 1
-        kernel = self._kernel if route == "central" and not slots else None
+        slots = self._slots(decision) if self.approach and cfg.num_robots > 1 else None
+        kernel = self._kernel if route == "central" else None
         if kernel is not None:  # the NumPy path below in one compiled call (a few microseconds)
             obs, stopped = decision.observation, decision.stopped
             if obs.__class__ is not np.ndarray or obs.dtype is not _F32 or obs.ndim != 1:
                 obs = np.asarray(obs, dtype=np.float32).reshape(-1)
             if stopped.__class__ is not np.ndarray or stopped.dtype is not _BOOL:
                 stopped = np.asarray(stopped, dtype=bool)
+            if slots is not None:  # the kernel's directions, the slots, then the projection proper
+                return self._finish(decision, central_directions(obs, kernel.params, kernel.layout, stopped), slots)
             if not (self.project and cfg.num_robots > 1):
                 return central_directions(obs, kernel.params, kernel.layout, stopped)
             robots = np.ascontiguousarray(decision.belief.robot_estimate()[0], dtype=float)
@@ -372,14 +374,31 @@ class SB3Policy(Policy):
             obs = np.stack([np.asarray(o, dtype=np.float32) for o in decision.agent_observations])
             directions = self._predict(obs).reshape(k, 2)
         directions = np.array(directions, dtype=float)
+        directions[np.asarray(decision.stopped, dtype=bool)] = 0.0
+        return self._finish(decision, directions, slots)
+
+    # ------------------------------------------------------------------ internals
+    def _slots(self, decision: Decision) -> tuple | None:
+        """(source estimate, its spread) when a moving robot may be in the approach zone
+        (:func:`policies.approach.near_the_zone`), else None: the slots cost only near the source."""
+        cfg = decision.config
+        robots, _ = decision.belief.robot_estimate()
+        source, source_cov = decision.belief.source_estimate()
+        spread = float(np.sqrt(np.trace(source_cov)))
+        if near_the_zone(robots, source, spread, decision.stopped, cfg.stop_radius, cfg.d_min, cfg.step_length):
+            return source, spread
+        return None
+
+    def _finish(self, decision: Decision, directions: np.ndarray, slots: tuple | None) -> np.ndarray:
+        """The network's ``directions (K, 2)`` (stopped robots zero): the robots in the approach
+        zone head for their slots (``slots``: source estimate and spread, see :meth:`_slots`), then
+        the d_min projection (``project``)."""
+        cfg, k = decision.config, decision.config.num_robots
         stopped = np.asarray(decision.stopped, dtype=bool)
-        directions[stopped] = 0.0
-        if slots:  # the robots in the approach zone head for their slots (policies.approach)
+        if slots is not None:  # policies.approach
             robots, _ = decision.belief.robot_estimate()
-            source, source_cov = decision.belief.source_estimate()
-            spread = float(np.sqrt(np.trace(source_cov)))
             slot_dirs, in_zone = approach_directions(
-                robots, source, spread, stopped, cfg.stop_radius, cfg.d_min, cfg.step_length
+                robots, slots[0], slots[1], stopped, cfg.stop_radius, cfg.d_min, cfg.step_length
             )
             directions = np.where(in_zone[:, None], slot_dirs, directions)
         if self.project and k > 1:
@@ -390,7 +409,6 @@ class SB3Policy(Policy):
             )
         return directions
 
-    # ------------------------------------------------------------------ internals
     def _predict(self, obs: np.ndarray) -> np.ndarray:
         if self._forward is not None:
             return self._forward(obs)

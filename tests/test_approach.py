@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from policies import make
-from policies.approach import approach_directions, random_arrival_capacity, slots_needed
+from policies.approach import approach_directions, near_the_zone, random_arrival_capacity, slots_needed
 from policies.rollout import run_episode
 from slass_env import SLASSConfig
 from slass_env.model.scenario import PAPER_STOP_RADIUS, SLOT_SLACK, default_stop_radius, slot_ring_radius
@@ -162,3 +162,26 @@ def test_slot_phase_fits_every_stopped_robot_not_the_lowest_index():
     p_b, gap_b = entry(2, 5)
     assert gap_a >= 4.15 and gap_b >= 4.15
     np.testing.assert_allclose(p_a, p_b, atol=1e-9)
+
+
+def test_near_the_zone_never_misses_a_robot_in_the_zone():
+    """The cheap pre-test: whenever approach_directions puts a robot in its zone, near_the_zone
+    is True (robots drawn around the zone's edge, some stopped, spreads either side of d_min)."""
+    rng = np.random.default_rng(0)
+    source = np.array([70.0, 80.0])
+    edge = 5.0 + 4.0 + 2.0
+    hits = 0
+    for _ in range(2000):
+        k = int(rng.integers(1, 7))
+        angle = rng.uniform(0, 2 * np.pi, k)
+        radius = edge + rng.normal(0, 0.5, k)
+        robots = source + radius[:, None] * np.c_[np.cos(angle), np.sin(angle)]
+        stopped = rng.random(k) < 0.3
+        spread = float(rng.choice([1.0, 3.99, 4.0, 6.0]))
+        _, in_zone = approach_directions(robots, source, spread, stopped, 5.0, 4.0, 1.0)
+        near = near_the_zone(robots, source, spread, stopped, 5.0, 4.0, 1.0)
+        assert near or not in_zone.any()
+        hits += int(in_zone.any())
+        if spread >= 4.0 or stopped.all():
+            assert not in_zone.any()
+    assert hits > 200

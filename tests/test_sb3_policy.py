@@ -444,6 +444,7 @@ def test_approach_option_takes_slots_near_the_source(k):
     want, in_zone = approach_directions(robots, source, 1.0, stopped, cfg.stop_radius, cfg.d_min, cfg.step_length)
     assert in_zone[:2].all() and not in_zone[-1]
     np.testing.assert_allclose(a_slots[in_zone], want[in_zone])
-    numpy_path = SB3Policy(model=model, kernel=False)  # the slots' route (the kernel agrees to float32 rounding)
-    numpy_path.reset(cfg, seed=0)
-    np.testing.assert_array_equal(a_slots[~in_zone], numpy_path.act(d)[~in_zone])
+    np.testing.assert_array_equal(a_slots[~in_zone], a_plain[~in_zone])
+    # far from the source nobody is in the zone: the decision is the network's, bit for bit
+    far = Decision(obs, d.agent_observations, _Belief(robots - 60.0, source, 1.0), stopped, 1, cfg)
+    np.testing.assert_array_equal(slots.act(far), plain.act(far))
