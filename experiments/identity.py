@@ -16,6 +16,17 @@ from typing import Any
 #: Bumped when the identity's layout changes (old trial files then stop matching).
 IDENTITY_VERSION = 1
 
+#: :class:`SLASSConfig` fields added since version 1, with their defaults: a config holding
+#: the default leaves the field out of the identity (it cannot change the result), so the
+#: trials recorded before the field existed keep their names.
+LATER_CONFIG_DEFAULTS: dict[str, Any] = {"reward_estimate": 0.0}
+
+
+def config_identity(config: dict) -> dict:
+    """A config's :meth:`~slass_env.SLASSConfig.to_dict` as it enters an identity (without
+    the fields of :data:`LATER_CONFIG_DEFAULTS` at their defaults)."""
+    return {k: v for k, v in config.items() if not (k in LATER_CONFIG_DEFAULTS and v == LATER_CONFIG_DEFAULTS[k])}
+
 
 def canonical(obj: Any) -> str:
     """``obj`` as canonical JSON (sorted keys, no spaces): equal values, equal text."""

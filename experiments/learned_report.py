@@ -44,6 +44,7 @@ def agent_of(policy: str) -> tuple[str, int]:
     name, _, option = policy.partition(":")
     if name == "sb3" and option:
         option, suffix = split_sb3_option(option)  # "+project": its own group
+        suffix = "".join(sorted(f"+{part}" for part in suffix.split("+")[1:]))  # in any order, one group
         run = Path(option).parent.name if Path(option).suffix else Path(option).name
         m = RUN_NAME.match(run)
         if m:

@@ -17,7 +17,7 @@ import numpy as np
 
 from slass_env.model.config import SLASSConfig
 
-from .identity import IDENTITY_VERSION, digest, model_fingerprint
+from .identity import IDENTITY_VERSION, config_identity, digest, model_fingerprint
 
 if TYPE_CHECKING:
     from policies.base import Policy
@@ -82,7 +82,7 @@ class TrialSpec:
             "version": IDENTITY_VERSION,
             "policy": self.policy,
             "policy_id": json.loads(self.policy_id) if self.policy_id else None,
-            "config": self.config.to_dict(),
+            "config": config_identity(self.config.to_dict()),
             "seed": self.seed,
             "max_cycles": self.max_cycles,
             "trial": self.trial,

@@ -296,3 +296,16 @@ def test_fixed_source_and_the_default_papers_source(tmp_path, capsys):
     got = [r for r in rows(paper / "results.csv") if r["trial"] == "1"]
     rec = run_episode(SLASSConfig.paper(2, max_cycles=20), make("flocking"), trial_seed(0, 1))
     assert [float(r["source_error"]) for r in got] == [float(e) for e in rec.source_error]
+
+
+def test_trial_ids_stay_those_recorded_before_later_config_fields():
+    """A config field added since identity version 1 (reward_estimate) leaves the trial names
+    alone at its default: these ids are the ones the trials had before the field existed."""
+    from experiments.identity import config_identity
+    from experiments.trials import TrialSpec
+
+    assert TrialSpec(policy="mi", robots=2, trial=3, seed=12345, max_cycles=500).trial_id == "61df37d55aef0654"
+    spec = TrialSpec(policy="mi", robots=1, trial=0, seed=1, max_cycles=200, source=(30.0, 40.0))
+    assert spec.trial_id == "3c2a9878d9c90079"
+    assert "reward_estimate" not in spec.identity["config"]
+    assert config_identity({"reward_estimate": 2.0, "d_min": 4.0}) == {"reward_estimate": 2.0, "d_min": 4.0}

@@ -366,3 +366,15 @@ def test_batch_kernels_reject_generator_indices_out_of_range():
     out = np.empty((1, 4))
     kernels.normals_batch(table, [-2], out)  # as a list's index: the first
     np.testing.assert_array_equal(out[0], np.random.default_rng(0).standard_normal(4))
+
+
+def test_kernels_refuse_arrays_they_cannot_run_over_in_one_pass():
+    """The flat passes need C-contiguous outputs: a clear ValueError, not a numba error."""
+    rng = np.random.default_rng(0)
+    sx, sy, rx, ry, z, keep = random_rows(rng, k=2)
+    acc = np.zeros((sx.shape[1], sx.shape[0])).T  # Fortran order
+    with pytest.raises(ValueError, match="acc must be C-contiguous"):
+        accumulate_range_loglik(acc, sx, sy, rx, ry, z, keep, RangeModel())
+    a = rng.normal(size=(4, 6))
+    with pytest.raises(ValueError, match="out_lin must be C-contiguous"):
+        kernels.normalise_rows(a, a, 1.0, np.empty_like(a), np.empty((4, 12))[:, ::2])

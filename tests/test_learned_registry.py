@@ -132,7 +132,9 @@ def test_sb3_suffixes_combine_and_bad_ones_are_refused():
     both = {"project": True, "separation_margin": 2.0, "approach": True}
     assert sb3_option("m+project=2+approach") == ("m", both) == sb3_option("m+approach+project=2")
     assert make_policy("sb3:ppo_v2_K2+project+approach", 2).approach is True
-    assert agent_of("sb3:runs/v2/ppo_K2_s1/best_model.pt+project+approach") == ("ppo_K2+project+approach", 1)
+    group = ("ppo_K2+approach+project", 1)  # one group whatever the suffixes' order
+    assert agent_of("sb3:runs/v2/ppo_K2_s1/best_model.pt+project+approach") == group
+    assert agent_of("sb3:runs/v2/ppo_K2_s1/best_model.pt+approach+project") == group
     for bad in ("m+approach+approach", "m+approach=1", "m+project+project=2", "m+approach+fast"):
         with pytest.raises(ValueError, match="suffix"):
             sb3_option(bad)

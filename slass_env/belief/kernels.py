@@ -195,8 +195,15 @@ def source_loglik_robust(
                 acc[r, j] -= _robust_term(zk - (alpha0 + alpha * dist), var, log_1m_eps, log_eps, outlier_range)
 
 
+def normalise_rows(a: np.ndarray, b: np.ndarray, scale: float, out_log: np.ndarray, out_lin: np.ndarray) -> np.ndarray:
+    """:func:`_normalise_rows` (its docstring); ``ValueError`` unless ``out_lin`` is C-contiguous."""
+    if not out_lin.flags.c_contiguous:
+        raise ValueError("normalise_rows: out_lin must be C-contiguous (its exps run in one flat pass)")
+    return _normalise_rows(a, b, scale, out_log, out_lin)
+
+
 @njit(cache=True, error_model="numpy")
-def normalise_rows(
+def _normalise_rows(
     a: np.ndarray, b: np.ndarray, scale: float, out_log: np.ndarray, out_lin: np.ndarray
 ) -> np.ndarray:  # pragma: no cover
     """Rows of ``v = a + scale * b`` normalised in the log domain; returns each row's log-sum-exp.
@@ -207,7 +214,8 @@ def normalise_rows(
     Row by row: v and its maximum; then the exp (:func:`~slass_env.belief.vmath.vexp`) in
     one pass over all rows (a loop per row of a few dozen weights pays its set-up and
     remainder each time: a fifth of the cost); then row by row the sum and the
-    normalisation. ``out_log`` may be ``a`` itself; ``out_log`` and ``out_lin`` are C-contiguous.
+    normalisation (a faulty row's exps are taken of NaN and discarded). ``out_log`` may be
+    ``a`` itself; ``out_lin`` is C-contiguous.
     """
     n_rows, n = a.shape
     lse = np.empty(n_rows)
@@ -309,6 +317,8 @@ def rbpf_resample(
     n_env, m_r = a.shape
     m_s = w_s.shape[2]
     n_rob = robots.shape[2]
+    if robots.shape[3] != 2 or new_robots.shape != robots.shape:
+        raise ValueError("robots and new_robots must be (N, M_r, K, 2) alike")
     b = np.empty(m_s, dtype=np.intp)
     cnt = np.empty(m_s + 1, dtype=np.intp)
     for n in range(n_env):

@@ -138,7 +138,7 @@ def accumulate_range_loglik(
     zero: bool = False,
 ) -> None:
     """``acc -= sum_k (log var + (z_k - mean)^2 / var)`` over the kept robots (eq. 1), in place
-    (``zero``: from ``acc = 0``, whatever it held, set row by row in the same pass).
+    (``zero``: from ``acc = 0``, whatever it held); ``acc`` C-contiguous (``ValueError`` otherwise).
 
     The filters' hot loop, for a batch of E envs: ``acc, sx, sy (R, S)`` are R rows of
     hypothesised source coordinates, the rows of env e being ``e * R/E ... (e + 1) * R/E - 1``;
@@ -149,6 +149,8 @@ def accumulate_range_loglik(
     of the robust likelihood (:func:`robust_range_terms`) instead:
     :func:`slass_env.belief.kernels.source_loglik_robust`.
     """
+    if not acc.flags.c_contiguous:
+        raise ValueError("accumulate_range_loglik: acc must be C-contiguous (the kernel runs over it as one array)")
     rpe = acc.shape[0] // z.shape[0]
     args = (acc, sx, sy, rx, ry, z, keep, rpe, model.alpha0, model.alpha, model.sigma_z2, model.variance_floor)
     if robust is None:

@@ -7,7 +7,8 @@ compiles to SIMD code and the likelihood, its normalisation and the resampling w
 run in one pass over data that stays in cache. Accuracy: within 2 ulp of numpy's
 ``np.exp`` / ``np.log`` on their domains here (``tests/test_kernels.py``):
 
-* :func:`vexp` for x <= 709 (x = -inf gives 0; NaN is not handled: callers never pass one);
+* :func:`vexp` for x <= 709 (x = -inf gives 0; for NaN the result is unspecified: the
+  normalisation passes the NaNs of a faulty row and discards what comes back);
 * :func:`vlog` for normal positive x (callers fall back to ``math.log`` outside [1e-300, 1e300]).
 """
 
