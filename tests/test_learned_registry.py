@@ -22,10 +22,12 @@ def test_every_recommended_agent_is_shipped_and_fits_its_k():
         name = recommended_model(int(k))
         assert name == (entry["model"] if isinstance(entry, dict) else entry) and name in shipped_models()
         policy = policies.make("learned", num_robots=int(k))
-        policy.check(SLASSConfig(num_robots=int(k)))  # trained for this K
+        policy.check(policy.episode_config(SLASSConfig(num_robots=int(k))))  # runs episodes of this K
         assert policy.describe()["path"].endswith(f"{name}.pt")
         if isinstance(entry, dict) and entry.get("project"):
             assert policy.describe()["project"] is True  # the recommended options are applied
+        if isinstance(entry, dict) and entry.get("approach"):
+            assert policy.describe()["approach"] is True
 
 
 def test_learned_needs_a_k_that_has_an_agent():
