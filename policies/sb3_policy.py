@@ -27,6 +27,7 @@ an env step, 70-220 times less than MI's (``slass bench``).
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -384,7 +385,7 @@ class SB3Policy(Policy):
         cfg = decision.config
         robots, _ = decision.belief.robot_estimate()
         source, source_cov = decision.belief.source_estimate()
-        spread = float(np.sqrt(np.trace(source_cov)))
+        spread = math.sqrt(float(source_cov[0, 0]) + float(source_cov[1, 1]))  # sqrt(trace), np.trace's bits
         if near_the_zone(robots, source, spread, decision.stopped, cfg.stop_radius, cfg.d_min, cfg.step_length):
             return source, spread
         return None
