@@ -215,6 +215,9 @@ class _Huddle:
     def robot_estimate(self):
         return self.positions.copy(), np.zeros((len(self.positions), 2, 2))
 
+    def source_estimate(self):  # far from the huddle: no approach slot is taken (the K = 3 agent has them)
+        return np.array([100.0, 100.0]), np.eye(2)
+
 
 def test_a_decision_that_needs_the_projection_is_the_numpy_paths():
     pytest.importorskip("stable_baselines3")
