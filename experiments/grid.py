@@ -34,7 +34,7 @@ def parse_policies(text: str) -> list[str]:
         name, _, option = s.partition(":")
         if name not in available():
             raise ValueError(f"--policies: unknown policy {name!r}; available: {available()}")
-        if name == "sb3":  # a model, and at most the projection suffix
+        if name == "sb3":  # a model, and only known suffixes (+project, +project=M, +approach)
             try:
                 sb3_option(option)
             except ValueError as e:

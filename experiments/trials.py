@@ -117,8 +117,8 @@ def split_spec(spec: str, robots: int) -> tuple[str, str]:
 #: ``sb3:MODEL+project``: the agent's directions through the d_min projection of eq. (12),
 #: with MI's margin of 1 m; ``sb3:MODEL+project=M``: with a margin of M metres (the
 #: shipped agents' own margins are in ``policies/models/recommended.json``);
-#: ``sb3:MODEL+approach``: with approach slots near the source for teams that need them
-#: (``SB3Policy(approach=True)``). Suffixes combine: ``sb3:MODEL+project+approach``.
+#: ``sb3:MODEL+approach``: with approach slots near the source (``SB3Policy(approach=True)``,
+#: any team of two or more). Suffixes combine: ``sb3:MODEL+project+approach``.
 PROJECT_FLAG = "project"
 APPROACH_FLAG = "approach"
 PROJECT_OPTIONS = {"project": True, "separation_margin": 1.0}

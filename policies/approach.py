@@ -69,6 +69,11 @@ def slot_phase(bearing: np.ndarray, stopped: np.ndarray, mover_dist: np.ndarray,
     return float(bearing[int(np.argmin(mover_dist))])
 
 
+def _zone_radius(stop_radius: float, d_min: float, step_length: float) -> float:
+    """The approach zone's radius about the source estimate: the outer ring and two steps."""
+    return stop_radius + d_min + 2.0 * step_length
+
+
 def near_the_zone(
     robots: np.ndarray,
     source: np.ndarray,
@@ -83,7 +88,7 @@ def near_the_zone(
     so that a caller pays for the slots only near the source."""
     if not source_spread < d_min:
         return False
-    reach = stop_radius + d_min + 2.0 * step_length + 1e-6
+    reach = _zone_radius(stop_radius, d_min, step_length) + 1e-6
     sx, sy = float(source[0]), float(source[1])
     for r in range(len(stopped)):
         if not stopped[r] and math.hypot(float(robots[r][0]) - sx, float(robots[r][1]) - sy) < reach:
@@ -115,7 +120,7 @@ def approach_directions(
     dist = np.hypot(rel[:, 0], rel[:, 1])
     bearing = np.arctan2(rel[:, 1], rel[:, 0])
     outer = stop_radius + d_min
-    in_zone = ~stopped & (dist < outer + 2.0 * step_length) & (source_spread < d_min)
+    in_zone = ~stopped & (dist < _zone_radius(stop_radius, d_min, step_length)) & (source_spread < d_min)
     if not in_zone.any():
         return directions, in_zone
     slots = _wrap(slot_phase(bearing, stopped, np.where(in_zone, dist, np.inf), k) + 2.0 * np.pi * np.arange(k) / k)

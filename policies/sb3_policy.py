@@ -380,31 +380,36 @@ class SB3Policy(Policy):
 
     # ------------------------------------------------------------------ internals
     def _slots(self, decision: Decision) -> tuple | None:
-        """(source estimate, its spread) when a moving robot may be in the approach zone
-        (:func:`policies.approach.near_the_zone`), else None: the slots cost only near the source."""
+        """(robot estimates, source estimate, its spread) when a moving robot may be in the
+        approach zone (:func:`policies.approach.near_the_zone`), else None: the slots cost
+        only near the source (and the robot estimates only once the source is known well)."""
         cfg = decision.config
-        robots, _ = decision.belief.robot_estimate()
         source, source_cov = decision.belief.source_estimate()
         spread = math.sqrt(float(source_cov[0, 0]) + float(source_cov[1, 1]))  # sqrt(trace), np.trace's bits
+        if not spread < cfg.d_min:
+            return None
+        robots, _ = decision.belief.robot_estimate()
         if near_the_zone(robots, source, spread, decision.stopped, cfg.stop_radius, cfg.d_min, cfg.step_length):
-            return source, spread
+            return robots, source, spread
         return None
 
     def _finish(self, decision: Decision, directions: np.ndarray, slots: tuple | None) -> np.ndarray:
         """The network's ``directions (K, 2)`` (stopped robots zero): the robots in the approach
-        zone head for their slots (``slots``: source estimate and spread, see :meth:`_slots`), then
-        the d_min projection (``project``)."""
+        zone head for their slots (``slots``: the estimates of :meth:`_slots`), then the d_min
+        projection (``project``)."""
         cfg, k = decision.config, decision.config.num_robots
         stopped = np.asarray(decision.stopped, dtype=bool)
+        robots = None
         if slots is not None:  # policies.approach
-            robots, _ = decision.belief.robot_estimate()
+            robots, source, spread = slots
             slot_dirs, in_zone = approach_directions(
-                robots, slots[0], slots[1], stopped, cfg.stop_radius, cfg.d_min, cfg.step_length
+                robots, source, spread, stopped, cfg.stop_radius, cfg.d_min, cfg.step_length
             )
             directions = np.where(in_zone[:, None], slot_dirs, directions)
         if self.project and k > 1:
             moving = ~stopped & (np.linalg.norm(directions, axis=1) > MIN_DIRECTION_NORM)
-            robots, _ = decision.belief.robot_estimate()
+            if robots is None:
+                robots, _ = decision.belief.robot_estimate()
             directions, self.last_feasible = feasible_directions(
                 robots, directions, moving, cfg.d_min, cfg.step_length, margin=self.separation_margin
             )

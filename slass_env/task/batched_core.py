@@ -218,15 +218,17 @@ class BatchedCore:
         if self._source_errors is not None:  # reward_estimate: the belief's source error went down (m)
             e_prev, e = self._source_errors, self._estimate_errors()
             self._source_errors = e
-            team += cfg.reward_estimate * (e_prev - e)
-            individual += (cfg.reward_estimate * (e_prev - e))[:, None]
+            gain = cfg.reward_estimate * (e_prev - e)
+            team += gain
+            individual += gain[:, None]
         self.violations_total += np.where(stepping, violations, 0)
         team[~stepping] = 0.0
         individual[~stepping] = 0.0
         return BatchedOutcome(team, individual, terminated, truncated)
 
     def _estimate_errors(self) -> np.ndarray:
-        """(N,) distance of the belief's source estimate from the true source (m; for ``reward_estimate``)."""
+        """(N,) distance of the belief's source estimate from the true source (m): ``info["source_error"]``, and
+        e(n) of ``reward_estimate``."""
         return np.linalg.norm(self.belief.source_estimates()[0] - self.world.source_position, axis=-1)
 
     def _stop_from_belief(self, stepping: np.ndarray) -> None:
@@ -278,7 +280,7 @@ class BatchedCore:
         episode has ended (their ``is_success`` is ``success``).
         """
         w = self.world
-        r_mean, _, s_mean, _ = self.estimates()
+        r_mean = self.belief.robot_estimates()[0]
         table = getattr(self.belief, "health_table", None)  # the records as arrays, or one record per env
         if table is not None:
             counts, gated_lists = table.counts.copy(), table.last_gated
@@ -293,7 +295,7 @@ class BatchedCore:
         out = {
             "cycle": w.cycle.copy(),
             "distances": w.distances_to_source(),
-            "source_error": np.linalg.norm(s_mean - w.source_position, axis=-1),
+            "source_error": self._estimate_errors(),
             "robot_errors": np.linalg.norm(r_mean - w.robot_positions, axis=-1),
             "min_separation": w.min_separation(),
             "separation_violations": w.separation_violations(),
