@@ -98,6 +98,9 @@ PLAN: list[Run] = (
     # above fail by time-outs with the source estimate 10-90 m off (they head for it and
     # hover), where MI moves to localise the source first
     + [Run("ppo", 1, s, 1_500_000, ("--reward-estimate", "1.0"), "est") for s in SEEDS]
+    # the same with twice the weight on the source error: the K = 1 "est" agents still time out
+    # where the belief's source estimate drifts off while the robot is near the source
+    + [Run("ppo", 1, s, 1_500_000, ("--reward-estimate", "2.0"), "est2") for s in SEEDS]
 )
 
 
