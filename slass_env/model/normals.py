@@ -25,6 +25,12 @@ from numba.np.random._constants import fi_double, ki_double, wi_double, ziggurat
 from .bitgen import addresses, check_rows, close_stream, draw_double, draw_uint64, open_stream, stream_address
 from .bits import SIGN_BIT, as_float, as_int
 
+#: The ziggurat's acceptance bounds ``ki_double`` as int64 (every one below 2**53): ``rabs`` is
+#: an int64, and an int64 against a uint64 compares as two floats in numba (two conversions,
+#: the unsigned one a sequence of instructions on this CPU): the same outcome at a third of
+#: the cost of a normal.
+KI = ki_double.astype(np.int64)
+
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _zig_layer(r: int) -> tuple[int, int, float]:  # pragma: no cover
@@ -59,7 +65,7 @@ def _zig_slow(st: tuple, idx: int, rabs: int, x: float) -> tuple:  # pragma: no 
             return x, st
         r, st = draw_uint64(st)
         idx, rabs, x = _zig_layer(r)
-        if rabs < ki_double[idx]:
+        if rabs < KI[idx]:
             return x, st
 
 
@@ -71,7 +77,7 @@ def _standard_normal(st: tuple) -> tuple:  # pragma: no cover
     :func:`_zig_slow`. Returns (the normal, the stream after it)."""
     r, st = draw_uint64(st)
     idx, rabs, x = _zig_layer(r)
-    if rabs < ki_double[idx]:
+    if rabs < KI[idx]:
         return x, st
     return _zig_slow(st, idx, rabs, x)
 
