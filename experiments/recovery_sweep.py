@@ -1,10 +1,15 @@
-"""Recovery from a run-away source estimate: MI and flocking, recovery off vs on.
+"""Recovery from a run-away source estimate: any policy, recovery off vs on.
 
 Every cell (policy x ``source_recovery``) runs the same trials, trial i with world seed
 :func:`experiments.trials.trial_seed` ``(base_seed, i)``, on the paper's preset for K robots
-(source at (100, 100))::
+(source at (100, 100), or ``--source random``: trial i's random source of ``slass
+compare --source random`` with the same base seed), so the cells with recovery off are
+``slass compare``'s trials. Policies are ``slass compare``'s specs (``mi``, ``flocking``,
+``learned``, ``sb3:MODEL``)::
 
     python -m experiments.recovery_sweep --trials 100 --workers 2 --out results/recovery
+    python -m experiments.recovery_sweep --robots 1 --policies mi,learned --source random \
+        --out results/recovery_K1_random
 
 Trials are appended to ``OUT/trials.jsonl`` as they finish (a rerun skips those done);
 ``OUT/table.md`` gets the table: success rate with a 95 % percentile-bootstrap interval,
@@ -19,31 +24,47 @@ from pathlib import Path
 
 import numpy as np
 
+from slass_env.argtypes import source_arg
+
+from .grid import describe_source, trial_sources
 from .summary import bootstrap_ci
 from .sweep_log import load_rows, run_logged
-from .trials import trial_seed
+from .trials import make_policy, trial_config, trial_seed
+
+#: Control cycles of a trial (the paper's 500, as ``slass compare``'s default).
+CYCLES = 500
 
 
-def run_one(robots: int, policy: str, recovery: bool, trial: int, base_seed: int) -> dict:
-    """One episode of the cell (policy, recovery); its result as a JSON-ready dict."""
-    from policies import make
+def run_one(
+    robots: int, policy: str, recovery: bool, trial: int, base_seed: int, source: tuple[float, float] | None = None
+) -> dict:
+    """One episode of the cell (policy, recovery) with the trial's ``source`` (None: the
+    paper's); its result as a JSON-ready dict."""
     from policies.rollout import run_episode
-    from slass_env import SLASSConfig
 
-    cfg = SLASSConfig.paper(robots, source_recovery=recovery)
+    built = make_policy(policy, robots)
+    cfg = built.episode_config(trial_config(robots, CYCLES, source).replace(source_recovery=recovery))
     seed = trial_seed(base_seed, trial)
-    rec = run_episode(cfg, make(policy), seed)
+    rec = run_episode(cfg, built, seed)
     return {
         "robots": robots,
         "policy": policy,
         "recovery": recovery,
         "trial": trial,
         "seed": seed,
+        "source": None if source is None else list(source),
         "success": bool(rec.success),
         "cycles": int(rec.cycles),
         "final_error": float(rec.source_error[-1]),
         "recoveries": int(rec.filter_health["recoveries"]),
     }
+
+
+def _cell(row: dict) -> tuple:
+    """(robots, policy, recovery, trial, source) of a logged trial (rows logged before
+    ``--source`` have no source: the paper's, None)."""
+    source = row.get("source")
+    return row["robots"], row["policy"], row["recovery"], row["trial"], None if source is None else tuple(source)
 
 
 def table(rows: list[dict], policies: list[str]) -> str:
@@ -79,25 +100,42 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--robots", type=int, default=2)
     ap.add_argument("--policies", default="mi,flocking")
     ap.add_argument("--base-seed", type=int, default=0)
+    ap.add_argument(
+        "--source",
+        type=source_arg,
+        default=None,
+        help="X,Y (fixed) or 'random' (slass compare's trial sources); default: the paper's (100, 100)",
+    )
     args = ap.parse_args(argv)
     policies = args.policies.split(",")
+    for policy in policies:  # a bad spec or a model that does not fit K: exit 2 before anything runs
+        try:
+            make_policy(policy, args.robots).check(trial_config(args.robots, CYCLES))
+        except (ValueError, OSError) as e:
+            ap.error(f"--policies {policy!r}: {e}")
+    try:
+        sources = trial_sources(args.source, args.base_seed, args.trials, [args.robots], CYCLES)
+    except ValueError as e:
+        ap.error(f"--source: {e}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     log = out / "trials.jsonl"
     rows = load_rows(log)
-    done = {(r["robots"], r["policy"], r["recovery"], r["trial"]) for r in rows}
+    done = {_cell(r) for r in rows}
     jobs = [
-        (args.robots, policy, recovery, i, args.base_seed)
+        (args.robots, policy, recovery, i, args.base_seed, sources[i])
         for i in range(args.trials)  # trial-major: every cell fills up at the same pace
         for policy in policies
         for recovery in (False, True)
-        if (args.robots, policy, recovery, i) not in done
+        if (args.robots, policy, recovery, i, sources[i]) not in done
     ]
     rows += run_logged(run_one, jobs, log, args.workers)
-    rows = [r for r in rows if r["robots"] == args.robots and r["trial"] < args.trials]
+    this_sweep = [r for r in rows if r["robots"] == args.robots and r["trial"] < args.trials]
+    rows = [r for r in this_sweep if _cell(r)[4] == sources[r["trial"]]]  # a log may hold other sources' trials
     md = table(rows, policies)
     head = (
-        f"K = {args.robots}, paper preset, source (100, 100), trials 0..{args.trials - 1} (base seed {args.base_seed})"
+        f"K = {args.robots}, paper preset, source: {describe_source(args.source)}, trials 0..{args.trials - 1} "
+        f"(base seed {args.base_seed})"
     )
     (out / "table.md").write_text(head + "\n\n" + md)
     print(md)

@@ -76,3 +76,31 @@ def test_two_stage_budget_sweep_holds_finished_trials_at_their_final_error(tmp_p
     assert len(rows) == 4
     curve = two_stage_budget.rmse_curve([{"source_error": [3.0, 2.0]}, {"source_error": [4.0, 1.0, 0.0]}], 3)
     assert curve.tolist() == pytest.approx([5 / 2**0.5, (5 / 2) ** 0.5, 2 / 2**0.5, 2 / 2**0.5])
+
+
+def test_recovery_sweep_with_random_sources_runs_compares_trials(tmp_path):
+    """--source random: trial i meets slass compare's source i, and a cell with recovery off
+    is slass compare's trial (the same episode); bad policies and sources exit 2."""
+    from experiments.grid import trial_sources
+    from experiments.trials import TrialSpec, run_trial, trial_seed
+
+    recovery_sweep.main(
+        ["--robots", "1", "--policies", "random", "--trials", "2", "--source", "random", "--out", str(tmp_path)]
+    )
+    rows = load_rows(tmp_path / "trials.jsonl")
+    sources = trial_sources("random", 0, 2, [1], recovery_sweep.CYCLES)
+    assert sorted((r["trial"], r["recovery"]) for r in rows) == [(0, False), (0, True), (1, False), (1, True)]
+    for r in rows:
+        assert tuple(r["source"]) == sources[r["trial"]] != (100.0, 100.0)
+    for r in (r for r in rows if not r["recovery"]):
+        spec = TrialSpec(
+            "random", 1, r["trial"], trial_seed(0, r["trial"]), recovery_sweep.CYCLES, source=sources[r["trial"]]
+        )
+        last = run_trial(spec)["rows"][-1]
+        assert (bool(last["success"]), last["cycle"]) == (r["success"], r["cycles"])
+    assert "a random source per trial" in (tmp_path / "table.md").read_text()
+    for bad in (["--policies", "nope"], ["--policies", "sb3:ppo_v2_K2"], ["--source", "500,500"]):
+        with pytest.raises(SystemExit) as e:
+            recovery_sweep.main(["--robots", "1", "--trials", "1", "--out", str(tmp_path / "bad"), *bad])
+        assert e.value.code == 2
+    assert not (tmp_path / "bad").exists()  # refused before anything was written
