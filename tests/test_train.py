@@ -149,6 +149,23 @@ def test_every_field_has_a_flag_and_a_doc():
         assert args.num_robot_particles is None and args.randomize_source is False
 
 
+def test_source_recovery_and_reward_estimate_reach_training_and_evaluation_configs():
+    """--source-recovery: the filters of the training and the evaluation episodes recover;
+    --reward-estimate: the training reward only; both off by default (the paper's)."""
+    for module in (ppo_central, sac_central, ppo_shared):
+        plain = flags.parse_args(module.Args, ["--num-robots", "1"], "x", check=envs.check_configs)
+        on = flags.parse_args(
+            module.Args,
+            ["--num-robots", "1", "--source-recovery", "--reward-estimate", "2"],
+            "x",
+            check=envs.check_configs,
+        )
+        assert not envs.train_config(plain).source_recovery and not envs.eval_config(plain).source_recovery
+        assert envs.train_config(on).source_recovery and envs.eval_config(on).source_recovery
+        assert envs.train_config(on).reward_estimate == 2.0 and envs.eval_config(on).reward_estimate == 0.0
+        assert envs.eval_config(plain) == SLASSConfig.paper(1)  # the paper's evaluation episodes, as before
+
+
 def test_cli_bad_arguments_exit_2(capsys):
     assert train_main([]) == 2
     assert train_main(["dqn"]) == 2

@@ -40,6 +40,9 @@ class EnvArgs:
     reward_separation: float = arg(0.0, "penalty per robot pair closer than d_min, per cycle")
     reward_time: float = arg(0.0, "penalty per cycle")
     reward_estimate: float = arg(0.0, "reward per metre the belief's source estimate gets closer to the true source")
+    source_recovery: bool = arg(
+        False, "the filters' recovery from a run-away source estimate in training and evaluation (beyond the paper)"
+    )
     randomize_source: bool = arg(True, "draw the source anew each training episode (else always the paper's)")
     paper_source_fraction: float = arg(0.25, "with randomize_source: share of episodes with the paper's source")
     source_min_distance: float = arg(20.0, "with randomize_source: minimum distance source - robot starts (m)")

@@ -101,6 +101,9 @@ PLAN: list[Run] = (
     # the same with twice the weight on the source error: the K = 1 "est" agents still time out
     # where the belief's source estimate drifts off while the robot is near the source
     + [Run("ppo", 1, s, 1_500_000, ("--reward-estimate", "2.0"), "est2") for s in SEEDS]
+    # K = 1 on filters with the recovery from a run-away estimate (source_recovery, beyond the
+    # paper), in training and evaluation: the learned agents' failures are run-away estimates
+    + [Run("ppo", 1, s, 1_500_000, ("--reward-estimate", "1.0", "--source-recovery"), "est_rec") for s in SEEDS]
 )
 
 

@@ -44,14 +44,19 @@ def train_config(args: Any) -> SLASSConfig:
         reward_separation=args.reward_separation,
         reward_time=args.reward_time,
         reward_estimate=args.reward_estimate,
+        source_recovery=getattr(args, "source_recovery", False),
         source_min_distance=args.source_min_distance,
         agent_observation=getattr(args, "agent_observation", "indexed"),
     )
 
 
 def eval_config(args: Any) -> SLASSConfig:
-    """The evaluation episodes' config: the paper's (particle counts overridable)."""
-    over = {"agent_observation": getattr(args, "agent_observation", "indexed")}
+    """The evaluation episodes' config: the paper's (particle counts overridable), with the
+    training's ``source_recovery``."""
+    over = {
+        "agent_observation": getattr(args, "agent_observation", "indexed"),
+        "source_recovery": getattr(args, "source_recovery", False),
+    }
     if args.eval_num_robot_particles is not None:
         over["num_robot_particles"] = args.eval_num_robot_particles
     if args.eval_num_source_particles is not None:
