@@ -27,6 +27,8 @@ import numpy as np
 from slass_env.argtypes import source_arg
 
 from .grid import describe_source, trial_sources
+from .learned_report import agent_of
+from .rl_stats import mean, seed_trial_bootstrap
 from .summary import bootstrap_ci
 from .sweep_log import load_rows, run_logged
 from .trials import make_policy, trial_config, trial_seed
@@ -68,7 +70,10 @@ def _cell(row: dict) -> tuple:
 
 
 def table(rows: list[dict], policies: list[str]) -> str:
-    """The markdown table of the cells, in sweep order."""
+    """The markdown table of the cells, in sweep order; then, for learned agents of one run
+    group over several training seeds (``sb3:runs/v2/<group>_s<seed>/best_model.pt``), the
+    pooled success rate with its two-level bootstrap CI over seeds and trials
+    (:func:`experiments.rl_stats.seed_trial_bootstrap`)."""
     out = [
         "| policy | recovery | trials | success | 95 % CI | final error mean (m) | p90 (m) | p99 (m) | max (m) "
         "| episodes fired | firings / episode |",
@@ -89,7 +94,29 @@ def table(rows: list[dict], policies: list[str]) -> str:
                 f"| [{100 * lo:.0f}, {100 * hi:.0f}] % | {e.mean():.2f} | {p90:.2f} | {p99:.2f} | {e.max():.2f} "
                 f"| {int((f > 0).sum())} | {f.mean():.2f} |"
             )
-    return "\n".join(out) + "\n"
+    groups: dict[str, list[str]] = {}
+    for policy in policies:
+        groups.setdefault(agent_of(policy)[0], []).append(policy)
+    pooled = [
+        "",
+        "| run group (pooled over training seeds) | recovery | seeds | trials | success | 95 % CI (seeds and trials) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for group, members in groups.items():
+        for recovery in (False, True):
+            by_seed = [
+                np.array([r["success"] for r in rows if r["policy"] == p and r["recovery"] == recovery], dtype=float)
+                for p in members
+            ]
+            by_seed = [v for v in by_seed if v.size]
+            if len(by_seed) < 2:
+                continue
+            point, lo, hi = seed_trial_bootstrap(by_seed, mean)
+            pooled.append(
+                f"| {group} | {'on' if recovery else 'off'} | {len(by_seed)} | {sum(v.size for v in by_seed)} "
+                f"| {100 * point:.0f} % | [{100 * lo:.0f}, {100 * hi:.0f}] % |"
+            )
+    return "\n".join(out + (pooled if len(pooled) > 3 else [])) + "\n"
 
 
 def main(argv: list[str] | None = None) -> None:

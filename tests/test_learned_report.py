@@ -83,3 +83,21 @@ def test_report_refuses_a_folder_that_is_not_a_compare_output(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         learned_report.main(["--results", str(tmp_path), "--out", str(tmp_path / "rep")])
     assert e.value.code == 2 and "not a finished slass compare output" in capsys.readouterr().err
+
+
+def test_recovery_sweep_table_pools_a_run_group_over_its_seeds():
+    """The recovery sweep's table adds, per run group with several training seeds, the pooled
+    success with its two-level CI; single policies get no pooled row."""
+    from experiments.recovery_sweep import table
+
+    a, b = "sb3:runs/v2/ppo_x_K1_s0/best_model.pt", "sb3:runs/v2/ppo_x_K1_s1/best_model.pt"
+    rows = [
+        {"policy": p, "recovery": rec, "trial": t, "success": ok, "final_error": 1.0, "recoveries": 0}
+        for p, oks in ((a, (1, 1, 1, 1)), (b, (1, 0, 0, 0)), ("mi", (1, 1, 1, 1)))
+        for rec in (False, True)
+        for t, ok in enumerate(oks)
+    ]
+    md = table(rows, ["mi", a, b])
+    assert "| ppo_x_K1 | off | 2 | 8 | 62 % |" in md and "| ppo_x_K1 | on | 2 | 8 | 62 % |" in md
+    assert "| mi | off | 4 |" not in md.split("pooled")[1]  # one policy is not pooled
+    assert "pooled" not in table(rows, ["mi", a])
