@@ -27,21 +27,29 @@ import numpy as np
 from slass_env.argtypes import source_arg
 
 from .grid import describe_source, trial_sources
-from .learned_report import agent_of
+from .identity import model_fingerprint
+from .learned_report import RUN_NAME, agent_of
 from .rl_stats import mean, seed_trial_bootstrap
 from .summary import bootstrap_ci
 from .sweep_log import load_rows, run_logged
-from .trials import make_policy, trial_config, trial_seed
+from .trials import make_policy, model_of, split_sb3_option, trial_config, trial_seed
 
 #: Control cycles of a trial (the paper's 500, as ``slass compare``'s default).
 CYCLES = 500
 
 
 def run_one(
-    robots: int, policy: str, recovery: bool, trial: int, base_seed: int, source: tuple[float, float] | None = None
+    robots: int,
+    policy: str,
+    recovery: bool,
+    trial: int,
+    base_seed: int,
+    source: tuple[float, float] | None = None,
+    model_sha256: str | None = None,
 ) -> dict:
     """One episode of the cell (policy, recovery) with the trial's ``source`` (None: the
-    paper's); its result as a JSON-ready dict."""
+    paper's); its result as a JSON-ready dict (with the learned agent's model hash, so that
+    a resumed sweep never reuses the trials of another model file)."""
     from policies.rollout import run_episode
 
     built = make_policy(policy, robots)
@@ -59,14 +67,45 @@ def run_one(
         "cycles": int(rec.cycles),
         "final_error": float(rec.source_error[-1]),
         "recoveries": int(rec.filter_health["recoveries"]),
+        **({"model_sha256": model_sha256} if model_sha256 else {}),
     }
 
 
 def _cell(row: dict) -> tuple:
-    """(robots, policy, recovery, trial, source) of a logged trial (rows logged before
-    ``--source`` have no source: the paper's, None)."""
+    """(robots, policy, model hash, recovery, trial, world seed, source) of a logged trial
+    (rows logged before ``--source`` have no source: the paper's, None; a scripted policy has
+    no model hash)."""
     source = row.get("source")
-    return row["robots"], row["policy"], row["recovery"], row["trial"], None if source is None else tuple(source)
+    return (
+        row["robots"],
+        row["policy"],
+        row.get("model_sha256"),
+        row["recovery"],
+        row["trial"],
+        row["seed"],
+        None if source is None else tuple(source),
+    )
+
+
+def _model_hash(policy: str, robots: int) -> str | None:
+    """The content hash of the model file a learned-agent spec loads (None: a scripted policy)."""
+    model = model_of(policy, robots)
+    return None if model is None else model_fingerprint(model)
+
+
+def _run_seeds(members: list[str]) -> list[str]:
+    """The specs among ``members`` that name a training run's folder (``.../<group>_s<seed>/
+    model.pt``), one per training seed: what the pooled rows pool (a shipped copy of a
+    seed, or a second checkpoint of it, is not another seed)."""
+    seen, out = set(), []
+    for policy in members:
+        name, _, option = policy.partition(":")
+        path = Path(split_sb3_option(option)[0]) if name == "sb3" and option else None
+        m = RUN_NAME.match(path.parent.name) if path is not None and path.suffix else None
+        if m and m["seed"] not in seen:
+            seen.add(m["seed"])
+            out.append(policy)
+    return out
 
 
 def table(rows: list[dict], policies: list[str]) -> str:
@@ -95,7 +134,7 @@ def table(rows: list[dict], policies: list[str]) -> str:
                 f"| {int((f > 0).sum())} | {f.mean():.2f} |"
             )
     groups: dict[str, list[str]] = {}
-    for policy in policies:
+    for policy in dict.fromkeys(policies):
         groups.setdefault(agent_of(policy)[0], []).append(policy)
     pooled = [
         "",
@@ -106,7 +145,7 @@ def table(rows: list[dict], policies: list[str]) -> str:
         for recovery in (False, True):
             by_seed = [
                 np.array([r["success"] for r in rows if r["policy"] == p and r["recovery"] == recovery], dtype=float)
-                for p in members
+                for p in _run_seeds(members)
             ]
             by_seed = [v for v in by_seed if v.size]
             if len(by_seed) < 2:
@@ -134,7 +173,7 @@ def main(argv: list[str] | None = None) -> None:
         help="X,Y (fixed) or 'random' (slass compare's trial sources); default: the paper's (100, 100)",
     )
     args = ap.parse_args(argv)
-    policies = args.policies.split(",")
+    policies = list(dict.fromkeys(args.policies.split(",")))  # each policy once
     for policy in policies:  # a bad spec or a model that does not fit K: exit 2 before anything runs
         try:
             make_policy(policy, args.robots).check(trial_config(args.robots, CYCLES))
@@ -148,17 +187,24 @@ def main(argv: list[str] | None = None) -> None:
     out.mkdir(parents=True, exist_ok=True)
     log = out / "trials.jsonl"
     rows = load_rows(log)
+    hashes = {policy: _model_hash(policy, args.robots) for policy in policies}
     done = {_cell(r) for r in rows}
     jobs = [
-        (args.robots, policy, recovery, i, args.base_seed, sources[i])
+        (args.robots, policy, recovery, i, args.base_seed, sources[i], hashes[policy])
         for i in range(args.trials)  # trial-major: every cell fills up at the same pace
         for policy in policies
         for recovery in (False, True)
-        if (args.robots, policy, recovery, i, sources[i]) not in done
+        if (args.robots, policy, hashes[policy], recovery, i, trial_seed(args.base_seed, i), sources[i]) not in done
     ]
     rows += run_logged(run_one, jobs, log, args.workers)
-    this_sweep = [r for r in rows if r["robots"] == args.robots and r["trial"] < args.trials]
-    rows = [r for r in this_sweep if _cell(r)[4] == sources[r["trial"]]]  # a log may hold other sources' trials
+    # a log may hold other K, seeds, sources or model files: the table is this sweep's
+    wanted = {
+        (args.robots, policy, hashes[policy], recovery, i, trial_seed(args.base_seed, i), sources[i])
+        for i in range(args.trials)
+        for policy in policies
+        for recovery in (False, True)
+    }
+    rows = [r for r in rows if _cell(r) in wanted]
     md = table(rows, policies)
     head = (
         f"K = {args.robots}, paper preset, source: {describe_source(args.source)}, trials 0..{args.trials - 1} "

@@ -87,17 +87,20 @@ def test_report_refuses_a_folder_that_is_not_a_compare_output(tmp_path, capsys):
 
 def test_recovery_sweep_table_pools_a_run_group_over_its_seeds():
     """The recovery sweep's table adds, per run group with several training seeds, the pooled
-    success with its two-level CI; single policies get no pooled row."""
+    success with its two-level CI; single policies get no pooled row, and a shipped copy or a
+    second checkpoint of a seed is not another seed."""
     from experiments.recovery_sweep import table
 
     a, b = "sb3:runs/v2/ppo_x_K1_s0/best_model.pt", "sb3:runs/v2/ppo_x_K1_s1/best_model.pt"
+    shipped, final = "sb3:ppo_x_K1", "sb3:runs/v2/ppo_x_K1_s1/final_model.pt"
+    outcomes = ((a, (1, 1, 1)), (b, (1, 0, 0)), ("mi", (1, 1, 1)), (shipped, (0, 0, 0)), (final, (0, 0, 0)))
     rows = [
         {"policy": p, "recovery": rec, "trial": t, "success": ok, "final_error": 1.0, "recoveries": 0}
-        for p, oks in ((a, (1, 1, 1, 1)), (b, (1, 0, 0, 0)), ("mi", (1, 1, 1, 1)))
+        for p, oks in outcomes
         for rec in (False, True)
         for t, ok in enumerate(oks)
     ]
-    md = table(rows, ["mi", a, b])
-    assert "| ppo_x_K1 | off | 2 | 8 | 62 % |" in md and "| ppo_x_K1 | on | 2 | 8 | 62 % |" in md
-    assert "| mi | off | 4 |" not in md.split("pooled")[1]  # one policy is not pooled
-    assert "pooled" not in table(rows, ["mi", a])
+    md = table(rows, ["mi", a, b, shipped, final])
+    assert "| ppo_x_K1 | off | 2 | 6 | 67 % |" in md and "| ppo_x_K1 | on | 2 | 6 | 67 % |" in md
+    assert "| mi | off | 3 |" not in md.split("pooled")[1]  # one policy is not pooled
+    assert "pooled" not in table(rows, ["mi", a, shipped])  # one run seed (and its shipped copy)

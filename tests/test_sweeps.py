@@ -99,6 +99,25 @@ def test_recovery_sweep_with_random_sources_runs_compares_trials(tmp_path):
         last = run_trial(spec)["rows"][-1]
         assert (bool(last["success"]), last["cycle"]) == (r["success"], r["cycles"])
     assert "a random source per trial" in (tmp_path / "table.md").read_text()
+    argv = [
+        "--robots",
+        "1",
+        "--policies",
+        "random,random",
+        "--trials",
+        "2",
+        "--source",
+        "random",
+        "--out",
+        str(tmp_path),
+    ]
+    recovery_sweep.main(argv)  # resumed (a policy given twice runs once): nothing to run
+    assert len(load_rows(tmp_path / "trials.jsonl")) == 4
+    recovery_sweep.main([*argv, "--base-seed", "1"])  # other world seeds are other trials
+    rows = load_rows(tmp_path / "trials.jsonl")
+    assert len(rows) == 8 and len({r["seed"] for r in rows}) == 4
+    table_md = (tmp_path / "table.md").read_text()
+    assert table_md.count("| random |") == 2 and "| random | off | 2 |" in table_md  # this sweep's trials only
     for bad in (["--policies", "nope"], ["--policies", "sb3:ppo_v2_K2"], ["--source", "500,500"]):
         with pytest.raises(SystemExit) as e:
             recovery_sweep.main(["--robots", "1", "--trials", "1", "--out", str(tmp_path / "bad"), *bad])

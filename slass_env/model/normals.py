@@ -27,8 +27,8 @@ from .bits import SIGN_BIT, as_float, as_int
 
 #: The ziggurat's acceptance bounds ``ki_double`` as int64 (every one below 2**53): ``rabs`` is
 #: an int64, and an int64 against a uint64 compares as two floats in numba (two conversions,
-#: the unsigned one a sequence of instructions on this CPU): the same outcome at a third of
-#: the cost of a normal.
+#: the unsigned one a sequence of instructions on this CPU): the same outcome, about 15 %
+#: less a normal.
 KI = ki_double.astype(np.int64)
 
 
