@@ -185,7 +185,7 @@ def test_import_train_loads_neither_torch_nor_sb3():
     import sys
 
     modules = ["train", "train.flags", "train.args", "train.envs", "train.cli", "train.ppo"]
-    modules += ["train.ppo_central", "train.sac_central", "train.ppo_shared"]
+    modules += ["train.ppo_central", "train.sac_central", "train.ppo_shared", "train.dagger_central", "train.imitation"]
     code = (
         f"import importlib, sys\nfor m in {modules!r}: importlib.import_module(m)\n"
         "print(sorted(m for m in ('torch', 'stable_baselines3', 'supersuit') if m in sys.modules))"
@@ -204,7 +204,8 @@ def test_shared_sections_written_once_and_grouped_in_help():
             assert issubclass(module.Args, section)
             assert {f.name for f in dataclasses.fields(section)} <= names
         text = flags.build_parser(module.Args, "x").format_help()
-        for title in ("Run:", "Environment (training episodes):", "Evaluation (the paper's config"):
+        titles = ("Run:", "Environment (training episodes):", "Rewards and training envs", "Evaluation (the paper's")
+        for title in titles:
             assert title in text, (module.__name__, title)
     assert issubclass(ppo_central.Args, PPOArgs) and issubclass(ppo_shared.Args, PPOArgs)
     # a script overrides a shared default where it differs

@@ -2,7 +2,8 @@
 
 ALGO is ``ppo`` (centralised PPO on ``SLASS-v0``), ``sac`` (centralised SAC) or
 ``ppo-shared`` (one PPO network shared by every robot, PettingZoo env via SuperSuit;
-``ppo-multi`` is an alias). ``slass train ALGO --help`` lists the flags, one per field of
+``ppo-multi`` is an alias) or ``dagger`` (a centralised network imitating MI, DAgger).
+``slass train ALGO --help`` lists the flags, one per field of
 the script's config dataclass. Returns an exit code (2 for bad arguments).
 """
 
@@ -15,6 +16,7 @@ ALGORITHMS = {
     "sac": ("train.sac_central", "SAC, centralised (SLASS-v0)"),
     "ppo-shared": ("train.ppo_shared", "PPO with a network shared by every robot (PettingZoo via SuperSuit)"),
     "ppo-multi": ("train.ppo_shared", "alias of ppo-shared"),
+    "dagger": ("train.dagger_central", "DAgger: a centralised network imitates the paper's MI controller"),
 }
 
 USAGE = "usage: slass train {" + ",".join(ALGORITHMS) + "} [FLAGS]  (slass train ALGO --help lists the flags)"

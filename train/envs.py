@@ -32,6 +32,10 @@ def train_env_seed(seed: int, i: int = 0) -> int:
 
 
 # ---------------------------------------------------------------------- configs
+#: The reward fields of :class:`SLASSConfig` a script's args may set (an imitation script has none).
+REWARD_FIELDS = ("reward_progress", "reward_success", "reward_separation", "reward_time", "reward_estimate")
+
+
 def train_config(args: Any) -> SLASSConfig:
     """The training episodes' :class:`SLASSConfig` from a script's args."""
     return SLASSConfig(
@@ -39,11 +43,7 @@ def train_config(args: Any) -> SLASSConfig:
         num_robot_particles=args.num_robot_particles,
         num_source_particles=args.num_source_particles,
         max_cycles=args.max_cycles,
-        reward_progress=args.reward_progress,
-        reward_success=args.reward_success,
-        reward_separation=args.reward_separation,
-        reward_time=args.reward_time,
-        reward_estimate=args.reward_estimate,
+        **{name: getattr(args, name) for name in REWARD_FIELDS if hasattr(args, name)},
         source_recovery=getattr(args, "source_recovery", False),
         source_min_distance=args.source_min_distance,
         agent_observation=getattr(args, "agent_observation", "indexed"),

@@ -1,0 +1,236 @@
+"""DAgger, centralised: one network learns to act as the paper's MI controller does.
+
+    slass train dagger --num-robots 1 --seed 0 --ship-as dagger_K1
+    python -m train.dagger_central --help
+
+Imitation by DAgger (Ross, Gordon, Bagnell, AISTATS 2011). Round 0: the expert, the
+paper's MI controller (``policies.make("mi")``, eqs. 12-16), drives ``demo_episodes``
+training episodes and every observation is stored with its directions. After each round
+the network (the actor of an SB3 PPO ``MlpPolicy``, so that the agent loads, ships and can
+be fine-tuned as the PPO agents are) is fitted to all data so far (mean squared error on
+the directions) and evaluated on the fixed evaluation seeds. Rounds 1 .. ``rounds``: the
+network of the round before drives ``round_episodes`` episodes while MI labels every state
+it visits, so that the data hold the states the network itself gets into (its own
+mistakes), not only MI's. Episodes: the training config (random sources as the RL
+scripts'), seeded as :func:`train.imitation.episode_seed` says. The network reads the same
+observation as every learned agent (the belief's summary); the expert reads the whole
+belief (the particles), which is what makes imitating it worth a network: a decision costs
+microseconds instead of MI's milliseconds.
+
+CleanRL style: the config dataclass below lists the script's knobs with one line of doc
+(each is a ``--flag``) on top of the shared run / episode / evaluation / network sections
+(:mod:`train.args`). The run resumes round by round (``--resume``): each finished round's
+data and network are kept in ``<out>/<run_name>/rounds``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+from train.args import EpisodeArgs, EvalArgs, NetArgs, RunBase, features_kwargs
+from train.envs import check_configs, train_config
+from train.flags import arg, check_choices, check_ranges, parse_args
+from train.imitation import MAX_EPISODES, MAX_ROUNDS, EpisodeTask, collect, episode_seed, fit_actor
+
+PROG = "slass train dagger"
+ACTIVATIONS = ("tanh", "relu")
+
+
+@dataclass
+class Args(RunBase, EpisodeArgs, EvalArgs, NetArgs):
+    """DAgger (imitation of MI)."""
+
+    demo_episodes: int = arg(400, "round 0: episodes driven by the expert (MI), each cycle labelled")
+    rounds: int = arg(2, "rounds after round 0: the network drives, the expert labels every state it visits")
+    round_episodes: int = arg(300, "episodes of each round after round 0")
+    epochs: int = arg(30, "passes over all the data so far, after each round")
+    learning_rate: float = arg(1e-3, "Adam learning rate of the fit")
+    batch_size: int = arg(256, "minibatch size of the fit")
+    workers: int = arg(2, "processes collecting the episodes (the data do not depend on it)")
+    activation: str = arg("tanh", "hidden activation", ACTIVATIONS)
+
+
+def check_args(args: Args) -> None:
+    """``ValueError`` naming the flag for values the generic checks do not cover."""
+    check_configs(args)
+    for name, low, high in (
+        ("demo_episodes", 1, MAX_EPISODES),
+        ("rounds", 0, MAX_ROUNDS - 1),
+        ("round_episodes", 1, MAX_EPISODES),
+        ("epochs", 1, None),
+        ("workers", 1, 64),
+    ):
+        value = getattr(args, name)
+        if not low <= value or (high is not None and value > high):
+            bound = f"in [{low}, {high}]" if high is not None else f">= {low}"
+            raise ValueError(f"--{name.replace('_', '-')} must be {bound}, got {value!r}")
+
+
+def make_model(args: Args, config: Any) -> Any:
+    """A PPO ``MlpPolicy`` model for the spaces of ``config`` (its actor is what is fitted)."""
+    from stable_baselines3 import PPO
+    from torch import nn
+
+    from slass_env.envs.gym_env import SLASSEnv
+
+    act = {"tanh": nn.Tanh, "relu": nn.ReLU}[args.activation]
+    kwargs = dict(**features_kwargs(args), net_arch=list(args.net_arch), activation_fn=act, log_std_init=-0.5)
+    return PPO("MlpPolicy", SLASSEnv(config=config), policy_kwargs=kwargs, seed=args.seed, device="cpu", verbose=0)
+
+
+def round_tasks(args: Args, config: Any, round_: int, learner: Path | None) -> list[EpisodeTask]:
+    """The episodes of round ``round_`` (round 0: the expert drives; later: ``learner``)."""
+    n = args.demo_episodes if round_ == 0 else args.round_episodes
+    return [
+        EpisodeTask(
+            config=config,
+            seed=episode_seed(args.seed, round_, e),
+            randomize_source=args.randomize_source,
+            paper_source_fraction=args.paper_source_fraction,
+            learner=None if learner is None else str(learner),
+        )
+        for e in range(n)
+    ]
+
+
+def _save_round(rounds_dir: Path, r: int, data: dict, model: Any, result: dict) -> None:
+    """A finished round: its data, the network fitted after it and its evaluation (the
+    network's file last, written whole: a round counts as finished once it exists)."""
+    import torch
+
+    np.savez(rounds_dir / f"data_{r}.tmp.npz", **data)
+    (rounds_dir / f"data_{r}.tmp.npz").replace(rounds_dir / f"data_{r}.npz")
+    (rounds_dir / f"eval_{r}.json").write_text(json.dumps(result, indent=2))
+    torch.save(model.policy.state_dict(), rounds_dir / f"policy_{r}.tmp.pt")
+    (rounds_dir / f"policy_{r}.tmp.pt").replace(rounds_dir / f"policy_{r}.pt")
+
+
+def _finished_rounds(rounds_dir: Path) -> int:
+    r = 0
+    while all((rounds_dir / f"{kind}_{r}.{ext}").exists() for kind, ext in (("data", "npz"), ("policy", "pt"))):
+        r += 1
+    return r
+
+
+def train(args: Args, argv: list[str] | None = None) -> dict:
+    """Collect, fit and evaluate round by round; save the agents and the run record."""
+    import torch
+    from tqdm import tqdm
+
+    from policies.sb3_format import save_agent
+    from train.evaluation import common_eval_sets, evaluate
+    from train.record import run_metadata, write_record
+    from train.run import command_line, seed_everything
+
+    for check in (check_ranges, check_choices, check_args):  # invalid values: ValueError before any write
+        check(args)
+    seed_everything(args.seed, args.torch_deterministic)
+    run_name = args.run_name or f"dagger_central_K{args.num_robots}_s{args.seed}"
+    config = train_config(args)
+    run_dir = Path(args.out) / run_name
+    rounds_dir = run_dir / "rounds"
+    rounds_dir.mkdir(parents=True, exist_ok=True)
+    model = make_model(args, config)
+    eval_sets = common_eval_sets(args)
+
+    done = _finished_rounds(rounds_dir) if args.resume else 0
+    data: list[dict] = []
+    history: list[dict] = []
+    for r in range(done):  # a resumed run: the finished rounds' data, evaluations and last network
+        with np.load(rounds_dir / f"data_{r}.npz") as z:
+            data.append({k: z[k] for k in z.files})
+        history.append(json.loads((rounds_dir / f"eval_{r}.json").read_text()))
+    if done:
+        model.policy.load_state_dict(torch.load(rounds_dir / f"policy_{done - 1}.pt", weights_only=True))
+    seconds_before = sum(h.get("round_seconds", 0.0) for h in history)
+
+    t0 = time.perf_counter()
+    for r in range(done, args.rounds + 1):
+        t_round = time.perf_counter()
+        learner = None
+        if r > 0:  # the network of the round before drives
+            learner = save_agent(model, rounds_dir / f"learner_{r}.pt", {"num_robots": args.num_robots}, "central")
+        tasks = round_tasks(args, config, r, learner)
+        with tqdm(total=len(tasks), desc=f"{run_name} round {r}", disable=not args.progress) as bar:
+            episodes = collect(tasks, args.workers, progress=bar.update)
+        data.append(
+            {
+                "observations": np.concatenate([e.observations for e in episodes]),
+                "labels": np.concatenate([e.labels for e in episodes]),
+                "success": np.array([e.success for e in episodes]),
+                "seeds": np.array([t.seed for t in tasks]),
+            }
+        )
+        rng = np.random.default_rng([args.seed, r])
+        loss = fit_actor(
+            model.policy,
+            np.concatenate([d["observations"] for d in data]),
+            np.concatenate([d["labels"] for d in data]),
+            epochs=args.epochs,
+            learning_rate=args.learning_rate,
+            batch_size=args.batch_size,
+            rng=rng,
+        )
+        model.num_timesteps = int(sum(len(d["labels"]) for d in data))
+        result = evaluate(model, "central", eval_sets) if args.n_eval_episodes > 0 else {"score": 0.0}
+        result.update(
+            round=r,
+            timestep=model.num_timesteps,
+            fit_loss=loss,
+            driver="mi" if r == 0 else "network",
+            driver_success_rate=float(np.mean(data[-1]["success"])),
+            round_seconds=round(time.perf_counter() - t_round, 1),
+        )
+        history.append(result)
+        _save_round(rounds_dir, r, data[-1], model, result)
+        print(f"[{run_name} round {r}] " + json.dumps(result), file=sys.stderr)
+    train_seconds = seconds_before + time.perf_counter() - t0
+
+    best = max(range(len(history)), key=lambda i: history[i]["score"])
+    best_state = torch.load(rounds_dir / f"policy_{best}.pt", weights_only=True)
+    evals = SimpleNamespace(eval_sets=eval_sets, history=history, best_timestep=history[best]["timestep"])
+    shipped = "best" if args.ship_model == "best" else "final"
+    metadata = run_metadata(
+        args,
+        name=args.ship_as or run_name,
+        algo="DAgger",
+        route="central",
+        model=model,
+        config=config,
+        eval_cb=evals,
+        shipped=shipped,
+        command=command_line(PROG, argv),
+        argv=argv,
+        seconds=(train_seconds, train_seconds),
+    )
+    metadata["timesteps_meaning"] = "labelled control cycles (env steps of every round, expert- and network-driven)"
+    metadata["expert"] = "mi"
+    metadata["train_env_seeds"] = None
+    metadata["episode_seeds"] = {
+        f"round_{r}": [episode_seed(args.seed, r, 0), int(d["seeds"][-1])] for r, d in enumerate(data)
+    }
+    metadata["best_round"] = best
+    metadata["resumed_from_round"] = done or None
+    model_path = write_record(run_dir, model, metadata, best_state, args.ship_as)
+    print(
+        f"{run_name}: {model.num_timesteps} labelled steps in {train_seconds:.0f} s; model {model_path}",
+        file=sys.stderr,
+    )
+    return {"model": model, "run_dir": run_dir, "model_path": model_path, "metadata": metadata}
+
+
+def main(argv: list[str] | None = None) -> int:
+    train(parse_args(Args, argv, prog=PROG, description=__doc__, check=check_args), argv)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

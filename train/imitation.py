@@ -1,0 +1,184 @@
+"""Imitation of an expert policy: labelled episodes, and the fit of a network to them.
+
+The pieces of :mod:`train.dagger_central`: :func:`labelled_episode` runs one training
+episode driven by the expert or by the network being trained (the learner) and stores, for
+every cycle, the observation and the *expert's* directions for it (DAgger: Ross, Gordon,
+Bagnell, AISTATS 2011); :func:`collect` runs many in worker processes, in the order of
+their seeds whatever the number of workers; :func:`fit_actor` fits the actor of an SB3
+``MlpPolicy`` (its mean action) to the labels by mean squared error.
+
+Episode seeds: episode ``e`` of round ``r`` of a run of seed ``s`` is reset with
+:func:`episode_seed` ``= 3_000_000 + 100_000 s + 10_000 r + e``, disjoint from the RL
+training envs' (2_000_000 + 1000 s + i), the evaluation's (1_000_000 + j, 1_500_000 + j)
+and the reports' (0 .. N-1).
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from slass_env.model.config import SLASSConfig
+
+EPISODE_SEED_BASE = 3_000_000
+MAX_ROUNDS = 10
+MAX_EPISODES = 10_000
+
+
+def episode_seed(seed: int, round_: int, episode: int) -> int:
+    """The reset seed of episode ``episode`` of round ``round_`` of a run of seed ``seed``."""
+    if not 0 <= round_ < MAX_ROUNDS or not 0 <= episode < MAX_EPISODES or seed < 0:
+        raise ValueError(
+            f"need seed >= 0, 0 <= round < {MAX_ROUNDS}, 0 <= episode < {MAX_EPISODES}; got {seed}, {round_}, {episode}"
+        )
+    return EPISODE_SEED_BASE + 100_000 * int(seed) + 10_000 * int(round_) + int(episode)
+
+
+@dataclass(frozen=True)
+class EpisodeTask:
+    """One labelled episode: its config, reset seed, source mixing, and the learner's agent
+    file (None: the expert drives)."""
+
+    config: SLASSConfig
+    seed: int
+    randomize_source: bool
+    paper_source_fraction: float
+    learner: str | None = None
+
+
+@dataclass
+class Labelled:
+    """A labelled episode: observations (T, D) float32, the expert's directions (T, 2K)
+    float32, and whether the driver reached the source."""
+
+    observations: np.ndarray
+    labels: np.ndarray
+    success: bool
+
+
+_CACHE: dict = {}  # per process: the expert, and the learners by agent file
+
+
+def _policies(learner: str | None, num_robots: int) -> tuple[Any, Any]:
+    from policies import make
+
+    if "expert" not in _CACHE:
+        _CACHE["expert"] = make("mi")
+    driver = None
+    if learner is not None:
+        key = ("learner", learner, num_robots)
+        if key not in _CACHE:
+            _CACHE[key] = make("sb3", model=learner, project=num_robots > 1, separation_margin=1.0)
+        driver = _CACHE[key]
+    return _CACHE["expert"], driver
+
+
+def labelled_episode(task: EpisodeTask) -> Labelled:
+    """Run one episode of ``task``: the expert (MI) or the learner drives; every cycle's
+    observation is stored with the expert's directions for it."""
+    from policies import Decision
+    from slass_env.envs.gym_env import SLASSEnv
+    from train.envs import RandomSourceEnv
+
+    expert, learner = _policies(task.learner, task.config.num_robots)
+    config = expert.episode_config(task.config)
+    env = RandomSourceEnv(config, task.paper_source_fraction) if task.randomize_source else SLASSEnv(config=config)
+    obs, _ = env.reset(seed=task.seed)
+    expert.reset(env.unwrapped.config, seed=task.seed)
+    if learner is not None:
+        learner.reset(env.unwrapped.config, seed=task.seed)
+    observations, labels = [], []
+    while True:
+        decision = Decision.from_env(env.unwrapped, obs)
+        label = np.asarray(expert.act(decision), dtype=float)
+        action = label if learner is None else np.asarray(learner.act(decision), dtype=float)
+        observations.append(np.array(obs, dtype=np.float32))
+        labels.append(label.ravel().astype(np.float32))
+        obs, _, terminated, truncated, info = env.step(action.ravel())
+        if terminated or truncated:
+            env.close()
+            return Labelled(np.stack(observations), np.stack(labels), bool(info.get("is_success", False)))
+
+
+def _init_worker() -> None:
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def collect(tasks: list[EpisodeTask], workers: int, progress: Any = None) -> list[Labelled]:
+    """The labelled episodes of ``tasks``, in their order, from ``workers`` spawn-started
+    processes (1: in this process). ``progress``: called with 1 after each episode."""
+    if workers <= 1:
+        out = []
+        for t in tasks:
+            out.append(labelled_episode(t))
+            if progress is not None:
+                progress(1)
+        return out
+    env = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    before = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)  # before the workers import numpy
+    try:
+        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_worker) as pool:
+            out = []
+            for episode in pool.map(labelled_episode, tasks, chunksize=4):
+                out.append(episode)
+                if progress is not None:
+                    progress(1)
+            return out
+    finally:
+        for k, v in before.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def actor_mean(policy: Any, observations: Any) -> Any:
+    """The mean action of an SB3 ``ActorCriticPolicy`` (what it plays deterministically, before the clip)."""
+    features = policy.extract_features(observations, policy.pi_features_extractor)
+    return policy.action_net(policy.mlp_extractor.forward_actor(features))
+
+
+def fit_actor(
+    policy: Any,
+    observations: np.ndarray,
+    labels: np.ndarray,
+    *,
+    epochs: int,
+    learning_rate: float,
+    batch_size: int,
+    rng: np.random.Generator,
+) -> float:
+    """Fit ``policy``'s actor (features, actor MLP, action layer; the value net and log std
+    untouched) to ``labels`` by mean squared error, ``epochs`` passes in minibatches drawn
+    from ``rng``. Returns the last pass's mean loss."""
+    import torch
+
+    params = [
+        *policy.features_extractor.parameters(),
+        *policy.mlp_extractor.policy_net.parameters(),
+        *policy.action_net.parameters(),
+    ]
+    optimiser = torch.optim.Adam(params, lr=learning_rate)
+    x, y = torch.from_numpy(np.ascontiguousarray(observations)), torch.from_numpy(np.ascontiguousarray(labels))
+    loss_sum, batches = 0.0, 0
+    policy.set_training_mode(True)
+    for _ in range(epochs):
+        order = rng.permutation(len(x))
+        loss_sum, batches = 0.0, 0
+        for start in range(0, len(order), batch_size):
+            j = torch.from_numpy(order[start : start + batch_size])
+            loss = ((actor_mean(policy, x[j]) - y[j]) ** 2).mean()
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            loss_sum, batches = loss_sum + loss.item(), batches + 1
+    policy.set_training_mode(False)
+    return loss_sum / max(batches, 1)
