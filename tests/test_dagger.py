@@ -140,6 +140,14 @@ def test_a_run_writes_rounds_agents_and_record_and_resumes_to_the_same_weights(t
     assert json.loads((resumed["run_dir"] / "metadata.json").read_text())["resumed_from_round"] == 1
     a, b = out["model"].policy.state_dict(), resumed["model"].policy.state_dict()
     assert all(np.array_equal(a[k].numpy(), b[k].numpy()) for k in a)
+    # resumed with other evaluation settings: the finished rounds are evaluated again, nothing retrained
+    before = json.loads((resumed["run_dir"] / "rounds" / "eval_0.json").read_text())
+    again = dagger_central.train(tiny_args(tmp_path / "b", rounds=1, resume=True, n_eval_episodes=2))
+    after = json.loads((again["run_dir"] / "rounds" / "eval_0.json").read_text())
+    assert before["paper"]["episodes"] == 1 and after["paper"]["episodes"] == 2
+    assert after["fit_loss"] == before["fit_loss"] and after["eval_seeds"]["paper"] == [1_000_000, 1_000_001]
+    c = again["model"].policy.state_dict()
+    assert all(np.array_equal(a[k].numpy(), c[k].numpy()) for k in a)
 
 
 def test_bad_arguments_exit_2_and_write_nothing(tmp_path, capsys):

@@ -56,6 +56,8 @@ class Args(RunBase, EpisodeArgs, EvalArgs, NetArgs):
     batch_size: int = arg(256, "minibatch size of the fit")
     workers: int = arg(2, "processes collecting the episodes (the data do not depend on it)")
     activation: str = arg("tanh", "hidden activation", ACTIVATIONS)
+    n_eval_episodes: int = arg(50, "evaluation episodes on the paper's source, after each round (picks the best)")
+    n_eval_random_source: int = arg(50, "evaluation episodes on random sources, after each round")
 
 
 def check_args(args: Args) -> None:
@@ -113,6 +115,11 @@ def _save_round(rounds_dir: Path, r: int, data: dict, model: Any, result: dict) 
     (rounds_dir / f"policy_{r}.tmp.pt").replace(rounds_dir / f"policy_{r}.pt")
 
 
+def _evaluate(model: Any, eval_sets: list, evaluate: Any) -> dict:
+    """The network's evaluation on ``eval_sets`` (score 0 without any episodes)."""
+    return evaluate(model, "central", eval_sets) if any(s.seeds for s in eval_sets) else {"score": 0.0}
+
+
 def _finished_rounds(rounds_dir: Path) -> int:
     r = 0
     while all((rounds_dir / f"{kind}_{r}.{ext}").exists() for kind, ext in (("data", "npz"), ("policy", "pt"))):
@@ -144,12 +151,17 @@ def train(args: Args, argv: list[str] | None = None) -> dict:
     done = _finished_rounds(rounds_dir) if args.resume else 0
     data: list[dict] = []
     history: list[dict] = []
-    for r in range(done):  # a resumed run: the finished rounds' data, evaluations and last network
+    eval_key = {e.name: [e.seeds[0], e.seeds[-1]] if e.seeds else [] for e in eval_sets}  # what a result was on
+    for r in range(done):  # a resumed run: the finished rounds' data, evaluations and networks
         with np.load(rounds_dir / f"data_{r}.npz") as z:
             data.append({k: z[k] for k in z.files})
-        history.append(json.loads((rounds_dir / f"eval_{r}.json").read_text()))
-    if done:
-        model.policy.load_state_dict(torch.load(rounds_dir / f"policy_{done - 1}.pt", weights_only=True))
+        result = json.loads((rounds_dir / f"eval_{r}.json").read_text())
+        model.policy.load_state_dict(torch.load(rounds_dir / f"policy_{r}.pt", weights_only=True))
+        if result.get("eval_seeds") != eval_key:  # other evaluation settings now: that round's network again
+            kept = {k: v for k, v in result.items() if k not in ("paper", "random_source", "score")}
+            result = {**_evaluate(model, eval_sets, evaluate), **kept, "eval_seeds": eval_key}
+            (rounds_dir / f"eval_{r}.json").write_text(json.dumps(result, indent=2))
+        history.append(result)
     seconds_before = sum(h.get("round_seconds", 0.0) for h in history)
 
     t0 = time.perf_counter()
@@ -180,8 +192,9 @@ def train(args: Args, argv: list[str] | None = None) -> dict:
             rng=rng,
         )
         model.num_timesteps = int(sum(len(d["labels"]) for d in data))
-        result = evaluate(model, "central", eval_sets) if args.n_eval_episodes > 0 else {"score": 0.0}
+        result = _evaluate(model, eval_sets, evaluate)
         result.update(
+            eval_seeds=eval_key,
             round=r,
             timestep=model.num_timesteps,
             fit_loss=loss,
