@@ -157,3 +157,17 @@ def test_bad_arguments_exit_2_and_write_nothing(tmp_path, capsys):
     with pytest.raises(ValueError, match="--epochs"):
         dagger_central.train(tiny_args(tmp_path, epochs=0))
     assert not list(tmp_path.iterdir())
+
+
+def test_the_shipped_k1_imitation_agent_has_its_record_and_reaches_the_source():
+    from policies import run_episode
+    from policies.sb3_policy import MODELS_DIR, recommended_model
+
+    meta = json.loads((MODELS_DIR / "dagger_K1.json").read_text())
+    assert meta["algorithm"] == "DAgger" and meta["expert"] == "mi" and meta["num_robots"] == 1
+    assert meta["command"].startswith("slass train dagger") and meta["selected"]["run"] in meta["selected"]["candidates"]
+    assert {"paper", "random"} <= set(meta["evaluation"])
+    assert recommended_model(1) == "dagger_K1"
+    policy = make("learned", num_robots=1)
+    rec = run_episode(SLASSConfig.paper(1), policy, seed=1)
+    assert rec.success and rec.cycles < 500
