@@ -165,7 +165,8 @@ def test_the_shipped_k1_imitation_agent_has_its_record_and_reaches_the_source():
 
     meta = json.loads((MODELS_DIR / "dagger_K1.json").read_text())
     assert meta["algorithm"] == "DAgger" and meta["expert"] == "mi" and meta["num_robots"] == 1
-    assert meta["command"].startswith("slass train dagger") and meta["selected"]["run"] in meta["selected"]["candidates"]
+    assert meta["command"].startswith("slass train dagger")
+    assert meta["selected"]["run"] in meta["selected"]["candidates"]
     assert {"paper", "random"} <= set(meta["evaluation"])
     assert recommended_model(1) == "dagger_K1"
     policy = make("learned", num_robots=1)
