@@ -159,16 +159,19 @@ def test_bad_arguments_exit_2_and_write_nothing(tmp_path, capsys):
     assert not list(tmp_path.iterdir())
 
 
-def test_the_shipped_k1_imitation_agent_has_its_record_and_reaches_the_source():
+@pytest.mark.parametrize("k", [1, 2])
+def test_the_shipped_imitation_agents_have_their_record_and_reach_the_source(k):
     from policies import run_episode
-    from policies.sb3_policy import MODELS_DIR, recommended_model
+    from policies.sb3_policy import MODELS_DIR, recommended_agent
 
-    meta = json.loads((MODELS_DIR / "dagger_K1.json").read_text())
-    assert meta["algorithm"] == "DAgger" and meta["expert"] == "mi" and meta["num_robots"] == 1
+    meta = json.loads((MODELS_DIR / f"dagger_K{k}.json").read_text())
+    assert meta["algorithm"] == "DAgger" and meta["expert"] == "mi" and meta["num_robots"] == k
     assert meta["command"].startswith("slass train dagger")
     assert meta["selected"]["run"] in meta["selected"]["candidates"]
     assert {"paper", "random"} <= set(meta["evaluation"])
-    assert recommended_model(1) == "dagger_K1"
-    policy = make("learned", num_robots=1)
-    rec = run_episode(SLASSConfig.paper(1), policy, seed=1)
+    assert recommended_agent(k) == {"model": f"dagger_K{k}", "project": True, "separation_margin": 1.0}
+    policy = make("learned", num_robots=k)
+    rec = run_episode(SLASSConfig.paper(k), policy, seed=1)
     assert rec.success and rec.cycles < 500
+    if k > 1:
+        assert min(rec.min_separation[1:]) >= SLASSConfig.paper(k).d_min
