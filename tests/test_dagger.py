@@ -137,7 +137,8 @@ def test_a_run_writes_rounds_agents_and_record_and_resumes_to_the_same_weights(t
     # round 0 alone, then resumed to round 1: the same data and weights as the run in one go
     dagger_central.train(tiny_args(tmp_path / "b", rounds=0))
     resumed = dagger_central.train(tiny_args(tmp_path / "b", rounds=1, resume=True))
-    assert json.loads((resumed["run_dir"] / "metadata.json").read_text())["resumed_from_round"] == 1
+    resumed_meta = json.loads((resumed["run_dir"] / "metadata.json").read_text())
+    assert resumed_meta["resumed_from_round"] == 1 and resumed_meta["total_timesteps"] == n
     a, b = out["model"].policy.state_dict(), resumed["model"].policy.state_dict()
     assert all(np.array_equal(a[k].numpy(), b[k].numpy()) for k in a)
     # resumed with other evaluation settings: the finished rounds are evaluated again, nothing retrained

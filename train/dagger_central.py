@@ -206,6 +206,7 @@ def train(args: Args, argv: list[str] | None = None) -> dict:
         _save_round(rounds_dir, r, data[-1], model, result)
         print(f"[{run_name} round {r}] " + json.dumps(result), file=sys.stderr)
     train_seconds = seconds_before + time.perf_counter() - t0
+    model.num_timesteps = int(sum(len(d["labels"]) for d in data))  # a resumed run's too
 
     best = max(range(len(history)), key=lambda i: history[i]["score"])
     best_state = torch.load(rounds_dir / f"policy_{best}.pt", weights_only=True)
