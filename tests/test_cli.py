@@ -366,7 +366,7 @@ def test_train_bad_arguments_exit_2_naming_them_with_usage_and_write_nothing(tra
 def test_train_help_exits_0(capsys):
     code, out, _ = run_main(["train", "--help"], capsys)
     assert code == 0 and "usage: slass train" in out
-    for algo in ("ppo", "sac", "ppo-shared"):
+    for algo in ("ppo", "sac", "ppo-shared", "dagger"):
         assert algo in out
 
 

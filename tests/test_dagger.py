@@ -85,12 +85,19 @@ def test_an_expert_driven_episode_stores_mis_own_decisions_and_replays(tmp_path)
 
 
 @pytest.mark.slow
-def test_collect_gives_the_same_data_with_any_number_of_workers():
+def test_collect_gives_the_same_data_with_any_number_of_workers(tmp_path):
+    from policies.sb3_format import save_agent
+
+    learner = save_agent(dagger_central.make_model(tiny_args(tmp_path), SMALL), tmp_path / "l.pt", {"num_robots": 1})
     tasks = [
         imitation.EpisodeTask(
-            config=SMALL, seed=imitation.episode_seed(0, 0, e), randomize_source=True, paper_source_fraction=0.25
+            config=SMALL,
+            seed=imitation.episode_seed(0, e % 2, e),
+            randomize_source=True,
+            paper_source_fraction=0.25,
+            learner=None if e % 2 == 0 else str(learner),
         )
-        for e in range(4)
+        for e in range(6)
     ]
     one, two = imitation.collect(tasks, 1), imitation.collect(tasks, 2)
     for a, b in zip(one, two, strict=True):
@@ -106,7 +113,7 @@ def test_fit_actor_learns_the_labels_and_leaves_the_value_net_alone():
     rng = np.random.default_rng(0)
     obs = rng.uniform(-1, 1, size=(1000, model.observation_space.shape[0])).astype(np.float32)
     labels = np.stack([np.cos(3 * obs[:, 0]), np.sin(3 * obs[:, 0])], axis=1).astype(np.float32)
-    value_before = {k: v.clone() for k, v in model.policy.state_dict().items() if "value" in k}
+    value_before = {k: v.clone() for k, v in model.policy.state_dict().items() if "value" in k or k == "log_std"}
     with torch.no_grad():
         before = float(
             ((imitation.actor_mean(model.policy, torch.from_numpy(obs)) - torch.from_numpy(labels)) ** 2).mean()
@@ -138,7 +145,7 @@ def test_a_run_writes_rounds_agents_and_record_and_resumes_to_the_same_weights(t
     dagger_central.train(tiny_args(tmp_path / "b", rounds=0))
     resumed = dagger_central.train(tiny_args(tmp_path / "b", rounds=1, resume=True))
     resumed_meta = json.loads((resumed["run_dir"] / "metadata.json").read_text())
-    assert resumed_meta["resumed_from_round"] == 1 and resumed_meta["total_timesteps"] == n
+    assert resumed_meta["finished_rounds_at_start"] == 1 and resumed_meta["total_timesteps"] == n
     a, b = out["model"].policy.state_dict(), resumed["model"].policy.state_dict()
     assert all(np.array_equal(a[k].numpy(), b[k].numpy()) for k in a)
     # resumed with other evaluation settings: the finished rounds are evaluated again, nothing retrained
@@ -146,7 +153,7 @@ def test_a_run_writes_rounds_agents_and_record_and_resumes_to_the_same_weights(t
     again = dagger_central.train(tiny_args(tmp_path / "b", rounds=1, resume=True, n_eval_episodes=2))
     after = json.loads((again["run_dir"] / "rounds" / "eval_0.json").read_text())
     assert before["paper"]["episodes"] == 1 and after["paper"]["episodes"] == 2
-    assert after["fit_loss"] == before["fit_loss"] and after["eval_seeds"]["paper"] == [1_000_000, 1_000_001]
+    assert after["fit_loss"] == before["fit_loss"] and after["eval_seeds"]["sets"]["paper"] == [1_000_000, 1_000_001]
     c = again["model"].policy.state_dict()
     assert all(np.array_equal(a[k].numpy(), c[k].numpy()) for k in a)
 
@@ -176,3 +183,25 @@ def test_the_shipped_imitation_agents_have_their_record_and_reach_the_source(k):
     assert rec.success and rec.cycles < 500
     if k > 1:
         assert min(rec.min_separation[1:]) >= SLASSConfig.paper(k).d_min
+
+
+def test_a_resume_with_other_round_settings_is_refused_and_a_fresh_run_starts_afresh(tmp_path):
+    first = dagger_central.train(tiny_args(tmp_path, rounds=0))
+    rounds = first["run_dir"] / "rounds"
+    files = sorted(p.name for p in rounds.iterdir())
+    with pytest.raises(ValueError, match=r"--epochs 2 \(now 3\)"):
+        dagger_central.train(tiny_args(tmp_path, rounds=1, epochs=3, resume=True))
+    assert sorted(p.name for p in rounds.iterdir()) == files  # nothing written
+    assert train_main(["dagger", "--num-robots", "1", "--out", str(tmp_path), "--resume", "--epochs", "3"]) == 2
+    # without --resume: the earlier rounds are gone, the new run has its own
+    (rounds / "data_5.npz").write_bytes(b"stale")
+    again = dagger_central.train(tiny_args(tmp_path, rounds=0, epochs=3))
+    assert not (rounds / "data_5.npz").exists() and json.loads((rounds / "config.json").read_text())["epochs"] == 3
+    assert again["metadata"]["finished_rounds_at_start"] is None
+
+
+def test_without_evaluation_episodes_the_last_round_ships(tmp_path):
+    out = dagger_central.train(tiny_args(tmp_path, n_eval_episodes=0, n_eval_random_source=0))
+    meta = out["metadata"]
+    assert meta["shipped_checkpoint"] == "final" and out["model_path"].name == "final_model.pt"
+    assert meta["reward"] is None and [h["score"] for h in meta["eval_history"]] == [0.0, 0.0]

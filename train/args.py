@@ -1,6 +1,6 @@
 """The config sections every training script shares, written once: run, environment,
 evaluation and network (the imitation script, which has no rewards, timesteps or vector
-env, takes the :class:`RunBase` and :class:`EpisodeArgs` parts). A script's ``Args``
+env, takes the :class:`RunBase`, :class:`EpisodeArgs` and :class:`EvalSetArgs` parts). A script's ``Args``
 inherits them and adds its algorithm's knobs (overriding a shared default where it
 differs, e.g. ``total_timesteps``); each field is a ``--flag`` with its one-line doc
 (:mod:`train.flags`).
@@ -70,14 +70,20 @@ class EnvArgs(EpisodeArgs):
 
 
 @dataclass
-class EvalArgs:
+class EvalSetArgs:
     """Evaluation (the paper's config, fixed seeds 1_000_000 + j)."""
 
-    eval_freq: int = arg(25_000, "evaluate every this many timesteps (0: never)")
     n_eval_episodes: int = arg(10, "evaluation episodes on the paper's source")
     n_eval_random_source: int = arg(10, "evaluation episodes on random sources (with randomize_source)")
     eval_num_robot_particles: int | None = arg(None, "M_r of the evaluation filter (None: the paper's)")
     eval_num_source_particles: int | None = arg(None, "M_s of the evaluation filter (None: the paper's)")
+
+
+@dataclass
+class EvalArgs(EvalSetArgs):
+    """Evaluation frequency (RL)."""
+
+    eval_freq: int = arg(25_000, "evaluate every this many timesteps (0: never)")
 
 
 @dataclass

@@ -4,7 +4,7 @@
     python -m train.dagger_central --help
 
 Imitation by DAgger (Ross, Gordon, Bagnell, AISTATS 2011). Round 0: the expert, the
-paper's MI controller (``policies.make("mi")``, eqs. 12-16), drives ``demo_episodes``
+paper's MI controller (``policies.make("mi")``, eqs. 10-12), drives ``demo_episodes``
 training episodes and every observation is stored with its directions. After each round
 the network (the actor of an SB3 PPO ``MlpPolicy``, so that the agent loads, ships and can
 be fine-tuned as the PPO agents are) is fitted to all data so far (mean squared error on
@@ -20,12 +20,16 @@ microseconds instead of MI's milliseconds.
 CleanRL style: the config dataclass below lists the script's knobs with one line of doc
 (each is a ``--flag``) on top of the shared run / episode / evaluation / network sections
 (:mod:`train.args`). The run resumes round by round (``--resume``): each finished round's
-data and network are kept in ``<out>/<run_name>/rounds``.
+data and network are kept in ``<out>/<run_name>/rounds``, with the settings that made them
+(``rounds/config.json``; a resume with other ones is refused, naming the flags; more
+``--rounds`` continue a run, other evaluation settings evaluate its rounds again). Without
+``--resume`` a run starts afresh.
 """
 
 from __future__ import annotations
 
 import json
+import shutil
 import sys
 import time
 from dataclasses import dataclass
@@ -35,17 +39,38 @@ from typing import Any
 
 import numpy as np
 
-from train.args import EpisodeArgs, EvalArgs, NetArgs, RunBase, features_kwargs
-from train.envs import check_configs, train_config
+from train.args import EpisodeArgs, EvalSetArgs, NetArgs, RunBase, features_kwargs
+from train.envs import check_configs, eval_config, train_config
 from train.flags import arg, check_choices, check_ranges, parse_args
 from train.imitation import MAX_EPISODES, MAX_ROUNDS, EpisodeTask, collect, episode_seed, fit_actor
 
 PROG = "slass train dagger"
 ACTIVATIONS = ("tanh", "relu")
 
+#: The settings a round's data and network depend on: a resumed run must have the same ones.
+ROUND_FIELDS = (
+    "seed",
+    "num_robots",
+    "num_robot_particles",
+    "num_source_particles",
+    "max_cycles",
+    "source_recovery",
+    "randomize_source",
+    "paper_source_fraction",
+    "source_min_distance",
+    "demo_episodes",
+    "round_episodes",
+    "epochs",
+    "learning_rate",
+    "batch_size",
+    "activation",
+    "features",
+    "net_arch",
+)
+
 
 @dataclass
-class Args(RunBase, EpisodeArgs, EvalArgs, NetArgs):
+class Args(RunBase, EpisodeArgs, EvalSetArgs, NetArgs):
     """DAgger (imitation of MI)."""
 
     demo_episodes: int = arg(400, "round 0: episodes driven by the expert (MI), each cycle labelled")
@@ -103,6 +128,31 @@ def round_tasks(args: Args, config: Any, round_: int, learner: Path | None) -> l
     ]
 
 
+def _write_json(path: Path, data: Any) -> None:
+    """``path`` written whole or not at all (a temporary file, then a rename)."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2))
+    tmp.replace(path)
+
+
+def _round_settings(args: Args) -> dict:
+    return {name: list(v) if isinstance(v := getattr(args, name), tuple) else v for name in ROUND_FIELDS}
+
+
+def _check_round_settings(rounds_dir: Path, args: Args) -> None:
+    """``ValueError`` naming the flags whose values differ from those of the finished rounds."""
+    path = rounds_dir / "config.json"
+    if not path.exists():
+        return
+    before, now = json.loads(path.read_text()), _round_settings(args)
+    changed = [f"--{k.replace('_', '-')} {before.get(k)!r} (now {now[k]!r})" for k in now if before.get(k) != now[k]]
+    if changed:
+        raise ValueError(
+            f"--resume: the finished rounds in {rounds_dir} were made with {', '.join(changed)}; "
+            "resume with those values, or start afresh without --resume"
+        )
+
+
 def _save_round(rounds_dir: Path, r: int, data: dict, model: Any, result: dict) -> None:
     """A finished round: its data, the network fitted after it and its evaluation (the
     network's file last, written whole: a round counts as finished once it exists)."""
@@ -110,7 +160,7 @@ def _save_round(rounds_dir: Path, r: int, data: dict, model: Any, result: dict) 
 
     np.savez(rounds_dir / f"data_{r}.tmp.npz", **data)
     (rounds_dir / f"data_{r}.tmp.npz").replace(rounds_dir / f"data_{r}.npz")
-    (rounds_dir / f"eval_{r}.json").write_text(json.dumps(result, indent=2))
+    _write_json(rounds_dir / f"eval_{r}.json", result)
     torch.save(model.policy.state_dict(), rounds_dir / f"policy_{r}.tmp.pt")
     (rounds_dir / f"policy_{r}.tmp.pt").replace(rounds_dir / f"policy_{r}.pt")
 
@@ -121,6 +171,7 @@ def _evaluate(model: Any, eval_sets: list, evaluate: Any) -> dict:
 
 
 def _finished_rounds(rounds_dir: Path) -> int:
+    """The number of rounds 0, 1, ... whose data and network are on disk."""
     r = 0
     while all((rounds_dir / f"{kind}_{r}.{ext}").exists() for kind, ext in (("data", "npz"), ("policy", "pt"))):
         r += 1
@@ -144,14 +195,23 @@ def train(args: Args, argv: list[str] | None = None) -> dict:
     config = train_config(args)
     run_dir = Path(args.out) / run_name
     rounds_dir = run_dir / "rounds"
+    if args.resume:
+        _check_round_settings(rounds_dir, args)
+    elif rounds_dir.exists():  # a fresh run: no round of an earlier one counts
+        shutil.rmtree(rounds_dir)
     rounds_dir.mkdir(parents=True, exist_ok=True)
+    _write_json(rounds_dir / "config.json", _round_settings(args))
     model = make_model(args, config)
-    eval_sets = common_eval_sets(args)
+    eval_sets = [s for s in common_eval_sets(args) if s.seeds]
 
     done = _finished_rounds(rounds_dir) if args.resume else 0
     data: list[dict] = []
     history: list[dict] = []
-    eval_key = {e.name: [e.seeds[0], e.seeds[-1]] if e.seeds else [] for e in eval_sets}  # what a result was on
+    eval_key = {  # what a result was measured on
+        "sets": {e.name: [e.seeds[0], e.seeds[-1]] for e in eval_sets},
+        "config": eval_config(args).to_dict(),
+        "source_min_distance": args.source_min_distance,
+    }
     for r in range(done):  # a resumed run: the finished rounds' data, evaluations and networks
         with np.load(rounds_dir / f"data_{r}.npz") as z:
             data.append({k: z[k] for k in z.files})
@@ -160,7 +220,7 @@ def train(args: Args, argv: list[str] | None = None) -> dict:
         if result.get("eval_seeds") != eval_key:  # other evaluation settings now: that round's network again
             kept = {k: v for k, v in result.items() if k not in ("paper", "random_source", "score")}
             result = {**_evaluate(model, eval_sets, evaluate), **kept, "eval_seeds": eval_key}
-            (rounds_dir / f"eval_{r}.json").write_text(json.dumps(result, indent=2))
+            _write_json(rounds_dir / f"eval_{r}.json", result)
         history.append(result)
     seconds_before = sum(h.get("round_seconds", 0.0) for h in history)
 
@@ -208,10 +268,10 @@ def train(args: Args, argv: list[str] | None = None) -> dict:
     train_seconds = seconds_before + time.perf_counter() - t0
     model.num_timesteps = int(sum(len(d["labels"]) for d in data))  # a resumed run's too
 
-    best = max(range(len(history)), key=lambda i: history[i]["score"])
-    best_state = torch.load(rounds_dir / f"policy_{best}.pt", weights_only=True)
+    best = max(range(len(history)), key=lambda i: history[i]["score"]) if eval_sets else len(history) - 1
+    best_state = torch.load(rounds_dir / f"policy_{best}.pt", weights_only=True) if eval_sets else None
     evals = SimpleNamespace(eval_sets=eval_sets, history=history, best_timestep=history[best]["timestep"])
-    shipped = "best" if args.ship_model == "best" else "final"
+    shipped = "best" if args.ship_model == "best" and eval_sets else "final"  # no evaluation: the last round
     metadata = run_metadata(
         args,
         name=args.ship_as or run_name,
@@ -228,11 +288,13 @@ def train(args: Args, argv: list[str] | None = None) -> dict:
     metadata["timesteps_meaning"] = "labelled control cycles (env steps of every round, expert- and network-driven)"
     metadata["expert"] = "mi"
     metadata["train_env_seeds"] = None
+    metadata["reward"] = None  # imitation: no reward
+    metadata["machine"]["note"] = f"shared 2-core machine, {args.workers} process(es) collecting the episodes"
     metadata["episode_seeds"] = {
         f"round_{r}": [episode_seed(args.seed, r, 0), int(d["seeds"][-1])] for r, d in enumerate(data)
     }
     metadata["best_round"] = best
-    metadata["resumed_from_round"] = done or None
+    metadata["finished_rounds_at_start"] = done or None  # a resumed run: the rounds it found done
     model_path = write_record(run_dir, model, metadata, best_state, args.ship_as)
     print(
         f"{run_name}: {model.num_timesteps} labelled steps in {train_seconds:.0f} s; model {model_path}",

@@ -43,9 +43,18 @@ def _optional(conv: Callable) -> Callable:
 
 def _sections(cls: type) -> list[tuple[str, list[str]]]:
     """``(title, field names)`` per section: each field goes to the class that first declares
-    it (a script may override a section's default), in the order of ``cls``'s bases, the
-    script's own fields last."""
-    order = [c for c in cls.__mro__[1:] if dataclasses.is_dataclass(c)] + [cls]
+    it (a script may override a section's default), in the order of ``cls``'s bases (a
+    section's own bases before it), the script's own fields last."""
+    order: list[type] = []
+
+    def visit(c: type) -> None:  # a section's bases before it, in the order they are listed
+        for base in c.__bases__:
+            if dataclasses.is_dataclass(base):
+                visit(base)
+        if c not in order:
+            order.append(c)
+
+    visit(cls)
     owner: dict[str, type] = {}
     for c in reversed(cls.__mro__):
         for name in c.__dict__.get("__annotations__", {}):

@@ -8,9 +8,10 @@ their seeds whatever the number of workers; :func:`fit_actor` fits the actor of 
 ``MlpPolicy`` (its mean action) to the labels by mean squared error.
 
 Episode seeds: episode ``e`` of round ``r`` of a run of seed ``s`` is reset with
-:func:`episode_seed` ``= 3_000_000 + 100_000 s + 10_000 r + e``, disjoint from the RL
-training envs' (2_000_000 + 1000 s + i), the evaluation's (1_000_000 + j, 1_500_000 + j)
-and the reports' (0 .. N-1).
+:func:`episode_seed` ``= 3_000_000 + 100_000 s + 10_000 r + e`` (r < 10, e < 10,000),
+disjoint from the RL training envs' (2_000_000 + 1000 s + i, for RL seeds below 1000), the
+evaluation's (1_000_000 + j and 1_500_000 + j, for fewer than 500,000 episodes) and the
+reports' (0 .. N-1).
 """
 
 from __future__ import annotations
@@ -70,9 +71,12 @@ def _policies(learner: str | None, num_robots: int) -> tuple[Any, Any]:
     if "expert" not in _CACHE:
         _CACHE["expert"] = make("mi")
     driver = None
-    if learner is not None:
-        key = ("learner", learner, num_robots)
+    if learner is not None:  # keyed by the file's identity: a path written again is another network
+        stat = os.stat(learner)
+        key = ("learner", learner, stat.st_mtime_ns, stat.st_size, num_robots)
         if key not in _CACHE:
+            for old in [k for k in _CACHE if k[0] == "learner"]:
+                del _CACHE[old]  # one learner at a time (a round's)
             _CACHE[key] = make("sb3", model=learner, project=num_robots > 1, separation_margin=1.0)
         driver = _CACHE[key]
     return _CACHE["expert"], driver
@@ -127,7 +131,7 @@ def collect(tasks: list[EpisodeTask], workers: int, progress: Any = None) -> lis
     try:
         with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_worker) as pool:
             out = []
-            for episode in pool.map(labelled_episode, tasks, chunksize=4):
+            for episode in pool.map(labelled_episode, tasks, chunksize=1):
                 out.append(episode)
                 if progress is not None:
                     progress(1)
