@@ -17,6 +17,7 @@ def test_plan_covers_every_algorithm_k_and_three_seeds():
     for run in campaign.PLAN:
         groups.setdefault(run.group, set()).add(run.seed)
     assert {"ppo_K1", "ppo_K2", "ppo_K3", "sac_K1", "sac_K2", "sac_K3", "ppo_shared_K3"} <= set(groups)
+    assert {"dagger_central_K1", "dagger_central_K2"} <= set(groups)
     assert all(seeds == {0, 1, 2} for seeds in groups.values())
     assert len({r.name for r in campaign.PLAN}) == len(campaign.PLAN)
 
@@ -45,3 +46,24 @@ def test_unknown_run_is_refused(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         campaign.main(["--out", str(tmp_path), "--only", "dqn_K2"])
     assert e.value.code == 2 and "unknown run" in capsys.readouterr().err
+
+
+def test_dagger_runs_take_the_shipped_agents_commands_and_parse(tmp_path, capsys):
+    import json
+
+    from policies.sb3_policy import MODELS_DIR
+    from train import dagger_central
+    from train.flags import parse_args
+
+    assert campaign.main(["--out", str(tmp_path), "--dry-run", "--only", "dagger_central_K2"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 3 and all("train dagger --num-robots 2 --num-robot-particles 50" in line for line in lines)
+    for run in (r for r in campaign.PLAN if isinstance(r, campaign.DaggerRun)):
+        args = parse_args(dagger_central.Args, run.argv(tmp_path)[1:], "x", check=dagger_central.check_args)
+        assert (args.num_robots, args.seed, args.run_name) == (run.k, run.seed, run.name)
+    for k in (1, 2):  # the shipped agent's run is the plan's, with the same settings
+        meta = json.loads((MODELS_DIR / f"dagger_K{k}.json").read_text())
+        run = next(r for r in campaign.PLAN if r.name == meta["selected"]["run"])
+        shipped = parse_args(dagger_central.Args, meta["argv"], "x")
+        planned = parse_args(dagger_central.Args, run.argv(tmp_path)[1:], "x")
+        assert dagger_central._round_settings(shipped) == dagger_central._round_settings(planned)

@@ -14,7 +14,8 @@ while it trains.
 
 The plan (:data:`PLAN`): centralised PPO and SAC for K = 1, 2, 3 and a shared-parameter PPO
 over agents with the ``"neighbours"`` per-robot observation (one network for any K), trained
-at K = 3 and on K = 1..5 at once (``--team-sizes``), each with training seeds 0, 1, 2;
+at K = 3 and on K = 1..5 at once (``--team-sizes``), and DAgger's imitation of MI for
+K = 1, 2 (:class:`DaggerRun`), each with training seeds 0, 1, 2;
 random sources over the whole area in 75 % of the episodes (the paper's in 25 %), the
 separation penalty in the reward (:data:`SEPARATION` per pair closer than d_min per
 cycle), cheaper training filters (the observation means the same) and evaluation on fixed
@@ -79,6 +80,23 @@ class Run:
         ]  # fmt: skip
 
 
+@dataclass(frozen=True)
+class DaggerRun(Run):
+    """A ``slass train dagger`` run (imitation of MI): its own flags, no RL ones; K = 1 on the
+    paper's filter, K >= 2 on the training filter of :data:`PARTICLES`."""
+
+    @property
+    def group(self) -> str:
+        return f"dagger_central_K{self.k}"
+
+    def argv(self, out: Path) -> list[str]:
+        flags = ["--num-robots", str(self.k)]
+        if self.k > 1:
+            m_r, m_s, _ = PARTICLES[self.k]
+            flags += ["--num-robot-particles", str(m_r), "--num-source-particles", str(m_s)]
+        return ["dagger", *flags, "--seed", str(self.seed), "--out", str(out), "--run-name", self.name, "--no-progress"]
+
+
 SEEDS = (0, 1, 2)
 #: K = 3 learns nothing with a penalty of 1 per close pair and cycle (0 % success after 750k
 #: steps, seed 0: three robots cannot all stop inside the 5 m radius often without coming
@@ -104,6 +122,8 @@ PLAN: list[Run] = (
     # K = 1 on filters with the recovery from a run-away estimate (source_recovery, beyond the
     # paper), in training and evaluation: the learned agents' failures are run-away estimates
     + [Run("ppo", 1, s, 1_500_000, ("--reward-estimate", "1.0", "--source-recovery"), "est_rec") for s in SEEDS]
+    # a network that imitates MI (DAgger): the K = 1 and 2 agents recommended since
+    + [DaggerRun("dagger", k, s, 0) for k in (1, 2) for s in SEEDS]
 )
 
 
