@@ -43,9 +43,10 @@ from train.args import EpisodeArgs, EvalSetArgs, NetArgs, RunBase, features_kwar
 from train.envs import check_configs, eval_config, train_config
 from train.flags import arg, check_choices, check_ranges, parse_args
 from train.imitation import MAX_EPISODES, MAX_ROUNDS, EpisodeTask, collect, episode_seed, fit_actor
+from train.ppo import ACTIVATIONS, activation_class
+from train.record import write_json
 
 PROG = "slass train dagger"
-ACTIVATIONS = ("tanh", "relu")
 
 #: The settings a round's data and network depend on: a resumed run must have the same ones.
 ROUND_FIELDS = (
@@ -104,11 +105,10 @@ def check_args(args: Args) -> None:
 def make_model(args: Args, config: Any) -> Any:
     """A PPO ``MlpPolicy`` model for the spaces of ``config`` (its actor is what is fitted)."""
     from stable_baselines3 import PPO
-    from torch import nn
 
     from slass_env.envs.gym_env import SLASSEnv
 
-    act = {"tanh": nn.Tanh, "relu": nn.ReLU}[args.activation]
+    act = activation_class(args.activation)
     kwargs = dict(**features_kwargs(args), net_arch=list(args.net_arch), activation_fn=act, log_std_init=-0.5)
     return PPO("MlpPolicy", SLASSEnv(config=config), policy_kwargs=kwargs, seed=args.seed, device="cpu", verbose=0)
 
@@ -126,13 +126,6 @@ def round_tasks(args: Args, config: Any, round_: int, learner: Path | None) -> l
         )
         for e in range(n)
     ]
-
-
-def _write_json(path: Path, data: Any) -> None:
-    """``path`` written whole or not at all (a temporary file, then a rename)."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2))
-    tmp.replace(path)
 
 
 def _round_settings(args: Args) -> dict:
@@ -160,14 +153,16 @@ def _save_round(rounds_dir: Path, r: int, data: dict, model: Any, result: dict) 
 
     np.savez(rounds_dir / f"data_{r}.tmp.npz", **data)
     (rounds_dir / f"data_{r}.tmp.npz").replace(rounds_dir / f"data_{r}.npz")
-    _write_json(rounds_dir / f"eval_{r}.json", result)
+    write_json(rounds_dir / f"eval_{r}.json", result)
     torch.save(model.policy.state_dict(), rounds_dir / f"policy_{r}.tmp.pt")
     (rounds_dir / f"policy_{r}.tmp.pt").replace(rounds_dir / f"policy_{r}.pt")
 
 
-def _evaluate(model: Any, eval_sets: list, evaluate: Any) -> dict:
-    """The network's evaluation on ``eval_sets`` (score 0 without any episodes)."""
-    return evaluate(model, "central", eval_sets) if any(s.seeds for s in eval_sets) else {"score": 0.0}
+def _evaluate(model: Any, eval_sets: list) -> dict:
+    """The network's evaluation on ``eval_sets`` (score 0 without any)."""
+    from train.evaluation import evaluate
+
+    return evaluate(model, "central", eval_sets) if eval_sets else {"score": 0.0}
 
 
 def _finished_rounds(rounds_dir: Path) -> int:
@@ -184,7 +179,7 @@ def train(args: Args, argv: list[str] | None = None) -> dict:
     from tqdm import tqdm
 
     from policies.sb3_format import save_agent
-    from train.evaluation import common_eval_sets, evaluate
+    from train.evaluation import common_eval_sets
     from train.record import run_metadata, write_record
     from train.run import command_line, seed_everything
 
@@ -200,7 +195,7 @@ def train(args: Args, argv: list[str] | None = None) -> dict:
     elif rounds_dir.exists():  # a fresh run: no round of an earlier one counts
         shutil.rmtree(rounds_dir)
     rounds_dir.mkdir(parents=True, exist_ok=True)
-    _write_json(rounds_dir / "config.json", _round_settings(args))
+    write_json(rounds_dir / "config.json", _round_settings(args))
     model = make_model(args, config)
     eval_sets = [s for s in common_eval_sets(args) if s.seeds]
 
@@ -219,8 +214,8 @@ def train(args: Args, argv: list[str] | None = None) -> dict:
         model.policy.load_state_dict(torch.load(rounds_dir / f"policy_{r}.pt", weights_only=True))
         if result.get("eval_seeds") != eval_key:  # other evaluation settings now: that round's network again
             kept = {k: v for k, v in result.items() if k not in ("paper", "random_source", "score")}
-            result = {**_evaluate(model, eval_sets, evaluate), **kept, "eval_seeds": eval_key}
-            _write_json(rounds_dir / f"eval_{r}.json", result)
+            result = {**_evaluate(model, eval_sets), **kept, "eval_seeds": eval_key}
+            write_json(rounds_dir / f"eval_{r}.json", result)
         history.append(result)
     seconds_before = sum(h.get("round_seconds", 0.0) for h in history)
 
@@ -251,12 +246,11 @@ def train(args: Args, argv: list[str] | None = None) -> dict:
             batch_size=args.batch_size,
             rng=rng,
         )
-        model.num_timesteps = int(sum(len(d["labels"]) for d in data))
-        result = _evaluate(model, eval_sets, evaluate)
+        result = _evaluate(model, eval_sets)
         result.update(
             eval_seeds=eval_key,
             round=r,
-            timestep=model.num_timesteps,
+            timestep=int(sum(len(d["labels"]) for d in data)),
             fit_loss=loss,
             driver="mi" if r == 0 else "network",
             driver_success_rate=float(np.mean(data[-1]["success"])),
@@ -266,7 +260,7 @@ def train(args: Args, argv: list[str] | None = None) -> dict:
         _save_round(rounds_dir, r, data[-1], model, result)
         print(f"[{run_name} round {r}] " + json.dumps(result), file=sys.stderr)
     train_seconds = seconds_before + time.perf_counter() - t0
-    model.num_timesteps = int(sum(len(d["labels"]) for d in data))  # a resumed run's too
+    model.num_timesteps = history[-1]["timestep"]  # the labelled steps of every round (a resumed run's too)
 
     best = max(range(len(history)), key=lambda i: history[i]["score"]) if eval_sets else len(history) - 1
     best_state = torch.load(rounds_dir / f"policy_{best}.pt", weights_only=True) if eval_sets else None

@@ -62,24 +62,23 @@ class Labelled:
     success: bool
 
 
-_CACHE: dict = {}  # per process: the expert, and the learners by agent file
+_EXPERT: list = []  # per process: the expert, made once
+_LEARNER: dict = {}  # per process: the current round's learner, by its file's identity
 
 
 def _policies(learner: str | None, num_robots: int) -> tuple[Any, Any]:
     from policies import make
 
-    if "expert" not in _CACHE:
-        _CACHE["expert"] = make("mi")
-    driver = None
-    if learner is not None:  # keyed by the file's identity: a path written again is another network
-        stat = os.stat(learner)
-        key = ("learner", learner, stat.st_mtime_ns, stat.st_size, num_robots)
-        if key not in _CACHE:
-            for old in [k for k in _CACHE if k[0] == "learner"]:
-                del _CACHE[old]  # one learner at a time (a round's)
-            _CACHE[key] = make("sb3", model=learner, project=num_robots > 1, separation_margin=1.0)
-        driver = _CACHE[key]
-    return _CACHE["expert"], driver
+    if not _EXPERT:
+        _EXPERT.append(make("mi"))
+    if learner is None:
+        return _EXPERT[0], None
+    stat = os.stat(learner)  # a path written again is another network
+    key = (learner, stat.st_mtime_ns, stat.st_size, num_robots)
+    if key not in _LEARNER:
+        _LEARNER.clear()  # one learner at a time (a round's)
+        _LEARNER[key] = make("sb3", model=learner, project=num_robots > 1, separation_margin=1.0)
+    return _EXPERT[0], _LEARNER[key]
 
 
 def labelled_episode(task: EpisodeTask) -> Labelled:

@@ -44,14 +44,20 @@ def monitor_and_normalize(args: PPOArgs, venv: Any) -> Any:
     return venv
 
 
+def activation_class(name: str) -> Any:
+    """The torch module class of a hidden activation named in :data:`ACTIVATIONS`."""
+    from torch import nn
+
+    if name not in ACTIVATIONS:
+        raise ValueError(f"activation must be one of {ACTIVATIONS}, got {name!r}")
+    return {"tanh": nn.Tanh, "relu": nn.ReLU}[name]
+
+
 def make_ppo(args: PPOArgs, venv: Any, seed: int | None) -> Any:
     """``PPO("MlpPolicy", venv, ...)`` with every knob of ``args``, on the CPU."""
     from stable_baselines3 import PPO
-    from torch import nn
 
-    if args.activation not in ACTIVATIONS:
-        raise ValueError(f"activation must be one of {ACTIVATIONS}, got {args.activation!r}")
-    act = {"tanh": nn.Tanh, "relu": nn.ReLU}[args.activation]
+    act = activation_class(args.activation)
     return PPO(
         "MlpPolicy",
         venv,

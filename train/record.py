@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import platform
 import shutil
 import subprocess
@@ -21,6 +22,13 @@ from slass_env.model.config import SLASSConfig
 from train.envs import eval_config, train_env_seed
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def write_json(path: Path, data: Any, indent: int = 2) -> None:
+    """``path`` written whole or not at all: a temporary file of this process, then a rename."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(data, indent=indent))
+    os.replace(tmp, path)
 
 
 def git_commit() -> dict:

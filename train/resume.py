@@ -19,7 +19,6 @@ weights are not bit-identical to an uninterrupted run's, and its metadata says
 from __future__ import annotations
 
 import json
-import os
 import time
 from pathlib import Path
 from typing import Any
@@ -27,13 +26,9 @@ from typing import Any
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.save_util import load_from_zip_file, recursive_setattr
 
+from train.record import write_json
+
 STATE = "state.json"
-
-
-def _write_json(path: Path, data: dict) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data, indent=1))
-    os.replace(tmp, path)
 
 
 class ResumableCheckpoint(BaseCallback):
@@ -75,7 +70,7 @@ class ResumableCheckpoint(BaseCallback):
             "train_seconds": self.seconds_before + time.perf_counter() - self._t0,
             "eval": self.eval_cb.state() if self.eval_cb is not None else None,
         }
-        _write_json(self.path / STATE, state)
+        write_json(self.path / STATE, state, indent=1)
         return model_path
 
 
