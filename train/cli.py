@@ -2,7 +2,8 @@
 
 ALGO is ``ppo`` (centralised PPO on ``SLASS-v0``), ``sac`` (centralised SAC) or
 ``ppo-shared`` (one PPO network shared by every robot, PettingZoo env via SuperSuit;
-``ppo-multi`` is an alias) or ``dagger`` (a centralised network imitating MI, DAgger).
+``ppo-multi`` is an alias) or ``dagger`` (a centralised network imitating MI, DAgger) or ``dagger-shared`` (one
+per-robot network for any K imitating MI).
 ``slass train ALGO --help`` lists the flags, one per field of
 the script's config dataclass. Returns an exit code (2 for bad arguments).
 """
@@ -17,6 +18,7 @@ ALGORITHMS = {
     "ppo-shared": ("train.ppo_shared", "PPO with a network shared by every robot (PettingZoo via SuperSuit)"),
     "ppo-multi": ("train.ppo_shared", "alias of ppo-shared"),
     "dagger": ("train.dagger_central", "DAgger: a centralised network imitates the paper's MI controller"),
+    "dagger-shared": ("train.dagger_shared", "DAgger: one per-robot network, any K, imitates MI"),
 }
 
 USAGE = "usage: slass train {" + ",".join(ALGORITHMS) + "} [FLAGS]  (slass train ALGO --help lists the flags)"

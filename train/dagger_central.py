@@ -28,6 +28,7 @@ data and network are kept in ``<out>/<run_name>/rounds``, with the settings that
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 import sys
@@ -37,6 +38,7 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from train.args import EpisodeArgs, EvalSetArgs, NetArgs, RunBase, features_kwargs
@@ -68,6 +70,8 @@ ROUND_FIELDS = (
     "features",
     "net_arch",
 )
+#: The same for the shared network's script (:mod:`train.dagger_shared`), when its args have them.
+EXTRA_ROUND_FIELDS = ("agent_observation", "team_sizes")
 
 
 @dataclass
@@ -102,34 +106,69 @@ def check_args(args: Args) -> None:
             raise ValueError(f"--{name.replace('_', '-')} must be {bound}, got {value!r}")
 
 
-def make_model(args: Args, config: Any) -> Any:
-    """A PPO ``MlpPolicy`` model for the spaces of ``config`` (its actor is what is fitted)."""
+def make_model(args: Args, config: Any, route: str = "central") -> Any:
+    """A PPO ``MlpPolicy`` model for the spaces of ``config`` (its actor is what is fitted):
+    the centralised env's, or (``route="shared"``) one robot's of the PettingZoo env."""
     from stable_baselines3 import PPO
 
     from slass_env.envs.gym_env import SLASSEnv
+    from slass_env.envs.pz_env import SLASSParallelEnv
 
     act = activation_class(args.activation)
     kwargs = dict(**features_kwargs(args), net_arch=list(args.net_arch), activation_fn=act, log_std_init=-0.5)
-    return PPO("MlpPolicy", SLASSEnv(config=config), policy_kwargs=kwargs, seed=args.seed, device="cpu", verbose=0)
+    if route == "central":
+        env = SLASSEnv(config=config)
+    else:  # the spaces of one robot (the model is fitted, never stepped: no env to run)
+        robot = SLASSParallelEnv(config=config)
+        env = SpacesOnly(robot.observation_space("robot_0"), robot.action_space("robot_0"))
+    return PPO("MlpPolicy", env, policy_kwargs=kwargs, seed=args.seed, device="cpu", verbose=0)
 
 
-def round_tasks(args: Args, config: Any, round_: int, learner: Path | None) -> list[EpisodeTask]:
-    """The episodes of round ``round_`` (round 0: the expert drives; later: ``learner``)."""
+class SpacesOnly(gym.Env):
+    """An env that has only spaces: what SB3 reads to build a policy it never steps."""
+
+    def __init__(self, observation_space: Any, action_space: Any) -> None:
+        self.observation_space, self.action_space = observation_space, action_space
+
+    def reset(self, *, seed=None, options=None):  # pragma: no cover - never stepped
+        raise NotImplementedError("an imitation model is fitted, not stepped")
+
+    def step(self, action):  # pragma: no cover - never stepped
+        raise NotImplementedError("an imitation model is fitted, not stepped")
+
+
+def episode_configs(config: Any, sizes: list[int] | None) -> list:
+    """The training episodes' configs: ``config`` alone, or one per team size of ``sizes``
+    (in turn; a size listed twice gets twice the episodes), with ``config``'s particle counts."""
+    if not sizes:
+        return [config]
+    counts = {"num_robot_particles": config.num_robot_particles, "num_source_particles": config.num_source_particles}
+    return [config if k == config.num_robots else config.replace(num_robots=k, **counts) for k in sizes]
+
+
+def round_tasks(
+    args: Args, config: Any, round_: int, learner: Path | None, route: str = "central", sizes: list[int] | None = None
+) -> list[EpisodeTask]:
+    """The episodes of round ``round_`` (round 0: the expert drives; later: ``learner``);
+    with team ``sizes``, episode ``e`` has the ``e % len(sizes)``-th size."""
     n = args.demo_episodes if round_ == 0 else args.round_episodes
+    configs = episode_configs(config, sizes)
     return [
         EpisodeTask(
-            config=config,
+            config=configs[e % len(configs)],
             seed=episode_seed(args.seed, round_, e),
             randomize_source=args.randomize_source,
             paper_source_fraction=args.paper_source_fraction,
             learner=None if learner is None else str(learner),
+            route=route,
         )
         for e in range(n)
     ]
 
 
 def _round_settings(args: Args) -> dict:
-    return {name: list(v) if isinstance(v := getattr(args, name), tuple) else v for name in ROUND_FIELDS}
+    names = ROUND_FIELDS + tuple(f for f in EXTRA_ROUND_FIELDS if hasattr(args, f))
+    return {name: list(v) if isinstance(v := getattr(args, name), tuple) else v for name in names}
 
 
 def _check_round_settings(rounds_dir: Path, args: Args) -> None:
@@ -158,11 +197,23 @@ def _save_round(rounds_dir: Path, r: int, data: dict, model: Any, result: dict) 
     (rounds_dir / f"policy_{r}.tmp.pt").replace(rounds_dir / f"policy_{r}.pt")
 
 
-def _evaluate(model: Any, eval_sets: list) -> dict:
+def _evaluate(model: Any, eval_sets: list, route: str = "central") -> dict:
     """The network's evaluation on ``eval_sets`` (score 0 without any)."""
     from train.evaluation import evaluate
 
-    return evaluate(model, "central", eval_sets) if eval_sets else {"score": 0.0}
+    return evaluate(model, route, eval_sets) if eval_sets else {"score": 0.0}
+
+
+def _eval_sets(args: Args, sizes: list[int] | None) -> list:
+    """The evaluation sets at ``--num-robots`` (``paper``, ``random_source``) and, with team
+    ``sizes``, the same at every other size (``paper_K<k>``, ...; the score pools them all)."""
+    from train.evaluation import common_eval_sets
+
+    out = []
+    for k in dict.fromkeys([args.num_robots, *(sizes or [])]):
+        sets = common_eval_sets(args if k == args.num_robots else dataclasses.replace(args, num_robots=k))
+        out += [s if k == args.num_robots else dataclasses.replace(s, name=f"{s.name}_K{k}") for s in sets if s.seeds]
+    return out
 
 
 def _finished_rounds(rounds_dir: Path) -> int:
@@ -173,20 +224,29 @@ def _finished_rounds(rounds_dir: Path) -> int:
     return r
 
 
-def train(args: Args, argv: list[str] | None = None) -> dict:
-    """Collect, fit and evaluate round by round; save the agents and the run record."""
+def train(
+    args: Args,
+    argv: list[str] | None = None,
+    *,
+    route: str = "central",
+    sizes: list[int] | None = None,
+    prog: str = PROG,
+) -> dict:
+    """Collect, fit and evaluate round by round; save the agents and the run record.
+
+    ``route="shared"`` (:mod:`train.dagger_shared`): one network per robot, on the episodes
+    of every team size of ``sizes`` in turn, evaluated at each."""
     import torch
     from tqdm import tqdm
 
     from policies.sb3_format import save_agent
-    from train.evaluation import common_eval_sets
     from train.record import run_metadata, write_record
     from train.run import command_line, seed_everything
 
     for check in (check_ranges, check_choices, check_args):  # invalid values: ValueError before any write
         check(args)
     seed_everything(args.seed, args.torch_deterministic)
-    run_name = args.run_name or f"dagger_central_K{args.num_robots}_s{args.seed}"
+    run_name = args.run_name or f"dagger_{route}_K{args.num_robots}_s{args.seed}"
     config = train_config(args)
     run_dir = Path(args.out) / run_name
     rounds_dir = run_dir / "rounds"
@@ -196,8 +256,8 @@ def train(args: Args, argv: list[str] | None = None) -> dict:
         shutil.rmtree(rounds_dir)
     rounds_dir.mkdir(parents=True, exist_ok=True)
     write_json(rounds_dir / "config.json", _round_settings(args))
-    model = make_model(args, config)
-    eval_sets = [s for s in common_eval_sets(args) if s.seeds]
+    model = make_model(args, config, route)
+    eval_sets = _eval_sets(args, sizes)
 
     done = _finished_rounds(rounds_dir) if args.resume else 0
     data: list[dict] = []
@@ -206,6 +266,7 @@ def train(args: Args, argv: list[str] | None = None) -> dict:
         "sets": {e.name: [e.seeds[0], e.seeds[-1]] for e in eval_sets},
         "config": eval_config(args).to_dict(),
         "source_min_distance": args.source_min_distance,
+        **({"configs": {e.name: e.config.to_dict() for e in eval_sets}} if sizes else {}),
     }
     for r in range(done):  # a resumed run: the finished rounds' data, evaluations and networks
         with np.load(rounds_dir / f"data_{r}.npz") as z:
@@ -214,7 +275,7 @@ def train(args: Args, argv: list[str] | None = None) -> dict:
         model.policy.load_state_dict(torch.load(rounds_dir / f"policy_{r}.pt", weights_only=True))
         if result.get("eval_seeds") != eval_key:  # other evaluation settings now: that round's network again
             kept = {k: v for k, v in result.items() if k not in ("paper", "random_source", "score")}
-            result = {**_evaluate(model, eval_sets), **kept, "eval_seeds": eval_key}
+            result = {**_evaluate(model, eval_sets, route), **kept, "eval_seeds": eval_key}
             write_json(rounds_dir / f"eval_{r}.json", result)
         history.append(result)
     seconds_before = sum(h.get("round_seconds", 0.0) for h in history)
@@ -224,8 +285,9 @@ def train(args: Args, argv: list[str] | None = None) -> dict:
         t_round = time.perf_counter()
         learner = None
         if r > 0:  # the network of the round before drives
-            learner = save_agent(model, rounds_dir / f"learner_{r}.pt", {"num_robots": args.num_robots}, "central")
-        tasks = round_tasks(args, config, r, learner)
+            meta = {"num_robots": args.num_robots, "train_env_config": {"agent_observation": config.agent_observation}}
+            learner = save_agent(model, rounds_dir / f"learner_{r}.pt", meta, route)
+        tasks = round_tasks(args, config, r, learner, route, sizes)
         with tqdm(total=len(tasks), desc=f"{run_name} round {r}", disable=not args.progress) as bar:
             episodes = collect(tasks, args.workers, progress=bar.update)
         data.append(
@@ -246,7 +308,7 @@ def train(args: Args, argv: list[str] | None = None) -> dict:
             batch_size=args.batch_size,
             rng=rng,
         )
-        result = _evaluate(model, eval_sets)
+        result = _evaluate(model, eval_sets, route)
         result.update(
             eval_seeds=eval_key,
             round=r,
@@ -258,7 +320,8 @@ def train(args: Args, argv: list[str] | None = None) -> dict:
         )
         history.append(result)
         _save_round(rounds_dir, r, data[-1], model, result)
-        print(f"[{run_name} round {r}] " + json.dumps(result), file=sys.stderr)
+        shown = {k: v for k, v in result.items() if k != "eval_seeds"}
+        print(f"[{run_name} round {r}] " + json.dumps(shown), file=sys.stderr)
     train_seconds = seconds_before + time.perf_counter() - t0
     model.num_timesteps = history[-1]["timestep"]  # the labelled steps of every round (a resumed run's too)
 
@@ -270,12 +333,12 @@ def train(args: Args, argv: list[str] | None = None) -> dict:
         args,
         name=args.ship_as or run_name,
         algo="DAgger",
-        route="central",
+        route=route,
         model=model,
         config=config,
         eval_cb=evals,
         shipped=shipped,
-        command=command_line(PROG, argv),
+        command=command_line(prog, argv),
         argv=argv,
         seconds=(train_seconds, train_seconds),
     )
@@ -287,6 +350,9 @@ def train(args: Args, argv: list[str] | None = None) -> dict:
     metadata["episode_seeds"] = {
         f"round_{r}": [episode_seed(args.seed, r, 0), int(d["seeds"][-1])] for r, d in enumerate(data)
     }
+    if sizes:
+        metadata["team_sizes"] = list(sizes)
+        metadata["timesteps_meaning"] = "labelled robot-cycles (one per moving robot and cycle, every round)"
     metadata["best_round"] = best
     metadata["finished_rounds_at_start"] = done or None  # a resumed run: the rounds it found done
     model_path = write_record(run_dir, model, metadata, best_state, args.ship_as)

@@ -1,10 +1,13 @@
 """Imitation of an expert policy: labelled episodes, and the fit of a network to them.
 
-The pieces of :mod:`train.dagger_central`: :func:`labelled_episode` runs one training
-episode driven by the expert or by the network being trained (the learner) and stores, for
-every cycle, the observation and the *expert's* directions for it (DAgger: Ross, Gordon,
-Bagnell, AISTATS 2011); :func:`collect` runs many in worker processes, in the order of
-their seeds whatever the number of workers; :func:`fit_actor` fits the actor of an SB3
+The pieces of :mod:`train.dagger_central` and :mod:`train.dagger_shared`:
+:func:`labelled_episode` runs one training episode driven by the expert or by the network
+being trained (the learner) and stores, for every cycle, the observation and the *expert's*
+directions for it (DAgger: Ross, Gordon, Bagnell, AISTATS 2011): a central network's
+observation with every robot's directions, or (``route="shared"``) each moving robot's own
+observation with its own direction, one row per robot and cycle; :func:`collect` runs many
+in worker processes, in the order of their seeds whatever the number of workers;
+:func:`fit_actor` fits the actor of an SB3
 ``MlpPolicy`` (its mean action) to the labels by mean squared error.
 
 Episode seeds: episode ``e`` of round ``r`` of a run of seed ``s`` is reset with
@@ -29,6 +32,8 @@ from slass_env.model.config import SLASSConfig
 EPISODE_SEED_BASE = 3_000_000
 MAX_ROUNDS = 10
 MAX_EPISODES = 10_000
+#: The networks' routes: one for the team (central) or one per robot, shared by all (shared).
+ROUTES = ("central", "shared")
 
 
 def episode_seed(seed: int, round_: int, episode: int) -> int:
@@ -42,20 +47,27 @@ def episode_seed(seed: int, round_: int, episode: int) -> int:
 
 @dataclass(frozen=True)
 class EpisodeTask:
-    """One labelled episode: its config, reset seed, source mixing, and the learner's agent
-    file (None: the expert drives)."""
+    """One labelled episode: its config, reset seed, source mixing, the learner's agent
+    file (None: the expert drives) and the network's route (``"central"``: one observation
+    and the team's directions a cycle; ``"shared"``: one row per moving robot)."""
 
     config: SLASSConfig
     seed: int
     randomize_source: bool
     paper_source_fraction: float
     learner: str | None = None
+    route: str = "central"
+
+    def __post_init__(self) -> None:
+        if self.route not in ROUTES:
+            raise ValueError(f"route must be one of {ROUTES}, got {self.route!r}")
 
 
 @dataclass
 class Labelled:
     """A labelled episode: observations (T, D) float32, the expert's directions (T, 2K)
-    float32, and whether the driver reached the source."""
+    float32 (shared route: (R, D) per-robot observations and (R, 2) directions, a row per
+    moving robot and cycle), and whether the driver reached the source."""
 
     observations: np.ndarray
     labels: np.ndarray
@@ -66,7 +78,14 @@ _EXPERT: list = []  # per process: the expert, made once
 _LEARNER: dict = {}  # per process: the current round's learner, by its file's identity
 
 
-def _policies(learner: str | None, num_robots: int) -> tuple[Any, Any]:
+def learner_options(route: str, num_robots: int) -> dict:
+    """How a learner drives (as it is deployed): the d_min projection at MI's 1 m margin from
+    K = 2 on, and for the shared network MI's approach slots too (:mod:`policies.approach`)."""
+    team = num_robots > 1
+    return {"project": team, "separation_margin": 1.0, **({"approach": True} if route == "shared" and team else {})}
+
+
+def _policies(learner: str | None, num_robots: int, route: str) -> tuple[Any, Any]:
     from policies import make
 
     if not _EXPERT:
@@ -74,21 +93,23 @@ def _policies(learner: str | None, num_robots: int) -> tuple[Any, Any]:
     if learner is None:
         return _EXPERT[0], None
     stat = os.stat(learner)  # a path written again is another network
-    key = (learner, stat.st_mtime_ns, stat.st_size, num_robots)
+    key = (learner, stat.st_mtime_ns, stat.st_size, num_robots, route)
     if key not in _LEARNER:
-        _LEARNER.clear()  # one learner at a time (a round's)
-        _LEARNER[key] = make("sb3", model=learner, project=num_robots > 1, separation_margin=1.0)
+        if len(_LEARNER) >= 8:  # one round's learner, at a few team sizes
+            _LEARNER.clear()
+        _LEARNER[key] = make("sb3", model=learner, **learner_options(route, num_robots))
     return _EXPERT[0], _LEARNER[key]
 
 
 def labelled_episode(task: EpisodeTask) -> Labelled:
     """Run one episode of ``task``: the expert (MI) or the learner drives; every cycle's
-    observation is stored with the expert's directions for it."""
+    observation is stored with the expert's directions for it (shared route: every moving
+    robot's own observation with its own direction; stopped robots have none to learn)."""
     from policies import Decision
     from slass_env.envs.gym_env import SLASSEnv
     from train.envs import RandomSourceEnv
 
-    expert, learner = _policies(task.learner, task.config.num_robots)
+    expert, learner = _policies(task.learner, task.config.num_robots, task.route)
     config = expert.episode_config(task.config)
     env = RandomSourceEnv(config, task.paper_source_fraction) if task.randomize_source else SLASSEnv(config=config)
     obs, _ = env.reset(seed=task.seed)
@@ -100,12 +121,21 @@ def labelled_episode(task: EpisodeTask) -> Labelled:
         decision = Decision.from_env(env.unwrapped, obs)
         label = np.asarray(expert.act(decision), dtype=float)
         action = label if learner is None else np.asarray(learner.act(decision), dtype=float)
-        observations.append(np.array(obs, dtype=np.float32))
-        labels.append(label.ravel().astype(np.float32))
+        if task.route == "central":
+            observations.append(np.array(obs, dtype=np.float32))
+            labels.append(label.ravel().astype(np.float32))
+        else:
+            for r in np.flatnonzero(~decision.stopped):
+                observations.append(np.array(decision.agent_observations[r], dtype=np.float32))
+                labels.append(label[r].astype(np.float32))
         obs, _, terminated, truncated, info = env.step(action.ravel())
         if terminated or truncated:
             env.close()
-            return Labelled(np.stack(observations), np.stack(labels), bool(info.get("is_success", False)))
+            success = bool(info.get("is_success", False))
+            if not labels:  # shared route, every robot stopped from the start: no row to learn
+                shape = np.shape(decision.agent_observations[0])
+                return Labelled(np.zeros((0, *shape), np.float32), np.zeros((0, 2), np.float32), success)
+            return Labelled(np.stack(observations), np.stack(labels), success)
 
 
 def _init_worker() -> None:

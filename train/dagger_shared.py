@@ -1,0 +1,85 @@
+"""DAgger, shared parameters: one per-robot network, for any team size, learns to act as MI does.
+
+    slass train dagger-shared --team-sizes 1,1,2,3,4,5 --num-robots 1 --seed 0
+    python -m train.dagger_shared --help
+
+The recipe of :mod:`train.dagger_central` (Ross, Gordon, Bagnell, AISTATS 2011) with the
+network of ``slass train ppo-shared --agent-observation neighbours``: every robot runs the
+same network on its own observation (its belief, then the 4 nearest other robots by
+estimated distance, in that order, with presence flags: one size for any K, invariant to
+the robots' order). Each labelled row is one moving robot at one cycle: its observation and
+the direction the paper's MI controller (eqs. 10-12) gives it. The training episodes take
+the team sizes of ``--team-sizes`` in turn (a size listed twice gets twice the episodes),
+all with the training filter's particle counts. In rounds 1 .. ``rounds`` the network
+drives as it is deployed: with the d_min projection (eq. 12) at MI's 1 m margin and MI's
+approach slots near the source from K = 2 on (:func:`train.imitation.learner_options`).
+
+After each round the network is evaluated (raw, without projection or slots) on the fixed
+evaluation seeds at every team size: sets ``paper`` / ``random_source`` at ``--num-robots``
+and ``paper_K<k>`` / ``random_source_K<k>`` at the others; the score pools them, and the
+round with the best score ships. Resume, records and seeds as :mod:`train.dagger_central`.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+
+from train import dagger_central
+from train.flags import arg, parse_args
+
+PROG = "slass train dagger-shared"
+
+
+@dataclass
+class Args(dagger_central.Args):
+    """DAgger with one network shared by every robot (any K)."""
+
+    num_robots: int = arg(1, "K of the evaluation sets 'paper' and 'random_source' (one of --team-sizes)")
+    team_sizes: str = arg(
+        "1,1,2,3,4,5",
+        "comma-separated team sizes K of the training episodes, in turn (a size listed twice gets twice the "
+        "episodes); every size is evaluated",
+    )
+    agent_observation: str = arg(
+        "neighbours", "per-robot observation: 'neighbours' (the 4 nearest others, any K)", ("neighbours",)
+    )
+
+
+def team_sizes(args: Args) -> list[int]:
+    """The K of ``--team-sizes``, repeats kept (they weight the episodes).
+
+    Raises:
+        ValueError: naming ``team_sizes`` for a bad list or one without ``--num-robots``.
+    """
+    try:
+        ks = [int(x) for x in args.team_sizes.split(",") if x.strip()]
+    except ValueError:
+        raise ValueError(f"team_sizes: expected comma-separated integers, got {args.team_sizes!r}") from None
+    if not ks or min(ks) < 1:
+        raise ValueError(f"team_sizes: expected positive integers, got {args.team_sizes!r}")
+    if args.num_robots not in ks:
+        raise ValueError(f"team_sizes: must include --num-robots ({args.num_robots}), the K of the main evaluation")
+    return ks
+
+
+def check_args(args: Args) -> None:
+    """``ValueError`` naming the flag: the DAgger checks, the team sizes, and the config of each."""
+    dagger_central.check_args(args)
+    from train.envs import train_config
+
+    dagger_central.episode_configs(train_config(args), team_sizes(args))  # each K's config (ValueError naming a field)
+
+
+def train(args: Args, argv: list[str] | None = None) -> dict:
+    check_args(args)
+    return dagger_central.train(args, argv, route="shared", sizes=team_sizes(args), prog=PROG)
+
+
+def main(argv: list[str] | None = None) -> int:
+    train(parse_args(Args, argv, prog=PROG, description=__doc__, check=check_args), argv)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
