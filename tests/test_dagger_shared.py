@@ -107,6 +107,8 @@ def test_a_shared_run_evaluates_every_team_size_and_its_agent_runs_any_k(tmp_pat
     history = meta["eval_history"]
     assert [h["driver"] for h in history] == ["mi", "network"]
     assert {"paper", "random_source", "paper_K2", "random_source_K2"} <= set(history[0])
+    options = history[0]["eval_seeds"]["policy_options"]  # evaluated as deployed: projection and slots at K = 2
+    assert options["paper_K2"] == imitation.learner_options("shared", 2) and options["paper"]["project"] is False
     # the data: per-robot rows (2 values a label), of both team sizes' episodes
     with np.load(run_dir / "rounds" / "data_0.npz") as z:
         assert z["labels"].shape[1] == 2 and list(z["seeds"]) == [imitation.episode_seed(0, 0, e) for e in range(2)]
@@ -122,3 +124,23 @@ def test_a_shared_run_evaluates_every_team_size_and_its_agent_runs_any_k(tmp_pat
     # a resume with other team sizes is refused, naming the flag
     with pytest.raises(ValueError, match="--team-sizes"):
         dagger_shared.train(tiny_args(tmp_path, team_sizes="1,3", resume=True))
+
+
+def test_evaluate_runs_the_agent_with_the_options_of_each_sets_team_size(tmp_path, monkeypatch):
+    from policies import sb3_policy
+    from train import evaluation
+
+    seen = []
+
+    class Spy(sb3_policy.SB3Policy):
+        def __init__(self, *args, **kwargs):
+            seen.append(kwargs)
+            super().__init__(*args, **kwargs)
+
+    monkeypatch.setattr(sb3_policy, "SB3Policy", Spy)
+    model = dagger_central.make_model(tiny_args(tmp_path), SMALL2, "shared")
+    one = SMALL2.replace(num_robots=1, num_robot_particles=20, num_source_particles=20)
+    sets = [evaluation.EvalSet("two", SMALL2, [1_000_000]), evaluation.EvalSet("one", one, [1_000_000])]
+    out = evaluation.evaluate(model, "shared", sets, policy_options=lambda k: imitation.learner_options("shared", k))
+    assert [(kw["project"], kw.get("approach", False)) for kw in seen] == [(True, True), (False, False)]
+    assert out["two"]["episodes"] == out["one"]["episodes"] == 1

@@ -14,8 +14,9 @@ while it trains.
 
 The plan (:data:`PLAN`): centralised PPO and SAC for K = 1, 2, 3 and a shared-parameter PPO
 over agents with the ``"neighbours"`` per-robot observation (one network for any K), trained
-at K = 3 and on K = 1..5 at once (``--team-sizes``), and DAgger's imitation of MI for
-K = 1, 2 (:class:`DaggerRun`), each with training seeds 0, 1, 2;
+at K = 3 and on K = 1..5 at once (``--team-sizes``), DAgger's imitation of MI for
+K = 1, 2 (:class:`DaggerRun`) and for one per-robot network on K = 1..5
+(:class:`DaggerSharedRun`), each with training seeds 0, 1, 2;
 random sources over the whole area in 75 % of the episodes (the paper's in 25 %), the
 separation penalty in the reward (:data:`SEPARATION` per pair closer than d_min per
 cycle), cheaper training filters (the observation means the same) and evaluation on fixed
@@ -97,6 +98,32 @@ class DaggerRun(Run):
         return ["dagger", *flags, "--seed", str(self.seed), "--out", str(out), "--run-name", self.name, "--no-progress"]
 
 
+@dataclass(frozen=True)
+class DaggerSharedRun(Run):
+    """A ``slass train dagger-shared`` run: one per-robot network imitating MI on the team
+    sizes 1, 1, 2, 3, 4, 5 in turn (K = 1 twice: the size the PPO mix missed), the training
+    filter 60x60 for every K, evaluated at every size (20 + 20 episodes each); one collecting
+    process, as every campaign run keeps to one core."""
+
+    @property
+    def group(self) -> str:
+        return "dagger_shared_K1"
+
+    def argv(self, out: Path) -> list[str]:
+        return [
+            "dagger-shared", *DAGGER_SHARED,
+            "--seed", str(self.seed), "--out", str(out), "--run-name", self.name, "--no-progress",
+        ]  # fmt: skip
+
+
+#: The flags of the shared imitation runs (:class:`DaggerSharedRun`).
+DAGGER_SHARED = [
+    "--team-sizes", "1,1,2,3,4,5", "--num-robots", "1",
+    "--num-robot-particles", "60", "--num-source-particles", "60",
+    "--n-eval-episodes", "20", "--n-eval-random-source", "20",
+    "--demo-episodes", "600", "--rounds", "2", "--round-episodes", "450", "--workers", "1",
+]  # fmt: skip
+
 SEEDS = (0, 1, 2)
 #: K = 3 learns nothing with a penalty of 1 per close pair and cycle (0 % success after 750k
 #: steps, seed 0: three robots cannot all stop inside the 5 m radius often without coming
@@ -124,6 +151,8 @@ PLAN: list[Run] = (
     + [Run("ppo", 1, s, 1_500_000, ("--reward-estimate", "1.0", "--source-recovery"), "est_rec") for s in SEEDS]
     # a network that imitates MI (DAgger): the K = 1 and 2 agents recommended since
     + [DaggerRun("dagger", k, s, 0) for k in (1, 2) for s in SEEDS]
+    # one per-robot network imitating MI for any K: the PPO mix above reaches K = 1 in 84-85 %
+    + [DaggerSharedRun("dagger-shared", 1, s, 0) for s in SEEDS]
 )
 
 

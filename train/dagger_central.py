@@ -44,7 +44,15 @@ import numpy as np
 from train.args import EpisodeArgs, EvalSetArgs, NetArgs, RunBase, features_kwargs
 from train.envs import check_configs, eval_config, train_config
 from train.flags import arg, check_choices, check_ranges, parse_args
-from train.imitation import MAX_EPISODES, MAX_ROUNDS, EpisodeTask, collect, episode_seed, fit_actor
+from train.imitation import (
+    MAX_EPISODES,
+    MAX_ROUNDS,
+    EpisodeTask,
+    collect,
+    episode_seed,
+    fit_actor,
+    learner_options,
+)
 from train.ppo import ACTIVATIONS, activation_class
 from train.record import write_json
 
@@ -198,10 +206,15 @@ def _save_round(rounds_dir: Path, r: int, data: dict, model: Any, result: dict) 
 
 
 def _evaluate(model: Any, eval_sets: list, route: str = "central") -> dict:
-    """The network's evaluation on ``eval_sets`` (score 0 without any)."""
+    """The network's evaluation on ``eval_sets`` (score 0 without any): the central network
+    raw, the shared one as it is deployed and drives its rounds (projection and approach
+    slots from K = 2 on: without the slots its robots crowd at the stop ring from K = 4 on)."""
     from train.evaluation import evaluate
 
-    return evaluate(model, route, eval_sets) if eval_sets else {"score": 0.0}
+    if not eval_sets:
+        return {"score": 0.0}
+    options = (lambda k: learner_options(route, k)) if route == "shared" else None
+    return evaluate(model, route, eval_sets, policy_options=options)
 
 
 def _eval_sets(args: Args, sizes: list[int] | None) -> list:
@@ -267,6 +280,11 @@ def train(
         "config": eval_config(args).to_dict(),
         "source_min_distance": args.source_min_distance,
         **({"configs": {e.name: e.config.to_dict() for e in eval_sets}} if sizes else {}),
+        **(
+            {"policy_options": {e.name: learner_options(route, e.config.num_robots) for e in eval_sets}}
+            if route == "shared"
+            else {}
+        ),
     }
     for r in range(done):  # a resumed run: the finished rounds' data, evaluations and networks
         with np.load(rounds_dir / f"data_{r}.npz") as z:

@@ -14,7 +14,8 @@ all with the training filter's particle counts. In rounds 1 .. ``rounds`` the ne
 drives as it is deployed: with the d_min projection (eq. 12) at MI's 1 m margin and MI's
 approach slots near the source from K = 2 on (:func:`train.imitation.learner_options`).
 
-After each round the network is evaluated (raw, without projection or slots) on the fixed
+After each round the network is evaluated as it is deployed (with the projection and the
+slots from K = 2 on; raw, its robots crowd at the stop ring from K = 4 on) on the fixed
 evaluation seeds at every team size: sets ``paper`` / ``random_source`` at ``--num-robots``
 and ``paper_K<k>`` / ``random_source_K<k>`` at the others; the score pools them, and the
 round with the best score ships. Resume, records and seeds as :mod:`train.dagger_central`.

@@ -62,15 +62,21 @@ def common_eval_sets(args: Any) -> list[EvalSet]:
     return sets
 
 
-def evaluate(model: Any, route: str, eval_sets: list[EvalSet]) -> dict:
-    """Run the deterministic policy of ``model`` on every set; metrics per set and a score."""
+def evaluate(
+    model: Any, route: str, eval_sets: list[EvalSet], policy_options: Callable[[int], dict] | None = None
+) -> dict:
+    """Run the deterministic policy of ``model`` on every set; metrics per set and a score.
+
+    ``policy_options``: the :class:`policies.sb3_policy.SB3Policy` options for a set's K (the
+    d_min projection, approach slots: the agent as deployed); None runs the raw network."""
     from policies.rollout import run_episode
     from policies.sb3_policy import SB3Policy
 
     out: dict = {}
     successes = []
     for s in eval_sets:
-        policy = SB3Policy(model=model, route=route, deterministic=True)
+        options = policy_options(s.config.num_robots) if policy_options is not None else {}
+        policy = SB3Policy(model=model, route=route, deterministic=True, **options)
         recs = [
             run_episode(s.config, policy, seed, env=None if s.env_factory is None else s.env_factory(s.config))
             for seed in s.seeds
