@@ -36,7 +36,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 from types import SimpleNamespace
-from typing import Any
+from typing import Any, Never
 
 import gymnasium as gym
 import numpy as np
@@ -138,10 +138,10 @@ class SpacesOnly(gym.Env):
     def __init__(self, observation_space: Any, action_space: Any) -> None:
         self.observation_space, self.action_space = observation_space, action_space
 
-    def reset(self, *, seed=None, options=None):  # pragma: no cover - never stepped
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> Never:  # pragma: no cover
         raise NotImplementedError("an imitation model is fitted, not stepped")
 
-    def step(self, action):  # pragma: no cover - never stepped
+    def step(self, action: Any) -> Never:  # pragma: no cover - never stepped
         raise NotImplementedError("an imitation model is fitted, not stepped")
 
 
