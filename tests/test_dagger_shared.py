@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -45,32 +46,57 @@ def tiny_args(tmp_path, **over):
     return dagger_shared.Args(**fields)
 
 
-def test_a_shared_episode_stores_each_moving_robots_observation_with_its_own_mi_direction():
+# a source near the start, so that one robot stops before the other (and the episode ends)
+NEAR = SMALL2.replace(source_position=(22.0, 18.0), max_cycles=150)
+
+
+def replay(task, learner=None):
+    """The rows of a shared episode, by hand: (rows, stopped robot-cycles)."""
+    mi = make("mi")
+    env = SLASSEnv(config=mi.episode_config(task.config))
+    obs, _ = env.reset(seed=task.seed)
+    mi.reset(env.config, seed=task.seed)
+    if learner is not None:
+        learner.reset(env.config, seed=task.seed)
+    rows, stopped = [], 0
+    while True:
+        d = Decision.from_env(env, obs)
+        label = np.asarray(mi.act(d), dtype=float)
+        action = label if learner is None else np.asarray(learner.act(d), dtype=float)
+        for r in range(task.config.num_robots):
+            if d.stopped[r]:
+                stopped += 1
+            else:
+                rows.append((np.asarray(d.agent_observations[r], dtype=np.float32), label[r].astype(np.float32)))
+        obs, _, term, trunc, _ = env.step(action.ravel())
+        if term or trunc:
+            return rows, stopped
+
+
+def test_a_shared_episode_stores_each_moving_robots_observation_with_its_own_mi_direction(tmp_path):
     task = imitation.EpisodeTask(
-        config=SMALL2, seed=3_000_021, randomize_source=True, paper_source_fraction=0.0, route="shared"
+        config=NEAR, seed=3_000_021, randomize_source=False, paper_source_fraction=0.0, route="shared"
     )
     ep = imitation.labelled_episode(task)
     assert ep.labels.shape == (len(ep.observations), 2) and ep.observations.dtype == np.float32
-    # replay by hand: one row per moving robot and cycle, robot order, MI's row for that robot
-    mi = make("mi")
-    env = envs.RandomSourceEnv(mi.episode_config(SMALL2), 0.0)
-    obs, _ = env.reset(seed=task.seed)
-    mi.reset(env.unwrapped.config, seed=task.seed)
-    rows, stopped_rows = 0, 0
-    while True:
-        d = Decision.from_env(env.unwrapped, obs)
-        action = np.asarray(mi.act(d), dtype=float)
-        for r in range(2):
-            if d.stopped[r]:
-                stopped_rows += 1
-                continue
-            assert np.array_equal(ep.observations[rows], d.agent_observations[r])
-            assert np.array_equal(ep.labels[rows], action[r].astype(np.float32))
-            rows += 1
-        obs, _, term, trunc, _ = env.step(action.ravel())
-        if term or trunc:
-            break
-    assert rows == len(ep.labels)
+    # replay by hand: one row per moving robot and cycle, in robot order, MI's row for that robot
+    rows, stopped = replay(task)
+    assert stopped > 0 and ep.success  # a robot stood still for some cycles: no rows for it
+    assert len(rows) == len(ep.labels)
+    for (o, y), got_o, got_y in zip(rows, ep.observations, ep.labels, strict=True):
+        assert np.array_equal(o, got_o) and np.array_equal(y, got_y)
+    # the learner drives (as deployed: projection, slots), MI labels the states it visits
+    from policies.sb3_format import save_agent
+
+    model = dagger_central.make_model(tiny_args(tmp_path), NEAR, "shared")
+    meta = {"num_robots": 2, "train_env_config": {"agent_observation": "neighbours"}}
+    path = save_agent(model, tmp_path / "learner.pt", meta, "shared")
+    led = imitation.labelled_episode(imitation.EpisodeTask(**{**task.__dict__, "learner": str(path)}))
+    learner = make("sb3", model=str(path), **imitation.learner_options("shared", 2))
+    rows, _ = replay(task, learner)
+    assert len(rows) == len(led.labels) and not np.array_equal(led.observations[-1], ep.observations[-1])
+    for (o, y), got_o, got_y in zip(rows, led.observations, led.labels, strict=True):
+        assert np.array_equal(o, got_o) and np.array_equal(y, got_y)
     with pytest.raises(ValueError, match="route"):
         imitation.EpisodeTask(config=SMALL2, seed=1, randomize_source=False, paper_source_fraction=0.0, route="x")
 
@@ -90,10 +116,18 @@ def test_team_sizes_take_turns_and_keep_the_training_filter(tmp_path):
     assert [t.config.num_robots for t in tasks] == [1, 1, 3, 1, 1, 3]
     assert {(t.config.num_robot_particles, t.config.num_source_particles) for t in tasks} == {(20, 20)}
     assert {t.config.agent_observation for t in tasks} == {"neighbours"} and {t.route for t in tasks} == {"shared"}
-    for bad, match in (("", "positive"), ("1,x", "integers"), ("2,3", "--num-robots"), ("0,1", "positive")):
-        with pytest.raises(ValueError, match="team_sizes"):
+    bad_lists = (("", "positive"), ("1,x", "integers"), ("2,3", "include --num-robots"), ("0,1", "positive"))
+    for bad, match in bad_lists:
+        with pytest.raises(ValueError, match=f"--team-sizes: .*{match}"):
             dagger_shared.team_sizes(tiny_args(tmp_path, team_sizes=bad))
         assert train_main(["dagger-shared", "--out", str(tmp_path), "--team-sizes", bad]) == 2, match
+    with pytest.raises(ValueError, match="--team-sizes: K = 200: robot_starts"):  # a K the area cannot hold
+        dagger_shared.check_args(tiny_args(tmp_path, team_sizes="1,200"))
+    assert tiny_args(tmp_path, team_sizes=" 1, 2").team_sizes == "1,2"  # one spelling: a resume compares it
+    # without particle counts, each K gets the paper's preset
+    preset = tiny_args(tmp_path, num_robot_particles=None, num_source_particles=None)
+    configs = dagger_central.episode_configs(envs.train_config(preset), [1, 3], (None, None))
+    assert [(c.num_robots, c.num_robot_particles) for c in configs] == [(1, 30), (3, 300)]
     assert not list(tmp_path.iterdir())  # refused before any write
 
 
@@ -121,9 +155,19 @@ def test_a_shared_run_evaluates_every_team_size_and_its_agent_runs_any_k(tmp_pat
         env = SLASSEnv(config=config)
         obs, _ = env.reset(seed=0)
         assert policy.act(Decision.from_env(env, obs)).shape == (k, 2)
-    # a resume with other team sizes is refused, naming the flag
+    assert meta["policy_options"]["K >= 2"] == imitation.learner_options("shared", 2)
+    # a resume with other team sizes is refused, naming the flag; so is the central script on these rounds
     with pytest.raises(ValueError, match="--team-sizes"):
         dagger_shared.train(tiny_args(tmp_path, team_sizes="1,3", resume=True))
+    shared = tiny_args(tmp_path, run_name=run_dir.name, resume=True)
+    central = dagger_central.Args(**{f.name: getattr(shared, f.name) for f in dataclasses.fields(dagger_central.Args)})
+    with pytest.raises(ValueError, match="--agent-observation 'neighbours' \\(now None\\)"):
+        dagger_central.train(central)
+    # resumed with other evaluation settings: every team size's sets are evaluated again
+    again = dagger_shared.train(tiny_args(tmp_path, n_eval_episodes=2, resume=True))
+    result = json.loads((again["run_dir"] / "rounds" / "eval_0.json").read_text())
+    assert result["paper"]["episodes"] == result["paper_K2"]["episodes"] == 2
+    assert result["random_source_K2"]["episodes"] == 1 and result["fit_loss"] == history[0]["fit_loss"]
 
 
 def test_evaluate_runs_the_agent_with_the_options_of_each_sets_team_size(tmp_path, monkeypatch):
@@ -144,3 +188,19 @@ def test_evaluate_runs_the_agent_with_the_options_of_each_sets_team_size(tmp_pat
     out = evaluation.evaluate(model, "shared", sets, policy_options=lambda k: imitation.learner_options("shared", k))
     assert [(kw["project"], kw.get("approach", False)) for kw in seen] == [(True, True), (False, False)]
     assert out["two"]["episodes"] == out["one"]["episodes"] == 1
+
+
+@pytest.mark.slow
+def test_shared_collection_gives_the_same_rows_with_any_number_of_workers(tmp_path):
+    from policies.sb3_format import save_agent
+
+    model = dagger_central.make_model(tiny_args(tmp_path), SMALL2, "shared")
+    meta = {"num_robots": 1, "train_env_config": {"agent_observation": "neighbours"}}
+    learner = save_agent(model, tmp_path / "l.pt", meta, "shared")
+    args = tiny_args(tmp_path, team_sizes="1,2,3", demo_episodes=6, round_episodes=6)
+    tasks = dagger_central.round_tasks(args, envs.train_config(args), 1, learner, "shared", [1, 2, 3])
+    tasks[:3] = dagger_central.round_tasks(args, envs.train_config(args), 0, None, "shared", [1, 2, 3])[:3]
+    one, two = imitation.collect(tasks, 1), imitation.collect(tasks, 2)
+    for a, b in zip(one, two, strict=True):
+        assert np.array_equal(a.observations, b.observations) and np.array_equal(a.labels, b.labels)
+        assert a.success == b.success

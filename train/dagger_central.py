@@ -78,6 +78,8 @@ ROUND_FIELDS = (
     "features",
     "net_arch",
 )
+#: What a round's evaluation record holds besides the evaluation itself (kept when it is evaluated again).
+ROUND_INFO = ("round", "timestep", "fit_loss", "driver", "driver_success_rate", "round_seconds")
 #: The same for the shared network's script (:mod:`train.dagger_shared`), when its args have them.
 EXTRA_ROUND_FIELDS = ("agent_observation", "team_sizes")
 
@@ -145,13 +147,19 @@ class SpacesOnly(gym.Env):
         raise NotImplementedError("an imitation model is fitted, not stepped")
 
 
-def episode_configs(config: Any, sizes: list[int] | None) -> list:
+def episode_configs(config: Any, sizes: list[int] | None, counts: tuple = (None, None)) -> list:
     """The training episodes' configs: ``config`` alone, or one per team size of ``sizes``
-    (in turn; a size listed twice gets twice the episodes), with ``config``'s particle counts."""
+    (in turn; a size listed twice gets twice the episodes) with the particle counts
+    ``counts`` (M_r, M_s; None: the paper's preset for that K, as ``--num-robot-particles``)."""
     if not sizes:
         return [config]
-    counts = {"num_robot_particles": config.num_robot_particles, "num_source_particles": config.num_source_particles}
-    return [config if k == config.num_robots else config.replace(num_robots=k, **counts) for k in sizes]
+    m_r, m_s = counts
+    return [
+        config
+        if k == config.num_robots
+        else config.replace(num_robots=k, num_robot_particles=m_r, num_source_particles=m_s)
+        for k in sizes
+    ]
 
 
 def round_tasks(
@@ -160,7 +168,7 @@ def round_tasks(
     """The episodes of round ``round_`` (round 0: the expert drives; later: ``learner``);
     with team ``sizes``, episode ``e`` has the ``e % len(sizes)``-th size."""
     n = args.demo_episodes if round_ == 0 else args.round_episodes
-    configs = episode_configs(config, sizes)
+    configs = episode_configs(config, sizes, (args.num_robot_particles, args.num_source_particles))
     return [
         EpisodeTask(
             config=configs[e % len(configs)],
@@ -185,7 +193,10 @@ def _check_round_settings(rounds_dir: Path, args: Args) -> None:
     if not path.exists():
         return
     before, now = json.loads(path.read_text()), _round_settings(args)
-    changed = [f"--{k.replace('_', '-')} {before.get(k)!r} (now {now[k]!r})" for k in now if before.get(k) != now[k]]
+    names = list(now) + [k for k in before if k not in now]  # a run of the other script has other fields
+    changed = [
+        f"--{k.replace('_', '-')} {before.get(k)!r} (now {now.get(k)!r})" for k in names if before.get(k) != now.get(k)
+    ]
     if changed:
         raise ValueError(
             f"--resume: the finished rounds in {rounds_dir} were made with {', '.join(changed)}; "
@@ -292,7 +303,7 @@ def train(
         result = json.loads((rounds_dir / f"eval_{r}.json").read_text())
         model.policy.load_state_dict(torch.load(rounds_dir / f"policy_{r}.pt", weights_only=True))
         if result.get("eval_seeds") != eval_key:  # other evaluation settings now: that round's network again
-            kept = {k: v for k, v in result.items() if k not in ("paper", "random_source", "score")}
+            kept = {k: result[k] for k in ROUND_INFO if k in result}  # every set's old result goes
             result = {**_evaluate(model, eval_sets, route), **kept, "eval_seeds": eval_key}
             write_json(rounds_dir / f"eval_{r}.json", result)
         history.append(result)
@@ -370,6 +381,8 @@ def train(
     }
     if sizes:
         metadata["team_sizes"] = list(sizes)
+        # how it was evaluated and drove its rounds (policies.make("sb3", model=...) runs it raw unless told)
+        metadata["policy_options"] = {"K = 1": learner_options(route, 1), "K >= 2": learner_options(route, 2)}
         metadata["timesteps_meaning"] = "labelled robot-cycles (one per moving robot and cycle, every round)"
     metadata["best_round"] = best
     metadata["finished_rounds_at_start"] = done or None  # a resumed run: the rounds it found done

@@ -10,7 +10,9 @@ estimated distance, in that order, with presence flags: one size for any K, inva
 the robots' order). Each labelled row is one moving robot at one cycle: its observation and
 the direction the paper's MI controller (eqs. 10-12) gives it. The training episodes take
 the team sizes of ``--team-sizes`` in turn (a size listed twice gets twice the episodes),
-all with the training filter's particle counts. In rounds 1 .. ``rounds`` the network
+with the particle counts of ``--num-robot-particles`` / ``--num-source-particles`` (None:
+the paper's preset for each K, 300 x 300 from K = 3 on, slow; the campaign's runs train on
+60 x 60). In rounds 1 .. ``rounds`` the network
 drives as it is deployed: with the d_min projection (eq. 12) at MI's 1 m margin and MI's
 approach slots near the source from K = 2 on (:func:`train.imitation.learner_options`).
 
@@ -23,6 +25,7 @@ round with the best score ships. Resume, records and seeds as :mod:`train.dagger
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from dataclasses import dataclass
 
@@ -46,30 +49,40 @@ class Args(dagger_central.Args):
         "neighbours", "per-robot observation: 'neighbours' (the 4 nearest others, any K)", ("neighbours",)
     )
 
+    def __post_init__(self) -> None:
+        self.team_sizes = ",".join(part.strip() for part in str(self.team_sizes).split(","))  # "1, 2" is "1,2"
+
 
 def team_sizes(args: Args) -> list[int]:
     """The K of ``--team-sizes``, repeats kept (they weight the episodes).
 
     Raises:
-        ValueError: naming ``team_sizes`` for a bad list or one without ``--num-robots``.
+        ValueError: naming ``--team-sizes`` for a bad list or one without ``--num-robots``.
     """
     try:
         ks = [int(x) for x in args.team_sizes.split(",") if x.strip()]
     except ValueError:
-        raise ValueError(f"team_sizes: expected comma-separated integers, got {args.team_sizes!r}") from None
+        raise ValueError(f"--team-sizes: expected comma-separated integers, got {args.team_sizes!r}") from None
     if not ks or min(ks) < 1:
-        raise ValueError(f"team_sizes: expected positive integers, got {args.team_sizes!r}")
+        raise ValueError(f"--team-sizes: expected positive integers, got {args.team_sizes!r}")
     if args.num_robots not in ks:
-        raise ValueError(f"team_sizes: must include --num-robots ({args.num_robots}), the K of the main evaluation")
+        raise ValueError(f"--team-sizes: must include --num-robots ({args.num_robots}), the K of the main evaluation")
     return ks
 
 
 def check_args(args: Args) -> None:
-    """``ValueError`` naming the flag: the DAgger checks, the team sizes, and the config of each."""
+    """``ValueError`` naming the flag: the DAgger checks, the team sizes, and the training
+    and evaluation configs of each."""
     dagger_central.check_args(args)
-    from train.envs import train_config
+    from train.envs import check_configs, train_config
 
-    dagger_central.episode_configs(train_config(args), team_sizes(args))  # each K's config (ValueError naming a field)
+    counts = (args.num_robot_particles, args.num_source_particles)
+    for k in dict.fromkeys(team_sizes(args)):
+        try:
+            dagger_central.episode_configs(train_config(args), [k], counts)
+            check_configs(dataclasses.replace(args, num_robots=k))
+        except ValueError as e:
+            raise ValueError(f"--team-sizes: K = {k}: {e}") from None
 
 
 def train(args: Args, argv: list[str] | None = None) -> dict:
