@@ -204,3 +204,41 @@ def test_shared_collection_gives_the_same_rows_with_any_number_of_workers(tmp_pa
     for a, b in zip(one, two, strict=True):
         assert np.array_equal(a.observations, b.observations) and np.array_equal(a.labels, b.labels)
         assert a.success == b.success
+
+
+def test_the_shipped_shared_imitation_agent_has_its_record_and_reaches_the_source_at_k_4():
+    from policies import run_episode
+    from policies.sb3_policy import MODELS_DIR, recommended_agent
+
+    meta = json.loads((MODELS_DIR / "dagger_shared.json").read_text())
+    assert meta["algorithm"] == "DAgger" and meta["route"] == "shared" and meta["expert"] == "mi"
+    assert meta["command"].startswith("slass train dagger-shared") and meta["team_sizes"] == [1, 1, 2, 3, 4, 5]
+    assert meta["selected"]["run"] in meta["selected"]["candidates"]
+    assert set(meta["evaluation"]["paper"]["by_K"]) == {"1", "2", "3", "4", "5", "6"}
+    for k in (4, 5):
+        assert recommended_agent(k) == {
+            "model": "dagger_shared",
+            "project": True,
+            "separation_margin": 1.0,
+            "approach": True,
+        }
+    policy = make("learned", num_robots=4)
+    assert policy.route == "shared" and policy.approach and policy.project
+    rec = run_episode(SLASSConfig.paper(3).replace(num_robots=4, robot_starts=None), policy, seed=1)
+    assert rec.success and min(rec.min_separation[1:]) > 0.0
+
+
+def test_the_campaigns_shared_imitation_runs_are_the_shipped_agents():
+    from pathlib import Path
+
+    from policies.sb3_policy import MODELS_DIR
+    from train import campaign
+    from train.flags import parse_args
+
+    meta = json.loads((MODELS_DIR / "dagger_shared.json").read_text())
+    runs = [r for r in campaign.PLAN if isinstance(r, campaign.DaggerSharedRun)]
+    assert sorted(r.seed for r in runs) == [0, 1, 2] and set(meta["selected"]["candidates"]) == {r.name for r in runs}
+    run = next(r for r in runs if r.name == meta["selected"]["run"])
+    planned = parse_args(dagger_shared.Args, run.argv(Path("runs"))[1:], "x", check=dagger_shared.check_args)
+    shipped = parse_args(dagger_shared.Args, meta["argv"], "x")
+    assert dagger_central._round_settings(shipped) == dagger_central._round_settings(planned)
