@@ -10,6 +10,24 @@ SMALL = {"num_robot_particles": 20, "num_source_particles": 20}
 #: The paper's team sizes.
 KS = (1, 2, 3)
 
+#: A DAgger run of a few seconds (``slass train dagger`` / ``dagger-shared`` fields; add ``out``).
+TINY_DAGGER = dict(
+    num_robots=1,
+    **SMALL,
+    max_cycles=40,
+    eval_num_robot_particles=20,
+    eval_num_source_particles=20,
+    n_eval_episodes=1,
+    n_eval_random_source=1,
+    demo_episodes=2,
+    rounds=1,
+    round_episodes=2,
+    epochs=2,
+    workers=1,
+    net_arch=(16, 16),
+    progress=False,
+)
+
 
 def assert_same(a, b, path="value"):
     """Bitwise / exact equality of nested step outputs (dicts, arrays, scalars)."""

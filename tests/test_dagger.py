@@ -9,6 +9,8 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
+from helpers import TINY_DAGGER  # noqa: E402
+
 from policies import Decision, make  # noqa: E402
 from policies.sb3_policy import SB3Policy  # noqa: E402
 from slass_env.envs.gym_env import SLASSEnv  # noqa: E402
@@ -20,26 +22,7 @@ SMALL = SLASSConfig(num_robots=1, num_robot_particles=20, num_source_particles=2
 
 
 def tiny_args(tmp_path, **over):
-    fields = dict(
-        num_robots=1,
-        num_robot_particles=20,
-        num_source_particles=20,
-        max_cycles=40,
-        eval_num_robot_particles=20,
-        eval_num_source_particles=20,
-        n_eval_episodes=1,
-        n_eval_random_source=1,
-        demo_episodes=2,
-        rounds=1,
-        round_episodes=2,
-        epochs=2,
-        workers=1,
-        net_arch=(16, 16),
-        progress=False,
-        out=str(tmp_path),
-    )
-    fields.update(over)
-    return dagger_central.Args(**fields)
+    return dagger_central.Args(**{**TINY_DAGGER, "out": str(tmp_path), **over})
 
 
 def test_episode_seeds_are_disjoint_from_training_evaluation_and_reports():

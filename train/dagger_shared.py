@@ -74,12 +74,10 @@ def check_args(args: Args) -> None:
     """``ValueError`` naming the flag: the DAgger checks, the team sizes, and the training
     and evaluation configs of each."""
     dagger_central.check_args(args)
-    from train.envs import check_configs, train_config
+    from train.envs import check_configs
 
-    counts = (args.num_robot_particles, args.num_source_particles)
     for k in dict.fromkeys(team_sizes(args)):
-        try:
-            dagger_central.episode_configs(train_config(args), [k], counts)
+        try:  # the training config of K (the args' particle counts, as episode_configs) and its evaluation's
             check_configs(dataclasses.replace(args, num_robots=k))
         except ValueError as e:
             raise ValueError(f"--team-sizes: K = {k}: {e}") from None

@@ -131,11 +131,9 @@ def labelled_episode(task: EpisodeTask) -> Labelled:
         obs, _, terminated, truncated, info = env.step(action.ravel())
         if terminated or truncated:
             env.close()
-            success = bool(info.get("is_success", False))
-            if not labels:  # shared route, every robot stopped from the start: no row to learn
-                shape = np.shape(decision.agent_observations[0])
-                return Labelled(np.zeros((0, *shape), np.float32), np.zeros((0, 2), np.float32), success)
-            return Labelled(np.stack(observations), np.stack(labels), success)
+            # rows at the first cycle at least: no robot starts stopped (SLASSConfig refuses starts
+            # within the stop radius; random sources keep source_min_distance)
+            return Labelled(np.stack(observations), np.stack(labels), bool(info.get("is_success", False)))
 
 
 def _init_worker() -> None:
