@@ -10,7 +10,7 @@ policy on the same seeded episode.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -30,6 +30,14 @@ class Decision:
         within the stop radius, or the belief's stop probability reached ``stop_confidence``).
     cycle: control cycle index n (0 at the first decision).
     config: the episode's :class:`SLASSConfig`.
+    robot_estimate: the belief's ``(mean (K, 2), cov (K, 2, 2))`` of the robot positions
+        (:meth:`Belief.robot_estimate`: the estimates the observations are built from).
+    source_estimate: the belief's ``(mean (2,), cov (2, 2))`` of the source position.
+
+    The two estimates are not arguments: they are read from ``belief`` when the decision is
+    made (and again by ``dataclasses.replace`` with another belief), so that a policy's timed
+    decision does not compute again what the env computed for the observation. They are the
+    values of the belief's methods, bit for bit.
     """
 
     observation: np.ndarray
@@ -38,6 +46,12 @@ class Decision:
     stopped: np.ndarray
     cycle: int
     config: SLASSConfig
+    robot_estimate: tuple = field(init=False, repr=False, compare=False)
+    source_estimate: tuple = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "robot_estimate", tuple(self.belief.robot_estimate()))
+        object.__setattr__(self, "source_estimate", tuple(self.belief.source_estimate()))
 
     @classmethod
     def from_env(cls, env: Any, observation: np.ndarray | None = None) -> Decision:

@@ -31,8 +31,8 @@ class FlockingPolicy(Policy):
 
     def _act(self, decision: Decision) -> np.ndarray:
         cfg = decision.config
-        robots, _ = decision.belief.robot_estimate()
-        source, _ = decision.belief.source_estimate()
+        robots, _ = decision.robot_estimate
+        source, _ = decision.source_estimate
         directions, self.last_feasible = feasible_directions(
             robots, source[None, :] - robots, ~decision.stopped, cfg.d_min, cfg.step_length, self.separation_margin
         )

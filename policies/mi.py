@@ -144,8 +144,8 @@ class MIGradientPolicy(Policy):
         if not moving.any():
             self.last_feasible = True
             return np.zeros((cfg.num_robots, 2))
-        robots, _ = decision.belief.robot_estimate()
-        source, source_cov = decision.belief.source_estimate()
+        robots, _ = decision.robot_estimate
+        source, source_cov = decision.source_estimate
         hyp_robots, hyp_w, src, src_w, log_w = self._hypotheses(decision.belief)
         # the filter's own belief: its values need no second scan (the filter reports its health)
         mi = MutualInformationObjective(

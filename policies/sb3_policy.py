@@ -310,6 +310,7 @@ class SB3Policy(Policy):
             self._kernel = None
         self._checked: dict = {}
         self._route_config, self._route = None, None  # the last config's route (_route_of)
+        self._plan = None  # a compiled central decision's (config, ...), see _act
         self.config = None
 
     # ------------------------------------------------------------------ Policy API
@@ -338,35 +339,32 @@ class SB3Policy(Policy):
 
     def reset(self, config: SLASSConfig, seed: int | None = None) -> None:
         super().reset(config, seed)
+        self._plan = None
         if not self.deterministic and seed is not None:
             import torch
 
             torch.manual_seed(int(seed) % (2**63))
 
+    def act(self, decision: Decision) -> np.ndarray:
+        """:meth:`Policy.act`. A compiled central decision of the episode's config object, its
+        cycle not gone back, needs none of the base class's checks: it goes straight to the
+        kernel (a few microseconds less a decision)."""
+        plan = self._plan
+        if plan is not None and decision.config is plan[0] and decision.cycle >= self._last_cycle:
+            self._last_cycle = decision.cycle
+            return self._compiled(decision, plan)
+        return super().act(decision)
+
     def _act(self, decision: Decision) -> np.ndarray:
         cfg = decision.config
         route = self._route if cfg is self._route_config else self._route_of(cfg)
+        if route == "central" and self._kernel is not None:
+            k, margin = cfg.num_robots, self.separation_margin
+            projection = (cfg.d_min, cfg.step_length, margin, MIN_DIRECTION_NORM) if self.project and k > 1 else None
+            # the decision's plan for this config (reset clears it; act reuses it)
+            self._plan = (cfg, self._kernel.params, self._kernel.layout, projection, self.approach and k > 1)
+            return self._compiled(decision, self._plan)
         slots = self._slots(decision) if self.approach and cfg.num_robots > 1 else None
-        kernel = self._kernel if route == "central" else None
-        if kernel is not None:  # the NumPy path below in one compiled call (a few microseconds)
-            obs, stopped = decision.observation, decision.stopped
-            if obs.__class__ is not np.ndarray or obs.dtype is not _F32 or obs.ndim != 1:
-                obs = np.asarray(obs, dtype=np.float32).reshape(-1)
-            if stopped.__class__ is not np.ndarray or stopped.dtype is not _BOOL:
-                stopped = np.asarray(stopped, dtype=bool)
-            if slots is not None:  # the kernel's directions, the slots, then the projection proper
-                return self._finish(decision, central_directions(obs, kernel.params, kernel.layout, stopped), slots)
-            if not (self.project and cfg.num_robots > 1):
-                return central_directions(obs, kernel.params, kernel.layout, stopped)
-            robots = np.ascontiguousarray(decision.belief.robot_estimate()[0], dtype=float)
-            margin = self.separation_margin
-            args = (robots, cfg.d_min, cfg.step_length, margin, MIN_DIRECTION_NORM)
-            directions, done = central_decision(obs, kernel.params, kernel.layout, stopped, *args)
-            if not done:  # the controls need the projection proper
-                moving = ~stopped & (np.linalg.norm(directions, axis=1) > MIN_DIRECTION_NORM)
-                directions, done = feasible_directions(robots, directions, moving, cfg.d_min, cfg.step_length, margin)
-            self.last_feasible = done
-            return directions
         k = cfg.num_robots
         if route == "central":
             obs = np.asarray(decision.observation, dtype=np.float32).reshape(1, -1)
@@ -379,16 +377,40 @@ class SB3Policy(Policy):
         return self._finish(decision, directions, slots)
 
     # ------------------------------------------------------------------ internals
+    def _compiled(self, decision: Decision, plan: tuple) -> np.ndarray:
+        """The NumPy path of :meth:`_act` for a central agent in one compiled call (a few
+        microseconds): ``plan`` is ``(config, params, layout, projection arguments or None,
+        approach slots)``."""
+        _, params, layout, projection, approach = plan
+        obs, stopped = decision.observation, decision.stopped
+        if obs.__class__ is not np.ndarray or obs.dtype is not _F32 or obs.ndim != 1:
+            obs = np.asarray(obs, dtype=np.float32).reshape(-1)
+        if stopped.__class__ is not np.ndarray or stopped.dtype is not _BOOL:
+            stopped = np.asarray(stopped, dtype=bool)
+        if approach:
+            slots = self._slots(decision)
+            if slots is not None:  # the kernel's directions, the slots, then the projection proper
+                return self._finish(decision, central_directions(obs, params, layout, stopped), slots)
+        if projection is None:
+            return central_directions(obs, params, layout, stopped)
+        robots = np.ascontiguousarray(decision.robot_estimate[0], dtype=float)
+        directions, done = central_decision(obs, params, layout, stopped, robots, *projection)
+        if not done:  # the controls need the projection proper
+            moving = ~stopped & (np.linalg.norm(directions, axis=1) > MIN_DIRECTION_NORM)
+            directions, done = feasible_directions(robots, directions, moving, *projection[:3])
+        self.last_feasible = done
+        return directions
+
     def _slots(self, decision: Decision) -> tuple | None:
         """(robot estimates, source estimate, its spread) when a moving robot may be in the
         approach zone (:func:`policies.approach.near_the_zone`), else None: the slots cost
         only near the source (and the robot estimates only once the source is known well)."""
         cfg = decision.config
-        source, source_cov = decision.belief.source_estimate()
+        source, source_cov = decision.source_estimate
         spread = math.sqrt(float(source_cov[0, 0]) + float(source_cov[1, 1]))  # sqrt(trace), np.trace's bits
         if not spread < cfg.d_min:
             return None
-        robots, _ = decision.belief.robot_estimate()
+        robots = decision.robot_estimate[0]
         if near_the_zone(robots, source, spread, decision.stopped, cfg.stop_radius, cfg.d_min, cfg.step_length):
             return robots, source, spread
         return None
@@ -409,7 +431,7 @@ class SB3Policy(Policy):
         if self.project and k > 1:
             moving = ~stopped & (np.linalg.norm(directions, axis=1) > MIN_DIRECTION_NORM)
             if robots is None:
-                robots, _ = decision.belief.robot_estimate()
+                robots = decision.robot_estimate[0]
             directions, self.last_feasible = feasible_directions(
                 robots, directions, moving, cfg.d_min, cfg.step_length, margin=self.separation_margin
             )

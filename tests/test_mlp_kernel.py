@@ -251,3 +251,46 @@ def test_the_kernel_is_used_only_for_deterministic_fast_agents_unless_turned_off
     assert make("learned", num_robots=2, kernel=False)._kernel is None
     assert make("learned", num_robots=2, deterministic=False)._kernel is None
     assert make("learned", num_robots=2, fast=False)._kernel is None
+
+
+def test_the_compiled_act_keeps_the_base_classs_reset_rules_and_each_configs_projection():
+    """``SB3Policy.act`` skips the base class's checks only for the config object it planned
+    for and a cycle that has not gone back: another config (here another d_min) or an earlier
+    cycle resets the policy and decides with that config, as a fresh policy does."""
+    pytest.importorskip("stable_baselines3")
+    from dataclasses import replace
+
+    from policies import make
+
+    policy = make("learned", num_robots=3)
+    resets = []
+    reset = policy.reset
+    policy.reset = lambda config, seed=None: (resets.append(config), reset(config, seed))
+    decisions = list(_episode_decisions(3, 5))
+    for d in decisions:
+        policy.act(d)
+    assert len(resets) == 1 and policy._plan is not None and policy._plan[0] is decisions[0].config
+    resets.clear()
+    policy.act(decisions[1])  # the cycle went back: reset, then the same decision as a fresh policy's
+    assert len(resets) == 1
+    wide = decisions[-1].config.replace(d_min=30.0)  # every pair closer than this: the projection acts
+    d_wide = replace(decisions[-1], config=wide)
+    a = policy.act(d_wide)
+    assert len(resets) == 2 and resets[-1] is wide and policy._plan[0] is wide
+    fresh = make("learned", num_robots=3)
+    np.testing.assert_array_equal(a, fresh.act(d_wide))
+    assert not np.allclose(a, fresh.act(decisions[-1]))  # d_min is the config's, not the planned one's
+
+
+def test_a_decisions_estimates_are_its_beliefs_and_follow_a_replaced_belief():
+    from dataclasses import replace
+
+    d = next(_episode_decisions(2, 1))
+    r_mean, r_cov = d.belief.robot_estimate()
+    s_mean, s_cov = d.belief.source_estimate()
+    for got, want in zip((*d.robot_estimate, *d.source_estimate), (r_mean, r_cov, s_mean, s_cov)):
+        assert np.array_equal(got, want) and got.dtype == want.dtype
+    positions = np.array([[1.0, 2.0], [3.0, 4.0]])
+    moved = replace(d, belief=_Huddle(positions))
+    assert np.array_equal(moved.robot_estimate[0], positions)
+    assert np.array_equal(moved.source_estimate[0], [100.0, 100.0])
