@@ -12,7 +12,9 @@ to float32 rounding (a few 1e-7 on actions in [-1, 1]), not bit for bit.
 :meth:`policies.sb3_policy.SB3Policy._act`'s NumPy path for a central agent in one call:
 the directions (stopped robots zero), and, in the second, the projection of eq. (12) when
 it keeps every control (:func:`policies.projection.feasible_directions_as_is`, the same bits
-as :func:`policies.projection.feasible_directions`).
+as :func:`policies.projection.feasible_directions`). :func:`shared_directions` and
+:func:`shared_decision` are the same for a shared per-robot agent: its network on each
+moving robot's row of the (K, D) per-robot observations.
 
 Why: a learned agent's decision is a few small matrix products; as NumPy calls each costs
 a microsecond or more of Python overhead (some 20 calls a decision, and more when the
@@ -209,19 +211,73 @@ def central_decision(
     directions come back unprojected with ``done`` False, for the caller to project.
     """
     _check_sizes(x, layout, stopped)
+    action = _forward_nb(x, params, layout)
+    k = stopped.shape[0]
+    directions = np.zeros((k, 2))
+    for r in range(k):
+        if not stopped[r]:
+            directions[r, 0], directions[r, 1] = np.float64(action[2 * r]), np.float64(action[2 * r + 1])
+    return _as_is(directions, stopped, positions, d_min, step_length, margin, min_norm)
+
+
+@nb.njit(inline="always")
+def _as_is(directions, stopped, positions, d_min, step_length, margin, min_norm):  # pragma: no cover - compiled
+    """``(feasible_directions' actions, True)`` when the projection keeps every control, else
+    ``(directions, False)``; the robots that move: not stopped, a direction longer than ``min_norm``."""
     k = stopped.shape[0]
     if positions.shape[0] != k or positions.shape[1] != 2:
         raise ValueError("positions must be (K, 2), one row per robot")
-    action = _forward_nb(x, params, layout)
-    directions = np.zeros((k, 2))
     moving = np.zeros(k, dtype=np.bool_)
     for r in range(k):
-        if stopped[r]:
-            continue
-        dx, dy = np.float64(action[2 * r]), np.float64(action[2 * r + 1])
-        directions[r, 0], directions[r, 1] = dx, dy
-        moving[r] = np.sqrt(dx * dx + dy * dy) > min_norm  # np.linalg.norm's, bit for bit
+        if not stopped[r]:
+            dx, dy = directions[r, 0], directions[r, 1]
+            moving[r] = np.sqrt(dx * dx + dy * dy) > min_norm  # np.linalg.norm's, bit for bit
     out = np.empty((k, 2))
     if feasible_directions_as_is(positions, directions, moving, d_min, step_length, margin, out):
         return out, True
     return directions, False
+
+
+@nb.njit(inline="always")
+def _shared_directions(x, params, layout, stopped):  # pragma: no cover - compiled
+    """One per-robot network on each moving robot's row of ``x (K, D)``: (K, 2) float64, stopped rows zero."""
+    if x.shape[0] != stopped.shape[0]:
+        raise ValueError("x needs one observation row per robot (stopped has one flag per robot)")
+    if x.shape[1] != layout[0, 0]:
+        raise ValueError("the observation's length is not the network's input")
+    if layout[layout.shape[0] - 2, 1] != 2:
+        raise ValueError("a per-robot network has two outputs")
+    k = stopped.shape[0]
+    directions = np.zeros((k, 2))
+    for r in range(k):
+        if not stopped[r]:
+            action = _forward_nb(x[r], params, layout)
+            directions[r, 0], directions[r, 1] = np.float64(action[0]), np.float64(action[1])
+    return directions
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def shared_directions(
+    x: np.ndarray, params: np.ndarray, layout: np.ndarray, stopped: np.ndarray
+) -> np.ndarray:  # pragma: no cover - compiled
+    """The decision of a shared per-robot agent without the projection: its network on each
+    moving robot's float32 observation (``x (K, D)``, one row per robot) as directions (K, 2)
+    float64, the rows of the ``stopped`` robots zero (the NumPy path runs them too, then zeroes them)."""
+    return _shared_directions(x, params, layout, stopped)
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def shared_decision(
+    x: np.ndarray,
+    params: np.ndarray,
+    layout: np.ndarray,
+    stopped: np.ndarray,
+    positions: np.ndarray,
+    d_min: float,
+    step_length: float,
+    margin: float,
+    min_norm: float,
+) -> tuple[np.ndarray, bool]:  # pragma: no cover - compiled
+    """:func:`shared_directions`, then the projection's usual case as in :func:`central_decision`."""
+    directions = _shared_directions(x, params, layout, stopped)
+    return _as_is(directions, stopped, positions, d_min, step_length, margin, min_norm)

@@ -37,7 +37,7 @@ from slass_env.model.config import SLASSConfig
 
 from .approach import approach_directions, near_the_zone
 from .base import Decision, Policy
-from .mlp_kernel import PackedMLP, central_decision, central_directions
+from .mlp_kernel import PackedMLP, central_decision, central_directions, shared_decision, shared_directions
 from .projection import feasible_directions
 from .sb3_format import UNTRUSTED_ZIP, load_agent, load_zip, read_metadata, save_agent
 
@@ -328,6 +328,8 @@ class SB3Policy(Policy):
             # the compiled decision agrees with the NumPy pass to float32 rounding only, so
             # trials of the two are kept apart (a resumed sweep never mixes them)
             "kernel": self._kernel is not None,
+            # a shared agent's decisions ran on the NumPy path before 0.3: its kernel's trials are kept apart
+            **({"shared_kernel": True} if self._kernel is not None and self.route == "shared" else {}),
             # approach slots (only when on: the trials recorded before the option keep their identity)
             **({"approach": True} if self.approach else {}),
         }
@@ -358,11 +360,12 @@ class SB3Policy(Policy):
     def _act(self, decision: Decision) -> np.ndarray:
         cfg = decision.config
         route = self._route if cfg is self._route_config else self._route_of(cfg)
-        if route == "central" and self._kernel is not None:
+        if self._kernel is not None and (route == "central" or self.route == "shared"):
             k, margin = cfg.num_robots, self.separation_margin
             projection = (cfg.d_min, cfg.step_length, margin, MIN_DIRECTION_NORM) if self.project and k > 1 else None
             # the decision's plan for this config (reset clears it; act reuses it)
-            self._plan = (cfg, self._kernel.params, self._kernel.layout, projection, self.approach and k > 1)
+            shared = route == "shared"
+            self._plan = (cfg, self._kernel.params, self._kernel.layout, projection, self.approach and k > 1, shared)
             return self._compiled(decision, self._plan)
         slots = self._slots(decision) if self.approach and cfg.num_robots > 1 else None
         k = cfg.num_robots
@@ -378,23 +381,31 @@ class SB3Policy(Policy):
 
     # ------------------------------------------------------------------ internals
     def _compiled(self, decision: Decision, plan: tuple) -> np.ndarray:
-        """The NumPy path of :meth:`_act` for a central agent in one compiled call (a few
-        microseconds): ``plan`` is ``(config, params, layout, projection arguments or None,
-        approach slots)``."""
-        _, params, layout, projection, approach = plan
-        obs, stopped = decision.observation, decision.stopped
-        if obs.__class__ is not np.ndarray or obs.dtype is not _F32 or obs.ndim != 1:
-            obs = np.asarray(obs, dtype=np.float32).reshape(-1)
+        """The NumPy path of :meth:`_act` in one compiled call (a few microseconds): ``plan`` is
+        ``(config, params, layout, projection arguments or None, approach slots, shared)``; a
+        central agent reads the observation, a shared one the (K, D) per-robot observations."""
+        _, params, layout, projection, approach, shared = plan
+        stopped = decision.stopped
         if stopped.__class__ is not np.ndarray or stopped.dtype is not _BOOL:
             stopped = np.asarray(stopped, dtype=bool)
+        if shared:
+            obs = np.array(decision.agent_observations)  # (K, D): a few microseconds less than np.stack
+            if obs.dtype is not _F32 or obs.ndim != 2:
+                obs = np.asarray(obs, dtype=np.float32).reshape(len(stopped), -1)
+            directions_of, decision_of = shared_directions, shared_decision
+        else:
+            obs = decision.observation
+            if obs.__class__ is not np.ndarray or obs.dtype is not _F32 or obs.ndim != 1:
+                obs = np.asarray(obs, dtype=np.float32).reshape(-1)
+            directions_of, decision_of = central_directions, central_decision
         if approach:
             slots = self._slots(decision)
             if slots is not None:  # the kernel's directions, the slots, then the projection proper
-                return self._finish(decision, central_directions(obs, params, layout, stopped), slots)
+                return self._finish(decision, directions_of(obs, params, layout, stopped), slots)
         if projection is None:
-            return central_directions(obs, params, layout, stopped)
+            return directions_of(obs, params, layout, stopped)
         robots = np.ascontiguousarray(decision.robot_estimate[0], dtype=float)
-        directions, done = central_decision(obs, params, layout, stopped, robots, *projection)
+        directions, done = decision_of(obs, params, layout, stopped, robots, *projection)
         if not done:  # the controls need the projection proper
             moving = ~stopped & (np.linalg.norm(directions, axis=1) > MIN_DIRECTION_NORM)
             directions, done = feasible_directions(robots, directions, moving, *projection[:3])

@@ -10,7 +10,14 @@ import numba as nb
 import numpy as np
 import pytest
 
-from policies.mlp_kernel import PackedMLP, _tanh, central_decision, central_directions
+from policies.mlp_kernel import (
+    PackedMLP,
+    _tanh,
+    central_decision,
+    central_directions,
+    shared_decision,
+    shared_directions,
+)
 from policies.projection import feasible_directions, feasible_directions_as_is
 from policies.sb3_policy import MIN_DIRECTION_NORM, _NumpyMLP
 
@@ -167,6 +174,41 @@ def test_central_decision_is_the_numpy_path_of_sb3_policy():
     assert done_seen == {True, False}
 
 
+def test_shared_kernels_are_the_numpy_reference_row_by_row_and_refuse_other_sizes():
+    """A per-robot network on each moving robot's row (the reference runs the batch, then
+    zeroes the stopped rows); the projection's usual case as the central decision's."""
+    ref = random_mlp((17, 64, 64, 2), seed=5)
+    packed = ref.packed()
+    rng = np.random.default_rng(6)
+    done_seen = set()
+    for i in range(300):
+        k = 1 + i % 5
+        x = rng.uniform(-2, 2, (k, 17)).astype(np.float32)
+        stopped = rng.random(k) < 0.2
+        expected = np.where(stopped[:, None], 0.0, ref(x).astype(np.float64))
+        directions = shared_directions(x, packed.params, packed.layout, stopped)
+        assert directions.dtype == np.float64 and directions.shape == (k, 2)
+        np.testing.assert_allclose(directions, expected, rtol=0, atol=F32_ATOL)
+        assert np.array_equal(directions[stopped], np.zeros((stopped.sum(), 2)))
+        positions = rng.uniform(0, 6.0 if i % 2 else 40.0, (k, 2))
+        out, done = shared_decision(x, packed.params, packed.layout, stopped, positions, 4.0, 1.0, 1.0, 1e-8)
+        moving = ~stopped & (np.linalg.norm(directions, axis=1) > MIN_DIRECTION_NORM)
+        projected, _ = feasible_directions(positions, directions, moving, 4.0, 1.0, margin=1.0)
+        done_seen.add(done)
+        np.testing.assert_array_equal(out, projected if done else directions)
+    assert done_seen == {True, False}
+    x, stopped = np.zeros((3, 17), np.float32), np.zeros(3, bool)
+    with pytest.raises(ValueError, match="one observation row per robot"):
+        shared_directions(x, packed.params, packed.layout, np.zeros(2, bool))
+    with pytest.raises(ValueError, match="observation's length"):
+        shared_directions(x[:, :-1].copy(), packed.params, packed.layout, stopped)
+    with pytest.raises(ValueError, match="positions"):
+        shared_decision(x, packed.params, packed.layout, stopped, np.zeros((2, 2)), 4.0, 1.0, 1.0, 1e-8)
+    central = random_mlp((17, 64, 6)).packed()
+    with pytest.raises(ValueError, match="two outputs"):
+        shared_directions(x, central.params, central.layout, stopped)
+
+
 # ------------------------------------------------------------------ the shipped agents
 def _episode_decisions(k: int, cycles: int, seed: int = 0):
     """Decisions of a seeded paper-config episode (K = 3 with fewer particles), driven by the agent."""
@@ -294,3 +336,45 @@ def test_a_decisions_estimates_are_its_beliefs_and_follow_a_replaced_belief():
     moved = replace(d, belief=_Huddle(positions))
     assert np.array_equal(moved.robot_estimate[0], positions)
     assert np.array_equal(moved.source_estimate[0], [100.0, 100.0])
+
+
+def _shared_episode_decisions(k: int, cycles: int, seed: int = 0):
+    """Decisions of a seeded small-filter episode of K robots, driven by the any-K agent on its NumPy path."""
+    from policies import Decision, make
+    from slass_env import SLASSConfig
+    from slass_env.envs.gym_env import SLASSEnv
+
+    driver = make("sb3", model="dagger_shared", project=True, separation_margin=1.0, approach=True, kernel=False)
+    config = driver.episode_config(SLASSConfig(num_robots=k, num_robot_particles=40, num_source_particles=40))
+    env = SLASSEnv(config=config)
+    obs, _ = env.reset(seed=seed)
+    driver.reset(env.config, seed=seed)
+    for _ in range(cycles):
+        d = Decision.from_env(env, obs)
+        yield d
+        obs, _, term, trunc, _ = env.step(driver.act(d).ravel())
+        if term or trunc:
+            return
+
+
+@pytest.mark.parametrize("k", [1, 2, 4])
+def test_the_any_k_agent_decides_as_its_numpy_path_with_projection_and_slots(k):
+    pytest.importorskip("stable_baselines3")
+    from dataclasses import replace
+
+    from policies import make
+
+    options = {"model": "dagger_shared", "project": True, "separation_margin": 1.0, "approach": True}
+    fast, numpy_path = make("sb3", **options), make("sb3", **options, kernel=False)
+    assert fast._kernel is not None and numpy_path._kernel is None
+    assert fast.describe()["shared_kernel"] and "shared_kernel" not in numpy_path.describe()
+    decisions = list(_shared_episode_decisions(k, 400))
+    assert 50 < len(decisions) < 400  # it reached the source, so the slots' zone is in it too
+    assert k == 1 or decisions[-1].stopped.any()  # and decisions with stopped robots
+    huddle = np.array([[10.0, 10.0], [12.0, 10.0], [10.0, 12.5], [13.0, 13.0]])[:k]
+    for d in decisions[::4] + [replace(d, belief=_Huddle(huddle)) for d in decisions[:6]]:
+        a, b = fast.act(d), numpy_path.act(d)
+        assert a.shape == (k, 2) and a.dtype == np.float64
+        np.testing.assert_allclose(a, b, rtol=0, atol=F32_ATOL)
+        assert fast.last_feasible == numpy_path.last_feasible
+        assert np.array_equal(a[d.stopped], np.zeros((d.stopped.sum(), 2)))
