@@ -10,7 +10,8 @@ policy on the same seeded episode.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -30,14 +31,16 @@ class Decision:
         within the stop radius, or the belief's stop probability reached ``stop_confidence``).
     cycle: control cycle index n (0 at the first decision).
     config: the episode's :class:`SLASSConfig`.
-    robot_estimate: the belief's ``(mean (K, 2), cov (K, 2, 2))`` of the robot positions
-        (:meth:`Belief.robot_estimate`: the estimates the observations are built from).
-    source_estimate: the belief's ``(mean (2,), cov (2, 2))`` of the source position.
 
-    The two estimates are not arguments: they are read from ``belief`` when the decision is
-    made (and again by ``dataclasses.replace`` with another belief), so that a policy's timed
-    decision does not compute again what the env computed for the observation. They are the
-    values of the belief's methods, bit for bit.
+    The belief's estimates, as the observations are built from them (read from ``belief`` at
+    the first use and kept; :meth:`from_env` reads them when it makes the decision, so that a
+    policy's timed decision does not compute again what the env computed for the
+    observation; a decision made by hand, or by ``dataclasses.replace``, reads them from its
+    belief when a policy first asks):
+
+    robot_estimate: ``(mean (K, 2), cov (K, 2, 2))`` of the robot positions
+        (:meth:`Belief.robot_estimate`, bit for bit).
+    source_estimate: ``(mean (2,), cov (2, 2))`` of the source position.
     """
 
     observation: np.ndarray
@@ -46,12 +49,16 @@ class Decision:
     stopped: np.ndarray
     cycle: int
     config: SLASSConfig
-    robot_estimate: tuple = field(init=False, repr=False, compare=False)
-    source_estimate: tuple = field(init=False, repr=False, compare=False)
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "robot_estimate", tuple(self.belief.robot_estimate()))
-        object.__setattr__(self, "source_estimate", tuple(self.belief.source_estimate()))
+    @cached_property
+    def robot_estimate(self) -> tuple[np.ndarray, np.ndarray]:
+        """The belief's robot estimate (mean (K, 2), cov (K, 2, 2)), read once."""
+        return tuple(self.belief.robot_estimate())
+
+    @cached_property
+    def source_estimate(self) -> tuple[np.ndarray, np.ndarray]:
+        """The belief's source estimate (mean (2,), cov (2, 2)), read once."""
+        return tuple(self.belief.source_estimate())
 
     @classmethod
     def from_env(cls, env: Any, observation: np.ndarray | None = None) -> Decision:
@@ -75,7 +82,7 @@ class Decision:
         if core is None or core.world is None:
             raise ValueError("env must be a SLASS environment after reset()")
         obs = core.centralised_observation() if observation is None else np.asarray(observation, dtype=np.float32)
-        return cls(
+        decision = cls(
             observation=obs,
             agent_observations=tuple(core.agent_observations()),
             belief=core.belief,
@@ -83,6 +90,8 @@ class Decision:
             cycle=int(core.world.cycle),
             config=core.config,
         )
+        decision.robot_estimate, decision.source_estimate  # noqa: B018 (read now: the belief of this cycle)
+        return decision
 
 
 class Policy(ABC):

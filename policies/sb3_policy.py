@@ -18,11 +18,13 @@ trusted one into the safe format.
 With ``deterministic=True`` (the default) the policy network's mean action is computed by a
 small NumPy forward pass copied from the torch weights at load time (checked against
 ``predict`` on sample observations; it falls back to ``predict`` when the architecture is
-not a plain MLP). A central agent on flat observations runs it for one observation, with the
-d_min projection's usual case (nothing to project), as one numba kernel
+not a plain MLP). A central agent on flat observations runs it for one observation, and a
+shared agent (``route="shared"``) for each moving robot's row of the per-robot observations,
+with the d_min projection's usual case (nothing to project), as one numba kernel
 (:mod:`policies.mlp_kernel`; the NumPy pass is its reference, the actions equal to float32
-rounding; ``kernel=False`` keeps the NumPy pass): a decision takes 10-25 microseconds after
-an env step, 70-220 times less than MI's (``slass bench``).
+rounding; ``kernel=False`` keeps the NumPy pass): a central decision takes 13-25
+microseconds right after an env step, 60-85 times less than MI's at K = 1 and over 100
+times less at K = 2 and 3 (``slass bench``); a shared one a few microseconds more.
 """
 
 from __future__ import annotations
@@ -223,11 +225,12 @@ class SB3Policy(Policy):
     algorithm: of a legacy zip, ``"PPO"``, ``"SAC"``, ...; default: read from the zip.
     route: ``"central"`` or ``"shared"``; default from the agent's JSON, else from the spaces.
     fast: use the NumPy forward pass for deterministic actions (default True).
-    kernel: with ``fast``, run a central agent's decision as one compiled kernel
-        (:mod:`policies.mlp_kernel`, default True); False keeps the NumPy forward pass, whose
-        float32 sums round differently: the same actions to float32 rounding, but an
-        episode's trajectory drifts apart from there (the evaluations in ``docs/learned``
-        were run on the NumPy path, and reproduce with ``kernel=False``).
+    kernel: with ``fast``, run a central agent's decision, or a shared agent's whose route is
+        recorded as ``"shared"``, as one compiled kernel (:mod:`policies.mlp_kernel`, default
+        True); False keeps the NumPy forward pass, whose float32 sums round differently: the
+        same actions to float32 rounding, but an episode's trajectory drifts apart from there
+        (``docs/learned`` says which evaluations ran on which path; the NumPy path's
+        reproduce with ``kernel=False``).
     project: pass the network's directions through the d_min projection of eq. (12)
         (:func:`policies.projection.project_controls`, on the estimated positions, with
         ``separation_margin``), as the scripted policies do; off by default: the raw
@@ -268,11 +271,10 @@ class SB3Policy(Policy):
         if model is not None and not hasattr(model, "policy"):
             raise ValueError(f"model must be a shipped model's name, a .pt/.zip path, or an SB3 model, got {model!r}")
         self.deterministic = bool(deterministic)
-        self.project = bool(project)
-        if not separation_margin >= 0:
-            raise ValueError(f"separation_margin must be >= 0, got {separation_margin!r}")
-        self.separation_margin = float(separation_margin)
-        self.approach = bool(approach)
+        self._plan = None  # a compiled decision's (config, ...), see _act
+        self.project = project
+        self.separation_margin = separation_margin
+        self.approach = approach
         self.last_feasible = True
         self.metadata: dict = {}
         self.path: Path | None = None
@@ -304,14 +306,41 @@ class SB3Policy(Policy):
         self._forward = _NumpyMLP.from_policy(net) if (fast and self.deterministic) else None
         if self._forward is not None and not self._forward_matches():
             self._forward = None
-        # one observation of a central agent on flat observations: the fused kernel
+        # the fused kernel: one observation of a central agent, or each robot's row of a shared one
         self._kernel = self._forward.packed() if (self._forward is not None and kernel) else None
         if self._kernel is not None and not self._kernel_matches():
             self._kernel = None
         self._checked: dict = {}
         self._route_config, self._route = None, None  # the last config's route (_route_of)
-        self._plan = None  # a compiled central decision's (config, ...), see _act
         self.config = None
+
+    # ------------------------------------------------------------------ options
+    # the compiled decision's plan holds them: setting one plans the next decision again
+    @property
+    def project(self) -> bool:
+        return self._project
+
+    @project.setter
+    def project(self, value: bool) -> None:
+        self._project, self._plan = bool(value), None
+
+    @property
+    def separation_margin(self) -> float:
+        return self._separation_margin
+
+    @separation_margin.setter
+    def separation_margin(self, value: float) -> None:
+        if not value >= 0:
+            raise ValueError(f"separation_margin must be >= 0, got {value!r}")
+        self._separation_margin, self._plan = float(value), None
+
+    @property
+    def approach(self) -> bool:
+        return self._approach
+
+    @approach.setter
+    def approach(self, value: bool) -> None:
+        self._approach, self._plan = bool(value), None
 
     # ------------------------------------------------------------------ Policy API
     def describe(self) -> dict:
@@ -328,7 +357,7 @@ class SB3Policy(Policy):
             # the compiled decision agrees with the NumPy pass to float32 rounding only, so
             # trials of the two are kept apart (a resumed sweep never mixes them)
             "kernel": self._kernel is not None,
-            # a shared agent's decisions ran on the NumPy path before 0.3: its kernel's trials are kept apart
+            # a shared agent's decisions ran on the NumPy path before its kernel: its kernel's trials are kept apart
             **({"shared_kernel": True} if self._kernel is not None and self.route == "shared" else {}),
             # approach slots (only when on: the trials recorded before the option keep their identity)
             **({"approach": True} if self.approach else {}),
@@ -348,9 +377,9 @@ class SB3Policy(Policy):
             torch.manual_seed(int(seed) % (2**63))
 
     def act(self, decision: Decision) -> np.ndarray:
-        """:meth:`Policy.act`. A compiled central decision of the episode's config object, its
-        cycle not gone back, needs none of the base class's checks: it goes straight to the
-        kernel (a few microseconds less a decision)."""
+        """:meth:`Policy.act`. A compiled decision (central, or shared) of the config object it
+        was planned for, its cycle not gone back, needs none of the base class's checks: it
+        goes straight to the kernel (a few microseconds less a decision)."""
         plan = self._plan
         if plan is not None and decision.config is plan[0] and decision.cycle >= self._last_cycle:
             self._last_cycle = decision.cycle

@@ -298,7 +298,8 @@ def test_the_kernel_is_used_only_for_deterministic_fast_agents_unless_turned_off
 def test_the_compiled_act_keeps_the_base_classs_reset_rules_and_each_configs_projection():
     """``SB3Policy.act`` skips the base class's checks only for the config object it planned
     for and a cycle that has not gone back: another config (here another d_min) or an earlier
-    cycle resets the policy and decides with that config, as a fresh policy does."""
+    cycle resets the policy and decides with that config, as a fresh policy does; setting an
+    option (the projection, its margin, the slots) plans the next decision again."""
     pytest.importorskip("stable_baselines3")
     from dataclasses import replace
 
@@ -312,30 +313,63 @@ def test_the_compiled_act_keeps_the_base_classs_reset_rules_and_each_configs_pro
     for d in decisions:
         policy.act(d)
     assert len(resets) == 1 and policy._plan is not None and policy._plan[0] is decisions[0].config
+    assert "shared_kernel" not in policy.describe()  # a central agent's trials keep their identity
     resets.clear()
     policy.act(decisions[1])  # the cycle went back: reset, then the same decision as a fresh policy's
     assert len(resets) == 1
+    spread = _Huddle(np.array([[10.0, 10.0], [20.0, 10.0], [10.0, 20.0]]))  # 10-14 m apart
     wide = decisions[-1].config.replace(d_min=30.0)  # every pair closer than this: the projection acts
-    d_wide = replace(decisions[-1], config=wide)
+    d_wide, d_usual = replace(decisions[-1], config=wide, belief=spread), replace(decisions[-1], belief=spread)
     a = policy.act(d_wide)
     assert len(resets) == 2 and resets[-1] is wide and policy._plan[0] is wide
     fresh = make("learned", num_robots=3)
     np.testing.assert_array_equal(a, fresh.act(d_wide))
-    assert not np.allclose(a, fresh.act(decisions[-1]))  # d_min is the config's, not the planned one's
+    usual = fresh.act(d_usual)
+    assert not np.allclose(a, usual)  # d_min is the config's, not the planned one's
+    np.testing.assert_array_equal(policy.act(d_usual), usual)
+    policy.project = False  # an option set between decisions: the next one is planned again
+    raw = make("learned", num_robots=3, project=False)
+    np.testing.assert_array_equal(policy.act(d_usual), raw.act(d_usual))
+    policy.project, policy.separation_margin = True, 0.0
+    np.testing.assert_array_equal(policy.act(d_usual), make("learned", num_robots=3, separation_margin=0.0).act(d_usual))
 
 
-def test_a_decisions_estimates_are_its_beliefs_and_follow_a_replaced_belief():
+class _Counting:
+    """A belief that counts the estimates read from it."""
+
+    def __init__(self):
+        self.reads = 0
+
+    def robot_estimate(self):
+        self.reads += 1
+        return np.array([[1.0, 2.0], [3.0, 4.0]]), np.zeros((2, 2, 2))
+
+    def source_estimate(self):
+        self.reads += 1
+        return np.array([5.0, 6.0]), np.eye(2)
+
+
+def test_a_decisions_estimates_are_its_beliefs_read_once_and_only_when_needed():
     from dataclasses import replace
 
-    d = next(_episode_decisions(2, 1))
+    from policies import Decision, make
+
+    d = next(_episode_decisions(2, 1))  # from_env: read when the decision is made
     r_mean, r_cov = d.belief.robot_estimate()
     s_mean, s_cov = d.belief.source_estimate()
     for got, want in zip((*d.robot_estimate, *d.source_estimate), (r_mean, r_cov, s_mean, s_cov)):
         assert np.array_equal(got, want) and got.dtype == want.dtype
-    positions = np.array([[1.0, 2.0], [3.0, 4.0]])
-    moved = replace(d, belief=_Huddle(positions))
-    assert np.array_equal(moved.robot_estimate[0], positions)
-    assert np.array_equal(moved.source_estimate[0], [100.0, 100.0])
+    counting = _Counting()
+    by_hand = replace(d, belief=counting)  # another belief: its own estimates
+    assert counting.reads == 0
+    assert np.array_equal(by_hand.robot_estimate[0], [[1.0, 2.0], [3.0, 4.0]])
+    assert np.array_equal(by_hand.source_estimate[0], [5.0, 6.0])
+    by_hand.robot_estimate, by_hand.source_estimate  # noqa: B018
+    assert counting.reads == 2  # once each
+    # a policy that reads only the observation needs no belief at all
+    no_belief = Decision(d.observation, d.agent_observations, None, d.stopped, d.cycle, d.config)
+    raw = make("sb3", model="dagger_K2")
+    np.testing.assert_array_equal(raw.act(no_belief), make("sb3", model="dagger_K2").act(d))
 
 
 def _shared_episode_decisions(k: int, cycles: int, seed: int = 0):
@@ -368,13 +402,26 @@ def test_the_any_k_agent_decides_as_its_numpy_path_with_projection_and_slots(k):
     fast, numpy_path = make("sb3", **options), make("sb3", **options, kernel=False)
     assert fast._kernel is not None and numpy_path._kernel is None
     assert fast.describe()["shared_kernel"] and "shared_kernel" not in numpy_path.describe()
-    decisions = list(_shared_episode_decisions(k, 400))
+    decisions = []
+    for d in _shared_episode_decisions(k, 400):  # each compared while its belief is the episode's
+        decisions.append(d)
+        if len(decisions) % 4 == 1:
+            _same_decision(fast, numpy_path, d)
+            assert fast._plan is not None and fast._plan[-1]  # the shared kernel decided
     assert 50 < len(decisions) < 400  # it reached the source, so the slots' zone is in it too
     assert k == 1 or decisions[-1].stopped.any()  # and decisions with stopped robots
     huddle = np.array([[10.0, 10.0], [12.0, 10.0], [10.0, 12.5], [13.0, 13.0]])[:k]
-    for d in decisions[::4] + [replace(d, belief=_Huddle(huddle)) for d in decisions[:6]]:
-        a, b = fast.act(d), numpy_path.act(d)
-        assert a.shape == (k, 2) and a.dtype == np.float64
-        np.testing.assert_allclose(a, b, rtol=0, atol=F32_ATOL)
-        assert fast.last_feasible == numpy_path.last_feasible
-        assert np.array_equal(a[d.stopped], np.zeros((d.stopped.sum(), 2)))
+    for d in decisions[:6]:
+        _same_decision(fast, numpy_path, replace(d, belief=_Huddle(huddle)))
+
+
+def _same_decision(fast, numpy_path, d):
+    """The kernel's decision is the NumPy path's: the network's directions to float32
+    rounding; the projected ones as well, scaled by the unit-norm projection's 1 / |action|."""
+    a, b = fast.act(d), numpy_path.act(d)
+    assert a.shape == b.shape and a.dtype == np.float64
+    raw = np.linalg.norm(numpy_path._predict(np.array(d.agent_observations, dtype=np.float32)), axis=1)
+    smallest = float(np.min(raw[~d.stopped], initial=1.0))
+    np.testing.assert_allclose(a, b, rtol=0, atol=F32_ATOL * max(1.0, 2.0 / max(smallest, 1e-3)))
+    assert fast.last_feasible == numpy_path.last_feasible
+    assert np.array_equal(a[d.stopped], np.zeros((d.stopped.sum(), 2)))
