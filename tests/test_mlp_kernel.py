@@ -331,7 +331,8 @@ def test_the_compiled_act_keeps_the_base_classs_reset_rules_and_each_configs_pro
     raw = make("learned", num_robots=3, project=False)
     np.testing.assert_array_equal(policy.act(d_usual), raw.act(d_usual))
     policy.project, policy.separation_margin = True, 0.0
-    np.testing.assert_array_equal(policy.act(d_usual), make("learned", num_robots=3, separation_margin=0.0).act(d_usual))
+    no_margin = make("learned", num_robots=3, separation_margin=0.0)
+    np.testing.assert_array_equal(policy.act(d_usual), no_margin.act(d_usual))
 
 
 class _Counting:
