@@ -52,6 +52,23 @@ def make_env(config: SLASSConfig, policy: Policy, render_mode: str | None = None
     return SLASSEnv(render_mode=render_mode, config=policy.episode_config(config))
 
 
+#: (policy class, options, K) whose first decision this process has made, untimed: numba
+#: compiles a kernel (or loads it from its cache) on its first call, seconds on a fresh
+#: cache that are not the decision's cost
+_FIRST_DECISIONS: set = set()
+
+
+def _first_decision(policy: Policy, decision: Decision, seed: int) -> None:
+    """Once per process and kind of policy: one untimed decision, then the policy's reset again
+    (a reset starts the episode afresh: the timed decisions are the same bit for bit)."""
+    key = (type(policy), repr(sorted(policy.describe().items())), decision.config.num_robots)
+    if key in _FIRST_DECISIONS:
+        return
+    policy.act(decision)
+    policy.reset(decision.config, seed=seed)
+    _FIRST_DECISIONS.add(key)
+
+
 def run_episode(
     config: SLASSConfig,
     policy: Policy,
@@ -64,12 +81,15 @@ def run_episode(
 
     The env is seeded with ``seed`` (world, measurement and control noise, filter); the
     policy's own randomness with ``seed`` too, through an independent stream. ``progress``
-    is an optional callable called once per cycle (a tqdm ``update``).
+    is an optional callable called once per cycle (a tqdm ``update``). The decision times
+    leave out compilation: the first episode of a kind of policy in a process makes its
+    first decision once untimed, then resets the policy (:func:`_first_decision`).
     """
     env = env if env is not None else make_env(config, policy)
     config = env.unwrapped.config
     obs, info = env.reset(seed=int(seed))
-    policy.reset(config, seed=np.random.SeedSequence([int(seed), 1]).generate_state(1)[0])
+    policy_seed = np.random.SeedSequence([int(seed), 1]).generate_state(1)[0]
+    policy.reset(config, seed=policy_seed)
     rec = EpisodeRecord(
         seed=int(seed),
         config=config,
@@ -80,6 +100,8 @@ def run_episode(
     done = False
     while not done:
         decision = Decision.from_env(env, obs)
+        if not rec.decision_time:
+            _first_decision(policy, decision, policy_seed)
         t0 = time.perf_counter()
         directions = np.asarray(policy.act(decision), dtype=float)
         rec.decision_time.append(time.perf_counter() - t0)

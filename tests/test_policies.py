@@ -3,6 +3,8 @@ controller's behaviour (Fig. 1: spread first, then converge; K = 2 reaches the s
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
@@ -147,3 +149,32 @@ def test_stopped_robots_get_zero_controls():
     assert env.stopped[0] and not env.stopped[1]
     d = pol.act(Decision.from_env(env, obs))
     assert np.array_equal(d[0], [0.0, 0.0]) and np.linalg.norm(d[1]) > 0.99
+
+
+# ---------------------------------------------------------------- decision times
+class _CompilingRandom(policies.random_policy.RandomPolicy):
+    """The random policy, whose first decision in a process takes 0.3 s (as a numba compile does)."""
+
+    name = "compiling-random"
+    compiled = False
+    calls = 0
+
+    def _act(self, decision):
+        type(self).calls += 1
+        if not type(self).compiled:
+            time.sleep(0.3)
+            type(self).compiled = True
+        return super()._act(decision)
+
+
+def test_decision_times_leave_out_the_first_call_and_the_episodes_are_the_same():
+    cfg = SLASSConfig.paper(2, max_cycles=15, num_robot_particles=20, num_source_particles=20)
+    first = run_episode(cfg, _CompilingRandom(), seed=3)
+    calls = _CompilingRandom.calls
+    assert calls == first.cycles + 1  # one untimed decision before the timed ones
+    assert max(first.decision_time) < 0.1
+    again = run_episode(cfg, _CompilingRandom(), seed=3)  # the process has decided for it: no extra call
+    assert _CompilingRandom.calls - calls == again.cycles
+    assert np.array_equal(np.array(first.true_positions), np.array(again.true_positions))
+    reference = run_episode(cfg, make("random"), seed=3)  # the random policy's own episode, bit for bit
+    assert np.array_equal(np.array(first.true_positions), np.array(reference.true_positions))
