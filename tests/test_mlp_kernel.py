@@ -212,12 +212,18 @@ def test_shared_kernels_are_the_numpy_reference_row_by_row_and_refuse_other_size
 # ------------------------------------------------------------------ the shipped agents
 def _episode_decisions(k: int, cycles: int, seed: int = 0):
     """Decisions of a seeded paper-config episode (K = 3 with fewer particles), driven by the agent."""
-    from policies import Decision, make
+    from policies import make
     from slass_env import SLASSConfig
-    from slass_env.envs.gym_env import SLASSEnv
 
     config = SLASSConfig.paper(k) if k < 3 else SLASSConfig.paper(3, num_robot_particles=60, num_source_particles=60)
-    driver = make("learned", num_robots=k)
+    yield from _decisions_of(make("learned", num_robots=k), config, cycles, seed)
+
+
+def _decisions_of(driver, config, cycles: int, seed: int):
+    """The decisions of ``driver``'s seeded episode of ``config`` (at most ``cycles``)."""
+    from policies import Decision
+    from slass_env.envs.gym_env import SLASSEnv
+
     env = SLASSEnv(config=driver.episode_config(config))
     obs, _ = env.reset(seed=seed)
     driver.reset(env.config, seed=seed)
@@ -375,21 +381,12 @@ def test_a_decisions_estimates_are_its_beliefs_read_once_and_only_when_needed():
 
 def _shared_episode_decisions(k: int, cycles: int, seed: int = 0):
     """Decisions of a seeded small-filter episode of K robots, driven by the any-K agent on its NumPy path."""
-    from policies import Decision, make
+    from policies import make
     from slass_env import SLASSConfig
-    from slass_env.envs.gym_env import SLASSEnv
 
     driver = make("sb3", model="dagger_shared", project=True, separation_margin=1.0, approach=True, kernel=False)
-    config = driver.episode_config(SLASSConfig(num_robots=k, num_robot_particles=40, num_source_particles=40))
-    env = SLASSEnv(config=config)
-    obs, _ = env.reset(seed=seed)
-    driver.reset(env.config, seed=seed)
-    for _ in range(cycles):
-        d = Decision.from_env(env, obs)
-        yield d
-        obs, _, term, trunc, _ = env.step(driver.act(d).ravel())
-        if term or trunc:
-            return
+    config = SLASSConfig(num_robots=k, num_robot_particles=40, num_source_particles=40)
+    yield from _decisions_of(driver, config, cycles, seed)
 
 
 @pytest.mark.parametrize("k", [1, 2, 4])
