@@ -165,12 +165,20 @@ def _forward_nb(x, params, layout):  # pragma: no cover - compiled
 
 
 @nb.njit(inline="always")
-def _check_sizes(x, layout, stopped):  # pragma: no cover - compiled
-    """The kernels read ``x`` and ``stopped`` without bounds checks: refuse other sizes."""
+def _central_directions(x, params, layout, stopped):  # pragma: no cover - compiled
+    """The central network on ``x (D,)``: (K, 2) float64, stopped rows zero (sizes checked:
+    the kernels read ``x`` and ``stopped`` without bounds checks)."""
     if x.shape[0] != layout[0, 0]:
         raise ValueError("the observation's length is not the network's input")
     if 2 * stopped.shape[0] != layout[layout.shape[0] - 2, 1]:
         raise ValueError("stopped needs one flag per robot (half the network's outputs)")
+    action = _forward_nb(x, params, layout)
+    k = stopped.shape[0]
+    directions = np.zeros((k, 2))
+    for r in range(k):
+        if not stopped[r]:
+            directions[r, 0], directions[r, 1] = np.float64(action[2 * r]), np.float64(action[2 * r + 1])
+    return directions
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -180,14 +188,7 @@ def central_directions(
     """The decision of a central agent without the projection: the network's action on the
     float32 (D,) observation ``x`` (``params``, ``layout``: a :class:`PackedMLP`'s) as
     directions (K, 2) float64, the rows of the ``stopped`` (bool (K,)) robots zero."""
-    _check_sizes(x, layout, stopped)
-    action = _forward_nb(x, params, layout)
-    k = stopped.shape[0]
-    directions = np.zeros((k, 2))
-    for r in range(k):
-        if not stopped[r]:
-            directions[r, 0], directions[r, 1] = action[2 * r], action[2 * r + 1]
-    return directions
+    return _central_directions(x, params, layout, stopped)
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -210,13 +211,7 @@ def central_decision(
     is :func:`policies.projection.feasible_directions`' actions, ``done`` True; otherwise the
     directions come back unprojected with ``done`` False, for the caller to project.
     """
-    _check_sizes(x, layout, stopped)
-    action = _forward_nb(x, params, layout)
-    k = stopped.shape[0]
-    directions = np.zeros((k, 2))
-    for r in range(k):
-        if not stopped[r]:
-            directions[r, 0], directions[r, 1] = np.float64(action[2 * r]), np.float64(action[2 * r + 1])
+    directions = _central_directions(x, params, layout, stopped)
     return _as_is(directions, stopped, positions, d_min, step_length, margin, min_norm)
 
 

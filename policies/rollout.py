@@ -58,10 +58,11 @@ def make_env(config: SLASSConfig, policy: Policy, render_mode: str | None = None
 _FIRST_DECISIONS: set = set()
 
 
-def _first_decision(policy: Policy, decision: Decision, seed: int) -> None:
-    """Once per process and kind of policy: one untimed decision, then the policy's reset again
-    (a reset starts the episode afresh: the timed decisions are the same bit for bit)."""
-    key = (type(policy), repr(sorted(policy.describe().items())), decision.config.num_robots)
+def _first_decision(policy: Policy, described: dict, decision: Decision, seed: int) -> None:
+    """Once per process and kind of policy (its class and ``described`` options): one untimed
+    decision, then the policy's reset again (a reset starts the episode afresh: the timed
+    decisions are the same bit for bit)."""
+    key = (type(policy), repr(sorted(described.items())), decision.config.num_robots)
     if key in _FIRST_DECISIONS:
         return
     policy.act(decision)
@@ -101,7 +102,7 @@ def run_episode(
     while not done:
         decision = Decision.from_env(env, obs)
         if not rec.decision_time:
-            _first_decision(policy, decision, policy_seed)
+            _first_decision(policy, rec.policy, decision, policy_seed)
         t0 = time.perf_counter()
         directions = np.asarray(policy.act(decision), dtype=float)
         rec.decision_time.append(time.perf_counter() - t0)

@@ -394,7 +394,8 @@ class SB3Policy(Policy):
             projection = (cfg.d_min, cfg.step_length, margin, MIN_DIRECTION_NORM) if self.project and k > 1 else None
             # the decision's plan for this config (reset clears it; act reuses it)
             shared = route == "shared"
-            self._plan = (cfg, self._kernel.params, self._kernel.layout, projection, self.approach and k > 1, shared)
+            kernels = (shared_directions, shared_decision) if shared else (central_directions, central_decision)
+            self._plan = (cfg, self._kernel.params, self._kernel.layout, projection, self.approach and k > 1, *kernels)
             return self._compiled(decision, self._plan)
         slots = self._slots(decision) if self.approach and cfg.num_robots > 1 else None
         k = cfg.num_robots
@@ -411,22 +412,21 @@ class SB3Policy(Policy):
     # ------------------------------------------------------------------ internals
     def _compiled(self, decision: Decision, plan: tuple) -> np.ndarray:
         """The NumPy path of :meth:`_act` in one compiled call (a few microseconds): ``plan`` is
-        ``(config, params, layout, projection arguments or None, approach slots, shared)``; a
-        central agent reads the observation, a shared one the (K, D) per-robot observations."""
-        _, params, layout, projection, approach, shared = plan
+        ``(config, params, layout, projection arguments or None, approach slots, directions
+        kernel, decision kernel)``; a central agent reads the observation, a shared one the
+        (K, D) per-robot observations."""
+        _, params, layout, projection, approach, directions_of, decision_of = plan
         stopped = decision.stopped
         if stopped.__class__ is not np.ndarray or stopped.dtype is not _BOOL:
             stopped = np.asarray(stopped, dtype=bool)
-        if shared:
+        if directions_of is shared_directions:
             obs = np.array(decision.agent_observations)  # (K, D): a few microseconds less than np.stack
             if obs.dtype is not _F32 or obs.ndim != 2:
                 obs = np.asarray(obs, dtype=np.float32).reshape(len(stopped), -1)
-            directions_of, decision_of = shared_directions, shared_decision
         else:
             obs = decision.observation
             if obs.__class__ is not np.ndarray or obs.dtype is not _F32 or obs.ndim != 1:
                 obs = np.asarray(obs, dtype=np.float32).reshape(-1)
-            directions_of, decision_of = central_directions, central_decision
         if approach:
             slots = self._slots(decision)
             if slots is not None:  # the kernel's directions, the slots, then the projection proper

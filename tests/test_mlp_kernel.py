@@ -405,7 +405,7 @@ def test_the_any_k_agent_decides_as_its_numpy_path_with_projection_and_slots(k):
         decisions.append(d)
         if len(decisions) % 4 == 1:
             _same_decision(fast, numpy_path, d)
-            assert fast._plan is not None and fast._plan[-1]  # the shared kernel decided
+            assert fast._plan is not None and fast._plan[-1] is shared_decision  # the shared kernel decided
     assert 50 < len(decisions) < 400  # it reached the source, so the slots' zone is in it too
     assert k == 1 or decisions[-1].stopped.any()  # and decisions with stopped robots
     huddle = np.array([[10.0, 10.0], [12.0, 10.0], [10.0, 12.5], [13.0, 13.0]])[:k]
