@@ -15,7 +15,7 @@ when ``mpe2`` is installed (``pip install -e '.[bench]'``).
 
 Usage::
 
-    python -m benchmarks.bench_vector [--quick] [--steps S] [--repeats R]
+    python -m benchmarks.bench_vector [--quick] [--steps S] [--repeats R] [--no-compile]
 
 ``main(argv=None)`` is the entry point; it returns 0.
 """
@@ -157,14 +157,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="fewer steps and repeats, N up to 64")
     p.add_argument("--steps", type=int, default=None, help="steps per timed block")
     p.add_argument("--repeats", type=int, default=None, help="timed blocks per env kind")
+    p.add_argument("--no-compile", action="store_true", help="skip the two fresh-process compile measurements")
     args = p.parse_args(argv)
     steps = args.steps or (5 if args.quick else 40)
     repeats = args.repeats or (2 if args.quick else 4)
     sizes = NUM_ENVS[:3] if args.quick else NUM_ENVS
 
     threadpool_limits(1)
-    cold, cached = first_call_seconds()
-    print(f"numba first call (import + first steps, both beliefs): {cold:.1f} s cold cache, {cached:.1f} s cached")
+    if not args.no_compile:
+        cold, cached = first_call_seconds()
+        print(f"numba first call (import + first steps, both beliefs): {cold:.1f} s cold cache, {cached:.1f} s cached")
     print("\nenv-steps per CPU-second, batched (vector_entry_point) vs sync (N single envs), random actions")
     print("| K | particles | N | batched | sync | ratio |")
     print("|---|---|---|---|---|---|")

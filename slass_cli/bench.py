@@ -12,7 +12,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         description="Benchmarks: RBPF update vs the reference, MI objective and decision, learned vs MI decision, "
         "env steps/s.",
     )
-    p.add_argument("--quick", action="store_true", help="fewer repetitions")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="fewer repetitions, and without the fresh-process numba compile timings (about 1 min less)",
+    )
     p.set_defaults(handler=cmd_bench)
 
 
@@ -20,9 +24,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from benchmarks import bench_decision, bench_filter, bench_learned, bench_mi, bench_vector
 
     argv = ["--quick"] if args.quick else []
+    # --quick leaves out the fresh-process compile timings (each compiles every kernel anew: ~20-30 s)
+    no_compile = ["--no-compile"] if args.quick else []
+    if args.quick:
+        print("(--quick: the first-call numba compile timings are left out; `slass bench` prints them)\n")
     bench_filter.main(argv)
     bench_mi.main(argv)
-    bench_decision.main(argv)
+    bench_decision.main(argv + no_compile)
     bench_learned.main(argv)
-    bench_vector.main(argv)
+    bench_vector.main(argv + no_compile)
     return 0

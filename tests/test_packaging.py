@@ -1,6 +1,6 @@
-"""The command and the wheel: ``slass --version``, ``slass bench --quick``, and a built wheel
-that carries the benchmarks, the command and the shipped agents (so ``slass bench`` runs
-from an installed wheel, not only from a clone)."""
+"""The command and the wheel: ``slass --version``, ``slass bench --quick`` (and the compile
+timings it leaves out), and a built wheel that carries the benchmarks, the command and the
+shipped agents (so ``slass bench`` runs from an installed wheel, not only from a clone)."""
 
 from __future__ import annotations
 
@@ -36,8 +36,23 @@ def test_bench_quick_runs_every_benchmark():
         [sys.executable, "-m", "slass_cli", "bench", "--quick"], capture_output=True, text=True, timeout=600, cwd="/"
     )
     assert res.returncode == 0, res.stderr[-3000:]
-    for marker in ("steps/s", "Monte Carlo options", "ratio"):
+    for marker in ("steps/s", "Monte Carlo options", "ratio", "MI / learned", "batched"):
         assert marker in res.stdout, marker
+    # --quick leaves out the fresh-process compile timings (test below), and says so
+    assert "compile timings are left out" in res.stdout and "cold cache" not in res.stdout
+
+
+@pytest.mark.slow
+def test_the_fresh_process_compile_timings_run():
+    """The two measurements ``slass bench`` makes without ``--quick``, here from numba's
+    cache (an empty one compiles every kernel: ~20 s each): a fresh process's first MI
+    decision, and its first steps of both beliefs."""
+    from benchmarks import bench_decision, bench_vector
+
+    assert 0.0 < bench_decision.first_decision_seconds(empty_cache=False) < 60.0
+    res = subprocess.run([sys.executable, "-c", bench_vector._FIRST_CALL], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert 0.0 < float(res.stdout.split()[-1]) < 120.0
 
 
 @pytest.mark.slow

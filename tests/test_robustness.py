@@ -12,8 +12,9 @@ The issue "Robustness: bad input, numerical faults, determinism, and long runs" 
 3. Determinism: same seed, bit-identical episodes in-process, in another process (with
    another ``PYTHONHASHSEED``), after pickling mid-episode and continuing in the other
    process, and for the scripted policies through :func:`policies.run_episode`.
-4. Long runs: no memory growth (a quick tracemalloc check here; 1e5 steps behind
-   ``@pytest.mark.slow`` and in ``benchmarks/bench_memory.py``).
+4. Long runs: no memory growth (a tracemalloc check of the Python heap; 2e4 steps of the
+   C heap, ``malloc``'s own count, behind ``@pytest.mark.slow``; 1e5 steps in
+   ``benchmarks/bench_memory.py``).
 
 Small particle counts keep the file fast (about 30 s on one core).
 """
@@ -21,6 +22,7 @@ Small particle counts keep the file fast (about 30 s on one core).
 from __future__ import annotations
 
 import copy
+import ctypes
 import gc
 import hashlib
 import json
@@ -902,21 +904,59 @@ def test_no_memory_growth_quick():
     assert len(env.core.trails) <= 101  # the per-episode trail is bounded by the episode
 
 
+class _MallInfo2(ctypes.Structure):
+    """glibc's ``struct mallinfo2`` (``man 3 mallinfo2``)."""
+
+    _fields_ = [(name, ctypes.c_size_t) for name in (
+        "arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks", "fsmblks", "uordblks", "fordblks", "keepcost"
+    )]  # fmt: skip
+
+
+def _malloc_bytes() -> int:
+    """Bytes the C heap has handed out and not got back (glibc's ``mallinfo2``: in-use chunks
+    plus mmapped ones). numpy's array data and numba's allocations come from it; Python's
+    small objects do not (the tracemalloc test and the GC count cover those)."""
+    libc = ctypes.CDLL(None)
+    if not hasattr(libc, "mallinfo2"):
+        pytest.skip("needs glibc's mallinfo2 (Linux, glibc >= 2.33)")
+    libc.mallinfo2.restype = _MallInfo2
+    info = libc.mallinfo2()
+    return info.uordblks + info.hblkhd
+
+
+def test_the_c_heap_count_sees_a_leak_of_a_few_bytes():
+    """The instrument of the test below: 20,000 unfreed 8-byte ``malloc`` calls (what a leak
+    of 8 bytes a step would leave after its 20,000 steps) show as more than its 128 kB bound."""
+    libc = ctypes.CDLL(None)
+    libc.malloc.restype, libc.malloc.argtypes = ctypes.c_void_p, [ctypes.c_size_t]
+    libc.free.argtypes = [ctypes.c_void_p]
+    before = _malloc_bytes()
+    blocks = [libc.malloc(8) for _ in range(20_000)]
+    try:
+        assert _malloc_bytes() - before > 128 * 1024
+    finally:
+        for b in blocks:
+            libc.free(b)
+
+
 @pytest.mark.slow
-def test_no_memory_growth_1e5_steps():
-    """1e5 random steps of SLASS-v0 K = 2 with small particle counts: the resident set
-    grows by less than 5 MB after the warm-up (allocator noise), the Python objects not at
-    all. About 2 min on one core."""
+def test_no_native_memory_growth():
+    """2e4 random steps of SLASS-v0 K = 2 with small particle counts, after a 3000-step
+    warm-up: the C heap (numpy's arrays, numba's kernels) grows by less than 128 kB (a leak
+    of 8 bytes a step would show; measured here: under 10 kB), the resident set by less than
+    5 MB (allocator noise), the Python objects not at all. About 30 s on one core."""
     env = gym_env(2, num_robot_particles=8, num_source_particles=8, max_cycles=500)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
-    _random_steps(env, rng, 5000)
+    _random_steps(env, rng, 3000)
     gc.collect()
-    rss0, objs0 = _rss_bytes(), len(gc.get_objects())
-    rss = []
-    for _ in range(19):
-        _random_steps(env, rng, 5000)
+    heap0, rss0, objs0 = _malloc_bytes(), _rss_bytes(), len(gc.get_objects())
+    heap, rss = [], []
+    for _ in range(8):
+        _random_steps(env, rng, 2500)
         gc.collect()
+        heap.append(_malloc_bytes() - heap0)
         rss.append(_rss_bytes() - rss0)
+    assert max(heap) < 128 * 1024, heap
     assert max(rss) < 5 * 2**20, [round(r / 2**20, 2) for r in rss]
     assert len(gc.get_objects()) - objs0 < 500
