@@ -55,7 +55,7 @@ def first_decision_seconds(empty_cache: bool) -> float:
         if empty_cache:
             env["NUMBA_CACHE_DIR"] = cache
         out = subprocess.run(
-            [sys.executable, "-c", _FIRST_DECISION], env=env, capture_output=True, text=True, check=True
+            [sys.executable, "-c", _FIRST_DECISION], env=env, capture_output=True, text=True, check=True, timeout=900
         )
     return float(out.stdout.strip().splitlines()[-1])
 

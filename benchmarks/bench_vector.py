@@ -124,7 +124,7 @@ def first_call_seconds() -> tuple[float, float]:
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache}
         out = [float(subprocess.run([sys.executable, "-c", _FIRST_CALL], env=env, capture_output=True, text=True,
-                                    check=True).stdout.split()[-1]) for _ in range(2)]  # fmt: skip
+                                    check=True, timeout=900).stdout.split()[-1]) for _ in range(2)]  # fmt: skip
     return out[0], out[1]
 
 

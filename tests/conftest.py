@@ -2,12 +2,24 @@
 
 from __future__ import annotations
 
+import fcntl
 import warnings
 
 import pytest
 
 #: The headless human-mode warning (no display here): expected, once per process.
 NO_DISPLAY = r"render_mode='human': matplotlib backend .* cannot open a window"
+
+
+@pytest.fixture
+def one_ray_cluster_at_a_time(tmp_path_factory):
+    """Waits for, then holds, a lock that the run's pytest-xdist workers share (a file in
+    the run's temp folder), so that two tests never start a Ray cluster each at once: on 2
+    cores two clusters and their workers beside another test would starve the tests' waits."""
+    with open(tmp_path_factory.getbasetemp().parent / "ray-cluster.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        yield
+        fcntl.flock(lock, fcntl.LOCK_UN)
 
 
 @pytest.fixture

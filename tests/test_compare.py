@@ -173,6 +173,7 @@ def test_bad_arguments_exit_2_with_usage(bad, tmp_path, capsys):
 
 
 @pytest.mark.slow
+@pytest.mark.usefixtures("one_ray_cluster_at_a_time")
 def test_ray_backend_gives_the_same_results(tmp_path):
     pytest.importorskip("ray", reason="Ray is an optional extra (pip install 'slass[ray]'); CI installs it")
     args = ["--policies", "flocking", "--robots", "1,2", "--trials", "2", "--cycles", "30", "--no-progress"]

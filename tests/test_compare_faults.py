@@ -218,7 +218,9 @@ def test_sigkill_of_the_sweep_leaves_no_orphaned_workers(tmp_path):
         assert trial_files(out) == []
         os.kill(proc.pid, signal.SIGKILL)  # the sweep alone, not its process group
         proc.wait()
-        wait_for(lambda: not any(alive(w) for w in workers), timeout=3, what="the orphaned workers to exit")
+        # they poll their parent every 0.5 s; 6 s leaves room for a loaded machine, and is
+        # still well short of the trial a worker that did not watch would finish first
+        wait_for(lambda: not any(alive(w) for w in workers), timeout=6, what="the orphaned workers to exit")
     finally:
         for w in workers:
             if alive(w):
@@ -228,6 +230,7 @@ def test_sigkill_of_the_sweep_leaves_no_orphaned_workers(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.usefixtures("one_ray_cluster_at_a_time")
 def test_ray_worker_sigkilled_mid_trial_is_retried(tmp_path, reference):
     pytest.importorskip("ray", reason="Ray is an optional extra (pip install 'slass[ray]')")
     out = tmp_path / "out"
@@ -251,7 +254,7 @@ def test_a_trial_whose_worker_keeps_dying_is_recorded_failed_after_bounded_attem
     from experiments.pool import run_pool
     from experiments.trials import TrialSpec, trial_seed
 
-    spec = TrialSpec("random", 3, 0, trial_seed(0, 0), 500)  # ~7 s: the kills land mid-trial
+    spec = TrialSpec("random", 3, 0, trial_seed(0, 0), 500)  # ~2 s: the kills land mid-trial
     killed: list[int] = []
 
     def killer():

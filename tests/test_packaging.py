@@ -39,7 +39,8 @@ def test_bench_quick_runs_every_benchmark():
     for marker in ("steps/s", "Monte Carlo options", "ratio", "MI / learned", "batched"):
         assert marker in res.stdout, marker
     # --quick leaves out the fresh-process compile timings (test below), and says so
-    assert "compile timings are left out" in res.stdout and "cold cache" not in res.stdout
+    assert "compile timings are left out" in res.stdout
+    assert "cold cache" not in res.stdout and "First MI decision" not in res.stdout
 
 
 @pytest.mark.slow

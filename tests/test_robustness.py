@@ -13,8 +13,8 @@ The issue "Robustness: bad input, numerical faults, determinism, and long runs" 
    another ``PYTHONHASHSEED``), after pickling mid-episode and continuing in the other
    process, and for the scripted policies through :func:`policies.run_episode`.
 4. Long runs: no memory growth (a tracemalloc check of the Python heap; 2e4 steps of the
-   C heap, ``malloc``'s own count, behind ``@pytest.mark.slow``; 1e5 steps in
-   ``benchmarks/bench_memory.py``).
+   C heap, glibc's own count, in a fresh process behind ``@pytest.mark.slow``; 1e5 steps
+   in ``benchmarks/bench_memory.py``).
 
 Small particle counts keep the file fast (about 30 s on one core).
 """
@@ -912,51 +912,88 @@ class _MallInfo2(ctypes.Structure):
     )]  # fmt: skip
 
 
+try:
+    _LIBC = ctypes.CDLL(None)  # the process's own symbols: libc's among them
+except OSError:  # pragma: no cover - not a POSIX process
+    _LIBC = None
+#: glibc >= 2.33 (Linux): the C heap can be counted
+HAS_MALLINFO2 = _LIBC is not None and hasattr(_LIBC, "mallinfo2")
+if HAS_MALLINFO2:
+    _LIBC.mallinfo2.restype = _MallInfo2
+    _LIBC.malloc.restype, _LIBC.malloc.argtypes = ctypes.c_void_p, [ctypes.c_size_t]
+    _LIBC.free.argtypes = [ctypes.c_void_p]
+
+
 def _malloc_bytes() -> int:
     """Bytes the C heap has handed out and not got back (glibc's ``mallinfo2``: in-use chunks
-    plus mmapped ones). numpy's array data and numba's allocations come from it; Python's
-    small objects do not (the tracemalloc test and the GC count cover those)."""
-    libc = ctypes.CDLL(None)
-    if not hasattr(libc, "mallinfo2"):
-        pytest.skip("needs glibc's mallinfo2 (Linux, glibc >= 2.33)")
-    libc.mallinfo2.restype = _MallInfo2
-    info = libc.mallinfo2()
+    plus mmapped ones, over every arena). numpy's array data and numba's runtime allocations
+    come from it; Python's small objects do not (the tracemalloc test and the GC count
+    cover those)."""
+    info = _LIBC.mallinfo2()
     return info.uordblks + info.hblkhd
 
 
-def test_the_c_heap_count_sees_a_leak_of_a_few_bytes():
-    """The instrument of the test below: 20,000 unfreed 8-byte ``malloc`` calls (what a leak
-    of 8 bytes a step would leave after its 20,000 steps) show as more than its 128 kB bound."""
-    libc = ctypes.CDLL(None)
-    libc.malloc.restype, libc.malloc.argtypes = ctypes.c_void_p, [ctypes.c_size_t]
-    libc.free.argtypes = [ctypes.c_void_p]
+#: the C heap may grow by less than this over the 2e4 steps below: 6.5 bytes a step
+HEAP_BOUND = 128 * 1024
+
+
+@pytest.mark.skipif(not HAS_MALLINFO2, reason="needs glibc's mallinfo2 (Linux, glibc >= 2.33)")
+def test_the_c_heap_count_sees_one_small_leak_a_step():
+    """The instrument of the test below: 20,000 unfreed 1-byte ``malloc`` calls (one small
+    leak a step for its 20,000 steps) count at least 24 bytes each, beyond its bound (the
+    pointers' storage is made before the count starts)."""
+    n = 20_000
+    blocks = (ctypes.c_void_p * n)()
     before = _malloc_bytes()
-    blocks = [libc.malloc(8) for _ in range(20_000)]
     try:
-        assert _malloc_bytes() - before > 128 * 1024
+        for i in range(n):
+            blocks[i] = _LIBC.malloc(1)
+        grown = _malloc_bytes() - before
     finally:
-        for b in blocks:
-            libc.free(b)
+        for i in range(n):
+            _LIBC.free(blocks[i])
+    assert grown >= n * 24 > HEAP_BOUND, grown
 
 
-@pytest.mark.slow
-def test_no_native_memory_growth():
-    """2e4 random steps of SLASS-v0 K = 2 with small particle counts, after a 3000-step
-    warm-up: the C heap (numpy's arrays, numba's kernels) grows by less than 128 kB (a leak
-    of 8 bytes a step would show; measured here: under 10 kB), the resident set by less than
-    5 MB (allocator noise), the Python objects not at all. About 30 s on one core."""
+def heap_growth() -> dict:
+    """What :func:`test_no_native_memory_growth` checks, measured in the process that calls it:
+    SLASS-v0 K = 2, 8 x 8 particles, a 3000-step warm-up, then 8 samples 2500 random steps
+    apart of the C heap's and the resident set's growth (bytes; the heap's None without
+    mallinfo2) and the GC objects' at the end."""
     env = gym_env(2, num_robot_particles=8, num_source_particles=8, max_cycles=500)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     _random_steps(env, rng, 3000)
     gc.collect()
-    heap0, rss0, objs0 = _malloc_bytes(), _rss_bytes(), len(gc.get_objects())
+    heap0 = _malloc_bytes() if HAS_MALLINFO2 else None
+    rss0, objs0 = _rss_bytes(), len(gc.get_objects())
     heap, rss = [], []
     for _ in range(8):
         _random_steps(env, rng, 2500)
         gc.collect()
-        heap.append(_malloc_bytes() - heap0)
+        heap.append(_malloc_bytes() - heap0 if HAS_MALLINFO2 else None)
         rss.append(_rss_bytes() - rss0)
-    assert max(heap) < 128 * 1024, heap
-    assert max(rss) < 5 * 2**20, [round(r / 2**20, 2) for r in rss]
-    assert len(gc.get_objects()) - objs0 < 500
+    return {"heap": heap, "rss": rss, "objects": len(gc.get_objects()) - objs0}
+
+
+@pytest.mark.slow
+def test_no_native_memory_growth():
+    """2e4 random steps (:func:`heap_growth`, in a fresh interpreter, so that no other test's
+    allocations or allocator caches are in the count): the C heap (numpy's arrays, numba's
+    runtime) grows by less than :data:`HEAP_BOUND` (one leaked allocation a step would
+    show, however small, as would 6.5 bytes a step of growth; measured here: under 10 kB),
+    the resident set by less than 5 MB (allocator noise), the Python objects not at all.
+    About 30 s on one core."""
+    code = (
+        "import importlib.util, json\n"
+        f"spec = importlib.util.spec_from_file_location('robustness_heap', {str(THIS)!r})\n"
+        "m = importlib.util.module_from_spec(spec); spec.loader.exec_module(m)\n"
+        "print('GROWTH=' + json.dumps(m.heap_growth()))\n"
+    )
+    proc = subprocess.run([PY, "-c", code], capture_output=True, text=True, check=False, timeout=600, cwd=str(REPO))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    growth = json.loads([ln for ln in proc.stdout.splitlines() if ln.startswith("GROWTH=")][-1][len("GROWTH=") :])
+    assert max(growth["rss"]) < 5 * 2**20, [round(r / 2**20, 2) for r in growth["rss"]]
+    assert growth["objects"] < 500, growth["objects"]
+    if HAS_MALLINFO2:
+        assert max(growth["heap"]) < HEAP_BOUND, growth["heap"]
