@@ -17,9 +17,8 @@ def one_ray_cluster_at_a_time(tmp_path_factory):
     the run's temp folder), so that two tests never start a Ray cluster each at once: on 2
     cores two clusters and their workers beside another test would starve the tests' waits."""
     with open(tmp_path_factory.getbasetemp().parent / "ray-cluster.lock", "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
         yield
-        fcntl.flock(lock, fcntl.LOCK_UN)
 
 
 @pytest.fixture

@@ -782,6 +782,24 @@ def all_digests(pickle_dir: str | None = None) -> dict:
     return out
 
 
+def in_fresh_interpreter(function: str, *args: str, env: dict | None = None, timeout: float = 300):
+    """``function(*args)`` of this very file, run in a fresh interpreter (``env``: variables
+    added to this process's), its JSON result read back."""
+    code = (
+        "import importlib.util, json, sys\n"
+        f"spec = importlib.util.spec_from_file_location('robustness_sub', {str(THIS)!r})\n"
+        "m = importlib.util.module_from_spec(spec); spec.loader.exec_module(m)\n"
+        f"print('RESULT=' + json.dumps(m.{function}(*{list(args)!r})))\n"
+    )
+    proc = subprocess.run(
+        [PY, "-c", code], capture_output=True, text=True, check=False, timeout=timeout, cwd=str(REPO),
+        env={**os.environ, **(env or {})},
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT=")][-1]
+    return json.loads(line[len("RESULT=") :])
+
+
 @pytest.fixture(scope="module")
 def other_process(tmp_path_factory):
     """Digests computed in a fresh interpreter with another PYTHONHASHSEED, from this very
@@ -792,19 +810,7 @@ def other_process(tmp_path_factory):
         env = mid_episode_env(kind)
         (d / f"{kind}.pkl").write_bytes(pickle.dumps(env))
         originals[kind] = env
-    code = (
-        "import importlib.util, json, sys\n"
-        f"spec = importlib.util.spec_from_file_location('robustness_sub', {str(THIS)!r})\n"
-        "m = importlib.util.module_from_spec(spec); spec.loader.exec_module(m)\n"
-        f"print('DIGESTS=' + json.dumps(m.all_digests({str(d)!r})))\n"
-    )
-    env = {**os.environ, "PYTHONHASHSEED": "4242"}
-    proc = subprocess.run(
-        [PY, "-c", code], capture_output=True, text=True, check=False, timeout=300, cwd=str(REPO), env=env
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    line = [ln for ln in proc.stdout.splitlines() if ln.startswith("DIGESTS=")][-1]
-    return json.loads(line[len("DIGESTS=") :]), originals
+    return in_fresh_interpreter("all_digests", str(d), env={"PYTHONHASHSEED": "4242"}, timeout=300), originals
 
 
 @pytest.mark.parametrize(
@@ -984,16 +990,8 @@ def test_no_native_memory_growth():
     show, however small, as would 6.5 bytes a step of growth; measured here: under 10 kB),
     the resident set by less than 5 MB (allocator noise), the Python objects not at all.
     About 30 s on one core."""
-    code = (
-        "import importlib.util, json\n"
-        f"spec = importlib.util.spec_from_file_location('robustness_heap', {str(THIS)!r})\n"
-        "m = importlib.util.module_from_spec(spec); spec.loader.exec_module(m)\n"
-        "print('GROWTH=' + json.dumps(m.heap_growth()))\n"
-    )
-    proc = subprocess.run([PY, "-c", code], capture_output=True, text=True, check=False, timeout=600, cwd=str(REPO))
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    growth = json.loads([ln for ln in proc.stdout.splitlines() if ln.startswith("GROWTH=")][-1][len("GROWTH=") :])
+    growth = in_fresh_interpreter("heap_growth", timeout=600)
     assert max(growth["rss"]) < 5 * 2**20, [round(r / 2**20, 2) for r in growth["rss"]]
     assert growth["objects"] < 500, growth["objects"]
-    if HAS_MALLINFO2:
+    if HAS_MALLINFO2:  # without glibc's count (not Linux / glibc) the RSS and GC checks above still hold
         assert max(growth["heap"]) < HEAP_BOUND, growth["heap"]
