@@ -53,6 +53,21 @@ def agent_of(policy: str) -> tuple[str, int]:
     return policy, 0
 
 
+def named(group: str, robots: int) -> str:
+    """``group``, but ``learned`` (``slass compare --policies learned``, whose agent changes as
+    ``policies/models/recommended.json`` does) as ``learned=<model>``: the model recommended for
+    ``robots`` when the report runs, so a report says which agent its "learned" rows are (make
+    the report right after the comparison)."""
+    if group != "learned":
+        return group
+    from policies.sb3_policy import recommended_model
+
+    try:
+        return f"learned={recommended_model(robots)}"
+    except ValueError:  # no agent recommended for this K
+        return group
+
+
 def read_trials(results_csv: Path) -> list[dict]:
     """One dict per trial of a compare ``results.csv``."""
     trials: dict[tuple, dict] = {}
@@ -77,7 +92,7 @@ def summarise(trials: list[dict], setting: str) -> list[dict]:
     cells: dict[tuple, dict[int, list[dict]]] = defaultdict(lambda: defaultdict(list))
     for t in trials:
         group, seed = agent_of(t["policy"])
-        cells[(group, t["robots"])][seed].append(t)
+        cells[(named(group, t["robots"]), t["robots"])][seed].append(t)
     rows = []
     for (group, k), by_seed in sorted(cells.items(), key=lambda c: (c[0][1], c[0][0])):
         seeds = [by_seed[s] for s in sorted(by_seed)]
@@ -173,8 +188,7 @@ def plot_success_maps(trials: list[dict], out: Path, name: str) -> list[Path]:
 
     by_k: dict[int, dict[str, dict[int, list]]] = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
     for t in trials:
-        group, _ = agent_of(t["policy"])
-        by_k[t["robots"]][group][t["trial"]].append(t)
+        by_k[t["robots"]][named(agent_of(t["policy"])[0], t["robots"])][t["trial"]].append(t)
     written = []
     for k, groups in sorted(by_k.items()):
         names = sorted(groups)

@@ -118,15 +118,19 @@ def split_spec(spec: str, robots: int) -> tuple[str, str]:
 #: with MI's margin of 1 m; ``sb3:MODEL+project=M``: with a margin of M metres (the
 #: shipped agents' own margins are in ``policies/models/recommended.json``);
 #: ``sb3:MODEL+approach``: with approach slots near the source (``SB3Policy(approach=True)``,
-#: any team of two or more). Suffixes combine: ``sb3:MODEL+project+approach``.
+#: any team of two or more); ``sb3:MODEL+numpy``: the network on its NumPy path
+#: (``SB3Policy(kernel=False)``, the readable reference of the compiled kernel, whose actions
+#: agree with it to float32 rounding only: the evaluations made before the kernel replay
+#: bit for bit with it). Suffixes combine: ``sb3:MODEL+project+approach``.
 PROJECT_FLAG = "project"
 APPROACH_FLAG = "approach"
+NUMPY_FLAG = "numpy"
 PROJECT_OPTIONS = {"project": True, "separation_margin": 1.0}
-SB3_SUFFIXES = "'+project', '+project=M', '+approach'"
+SB3_SUFFIXES = "'+project', '+project=M', '+approach', '+numpy'"
 
 
 def _is_sb3_flag(flag: str) -> bool:
-    return flag in (PROJECT_FLAG, APPROACH_FLAG) or flag.startswith(PROJECT_FLAG + "=")
+    return flag in (PROJECT_FLAG, APPROACH_FLAG, NUMPY_FLAG) or flag.startswith(PROJECT_FLAG + "=")
 
 
 def split_sb3_option(option: str) -> tuple[str, str]:
@@ -146,7 +150,8 @@ def split_sb3_option(option: str) -> tuple[str, str]:
 
 def sb3_option(option: str) -> tuple[str, dict]:
     """(model, SB3Policy options) of an sb3 spec's option: ``MODEL`` with any of the suffixes
-    ``+project`` / ``+project=M`` (the projection, with margin M >= 0) and ``+approach``."""
+    ``+project`` / ``+project=M`` (the projection, with margin M >= 0), ``+approach`` and
+    ``+numpy`` (``kernel=False``)."""
     model, suffix = split_sb3_option(option)
     if not model:
         raise ValueError("policy spec 'sb3' needs a model: sb3:PATH_OR_NAME (e.g. sb3:ppo_K{K})")
@@ -154,13 +159,17 @@ def sb3_option(option: str) -> tuple[str, dict]:
     seen: set[str] = set()
     for part in suffix.split("+")[1:]:
         name, eq, value = part.partition("=")
-        if name not in (PROJECT_FLAG, APPROACH_FLAG) or (eq and (name != PROJECT_FLAG or not value)) or name in seen:
+        known = name in (PROJECT_FLAG, APPROACH_FLAG, NUMPY_FLAG)
+        if not known or (eq and (name != PROJECT_FLAG or not value)) or name in seen:
             raise ValueError(
                 f"policy spec sb3:{option}: the suffixes are {SB3_SUFFIXES}, each at most once; got '{suffix}'"
             )
         seen.add(name)
         if name == APPROACH_FLAG:
             options["approach"] = True
+            continue
+        if name == NUMPY_FLAG:
+            options["kernel"] = False
             continue
         options.update(PROJECT_OPTIONS)
         if eq:

@@ -140,3 +140,35 @@ def test_sb3_suffixes_combine_and_bad_ones_are_refused():
     for bad in ("m+approach+approach", "m+approach=1", "m+project+project=2", "m+approach+fast"):
         with pytest.raises(ValueError, match="suffix"):
             sb3_option(bad)
+
+
+def test_the_numpy_suffix_runs_the_network_on_its_numpy_path_and_replays_it():
+    """``sb3:MODEL+numpy``: ``kernel=False`` (the evaluations made before the compiled kernel),
+    a trial identity of its own, and the NumPy pass's actions, which the kernel's equal only to
+    float32 rounding."""
+    pytest.importorskip("torch")
+    from experiments.trials import make_policy, policy_identity, sb3_option
+    from policies import Decision
+    from slass_env import SLASSConfig
+    from slass_env.envs.gym_env import SLASSEnv
+
+    assert sb3_option("m+numpy") == ("m", {"kernel": False})
+    assert sb3_option("m+project+numpy") == ("m", {"project": True, "separation_margin": 1.0, "kernel": False})
+    for bad in ("m+numpy+numpy", "m+numpy=1"):
+        with pytest.raises(ValueError, match="suffix"):
+            sb3_option(bad)
+    numpy_path, kernel = make_policy("sb3:sac_K2+numpy", 2), make_policy("sb3:sac_K2", 2)
+    assert numpy_path.describe()["kernel"] is False and kernel.describe()["kernel"] is True
+    assert policy_identity("sb3:sac_K2+numpy", 2)[1] != policy_identity("sb3:sac_K2", 2)[1]
+    config = SLASSConfig.paper(2)
+    env = SLASSEnv(config=config)
+    obs, _ = env.reset(seed=3)
+    for policy in (numpy_path, kernel):
+        policy.reset(config, seed=3)
+    for _ in range(5):
+        d = Decision.from_env(env, obs)
+        reference = numpy_path._predict(np.asarray(d.observation, dtype=np.float32).reshape(1, -1)).reshape(2, 2)
+        a, b = numpy_path.act(d), kernel.act(d)
+        np.testing.assert_array_equal(a, np.asarray(reference, dtype=float))  # the NumPy pass itself
+        np.testing.assert_allclose(a, b, atol=1e-6)  # the kernel: the same to float32 rounding
+        obs, *_ = env.step(a.ravel())

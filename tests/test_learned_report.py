@@ -44,7 +44,7 @@ def test_bootstrap_refuses_bad_arguments():
 
 def test_report_groups_agents_by_run_and_seed(tmp_path):
     pytest.importorskip("torch")
-    from policies.sb3_policy import MODELS_DIR
+    from policies.sb3_policy import MODELS_DIR, recommended_model
     from slass_cli.main import main as slass
 
     runs = tmp_path / "runs"
@@ -59,13 +59,16 @@ def test_report_groups_agents_by_run_and_seed(tmp_path):
         (run / "metadata.json").write_text(json.dumps({"eval_history": history}))
         specs.append(f"sb3:{run / 'best_model.pt'}")
     out = tmp_path / "cmp"
-    code = slass(["compare", "--policies", ",".join(["flocking", *specs]), "--robots", "1", "--trials", "3",
+    code = slass(["compare", "--policies", ",".join(["flocking", "learned", *specs]), "--robots", "1", "--trials", "3",
                   "--cycles", "40", "--source", "random", "--out", str(out), "--no-progress"])  # fmt: skip
     assert code == 0
     assert learned_report.main(["--results", str(out), "--runs", str(runs), "--out", str(tmp_path / "rep")]) == 0
     rows = json.loads((tmp_path / "rep" / "report.json").read_text())["rows"]
     groups = {r["group"]: r for r in rows}
-    assert set(groups) == {"flocking", "sac_K1"}
+    # "learned" is named by the model recommended for K = 1 (recommended.json), so the report says which agent ran
+    learned = f"learned={recommended_model(1)}"
+    assert set(groups) == {"flocking", "sac_K1", learned}
+    assert groups[learned]["trials_per_seed"] == [3]
     assert groups["sac_K1"]["seeds"] == [0, 1] and groups["sac_K1"]["trials_per_seed"] == [3, 3]
     assert groups["flocking"]["seeds"] == [0]
     point, low, high = groups["sac_K1"]["success_rate"]
@@ -76,7 +79,7 @@ def test_report_groups_agents_by_run_and_seed(tmp_path):
     # a folder given twice: its trials replace themselves (a rerun folder replaces an older one's trials)
     assert learned_report.main(["--results", str(out), str(out), "--out", str(tmp_path / "rep2")]) == 0
     rows = json.loads((tmp_path / "rep2" / "report.json").read_text())["rows"]
-    assert {r["group"]: r["trials_per_seed"] for r in rows} == {"flocking": [3], "sac_K1": [3, 3]}
+    assert {r["group"]: r["trials_per_seed"] for r in rows} == {"flocking": [3], "sac_K1": [3, 3], learned: [3]}
 
 
 def test_report_refuses_a_folder_that_is_not_a_compare_output(tmp_path, capsys):
@@ -104,3 +107,12 @@ def test_recovery_sweep_table_pools_a_run_group_over_its_seeds():
     assert "| ppo_x_K1 | off | 2 | 6 | 67 % |" in md and "| ppo_x_K1 | on | 2 | 6 | 67 % |" in md
     assert "| mi | off | 3 |" not in md.split("pooled")[1]  # one policy is not pooled
     assert "pooled" not in table(rows, ["mi", a, shipped])  # one run seed (and its shipped copy)
+
+
+def test_a_learned_group_is_named_by_its_recommended_model_and_others_are_kept():
+    from policies.sb3_policy import recommended_agent
+
+    assert learned_report.named("learned", 2) == "learned=" + recommended_agent(2)["model"]
+    assert learned_report.named("learned+project", 2) == "learned+project"  # an explicit option: a group of its own
+    assert learned_report.named("sac_K1", 1) == "sac_K1"
+    assert learned_report.named("learned", 99) == "learned"  # no agent recommended for K = 99
