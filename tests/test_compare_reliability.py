@@ -216,7 +216,8 @@ def test_an_unusable_out_is_refused_before_any_trial(where, tmp_path, capsys, re
     assert code == 2 and "usage: slass compare" in err
     last = err.splitlines()[-1]
     assert "--out" in last and needle in last
-    assert (tmp_path / "f").read_text() == "a file\n" if where != "read_only" else True
+    if where != "read_only":  # the file in the way is left as it was
+        assert (tmp_path / "f").read_text() == "a file\n"
 
 
 # ------------------------------------------------------------------ 8. contradicting options

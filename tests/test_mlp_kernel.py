@@ -357,6 +357,7 @@ class _Counting:
 
 
 def test_a_decisions_estimates_are_its_beliefs_read_once_and_only_when_needed():
+    pytest.importorskip("stable_baselines3")  # the learned agent at the end
     from dataclasses import replace
 
     from policies import Decision, make

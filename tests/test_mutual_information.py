@@ -8,7 +8,6 @@ model of eq. 1) on realistic beliefs at the paper's particle counts.
 from __future__ import annotations
 
 import math
-import time
 import tracemalloc
 
 import numpy as np
@@ -409,16 +408,12 @@ def test_range_model_is_one_value_object():
 # --------------------------------------------------------------------------- cost
 
 
-def test_cost_at_k3_paper_counts():
+def test_memory_at_k3_paper_counts():
+    """The paper's K = 3 counts (300 x 300) stay within 50 MB of Python allocations; the time of
+    an evaluation is a benchmark figure (``benchmarks/bench_mi.py``), not a test."""
     belief = make_belief("broad", "close", 3, 300, 300, seed=47)
-    mutual_information_and_gradient(*belief)
-    times = []
-    for _ in range(5):
-        t0 = time.perf_counter()
-        mutual_information_and_gradient(*belief)
-        times.append(time.perf_counter() - t0)
-    # target ~5-15 ms on this machine; the bound is loose because the machine is shared
-    assert min(times) < 0.05
+    value, grad = mutual_information_and_gradient(*belief)
+    assert np.isfinite(value) and np.all(np.isfinite(grad))
     tracemalloc.start()
     try:
         mutual_information_and_gradient(*belief)

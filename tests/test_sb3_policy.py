@@ -10,6 +10,7 @@ import json
 import pickle
 import shutil
 import zipfile
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -227,27 +228,56 @@ def test_slass_run_with_a_shipped_model(tmp_path):
     assert rc == 2
 
 
-def test_projection_option_keeps_planned_separation(tmp_path):
+class _Robots:
+    """A belief that puts the robot estimates where the test wants them (the network reads
+    the observation only, so its directions do not depend on them; the projection reads them)."""
+
+    def __init__(self, positions):
+        self.positions = positions
+
+    def robot_estimate(self):
+        return self.positions.copy(), np.zeros((len(self.positions), 2, 2))
+
+    def source_estimate(self):
+        return np.array([100.0, 100.0]), np.eye(2)
+
+
+def test_projection_option_keeps_planned_separation():
+    """Two robots placed d_min + margin + 0.2 m apart along their relative heading: the raw
+    directions plan them closer than d_min + margin, the projected ones keep it (eq. 12)."""
     model = untrained("central", TINY)
-    policy = SB3Policy(model=model, project=True)
-    assert policy.describe()["project"] is True
+    raw, policy = SB3Policy(model=model), SB3Policy(model=model, project=True)
+    assert policy.describe()["project"] is True and raw.describe()["project"] is False
+    need = TINY.d_min + policy.separation_margin
     env = SLASSEnv(config=TINY)
     obs, _ = env.reset(seed=1)
-    policy.reset(TINY, seed=0)
-    for _ in range(10):
+    checked = 0
+    for cycle in range(10):
         d = Decision(
             observation=obs,
             agent_observations=tuple(env.core.agent_observations()),
             belief=env.belief,
             stopped=np.array(env.stopped),
-            cycle=0,
+            cycle=cycle,
             config=TINY,
         )
-        a = policy.act(d)
-        robots, _ = env.belief.robot_estimate()
-        planned = robots + a * TINY.step_length
-        assert not policy.last_feasible or np.linalg.norm(planned[0] - planned[1]) >= TINY.d_min + 0.5 - 1e-9
-        obs, *_ = env.step(a.reshape(-1))
+        units = raw.act(d) / np.linalg.norm(raw.act(d), axis=1, keepdims=True)
+        closing = units[0] - units[1]  # robot 0's motion relative to robot 1
+        obs, *_ = env.step(raw.act(d).reshape(-1))
+        if np.linalg.norm(closing) < 0.3:
+            continue  # near-parallel headings: no placement makes them close in on each other
+        positions = np.array([[50.0, 50.0], [50.0, 50.0]])
+        positions[1] += (need + 0.2) * closing / np.linalg.norm(closing)
+        placed = replace(d, belief=_Robots(positions))
+        planned_raw = positions + TINY.step_length * units
+        assert np.linalg.norm(planned_raw[0] - planned_raw[1]) < need  # the raw plan breaks d_min + margin
+        a = policy.act(placed)
+        planned = positions + TINY.step_length * a
+        assert policy.last_feasible
+        assert np.linalg.norm(planned[0] - planned[1]) >= need - 1e-9
+        np.testing.assert_allclose(np.linalg.norm(a, axis=1), 1.0)  # unit actions: the robots still move
+        checked += 1
+    assert checked >= 3  # the premise held on enough cycles for the check to mean something
     with pytest.raises(ValueError):
         SB3Policy(model=model, separation_margin=-1)
 

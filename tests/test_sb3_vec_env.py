@@ -119,4 +119,8 @@ def test_agents_view_matches_the_pettingzoo_env_and_trains():
             p_obs, _ = par.reset()
             np.testing.assert_array_equal(obs[k : 2 * k], np.stack([p_obs[a] for a in par.possible_agents]))
     model = PPO("MlpPolicy", VecMonitor(venv), n_steps=32, batch_size=64, n_epochs=1, seed=0, device="cpu")
+    before = {name: w.detach().clone() for name, w in model.policy.state_dict().items()}
     model.learn(128)
+    assert model.num_timesteps >= 128  # 32 steps x 4 agent rows a rollout
+    after = model.policy.state_dict()
+    assert any(not np.array_equal(before[name].numpy(), after[name].numpy()) for name in before)  # it learned

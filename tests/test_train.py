@@ -88,6 +88,12 @@ def test_same_seed_same_weights(module, tmp_path):
     a = module.train(tiny_args(module, tmp_path / "a", seed=7))["model"]
     b = module.train(tiny_args(module, tmp_path / "b", seed=7))["model"]
     assert same_params(params(a), params(b))
+    # and training did something: the same seed trained for another number of updates has other
+    # weights (PPO: one step past a rollout of every env, so a second rollout and update; SAC:
+    # stopped at learning_starts, before any gradient step)
+    steps = 100 if module is sac_central else a.n_steps * a.n_envs + 1
+    other = module.train(tiny_args(module, tmp_path / "c", seed=7, total_timesteps=steps))["model"]
+    assert not same_params(params(a), params(other))
 
 
 def test_different_seed_different_weights(tmp_path):
