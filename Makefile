@@ -1,7 +1,7 @@
 # make demo     : install into .venv (created when missing) and run the main job
 # make test     : install into .venv; lint (ruff check + format check), then the test suite
 #                 (the import-layer check tests/test_layers.py included), slow tests deselected;
-#                 pytest-xdist runs the tests on every core (-n auto)
+#                 pytest-xdist runs the tests on every core (-n auto); -rs lists every skip and its reason
 # make test-slow: the slow tests only (CI runs make test, then make test-slow)
 # make lint     : ruff check and ruff format --check
 # make bench    : print the filter / controller / env speed figures
@@ -28,10 +28,10 @@ lint: $(STAMP)
 	$(BIN)/ruff format --check .
 
 test: lint
-	$(BIN)/python -m pytest -q -n auto --dist worksteal
+	$(BIN)/python -m pytest -q -rs -n auto --dist worksteal
 
 test-slow: $(STAMP)
-	$(BIN)/python -m pytest -q -m slow -n auto --dist worksteal
+	$(BIN)/python -m pytest -q -rs -m slow -n auto --dist worksteal
 
 bench: $(STAMP)
 	$(BIN)/slass bench
