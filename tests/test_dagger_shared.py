@@ -206,8 +206,38 @@ def test_the_shipped_shared_imitation_agent_has_its_record_and_reaches_the_sourc
         }
     policy = make("learned", num_robots=4)
     assert policy.route == "shared" and policy.approach and policy.project
-    rec = run_episode(SLASSConfig.paper(3).replace(num_robots=4, robot_starts=None), policy, seed=1)
-    assert rec.success and min(rec.min_separation[1:]) > 0.0
+    # every decision as the env receives it, with the estimates and stop flags it was made on
+    # (run_episode resets the policy after an untimed first decision: a reset starts the log)
+    decisions, act, reset = [], policy.act, policy.reset
+
+    def logged_act(d):
+        out = np.asarray(act(d), dtype=float)
+        decisions.append((np.array(d.robot_estimate[0], dtype=float), np.array(d.stopped, dtype=bool), out))
+        return out
+
+    def logged_reset(*args, **kwargs):
+        decisions.clear()
+        return reset(*args, **kwargs)
+
+    policy.act, policy.reset = logged_act, logged_reset
+    config = SLASSConfig.paper(3).replace(num_robots=4, robot_starts=None)
+    rec = run_episode(config, policy, seed=1)
+    assert rec.success and len(decisions) == rec.cycles
+    # what the d_min projection (eq. 12) guarantees: every pair of *planned* positions (the
+    # robots' estimates plus step_length times the unit-or-zero actions; stopped robots stay)
+    # at least d_min apart, every cycle. Recomputed here from the actions, not only the
+    # policy's own flag; 1e-9 m of slack for controls / step_length * step_length's rounding.
+    # The true separation is not bounded per episode: it is the planned one less the
+    # localisation errors (here up to 4.5 m: the robots truly come within 1.45 m on 12
+    # cycles), and README's figure for this agent at K = 4 (1.03 cycles < d_min per trial,
+    # paper source) is a mean over 300 trials, not a bound on one.
+    assert all(rec.planned_feasible)
+    k1, k2 = np.triu_indices(4, 1)
+    for estimates, stopped, actions in decisions:
+        norms = np.linalg.norm(actions, axis=1)
+        assert np.all((np.abs(norms - 1.0) < 1e-12) | (norms == 0.0)) and not np.any(norms[stopped])
+        planned = estimates + config.step_length * actions
+        assert np.min(np.hypot(*(planned[k1] - planned[k2]).T)) >= config.d_min - 1e-9
 
 
 def test_the_campaigns_shared_imitation_runs_are_the_shipped_agents():

@@ -15,6 +15,7 @@ from slass_env.belief.likelihood import RobustLikelihood, accumulate_range_logli
 from slass_env.belief.resampling import systematic_resample, systematic_resample_rows
 from slass_env.model import RangeModel
 from slass_env.model.bitgen import Generators, address, pcg64_inline_ok, stream_address
+from slass_env.model.geometry import pair_indices
 
 RTOL = 1e-12
 
@@ -166,6 +167,72 @@ def test_moments_equal_twins():
     twins.robot_moments(pts, log_wr, got[2], got[3])
     np.testing.assert_allclose(got[0], got[2], rtol=1e-12)
     np.testing.assert_allclose(got[1], got[3], rtol=1e-10)
+
+
+@pytest.mark.parametrize("k", [1, 2, 3, 5])
+def test_gate_bounds_equal_twin_exactly(k):
+    """The outlier gate's farthest-corner and pair distances against the twin's plain maxima,
+    bit for bit: the same libm hypot and the same ``sqrt(dx * dx + dy * dy)`` (no FMA
+    contraction in either), so the kernel's shortlist of near-largest squared distances
+    must pick exactly the twin's maximum. Particles inside and far outside the area, and
+    near-ties (one particle plus offsets of a few ulp) where the shortlist decides."""
+    rng = np.random.default_rng(100 + k)
+    k1, k2 = pair_indices(k)
+    area = (0.0, 0.0, 150.0, 150.0)
+    for n_env, m_r in [(1, 1), (1, 2), (3, 3), (2, 7), (4, 64), (2, 501)]:
+        robots = rng.uniform(-30, 180, (n_env, m_r, k, 2))
+        robots[0, :, 0] = robots[0, 0, 0] * (1 + rng.integers(-4, 5, (m_r, 2)) * 2.0**-52)  # near-ties
+        if n_env > 1:
+            robots[1] *= 1e3  # far outside the area
+        r_src, r_rr = np.full((n_env, k), np.nan), np.full((n_env, len(k1)), np.nan)
+        t_src, t_rr = np.full((n_env, k), np.nan), np.full((n_env, len(k1)), np.nan)
+        kernels.gate_bounds(robots, k1, k2, *area, r_src, r_rr)
+        twins.gate_bounds(robots, k1, k2, *area, t_src, t_rr)
+        np.testing.assert_array_equal(r_src, t_src)
+        np.testing.assert_array_equal(r_rr, t_rr)
+        assert np.all(r_src >= np.hypot(150.0, 150.0) / 2) and np.all(r_rr >= 0.0)  # written, and plausible
+        if k > 1:  # the pair half holds distances between distinct particle clouds
+            assert np.all(r_rr > 0.0)
+
+
+@pytest.mark.parametrize("k", [1, 2, 3, 5])
+@pytest.mark.parametrize("layout", ["rbpf", "two_stage"])
+@pytest.mark.parametrize("sigma_s", [0.3, 0.0])
+def test_predict_batch_equals_twin_and_draws_what_numpy_draws(k, layout, sigma_s):
+    """The batched prediction against its twin on generators of the same seeds, bit for bit:
+    only the envs listed move (in their order, one listed twice moves twice), each drawing
+    from its own generator as numpy does and leaving it where numpy leaves it (both the
+    inline PCG64 path and the function-pointer one); no source draws with ``sigma_s = 0``;
+    the source blocks as the filters pass them (RBPF: a transposed view of the store)."""
+    rng = np.random.default_rng(200 + k)
+    n_env, m_r, r, s = 5, 2 + 3 * k, 4, 6
+    robots = rng.uniform(0, 150, (n_env, m_r, k, 2))
+    store = rng.uniform(0, 150, (2, n_env, r, s) if layout == "rbpf" else (n_env, r, s, 2))
+    controls = rng.uniform(-1, 1, (n_env, k, 2))
+    moving = rng.choice([0.0, 0.5, 1.0], (n_env, k))
+    envs = np.array([3, 0, 4, 3], dtype=np.intp)
+    kinds = [np.random.PCG64, np.random.MT19937, np.random.PCG64, np.random.Philox, np.random.PCG64DXSM]
+    table = Generators([np.random.Generator(b(10 * k + e)) for e, b in enumerate(kinds)])
+    same = [np.random.Generator(b(10 * k + e)) for e, b in enumerate(kinds)]
+    r1, s1, r2, s2 = robots.copy(), store.copy(), robots.copy(), store.copy()
+
+    def blocks(x):
+        return x.transpose(1, 0, 2, 3) if layout == "rbpf" else x
+
+    kernels.predict_batch(table, envs, r1, controls, moving, 0.2, blocks(s1), sigma_s)
+    twins.predict_batch(same, envs, r2, controls, moving, 0.2, blocks(s2), sigma_s)
+    np.testing.assert_array_equal(r1, r2)
+    np.testing.assert_array_equal(s1, s2)
+    for g, h in zip(table, same, strict=True):  # left at the same states
+        np.testing.assert_array_equal(g.integers(0, 2**63, 3), h.integers(0, 2**63, 3))
+    still = [1, 2]  # not listed: untouched
+    np.testing.assert_array_equal(r1[still], robots[still])
+    np.testing.assert_array_equal(blocks(s1)[still], blocks(store)[still])
+    moved = robots[0] + controls[0]  # env 0 once: the control plus noise only where a robot moves
+    np.testing.assert_array_equal(r1[0][:, moving[0] == 0], moved[:, moving[0] == 0])
+    if np.any(moving[0]):
+        assert not np.array_equal(r1[0][:, moving[0] > 0], moved[:, moving[0] > 0])
+    assert np.array_equal(blocks(s1)[0], blocks(store)[0]) == (sigma_s == 0)
 
 
 @pytest.mark.parametrize("layout", ["rbpf", "two_stage"])

@@ -82,6 +82,111 @@ def test_report_groups_agents_by_run_and_seed(tmp_path):
     assert {r["group"]: r["trials_per_seed"] for r in rows} == {"flocking": [3], "sac_K1": [3, 3], learned: [3]}
 
 
+#: A hand-made compare output (K = 2, max_cycles 6): per policy, its trials as (success, the source
+#: error of every cycle, the min separation of every cycle). A success's cycles to finish is its
+#: number of cycles, a failure's max_cycles (as ``slass compare`` writes them).
+INF = float("inf")
+HAND_MADE = {
+    "sb3:runs/v2/ppo_K2_s0/best_model.pt": [  # seed 0: three successes
+        (1, [30, 12, 2.0], [INF, 3.0, 5.0]),
+        (1, [40, 20, 8, 1.0], [INF, 2.0, 3.5, 6.0]),
+        (1, [35, 15, 9, 4, 0.5], [INF, 6, 7, 8, 9]),
+    ],
+    "sb3:runs/v2/ppo_K2_s1/best_model.pt": [  # seed 1: one success in five
+        (1, [25, 3.0], [INF, 1.0]),
+        (0, [50, 45, 40, 35, 30, 20], [INF, 5, 5, 5, 5, 5]),
+        (0, [45, 30, 20, 10, 8, 6], [INF, 3, 3, 3, 5, 5]),
+        (0, [60, 50, 40, 30, 20, 11], [INF, 4.0, 4.0, 5, 5, 5]),  # exactly d_min is not closer than d_min
+        (0, [70, 60, 55, 50, 40, 30], [INF, 1, 1, 1, 1, 1]),
+    ],
+    "mi": [
+        (1, [28, 10, 1.5], [INF, 2, 2]),
+        (1, [33, 14, 6, 2.5], [INF, 5, 3.9, 5]),
+        (0, [40, 35, 30, 25, 20, 15], [INF, 5, 5, 5, 5, 0.5]),
+        (1, [26, 4.0], [INF, 6]),
+    ],
+}
+
+
+def write_hand_made_compare_output(folder) -> None:
+    """``results.csv`` (one row per trial and cycle, the real columns) and the ``summary.json``
+    that ``learned_report.main`` requires of a finished compare output (only its meta's source setting is read)."""
+    import csv
+
+    from experiments.storage import columns_for
+
+    folder.mkdir()
+    with open(folder / "results.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=columns_for(2))
+        w.writeheader()
+        for policy, trials in HAND_MADE.items():
+            for trial, (success, errors, seps) in enumerate(trials):
+                n = len(errors)
+                for cycle, (error, sep) in enumerate(zip(errors, seps, strict=True)):
+                    w.writerow(
+                        {
+                            "policy": policy, "robots": 2, "trial": trial, "seed": 1000 + trial, "max_cycles": 6,
+                            "trial_id": f"{trial:016x}", "source_x": 100.0 + trial, "source_y": 50.0, "cycle": cycle,
+                            "source_error": error, "min_separation": sep, "decision_ms": 2.0 * (cycle + 1),
+                            "planned_feasible": 1, "done": int(bool(success) and cycle == n - 1), "success": success,
+                            "cycles_to_finish": n if success else 6, "trial_wall_s": 0.1, "trial_cpu_s": 0.1,
+                            "distance_0": 90.0, "x_0": 10.0, "y_0": 10.0, "distance_1": 80.0, "x_1": 20.0, "y_1": 10.0,
+                        }
+                    )  # fmt: skip
+    summary = {"meta": {"source_setting": "paper", "cells": [[policy, 2] for policy in HAND_MADE]}, "cells": []}
+    (folder / "summary.json").write_text(json.dumps(summary))
+
+
+def iqm_by_hand(values) -> float:
+    """The mean of the middle half: drop the lowest and the highest floor(n / 4) values."""
+    x = sorted(values)
+    cut = len(x) // 4
+    return float(np.mean(x[cut : len(x) - cut]))
+
+
+def test_report_numbers_pool_the_seeds_trials(tmp_path):
+    """The report's point estimates, from values written by hand. How ``learned_report`` defines them:
+    a trial's success, cycles to finish and final error are those of its last row in results.csv
+    (the last cycle); its close count is the number of its cycles with a finite min_separation < d_min
+    (4 m, strictly); a group's point estimate is the statistic over the trials of all its training
+    seeds pooled (concatenated, not a mean of per-seed statistics): the mean for success and close
+    cycles, the IQM for cycles to finish (of the successes only) and for final error."""
+    write_hand_made_compare_output(tmp_path / "cmp")
+    assert learned_report.main(["--results", str(tmp_path / "cmp"), "--out", str(tmp_path / "rep")]) == 0
+    rows = {r["group"]: r for r in json.loads((tmp_path / "rep" / "report.json").read_text())["rows"]}
+    assert set(rows) == {"ppo_K2", "mi"}
+    groups = {"ppo_K2": [p for p in HAND_MADE if p.startswith("sb3:")], "mi": ["mi"]}
+    expected = {}
+    for group, policies in groups.items():
+        trials = [t for p in policies for t in HAND_MADE[p]]  # the seeds pooled
+        expected[group] = {
+            "success_rate": np.mean([ok for ok, _, _ in trials]),
+            "cycles_to_finish_iqm": iqm_by_hand([len(errors) for ok, errors, _ in trials if ok]),
+            "final_error_iqm_m": iqm_by_hand([errors[-1] for _, errors, _ in trials]),
+            "close_cycles_per_trial": np.mean([sum(s < 4.0 for s in seps) for _, _, seps in trials]),
+            "decision_ms": np.mean([np.mean([2.0 * (c + 1) for c in range(len(errors))]) for _, errors, _ in trials]),
+        }
+    # by hand: ppo_K2 4 of 8 succeed (seed 0 alone: 3 of 3); cycles of the successes 2 [3 4] 5 -> 3.5 (seed 0
+    # alone: 4); final errors 0.5 1 [2 3 6 11] 20 30 -> 5.5 (the first cycles': 42.5); close cycles
+    # 1+2+0 + 1+0+3+0+5 = 12 in 8 trials (with >= d_min: 18). mi: 3 of 4; cycles 2 3 4 -> 3; errors 1.5 [2.5 4] 15
+    by_hand = {
+        "ppo_K2": {"success_rate": 0.5, "cycles_to_finish_iqm": 3.5, "final_error_iqm_m": 5.5,
+                   "close_cycles_per_trial": 1.5},
+        "mi": {"success_rate": 0.75, "cycles_to_finish_iqm": 3.0, "final_error_iqm_m": 3.25,
+               "close_cycles_per_trial": 1.0},
+    }  # fmt: skip
+    for group, stats in by_hand.items():
+        assert {k: expected[group][k] for k in stats} == pytest.approx(stats)
+    assert rows["ppo_K2"]["seeds"] == [0, 1] and rows["ppo_K2"]["trials_per_seed"] == [3, 5]
+    assert rows["ppo_K2"]["per_seed_success"] == pytest.approx([1.0, 0.2])
+    for group, stats in expected.items():
+        assert rows[group]["setting"] == "paper" and rows[group]["robots"] == 2
+        for field, value in stats.items():
+            point, low, high = rows[group][field]
+            assert point == pytest.approx(value), (group, field)
+            assert low <= point <= high, (group, field)
+
+
 def test_report_refuses_a_folder_that_is_not_a_compare_output(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         learned_report.main(["--results", str(tmp_path), "--out", str(tmp_path / "rep")])

@@ -15,6 +15,8 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
+import torch  # noqa: E402
+from stable_baselines3.common.save_util import load_from_zip_file  # noqa: E402
 from test_train import params, same_params, tiny_args  # noqa: E402
 
 from train import ppo_central, sac_central  # noqa: E402
@@ -22,9 +24,28 @@ from train.envs import train_config  # noqa: E402
 from train.resume import restore  # noqa: E402
 
 
+def assert_same_optimiser_state(live: dict, saved: dict, name: str) -> None:
+    """``live`` (an optimiser's ``state_dict()``) equals the checkpoint's ``saved`` one exactly: the
+    param_groups' hyperparameters and every per-parameter state tensor; ``saved`` is not empty
+    (the optimiser has stepped, so a restore that dropped it leaves a fresh, empty state)."""
+    assert saved["state"] and all(float(s["step"]) > 0 for s in saved["state"].values()), name
+    assert live["param_groups"] == saved["param_groups"], name
+    assert live["state"].keys() == saved["state"].keys(), name
+    for i, want in saved["state"].items():
+        got = live["state"][i]
+        assert got.keys() == want.keys(), (name, i)
+        for key, value in want.items():
+            if isinstance(value, torch.Tensor):
+                assert got[key].dtype == value.dtype and torch.equal(got[key], value), (name, i, key)
+            else:
+                assert got[key] == value, (name, i, key)
+
+
 @pytest.mark.parametrize("module", [sac_central, ppo_central])
 def test_resume_continues_the_checkpointed_weights_optimiser_and_history(module, tmp_path):
-    first = tiny_args(module, tmp_path, run_name="run", checkpoint_freq=64, eval_freq=64, num_envs=4)
+    # PPO: 64-step rollouts (16 per env), so that the last checkpoint (128 steps) follows an update: optimiser state
+    over = {"n_steps": 16} if module is ppo_central else {}
+    first = tiny_args(module, tmp_path, run_name="run", checkpoint_freq=64, eval_freq=64, num_envs=4, **over)
     a = module.train(first)["model"]
     state = json.loads((tmp_path / "run" / "checkpoints" / "state.json").read_text())
     assert 0 < state["timesteps"] <= a.num_timesteps and state["eval"]["history"]
@@ -35,12 +56,23 @@ def test_resume_continues_the_checkpointed_weights_optimiser_and_history(module,
     ckpt = module.make_model(first, fresh.get_env())
     ckpt.set_parameters(str(tmp_path / "run" / "checkpoints" / state["model"]))
     assert same_params(params(fresh), params(ckpt))
+    # and its optimisers' state (Adam's moments and step counts, the learning rates), as the zip holds it
+    saved = load_from_zip_file(str(tmp_path / "run" / "checkpoints" / state["model"]))[1]
+    if module is sac_central:
+        optimisers = {
+            "actor.optimizer": fresh.actor.optimizer,
+            "critic.optimizer": fresh.critic.optimizer,
+            "ent_coef_optimizer": fresh.ent_coef_optimizer,
+        }
+    else:
+        optimisers = {"policy.optimizer": fresh.policy.optimizer}
+    assert set(optimisers) == {k for k in saved if k != "policy"}  # every optimiser the checkpoint holds
+    for name, optimiser in optimisers.items():
+        assert_same_optimiser_state(optimiser.state_dict(), saved[name], name)
     if module is sac_central:
         # every transition but the step being taken (SB3 stores it after the callbacks)
         stored = fresh.replay_buffer.size() * first.num_envs
         assert state["timesteps"] - first.num_envs <= stored <= state["timesteps"]
-        from stable_baselines3.common.save_util import load_from_zip_file
-
         saved = load_from_zip_file(str(tmp_path / "run" / "checkpoints" / state["model"]))[2]["log_ent_coef"]
         assert float(fresh.log_ent_coef.detach()) == float(saved.detach()) != 0.0  # the tuned entropy coefficient too
     more = dataclasses.replace(first, total_timesteps=3 * a.num_timesteps, resume=True)
