@@ -27,6 +27,11 @@ def test_bootstrap_ci_reflects_the_spread_between_seeds():
     assert lo1 <= p1 <= hi1 and lo2 <= p2 <= hi2
     assert hi2 - lo2 > 3 * (hi1 - lo1)  # seeds that disagree make a wide interval
     assert p2 == pytest.approx(2 / 3)
+    # the level: seeds (0s, 1s, 1s) resample to a mean of 0, 1/3, 2/3, 1 with probabilities
+    # 1/27, 6/27, 12/27, 8/27 (a constant seed is its own trial resample), so the 95 % CI's tails
+    # (2.5 % each) are 0 and 1, and the 80 % CI's lower tail (10 %) is 1/3
+    assert seed_trial_bootstrap(disagreeing, mean)[1:] == (0.0, 1.0)
+    assert seed_trial_bootstrap(disagreeing, mean, confidence=0.8)[1:] == pytest.approx((1 / 3, 1.0))
     values = [rng.normal(size=50) for _ in range(3)]
     assert seed_trial_bootstrap(values, seed=1) == seed_trial_bootstrap(values, seed=1)  # seeded
     assert seed_trial_bootstrap(values, seed=1) != seed_trial_bootstrap(values, seed=2)
