@@ -136,7 +136,12 @@ def test_a_shared_run_evaluates_every_team_size_and_its_agent_runs_any_k(tmp_pat
         config = policy.episode_config(SLASSConfig(num_robots=k, num_robot_particles=20, num_source_particles=20))
         env = SLASSEnv(config=config)
         obs, _ = env.reset(seed=0)
-        assert policy.act(Decision.from_env(env, obs)).shape == (k, 2)
+        d = Decision.from_env(env, obs)
+        assert policy.act(d).shape == (k, 2)
+        # each robot's row is the one network on that robot's own observation (without the projection)
+        raw = SB3Policy(model=str(out["model_path"]))
+        rows = [raw._predict(np.asarray(o, dtype=np.float32).reshape(1, -1)).reshape(2) for o in d.agent_observations]
+        np.testing.assert_allclose(raw.act(d), np.array(rows, dtype=float), rtol=0, atol=1e-6)
     assert meta["policy_options"]["K >= 2"] == imitation.learner_options("shared", 2)
     # a resume with other team sizes is refused, naming the flag; so is the central script on these rounds
     with pytest.raises(ValueError, match="--team-sizes"):
