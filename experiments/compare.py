@@ -29,7 +29,7 @@ from slass_env.argtypes import int_at_least, source_arg
 from .grid import PAPER_CELLS, describe_source, parse_policies, parse_robots, trial_specs
 from .lock import SweepLock, SweepLocked
 from .storage import TrialStore
-from .trials import TrialSpec
+from .trials import SB3_SUFFIXES, TrialSpec
 
 DEFAULTS = {"policies": "mi,flocking,two-stage", "robots": "1,2,3", "trials": 100, "cycles": 500}
 QUICK_TRIALS = 5
@@ -45,8 +45,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--policies",
         default=None,
-        help="comma-separated policy specs: mi, flocking, two-stage, random, sb3:MODEL "
-        f"(MODEL may contain {{K}}, e.g. sb3:ppo_K{{K}}) (default: {DEFAULTS['policies']})",
+        help="comma-separated policy specs: mi, flocking, two-stage, random, learned (the agent "
+        "recommended for each K), sb3:MODEL (MODEL may contain {K}, e.g. sb3:ppo_K{K}; suffixes "
+        f"{SB3_SUFFIXES}) (default: {DEFAULTS['policies']})",
     )
     p.add_argument(
         "--robots", default=None, help=f"comma-separated numbers of robots K (default: {DEFAULTS['robots']})"
