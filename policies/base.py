@@ -50,6 +50,23 @@ class Decision:
     cycle: int
     config: SLASSConfig
 
+    def __post_init__(self) -> None:
+        """``stopped`` must be K flags (bool, or 0 / 1) for the config's K robots: an int array
+        taken as flags would make ``~stopped`` true for a stopped robot (``~1 == -2``) and move it."""
+        if not isinstance(self.config, SLASSConfig):
+            raise ValueError(f"config must be a SLASSConfig, got {type(self.config).__name__}")
+        stopped, k = self.stopped, self.config.num_robots
+        if stopped.__class__ is np.ndarray and stopped.dtype == np.bool_ and stopped.shape == (k,):
+            return  # the env's own flags (Decision.from_env): nothing to convert
+        flags = np.asarray(stopped)
+        if flags.shape != (k,):
+            raise ValueError(f"stopped must be {k} flags, one per robot (config.num_robots), got shape {flags.shape}")
+        if flags.dtype != np.bool_:
+            if flags.dtype.kind not in "biuf" or not np.all((flags == 0) | (flags == 1)):
+                raise ValueError(f"stopped must be bool flags (or 0 / 1), got {stopped!r}")
+            flags = flags.astype(bool)
+        object.__setattr__(self, "stopped", flags)
+
     @cached_property
     def robot_estimate(self) -> tuple[np.ndarray, np.ndarray]:
         """The belief's robot estimate (mean (K, 2), cov (K, 2, 2)), read once."""

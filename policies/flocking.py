@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .base import Decision, Policy
+from .options import real_option
 from .projection import feasible_directions
 
 
@@ -21,9 +22,7 @@ class FlockingPolicy(Policy):
     requires_belief = "rbpf"
 
     def __init__(self, separation_margin: float = 1.0) -> None:
-        if not separation_margin >= 0:
-            raise ValueError(f"separation_margin must be >= 0, got {separation_margin!r}")
-        self.separation_margin = float(separation_margin)
+        self.separation_margin = real_option("separation_margin", separation_margin, 0.0)
         self.last_feasible = True
 
     def describe(self) -> dict:

@@ -15,6 +15,7 @@ from .base import Decision, Policy
 from .mi_ascent import quasi_newton_ascent
 from .mi_decentralised import DecentralisedState, decide_decentralised
 from .mutual_information import MutualInformationObjective, check_mc_options
+from .options import integer_option, real_option
 from .projection import feasible_directions
 
 
@@ -86,18 +87,10 @@ class MIGradientPolicy(Policy):
         toward_start: bool = False,
         **mc_options: Any,
     ) -> None:
-        if int(iterations) < 0:
-            raise ValueError(f"iterations must be >= 0, got {iterations!r}")
-        if not step_angle > 0:
-            raise ValueError(f"step_angle must be > 0, got {step_angle!r}")
-        if not separation_margin >= 0:
-            raise ValueError(f"separation_margin must be >= 0, got {separation_margin!r}")
-        self.iterations = int(iterations)
-        self.step_angle = float(step_angle)
-        if not angle_tolerance >= 0:
-            raise ValueError(f"angle_tolerance must be >= 0, got {angle_tolerance!r}")
-        self.separation_margin = float(separation_margin)
-        self.angle_tolerance = float(angle_tolerance)
+        self.iterations = integer_option("iterations", iterations, 0)
+        self.step_angle = real_option("step_angle", step_angle, 0.0, strict=True)
+        self.separation_margin = real_option("separation_margin", separation_margin, 0.0)
+        self.angle_tolerance = real_option("angle_tolerance", angle_tolerance, 0.0)
         if not isinstance(toward_start, (bool, np.bool_)):
             raise ValueError(f"toward_start must be a bool, got {toward_start!r}")
         self.toward_start = bool(toward_start)

@@ -69,7 +69,7 @@ def make(name: str, **options: Any) -> Policy:
     Unknown names raise ``ValueError`` listing the known ones; unknown options raise
     ``ValueError`` naming them.
     """
-    if name not in _REGISTRY:
+    if not isinstance(name, str) or name not in _REGISTRY:
         raise ValueError(f"unknown policy {name!r}; available: {available()}")
     try:
         return _REGISTRY[name](**options)

@@ -40,6 +40,7 @@ from slass_env.model.config import SLASSConfig
 from .approach import approach_directions, near_the_zone
 from .base import Decision, Policy
 from .mlp_kernel import PackedMLP, central_decision, central_directions, shared_decision, shared_directions
+from .options import real_option
 from .projection import feasible_directions
 from .sb3_format import UNTRUSTED_ZIP, load_agent, load_zip, read_metadata, save_agent
 
@@ -330,9 +331,7 @@ class SB3Policy(Policy):
 
     @separation_margin.setter
     def separation_margin(self, value: float) -> None:
-        if not value >= 0:
-            raise ValueError(f"separation_margin must be >= 0, got {value!r}")
-        self._separation_margin, self._plan = float(value), None
+        self._separation_margin, self._plan = real_option("separation_margin", value, 0.0), None
 
     @property
     def approach(self) -> bool:

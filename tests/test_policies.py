@@ -39,6 +39,38 @@ def test_bad_policy_options_are_value_errors():
         make("mi", iterations=-1)
     with pytest.raises(ValueError, match="bad options"):
         make("flocking", speed=3)
+    # never rounded, a bool never a number, a string never compared, a non-finite never taken
+    for option, value in [("iterations", 2.5), ("iterations", True), ("iterations", "3"), ("step_angle", np.inf),
+                          ("step_angle", 0.0), ("separation_margin", "1"), ("angle_tolerance", np.nan)]:  # fmt: skip
+        with pytest.raises(ValueError, match=option):
+            make("mi", **{option: value})
+    with pytest.raises(ValueError, match="separation_margin"):
+        make("flocking", separation_margin=True)
+    assert make("mi", iterations=np.int64(3)).iterations == 3 and make("mi", iterations=4.0).iterations == 4
+    with pytest.raises(ValueError, match="available"):
+        make(["mi"])  # not a name
+
+
+def test_a_decisions_stopped_flags_are_k_bools():
+    """0 / 1 flags become bools (an int 1 under ``~`` is -2, true: the stopped robot would move);
+    other values and other lengths are refused, naming ``stopped``."""
+    from dataclasses import replace
+
+    cfg = SLASSConfig.paper(2)
+    env = SLASSEnv(config=cfg)
+    obs, _ = env.reset(seed=0)
+    d = Decision.from_env(env, obs)
+    assert d.stopped.dtype == bool
+    as_ints = replace(d, stopped=np.array([0, 1]))
+    assert as_ints.stopped.dtype == bool and as_ints.stopped.tolist() == [False, True]
+    for name in ("mi", "flocking", "random"):
+        a = make(name).act(as_ints)
+        assert np.all(a[1] == 0.0) and np.any(a[0] != 0.0)  # the stopped robot stays, the other moves
+    for bad in (np.array([0, 2]), np.array([True]), np.array([True, False, True]), ["a", "b"]):
+        with pytest.raises(ValueError, match="stopped"):
+            replace(d, stopped=bad)
+    with pytest.raises(ValueError, match="config"):
+        replace(d, config={"num_robots": 2})
 
 
 # ---------------------------------------------------------------- projection

@@ -898,3 +898,24 @@ def test_memory_k3_paper(cls):
     log, truth, src = simulate(cfg, seed=0, n_cycles=3)
     peak = memory_peak(cls, cfg, log)
     assert peak < 100, f"peak {peak:.1f} MB"
+
+
+@pytest.mark.parametrize("cls", FILTERS)
+def test_weights_set_by_hand_must_be_normalised_log_weights_and_radius_a_distance(cls):
+    """Weights that do not sum to one would bias every estimate silently: refused, state unchanged."""
+    f, _, _ = warmed_up(small_config(2, 20, 20), cls=cls)
+    m_r, sets = f.log_robot_weights.shape[0], f.log_source_weights.shape
+    before = snapshot(f)
+    for bad in (np.zeros(m_r), np.full(m_r, np.nan), np.full(m_r, np.inf), np.zeros(m_r + 1), ["a"] * m_r):
+        with pytest.raises(ValueError, match="log_robot_weights"):
+            f.log_robot_weights = bad
+    with pytest.raises(ValueError, match="log_source_weights"):
+        f.log_source_weights = np.zeros(sets)
+    assert_same_state(before, snapshot(f))
+    one = np.full(m_r, -np.inf)
+    one[3] = 0.0  # all the weight on particle 3 (-inf: a zero weight)
+    f.log_robot_weights = one
+    np.testing.assert_array_equal(f.robot_estimate()[0], f.robot_particles[3])
+    for radius in (-1.0, np.nan, np.inf):
+        with pytest.raises(ValueError, match="radius"):
+            f.stop_probability(radius)

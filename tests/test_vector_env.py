@@ -13,6 +13,7 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import slass_env
+from slass_env import SLASSConfig
 from slass_env.envs.vector_env import SLASSVectorEnv
 
 SMALL = dict(num_robot_particles=12, num_source_particles=10, max_cycles=14)
@@ -323,3 +324,22 @@ def test_filter_info_is_the_health_record():
         "last_gated"
     ]
     assert info["filter"] == env.unwrapped.belief.health.as_dict()
+
+
+def test_bad_reset_arguments_are_value_errors_and_a_mistyped_option_warns():
+    """As the single env: a mistyped option key warns (it would be ignored); a ``reset_mask``
+    inside a per-env entry, a seed that is not an integer and options that are not a dict or a
+    list are refused, naming them; a config that is not a ``SLASSConfig`` is refused."""
+    cfg = SLASSConfig(num_robots=2, num_robot_particles=10, num_source_particles=10)
+    v = SLASSVectorEnv(3, config=cfg)
+    with pytest.warns(UserWarning, match="source_positon"):
+        v.reset(seed=0, options={"source_positon": (50.0, 50.0)})
+    for bad, needle in [(dict(seed=1.5), "seed"), (dict(seed=True), "seed"), (dict(options=5), "options"),
+                        (dict(options=[{"reset_mask": [True, False, False]}, None, None]), "reset_mask")]:  # fmt: skip
+        with pytest.raises(ValueError, match=needle):
+            v.reset(**bad)
+    assert v.reset(seed=np.int64(3))[0].shape == (3, v.single_observation_space.shape[0])
+    with pytest.raises(ValueError, match="config"):
+        SLASSVectorEnv(2, config={"num_robots": 2})
+    with pytest.raises(ValueError, match="config"):  # the single env, the same
+        slass_env.SLASSEnv(config={"num_robots": 2})

@@ -67,6 +67,25 @@ class Belief(Protocol):
     def stop_probability(self, radius: float | None = None) -> np.ndarray: ...
 
 
+def normalised_log_weights(name: str, value: ArrayLike, shape: tuple) -> np.ndarray:
+    """``value`` as log weights of ``shape`` whose last axis is normalised (its log-sum-exp 0,
+    to 1e-9), none NaN or +inf (-inf is a zero weight); else ``ValueError`` naming ``name``:
+    weights set by hand that do not sum to one would bias every estimate silently."""
+    w = np.asarray(value)
+    if w.dtype == object or w.dtype.kind not in "iuf":
+        raise ValueError(f"{name} must be a real numeric array of shape {shape}, got dtype {w.dtype}")
+    if w.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {w.shape}")
+    w = w.astype(float)
+    if np.isnan(w).any() or np.isposinf(w).any():
+        raise ValueError(f"{name} must be log weights (no NaN or +inf)")
+    top = w.max(axis=-1, keepdims=True)
+    total = np.log(np.sum(np.exp(w - top), axis=-1)) + top[..., 0]
+    if not np.all(np.abs(total) <= 1e-9):
+        raise ValueError(f"{name} must be normalised (the weights along the last axis sum to 1); log-sums {total}")
+    return w
+
+
 def readonly(a: np.ndarray) -> np.ndarray:
     """A read-only view of ``a``."""
     v = a.view()
@@ -147,7 +166,9 @@ class ParticleBelief:
 
     @log_robot_weights.setter
     def log_robot_weights(self, value: ArrayLike) -> None:
-        self._batch.log_robot_weights[self._i] = value
+        self._batch.log_robot_weights[self._i] = normalised_log_weights(
+            "log_robot_weights", value, self._batch.log_robot_weights.shape[1:]
+        )
         self._batch._estimates = {}
 
     @property
@@ -157,7 +178,9 @@ class ParticleBelief:
 
     @log_source_weights.setter
     def log_source_weights(self, value: ArrayLike) -> None:
-        self._batch.log_source_weights[self._i] = value
+        self._batch.log_source_weights[self._i] = normalised_log_weights(
+            "log_source_weights", value, self._batch.log_source_weights.shape[1:]
+        )
         self._batch._estimates = {}
 
     robot_weights = property(lambda self: np.exp(self.log_robot_weights), doc="normalised w^(i), (M_r,)")

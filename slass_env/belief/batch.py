@@ -386,6 +386,8 @@ class BatchedParticleBelief(ABC):
         when P_k >= ``stop_confidence``.
         """
         r = float(self.config.stop_radius if radius is None else radius)
+        if not (np.isfinite(r) and r >= 0):
+            raise ValueError(f"radius must be a finite distance >= 0 (m), got {radius!r}")
 
         def compute():
             sx, sy, log_set_w, log_ws = self._source_moment_inputs()

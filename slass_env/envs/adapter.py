@@ -21,6 +21,8 @@ class CoreAdapter:
         modes = self.metadata["render_modes"]
         if render_mode is not None and render_mode not in modes:
             raise ValueError(f"render_mode must be one of {modes} or None, got {render_mode!r}")
+        if config is not None and not isinstance(config, SLASSConfig):
+            raise ValueError(f"config must be a SLASSConfig (or its fields as keywords), got {type(config).__name__}")
         self.config = config if config is not None else SLASSConfig.from_kwargs(**config_fields)
         self.render_mode = render_mode
         self.core = SLASSCore(self.config)

@@ -188,7 +188,7 @@ class SLASSParallelEnv(CoreAdapter, ParallelEnv):
     def _check_actions(self, actions: object) -> np.ndarray:
         if not isinstance(actions, dict):
             raise ValueError(f"actions must be a dict agent -> (2,) direction, got {type(actions).__name__}")
-        unknown = sorted(set(actions) - set(self.possible_agents))
+        unknown = sorted(set(actions) - set(self.possible_agents), key=repr)  # keys of any type sort
         if unknown:
             raise ValueError(f"unknown agent(s) in actions: {unknown}; agents are {self.possible_agents}")
         directions = np.zeros((self.config.num_robots, 2))

@@ -145,6 +145,8 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
             mode = AutoresetMode(autoreset_mode)
         except ValueError:
             raise ValueError(f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}") from None
+        if config is not None and not isinstance(config, SLASSConfig):
+            raise ValueError(f"config must be a SLASSConfig (or its fields as keywords), got {type(config).__name__}")
         self.config = config if config is not None else SLASSConfig.from_kwargs(**config_fields)
         self.core = BatchedCore(self.config, num_envs)
         self.num_envs = self.core.num_envs
@@ -184,7 +186,7 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
         seeds = self._seeds(seed)
         envs, per_env = self._reset_options(options)
         opts = [self._hook(i, seeds[i], per_env[j]) for j, i in enumerate(envs)]
-        check_env_options(self.config, opts, envs)
+        check_env_options(self.config, opts, envs, warn=True)
         if len(envs) < n and self.core.world is None:
             raise RuntimeError("call reset() without a reset_mask first")
         for i in envs:
@@ -261,10 +263,12 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
             seeds = [None] * n
         elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
             seeds = [int(seed) + i for i in range(n)]
-        else:
+        elif isinstance(seed, (list, tuple, np.ndarray)):
             seeds = list(seed)
             if len(seeds) != n:
                 raise ValueError(f"seed: a list of seeds must have num_envs={n} entries, got {len(seeds)}")
+        else:
+            raise ValueError(f"seed must be an integer >= 0, a list of num_envs={n} of them (or None), got {seed!r}")
         for i, s in enumerate(seeds):
             if s is not None and (isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0):
                 raise ValueError(f"seed of env {i} must be an integer >= 0 or None, got {s!r}")
@@ -283,9 +287,13 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
                 raise ValueError(f"options['reset_mask'] must be an ({n},) bool array with a True, got {mask!r}")
             envs = [int(i) for i in np.flatnonzero(mask)]
             return envs, [opts or None] * len(envs)
+        if not isinstance(options, (list, tuple)):
+            raise ValueError(f"options must be a dict or a list of num_envs={n} dicts (or None), got {options!r}")
         per_env = list(options)
         if len(per_env) != n or not all(o is None or isinstance(o, dict) for o in per_env):
             raise ValueError(f"options must be a dict or a list of num_envs={n} dicts (or None), got {options!r}")
+        if any(o is not None and "reset_mask" in o for o in per_env):
+            raise ValueError("options: 'reset_mask' goes in one options dict for the batch, not in a per-env entry")
         return list(range(n)), per_env
 
     def _hook(self, i: int, seed: int | None, options: dict | None) -> dict | None:

@@ -20,6 +20,7 @@ errors, the filter and the scenario their own child streams: exactly the single 
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -30,6 +31,7 @@ from ..belief.health import COUNTS as HEALTH_COUNTS
 from ..belief.registry import batched_belief_class
 from ..model.config import SLASSConfig
 from ..model.episode import check_options, draw_scenario
+from ..model.scenario import OPTION_NAMES
 from ..model.world import BatchedWorld
 from .observation import ObservationBuilder
 
@@ -45,13 +47,20 @@ class BatchedOutcome:
     truncated: np.ndarray
 
 
-def check_env_options(config: SLASSConfig, options: Sequence[dict | None], envs: Sequence[int]) -> None:
-    """``ValueError`` naming the env and the option for the first bad one of ``options[j]`` (env ``envs[j]``)."""
+def check_env_options(
+    config: SLASSConfig, options: Sequence[dict | None], envs: Sequence[int], *, warn: bool = False
+) -> None:
+    """``ValueError`` naming the env and the option for the first bad one of ``options[j]`` (env
+    ``envs[j]``); ``warn``: warn once about unknown keys (a mistyped option would be ignored), as
+    the single env's reset does."""
     for n, opts in zip(envs, options):
         try:
             check_options(config, opts)
         except ValueError as e:
             raise ValueError(f"env {n}: {e}") from None
+    unknown = sorted({key for opts in options if opts for key in opts} - set(OPTION_NAMES))
+    if warn and unknown:
+        warnings.warn(f"ignoring unknown reset option(s) {unknown}; SLASS reads {list(OPTION_NAMES)}", stacklevel=3)
 
 
 class BatchedCore:
