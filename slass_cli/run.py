@@ -47,6 +47,8 @@ def cmd_run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     if args.policy != "sb3" and args.model:
         parser.error("--model goes with --policy sb3")
     options = {"model": args.model} if args.policy == "sb3" else {}
+    if args.policy == "learned":
+        options = {"num_robots": args.robots}  # the agent recommended for this K
     try:
         overrides = {} if args.cycles is None else {"max_cycles": args.cycles}
         if args.source is not None:

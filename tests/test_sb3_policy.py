@@ -25,6 +25,7 @@ from policies.sb3_policy import (  # noqa: E402
     MODELS_DIR,
     SB3Policy,
     convert_zip,
+    recommended_agent,
     resolve_model_path,
     shipped_models,
 )
@@ -226,6 +227,15 @@ def test_slass_run_with_a_shipped_model(tmp_path):
     except SystemExit as e:
         rc = e.code
     assert rc == 2
+    # --policy learned: the agent recommended for --robots (a K without one is a usage error)
+    out = tmp_path / "learned"
+    rc = main(["run", "--policy", "learned", "--robots", "2", "--cycles", "20", "--out", str(out), "--no-progress"])
+    assert rc == 0
+    described = json.loads((out / "summary.json").read_text())["policy"]
+    assert Path(described["path"]).stem == recommended_agent(2)["model"]
+    with pytest.raises(SystemExit) as e:
+        main(["run", "--policy", "learned", "--robots", "9", "--out", str(tmp_path / "nine"), "--no-progress"])
+    assert e.value.code == 2 and not (tmp_path / "nine").exists()
 
 
 class _Robots:
