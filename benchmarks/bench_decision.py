@@ -26,6 +26,7 @@ import numpy as np
 
 from policies import Decision, make
 from slass_env import SLASSConfig
+from slass_env.argtypes import int_at_least
 from slass_env.envs.gym_env import SLASSEnv
 
 #: One MI decision at K = 3, run by a fresh interpreter (compiles or loads every MI kernel).
@@ -107,7 +108,7 @@ def measure(policy_name: str, k: int, cycles: int, seed: int = 0) -> dict:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="bench_decision", description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="fewer cycles")
-    p.add_argument("--cycles", type=int, default=None, help="cycles per measurement (default 60, quick 15)")
+    p.add_argument("--cycles", type=int_at_least(1), default=None, help="cycles per measurement (default 60, quick 15)")
     p.add_argument("--no-compile", action="store_true", help="skip the two fresh-process measurements")
     args = p.parse_args(argv)
     cycles = args.cycles or (15 if args.quick else 60)

@@ -27,6 +27,7 @@ import tracemalloc
 import numpy as np
 
 from slass_env import RBPF, SLASSConfig, TwoStageFilter, World
+from slass_env.argtypes import int_at_least
 from slass_env.belief.reference import ReferenceRBPF
 
 PAPER_K = (1, 2, 3)
@@ -114,8 +115,12 @@ def env_steps_per_second(k: int, n_steps: int, seed: int = 0) -> tuple[float, in
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="bench_filter", description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="fewer cycles and repetitions (a few seconds)")
-    p.add_argument("--cycles", type=int, default=None, help="cycles of the simulated episode (default 60, quick 15)")
-    p.add_argument("--repeats", type=int, default=None, help="timed repetitions per filter (default 3, quick 1)")
+    p.add_argument(
+        "--cycles", type=int_at_least(1), default=None, help="cycles of the simulated episode (default 60, quick 15)"
+    )
+    p.add_argument(
+        "--repeats", type=int_at_least(1), default=None, help="timed repetitions per filter (default 3, quick 1)"
+    )
     p.add_argument("--env-steps", type=int, default=None, help="environment steps per K (default 300, quick 50)")
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)

@@ -25,6 +25,7 @@ import numpy as np
 from policies import Decision, make
 from policies.sb3_policy import recommended_agent
 from slass_env import SLASSConfig
+from slass_env.argtypes import int_at_least
 from slass_env.envs.gym_env import SLASSEnv
 
 #: The issue's goal: a learned decision at least this many times cheaper than MI's.
@@ -66,7 +67,9 @@ def measure(k: int, cycles: int, block: int = 10, seed: int = 0) -> dict:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="bench_learned", description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="fewer cycles")
-    p.add_argument("--cycles", type=int, default=None, help="decisions per policy and K (default 120, quick 30)")
+    p.add_argument(
+        "--cycles", type=int_at_least(1), default=None, help="decisions per policy and K (default 120, quick 30)"
+    )
     args = p.parse_args(argv)
     cycles = args.cycles or (30 if args.quick else 120)
     try:

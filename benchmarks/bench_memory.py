@@ -33,6 +33,7 @@ from collections.abc import Callable
 import numpy as np
 
 from slass_env import SLASSConfig
+from slass_env.argtypes import int_at_least
 
 MB = 2.0**20
 
@@ -78,7 +79,7 @@ def make_stepper(kind: str, config: SLASSConfig, seed: int) -> Callable[[], None
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="bench_memory", description=__doc__.split("\n\n")[0])
-    p.add_argument("--steps", type=int, default=None, help="env steps (default 100000, quick 10000)")
+    p.add_argument("--steps", type=int_at_least(1), default=None, help="env steps (default 100000, quick 10000)")
     p.add_argument("--interval", type=int, default=None, help="steps between samples (default 10000, quick 1000)")
     p.add_argument("--robots", type=int, default=2, help="K (default 2)")
     p.add_argument("--particles", type=int, default=8, help="M_r = M_s of the filter (default 8)")

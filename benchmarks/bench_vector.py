@@ -36,6 +36,7 @@ from threadpoolctl import threadpool_limits
 
 import slass_env  # noqa: F401  (registers SLASS-v0)
 from slass_env import RBPF, SLASSConfig
+from slass_env.argtypes import int_at_least
 from slass_env.belief.reference import ReferenceRBPF
 
 from .bench_filter import simulate_episode, time_filter
@@ -155,8 +156,8 @@ def mpe2_steps_per_second(steps: int) -> float | None:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m benchmarks.bench_vector", description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="fewer steps and repeats, N up to 64")
-    p.add_argument("--steps", type=int, default=None, help="steps per timed block")
-    p.add_argument("--repeats", type=int, default=None, help="timed blocks per env kind")
+    p.add_argument("--steps", type=int_at_least(1), default=None, help="steps per timed block")
+    p.add_argument("--repeats", type=int_at_least(1), default=None, help="timed blocks per env kind")
     p.add_argument("--no-compile", action="store_true", help="skip the two fresh-process compile measurements")
     args = p.parse_args(argv)
     steps = args.steps or (5 if args.quick else 40)

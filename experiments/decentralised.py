@@ -22,7 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .sweep_log import load_rows, run_logged
+from slass_env.argtypes import int_at_least
+
+from .sweep_log import in_trial_order, load_rows, output_dir, run_logged
 from .sweep_report import success_and_time_figure, success_text
 from .trials import trial_seed
 
@@ -118,9 +120,11 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robots", default="2,3,5,10", help="comma-separated team sizes")
     ap.add_argument("--modes", default=",".join(MODES), help=f"comma-separated modes of {list(MODES)}")
-    ap.add_argument("--trials", type=int, default=20)
+    ap.add_argument("--trials", type=int_at_least(1), default=20)
     ap.add_argument("--out", default="results/decentralised")
-    ap.add_argument("--workers", type=int, default=1, help="worker processes (2 at most on a shared machine)")
+    ap.add_argument(
+        "--workers", type=int_at_least(1), default=1, help="worker processes (2 at most on a shared machine)"
+    )
     ap.add_argument("--base-seed", type=int, default=0)
     args = ap.parse_args(argv)
     try:
@@ -133,8 +137,7 @@ def main(argv: list[str] | None = None) -> None:
         ap.error(f"--modes: unknown {unknown}; known: {list(MODES)}")
     if min(robots) < 1 or args.trials < 1:
         ap.error("--robots and --trials must be positive")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_dir(ap, args.out)
     log = out / "trials.jsonl"
     rows = load_rows(log)
     done = {(r["robots"], r["mode"], r["trial"]) for r in rows}
@@ -145,7 +148,7 @@ def main(argv: list[str] | None = None) -> None:
         for mode in modes
         if (k, mode, i) not in done
     ]
-    rows += run_logged(run_one, jobs, log, args.workers)
+    rows = in_trial_order(rows + run_logged(run_one, jobs, log, args.workers))
     rows = [r for r in rows if r["robots"] in robots and r["mode"] in modes and r["trial"] < args.trials]
     md = table(rows)
     (out / "table.md").write_text(f"MI, default config per K, paper's source, trials 0..{args.trials - 1}\n\n" + md)

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from .rl_stats import iqm, mean, seed_trial_bootstrap
+from .sweep_log import output_dir
 from .trials import split_sb3_option
 
 RUN_NAME = re.compile(r"(?P<group>[A-Za-z0-9_\-]+)_s(?P<seed>\d+)$")
@@ -260,8 +261,7 @@ def main(argv: list[str] | None = None) -> int:
     # the seeds of one group may come from several folders: pooled per source setting
     rows = [row for setting, trials in by_setting.items() for row in summarise(trials, setting)]
     random_trials = by_setting.get("random", [])
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_dir(p, args.out)
     figures = plot_curves(learning_curves(Path(args.runs)), out) if args.runs else []
     if random_trials:
         figures += plot_success_maps(random_trials, out, "random sources")

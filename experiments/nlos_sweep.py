@@ -16,12 +16,14 @@ episode's end), mean cycles.
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 import numpy as np
 
+from slass_env import SLASSConfig
+from slass_env.argtypes import int_at_least
+
 from .summary import bootstrap_ci
-from .sweep_log import load_rows, run_logged
+from .sweep_log import in_trial_order, load_rows, output_dir, run_logged
 from .trials import trial_seed
 
 
@@ -70,18 +72,25 @@ def table(rows: list[dict], probabilities: list[float], likelihoods: list[str]) 
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--trials", type=int, default=50)
+    ap.add_argument("--trials", type=int_at_least(1), default=50)
     ap.add_argument("--out", default="results/nlos")
-    ap.add_argument("--workers", type=int, default=1, help="worker processes (the sweep's brief: 2 at most)")
+    ap.add_argument(
+        "--workers", type=int_at_least(1), default=1, help="worker processes (the sweep's brief: 2 at most)"
+    )
     ap.add_argument("--robots", type=int, default=2)
     ap.add_argument("--probabilities", default="0,0.05,0.1,0.2")
     ap.add_argument("--likelihoods", default="gaussian,robust")
     ap.add_argument("--base-seed", type=int, default=0)
     args = ap.parse_args(argv)
-    probabilities = [float(x) for x in args.probabilities.split(",")]
-    likelihoods = args.likelihoods.split(",")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:  # every cell's config, checked before anything is written
+        probabilities = [float(x) for x in args.probabilities.split(",")]
+        likelihoods = args.likelihoods.split(",")
+        for p in probabilities:
+            for lik in likelihoods:
+                SLASSConfig.paper(args.robots, nlos_probability=p, likelihood=lik)
+    except ValueError as e:
+        ap.error(f"--robots / --probabilities / --likelihoods: {e}")
+    out = output_dir(ap, args.out)
     log = out / "trials.jsonl"
     rows = load_rows(log)
     done = {(r["robots"], r["p"], r["likelihood"], r["trial"]) for r in rows}
@@ -92,7 +101,7 @@ def main(argv: list[str] | None = None) -> None:
         for lik in likelihoods
         if (args.robots, p, lik, i) not in done
     ]
-    rows += run_logged(run_one, jobs, log, args.workers)
+    rows = in_trial_order(rows + run_logged(run_one, jobs, log, args.workers))
     rows = [r for r in rows if r["robots"] == args.robots and r["trial"] < args.trials]
     md = table(rows, probabilities, likelihoods)
     (out / "table.md").write_text(f"MI, K = {args.robots}, paper preset, trials 0..{args.trials - 1}\n\n" + md)

@@ -24,14 +24,14 @@ from pathlib import Path
 
 import numpy as np
 
-from slass_env.argtypes import source_arg
+from slass_env.argtypes import int_at_least, source_arg
 
 from .grid import describe_source, trial_sources
 from .identity import model_fingerprint
 from .learned_report import RUN_NAME, agent_of
 from .rl_stats import mean, seed_trial_bootstrap
 from .summary import bootstrap_ci
-from .sweep_log import load_rows, run_logged
+from .sweep_log import in_trial_order, load_rows, output_dir, run_logged
 from .trials import make_policy, model_of, split_sb3_option, trial_config, trial_seed
 
 #: Control cycles of a trial (the paper's 500, as ``slass compare``'s default).
@@ -160,9 +160,11 @@ def table(rows: list[dict], policies: list[str]) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--trials", type=int, default=100)
+    ap.add_argument("--trials", type=int_at_least(1), default=100)
     ap.add_argument("--out", default="results/recovery")
-    ap.add_argument("--workers", type=int, default=1, help="worker processes (2 at most on a shared machine)")
+    ap.add_argument(
+        "--workers", type=int_at_least(1), default=1, help="worker processes (2 at most on a shared machine)"
+    )
     ap.add_argument("--robots", type=int, default=2)
     ap.add_argument("--policies", default="mi,flocking")
     ap.add_argument("--base-seed", type=int, default=0)
@@ -183,8 +185,7 @@ def main(argv: list[str] | None = None) -> None:
         sources = trial_sources(args.source, args.base_seed, args.trials, [args.robots], CYCLES)
     except ValueError as e:
         ap.error(f"--source: {e}")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_dir(ap, args.out)
     log = out / "trials.jsonl"
     rows = load_rows(log)
     hashes = {policy: _model_hash(policy, args.robots) for policy in policies}
@@ -196,7 +197,7 @@ def main(argv: list[str] | None = None) -> None:
         for recovery in (False, True)
         if (args.robots, policy, hashes[policy], recovery, i, trial_seed(args.base_seed, i), sources[i]) not in done
     ]
-    rows += run_logged(run_one, jobs, log, args.workers)
+    rows = in_trial_order(rows + run_logged(run_one, jobs, log, args.workers))
     # a log may hold other K, seeds, sources or model files: the table is this sweep's
     wanted = {
         (args.robots, policy, hashes[policy], recovery, i, trial_seed(args.base_seed, i), sources[i])

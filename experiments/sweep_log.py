@@ -7,11 +7,28 @@ A line cut by a kill mid-write (the last one, unparsable) is dropped and its tri
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
+
+
+def output_dir(parser: argparse.ArgumentParser, path: str | Path) -> Path:
+    """``--out`` made (with its parents) and writable, or the parser's usage error (exit 2)
+    naming it: a file in the way, a read-only or unwritable place."""
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        parser.error(f"--out {out}: is a file, not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        parser.error(f"--out {out}: {e.strerror or e}")
+    if not os.access(out, os.W_OK):
+        parser.error(f"--out {out}: the folder is not writable")
+    return out
+
 
 #: One BLAS / OpenMP thread per worker process: the workers are the parallelism.
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -27,6 +44,13 @@ def load_rows(log: Path) -> list[dict]:
         except json.JSONDecodeError:  # a torn last line: that trial runs again
             continue
     return rows
+
+
+def in_trial_order(rows: list[dict]) -> list[dict]:
+    """``rows`` sorted by their ``trial`` (stable: cells keep their order within a trial), so
+    that the statistics of a cell (its bootstrap CI resamples rows by index) do not depend on
+    which worker finished first or on what an earlier, interrupted run had logged."""
+    return sorted(rows, key=lambda r: r["trial"])
 
 
 def run_logged(run_one: Callable[..., dict], jobs: Sequence[tuple], log: Path, workers: int) -> list[dict]:

@@ -23,7 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .sweep_log import load_rows, run_logged
+from slass_env.argtypes import int_at_least
+
+from .sweep_log import in_trial_order, load_rows, output_dir, run_logged
 from .sweep_report import success_and_time_figure, success_text
 from .trials import trial_seed
 
@@ -94,9 +96,13 @@ def figure(rows: list[dict], path: Path) -> None:
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robots", default="1,2,3,4,5,6,7,8,9,10", help="comma-separated team sizes")
-    ap.add_argument("--trials", type=int, default=None, help="trials per K (default: 20 up to K = 5, 10 above)")
+    ap.add_argument(
+        "--trials", type=int_at_least(1), default=None, help="trials per K (default: 20 up to K = 5, 10 above)"
+    )
     ap.add_argument("--out", default="results/team_size")
-    ap.add_argument("--workers", type=int, default=1, help="worker processes (2 at most on a shared machine)")
+    ap.add_argument(
+        "--workers", type=int_at_least(1), default=1, help="worker processes (2 at most on a shared machine)"
+    )
     ap.add_argument("--base-seed", type=int, default=0)
     args = ap.parse_args(argv)
     try:
@@ -109,8 +115,7 @@ def main(argv: list[str] | None = None) -> None:
 
     trials = {k: args.trials or DEFAULT_TRIALS.get(k, 10) for k in robots}
     sources = trial_sources("random", args.base_seed, max(trials.values()), [max(robots)], 500)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_dir(ap, args.out)
     log = out / "trials.jsonl"
     rows = load_rows(log)
     done = {(r["robots"], r["source"], r["trial"]) for r in rows}
@@ -121,7 +126,7 @@ def main(argv: list[str] | None = None) -> None:
         for source in ("paper", "random")
         if i < trials[k] and (k, source, i) not in done
     ]
-    rows += run_logged(run_one, jobs, log, args.workers)
+    rows = in_trial_order(rows + run_logged(run_one, jobs, log, args.workers))
     rows = [r for r in rows if r["robots"] in trials and r["trial"] < trials[r["robots"]]]
     md = table(rows)
     head = f"MI, default config per K, trials per K {trials} (base seed {args.base_seed})"

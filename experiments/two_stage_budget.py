@@ -20,7 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .sweep_log import load_rows, run_logged
+from slass_env.argtypes import int_at_least
+
+from .sweep_log import in_trial_order, load_rows, output_dir, run_logged
 from .sweep_report import success_rate
 from .trials import trial_seed
 
@@ -103,23 +105,24 @@ def figure(rows: list[dict], max_cycles: int, path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--trials", type=int, default=100)
-    ap.add_argument("--cycles", type=int, default=500)
+    ap.add_argument("--trials", type=int_at_least(1), default=100)
+    ap.add_argument("--cycles", type=int_at_least(1), default=500)
     ap.add_argument("--out", default="results/two_stage_budget")
-    ap.add_argument("--workers", type=int, default=1, help="worker processes (2 at most on a shared machine)")
+    ap.add_argument(
+        "--workers", type=int_at_least(1), default=1, help="worker processes (2 at most on a shared machine)"
+    )
     ap.add_argument("--base-seed", type=int, default=0)
     args = ap.parse_args(argv)
     if args.trials < 1 or args.cycles < 1:
         ap.error("--trials and --cycles must be positive")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_dir(ap, args.out)
     log = out / "trials.jsonl"
     rows = load_rows(log)
     done = {(r["cell"], r["trial"]) for r in rows}
     jobs = [
         (cell, i, args.base_seed, args.cycles) for i in range(args.trials) for cell in CELLS if (cell, i) not in done
     ]
-    rows += run_logged(run_one, jobs, log, args.workers)
+    rows = in_trial_order(rows + run_logged(run_one, jobs, log, args.workers))
     rows = [r for r in rows if r["trial"] < args.trials]
     md = table(rows, args.cycles)
     (out / "table.md").write_text(f"K = 2, paper's preset and source, trials 0..{args.trials - 1}\n\n" + md)

@@ -1,0 +1,61 @@
+"""The small sweeps' inputs: a bad flag is a usage error (exit 2) that writes nothing, an
+``--out`` that is a file is refused, and a cell's statistics do not depend on the order in
+which the workers finished its trials."""
+
+from __future__ import annotations
+
+import importlib
+
+import numpy as np
+import pytest
+
+from experiments import nlos_sweep
+from experiments.sweep_log import in_trial_order
+
+
+def test_a_cells_statistics_do_not_depend_on_the_order_the_trials_finished_in():
+    """Workers finish in any order and the log keeps it; the CI resamples rows by index, so the
+    sweeps put the rows in trial order first (:func:`experiments.sweep_log.in_trial_order`)."""
+    rng = np.random.default_rng(0)
+    rows = [{"trial": i, "p": 0.1, "likelihood": "gaussian", "success": bool(rng.random() < 0.8),
+             "final_error": float(rng.random()), "cycles": 200} for i in range(50)]  # fmt: skip
+    shuffled = [rows[i] for i in rng.permutation(50)]
+    cell = [0.1], ["gaussian"]
+    assert nlos_sweep.table(in_trial_order(shuffled), *cell) == nlos_sweep.table(rows, *cell)
+    # the premise: the order alone moves the CI (some swap of two neighbouring trials changes the table)
+    swaps = (rows[:i] + [rows[i + 1], rows[i]] + rows[i + 2 :] for i in range(49))
+    assert any(nlos_sweep.table(swapped, *cell) != nlos_sweep.table(rows, *cell) for swapped in swaps)
+
+
+@pytest.mark.parametrize(
+    "module, argv",
+    [
+        ("experiments.nlos_sweep", ["--trials", "-2"]),
+        ("experiments.nlos_sweep", ["--robots", "0"]),
+        ("experiments.nlos_sweep", ["--probabilities", "2"]),
+        ("experiments.nlos_sweep", ["--likelihoods", "foo"]),
+        ("experiments.recovery_sweep", ["--trials", "0"]),
+        ("experiments.team_size", ["--workers", "0"]),
+        ("experiments.two_stage_budget", ["--cycles", "0"]),
+        ("experiments.decentralised", ["--workers", "-1"]),
+        ("benchmarks.bench_learned", ["--cycles", "0"]),
+        ("benchmarks.bench_vector", ["--steps", "-1"]),
+    ],
+)
+def test_a_bad_sweep_flag_is_a_usage_error_that_writes_nothing(module, argv, tmp_path, capsys):
+    out = tmp_path / "out"
+    main = importlib.import_module(module).main
+    with pytest.raises(SystemExit) as e:
+        main([*argv, "--out", str(out)] if module.startswith("experiments") else argv)
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "usage:" in err and argv[0] in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("module", ["nlos_sweep", "recovery_sweep", "team_size", "two_stage_budget", "decentralised"])
+def test_an_out_that_is_a_file_is_a_usage_error(module, tmp_path, capsys):
+    afile = tmp_path / "afile"
+    afile.write_text("keep\n")
+    with pytest.raises(SystemExit) as e:
+        importlib.import_module(f"experiments.{module}").main(["--out", str(afile)])
+    assert e.value.code == 2 and "--out" in capsys.readouterr().err and afile.read_text() == "keep\n"
