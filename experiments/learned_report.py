@@ -253,10 +253,18 @@ def main(argv: list[str] | None = None) -> int:
         csv_path, summary = folder / "results.csv", folder / "summary.json"
         if not csv_path.is_file() or not summary.is_file():
             p.error(f"--results: {folder} is not a finished slass compare output (results.csv, summary.json)")
-        setting = json.loads(summary.read_text())["meta"].get("source_setting") or "paper"
+        try:
+            setting = json.loads(summary.read_text())["meta"].get("source_setting") or "paper"
+            trials = read_trials(csv_path)
+        except (ValueError, KeyError, TypeError, AttributeError) as e:  # JSON or CSV not a compare output's
+            p.error(f"--results: {folder} is not a readable slass compare output ({type(e).__name__}: {e})")
+        if not trials:
+            p.error(f"--results: {folder}/results.csv holds no trial")
         setting = "paper" if setting in (None, "paper") else str(setting)
-        for t in read_trials(csv_path):  # a later folder's run of the same trial wins
+        for t in trials:  # a later folder's run of the same trial wins
             latest[setting][(t["policy"], t["robots"], t["trial"])] = t
+    if args.runs is not None and not Path(args.runs).is_dir():
+        p.error(f"--runs: {args.runs} is not a folder of training runs")
     by_setting = {setting: list(trials.values()) for setting, trials in latest.items()}
     # the seeds of one group may come from several folders: pooled per source setting
     rows = [row for setting, trials in by_setting.items() for row in summarise(trials, setting)]

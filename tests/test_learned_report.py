@@ -226,3 +226,19 @@ def test_a_learned_group_is_named_by_its_recommended_model_and_others_are_kept()
     assert learned_report.named("learned+project", 2) == "learned+project"  # an explicit option: a group of its own
     assert learned_report.named("sac_K1", 1) == "sac_K1"
     assert learned_report.named("learned", 99) == "learned"  # no agent recommended for K = 99
+
+
+def test_report_refuses_an_unreadable_compare_output_and_a_missing_runs_folder(tmp_path, capsys):
+    folder = tmp_path / "cmp"
+    folder.mkdir()
+    (folder / "results.csv").write_text("policy,robots,trial\nmi,1,0\n")  # a header without the compare columns
+    for summary, needle in [("{}", "KeyError"), ("not json", "JSONDecodeError"), ('{"meta": {}}', "KeyError")]:
+        (folder / "summary.json").write_text(summary)
+        with pytest.raises(SystemExit) as e:
+            learned_report.main(["--results", str(folder), "--out", str(tmp_path / "rep")])
+        assert e.value.code == 2 and needle in capsys.readouterr().err
+    (folder / "results.csv").write_text("policy,robots,trial,cycle\n")  # no trial at all
+    with pytest.raises(SystemExit) as e:
+        learned_report.main(["--results", str(folder), "--out", str(tmp_path / "rep")])
+    assert e.value.code == 2 and "no trial" in capsys.readouterr().err
+    assert not (tmp_path / "rep").exists()
