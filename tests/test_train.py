@@ -226,3 +226,27 @@ def test_direct_args_are_checked_before_anything_is_written(tmp_path):
     with pytest.raises(ValueError, match="--gamma"):
         sac_central.train(tiny_args(sac_central, tmp_path, gamma=1.5))
     assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("module", [ppo_central, sac_central, ppo_shared])
+def test_an_out_that_is_a_file_and_a_ship_name_with_a_path_are_refused_before_training(module, tmp_path):
+    afile = tmp_path / "afile"
+    afile.write_text("keep\n")
+    with pytest.raises(ValueError, match="--out"):
+        module.train(tiny_args(module, afile))
+    for bad in ("../elsewhere", "/tmp/x", "name.pt", ""):
+        with pytest.raises(ValueError, match="--ship-as"):
+            module.train(tiny_args(module, tmp_path / "runs", ship_as=bad))
+    assert afile.read_text() == "keep\n" and not (tmp_path / "runs").exists()  # nothing written
+
+
+def test_slass_train_gives_the_usage_error_for_them(tmp_path, capsys):
+    from slass_cli.main import main
+
+    afile = tmp_path / "afile"
+    afile.write_text("keep\n")
+    assert main(["train", "ppo", "--out", str(afile)]) == 2
+    err = capsys.readouterr().err
+    assert "usage:" in err and "--out" in err
+    assert main(["train", "dagger", "--ship-as", "../x", "--out", str(tmp_path / "r")]) == 2
+    assert "--ship-as" in capsys.readouterr().err and not (tmp_path / "r").exists()

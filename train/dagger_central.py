@@ -43,7 +43,7 @@ import numpy as np
 
 from train.args import EpisodeArgs, EvalSetArgs, NetArgs, RunBase, features_kwargs
 from train.envs import check_configs, eval_config, train_config
-from train.flags import arg, check_choices, check_ranges, parse_args
+from train.flags import arg, check_choices, check_paths, check_ranges, parse_args
 from train.imitation import (
     MAX_EPISODES,
     MAX_ROUNDS,
@@ -267,7 +267,7 @@ def train(
     from train.record import run_metadata, write_record
     from train.run import command_line, seed_everything
 
-    for check in (check_ranges, check_choices, check_args):  # invalid values: ValueError before any write
+    for check in (check_ranges, check_paths, check_choices, check_args):  # ValueError before any write
         check(args)
     seed_everything(args.seed, args.torch_deterministic)
     run_name = args.run_name or f"dagger_{route}_K{args.num_robots}_s{args.seed}"

@@ -12,10 +12,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import re
 import types
 import typing
 from collections.abc import Callable
 from dataclasses import field
+from pathlib import Path
 from typing import Any
 
 
@@ -157,6 +159,21 @@ def check_ranges(args: Any) -> None:
                 raise ValueError(f"{flag} must be <= {high}, got {v!r}")
 
 
+#: ``--ship-as``: a model name in ``policies/models`` (no folder, no path).
+SHIP_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
+
+
+def check_paths(args: Any) -> None:
+    """``ValueError`` naming the flag for an ``--out`` that is a file and a ``--ship-as`` that is
+    not a plain model name (it is written to ``policies/models/<name>.pt``), before training."""
+    out = getattr(args, "out", None)
+    if out is not None and Path(out).exists() and not Path(out).is_dir():
+        raise ValueError(f"--out {out}: is a file, not a folder")
+    ship_as = getattr(args, "ship_as", None)
+    if ship_as is not None and (not SHIP_NAME.fullmatch(ship_as) or ship_as.endswith((".pt", ".json", ".zip"))):
+        raise ValueError(f"--ship-as must be a model name (letters, digits, _ . -; no folder or suffix): {ship_as!r}")
+
+
 def check_choices(args: Any) -> None:
     """``ValueError`` naming the flag when a field with choices (:func:`arg`) has another value."""
     for f in dataclasses.fields(args):
@@ -187,6 +204,7 @@ def parse_args(
     args = cls(**values)
     try:
         check_ranges(args)
+        check_paths(args)
         if check is not None:
             check(args)
     except ValueError as e:

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from train.envs import check_configs, train_config
-from train.flags import check_choices, check_ranges
+from train.flags import check_choices, check_paths, check_ranges
 
 
 def seed_everything(seed: int, torch_deterministic: bool = True) -> None:
@@ -60,7 +60,7 @@ def run_training(
 
     seed_everything(args.seed, args.torch_deterministic)
     run_name = args.run_name or f"{algo.lower()}_{route}_K{args.num_robots}_s{args.seed}"
-    for check in (check_ranges, check_choices, check_configs):  # invalid values: ValueError before any write
+    for check in (check_ranges, check_paths, check_choices, check_configs):  # ValueError before any write
         check(args)
     config = train_config(args)
     run_dir = Path(args.out) / run_name
