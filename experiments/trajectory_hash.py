@@ -102,7 +102,12 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", default="{}", help="extra SLASSConfig fields as JSON")
     args = ap.parse_args(argv)
-    extra = json.loads(args.config)
+    try:
+        extra = json.loads(args.config)
+    except ValueError as e:
+        ap.error(f"--config: not JSON ({e})")
+    if not isinstance(extra, dict):
+        ap.error(f"--config: a JSON object of SLASSConfig fields, got {args.config!r}")
     total = hashlib.sha256()
     for name, route in (("gym", gym_route), ("vector", vector_route), ("pettingzoo", pettingzoo_route)):
         d = route(extra)

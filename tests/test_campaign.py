@@ -67,3 +67,11 @@ def test_dagger_runs_take_the_shipped_agents_commands_and_parse(tmp_path, capsys
         shipped = parse_args(dagger_central.Args, meta["argv"], "x")
         planned = parse_args(dagger_central.Args, run.argv(tmp_path)[1:], "x")
         assert dagger_central._round_settings(shipped) == dagger_central._round_settings(planned)
+
+
+def test_an_out_that_is_a_file_is_a_usage_error(tmp_path, capsys):
+    afile = tmp_path / "afile"
+    afile.write_text("keep\n")
+    with pytest.raises(SystemExit) as e:
+        campaign.main(["--out", str(afile), "--dry-run"])
+    assert e.value.code == 2 and "--out" in capsys.readouterr().err and afile.read_text() == "keep\n"

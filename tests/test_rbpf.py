@@ -919,3 +919,17 @@ def test_weights_set_by_hand_must_be_normalised_log_weights_and_radius_a_distanc
     for radius in (-1.0, np.nan, np.inf):
         with pytest.raises(ValueError, match="radius"):
             f.stop_probability(radius)
+
+
+@pytest.mark.parametrize("cls", FILTERS)
+def test_the_generator_and_the_gate_are_checked_as_what_they_are(cls):
+    cfg = small_config(2, 10, 10)
+    for bad in (1.5, "a", True, -1):
+        with pytest.raises(ValueError, match="rng"):
+            cls(cfg, rng=bad)
+    for bad in ("8", True, 0.0):
+        with pytest.raises(ValueError, match="gate_sigma"):
+            cls(cfg, rng=0, gate_sigma=bad)
+    same = [cls(cfg, rng=r).source_particles for r in (np.int64(4), 4, np.random.SeedSequence(4))]
+    np.testing.assert_array_equal(same[0], same[1])  # an int64 seed is the int's
+    np.testing.assert_array_equal(same[1], same[2])  # default_rng(4) is default_rng(SeedSequence(4))

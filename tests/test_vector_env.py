@@ -343,3 +343,13 @@ def test_bad_reset_arguments_are_value_errors_and_a_mistyped_option_warns():
         SLASSVectorEnv(2, config={"num_robots": 2})
     with pytest.raises(ValueError, match="config"):  # the single env, the same
         slass_env.SLASSEnv(config={"num_robots": 2})
+
+
+def test_the_single_env_takes_a_numpy_integer_seed_and_refuses_others_naming_seed():
+    env = slass_env.SLASSEnv(num_robots=1, num_robot_particles=10, num_source_particles=10)
+    np.testing.assert_array_equal(env.reset(seed=np.int64(3))[0], env.reset(seed=3)[0])
+    for bad in (-1, 1.5, True, "x"):
+        with pytest.raises(ValueError, match="seed"):
+            env.reset(seed=bad)
+    with pytest.raises(ValueError, match="agent_observation"):
+        SLASSConfig(agent_observation=np.array(["indexed"]))

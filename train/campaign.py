@@ -163,6 +163,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
     args = p.parse_args(argv)
     out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        p.error(f"--out {out}: is a file, not a folder")
     only = {s for s in args.only.split(",") if s}
     known = {r.group for r in PLAN} | {r.name for r in PLAN}
     if only - known:

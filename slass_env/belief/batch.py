@@ -34,6 +34,10 @@ def as_rng(rng: np.random.Generator | int | None) -> np.random.Generator:
     """``rng`` itself if a Generator, else ``np.random.default_rng(rng)``."""
     if isinstance(rng, np.random.Generator):
         return rng
+    seedlike = (np.random.SeedSequence, np.random.BitGenerator)
+    if rng is not None and not isinstance(rng, seedlike):
+        if isinstance(rng, bool) or not isinstance(rng, (int, np.integer)) or rng < 0:
+            raise ValueError(f"rng must be a numpy Generator, an integer seed >= 0 or None, got {rng!r}")
     return np.random.default_rng(rng)
 
 
@@ -63,8 +67,8 @@ class BatchedParticleBelief(ABC):
     ):
         if not isinstance(config, SLASSConfig):
             raise ValueError(f"config must be a SLASSConfig, got {type(config).__name__}")
-        if not gate_sigma > 0:
-            raise ValueError(f"gate_sigma must be > 0, got {gate_sigma!r}")
+        if isinstance(gate_sigma, bool) or not isinstance(gate_sigma, (int, float, np.number)) or not gate_sigma > 0:
+            raise ValueError(f"gate_sigma must be a number > 0, got {gate_sigma!r}")
         rngs = [as_rng(r) for r in rngs]
         if not rngs:
             raise ValueError("rngs: a batch needs at least one env (one generator each)")

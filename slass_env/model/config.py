@@ -409,7 +409,7 @@ def _validate_task(cfg: SLASSConfig) -> None:
         _set(cfg, "stop_radius", default_stop_radius(cfg.num_robots, cfg.d_min, cfg.step_length))
     _number(cfg, "stop_radius", low=0.0)
     _count(cfg, "max_cycles")
-    if cfg.agent_observation not in AGENT_OBSERVATIONS:
+    if not isinstance(cfg.agent_observation, str) or cfg.agent_observation not in AGENT_OBSERVATIONS:
         raise ValueError(f"agent_observation must be one of {AGENT_OBSERVATIONS}, got {cfg.agent_observation!r}")
     if not isinstance(cfg.stop_rule, str) or cfg.stop_rule not in STOP_RULES:
         raise ValueError(f"stop_rule must be one of {STOP_RULES}, got {cfg.stop_rule!r}")
@@ -439,7 +439,7 @@ def _validate_belief(cfg: SLASSConfig) -> None:
         )
     if not isinstance(cfg.belief, str) or cfg.belief not in BELIEF_NAMES:
         raise ValueError(f"belief must be one of {sorted(BELIEF_NAMES)}, got {cfg.belief!r}")
-    if cfg.two_stage_budget not in TWO_STAGE_BUDGETS:
+    if not isinstance(cfg.two_stage_budget, str) or cfg.two_stage_budget not in TWO_STAGE_BUDGETS:
         raise ValueError(f"two_stage_budget must be one of {TWO_STAGE_BUDGETS}, got {cfg.two_stage_budget!r}")
     _number(cfg, "sigma_s2", low=0.0)
     _number(cfg, "resample_threshold", low=0.0)
