@@ -59,19 +59,28 @@ def cmd_run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     except (ValueError, FileNotFoundError) as e:
         parser.error(str(e))
     out = Path(args.out)
+    made = [p for p in (out, *out.parents) if not p.exists()]  # the folders this run makes
     try:  # refuse an unusable --out before the episode runs
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         parser.error(f"--out {out}: {e.strerror or e}")
     if not os.access(out, os.W_OK):
         parser.error(f"--out {out}: the folder is not writable")
-    with tqdm(
-        total=config.max_cycles,
-        desc=f"{args.policy} K={args.robots} seed {args.seed}",
-        unit="cycle",
-        disable=args.no_progress,
-    ) as bar:
-        rec = run_episode(config, policy, args.seed, progress=bar.update)
+    try:
+        with tqdm(
+            total=config.max_cycles,
+            desc=f"{args.policy} K={args.robots} seed {args.seed}",
+            unit="cycle",
+            disable=args.no_progress,
+        ) as bar:
+            rec = run_episode(config, policy, args.seed, progress=bar.update)
+    except BaseException:  # interrupted or failed: the folders it made, still empty, go again
+        for folder in made:
+            try:
+                folder.rmdir()
+            except OSError:
+                break
+        raise
     dt = np.asarray(rec.decision_time)
     summary = {
         "policy": rec.policy,

@@ -408,3 +408,17 @@ def test_installed_slass_script_exit_codes(tmp_path):
         [str(script), "--help"], capture_output=True, text=True, check=False, timeout=120, cwd=str(tmp_path)
     )
     assert ok.returncode == 0 and "compare" in ok.stdout
+
+
+def test_an_interrupted_run_leaves_no_folder_it_made(tmp_path, monkeypatch):
+    import policies
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(policies, "run_episode", interrupted)
+    kept = tmp_path / "kept"
+    kept.mkdir()
+    with pytest.raises(KeyboardInterrupt):
+        main(["run", "--robots", "1", "--out", str(kept / "new" / "deeper"), "--no-progress"])
+    assert kept.is_dir() and not (kept / "new").exists()  # the folders it made are gone, the one before stays
