@@ -28,6 +28,7 @@ import re
 import shlex
 import sys
 from collections import defaultdict
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -54,6 +55,7 @@ def agent_of(policy: str) -> tuple[str, int]:
     return policy, 0
 
 
+@cache  # once per (group, K), not per trial: the recommendation is a file read
 def named(group: str, robots: int) -> str:
     """``group``, but ``learned`` (``slass compare --policies learned``, whose agent changes as
     ``policies/models/recommended.json`` does) as ``learned=<model>``: the model recommended for

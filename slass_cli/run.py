@@ -39,6 +39,7 @@ def cmd_run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     from tqdm import tqdm
 
     from experiments.figures import trajectory_figure
+    from experiments.sweep_log import output_dir
     from policies import make, run_episode
     from slass_env import SLASSConfig
 
@@ -60,12 +61,7 @@ def cmd_run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         parser.error(str(e))
     out = Path(args.out)
     made = [p for p in (out, *out.parents) if not p.exists()]  # the folders this run makes
-    try:  # refuse an unusable --out before the episode runs
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        parser.error(f"--out {out}: {e.strerror or e}")
-    if not os.access(out, os.W_OK):
-        parser.error(f"--out {out}: the folder is not writable")
+    output_dir(parser, out)  # refuse an unusable --out before the episode runs
     try:
         with tqdm(
             total=config.max_cycles,

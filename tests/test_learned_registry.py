@@ -146,7 +146,6 @@ def test_the_numpy_suffix_runs_the_network_on_its_numpy_path_and_replays_it():
     """``sb3:MODEL+numpy``: ``kernel=False`` (the evaluations made before the compiled kernel),
     a trial identity of its own, and the NumPy pass's actions, which the kernel's equal only to
     float32 rounding."""
-    pytest.importorskip("torch")
     from experiments.trials import make_policy, policy_identity, sb3_option
     from policies import Decision
     from slass_env import SLASSConfig

@@ -71,12 +71,7 @@ def normalised_log_weights(name: str, value: ArrayLike, shape: tuple) -> np.ndar
     """``value`` as log weights of ``shape`` whose last axis is normalised (its log-sum-exp 0,
     to 1e-9), none NaN or +inf (-inf is a zero weight); else ``ValueError`` naming ``name``:
     weights set by hand that do not sum to one would bias every estimate silently."""
-    w = np.asarray(value)
-    if w.dtype == object or w.dtype.kind not in "iuf":
-        raise ValueError(f"{name} must be a real numeric array of shape {shape}, got dtype {w.dtype}")
-    if w.shape != shape:
-        raise ValueError(f"{name} must have shape {shape}, got {w.shape}")
-    w = w.astype(float)
+    w = check_array(name, value, shape, finite=False)
     if np.isnan(w).any() or np.isposinf(w).any():
         raise ValueError(f"{name} must be log weights (no NaN or +inf)")
     top = w.max(axis=-1, keepdims=True)

@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..model.bitgen import Generators
-from ..model.checks import MAX_COORDINATE, check_array
+from ..model.checks import MAX_COORDINATE, check_array, check_seed
 from ..model.config import SLASSConfig
 from ..model.geometry import num_pairs, pair_indices
 from . import kernels, recovery
@@ -34,11 +34,9 @@ def as_rng(rng: np.random.Generator | int | None) -> np.random.Generator:
     """``rng`` itself if a Generator, else ``np.random.default_rng(rng)``."""
     if isinstance(rng, np.random.Generator):
         return rng
-    seedlike = (np.random.SeedSequence, np.random.BitGenerator)
-    if rng is not None and not isinstance(rng, seedlike):
-        if isinstance(rng, bool) or not isinstance(rng, (int, np.integer)) or rng < 0:
-            raise ValueError(f"rng must be a numpy Generator, an integer seed >= 0 or None, got {rng!r}")
-    return np.random.default_rng(rng)
+    if isinstance(rng, (np.random.SeedSequence, np.random.BitGenerator)):
+        return np.random.default_rng(rng)
+    return np.random.default_rng(check_seed("rng (a numpy Generator or a seed)", rng))
 
 
 class BatchedParticleBelief(ABC):

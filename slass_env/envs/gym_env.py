@@ -9,7 +9,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike
 
-from ..model.checks import check_array
+from ..model.checks import check_array, check_seed
 from ..model.config import SLASSConfig
 from ..model.episode import check_options
 from .adapter import CoreAdapter
@@ -150,11 +150,7 @@ class SLASSEnv(CoreAdapter, gym.Env):
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
         check_options(self.config, options, warn=True)  # a bad option changes nothing, not even the generator
-        if isinstance(seed, np.integer) and not isinstance(seed, bool):
-            seed = int(seed)  # as the vector env takes it (Gymnasium's seeding wants a Python int)
-        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
-            raise ValueError(f"seed must be an integer >= 0 or None, got {seed!r}")
-        super().reset(seed=seed)
+        super().reset(seed=check_seed("seed", seed))  # a numpy integer as an int: Gymnasium's seeding wants one
         self.core.reset(self.np_random, options)
         if self.render_mode == "human":
             self.render()

@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike
 
 from ..belief.decentralised import DecentralisedBelief
 from ..belief.registry import belief_view
-from ..model.checks import check_array
+from ..model.checks import check_array, check_seed
 from ..model.config import SLASSConfig
 from ..task.batched_core import BatchedCore, check_env_options
 from .truth import truth_view
@@ -269,10 +269,7 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
                 raise ValueError(f"seed: a list of seeds must have num_envs={n} entries, got {len(seeds)}")
         else:
             raise ValueError(f"seed must be an integer >= 0, a list of num_envs={n} of them (or None), got {seed!r}")
-        for i, s in enumerate(seeds):
-            if s is not None and (isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0):
-                raise ValueError(f"seed of env {i} must be an integer >= 0 or None, got {s!r}")
-        return seeds
+        return [check_seed(f"seed of env {i}", s) for i, s in enumerate(seeds)]
 
     def _reset_options(self, options) -> tuple[list[int], list[dict | None]]:
         """(envs to reset, their options) from ``reset``'s ``options``."""

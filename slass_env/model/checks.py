@@ -16,11 +16,12 @@ from .geometry import num_pairs
 MAX_COORDINATE = 1e150
 
 
-def check_array(name: str, value: ArrayLike, shape: tuple, hint: str = "") -> np.ndarray:
+def check_array(name: str, value: ArrayLike, shape: tuple, hint: str = "", *, finite: bool = True) -> np.ndarray:
     """``value`` as a finite float array of ``shape``, or a ``ValueError`` naming ``name``.
 
     Only real numbers pass: integers and floats; booleans, complex, datetime, timedelta,
     string and object arrays are refused. ``hint`` is appended to the shape message.
+    ``finite=False`` lets NaN and inf through, for the caller to judge.
     """
     a = np.asarray(value)
     if a.dtype == object or a.dtype.kind not in "iuf":
@@ -28,9 +29,16 @@ def check_array(name: str, value: ArrayLike, shape: tuple, hint: str = "") -> np
     if a.shape != shape:
         raise ValueError(f"{name} must have shape {shape}{hint}, got {a.shape}")
     a = a.astype(float)
-    if not np.all(np.isfinite(a)):
+    if finite and not np.all(np.isfinite(a)):
         raise ValueError(f"{name} must be finite (got NaN or inf): {a.tolist()}")
     return a
+
+
+def check_seed(name: str, seed: object) -> int | None:
+    """``seed`` as a Python int >= 0 (a numpy integer too), or None; else a ``ValueError`` naming ``name``."""
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
+        raise ValueError(f"{name} must be an integer >= 0 or None, got {seed!r}")
+    return None if seed is None else int(seed)
 
 
 def check_controls(controls: ArrayLike, num_robots: int) -> np.ndarray:

@@ -58,8 +58,8 @@ def check_env_options(
             check_options(config, opts)
         except ValueError as e:
             raise ValueError(f"env {n}: {e}") from None
-    unknown = sorted({key for opts in options if opts for key in opts} - set(OPTION_NAMES))
-    if warn and unknown:
+    unknown = sorted({key for opts in options if opts for key in opts} - set(OPTION_NAMES)) if warn else []
+    if unknown:
         warnings.warn(f"ignoring unknown reset option(s) {unknown}; SLASS reads {list(OPTION_NAMES)}", stacklevel=3)
 
 
