@@ -10,18 +10,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "bench",
         help="print filter, controller and env speed figures",
         description="Benchmarks: RBPF update vs the reference, MI objective and decision, learned vs MI decision, "
-        "env steps/s.",
+        "env steps/s, end-to-end training steps/s before and after the batched env.",
     )
     p.add_argument(
         "--quick",
         action="store_true",
-        help="fewer repetitions, and without the fresh-process numba compile timings (about 1 min less)",
+        help="fewer repetitions, and without the fresh-process numba compile timings and the 0.1 release's training run",
     )
     p.set_defaults(handler=cmd_bench)
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from benchmarks import bench_decision, bench_filter, bench_learned, bench_mi, bench_vector
+    from benchmarks import bench_decision, bench_filter, bench_learned, bench_mi, bench_training, bench_vector
 
     argv = ["--quick"] if args.quick else []
     # --quick leaves out the fresh-process compile timings (each compiles every kernel anew: ~20-30 s)
@@ -33,4 +33,5 @@ def cmd_bench(args: argparse.Namespace) -> int:
     bench_decision.main(argv + no_compile)
     bench_learned.main(argv)
     bench_vector.main(argv + no_compile)
+    bench_training.main(argv)
     return 0

@@ -36,7 +36,7 @@ def test_bench_quick_runs_every_benchmark():
         [sys.executable, "-m", "slass_cli", "bench", "--quick"], capture_output=True, text=True, timeout=600, cwd="/"
     )
     assert res.returncode == 0, res.stderr[-3000:]
-    for marker in ("steps/s", "Monte Carlo options", "ratio", "MI / learned", "batched"):
+    for marker in ("steps/s", "Monte Carlo options", "ratio", "MI / learned", "batched", "End-to-end training"):
         assert marker in res.stdout, marker
     # --quick leaves out the fresh-process compile timings (test below), and says so
     assert "compile timings are left out" in res.stdout
@@ -106,3 +106,26 @@ def test_no_merge_conflict_markers_are_left_in_the_sources():
         if line.lstrip().startswith(("<<<<<<< ", ">>>>>>> "))
     ]
     assert not bad, bad
+
+
+def test_the_training_benchmark_takes_release_0_1_from_the_history(tmp_path):
+    """``bench_training``'s "before" run is release 0.1's own code, out of this clone's history."""
+    from benchmarks import bench_training
+
+    known = subprocess.run(
+        ["git", "-C", str(ROOT), "cat-file", "-e", f"{bench_training.RELEASE_0_1}^{{commit}}"], capture_output=True
+    )
+    if known.returncode != 0:
+        pytest.skip("this clone has no history of release 0.1 (a shallow clone)")
+    code = bench_training.release_code(tmp_path)
+    assert code is not None and (code / "train" / "ppo_central.py").is_file()
+    assert '__version__ = "0.1.0"' in (code / "slass_env" / "__init__.py").read_text()
+
+
+def test_the_training_benchmark_skips_release_0_1_without_a_history(tmp_path, monkeypatch):
+    from benchmarks import bench_training
+
+    monkeypatch.setattr(bench_training, "ROOT", tmp_path / "no_repo")
+    (tmp_path / "no_repo").mkdir()
+    monkeypatch.setenv("GIT_CEILING_DIRECTORIES", str(tmp_path))
+    assert bench_training.release_code(tmp_path) is None

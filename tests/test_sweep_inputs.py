@@ -40,6 +40,7 @@ def test_a_cells_statistics_do_not_depend_on_the_order_the_trials_finished_in():
         ("experiments.decentralised", ["--workers", "-1"]),
         ("benchmarks.bench_learned", ["--cycles", "0"]),
         ("benchmarks.bench_vector", ["--steps", "-1"]),
+        ("benchmarks.bench_training", ["--repeats", "0"]),
     ],
 )
 def test_a_bad_sweep_flag_is_a_usage_error_that_writes_nothing(module, argv, tmp_path, capsys):
