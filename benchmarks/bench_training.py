@@ -106,7 +106,8 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|---|---|")
     for name, rate in best.items():
         ratio = best["after"] / rate
-        verdict = "-" if name == "after" else f"{ratio:.1f}x (goal >= {GOAL:g}x: {'met' if ratio >= GOAL else 'NOT met'})"
+        met = "met" if ratio >= GOAL else "NOT met"
+        verdict = "-" if name == "after" else f"{ratio:.1f}x (goal >= {GOAL:g}x: {met})"
         print(f"| {name} | {rate:,.0f} | {verdict} |")
     if release is None and not args.quick:
         print("(release 0.1 not run: this clone has no git history of it)")

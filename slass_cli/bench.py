@@ -15,7 +15,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--quick",
         action="store_true",
-        help="fewer repetitions, and without the fresh-process numba compile timings and the 0.1 release's training run",
+        help="fewer repetitions, without the fresh-process numba compile timings and the 0.1 release's training run",
     )
     p.set_defaults(handler=cmd_bench)
 
