@@ -32,7 +32,16 @@ from collections.abc import Sequence
 import numpy as np
 from numba import njit
 
-from ..model.bitgen import addresses, check_rows, close_stream, draw_double, open_stream, stream_address
+from ..model.bitgen import (
+    addresses,
+    check_rows,
+    close_stream,
+    draw_double,
+    is_pcg64,
+    open_pcg64,
+    open_stream,
+    stream_address,
+)
 from ..model.normals import _standard_normal, normals_batch, standard_normals
 from .vmath import vexp, vlog
 
@@ -611,18 +620,10 @@ def gate_bounds(
             r_rr[n, p] = top
 
 
-@njit(cache=True, error_model="numpy")
-def _predict_particles(
-    stream: int,
-    robots: np.ndarray,
-    controls: np.ndarray,
-    moving: np.ndarray,
-    sigma_c: float,
-    source: np.ndarray,
-    sigma_s: float,
-) -> None:  # pragma: no cover
+@njit(cache=True, error_model="numpy", inline="always")
+def _jitter(st, robots, controls, moving, sigma_c, source, sigma_s):  # pragma: no cover
+    """:func:`predict_particles` on an open stream (either kind: compiled for each); returns the stream."""
     m_r, n_rob, _ = robots.shape
-    st = open_stream(stream)
     for i in range(m_r):
         for k in range(n_rob):
             for d in range(2):
@@ -637,7 +638,23 @@ def _predict_particles(
                 for c in range(n2):
                     x, st = _standard_normal(st)
                     source[i, j, c] += x * sigma_s
-    close_stream(st)
+    return st
+
+
+@njit(cache=True, error_model="numpy")
+def _predict_particles(
+    stream: int,
+    robots: np.ndarray,
+    controls: np.ndarray,
+    moving: np.ndarray,
+    sigma_c: float,
+    source: np.ndarray,
+    sigma_s: float,
+) -> None:  # pragma: no cover
+    if is_pcg64(stream):  # the inline PCG64 stream's own loop (no branch on the path a draw)
+        close_stream(_jitter(open_pcg64(stream), robots, controls, moving, sigma_c, source, sigma_s))
+    else:
+        close_stream(_jitter(open_stream(stream), robots, controls, moving, sigma_c, source, sigma_s))
 
 
 @njit(cache=True, error_model="numpy")

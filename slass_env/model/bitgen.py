@@ -32,7 +32,7 @@ from collections.abc import Iterable, Iterator, Sequence
 import numpy as np
 from llvmlite import ir
 from numba import njit, types
-from numba.core.extending import intrinsic
+from numba.core.extending import intrinsic, overload
 
 #: positions of the function pointers in numpy's ``bitgen_t`` (after ``void *state``)
 _NEXT_UINT64, _NEXT_DOUBLE = 1, 3
@@ -169,29 +169,97 @@ def open_stream(stream: int) -> tuple:  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always")
-def draw_uint64(st: tuple) -> tuple:  # pragma: no cover - compiled
-    """(next 64 random bits, the stream after them)."""
-    addr, pcg, a_hi, a_lo, b_hi, b_lo, c2_hi, c2_lo = st
-    if pcg:
-        out, n_hi, n_lo = _pcg_step(a_hi, a_lo, b_hi, b_lo, c2_hi, c2_lo)
-        return out, (addr, pcg, b_hi, b_lo, n_hi, n_lo, c2_hi, c2_lo)
-    return next_uint64(addr), st
+def open_pcg64(stream: int) -> tuple:  # pragma: no cover - compiled
+    """An inline PCG64 stream (address, a_hi, a_lo, b_hi, b_lo, c2_hi, c2_lo) for a stream
+    address with the PCG64 bit set (:func:`is_pcg64`; the caller checks): a tuple of another
+    type than :func:`open_stream`'s, so that the draws below compile without a branch on the
+    path (a loop of draws keeps more of the state in registers: about 10 % less a normal)."""
+    addr = _U64(stream) & ~_U64(1)
+    hi, lo, inc_hi, inc_lo = _pcg_load(addr)
+    b_hi, b_lo, c2_hi, c2_lo = _pcg_open(hi, lo, inc_hi, inc_lo)
+    return addr, hi, lo, b_hi, b_lo, c2_hi, c2_lo
 
 
 @njit(cache=True, inline="always")
-def draw_double(st: tuple) -> tuple:  # pragma: no cover - compiled
-    """(next uniform double in [0, 1), as ``Generator.random()``, the stream after it)."""
-    if st[1]:
-        r, st = draw_uint64(st)
-        return float(r >> _U64(11)) * (1.0 / 9007199254740992.0), st
-    return next_double(st[0]), st
+def is_pcg64(stream: int) -> bool:  # pragma: no cover - compiled
+    """Whether a stream address takes the inline PCG64 path (:func:`open_pcg64`)."""
+    return (_U64(stream) & _U64(1)) != _U64(0)
 
 
-@njit(cache=True, inline="always")
-def close_stream(st: tuple) -> None:  # pragma: no cover - compiled
-    """Write an inline stream's state back into its generator."""
-    if st[1]:
-        _pcg_store(st[0], st[2], st[3])
+def _is_pcg64_stream(st) -> bool:
+    """Typing: :func:`open_pcg64`'s stream (seven uint64) rather than :func:`open_stream`'s."""
+    return isinstance(st, types.UniTuple) and st.count == 7
+
+
+def draw_uint64(st: tuple) -> tuple:
+    """(next 64 random bits, the stream after them) (compiled code only)."""
+    raise NotImplementedError("compiled code only")
+
+
+@overload(draw_uint64, inline="always")
+def _draw_uint64(st):  # pragma: no cover - compiled
+    if _is_pcg64_stream(st):
+
+        def pcg(st):
+            addr, a_hi, a_lo, b_hi, b_lo, c2_hi, c2_lo = st
+            out, n_hi, n_lo = _pcg_step(a_hi, a_lo, b_hi, b_lo, c2_hi, c2_lo)
+            return out, (addr, b_hi, b_lo, n_hi, n_lo, c2_hi, c2_lo)
+
+        return pcg
+
+    def any_path(st):
+        addr, pcg, a_hi, a_lo, b_hi, b_lo, c2_hi, c2_lo = st
+        if pcg:
+            out, n_hi, n_lo = _pcg_step(a_hi, a_lo, b_hi, b_lo, c2_hi, c2_lo)
+            return out, (addr, pcg, b_hi, b_lo, n_hi, n_lo, c2_hi, c2_lo)
+        return next_uint64(addr), st
+
+    return any_path
+
+
+def draw_double(st: tuple) -> tuple:
+    """(next uniform double in [0, 1), as ``Generator.random()``, the stream after it) (compiled code only)."""
+    raise NotImplementedError("compiled code only")
+
+
+@overload(draw_double, inline="always")
+def _draw_double(st):  # pragma: no cover - compiled
+    if _is_pcg64_stream(st):
+
+        def pcg(st):
+            r, st = draw_uint64(st)
+            return float(r >> _U64(11)) * (1.0 / 9007199254740992.0), st
+
+        return pcg
+
+    def any_path(st):
+        if st[1]:
+            r, st = draw_uint64(st)
+            return float(r >> _U64(11)) * (1.0 / 9007199254740992.0), st
+        return next_double(st[0]), st
+
+    return any_path
+
+
+def close_stream(st: tuple) -> None:
+    """Write an inline stream's state back into its generator (compiled code only)."""
+    raise NotImplementedError("compiled code only")
+
+
+@overload(close_stream, inline="always")
+def _close_stream(st):  # pragma: no cover - compiled
+    if _is_pcg64_stream(st):
+
+        def pcg(st):
+            _pcg_store(st[0], st[1], st[2])
+
+        return pcg
+
+    def any_path(st):
+        if st[1]:
+            _pcg_store(st[0], st[2], st[3])
+
+    return any_path
 
 
 @njit(cache=True, inline="always")
@@ -215,6 +283,16 @@ def _check_draws(stream: int, out: np.ndarray, doubles: np.ndarray) -> None:  # 
     close_stream(st)
 
 
+@njit(cache=True)
+def _check_draws_pcg64(stream: int, out: np.ndarray, doubles: np.ndarray) -> None:  # pragma: no cover - compiled
+    st = open_pcg64(stream)
+    for i in range(out.shape[0]):
+        out[i], st = draw_uint64(st)
+    for i in range(doubles.shape[0]):
+        doubles[i], st = draw_double(st)
+    close_stream(st)
+
+
 _PCG64_INLINE: bool | None = None
 
 
@@ -222,14 +300,17 @@ def pcg64_inline_ok() -> bool:
     """Whether the inline PCG64 path draws numpy's numbers here (checked once per process)."""
     global _PCG64_INLINE
     if _PCG64_INLINE is None:
-        got, ref = np.random.Generator(np.random.PCG64(20261217)), np.random.Generator(np.random.PCG64(20261217))
-        raw, doubles = np.empty(64, dtype=np.uint64), np.empty(64)
-        _check_draws(address(got) | 1, raw, doubles)
-        _PCG64_INLINE = bool(
-            np.array_equal(raw, ref.bit_generator.random_raw(64))
-            and np.array_equal(doubles, ref.random(64))
-            and got.bit_generator.state == ref.bit_generator.state
-        )
+        ok = True
+        for check in (_check_draws, _check_draws_pcg64):  # both inline streams: open_stream's and open_pcg64's
+            got, ref = np.random.Generator(np.random.PCG64(20261217)), np.random.Generator(np.random.PCG64(20261217))
+            raw, doubles = np.empty(64, dtype=np.uint64), np.empty(64)
+            check(address(got) | 1, raw, doubles)
+            ok &= bool(
+                np.array_equal(raw, ref.bit_generator.random_raw(64))
+                and np.array_equal(doubles, ref.random(64))
+                and got.bit_generator.state == ref.bit_generator.state
+            )
+        _PCG64_INLINE = ok
     return _PCG64_INLINE
 
 

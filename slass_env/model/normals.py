@@ -22,7 +22,17 @@ import numpy as np
 from numba import njit
 from numba.np.random._constants import fi_double, ki_double, wi_double, ziggurat_nor_inv_r, ziggurat_nor_r
 
-from .bitgen import addresses, check_rows, close_stream, draw_double, draw_uint64, open_stream, stream_address
+from .bitgen import (
+    addresses,
+    check_rows,
+    close_stream,
+    draw_double,
+    draw_uint64,
+    is_pcg64,
+    open_pcg64,
+    open_stream,
+    stream_address,
+)
 from .bits import SIGN_BIT, as_float, as_int
 
 #: The ziggurat's acceptance bounds ``ki_double`` as int64 (every one below 2**53): ``rabs`` is
@@ -82,13 +92,20 @@ def _standard_normal(st: tuple) -> tuple:  # pragma: no cover
     return _zig_slow(st, idx, rabs, x)
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _fill(st: tuple, flat: np.ndarray) -> tuple:  # pragma: no cover
+    for i in range(flat.shape[0]):
+        flat[i], st = _standard_normal(st)
+    return st
+
+
 @njit(cache=True, error_model="numpy")
 def _standard_normals(stream: int, out: np.ndarray) -> None:  # pragma: no cover
     flat = out.reshape(-1)
-    st = open_stream(stream)
-    for i in range(flat.shape[0]):
-        flat[i], st = _standard_normal(st)
-    close_stream(st)
+    if is_pcg64(stream):  # the loop compiled for the inline PCG64 stream: no branch on the path a draw
+        close_stream(_fill(open_pcg64(stream), flat))
+    else:
+        close_stream(_fill(open_stream(stream), flat))
 
 
 @njit(cache=True, error_model="numpy")
