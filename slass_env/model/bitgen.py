@@ -9,7 +9,9 @@ over many episodes, each with fresh generators), and unboxing costs a few micros
 call. The draws are numpy's numbers and leave the generator exactly where numpy would.
 
 A kernel opens a generator's stream (:func:`open_stream`), draws from it
-(:func:`draw_uint64`, :func:`draw_double`) and closes it (:func:`close_stream`). For
+(:func:`draw_uint64`, :func:`draw_double`) and closes it (:func:`close_stream`); a hot
+loop of draws opens a PCG64 generator with :func:`open_pcg64` instead (a stream of its own
+type, for which the draws compile without a branch on the path). For
 numpy's default bit generator, ``PCG64``, the stream holds the 128-bit LCG state in
 registers and steps it inline (numpy's ``pcg64_next64``: state = state * M + inc, output
 XSL-RR; as two interleaved chains, see :func:`_pcg_step`), writing the state back at the
