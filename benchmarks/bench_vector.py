@@ -93,7 +93,11 @@ venv = gym.make_vec("SLASS-v0", num_envs=n, vectorization_mode="vector_entry_poi
 venv.reset(seed=0)
 for _ in range(5):
     venv.step(venv.action_space.sample())
-print(tracemalloc.get_traced_memory()[1] / 2**20, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+try:  # this process's own peak (ru_maxrss would count the parent's pages at the fork, Linux keeps them across exec)
+    peak = next(float(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM:"))
+except (OSError, StopIteration):
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+print(tracemalloc.get_traced_memory()[1] / 2**20, peak / 1024)
 """
 
 
