@@ -14,9 +14,15 @@ for a fixed number of env steps along three routes, each in a fresh process:
 
 Counted: env steps per second of wall time of the learning loop (the run's recorded
 ``train_wall_time_s``: ``model.learn``, without the start-up, evaluations or checkpoints,
-which are switched off). The routes take turns, ``--repeats`` rounds, and the best round of
-each counts, so that a busy machine slows them alike. Printed: each route's env-steps/s
-and after / before (the issue's goal: >= 5x).
+which are switched off). Each route first makes one short untimed run (one rollout and its
+update), so that numba's cache is filled before anything is timed (today's code compiles
+its kernels at the first step, inside ``model.learn``; release 0.1 has none). The routes
+take turns, ``--repeats`` rounds, and the best round of each counts, so that a busy machine
+slows them alike. Printed: each route's env-steps/s and after / before (the issue's goal:
+>= 5x; with ``--quick``, two rollouts a route, the ratio is indicative and no verdict is
+given). A route whose run fails is reported as failed, and the others still run. The ratio
+is the whole learning loop's, PPO's update included: today's settings take 160 gradient
+steps per 4,096 env steps, 0.1's 320 per 2,048.
 
     python -m benchmarks.bench_training [--quick] [--repeats R]
 
@@ -48,17 +54,31 @@ COMMON = ["--num-robots", "2", "--num-robot-particles", "50", "--num-source-part
 BEFORE_FLAGS = ["--vec-env", "dummy", "--num-envs", "1", "--n-steps", "2048", "--batch-size", "64"]
 
 
-def learn_steps_per_second(code: Path, flags: list[str], steps: int) -> float:
+class RunFailed(RuntimeError):
+    """A training run of a route exited with an error, timed out or left no readable record."""
+
+
+def learn_steps_per_second(code: Path, flags: list[str], steps: int, timeout: float = 1800.0) -> float:
     """Env steps per second of ``python -m train.ppo_central`` run from ``code`` (its packages
-    first on the path) for ``steps`` env steps: the run's recorded learning time."""
+    first on the path) for ``steps`` env steps: the run's recorded learning time.
+    :class:`RunFailed` if the run fails."""
+    argv = [sys.executable, "-m", "train.ppo_central", *COMMON, *flags, "--total-timesteps", str(steps)]
+    env = {**os.environ, "PYTHONPATH": str(code), "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     with tempfile.TemporaryDirectory() as out:
-        argv = [sys.executable, "-m", "train.ppo_central", *COMMON, *flags, "--total-timesteps", str(steps)]
-        env = {**os.environ, "PYTHONPATH": str(code), "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-        res = subprocess.run([*argv, "--out", out], cwd=code, env=env, capture_output=True, text=True, timeout=1800)
+        try:
+            res = subprocess.run(
+                [*argv, "--out", out], cwd=code, env=env, capture_output=True, text=True, timeout=timeout
+            )
+        except subprocess.TimeoutExpired as e:
+            raise RunFailed(f"no result within {timeout:.0f} s") from e
         if res.returncode != 0:
-            raise RuntimeError(f"training run failed ({' '.join(argv[1:])}):\n{res.stderr[-2000:]}")
-        (meta,) = Path(out).glob("*/metadata.json")
-        return steps / float(json.loads(meta.read_text())["train_wall_time_s"])
+            last = res.stderr.strip().splitlines()[-1:] or ["(no output)"]
+            raise RunFailed(f"exit {res.returncode}: {last[0]}")
+        try:
+            (meta,) = Path(out).glob("*/metadata.json")
+            return steps / float(json.loads(meta.read_text())["train_wall_time_s"])
+        except (ValueError, KeyError, TypeError, OSError, ZeroDivisionError) as e:
+            raise RunFailed(f"no readable run record ({e})") from e
 
 
 def release_code(into: Path) -> Path | None:
@@ -73,8 +93,9 @@ def release_code(into: Path) -> Path | None:
         return None
     tar = into / "release.tar"
     tar.write_bytes(data.stdout)
+    safe = {"filter": "data"} if hasattr(tarfile, "data_filter") else {}  # Python 3.11.4 and later
     with tarfile.open(tar) as t:
-        t.extractall(into / "release_0_1", filter="data")
+        t.extractall(into / "release_0_1", **safe)
     return into / "release_0_1"
 
 
@@ -92,24 +113,43 @@ def main(argv: list[str] | None = None) -> int:
     # about 15-20 s of learning each: the batched route takes ~7x the steps in the same time
     after_steps, before_steps = (8192, 4096) if args.quick else (65536, 8192)
     with tempfile.TemporaryDirectory() as tmp:
-        routes = {"after": (ROOT, [], after_steps), "before, this code": (ROOT, BEFORE_FLAGS, before_steps)}
+        # route: (code, flags, timed steps, untimed warm-up steps: one rollout and its update)
+        routes = {"after": (ROOT, [], after_steps, 4096), "before, this code": (ROOT, BEFORE_FLAGS, before_steps, 2048)}
         release = None if args.quick else release_code(Path(tmp))
         if release is not None:
-            routes["before, release 0.1"] = (release, [], before_steps)
-        best = dict.fromkeys(routes, 0.0)
+            routes["before, release 0.1"] = (release, [], before_steps, 2048)
+        best: dict[str, float] = dict.fromkeys(routes, 0.0)
+        failed: dict[str, str] = {}
+        for name, (code, flags, _, warm) in routes.items():
+            try:
+                learn_steps_per_second(code, flags, warm)
+            except RunFailed as e:
+                failed[name] = str(e)
         for _ in range(repeats):
-            for name, (code, flags, steps) in routes.items():
-                best[name] = max(best[name], learn_steps_per_second(code, flags, steps))
+            for name, (code, flags, steps, _) in routes.items():
+                if name not in failed:
+                    try:
+                        best[name] = max(best[name], learn_steps_per_second(code, flags, steps))
+                    except RunFailed as e:
+                        failed[name] = str(e)
     print("\nEnd-to-end training, `slass train ppo --num-robots 2` (K = 2, 50x50 particles), env steps per")
-    print(f"second of the learning loop (best of {repeats} round(s), each route in a fresh process)")
+    print(
+        f"second of the learning loop (best of {repeats} round(s), each route in a fresh process, after a warm-up run)"
+    )
     print("| route | env-steps/s | after / route |")
     print("|---|---|---|")
     for name, rate in best.items():
-        ratio = best["after"] / rate
-        met = "met" if ratio >= GOAL else "NOT met"
-        verdict = "-" if name == "after" else f"{ratio:.1f}x (goal >= {GOAL:g}x: {met})"
+        if name in failed:
+            print(f"| {name} | failed: {failed[name]} | - |")
+            continue
+        ratio = best["after"] / rate if "after" not in failed else float("nan")
+        verdict = "-" if name == "after" else f"{ratio:.1f}x"
+        if name != "after" and not args.quick and "after" not in failed:
+            verdict += f" (goal >= {GOAL:g}x: {'met' if ratio >= GOAL else 'NOT met'})"
         print(f"| {name} | {rate:,.0f} | {verdict} |")
-    if release is None and not args.quick:
+    if args.quick:
+        print("(--quick: two rollouts a route, an indicative ratio; `slass bench` measures the goal)")
+    elif release is None:
         print("(release 0.1 not run: this clone has no git history of it)")
     return 0
 

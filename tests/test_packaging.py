@@ -36,7 +36,7 @@ def test_bench_quick_runs_every_benchmark():
         [sys.executable, "-m", "slass_cli", "bench", "--quick"], capture_output=True, text=True, timeout=600, cwd="/"
     )
     assert res.returncode == 0, res.stderr[-3000:]
-    for marker in ("steps/s", "Monte Carlo options", "ratio", "MI / learned", "batched", "End-to-end training"):
+    for marker in ("steps/s", "Monte Carlo options", "ratio", "MI / learned", "batched", "| before, this code |"):
         assert marker in res.stdout, marker
     # --quick leaves out the fresh-process compile timings (test below), and says so
     assert "compile timings are left out" in res.stdout
@@ -112,9 +112,12 @@ def test_the_training_benchmark_takes_release_0_1_from_the_history(tmp_path):
     """``bench_training``'s "before" run is release 0.1's own code, out of this clone's history."""
     from benchmarks import bench_training
 
-    known = subprocess.run(
-        ["git", "-C", str(ROOT), "cat-file", "-e", f"{bench_training.RELEASE_0_1}^{{commit}}"], capture_output=True
-    )
+    try:
+        known = subprocess.run(
+            ["git", "-C", str(ROOT), "cat-file", "-e", f"{bench_training.RELEASE_0_1}^{{commit}}"], capture_output=True
+        )
+    except FileNotFoundError:
+        pytest.skip("git is not installed")
     if known.returncode != 0:
         pytest.skip("this clone has no history of release 0.1 (a shallow clone)")
     code = bench_training.release_code(tmp_path)
@@ -129,3 +132,34 @@ def test_the_training_benchmark_skips_release_0_1_without_a_history(tmp_path, mo
     (tmp_path / "no_repo").mkdir()
     monkeypatch.setenv("GIT_CEILING_DIRECTORIES", str(tmp_path))
     assert bench_training.release_code(tmp_path) is None
+
+
+def test_a_failing_training_run_is_reported_and_the_other_routes_still_run(monkeypatch, capsys):
+    from benchmarks import bench_training
+
+    with pytest.raises(bench_training.RunFailed, match="exit 2"):  # a real run that fails (a bad flag)
+        bench_training.learn_steps_per_second(ROOT, ["--num-robots", "0"], 10)
+
+    def fake(code, flags, steps, timeout=0.0):
+        if flags == bench_training.BEFORE_FLAGS:
+            raise bench_training.RunFailed("exit 1: boom")
+        return 1000.0
+
+    monkeypatch.setattr(bench_training, "learn_steps_per_second", fake)
+    assert bench_training.main(["--quick"]) == 0
+    out = capsys.readouterr().out
+    assert "| after | 1,000 | - |" in out and "| before, this code | failed: exit 1: boom | - |" in out
+
+
+def test_the_vector_benchmarks_peak_rss_is_its_own_process_not_its_parent(monkeypatch):
+    """The child's peak is read from its own VmHWM: ``ru_maxrss`` would report the pages of a
+    big parent at the fork (here 600 MB more)."""
+    import numpy as np
+
+    from benchmarks import bench_vector
+
+    if not Path("/proc/self/status").exists():
+        pytest.skip("no /proc: the benchmark falls back to ru_maxrss")
+    ballast = np.ones(75_000_000)  # 600 MB, touched
+    _, rss = bench_vector.memory(n=1, k=2, particles=10)
+    assert ballast[-1] == 1.0 and 0 < rss < 500
