@@ -18,7 +18,7 @@ from scipy.special import erf, erfc
 
 from ..model.geometry import distances
 from ..model.range_model import RangeModel
-from . import kernels
+from . import kernels, kernels_likelihood
 
 if TYPE_CHECKING:
     from ..model.config import SLASSConfig
@@ -75,18 +75,18 @@ def robust_range_terms(z: np.ndarray, r: np.ndarray, model: RangeModel, robust: 
 
 
 def _log_erfc(x: np.ndarray) -> np.ndarray:
-    """log erfc(x) for x >= 0 (:func:`slass_env.belief.kernels._log_erfc`)."""
+    """log erfc(x) for x >= 0 (:func:`slass_env.belief.kernels_likelihood._log_erfc`)."""
     x = np.asarray(x, dtype=float)
-    near = x < kernels.LOG_ERFC_SERIES_FROM
+    near = x < kernels_likelihood.LOG_ERFC_SERIES_FROM
     with np.errstate(divide="ignore", invalid="ignore"):
-        xs = np.where(near, kernels.LOG_ERFC_SERIES_FROM, x)
+        xs = np.where(near, kernels_likelihood.LOG_ERFC_SERIES_FROM, x)
         t = 0.5 / (xs * xs)
         series = -(xs * xs) - (np.log(xs) + 0.5 * math.log(math.pi)) + np.log1p(t * (-1.0 + t * (3.0 - 15.0 * t)))
         return np.where(near, np.log(erfc(np.where(near, x, 0.0))), series)
 
 
 def _log_uniform_noise(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """log(erfc(lo) - erfc(hi)) (:func:`slass_env.belief.kernels._log_uniform_noise`), lo < hi."""
+    """log(erfc(lo) - erfc(hi)) (:func:`slass_env.belief.kernels_likelihood._log_uniform_noise`), lo < hi."""
     lo, hi = np.broadcast_arrays(np.asarray(lo, dtype=float), np.asarray(hi, dtype=float))
     upper, lower = lo >= 0.0, hi <= 0.0
     a = np.where(upper, lo, np.where(lower, -hi, 0.0))

@@ -219,6 +219,12 @@ def _draw_uint64(st):  # pragma: no cover - compiled
     return any_path
 
 
+@njit(cache=True, inline="always")
+def _unit_double(r):  # pragma: no cover - compiled
+    """numpy's uniform double in [0, 1) from 64 random bits (its ``next_double``: the top 53 bits)."""
+    return float(r >> _U64(11)) * (1.0 / 9007199254740992.0)
+
+
 def draw_double(st: tuple) -> tuple:
     """(next uniform double in [0, 1), as ``Generator.random()``, the stream after it) (compiled code only)."""
     raise NotImplementedError("compiled code only")
@@ -230,14 +236,14 @@ def _draw_double(st):  # pragma: no cover - compiled
 
         def pcg(st):
             r, st = draw_uint64(st)
-            return float(r >> _U64(11)) * (1.0 / 9007199254740992.0), st
+            return _unit_double(r), st
 
         return pcg
 
     def any_path(st):
         if st[1]:
             r, st = draw_uint64(st)
-            return float(r >> _U64(11)) * (1.0 / 9007199254740992.0), st
+            return _unit_double(r), st
         return next_double(st[0]), st
 
     return any_path
