@@ -353,3 +353,31 @@ def test_the_single_env_takes_a_numpy_integer_seed_and_refuses_others_naming_see
             env.reset(seed=bad)
     with pytest.raises(ValueError, match="agent_observation"):
         SLASSConfig(agent_observation=np.array(["indexed"]))
+
+
+def test_a_bad_hook_source_under_same_step_raises_after_the_step_and_reset_goes_on():
+    """SAME_STEP learns the ended envs' options only after their last step (the documented
+    exception): the ValueError names the env, no env is reset, and reset() recovers."""
+    bad_from = []
+
+    def hook(i, seed, options):
+        return {"source_position": (1e9, 0.0)} if bad_from else None
+
+    venv = gym.make_vec(
+        "SLASS-v0", num_envs=2, vectorization_mode="vector_entry_point", num_robots=1, max_cycles=3,
+        num_robot_particles=10, num_source_particles=10, autoreset_mode=AutoresetMode.SAME_STEP, options_hook=hook,
+    )  # fmt: skip
+    venv.reset(seed=0)
+    zeros = np.zeros((2, 2), np.float32)
+    venv.step(zeros)
+    venv.step(zeros)
+    bad_from.append(True)
+    with pytest.raises(ValueError, match="env 0: source_position"):
+        venv.step(zeros)  # the third cycle truncates both episodes: their autoresets take the bad source
+    assert list(venv.unwrapped.core.world.cycle) == [3, 3]  # stepped, not reset
+    with pytest.raises(RuntimeError, match="episode is over"):
+        venv.step(zeros)
+    bad_from.clear()
+    obs, _ = venv.reset(seed=1)
+    assert obs.shape == (2, venv.single_observation_space.shape[0])
+    assert list(venv.unwrapped.core.world.cycle) == [0, 0]

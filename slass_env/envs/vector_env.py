@@ -94,7 +94,10 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
     options) -> options`` (an argument) may rewrite each env's options at every reset,
     autoresets included (e.g. to draw a random source in some episodes). Every option is
     validated, for every env, before anything changes: a bad one raises ``ValueError``
-    naming the env and the field.
+    naming the env and the field. The one exception is ``SAME_STEP``'s autoreset: the hook's
+    options for the envs that end are known only after the step that ended them, so a bad
+    one raises ``ValueError`` (naming the env) after the batch has stepped, with no env
+    reset; ``reset()`` goes on from there.
 
     ## Info
 
