@@ -457,10 +457,18 @@ def _draw_uniforms(streams: np.ndarray, counts: np.ndarray, out: np.ndarray) -> 
     for n in range(counts.shape[0]):
         if counts[n] == 0:
             continue
-        st = open_stream(streams[n])
-        for i in range(counts[n]):
-            out[n, i], st = draw_double(st)
-        close_stream(st)
+        if is_pcg64(streams[n]):
+            close_stream(_fill_uniforms(open_pcg64(streams[n]), out[n, : counts[n]]))
+        else:
+            close_stream(_fill_uniforms(open_stream(streams[n]), out[n, : counts[n]]))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _fill_uniforms(st, row):  # pragma: no cover
+    """``row[:]`` = the stream's next uniforms (either kind of stream: compiled for each); returns the stream."""
+    for i in range(row.shape[0]):
+        row[i], st = draw_double(st)
+    return st
 
 
 def predict_particles(

@@ -8,19 +8,19 @@ reasons: numba 0.68 keeps memory for every ``Generator`` object it unboxes (a sl
 over many episodes, each with fresh generators), and unboxing costs a few microseconds a
 call. The draws are numpy's numbers and leave the generator exactly where numpy would.
 
-A kernel opens a generator's stream (:func:`open_stream`), draws from it
-(:func:`draw_uint64`, :func:`draw_double`) and closes it (:func:`close_stream`); a hot
-loop of draws opens a PCG64 generator with :func:`open_pcg64` instead (a stream of its own
-type, for which the draws compile without a branch on the path). For
-numpy's default bit generator, ``PCG64``, the stream holds the 128-bit LCG state in
-registers and steps it inline (numpy's ``pcg64_next64``: state = state * M + inc, output
-XSL-RR; as two interleaved chains, see :func:`_pcg_step`), writing the state back at the
-close: half the cost of a call through the function pointer, no memory round trip per
-draw. Other bit generators go through their ``bitgen_t`` functions. A stream address
-carries the path in its low bit (set for PCG64; ``bitgen_t`` structs are pointer-aligned),
-and the inline path is checked against numpy once per process (:func:`pcg64_inline_ok`);
-if it ever disagrees (a numpy built without 128-bit integers lays the state out
-differently), every generator takes the function pointers.
+A kernel opens a generator's stream, draws from it (:func:`draw_uint64`,
+:func:`draw_double`) and closes it (:func:`close_stream`). A stream address carries the
+path in its low bit (:func:`is_pcg64`), and the kernel opens the stream accordingly, each
+kind a tuple of its own type for which the draws compile without a branch on the path:
+:func:`open_stream` draws through the generator's ``bitgen_t`` functions (any bit
+generator); for numpy's default bit generator, ``PCG64``, :func:`open_pcg64` holds the
+128-bit LCG state in registers and steps it inline (numpy's ``pcg64_next64``: state =
+state * M + inc, output XSL-RR; as two interleaved chains, see :func:`_pcg_step`),
+writing the state back at the close: half the cost of a call through the function
+pointer, no memory round trip per draw (``bitgen_t`` structs are pointer-aligned, so the
+low bit is free). The inline path is checked against numpy once per process
+(:func:`pcg64_inline_ok`); if it ever disagrees (a numpy built without 128-bit integers
+lays the state out differently), every generator takes the function pointers.
 
 :class:`Generators` keeps N generators together with their stream addresses (an
 ``uintp`` array for the kernels): the generators stay referenced as long as the
@@ -159,22 +159,18 @@ def _pcg_step(typingctx, a_hi, a_lo, b_hi, b_lo, c2_hi, c2_lo):
 
 @njit(cache=True, inline="always")
 def open_stream(stream: int) -> tuple:  # pragma: no cover - compiled
-    """A stream (address, pcg, a_hi, a_lo, b_hi, b_lo, c2_hi, c2_lo) for a stream address of
-    :class:`Generators` (for PCG64: the state a, the next state b and the two-step increment c2)."""
-    addr = _U64(stream) & ~_U64(1)
-    if _U64(stream) & _U64(1):
-        hi, lo, inc_hi, inc_lo = _pcg_load(addr)
-        b_hi, b_lo, c2_hi, c2_lo = _pcg_open(hi, lo, inc_hi, inc_lo)
-        return addr, True, hi, lo, b_hi, b_lo, c2_hi, c2_lo
-    zero = _U64(0)
-    return addr, False, zero, zero, zero, zero, zero, zero
+    """A stream ``(address,)`` that draws through the generator's ``bitgen_t`` functions: any
+    bit generator (the PCG64 bit of a stream address is ignored; :func:`open_pcg64` is that
+    path inline)."""
+    return (_U64(stream) & ~_U64(1),)
 
 
 @njit(cache=True, inline="always")
 def open_pcg64(stream: int) -> tuple:  # pragma: no cover - compiled
     """An inline PCG64 stream (address, a_hi, a_lo, b_hi, b_lo, c2_hi, c2_lo) for a stream
-    address with the PCG64 bit set (:func:`is_pcg64`; the caller checks): a tuple of another
-    type than :func:`open_stream`'s, so that the draws below compile without a branch on the
+    address with the PCG64 bit set (:func:`is_pcg64`; the caller checks): the state a, the
+    next state b and the two-step increment c2 in registers, a tuple of another type than
+    :func:`open_stream`'s, so that the draws below compile for it without a branch on the
     path (a loop of draws keeps more of the state in registers: about 10 % less a normal)."""
     addr = _U64(stream) & ~_U64(1)
     hi, lo, inc_hi, inc_lo = _pcg_load(addr)
@@ -189,7 +185,7 @@ def is_pcg64(stream: int) -> bool:  # pragma: no cover - compiled
 
 
 def _is_pcg64_stream(st) -> bool:
-    """Typing: :func:`open_pcg64`'s stream (seven uint64) rather than :func:`open_stream`'s."""
+    """Typing: :func:`open_pcg64`'s stream (seven uint64) rather than :func:`open_stream`'s (one)."""
     return isinstance(st, types.UniTuple) and st.count == 7
 
 
@@ -209,14 +205,10 @@ def _draw_uint64(st):  # pragma: no cover - compiled
 
         return pcg
 
-    def any_path(st):
-        addr, pcg, a_hi, a_lo, b_hi, b_lo, c2_hi, c2_lo = st
-        if pcg:
-            out, n_hi, n_lo = _pcg_step(a_hi, a_lo, b_hi, b_lo, c2_hi, c2_lo)
-            return out, (addr, pcg, b_hi, b_lo, n_hi, n_lo, c2_hi, c2_lo)
-        return next_uint64(addr), st
+    def function_pointer(st):
+        return next_uint64(st[0]), st
 
-    return any_path
+    return function_pointer
 
 
 @njit(cache=True, inline="always")
@@ -240,13 +232,10 @@ def _draw_double(st):  # pragma: no cover - compiled
 
         return pcg
 
-    def any_path(st):
-        if st[1]:
-            r, st = draw_uint64(st)
-            return _unit_double(r), st
+    def function_pointer(st):
         return next_double(st[0]), st
 
-    return any_path
+    return function_pointer
 
 
 def close_stream(st: tuple) -> None:
@@ -263,11 +252,10 @@ def _close_stream(st):  # pragma: no cover - compiled
 
         return pcg
 
-    def any_path(st):
-        if st[1]:
-            _pcg_store(st[0], st[2], st[3])
+    def function_pointer(st):  # the bit generator keeps its own state
+        pass
 
-    return any_path
+    return function_pointer
 
 
 @njit(cache=True, inline="always")
@@ -283,16 +271,6 @@ def check_rows(streams: np.ndarray, rows: np.ndarray) -> None:  # pragma: no cov
 
 @njit(cache=True)
 def _check_draws(stream: int, out: np.ndarray, doubles: np.ndarray) -> None:  # pragma: no cover - compiled
-    st = open_stream(stream)
-    for i in range(out.shape[0]):
-        out[i], st = draw_uint64(st)
-    for i in range(doubles.shape[0]):
-        doubles[i], st = draw_double(st)
-    close_stream(st)
-
-
-@njit(cache=True)
-def _check_draws_pcg64(stream: int, out: np.ndarray, doubles: np.ndarray) -> None:  # pragma: no cover - compiled
     st = open_pcg64(stream)
     for i in range(out.shape[0]):
         out[i], st = draw_uint64(st)
@@ -308,17 +286,14 @@ def pcg64_inline_ok() -> bool:
     """Whether the inline PCG64 path draws numpy's numbers here (checked once per process)."""
     global _PCG64_INLINE
     if _PCG64_INLINE is None:
-        ok = True
-        for check in (_check_draws, _check_draws_pcg64):  # both inline streams: open_stream's and open_pcg64's
-            got, ref = np.random.Generator(np.random.PCG64(20261217)), np.random.Generator(np.random.PCG64(20261217))
-            raw, doubles = np.empty(64, dtype=np.uint64), np.empty(64)
-            check(address(got) | 1, raw, doubles)
-            ok &= bool(
-                np.array_equal(raw, ref.bit_generator.random_raw(64))
-                and np.array_equal(doubles, ref.random(64))
-                and got.bit_generator.state == ref.bit_generator.state
-            )
-        _PCG64_INLINE = ok
+        got, ref = np.random.Generator(np.random.PCG64(20261217)), np.random.Generator(np.random.PCG64(20261217))
+        raw, doubles = np.empty(64, dtype=np.uint64), np.empty(64)
+        _check_draws(address(got) | 1, raw, doubles)
+        _PCG64_INLINE = bool(
+            np.array_equal(raw, ref.bit_generator.random_raw(64))
+            and np.array_equal(doubles, ref.random(64))
+            and got.bit_generator.state == ref.bit_generator.state
+        )
     return _PCG64_INLINE
 
 
