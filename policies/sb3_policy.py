@@ -30,8 +30,10 @@ times less at K = 2 and 3 (``slass bench``); a shared one a few microseconds mor
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -39,6 +41,7 @@ from slass_env.model.config import SLASSConfig
 
 from .approach import approach_directions, near_the_zone
 from .base import Decision, Policy
+from .mlp_constants import CENTRAL_DIRECTIONS_TYPES, ConstantKernels, constant_kernels
 from .mlp_kernel import PackedMLP, central_decision, central_directions, shared_decision, shared_directions
 from .options import real_option
 from .projection import feasible_directions
@@ -52,7 +55,7 @@ ROUTES = ("central", "shared")
 #: A direction shorter than this is no move (the projection leaves the robot in place).
 MIN_DIRECTION_NORM = 1e-8
 
-_F32, _BOOL = np.dtype(np.float32), np.dtype(np.bool_)
+_F32, _F64, _BOOL = np.dtype(np.float32), np.dtype(np.float64), np.dtype(np.bool_)
 
 
 def shipped_models() -> list[str]:
@@ -215,6 +218,63 @@ class _NumpyMLP:
         return None
 
 
+class _Plan(NamedTuple):
+    """A compiled decision planned for one config object (:meth:`SB3Policy._act`; ``reset``
+    and the options' setters clear it): ``decide(decision)`` and the kernel that decides
+    (the generic decision kernel, or the network's :class:`ConstantKernels`)."""
+
+    config: SLASSConfig
+    decide: Callable[[Decision], np.ndarray]
+    kernel: object
+
+
+def _constants_decision(policy: SB3Policy, kernels: ConstantKernels, projection: tuple | None, approach: bool):
+    """:meth:`SB3Policy._compiled` for a central agent whose network is compiled with its
+    weights as constants (:mod:`policies.mlp_constants`: the same bits, fewer arrays through
+    the call), as a closure of everything it reads but the decision (each name looked up or
+    array passed costs, right after an env step: the module docstring's figures)."""
+    directions, directions_stopped, decision_kernel = kernels.directions, kernels.directions_stopped, kernels.decision
+    shape, single = (kernels.num_robots, 2), kernels.num_robots == 1
+    empty, ndarray, f32 = np.empty, np.ndarray, _F32
+    # one robot, moving: the compiled ``directions`` of a C-contiguous aligned float32 (D,) and
+    # float64 (K, 2), called without numba's dispatcher, which would only find this version
+    # again from the arguments' types (checked here: its call converts them without a check)
+    moving_one = kernels.directions.compile(CENTRAL_DIRECTIONS_TYPES) if single else None
+
+    def decide(decision: Decision) -> np.ndarray:
+        x = decision.observation
+        if x.__class__ is not ndarray or x.dtype is not f32 or x.ndim != 1:
+            x = np.asarray(x, dtype=np.float32).reshape(-1)
+        stopped = decision.stopped  # a bool (K,) array (Decision checks it)
+        out = empty(shape)
+        if approach:
+            slots = policy._slots(decision)
+            if slots is not None:  # the kernel's directions, the slots, then the projection proper
+                directions_stopped(x, stopped, out)
+                return policy._finish(decision, out, slots)
+        if projection is None:
+            if single and not stopped[0]:  # one robot, moving: one array fewer through the call
+                flags = x.flags
+                if flags.c_contiguous and flags.aligned:
+                    moving_one(x, out)
+                else:
+                    directions(x, out)
+            else:
+                directions_stopped(x, stopped, out)
+            return out
+        robots = decision.robot_estimate[0]
+        if robots.__class__ is not ndarray or robots.dtype is not _F64 or not robots.flags.c_contiguous:
+            robots = np.ascontiguousarray(robots, dtype=float)
+        done = decision_kernel(x, stopped, robots, out, *projection)
+        if not done:  # the controls need the projection proper
+            moving = ~stopped & (np.linalg.norm(out, axis=1) > MIN_DIRECTION_NORM)
+            out, done = feasible_directions(robots, out, moving, *projection[:3])
+        policy.last_feasible = done
+        return out
+
+    return decide
+
+
 class SB3Policy(Policy):
     """A trained SB3 model acting through the :class:`Policy` interface.
 
@@ -311,6 +371,11 @@ class SB3Policy(Policy):
         self._kernel = self._forward.packed() if (self._forward is not None and kernel) else None
         if self._kernel is not None and not self._kernel_matches():
             self._kernel = None
+        # a central agent loaded from a file: its network compiled with the weights as constants
+        # (the same bits; compiled at its first decision, once per machine), see _central_constants
+        self._constants: ConstantKernels | None = None
+        if self._kernel is not None and self.path is not None and route != "shared":
+            self._constants = constant_kernels(self._kernel)
         self._checked: dict = {}
         self._route_config, self._route = None, None  # the last config's route (_route_of)
         self.config = None
@@ -380,9 +445,9 @@ class SB3Policy(Policy):
         was planned for, its cycle not gone back, needs none of the base class's checks: it
         goes straight to the kernel (a few microseconds less a decision)."""
         plan = self._plan
-        if plan is not None and decision.config is plan[0] and decision.cycle >= self._last_cycle:
+        if plan is not None and decision.config is plan.config and decision.cycle >= self._last_cycle:
             self._last_cycle = decision.cycle
-            return self._compiled(decision, plan)
+            return plan.decide(decision)
         return super().act(decision)
 
     def _act(self, decision: Decision) -> np.ndarray:
@@ -392,10 +457,17 @@ class SB3Policy(Policy):
             k, margin = cfg.num_robots, self.separation_margin
             projection = (cfg.d_min, cfg.step_length, margin, MIN_DIRECTION_NORM) if self.project and k > 1 else None
             # the decision's plan for this config (reset clears it; act reuses it)
-            shared = route == "shared"
-            kernels = (shared_directions, shared_decision) if shared else (central_directions, central_decision)
-            self._plan = (cfg, self._kernel.params, self._kernel.layout, projection, self.approach and k > 1, *kernels)
-            return self._compiled(decision, self._plan)
+            approach = self.approach and k > 1
+            constants = self._constants
+            if route == "central" and constants is not None and constants.num_robots == k:
+                self._plan = _Plan(cfg, _constants_decision(self, constants, projection, approach), constants)
+            else:
+                shared = route == "shared"
+                kernels = (shared_directions, shared_decision) if shared else (central_directions, central_decision)
+                params, layout = self._kernel.params, self._kernel.layout
+                plan = (params, layout, projection, approach, *kernels)
+                self._plan = _Plan(cfg, partial(self._compiled, plan=plan), kernels[1])
+            return self._plan.decide(decision)
         slots = self._slots(decision) if self.approach and cfg.num_robots > 1 else None
         k = cfg.num_robots
         if route == "central":
@@ -409,12 +481,19 @@ class SB3Policy(Policy):
         return self._finish(decision, directions, slots)
 
     # ------------------------------------------------------------------ internals
+    def __getstate__(self) -> dict:
+        """Pickled without the decision's plan (a cache of the episode's config, rebuilt at
+        the next decision; a plan's closure does not pickle)."""
+        state = self.__dict__.copy()
+        state["_plan"] = None
+        return state
+
     def _compiled(self, decision: Decision, plan: tuple) -> np.ndarray:
         """The NumPy path of :meth:`_act` in one compiled call (a few microseconds): ``plan`` is
-        ``(config, params, layout, projection arguments or None, approach slots, directions
-        kernel, decision kernel)``; a central agent reads the observation, a shared one the
-        (K, D) per-robot observations."""
-        _, params, layout, projection, approach, directions_of, decision_of = plan
+        ``(params, layout, projection arguments or None, approach slots, directions kernel,
+        decision kernel)``; a central agent reads the observation, a shared one the (K, D)
+        per-robot observations."""
+        params, layout, projection, approach, directions_of, decision_of = plan
         stopped = decision.stopped
         if stopped.__class__ is not np.ndarray or stopped.dtype is not _BOOL:
             stopped = np.asarray(stopped, dtype=bool)

@@ -318,7 +318,7 @@ def test_the_compiled_act_keeps_the_base_classs_reset_rules_and_each_configs_pro
     decisions = list(_episode_decisions(3, 5))
     for d in decisions:
         policy.act(d)
-    assert len(resets) == 1 and policy._plan is not None and policy._plan[0] is decisions[0].config
+    assert len(resets) == 1 and policy._plan is not None and policy._plan.config is decisions[0].config
     assert "shared_kernel" not in policy.describe()  # a central agent's trials keep their identity
     resets.clear()
     policy.act(decisions[1])  # the cycle went back: reset, then the same decision as a fresh policy's
@@ -327,7 +327,7 @@ def test_the_compiled_act_keeps_the_base_classs_reset_rules_and_each_configs_pro
     wide = decisions[-1].config.replace(d_min=30.0)  # every pair closer than this: the projection acts
     d_wide, d_usual = replace(decisions[-1], config=wide, belief=spread), replace(decisions[-1], belief=spread)
     a = policy.act(d_wide)
-    assert len(resets) == 2 and resets[-1] is wide and policy._plan[0] is wide
+    assert len(resets) == 2 and resets[-1] is wide and policy._plan.config is wide
     fresh = make("learned", num_robots=3)
     np.testing.assert_array_equal(a, fresh.act(d_wide))
     usual = fresh.act(d_usual)
@@ -406,7 +406,7 @@ def test_the_any_k_agent_decides_as_its_numpy_path_with_projection_and_slots(k):
         decisions.append(d)
         if len(decisions) % 4 == 1:
             _same_decision(fast, numpy_path, d)
-            assert fast._plan is not None and fast._plan[-1] is shared_decision  # the shared kernel decided
+            assert fast._plan is not None and fast._plan.kernel is shared_decision  # the shared kernel decided
     assert 50 < len(decisions) < 400  # it reached the source, so the slots' zone is in it too
     assert k == 1 or decisions[-1].stopped.any()  # and decisions with stopped robots
     huddle = np.array([[10.0, 10.0], [12.0, 10.0], [10.0, 12.5], [13.0, 13.0]])[:k]

@@ -1,0 +1,175 @@
+"""A central agent's network compiled with its weights as constants (:mod:`policies.mlp_constants`)
+against the generic kernel (:mod:`policies.mlp_kernel`, itself tested against the NumPy
+reference): the same directions and projected decisions bit for bit, for the shipped agents
+and for networks of other depths, activations and bounds; and the agents' decisions through
+it (:class:`policies.sb3_policy.SB3Policy`) equal to the generic kernel's over whole episodes."""
+
+from __future__ import annotations
+
+import pickle
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from policies.mlp_constants import MAX_HIDDEN, constant_kernels
+from policies.mlp_kernel import PackedMLP, central_decision, central_directions
+
+pytest.importorskip("stable_baselines3")  # the shipped agents load through it
+
+
+def network(sizes, activations, squash=False, last=None, seed=0, bound=1.0) -> PackedMLP:
+    """A packed MLP of random float32 weights: ``sizes`` (inputs, hidden..., outputs), one
+    activation (``"tanh"``, ``"relu"`` or None) per hidden layer, ``last`` after the output layer."""
+    rng = np.random.default_rng(seed)
+    layers = []
+    for i, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:])):
+        layers.append((rng.normal(0, 1.5 / np.sqrt(n_in), (n_in, n_out)), rng.normal(0, 0.3, n_out)))
+        act = activations[i] if i < len(activations) else last
+        if act is not None:
+            layers.append(act)
+    low = np.full(sizes[-1], -bound)
+    packed = PackedMLP.from_layers(layers, squash, low, -low)
+    assert packed is not None
+    return packed
+
+
+def assert_same_as_the_generic_kernel(net: PackedMLP, cases: int = 200, seed: int = 1) -> None:
+    """Every kernel of ``constant_kernels(net)`` against ``central_directions`` / ``central_decision``."""
+    kernels = constant_kernels(net)
+    assert kernels is not None and kernels.num_inputs == net.num_inputs
+    k = kernels.num_robots
+    rng = np.random.default_rng(seed)
+    outcomes = set()
+    for i in range(cases):
+        x = (rng.normal(0, 1, net.num_inputs) * rng.choice([0.1, 1.0, 30.0])).astype(np.float32)
+        stopped = rng.random(k) < (0.0 if i % 3 == 0 else 0.3)
+        expected = central_directions(x, net.params, net.layout, stopped)
+        out = np.full((k, 2), np.nan)
+        kernels.directions_stopped(x, stopped, out)
+        assert np.array_equal(out, expected) and np.array_equal(np.signbit(out), np.signbit(expected))
+        if not stopped.any():
+            out[:] = np.nan
+            kernels.directions(x, out)
+            assert np.array_equal(out, expected)
+        positions = rng.uniform(0, 5.0 if i % 2 else 60.0, (k, 2))
+        args = (positions, 4.0, rng.choice([1.0, 0.7]), rng.choice([0.0, 1.0]), 1e-8)
+        projected, done = central_decision(x, net.params, net.layout, stopped, *args)
+        out[:] = np.nan
+        assert kernels.decision(x, stopped, args[0], out, *args[1:]) == done
+        assert np.array_equal(out, projected)
+        outcomes.add(done)
+    assert outcomes == ({True} if k == 1 else {True, False})  # the projection's usual case and the other
+
+
+@pytest.mark.parametrize("k", [1, 2, 3])
+def test_the_shipped_agents_networks_are_the_generic_kernels_bit_for_bit(k):
+    from policies import make
+
+    assert_same_as_the_generic_kernel(make("learned", num_robots=k)._kernel, seed=k)
+
+
+@pytest.mark.parametrize(
+    "sizes, activations, squash, last",
+    [
+        ((9, 16, 5, 24, 6), ("relu", None, "tanh"), True, None),  # three hidden layers (one linear), SAC's squash
+        ((7, 32, 4), ("relu",), False, "tanh"),  # one hidden layer, an activation after the output layer
+    ],
+)
+def test_other_depths_activations_and_bounds_are_the_generic_kernels_bit_for_bit(sizes, activations, squash, last):
+    assert_same_as_the_generic_kernel(network(sizes, activations, squash, last, seed=len(sizes), bound=2.5))
+
+
+def test_networks_it_does_not_compile_keep_the_generic_kernel():
+    assert constant_kernels(network((5, 4), ())) is None  # no hidden layer
+    assert constant_kernels(network((5, *[8] * (MAX_HIDDEN + 1), 4), ("tanh",) * (MAX_HIDDEN + 1))) is None
+    assert constant_kernels(network((5, 8, 3), ("tanh",))) is None  # an odd number of outputs: not (K, 2)
+
+
+def test_the_kernels_refuse_arrays_of_other_sizes():
+    from policies import make
+
+    kernels = make("learned", num_robots=2)._constants
+    x, stopped, out = np.zeros(kernels.num_inputs, np.float32), np.zeros(2, bool), np.empty((2, 2))
+    with pytest.raises(ValueError, match="observation's length"):
+        kernels.directions(x[:-1].copy(), out)
+    with pytest.raises(ValueError, match="out must be"):
+        kernels.directions(x, np.empty((3, 2)))
+    with pytest.raises(ValueError, match="one flag"):
+        kernels.directions_stopped(x, np.zeros(3, bool), out)
+    with pytest.raises(ValueError, match="positions"):
+        kernels.decision(x, stopped, np.zeros((3, 2)), out, 4.0, 1.0, 0.5, 1e-8)
+
+
+# ------------------------------------------------------------------ through SB3Policy
+def _episode(policy, k: int, seed: int, cycles: int = 400):
+    """(decision, action) of the policy's seeded episode (K = 3 with fewer particles)."""
+    from policies import Decision
+    from slass_env import SLASSConfig
+    from slass_env.envs.gym_env import SLASSEnv
+
+    config = SLASSConfig.paper(k) if k < 3 else SLASSConfig.paper(3, num_robot_particles=60, num_source_particles=60)
+    env = SLASSEnv(config=policy.episode_config(config))
+    obs, _ = env.reset(seed=seed)
+    policy.reset(env.config, seed=seed)
+    for _ in range(cycles):
+        d = Decision.from_env(env, obs)
+        a = policy.act(d)
+        yield d, a
+        obs, _, term, trunc, _ = env.step(a.ravel())
+        if term or trunc:
+            return
+
+
+@pytest.mark.parametrize("k", [1, 2, 3])
+def test_the_shipped_agents_episodes_are_the_generic_kernels_bit_for_bit(k):
+    """Whole episodes, the K = 3 agent's approach slots and the projection included: the
+    agent on its constant kernels makes the decisions of the same agent on the generic kernel."""
+    from policies import make
+
+    fast, generic = make("learned", num_robots=k), make("learned", num_robots=k)
+    generic._constants = None  # the generic kernel, as before the constant kernels
+    assert fast._constants is not None and fast.describe() == generic.describe()  # the same trials
+    steps = 0
+    for (d, a), (_, b) in zip(_episode(fast, k, seed=3), _episode(generic, k, seed=3)):
+        assert np.array_equal(a, b) and fast.last_feasible == generic.last_feasible, d.cycle
+        steps += 1
+    assert fast._plan.kernel is fast._constants and generic._plan.kernel is central_decision
+    assert steps > 20
+    stopped = replace(d, stopped=np.ones(k, bool))  # every robot stopped: every row zero
+    assert np.array_equal(fast.act(stopped), np.zeros((k, 2)))
+
+
+def test_observations_of_any_layout_give_the_same_action_and_bad_ones_an_error():
+    """The K = 1 agent calls its compiled ``directions`` directly for a C-contiguous aligned
+    float32 observation, and through numba's dispatcher otherwise: the same action."""
+    from policies import make
+
+    policy = make("learned", num_robots=1)
+    d, expected = next(_episode(policy, 1, seed=0))
+    x = d.observation
+    strided = np.repeat(x, 2)[::2]
+    buffer = np.zeros(x.nbytes + 1, np.uint8)
+    unaligned = np.frombuffer(buffer.data, dtype=np.float32, count=x.size, offset=1)
+    unaligned[:] = x  # numpy writes it element by element
+    readonly = x.copy()
+    readonly.flags.writeable = False
+    assert not strided.flags.c_contiguous and not unaligned.flags.aligned
+    for obs in (strided, unaligned, readonly, x.astype(np.float64), x.tolist()):
+        np.testing.assert_array_equal(policy.act(replace(d, observation=obs)), expected)
+    with pytest.raises(ValueError, match="observation's length"):
+        policy.act(replace(d, observation=x[:-1]))
+    np.testing.assert_array_equal(policy.act(d), expected)  # and it goes on
+
+
+def test_a_policy_pickles_after_it_has_decided():
+    from policies import make
+
+    policy = make("learned", num_robots=2)
+    decisions = [d for d, _ in _episode(policy, 2, seed=1, cycles=3)]
+    assert policy._plan is not None
+    again = pickle.loads(pickle.dumps(policy))
+    assert again._plan is None  # a cache, planned again at its next decision
+    fresh = make("learned", num_robots=2)
+    for d in decisions:
+        np.testing.assert_array_equal(again.act(d), fresh.act(d))
