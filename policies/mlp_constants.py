@@ -1,8 +1,8 @@
-"""A central agent's decision compiled for its own network: the weights, sizes and activations as constants.
+"""A learned agent's decision compiled for its own network: the weights, sizes and activations as constants.
 
 :func:`constant_kernels` takes a :class:`policies.mlp_kernel.PackedMLP` of one to three
-hidden layers and compiles its decision (``policies.sb3_policy.SB3Policy``'s compiled path
-for a central agent) with the network frozen into the code:
+hidden layers and compiles its decisions (``policies.sb3_policy.SB3Policy``'s compiled path)
+with the network frozen into the code. A central agent's:
 
 - ``directions(x, out)``: the network's action on the float32 (D,) observation ``x``,
   written into the float64 (K, 2) ``out`` (every robot moving);
@@ -12,6 +12,14 @@ for a central agent) with the network frozen into the code:
   d_min projection's usual case (:func:`policies.mlp_kernel.central_decision`): True with
   ``out`` the projection's actions, or False with ``out`` the unprojected directions, for
   the caller to project.
+
+A shared per-robot agent's (a network of two outputs; at K = 1 its decision is
+``directions`` on the one robot's observation):
+
+- ``rows(x, stopped, out)``: the network on each moving robot's row of the float32 (K, D)
+  per-robot observations ``x`` (:func:`policies.mlp_kernel.shared_directions`);
+- ``rows_decision(x, stopped, positions, out, d_min, step_length, margin, min_norm)``: then
+  the projection's usual case, as ``decision`` (:func:`policies.mlp_kernel.shared_decision`).
 
 The operations are those of :func:`policies.mlp_kernel._forward_nb` in the same order (each
 output's sum over its inputs from zero, then the bias, the activation, the SAC squash, the
@@ -52,13 +60,20 @@ CENTRAL_DIRECTIONS_TYPES = (nb.types.Array(nb.float32, 1, "C"), nb.types.Array(n
 
 
 class ConstantKernels(NamedTuple):
-    """The compiled decisions of one network (see the module docstring)."""
+    """The compiled decisions of one network (see the module docstring); each compiles at its first call."""
 
     directions: object
     directions_stopped: object
     decision: object
+    rows: object
+    rows_decision: object
     num_inputs: int
-    num_robots: int
+    num_outputs: int
+
+    @property
+    def num_robots(self) -> int:
+        """K of a central agent with this network (two outputs per robot)."""
+        return self.num_outputs // 2
 
 
 @nb.njit(inline="always")
@@ -110,6 +125,17 @@ def _action(h, j, w, b, act, n_in, low, high, squash):  # pragma: no cover - com
     if squash:
         v = lo + np.float32(0.5) * (_tanh(v) + np.float32(1.0)) * (hi - lo)
     return min(max(v, lo), hi)
+
+
+@nb.njit(inline="always")
+def _check_rows(x, stopped, out, n_in, n_out):  # pragma: no cover - compiled
+    """A per-robot network's arguments: (K, n_in) rows, K flags, (K, 2) results."""
+    if n_out != 2:
+        raise ValueError("a per-robot network has two outputs")
+    if x.shape[1] != n_in:
+        raise ValueError("the observation's length is not the network's input")
+    if x.shape[0] != stopped.shape[0] or out.shape[0] != stopped.shape[0] or out.shape[1] != 2:
+        raise ValueError("x needs one observation row, stopped one flag and out one (2,) row per robot")
 
 
 def constant_kernels(net: PackedMLP) -> ConstantKernels | None:
@@ -176,4 +202,34 @@ def constant_kernels(net: PackedMLP) -> ConstantKernels | None:
         out[:] = raw
         return False
 
-    return ConstantKernels(directions, directions_stopped, decision, n0, k)
+    @nb.njit(cache=True, nogil=True, error_model="numpy")
+    def rows(x, stopped, out):  # pragma: no cover - compiled
+        _check_rows(x, stopped, out, n0, n_act)
+        for r in range(x.shape[0]):
+            out[r, 0], out[r, 1] = 0.0, 0.0
+            if not stopped[r]:
+                h = _hidden(x[r], depth, w1, b1, a1, n0, n1, w2, b2, a2, n2, w3, b3, a3, n3)
+                out[r, 0] = np.float64(_action(h, 0, wo, bo, ao, n_h, low, high, squash))
+                out[r, 1] = np.float64(_action(h, 1, wo, bo, ao, n_h, low, high, squash))
+
+    @nb.njit(cache=True, nogil=True, error_model="numpy")
+    def rows_decision(x, stopped, positions, out, d_min, step_length, margin, min_norm):  # pragma: no cover - compiled
+        _check_rows(x, stopped, out, n0, n_act)
+        kr = x.shape[0]
+        if positions.shape[0] != kr or positions.shape[1] != 2:
+            raise ValueError("positions must be (K, 2), one row per robot")
+        raw = np.zeros((kr, 2))
+        moving = np.zeros(kr, dtype=np.bool_)
+        for r in range(kr):
+            if not stopped[r]:
+                h = _hidden(x[r], depth, w1, b1, a1, n0, n1, w2, b2, a2, n2, w3, b3, a3, n3)
+                dx = np.float64(_action(h, 0, wo, bo, ao, n_h, low, high, squash))
+                dy = np.float64(_action(h, 1, wo, bo, ao, n_h, low, high, squash))
+                raw[r, 0], raw[r, 1] = dx, dy
+                moving[r] = np.sqrt(dx * dx + dy * dy) > min_norm  # np.linalg.norm's, bit for bit
+        if feasible_directions_as_is(positions, raw, moving, d_min, step_length, margin, out):
+            return True
+        out[:] = raw
+        return False
+
+    return ConstantKernels(directions, directions_stopped, decision, rows, rows_decision, n0, n_act)

@@ -228,13 +228,19 @@ class _Plan(NamedTuple):
     kernel: object
 
 
-def _constants_decision(policy: SB3Policy, kernels: ConstantKernels, projection: tuple | None, approach: bool):
-    """:meth:`SB3Policy._compiled` for a central agent whose network is compiled with its
-    weights as constants (:mod:`policies.mlp_constants`: the same bits, fewer arrays through
-    the call), as a closure of everything it reads but the decision (each name looked up or
-    array passed costs, right after an env step: the module docstring's figures)."""
+def _constants_decision(
+    policy: SB3Policy, kernels: ConstantKernels, k: int, shared: bool, projection: tuple | None, approach: bool
+):
+    """:meth:`SB3Policy._compiled` on the network compiled with its weights as constants
+    (:mod:`policies.mlp_constants`: the same bits, fewer arrays through the call), as a
+    closure of everything it reads but the decision (each name looked up or array passed
+    costs, right after an env step: the module docstring's figures). A central agent reads
+    the observation, a shared one the per-robot observations (at K = 1, the one robot's
+    observation through the central kernels: a network of two outputs is both)."""
     directions, directions_stopped, decision_kernel = kernels.directions, kernels.directions_stopped, kernels.decision
-    shape, single = (kernels.num_robots, 2), kernels.num_robots == 1
+    if shared and k > 1:  # the network on each robot's row
+        directions_stopped, decision_kernel = kernels.rows, kernels.rows_decision
+    shape, single = (k, 2), k == 1
     empty, ndarray, f32 = np.empty, np.ndarray, _F32
     # one robot, moving: the compiled ``directions`` of a C-contiguous aligned float32 (D,) and
     # float64 (K, 2), called without numba's dispatcher, which would only find this version
@@ -242,9 +248,18 @@ def _constants_decision(policy: SB3Policy, kernels: ConstantKernels, projection:
     moving_one = kernels.directions.compile(CENTRAL_DIRECTIONS_TYPES) if single else None
 
     def decide(decision: Decision) -> np.ndarray:
-        x = decision.observation
-        if x.__class__ is not ndarray or x.dtype is not f32 or x.ndim != 1:
-            x = np.asarray(x, dtype=np.float32).reshape(-1)
+        if not shared:
+            x = decision.observation
+            if x.__class__ is not ndarray or x.dtype is not f32 or x.ndim != 1:
+                x = np.asarray(x, dtype=np.float32).reshape(-1)
+        elif single:
+            x = decision.agent_observations[0]
+            if x.__class__ is not ndarray or x.dtype is not f32 or x.ndim != 1:
+                x = np.asarray(x, dtype=np.float32).reshape(-1)
+        else:
+            x = np.array(decision.agent_observations)  # (K, D): a few microseconds less than np.stack
+            if x.dtype is not f32 or x.ndim != 2:
+                x = np.asarray(x, dtype=np.float32).reshape(k, -1)
         stopped = decision.stopped  # a bool (K,) array (Decision checks it)
         out = empty(shape)
         if approach:
@@ -371,10 +386,10 @@ class SB3Policy(Policy):
         self._kernel = self._forward.packed() if (self._forward is not None and kernel) else None
         if self._kernel is not None and not self._kernel_matches():
             self._kernel = None
-        # a central agent loaded from a file: its network compiled with the weights as constants
-        # (the same bits; compiled at its first decision, once per machine), see _central_constants
+        # an agent loaded from a file: its network compiled with the weights as constants (the
+        # same bits; each kernel compiled at its first call, once per machine), see _act
         self._constants: ConstantKernels | None = None
-        if self._kernel is not None and self.path is not None and route != "shared":
+        if self._kernel is not None and self.path is not None:
             self._constants = constant_kernels(self._kernel)
         self._checked: dict = {}
         self._route_config, self._route = None, None  # the last config's route (_route_of)
@@ -458,11 +473,11 @@ class SB3Policy(Policy):
             projection = (cfg.d_min, cfg.step_length, margin, MIN_DIRECTION_NORM) if self.project and k > 1 else None
             # the decision's plan for this config (reset clears it; act reuses it)
             approach = self.approach and k > 1
-            constants = self._constants
-            if route == "central" and constants is not None and constants.num_robots == k:
-                self._plan = _Plan(cfg, _constants_decision(self, constants, projection, approach), constants)
+            constants, shared = self._constants, route == "shared"
+            if constants is not None and (shared or constants.num_robots == k):
+                decide = _constants_decision(self, constants, k, shared, projection, approach)
+                self._plan = _Plan(cfg, decide, constants)
             else:
-                shared = route == "shared"
                 kernels = (shared_directions, shared_decision) if shared else (central_directions, central_decision)
                 params, layout = self._kernel.params, self._kernel.layout
                 plan = (params, layout, projection, approach, *kernels)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from policies.mlp_constants import MAX_HIDDEN, constant_kernels
-from policies.mlp_kernel import PackedMLP, central_decision, central_directions
+from policies.mlp_kernel import PackedMLP, central_decision, central_directions, shared_decision, shared_directions
 
 pytest.importorskip("stable_baselines3")  # the shipped agents load through it
 
@@ -80,6 +80,35 @@ def test_other_depths_activations_and_bounds_are_the_generic_kernels_bit_for_bit
     assert_same_as_the_generic_kernel(network(sizes, activations, squash, last, seed=len(sizes), bound=2.5))
 
 
+def test_a_per_robot_networks_rows_are_the_generic_shared_kernels_bit_for_bit():
+    """The any-K agent's network on each moving robot's row, with and without the projection."""
+    from policies import make
+
+    net = make("sb3", model="dagger_shared")._kernel
+    kernels = constant_kernels(net)
+    rng = np.random.default_rng(7)
+    outcomes = set()
+    for i in range(200):
+        k = 1 + i % 5
+        x = (rng.normal(0, 1, (k, net.num_inputs)) * rng.choice([0.1, 1.0, 30.0])).astype(np.float32)
+        stopped = rng.random(k) < 0.25
+        out = np.full((k, 2), np.nan)
+        kernels.rows(x, stopped, out)
+        assert np.array_equal(out, shared_directions(x, net.params, net.layout, stopped))
+        positions = rng.uniform(0, 5.0 if i % 2 else 60.0, (k, 2))
+        projected, done = shared_decision(x, net.params, net.layout, stopped, positions, 4.0, 1.0, 1.0, 1e-8)
+        out[:] = np.nan
+        assert kernels.rows_decision(x, stopped, positions, out, 4.0, 1.0, 1.0, 1e-8) == done
+        assert np.array_equal(out, projected)
+        outcomes.add(done)
+    assert outcomes == {True, False}
+    with pytest.raises(ValueError, match="one observation row"):
+        kernels.rows(x, np.zeros(k + 1, bool), out)
+    central = constant_kernels(make("learned", num_robots=2)._kernel)
+    with pytest.raises(ValueError, match="two outputs"):
+        central.rows(np.zeros((2, central.num_inputs), np.float32), np.zeros(2, bool), np.empty((2, 2)))
+
+
 def test_networks_it_does_not_compile_keep_the_generic_kernel():
     assert constant_kernels(network((5, 4), ())) is None  # no hidden layer
     assert constant_kernels(network((5, *[8] * (MAX_HIDDEN + 1), 4), ("tanh",) * (MAX_HIDDEN + 1))) is None
@@ -102,6 +131,12 @@ def test_the_kernels_refuse_arrays_of_other_sizes():
 
 
 # ------------------------------------------------------------------ through SB3Policy
+def _generic(policy):
+    """``policy`` on the generic kernel, as before the constant kernels."""
+    policy._constants = None
+    return policy
+
+
 def _episode(policy, k: int, seed: int, cycles: int = 400):
     """(decision, action) of the policy's seeded episode (K = 3 with fewer particles)."""
     from policies import Decision
@@ -127,8 +162,7 @@ def test_the_shipped_agents_episodes_are_the_generic_kernels_bit_for_bit(k):
     agent on its constant kernels makes the decisions of the same agent on the generic kernel."""
     from policies import make
 
-    fast, generic = make("learned", num_robots=k), make("learned", num_robots=k)
-    generic._constants = None  # the generic kernel, as before the constant kernels
+    fast, generic = make("learned", num_robots=k), _generic(make("learned", num_robots=k))
     assert fast._constants is not None and fast.describe() == generic.describe()  # the same trials
     steps = 0
     for (d, a), (_, b) in zip(_episode(fast, k, seed=3), _episode(generic, k, seed=3)):
@@ -138,6 +172,21 @@ def test_the_shipped_agents_episodes_are_the_generic_kernels_bit_for_bit(k):
     assert steps > 20
     stopped = replace(d, stopped=np.ones(k, bool))  # every robot stopped: every row zero
     assert np.array_equal(fast.act(stopped), np.zeros((k, 2)))
+
+
+@pytest.mark.parametrize("k", [1, 3])
+def test_the_any_k_agents_episodes_are_the_generic_kernels_bit_for_bit(k):
+    from policies import make
+
+    options = {"model": "dagger_shared", "project": True, "separation_margin": 1.0, "approach": True}
+    fast, generic = make("sb3", **options), _generic(make("sb3", **options))
+    assert fast._constants is not None and fast.describe() == generic.describe()
+    steps = 0
+    for (d, a), (_, b) in zip(_episode(fast, k, seed=2), _episode(generic, k, seed=2)):
+        assert np.array_equal(a, b) and fast.last_feasible == generic.last_feasible, d.cycle
+        steps += 1
+    assert fast._plan.kernel is fast._constants and generic._plan.kernel is shared_decision
+    assert steps > 20
 
 
 def test_observations_of_any_layout_give_the_same_action_and_bad_ones_an_error():
