@@ -5,12 +5,15 @@ runs its own seeded episode of the Gymnasium env, and ``policy.act`` is timed as
 ``policies.run_episode`` (``experiments/trials.py``'s ``decision_ms``) times it: right
 after the env's step and ``Decision.from_env`` (the observation is the env's, the same for
 every policy, so it is not counted). Policies: MI, the shipped learned agent
-(``policies.make("learned", num_robots=K)``, with its d_min projection), that agent on
-its NumPy path (the readable reference of its compiled kernel: the decision as it was
-before the kernel), and the any-K agent (one per-robot network, ``dagger_shared`` with the
-options ``recommended.json`` gives it: projection and approach slots) through its kernel.
-They take turns in blocks of cycles, so all four see the same machine load. Printed: median
-decision times and MI / learned (the issue's goal: >= 100x at every K), MI / any-K.
+(``policies.make("learned", num_robots=K)``, with its d_min projection, on its network
+compiled with the weights as constants: :mod:`policies.mlp_constants`), that agent on the
+generic kernel (``kernel="generic"``, the same actions bit for bit: the decision as it was
+before the constant kernels) and on its NumPy path (the readable reference of the kernels:
+the decision as it was before any kernel), and the any-K agent (one per-robot network,
+``dagger_shared`` with the options ``recommended.json`` gives it: projection and approach
+slots) on its constant kernels. They take turns in blocks of cycles, so all five see the
+same machine load. Printed: median decision times and MI / learned (the issue's goal:
+>= 100x at every K), MI / any-K.
 
     python -m benchmarks.bench_learned [--quick] [--cycles N]
 """
@@ -34,11 +37,18 @@ GOAL = 100.0
 
 def measure(k: int, cycles: int, block: int = 10, seed: int = 0) -> dict:
     """Median decision times (ms) at K = ``k`` of MI (``mi_ms``), the learned agent
-    (``learned_ms``), its NumPy path (``numpy_ms``) and the any-K agent (``any_k_ms``),
-    ``cycles`` decisions each."""
-    numpy_path = make("learned", num_robots=k, kernel=False)  # the NumPy forward pass, as before the kernel
+    (``learned_ms``), on the generic kernel (``generic_ms``) and on its NumPy path
+    (``numpy_ms``), and the any-K agent (``any_k_ms``), ``cycles`` decisions each."""
+    generic = make("learned", num_robots=k, kernel="generic")  # as before the constant kernels
+    numpy_path = make("learned", num_robots=k, kernel=False)  # the NumPy forward pass, as before any kernel
     any_k = make("sb3", **recommended_agent(5))  # the shared per-robot agent, as recommended at K = 5
-    policies = (("mi", make("mi")), ("learned", make("learned", num_robots=k)), ("numpy", numpy_path), ("any_k", any_k))
+    policies = (
+        ("mi", make("mi")),
+        ("learned", make("learned", num_robots=k)),
+        ("generic", generic),
+        ("numpy", numpy_path),
+        ("any_k", any_k),
+    )
     runs = {}
     for name, policy in policies:
         config = policy.episode_config(SLASSConfig.paper(k))
@@ -79,16 +89,16 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     print(f"\nLearned vs MI decision (policy.act, each in its own episode, same run), medians over {cycles} cycles")
     print(
-        f"{'K':>2} {'MI ms':>8} {'learned us':>11} {'NumPy path us':>14} {'MI / learned':>13} {'goal':>7} "
-        f"{'any-K us':>9} {'MI / any-K':>11}"
+        f"{'K':>2} {'MI ms':>8} {'learned us':>11} {'generic kernel us':>18} {'NumPy path us':>14} "
+        f"{'MI / learned':>13} {'goal':>7} {'any-K us':>9} {'MI / any-K':>11}"
     )
     for k in (1, 2, 3):
         m = measure(k, cycles)
         ratio = m["mi_ms"] / m["learned_ms"]
         print(
-            f"{k:>2} {m['mi_ms']:>8.3f} {m['learned_ms'] * 1e3:>11.1f} {m['numpy_ms'] * 1e3:>14.1f} "
-            f"{ratio:>12.0f}x {'met' if ratio >= GOAL else 'NOT met':>7} {m['any_k_ms'] * 1e3:>9.1f} "
-            f"{m['mi_ms'] / m['any_k_ms']:>10.0f}x"
+            f"{k:>2} {m['mi_ms']:>8.3f} {m['learned_ms'] * 1e3:>11.1f} {m['generic_ms'] * 1e3:>18.1f} "
+            f"{m['numpy_ms'] * 1e3:>14.1f} {ratio:>12.0f}x {'met' if ratio >= GOAL else 'NOT met':>7} "
+            f"{m['any_k_ms'] * 1e3:>9.1f} {m['mi_ms'] / m['any_k_ms']:>10.0f}x"
         )
     return 0
 

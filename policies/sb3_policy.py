@@ -302,8 +302,13 @@ class SB3Policy(Policy):
     route: ``"central"`` or ``"shared"``; default from the agent's JSON, else from the spaces.
     fast: use the NumPy forward pass for deterministic actions (default True).
     kernel: with ``fast``, run a central agent's decision, or a shared agent's whose route is
-        recorded as ``"shared"``, as one compiled kernel (:mod:`policies.mlp_kernel`, default
-        True); False keeps the NumPy forward pass, whose float32 sums round differently: the
+        recorded as ``"shared"``, as one compiled kernel (default True). For an agent loaded
+        from a file it is its own network compiled with the weights as constants
+        (:mod:`policies.mlp_constants`: each kernel compiles at its first call, a few seconds
+        once per machine and network, and decides a few microseconds sooner); otherwise, or
+        with ``"generic"``, the generic kernel (:mod:`policies.mlp_kernel`, compiled once for
+        every network; the same actions bit for bit: for a sweep over many checkpoints).
+        False keeps the NumPy forward pass, whose float32 sums round differently: the
         same actions to float32 rounding, but an episode's trajectory drifts apart from there
         (``docs/learned`` says which evaluations ran on which path; the NumPy path's
         reproduce with ``kernel=False``).
@@ -332,7 +337,7 @@ class SB3Policy(Policy):
         route: str | None = None,
         model: Any = None,
         fast: bool = True,
-        kernel: bool = True,
+        kernel: bool | str = True,
         project: bool = False,
         separation_margin: float = 0.5,
         approach: bool = False,
@@ -346,6 +351,8 @@ class SB3Policy(Policy):
             raise ValueError("SB3Policy needs model= (a shipped model's name, a .pt/.zip path, or an SB3 model)")
         if model is not None and not hasattr(model, "policy"):
             raise ValueError(f"model must be a shipped model's name, a .pt/.zip path, or an SB3 model, got {model!r}")
+        if not (isinstance(kernel, bool) or kernel == "generic"):
+            raise ValueError(f"kernel must be True, False or 'generic', got {kernel!r}")
         self.deterministic = bool(deterministic)
         self._plan = None  # a compiled decision's (config, ...), see _act
         self.project = project
@@ -389,7 +396,7 @@ class SB3Policy(Policy):
         # an agent loaded from a file: its network compiled with the weights as constants (the
         # same bits; each kernel compiled at its first call, once per machine), see _act
         self._constants: ConstantKernels | None = None
-        if self._kernel is not None and self.path is not None:
+        if self._kernel is not None and self.path is not None and kernel is True:
             self._constants = constant_kernels(self._kernel)
         self._checked: dict = {}
         self._route_config, self._route = None, None  # the last config's route (_route_of)

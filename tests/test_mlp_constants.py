@@ -109,6 +109,19 @@ def test_a_per_robot_networks_rows_are_the_generic_shared_kernels_bit_for_bit():
         central.rows(np.zeros((2, central.num_inputs), np.float32), np.zeros(2, bool), np.empty((2, 2)))
 
 
+def test_the_kernel_option_chooses_the_constant_kernels_the_generic_or_neither():
+    from policies import make
+
+    assert make("learned", num_robots=1)._constants is not None  # loaded from a file: its own network
+    generic = make("learned", num_robots=1, kernel="generic")
+    assert generic._constants is None and generic._kernel is not None
+    numpy_path = make("learned", num_robots=1, kernel=False)
+    assert numpy_path._constants is None and numpy_path._kernel is None
+    for bad in ("constants", 1, None):
+        with pytest.raises(ValueError, match="kernel must be True, False or 'generic'"):
+            make("learned", num_robots=1, kernel=bad)
+
+
 def test_networks_it_does_not_compile_keep_the_generic_kernel():
     assert constant_kernels(network((5, 4), ())) is None  # no hidden layer
     assert constant_kernels(network((5, *[8] * (MAX_HIDDEN + 1), 4), ("tanh",) * (MAX_HIDDEN + 1))) is None
@@ -131,12 +144,6 @@ def test_the_kernels_refuse_arrays_of_other_sizes():
 
 
 # ------------------------------------------------------------------ through SB3Policy
-def _generic(policy):
-    """``policy`` on the generic kernel, as before the constant kernels."""
-    policy._constants = None
-    return policy
-
-
 def _episode(policy, k: int, seed: int, cycles: int = 400):
     """(decision, action) of the policy's seeded episode (K = 3 with fewer particles)."""
     from policies import Decision
@@ -162,7 +169,7 @@ def test_the_shipped_agents_episodes_are_the_generic_kernels_bit_for_bit(k):
     agent on its constant kernels makes the decisions of the same agent on the generic kernel."""
     from policies import make
 
-    fast, generic = make("learned", num_robots=k), _generic(make("learned", num_robots=k))
+    fast, generic = make("learned", num_robots=k), make("learned", num_robots=k, kernel="generic")
     assert fast._constants is not None and fast.describe() == generic.describe()  # the same trials
     steps = 0
     for (d, a), (_, b) in zip(_episode(fast, k, seed=3), _episode(generic, k, seed=3)):
@@ -179,7 +186,7 @@ def test_the_any_k_agents_episodes_are_the_generic_kernels_bit_for_bit(k):
     from policies import make
 
     options = {"model": "dagger_shared", "project": True, "separation_margin": 1.0, "approach": True}
-    fast, generic = make("sb3", **options), _generic(make("sb3", **options))
+    fast, generic = make("sb3", **options), make("sb3", **options, kernel="generic")
     assert fast._constants is not None and fast.describe() == generic.describe()
     steps = 0
     for (d, a), (_, b) in zip(_episode(fast, k, seed=2), _episode(generic, k, seed=2)):

@@ -398,9 +398,8 @@ def test_the_any_k_agent_decides_as_its_numpy_path_with_projection_and_slots(k):
     from policies import make
 
     options = {"model": "dagger_shared", "project": True, "separation_margin": 1.0, "approach": True}
-    fast, numpy_path = make("sb3", **options), make("sb3", **options, kernel=False)
-    assert fast._kernel is not None and numpy_path._kernel is None
-    fast._constants = None  # the generic kernel (its constant kernels: tests/test_mlp_constants.py)
+    fast, numpy_path = make("sb3", **options, kernel="generic"), make("sb3", **options, kernel=False)
+    assert fast._kernel is not None and numpy_path._kernel is None  # (the constant kernels: test_mlp_constants)
     assert fast.describe()["shared_kernel"] and "shared_kernel" not in numpy_path.describe()
     decisions = []
     for d in _shared_episode_decisions(k, 400):  # each compared while its belief is the episode's
