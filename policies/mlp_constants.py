@@ -53,10 +53,15 @@ from .projection import feasible_directions_as_is
 #: The deepest network compiled here (hidden layers); a deeper one keeps the generic kernel.
 MAX_HIDDEN = 3
 
-#: The argument types of ``directions`` as the env's decisions pass them: a C-contiguous
-#: float32 (D,) observation and a float64 (K, 2) result (``Dispatcher.compile`` of these
-#: gives the compiled function itself, for a caller that has checked its arguments' types).
-CENTRAL_DIRECTIONS_TYPES = (nb.types.Array(nb.float32, 1, "C"), nb.types.Array(nb.float64, 2, "C"))
+#: Argument types of ``directions`` that every float32 (D,) observation has: any strides,
+#: any alignment, read only (the kernel only reads it), and the float64 (K, 2) result the
+#: caller makes. ``Dispatcher.compile`` of these gives the compiled function itself, which a
+#: caller that has checked the observation's class, dtype and ndim calls without numba's
+#: dispatcher (its call converts the arguments without a check of their types).
+DIRECTIONS_ANY_LAYOUT = (
+    nb.types.Array(nb.float32, 1, "A", readonly=True, aligned=False),
+    nb.types.Array(nb.float64, 2, "C"),
+)
 
 
 class ConstantKernels(NamedTuple):

@@ -20,7 +20,9 @@ Why: a learned agent's decision is a few small matrix products; as NumPy calls e
 a microsecond or more of Python overhead (some 20 calls a decision, and more when the
 caches are cold, as they are after an env step). In one kernel a decision takes about 4
 us with warm caches and 10-25 us right after an env step, 3-4x less than on the NumPy
-path (``slass bench``: the MI-vs-learned table).
+path (``slass bench``: the MI-vs-learned table). An agent loaded from a file decides on
+:mod:`policies.mlp_constants` instead: these kernels' operations on its network compiled
+with the weights as constants, a third less again; these kernels are its reference.
 
 Compiled with ``cache=True``: the first process on a machine compiles (a few seconds);
 later ones load the cache.

@@ -22,9 +22,11 @@ not a plain MLP). A central agent on flat observations runs it for one observati
 shared agent (``route="shared"``) for each moving robot's row of the per-robot observations,
 with the d_min projection's usual case (nothing to project), as one numba kernel
 (:mod:`policies.mlp_kernel`; the NumPy pass is its reference, the actions equal to float32
-rounding; ``kernel=False`` keeps the NumPy pass): a central decision takes 13-25
-microseconds right after an env step, 60-85 times less than MI's at K = 1 and over 100
-times less at K = 2 and 3 (``slass bench``); a shared one a few microseconds more.
+rounding; ``kernel=False`` keeps the NumPy pass). An agent loaded from a file runs its own
+network compiled with the weights as constants (:mod:`policies.mlp_constants`, the generic
+kernel's actions bit for bit): a central decision takes 6-10 microseconds at K = 1 and
+10-15 at K = 2 right after an env step, over 100 times less than MI's at K = 1, 2 and 3
+(``python -m benchmarks.bench_learned``, in ``slass bench``).
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ from slass_env.model.config import SLASSConfig
 
 from .approach import approach_directions, near_the_zone
 from .base import Decision, Policy
-from .mlp_constants import CENTRAL_DIRECTIONS_TYPES, ConstantKernels, constant_kernels
+from .mlp_constants import DIRECTIONS_ANY_LAYOUT, ConstantKernels, constant_kernels
 from .mlp_kernel import PackedMLP, central_decision, central_directions, shared_decision, shared_directions
 from .options import real_option
 from .projection import feasible_directions
@@ -237,29 +239,40 @@ def _constants_decision(
     costs, right after an env step: the module docstring's figures). A central agent reads
     the observation, a shared one the per-robot observations (at K = 1, the one robot's
     observation through the central kernels: a network of two outputs is both)."""
-    directions, directions_stopped, decision_kernel = kernels.directions, kernels.directions_stopped, kernels.decision
-    if shared and k > 1:  # the network on each robot's row
+    empty, ndarray, f32, shape = np.empty, np.ndarray, _F32, (k, 2)
+    if k == 1:  # no projection, no slots
+        # the compiled ``directions`` of any float32 (D,) observation, called without numba's
+        # dispatcher, which would only find this version again from the arguments' types
+        # (the observation's class, dtype and ndim are checked here; the result is made here)
+        directions, directions_stopped = kernels.directions.compile(DIRECTIONS_ANY_LAYOUT), kernels.directions_stopped
+
+        def decide_one(decision: Decision) -> np.ndarray:
+            x = decision.agent_observations[0] if shared else decision.observation
+            if x.__class__ is not ndarray or x.dtype is not f32 or x.ndim != 1:
+                x = np.asarray(x, dtype=np.float32).reshape(-1)
+            out = empty(shape)
+            stopped = decision.stopped  # a bool (1,) array (Decision checks it)
+            if stopped[0]:
+                directions_stopped(x, stopped, out)
+            else:
+                directions(x, out)
+            return out
+
+        return decide_one
+
+    directions_stopped, decision_kernel = kernels.directions_stopped, kernels.decision
+    if shared:  # the network on each robot's row
         directions_stopped, decision_kernel = kernels.rows, kernels.rows_decision
-    shape, single = (k, 2), k == 1
-    empty, ndarray, f32 = np.empty, np.ndarray, _F32
-    # one robot, moving: the compiled ``directions`` of a C-contiguous aligned float32 (D,) and
-    # float64 (K, 2), called without numba's dispatcher, which would only find this version
-    # again from the arguments' types (checked here: its call converts them without a check)
-    moving_one = kernels.directions.compile(CENTRAL_DIRECTIONS_TYPES) if single else None
 
     def decide(decision: Decision) -> np.ndarray:
-        if not shared:
-            x = decision.observation
-            if x.__class__ is not ndarray or x.dtype is not f32 or x.ndim != 1:
-                x = np.asarray(x, dtype=np.float32).reshape(-1)
-        elif single:
-            x = decision.agent_observations[0]
-            if x.__class__ is not ndarray or x.dtype is not f32 or x.ndim != 1:
-                x = np.asarray(x, dtype=np.float32).reshape(-1)
-        else:
+        if shared:
             x = np.array(decision.agent_observations)  # (K, D): a few microseconds less than np.stack
             if x.dtype is not f32 or x.ndim != 2:
                 x = np.asarray(x, dtype=np.float32).reshape(k, -1)
+        else:
+            x = decision.observation
+            if x.__class__ is not ndarray or x.dtype is not f32 or x.ndim != 1:
+                x = np.asarray(x, dtype=np.float32).reshape(-1)
         stopped = decision.stopped  # a bool (K,) array (Decision checks it)
         out = empty(shape)
         if approach:
@@ -268,14 +281,7 @@ def _constants_decision(
                 directions_stopped(x, stopped, out)
                 return policy._finish(decision, out, slots)
         if projection is None:
-            if single and not stopped[0]:  # one robot, moving: one array fewer through the call
-                flags = x.flags
-                if flags.c_contiguous and flags.aligned:
-                    moving_one(x, out)
-                else:
-                    directions(x, out)
-            else:
-                directions_stopped(x, stopped, out)
+            directions_stopped(x, stopped, out)
             return out
         robots = decision.robot_estimate[0]
         if robots.__class__ is not ndarray or robots.dtype is not _F64 or not robots.flags.c_contiguous:
@@ -466,10 +472,10 @@ class SB3Policy(Policy):
         """:meth:`Policy.act`. A compiled decision (central, or shared) of the config object it
         was planned for, its cycle not gone back, needs none of the base class's checks: it
         goes straight to the kernel (a few microseconds less a decision)."""
-        plan = self._plan
-        if plan is not None and decision.config is plan.config and decision.cycle >= self._last_cycle:
+        plan = self._plan  # (config, decide, kernel), indexed: a little sooner than by name
+        if plan is not None and decision.config is plan[0] and decision.cycle >= self._last_cycle:
             self._last_cycle = decision.cycle
-            return plan.decide(decision)
+            return plan[1](decision)
         return super().act(decision)
 
     def _act(self, decision: Decision) -> np.ndarray:

@@ -197,8 +197,9 @@ def test_the_any_k_agents_episodes_are_the_generic_kernels_bit_for_bit(k):
 
 
 def test_observations_of_any_layout_give_the_same_action_and_bad_ones_an_error():
-    """The K = 1 agent calls its compiled ``directions`` directly for a C-contiguous aligned
-    float32 observation, and through numba's dispatcher otherwise: the same action."""
+    """The K = 1 agent calls its compiled ``directions`` directly, typed for any strides and
+    alignment: strided, unaligned and read-only observations give the same action; others
+    are converted first."""
     from policies import make
 
     policy = make("learned", num_robots=1)
