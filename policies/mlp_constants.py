@@ -23,8 +23,9 @@ A shared per-robot agent's (a network of two outputs; at K = 1 its decision is
 
 The operations are those of :func:`policies.mlp_kernel._forward_nb` in the same order (each
 output's sum over its inputs from zero, then the bias, the activation, the SAC squash, the
-clip), so the actions are the generic kernel's bit for bit (``tests/test_mlp_kernel.py``),
-and through it the NumPy reference's to float32 rounding.
+clip), so the actions are the generic kernel's bit for bit (``tests/test_mlp_constants.py``;
+a NaN of a non-finite input may differ in its sign bit), and through it the NumPy
+reference's to float32 rounding (``tests/test_mlp_kernel.py``).
 
 Why: right after an env step, when the caches hold the filter's data, a call of the generic
 kernel at K = 1 took 8.5-9 us of the decision's 10-11. What made it slow was not the
@@ -35,19 +36,30 @@ the result goes into an array the caller made (no array handed back), and the si
 known to the compiler: 5-6 us in the same place, measured side by side
 (``python -m benchmarks.bench_learned``).
 
-Compiled with ``cache=True``: numba keys its cache of these closures by their constants, so
-each network compiles once per machine (about a second at its first decision) and loads
-from the cache after that.
+Compiled with ``cache=True``, each network's kernels under names of its own (a digest of
+its weights and of the source they compile from): each compiles once per machine (2-5 s at
+its first call) and loads from numba's cache after that (milliseconds), once per process:
+:func:`constant_kernels` keeps one :class:`ConstantKernels` per network, and its
+:meth:`ConstantKernels.ready` checks a kernel against the generic one before it is used.
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
+import hashlib
+import sys
+from pathlib import Path
 
 import numba as nb
 import numpy as np
 
-from .mlp_kernel import PackedMLP, _tanh
+from .mlp_kernel import (
+    PackedMLP,
+    _tanh,
+    central_decision,
+    central_directions,
+    shared_decision,
+    shared_directions,
+)
 from .projection import feasible_directions_as_is
 
 #: The deepest network compiled here (hidden layers); a deeper one keeps the generic kernel.
@@ -64,21 +76,91 @@ DIRECTIONS_ANY_LAYOUT = (
 )
 
 
-class ConstantKernels(NamedTuple):
-    """The compiled decisions of one network (see the module docstring); each compiles at its first call."""
+class ConstantKernels:
+    """The compiled decisions of one network (see the module docstring): each kernel compiles,
+    or loads from numba's cache, at its first call; :meth:`ready` makes that call and checks
+    the result against the generic kernel, bit for bit, before a policy relies on it."""
 
-    directions: object
-    directions_stopped: object
-    decision: object
-    rows: object
-    rows_decision: object
-    num_inputs: int
-    num_outputs: int
+    def __init__(self, net: PackedMLP, kernels: dict) -> None:
+        self.net = net
+        self.directions = kernels["directions"]
+        self.directions_stopped = kernels["directions_stopped"]
+        self.decision = kernels["decision"]
+        self.rows = kernels["rows"]
+        self.rows_decision = kernels["rows_decision"]
+        self.num_inputs, self.num_outputs = net.num_inputs, net.num_outputs
+        self._checked: dict[str, bool] = {}
+        self._direct = None
 
     @property
     def num_robots(self) -> int:
         """K of a central agent with this network (two outputs per robot)."""
         return self.num_outputs // 2
+
+    @property
+    def direct_directions(self):
+        """The compiled ``directions`` of :data:`DIRECTIONS_ANY_LAYOUT` itself (no dispatcher)."""
+        if self._direct is None:
+            self._direct = self.directions.compile(DIRECTIONS_ANY_LAYOUT)
+        return self._direct
+
+    def ready(self, names: tuple[str, ...]) -> bool:
+        """True once each kernel of ``names`` (``"direct"`` for :attr:`direct_directions`) has
+        given the generic kernel's results bit for bit on sample arguments (checked once per
+        process; the first check compiles it, or loads it from numba's cache)."""
+        for name in names:
+            if name not in self._checked:
+                self._checked[name] = _same_as_generic(self, name)
+            if not self._checked[name]:
+                return False
+        return True
+
+
+def _same_as_generic(kernels: ConstantKernels, name: str) -> bool:
+    """``kernels``' ``name`` against :mod:`policies.mlp_kernel` on fixed sample arguments: a
+    spread observation (no random draw), a stopped robot, the projection's usual case and
+    the other; rows for two robots."""
+    net = kernels.net
+    p, lay = net.params, net.layout
+    rows = name.startswith("rows")
+    k = 2 if rows else kernels.num_robots
+    d = net.num_inputs
+    x = (np.sin(np.arange(d * k, dtype=np.float64) * 1.7) * 3.0).astype(np.float32).reshape(k, d)
+    x = x if rows else x[0].copy()
+    stopped_sets = [np.zeros(k, dtype=np.bool_), np.arange(k) == k - 1]
+    spread = np.stack([np.arange(k) * 50.0, np.zeros(k)], axis=1)
+    packed = np.zeros((k, 2))
+    out = np.empty((k, 2))
+    try:
+        for stopped in stopped_sets:
+            if name in ("directions", "direct"):
+                if stopped.any():
+                    continue
+                (kernels.direct_directions if name == "direct" else kernels.directions)(x, out)
+                expected = central_directions(x, p, lay, stopped)
+            elif name == "directions_stopped":
+                kernels.directions_stopped(x, stopped, out)
+                expected = central_directions(x, p, lay, stopped)
+            elif name == "rows":
+                kernels.rows(x, stopped, out)
+                expected = shared_directions(x, p, lay, stopped)
+            else:
+                generic = central_decision if name == "decision" else shared_decision
+                for positions in (spread, packed):
+                    done = getattr(kernels, name)(x, stopped, positions, out, 4.0, 1.0, 0.5, 1e-8)
+                    expected, expected_done = generic(x, p, lay, stopped, positions, 4.0, 1.0, 0.5, 1e-8)
+                    if done != expected_done or not _same_bits(out, expected):
+                        return False
+                continue
+            if not _same_bits(out, expected):
+                return False
+    except Exception:  # noqa: BLE001 - a kernel that cannot run here is not used
+        return False
+    return True
+
+
+def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    return a.shape == b.shape and a.tobytes() == np.ascontiguousarray(b, dtype=a.dtype).tobytes()
 
 
 @nb.njit(inline="always")
@@ -144,15 +226,22 @@ def _check_rows(x, stopped, out, n_in, n_out):  # pragma: no cover - compiled
 
 
 def constant_kernels(net: PackedMLP) -> ConstantKernels | None:
-    """The network's compiled decisions, or None when it has no hidden layer, more than
-    :data:`MAX_HIDDEN`, or an odd number of outputs (not a central agent's (K, 2))."""
+    """The network's compiled decisions (one object per network and process), or None when it
+    has no hidden layer, more than :data:`MAX_HIDDEN`, or an odd number of outputs."""
+    key = _network_digest(net)
+    if key not in _KERNELS:
+        _KERNELS[key] = _build(net, key)
+    return _KERNELS[key]
+
+
+def _build(net: PackedMLP, digest: str) -> ConstantKernels | None:
     layout, params = net.layout, net.params
     rows = [tuple(int(v) for v in row) for row in layout[:-1]]
     depth = len(rows) - 1
     if not 1 <= depth <= MAX_HIDDEN or rows[-1][1] % 2:
         return None
     layers = [
-        (params[w_at : w_at + n_in * n_out].reshape(n_in, n_out).copy(), params[b_at : b_at + n_out].copy(), act, n_out)
+        (_own(params[w_at : w_at + n_in * n_out].reshape(n_in, n_out)), _own(params[b_at : b_at + n_out]), act, n_out)
         for n_in, n_out, act, w_at, b_at in rows
     ]
     placeholder = (np.zeros((1, 1), dtype=np.float32), np.zeros(1, dtype=np.float32), 0, 1)
@@ -160,11 +249,10 @@ def constant_kernels(net: PackedMLP) -> ConstantKernels | None:
     (w1, b1, a1, n1), (w2, b2, a2, n2), (w3, b3, a3, n3) = hidden
     n0, n_h, k = rows[0][0], rows[-1][0], n_act // 2
     low_at, high_at, squash = (int(v) for v in layout[-1, :3])
-    low, high, squash = params[low_at : low_at + n_act].copy(), params[high_at : high_at + n_act].copy(), bool(squash)
+    low, high, squash = _own(params[low_at : low_at + n_act]), _own(params[high_at : high_at + n_act]), bool(squash)
 
     # Every name a kernel reads from here is an array, an int or a bool (numba freezes them
     # into the code and keys its cache by them); the code is in the module-level helpers.
-    @nb.njit(cache=True, nogil=True, error_model="numpy")
     def directions(x, out):  # pragma: no cover - compiled
         if x.shape[0] != n0:
             raise ValueError("the observation's length is not the network's input")
@@ -174,7 +262,6 @@ def constant_kernels(net: PackedMLP) -> ConstantKernels | None:
         for j in range(n_act):
             out[j // 2, j % 2] = np.float64(_action(h, j, wo, bo, ao, n_h, low, high, squash))
 
-    @nb.njit(cache=True, nogil=True, error_model="numpy")
     def directions_stopped(x, stopped, out):  # pragma: no cover - compiled
         if x.shape[0] != n0:
             raise ValueError("the observation's length is not the network's input")
@@ -185,7 +272,6 @@ def constant_kernels(net: PackedMLP) -> ConstantKernels | None:
             v = _action(h, j, wo, bo, ao, n_h, low, high, squash)
             out[j // 2, j % 2] = 0.0 if stopped[j // 2] else np.float64(v)
 
-    @nb.njit(cache=True, nogil=True, error_model="numpy")
     def decision(x, stopped, positions, out, d_min, step_length, margin, min_norm):  # pragma: no cover - compiled
         if x.shape[0] != n0:
             raise ValueError("the observation's length is not the network's input")
@@ -207,7 +293,6 @@ def constant_kernels(net: PackedMLP) -> ConstantKernels | None:
         out[:] = raw
         return False
 
-    @nb.njit(cache=True, nogil=True, error_model="numpy")
     def rows(x, stopped, out):  # pragma: no cover - compiled
         _check_rows(x, stopped, out, n0, n_act)
         for r in range(x.shape[0]):
@@ -217,7 +302,6 @@ def constant_kernels(net: PackedMLP) -> ConstantKernels | None:
                 out[r, 0] = np.float64(_action(h, 0, wo, bo, ao, n_h, low, high, squash))
                 out[r, 1] = np.float64(_action(h, 1, wo, bo, ao, n_h, low, high, squash))
 
-    @nb.njit(cache=True, nogil=True, error_model="numpy")
     def rows_decision(x, stopped, positions, out, d_min, step_length, margin, min_norm):  # pragma: no cover - compiled
         _check_rows(x, stopped, out, n0, n_act)
         kr = x.shape[0]
@@ -237,4 +321,54 @@ def constant_kernels(net: PackedMLP) -> ConstantKernels | None:
         out[:] = raw
         return False
 
-    return ConstantKernels(directions, directions_stopped, decision, rows, rows_decision, n0, n_act)
+    kernels = {
+        name: _compiled(fn, digest)
+        for name, fn in (
+            ("directions", directions),
+            ("directions_stopped", directions_stopped),
+            ("decision", decision),
+            ("rows", rows),
+            ("rows_decision", rows_decision),
+        )
+    }
+    return ConstantKernels(net, kernels)
+
+
+def _own(a: np.ndarray) -> np.ndarray:
+    """A float32 copy of ``a`` with numpy's own float32 dtype object: numba keys its cache by
+    the pickle of the closure's arrays together, and an unpickled network's equal dtype
+    object, pickled beside numpy's own, would make another key (a cache miss)."""
+    return np.ascontiguousarray(a).astype(np.float32)
+
+
+def _compiled(fn, digest: str):
+    """``fn`` compiled (at its first call) under a name of its own network's: numba keeps one
+    cache index per function name, so two networks never write into the same index (two
+    processes saving different networks at once could otherwise pair one's key with the
+    other's code), and an edit of the code they are built from starts new entries."""
+    fn.__qualname__ = f"{fn.__qualname__}_{digest}"
+    return nb.njit(cache=True, nogil=True, error_model="numpy")(fn)
+
+
+def _network_digest(net: PackedMLP) -> str:
+    """16 hex digits of the network (its arrays) and of the source the kernels compile from."""
+    global _SOURCE_DIGEST
+    if _SOURCE_DIGEST is None:
+        from slass_env.belief import vmath
+
+        from . import mlp_kernel, projection
+
+        h = hashlib.sha256()
+        for module in (sys.modules[__name__], mlp_kernel, projection, vmath):
+            h.update(Path(module.__file__).read_bytes())
+        _SOURCE_DIGEST = h.digest()
+    h = hashlib.sha256(_SOURCE_DIGEST)
+    for a in (net.params, net.layout):
+        h.update(str((a.dtype.str, a.shape)).encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()[:16]
+
+
+_SOURCE_DIGEST: bytes | None = None
+#: One ConstantKernels per network and process (its dispatchers keep what they compiled or loaded).
+_KERNELS: dict[str, ConstantKernels | None] = {}

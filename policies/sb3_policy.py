@@ -32,6 +32,7 @@ kernel's actions bit for bit): a central decision takes 6-10 microseconds at K =
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable
 from functools import partial
 from pathlib import Path
@@ -43,7 +44,7 @@ from slass_env.model.config import SLASSConfig
 
 from .approach import approach_directions, near_the_zone
 from .base import Decision, Policy
-from .mlp_constants import DIRECTIONS_ANY_LAYOUT, ConstantKernels, constant_kernels
+from .mlp_constants import ConstantKernels, constant_kernels
 from .mlp_kernel import PackedMLP, central_decision, central_directions, shared_decision, shared_directions
 from .options import real_option
 from .projection import feasible_directions
@@ -53,6 +54,15 @@ from .sb3_format import UNTRUSTED_ZIP, load_agent, load_zip, read_metadata, save
 MODELS_DIR = Path(__file__).resolve().parent / "models"
 
 ROUTES = ("central", "shared")
+
+#: ``SB3Policy(kernel=...)``'s compiled kernels by name (besides True and False).
+KERNELS = ("constants", "generic")
+
+STALE_KERNELS = (
+    "an agent's constant kernels (policies/mlp_constants.py) do not give the generic kernel's actions "
+    "here (a stale or damaged numba cache: delete the __pycache__ folders of the installed policies "
+    "package); it decides on the generic kernel, the same actions"
+)
 
 #: A direction shorter than this is no move (the projection leaves the robot in place).
 MIN_DIRECTION_NORM = 1e-8
@@ -230,6 +240,16 @@ class _Plan(NamedTuple):
     kernel: object
 
 
+def _kernels_of_plan(k: int, shared: bool, projection: tuple | None, approach: bool) -> tuple[str, ...]:
+    """The constant kernels a plan of :func:`_constants_decision` may call (for ``ready``)."""
+    if k == 1:
+        return ("direct", "directions_stopped")
+    directions, decision = ("rows", "rows_decision") if shared else ("directions_stopped", "decision")
+    if projection is None:
+        return (directions,)
+    return (directions, decision) if approach else (decision,)
+
+
 def _constants_decision(
     policy: SB3Policy, kernels: ConstantKernels, k: int, shared: bool, projection: tuple | None, approach: bool
 ):
@@ -244,10 +264,16 @@ def _constants_decision(
         # the compiled ``directions`` of any float32 (D,) observation, called without numba's
         # dispatcher, which would only find this version again from the arguments' types
         # (the observation's class, dtype and ndim are checked here; the result is made here)
-        directions, directions_stopped = kernels.directions.compile(DIRECTIONS_ANY_LAYOUT), kernels.directions_stopped
+        directions, directions_stopped = kernels.direct_directions, kernels.directions_stopped
 
         def decide_one(decision: Decision) -> np.ndarray:
-            x = decision.agent_observations[0] if shared else decision.observation
+            if shared:
+                per_robot = decision.agent_observations
+                if len(per_robot) != 1:
+                    raise ValueError(f"agent_observations must be one per robot (1), got {len(per_robot)}")
+                x = per_robot[0]
+            else:
+                x = decision.observation
             if x.__class__ is not ndarray or x.dtype is not f32 or x.ndim != 1:
                 x = np.asarray(x, dtype=np.float32).reshape(-1)
             out = empty(shape)
@@ -283,9 +309,9 @@ def _constants_decision(
         if projection is None:
             directions_stopped(x, stopped, out)
             return out
-        robots = decision.robot_estimate[0]
-        if robots.__class__ is not ndarray or robots.dtype is not _F64 or not robots.flags.c_contiguous:
-            robots = np.ascontiguousarray(robots, dtype=float)
+        robots = decision.robot_estimate[0]  # any layout: the dispatcher picks the kernel's version
+        if robots.__class__ is not ndarray or robots.dtype is not _F64:
+            robots = np.asarray(robots, dtype=float)
         done = decision_kernel(x, stopped, robots, out, *projection)
         if not done:  # the controls need the projection proper
             moving = ~stopped & (np.linalg.norm(out, axis=1) > MIN_DIRECTION_NORM)
@@ -308,13 +334,14 @@ class SB3Policy(Policy):
     route: ``"central"`` or ``"shared"``; default from the agent's JSON, else from the spaces.
     fast: use the NumPy forward pass for deterministic actions (default True).
     kernel: with ``fast``, run a central agent's decision, or a shared agent's whose route is
-        recorded as ``"shared"``, as one compiled kernel (default True). For an agent loaded
-        from a file it is its own network compiled with the weights as constants
-        (:mod:`policies.mlp_constants`: each kernel compiles at its first call, a few seconds
-        once per machine and network, and decides a few microseconds sooner); otherwise, or
-        with ``"generic"``, the generic kernel (:mod:`policies.mlp_kernel`, compiled once for
-        every network; the same actions bit for bit: for a sweep over many checkpoints).
-        False keeps the NumPy forward pass, whose float32 sums round differently: the
+        recorded as ``"shared"``, as one compiled kernel (default True). ``"constants"``: its
+        own network compiled with the weights as constants (:mod:`policies.mlp_constants`:
+        each kernel compiles at its first call, 2-5 s once per machine and network, and
+        decides a few microseconds sooner); ``"generic"``: the generic kernel
+        (:mod:`policies.mlp_kernel`, compiled once for every network); True: ``"constants"``
+        for a shipped agent, ``"generic"`` for any other (no compile per checkpoint of a
+        sweep or a training run). The two give the same actions bit for bit. False keeps the
+        NumPy forward pass, whose float32 sums round differently: the
         same actions to float32 rounding, but an episode's trajectory drifts apart from there
         (``docs/learned`` says which evaluations ran on which path; the NumPy path's
         reproduce with ``kernel=False``).
@@ -357,8 +384,8 @@ class SB3Policy(Policy):
             raise ValueError("SB3Policy needs model= (a shipped model's name, a .pt/.zip path, or an SB3 model)")
         if model is not None and not hasattr(model, "policy"):
             raise ValueError(f"model must be a shipped model's name, a .pt/.zip path, or an SB3 model, got {model!r}")
-        if not (isinstance(kernel, bool) or kernel == "generic"):
-            raise ValueError(f"kernel must be True, False or 'generic', got {kernel!r}")
+        if isinstance(kernel, str) and kernel not in KERNELS:
+            raise ValueError(f"kernel must be True, False, 'constants' or 'generic', got {kernel!r}")
         self.deterministic = bool(deterministic)
         self._plan = None  # a compiled decision's (config, ...), see _act
         self.project = project
@@ -401,9 +428,14 @@ class SB3Policy(Policy):
             self._kernel = None
         # an agent loaded from a file: its network compiled with the weights as constants (the
         # same bits; each kernel compiled at its first call, once per machine), see _act
-        self._constants: ConstantKernels | None = None
-        if self._kernel is not None and self.path is not None and kernel is True:
-            self._constants = constant_kernels(self._kernel)
+        if self._kernel is None:
+            self._kernel_kind = None
+        elif isinstance(kernel, str):
+            self._kernel_kind = kernel
+        else:  # True: a shipped agent's own network compiled
+            shipped = self.path is not None and self.path.parent == MODELS_DIR
+            self._kernel_kind = "constants" if shipped else "generic"
+        self._constants = self._constant_kernels()
         self._checked: dict = {}
         self._route_config, self._route = None, None  # the last config's route (_route_of)
         self.config = None
@@ -488,13 +520,16 @@ class SB3Policy(Policy):
             approach = self.approach and k > 1
             constants, shared = self._constants, route == "shared"
             if constants is not None and (shared or constants.num_robots == k):
-                decide = _constants_decision(self, constants, k, shared, projection, approach)
-                self._plan = _Plan(cfg, decide, constants)
-            else:
-                kernels = (shared_directions, shared_decision) if shared else (central_directions, central_decision)
-                params, layout = self._kernel.params, self._kernel.layout
-                plan = (params, layout, projection, approach, *kernels)
-                self._plan = _Plan(cfg, partial(self._compiled, plan=plan), kernels[1])
+                if constants.ready(_kernels_of_plan(k, shared, projection, approach)):
+                    decide = _constants_decision(self, constants, k, shared, projection, approach)
+                    self._plan = _Plan(cfg, decide, constants)
+                    return decide(decision)
+                warnings.warn(STALE_KERNELS, RuntimeWarning, stacklevel=3)
+                self._constants, self._kernel_kind = None, "generic"
+            kernels = (shared_directions, shared_decision) if shared else (central_directions, central_decision)
+            params, layout = self._kernel.params, self._kernel.layout
+            plan = (params, layout, projection, approach, *kernels)
+            self._plan = _Plan(cfg, partial(self._compiled, plan=plan), kernels[1])
             return self._plan.decide(decision)
         slots = self._slots(decision) if self.approach and cfg.num_robots > 1 else None
         k = cfg.num_robots
@@ -511,10 +546,20 @@ class SB3Policy(Policy):
     # ------------------------------------------------------------------ internals
     def __getstate__(self) -> dict:
         """Pickled without the decision's plan (a cache of the episode's config, rebuilt at
-        the next decision; a plan's closure does not pickle)."""
+        the next decision; a plan's closure does not pickle) and without the constant
+        kernels (rebuilt on loading: numba's cache is not carried by a pickled kernel)."""
         state = self.__dict__.copy()
-        state["_plan"] = None
+        state["_plan"], state["_constants"] = None, None
         return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._constants = self._constant_kernels()
+
+    def _constant_kernels(self) -> ConstantKernels | None:
+        """The network's constant kernels when ``kernel`` chose them (None for a network
+        :func:`policies.mlp_constants.constant_kernels` does not compile)."""
+        return constant_kernels(self._kernel) if self._kernel_kind == "constants" else None
 
     def _compiled(self, decision: Decision, plan: tuple) -> np.ndarray:
         """The NumPy path of :meth:`_act` in one compiled call (a few microseconds): ``plan`` is

@@ -28,10 +28,20 @@ def network(sizes, activations, squash=False, last=None, seed=0, bound=1.0) -> P
         act = activations[i] if i < len(activations) else last
         if act is not None:
             layers.append(act)
-    low = np.full(sizes[-1], -bound)
-    packed = PackedMLP.from_layers(layers, squash, low, -low)
+    n = sizes[-1]
+    low, high = -bound * np.linspace(0.5, 1.5, n), bound * np.linspace(1.2, 0.4, n)  # per output, asymmetric
+    packed = PackedMLP.from_layers(layers, squash, low, high)
     assert packed is not None
     return packed
+
+
+def same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    """The same float64 values bit for bit, signed zeros included; a NaN (of a non-finite
+    input) equals a NaN, whatever its sign bit (vectorised and scalar code set it apart)."""
+    if a.shape != b.shape:
+        return False
+    nan = np.isnan(a)
+    return np.array_equal(nan, np.isnan(b)) and a[~nan].tobytes() == np.asarray(b, dtype=np.float64)[~nan].tobytes()
 
 
 def assert_same_as_the_generic_kernel(net: PackedMLP, cases: int = 200, seed: int = 1) -> None:
@@ -43,21 +53,26 @@ def assert_same_as_the_generic_kernel(net: PackedMLP, cases: int = 200, seed: in
     outcomes = set()
     for i in range(cases):
         x = (rng.normal(0, 1, net.num_inputs) * rng.choice([0.1, 1.0, 30.0])).astype(np.float32)
+        if i % 17 == 5:  # non-finite inputs, and the signed zero
+            x[rng.integers(0, x.size, 3)] = rng.choice([np.nan, np.inf, -np.inf, -0.0], 3)
         stopped = rng.random(k) < (0.0 if i % 3 == 0 else 0.3)
         expected = central_directions(x, net.params, net.layout, stopped)
         out = np.full((k, 2), np.nan)
         kernels.directions_stopped(x, stopped, out)
-        assert np.array_equal(out, expected) and np.array_equal(np.signbit(out), np.signbit(expected))
+        assert same_bits(out, expected)
         if not stopped.any():
             out[:] = np.nan
             kernels.directions(x, out)
-            assert np.array_equal(out, expected)
+            assert same_bits(out, expected)
+            out[:] = np.nan
+            kernels.direct_directions(x, out)  # the compiled function itself, as the K = 1 agent calls it
+            assert same_bits(out, expected)
         positions = rng.uniform(0, 5.0 if i % 2 else 60.0, (k, 2))
         args = (positions, 4.0, rng.choice([1.0, 0.7]), rng.choice([0.0, 1.0]), 1e-8)
         projected, done = central_decision(x, net.params, net.layout, stopped, *args)
         out[:] = np.nan
         assert kernels.decision(x, stopped, args[0], out, *args[1:]) == done
-        assert np.array_equal(out, projected)
+        assert same_bits(out, projected)
         outcomes.add(done)
     assert outcomes == ({True} if k == 1 else {True, False})  # the projection's usual case and the other
 
@@ -74,6 +89,7 @@ def test_the_shipped_agents_networks_are_the_generic_kernels_bit_for_bit(k):
     [
         ((9, 16, 5, 24, 6), ("relu", None, "tanh"), True, None),  # three hidden layers (one linear), SAC's squash
         ((7, 32, 4), ("relu",), False, "tanh"),  # one hidden layer, an activation after the output layer
+        ((6, 12, 10, 2), ("tanh", "relu"), True, "relu"),  # the squash after an activation after the output layer
     ],
 )
 def test_other_depths_activations_and_bounds_are_the_generic_kernels_bit_for_bit(sizes, activations, squash, last):
@@ -109,17 +125,47 @@ def test_a_per_robot_networks_rows_are_the_generic_shared_kernels_bit_for_bit():
         central.rows(np.zeros((2, central.num_inputs), np.float32), np.zeros(2, bool), np.empty((2, 2)))
 
 
-def test_the_kernel_option_chooses_the_constant_kernels_the_generic_or_neither():
-    from policies import make
+def test_the_kernel_option_chooses_the_constant_kernels_the_generic_or_neither(tmp_path):
+    """True: the constant kernels for a shipped agent, the generic kernel for any other file
+    (a checkpoint of a sweep or of training compiles nothing of its own); one set of
+    constant kernels per network and process."""
+    import shutil
 
-    assert make("learned", num_robots=1)._constants is not None  # loaded from a file: its own network
+    from policies import make
+    from policies.sb3_policy import MODELS_DIR
+
+    shipped = make("learned", num_robots=1)
+    assert shipped._constants is not None and shipped._constants is make("learned", num_robots=1)._constants
+    for suffix in (".pt", ".json"):
+        shutil.copy(MODELS_DIR / f"dagger_K1{suffix}", tmp_path / f"mine{suffix}")
+    mine = tmp_path / "mine.pt"
+    assert make("sb3", model=mine)._constants is None and make("sb3", model=mine)._kernel is not None
+    assert make("sb3", model=mine, kernel="constants")._constants is shipped._constants  # the same network
     generic = make("learned", num_robots=1, kernel="generic")
     assert generic._constants is None and generic._kernel is not None
     numpy_path = make("learned", num_robots=1, kernel=False)
     assert numpy_path._constants is None and numpy_path._kernel is None
-    for bad in ("constants", 1, None):
-        with pytest.raises(ValueError, match="kernel must be True, False or 'generic'"):
+    for bad in ("constant", "numba", ""):
+        with pytest.raises(ValueError, match="kernel must be True, False, 'constants' or 'generic'"):
             make("learned", num_robots=1, kernel=bad)
+
+
+def test_kernels_that_differ_from_the_generic_ones_are_not_used():
+    """A cache entry holding another network's code (numba's cache race) or code of an older
+    source is caught by the first check, and the agent decides on the generic kernel."""
+    from policies import make
+    from policies.mlp_constants import ConstantKernels
+
+    policy = make("learned", num_robots=2)
+    other = constant_kernels(network((policy._kernel.num_inputs, 8, 4), ("tanh",), seed=9))
+    real = policy._constants
+    names = ("directions", "directions_stopped", "decision", "rows", "rows_decision")
+    policy._constants = ConstantKernels(real.net, {name: getattr(other, name) for name in names})
+    assert not policy._constants.ready(("decision",)) and real.ready(("decision",))
+    d, expected = next(_episode(make("learned", num_robots=2, kernel="generic"), 2, seed=4))
+    with pytest.warns(RuntimeWarning, match="stale or damaged numba cache"):
+        np.testing.assert_array_equal(policy.act(d), expected)
+    assert policy._constants is None and policy._plan.kernel is central_decision
 
 
 def test_networks_it_does_not_compile_keep_the_generic_kernel():
@@ -219,6 +265,15 @@ def test_observations_of_any_layout_give_the_same_action_and_bad_ones_an_error()
     np.testing.assert_array_equal(policy.act(d), expected)  # and it goes on
 
 
+def test_the_any_k_agent_at_k_1_refuses_a_decision_of_another_team_size():
+    from policies import make
+
+    policy = make("sb3", model="dagger_shared")
+    d, _ = next(_episode(policy, 1, seed=0))
+    with pytest.raises(ValueError, match="agent_observations must be one per robot"):
+        policy.act(replace(d, agent_observations=d.agent_observations * 2))
+
+
 def test_a_policy_pickles_after_it_has_decided():
     from policies import make
 
@@ -230,3 +285,28 @@ def test_a_policy_pickles_after_it_has_decided():
     fresh = make("learned", num_robots=2)
     for d in decisions:
         np.testing.assert_array_equal(again.act(d), fresh.act(d))
+
+
+def test_a_policy_pickled_to_another_process_loads_its_kernels_from_numbas_cache(tmp_path):
+    """The constant kernels are rebuilt on loading (a pickled numba kernel would compile
+    again there, without a cache), so the other process loads them from the cache."""
+    import subprocess
+    import sys
+
+    from policies import make
+
+    policy = make("learned", num_robots=1)
+    d, expected = next(_episode(policy, 1, seed=5))
+    assert policy._constants.ready(("direct", "directions_stopped"))  # compiled, so in the cache
+    (tmp_path / "policy.pkl").write_bytes(pickle.dumps((policy, d)))
+    script = (
+        "import pickle, sys; import numpy as np\n"
+        "policy, d = pickle.loads(open(sys.argv[1], 'rb').read())\n"
+        "a = policy.act(d)\n"
+        "k = policy._constants.directions_stopped\n"
+        "print(a.tobytes().hex(), sum(k.stats.cache_hits.values()), sum(k.stats.cache_misses.values()))\n"
+    )
+    run = subprocess.run([sys.executable, "-c", script, str(tmp_path / "policy.pkl")], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    action, hits, misses = run.stdout.split()
+    assert bytes.fromhex(action) == expected.tobytes() and (int(hits), int(misses)) == (1, 0)
