@@ -12,10 +12,13 @@ before the constant kernels) and on its NumPy path (the readable reference of th
 the decision as it was before any kernel), and the any-K agent (one per-robot network,
 ``dagger_shared`` with the options ``recommended.json`` gives it: projection and approach
 slots) on its constant kernels. They take turns in blocks of cycles, so all five see the
-same machine load. Printed: median decision times and MI / learned (the issue's goal:
->= 100x at every K), MI / any-K.
+same machine load. Each K runs ``--repeats`` times with new policies (the machine's slow
+spells, when another job's memory traffic empties the caches, cost the learned agents'
+microseconds more than MI's milliseconds); printed: the median run's decision times, its
+MI / learned (the issue's goal: >= 100x at every K; the verdict is the median run's) and
+MI / any-K, and every run's MI / learned.
 
-    python -m benchmarks.bench_learned [--quick] [--cycles N]
+    python -m benchmarks.bench_learned [--quick] [--cycles N] [--repeats R]
 """
 
 from __future__ import annotations
@@ -76,29 +79,39 @@ def measure(k: int, cycles: int, block: int = 10, seed: int = 0) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="bench_learned", description=__doc__.splitlines()[0])
-    p.add_argument("--quick", action="store_true", help="fewer cycles")
+    p.add_argument("--quick", action="store_true", help="fewer cycles, one run, no verdict")
     p.add_argument(
         "--cycles", type=int_at_least(1), default=None, help="decisions per policy and K (default 120, quick 30)"
     )
+    p.add_argument(
+        "--repeats", type=int_at_least(1), default=None, help="runs per K, each with new policies (default 3, quick 1)"
+    )
     args = p.parse_args(argv)
     cycles = args.cycles or (30 if args.quick else 120)
+    repeats = args.repeats or (1 if args.quick else 3)
     try:
         import stable_baselines3  # noqa: F401  (the learned agents' networks load through it)
     except ImportError:
         print("\nLearned vs MI decision: skipped (stable-baselines3 is not installed: pip install slass[rl])")
         return 0
-    print(f"\nLearned vs MI decision (policy.act, each in its own episode, same run), medians over {cycles} cycles")
+    print(
+        f"\nLearned vs MI decision (policy.act, each in its own episode, same run), medians over {cycles} cycles; "
+        f"the run of the median MI / learned of {repeats}"
+    )
     print(
         f"{'K':>2} {'MI ms':>8} {'learned us':>11} {'generic kernel us':>18} {'NumPy path us':>14} "
-        f"{'MI / learned':>13} {'goal':>7} {'any-K us':>9} {'MI / any-K':>11}"
+        f"{'MI / learned':>13} {'goal':>7} {'any-K us':>9} {'MI / any-K':>11}  MI / learned, every run"
     )
     for k in (1, 2, 3):
-        m = measure(k, cycles)
+        runs = sorted((measure(k, cycles) for _ in range(repeats)), key=lambda m: m["mi_ms"] / m["learned_ms"])
+        m = runs[len(runs) // 2]  # the median run (of an odd number; the upper middle of an even one)
         ratio = m["mi_ms"] / m["learned_ms"]
+        verdict = "-" if args.quick else "met" if ratio >= GOAL else "NOT met"
+        every = " / ".join(f"{r['mi_ms'] / r['learned_ms']:.0f}x" for r in runs)
         print(
             f"{k:>2} {m['mi_ms']:>8.3f} {m['learned_ms'] * 1e3:>11.1f} {m['generic_ms'] * 1e3:>18.1f} "
-            f"{m['numpy_ms'] * 1e3:>14.1f} {ratio:>12.0f}x {'met' if ratio >= GOAL else 'NOT met':>7} "
-            f"{m['any_k_ms'] * 1e3:>9.1f} {m['mi_ms'] / m['any_k_ms']:>10.0f}x"
+            f"{m['numpy_ms'] * 1e3:>14.1f} {ratio:>12.0f}x {verdict:>7} "
+            f"{m['any_k_ms'] * 1e3:>9.1f} {m['mi_ms'] / m['any_k_ms']:>10.0f}x  {every}"
         )
     return 0
 

@@ -426,14 +426,15 @@ class SB3Policy(Policy):
         self._kernel = self._forward.packed() if (self._forward is not None and kernel) else None
         if self._kernel is not None and not self._kernel_matches():
             self._kernel = None
-        # an agent loaded from a file: its network compiled with the weights as constants (the
-        # same bits; each kernel compiled at its first call, once per machine), see _act
+        # which compiled kernels: a shipped agent's own network compiled with the weights as
+        # constants by default (the same bits; each kernel compiled at its first call, once per
+        # machine and network), see _act
         if self._kernel is None:
             self._kernel_kind = None
         elif isinstance(kernel, str):
             self._kernel_kind = kernel
         else:  # True: a shipped agent's own network compiled
-            shipped = self.path is not None and self.path.parent == MODELS_DIR
+            shipped = self.path is not None and self.path.resolve().parent == MODELS_DIR
             self._kernel_kind = "constants" if shipped else "generic"
         self._constants = self._constant_kernels()
         self._checked: dict = {}

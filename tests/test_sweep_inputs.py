@@ -39,6 +39,7 @@ def test_a_cells_statistics_do_not_depend_on_the_order_the_trials_finished_in():
         ("experiments.two_stage_budget", ["--cycles", "0"]),
         ("experiments.decentralised", ["--workers", "-1"]),
         ("benchmarks.bench_learned", ["--cycles", "0"]),
+        ("benchmarks.bench_learned", ["--repeats", "0"]),
         ("benchmarks.bench_vector", ["--steps", "-1"]),
         ("benchmarks.bench_training", ["--repeats", "0"]),
     ],
