@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import hashlib
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numba as nb
@@ -98,7 +99,7 @@ class ConstantKernels:
         return self.num_outputs // 2
 
     @property
-    def direct_directions(self):
+    def direct_directions(self) -> Callable[[np.ndarray, np.ndarray], None]:
         """The compiled ``directions`` of :data:`DIRECTIONS_ANY_LAYOUT` itself (no dispatcher)."""
         if self._direct is None:
             self._direct = self.directions.compile(DIRECTIONS_ANY_LAYOUT)

@@ -242,8 +242,8 @@ class _Plan(NamedTuple):
 
 def _kernels_of_plan(k: int, shared: bool, projection: tuple | None, approach: bool) -> tuple[str, ...]:
     """The constant kernels a plan of :func:`_constants_decision` may call (for ``ready``)."""
-    if k == 1:
-        return ("direct", "directions_stopped")
+    if k == 1:  # a stopped robot's decision (the episode's end) runs on the generic kernel
+        return ("direct",)
     directions, decision = ("rows", "rows_decision") if shared else ("directions_stopped", "decision")
     if projection is None:
         return (directions,)
@@ -264,7 +264,7 @@ def _constants_decision(
         # the compiled ``directions`` of any float32 (D,) observation, called without numba's
         # dispatcher, which would only find this version again from the arguments' types
         # (the observation's class, dtype and ndim are checked here; the result is made here)
-        directions, directions_stopped = kernels.direct_directions, kernels.directions_stopped
+        directions, params, layout = kernels.direct_directions, kernels.net.params, kernels.net.layout
 
         def decide_one(decision: Decision) -> np.ndarray:
             if shared:
@@ -276,12 +276,11 @@ def _constants_decision(
                 x = decision.observation
             if x.__class__ is not ndarray or x.dtype is not f32 or x.ndim != 1:
                 x = np.asarray(x, dtype=np.float32).reshape(-1)
-            out = empty(shape)
             stopped = decision.stopped  # a bool (1,) array (Decision checks it)
-            if stopped[0]:
-                directions_stopped(x, stopped, out)
-            else:
-                directions(x, out)
+            if stopped[0]:  # zero, but the network runs (a bad observation raises as on every path)
+                return central_directions(x, params, layout, stopped)
+            out = empty(shape)
+            directions(x, out)
             return out
 
         return decide_one

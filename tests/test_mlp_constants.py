@@ -297,13 +297,13 @@ def test_a_policy_pickled_to_another_process_loads_its_kernels_from_numbas_cache
 
     policy = make("learned", num_robots=1)
     d, expected = next(_episode(policy, 1, seed=5))
-    assert policy._constants.ready(("direct", "directions_stopped"))  # compiled, so in the cache
+    assert policy._constants.ready(("direct",))  # compiled, so in the cache
     (tmp_path / "policy.pkl").write_bytes(pickle.dumps((policy, d)))
     script = (
         "import pickle, sys; import numpy as np\n"
         "policy, d = pickle.loads(open(sys.argv[1], 'rb').read())\n"
         "a = policy.act(d)\n"
-        "k = policy._constants.directions_stopped\n"
+        "k = policy._constants.directions\n"
         "print(a.tobytes().hex(), sum(k.stats.cache_hits.values()), sum(k.stats.cache_misses.values()))\n"
     )
     run = subprocess.run([sys.executable, "-c", script, str(tmp_path / "policy.pkl")], capture_output=True, text=True)
