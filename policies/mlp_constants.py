@@ -216,6 +216,16 @@ def _action(h, j, w, b, act, n_in, low, high, squash):  # pragma: no cover - com
 
 
 @nb.njit(inline="always")
+def _as_is(positions, raw, moving, d_min, step_length, margin, out):  # pragma: no cover - compiled
+    """The projection's usual case on the network's ``raw`` directions: True with ``out`` its
+    actions, or False with ``out`` the raw directions (:func:`feasible_directions_as_is`)."""
+    if feasible_directions_as_is(positions, raw, moving, d_min, step_length, margin, out):
+        return True
+    out[:] = raw
+    return False
+
+
+@nb.njit(inline="always")
 def _check_rows(x, stopped, out, n_in, n_out):  # pragma: no cover - compiled
     """A per-robot network's arguments: (K, n_in) rows, K flags, (K, 2) results."""
     if n_out != 2:
@@ -289,10 +299,7 @@ def _build(net: PackedMLP, digest: str) -> ConstantKernels | None:
                 dy = np.float64(_action(h, 2 * r + 1, wo, bo, ao, n_h, low, high, squash))
                 raw[r, 0], raw[r, 1] = dx, dy
                 moving[r] = np.sqrt(dx * dx + dy * dy) > min_norm  # np.linalg.norm's, bit for bit
-        if feasible_directions_as_is(positions, raw, moving, d_min, step_length, margin, out):
-            return True
-        out[:] = raw
-        return False
+        return _as_is(positions, raw, moving, d_min, step_length, margin, out)
 
     def rows(x, stopped, out):  # pragma: no cover - compiled
         _check_rows(x, stopped, out, n0, n_act)
@@ -317,10 +324,7 @@ def _build(net: PackedMLP, digest: str) -> ConstantKernels | None:
                 dy = np.float64(_action(h, 1, wo, bo, ao, n_h, low, high, squash))
                 raw[r, 0], raw[r, 1] = dx, dy
                 moving[r] = np.sqrt(dx * dx + dy * dy) > min_norm  # np.linalg.norm's, bit for bit
-        if feasible_directions_as_is(positions, raw, moving, d_min, step_length, margin, out):
-            return True
-        out[:] = raw
-        return False
+        return _as_is(positions, raw, moving, d_min, step_length, margin, out)
 
     kernels = {
         name: _compiled(fn, digest)

@@ -209,6 +209,18 @@ def _episode(policy, k: int, seed: int, cycles: int = 400):
             return
 
 
+def assert_same_episodes(fast, generic, k: int, seed: int):
+    """``fast`` (on its constant kernels) and ``generic`` make the same decisions bit for bit
+    over a whole seeded episode, with the same trial identity; the last decision."""
+    assert fast._constants is not None and fast.describe() == generic.describe()  # the same trials
+    steps = 0
+    for (d, a), (_, b) in zip(_episode(fast, k, seed=seed), _episode(generic, k, seed=seed)):
+        assert np.array_equal(a, b) and fast.last_feasible == generic.last_feasible, d.cycle
+        steps += 1
+    assert fast._plan.kernel is fast._constants and steps > 20
+    return d
+
+
 @pytest.mark.parametrize("k", [1, 2, 3])
 def test_the_shipped_agents_episodes_are_the_generic_kernels_bit_for_bit(k):
     """Whole episodes, the K = 3 agent's approach slots and the projection included: the
@@ -216,13 +228,8 @@ def test_the_shipped_agents_episodes_are_the_generic_kernels_bit_for_bit(k):
     from policies import make
 
     fast, generic = make("learned", num_robots=k), make("learned", num_robots=k, kernel="generic")
-    assert fast._constants is not None and fast.describe() == generic.describe()  # the same trials
-    steps = 0
-    for (d, a), (_, b) in zip(_episode(fast, k, seed=3), _episode(generic, k, seed=3)):
-        assert np.array_equal(a, b) and fast.last_feasible == generic.last_feasible, d.cycle
-        steps += 1
-    assert fast._plan.kernel is fast._constants and generic._plan.kernel is central_decision
-    assert steps > 20
+    d = assert_same_episodes(fast, generic, k, seed=3)
+    assert generic._plan.kernel is central_decision
     stopped = replace(d, stopped=np.ones(k, bool))  # every robot stopped: every row zero
     assert np.array_equal(fast.act(stopped), np.zeros((k, 2)))
 
@@ -233,13 +240,8 @@ def test_the_any_k_agents_episodes_are_the_generic_kernels_bit_for_bit(k):
 
     options = {"model": "dagger_shared", "project": True, "separation_margin": 1.0, "approach": True}
     fast, generic = make("sb3", **options), make("sb3", **options, kernel="generic")
-    assert fast._constants is not None and fast.describe() == generic.describe()
-    steps = 0
-    for (d, a), (_, b) in zip(_episode(fast, k, seed=2), _episode(generic, k, seed=2)):
-        assert np.array_equal(a, b) and fast.last_feasible == generic.last_feasible, d.cycle
-        steps += 1
-    assert fast._plan.kernel is fast._constants and generic._plan.kernel is shared_decision
-    assert steps > 20
+    assert_same_episodes(fast, generic, k, seed=2)
+    assert generic._plan.kernel is shared_decision
 
 
 def test_observations_of_any_layout_give_the_same_action_and_bad_ones_an_error():
