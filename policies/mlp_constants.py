@@ -89,9 +89,18 @@ class ConstantKernels:
         self.decision = kernels["decision"]
         self.rows = kernels["rows"]
         self.rows_decision = kernels["rows_decision"]
-        self.num_inputs, self.num_outputs = net.num_inputs, net.num_outputs
         self._checked: dict[str, bool] = {}
         self._direct = None
+
+    @property
+    def num_inputs(self) -> int:
+        """The network's inputs (an observation's length)."""
+        return self.net.num_inputs
+
+    @property
+    def num_outputs(self) -> int:
+        """The network's outputs."""
+        return self.net.num_outputs
 
     @property
     def num_robots(self) -> int:

@@ -34,7 +34,6 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Callable
-from functools import partial
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -67,7 +66,7 @@ STALE_KERNELS = (
 #: A direction shorter than this is no move (the projection leaves the robot in place).
 MIN_DIRECTION_NORM = 1e-8
 
-_F32, _F64, _BOOL = np.dtype(np.float32), np.dtype(np.float64), np.dtype(np.bool_)
+_F32, _F64 = np.dtype(np.float32), np.dtype(np.float64)
 
 
 def shipped_models() -> list[str]:
@@ -253,14 +252,15 @@ def _kernels_of_plan(k: int, shared: bool, projection: tuple | None, approach: b
 def _constants_decision(
     policy: SB3Policy, kernels: ConstantKernels, k: int, shared: bool, projection: tuple | None, approach: bool
 ):
-    """:meth:`SB3Policy._compiled` on the network compiled with its weights as constants
+    """:meth:`SB3Policy._act`'s compiled decision on the network compiled with its weights as constants
     (:mod:`policies.mlp_constants`: the same bits, fewer arrays through the call), as a
     closure of everything it reads but the decision (each name looked up or array passed
     costs, right after an env step: the module docstring's figures). A central agent reads
     the observation, a shared one the per-robot observations (at K = 1, the one robot's
     observation through the central kernels: a network of two outputs is both)."""
-    empty, ndarray, f32, shape = np.empty, np.ndarray, _F32, (k, 2)
+    empty, shape = np.empty, (k, 2)
     if k == 1:  # no projection, no slots
+        ndarray, f32 = np.ndarray, _F32
         # the compiled ``directions`` of any float32 (D,) observation, called without numba's
         # dispatcher, which would only find this version again from the arguments' types
         # (the observation's class, dtype and ndim are checked here; the result is made here)
@@ -285,9 +285,37 @@ def _constants_decision(
 
         return decide_one
 
-    directions_stopped, decision_kernel = kernels.directions_stopped, kernels.decision
+    kernel_directions, kernel_decision = kernels.directions_stopped, kernels.decision
     if shared:  # the network on each robot's row
-        directions_stopped, decision_kernel = kernels.rows, kernels.rows_decision
+        kernel_directions, kernel_decision = kernels.rows, kernels.rows_decision
+
+    def directions(x: np.ndarray, stopped: np.ndarray) -> np.ndarray:
+        out = empty(shape)
+        kernel_directions(x, stopped, out)
+        return out
+
+    def decision(x: np.ndarray, stopped: np.ndarray, robots: np.ndarray, *projection) -> tuple:
+        out = empty(shape)
+        return out, kernel_decision(x, stopped, robots, out, *projection)
+
+    return _team_decision(policy, k, shared, projection, approach, directions, decision)
+
+
+def _team_decision(
+    policy: SB3Policy,
+    k: int,
+    shared: bool,
+    projection: tuple | None,
+    approach: bool,
+    directions: Callable[..., np.ndarray],
+    decision_of: Callable[..., tuple],
+) -> Callable[[Decision], np.ndarray]:
+    """The NumPy path of :meth:`SB3Policy._act` for a team in compiled calls, as a closure:
+    ``directions(x, stopped)`` the network's (K, 2) directions (stopped robots zero),
+    ``decision_of(x, stopped, robots, *projection)`` ``(directions, done)`` with the d_min
+    projection's usual case (the generic kernels, or the constant ones). A central agent
+    reads the observation, a shared one the (K, D) per-robot observations."""
+    ndarray, f32 = np.ndarray, _F32
 
     def decide(decision: Decision) -> np.ndarray:
         if shared:
@@ -299,19 +327,16 @@ def _constants_decision(
             if x.__class__ is not ndarray or x.dtype is not f32 or x.ndim != 1:
                 x = np.asarray(x, dtype=np.float32).reshape(-1)
         stopped = decision.stopped  # a bool (K,) array (Decision checks it)
-        out = empty(shape)
         if approach:
             slots = policy._slots(decision)
             if slots is not None:  # the kernel's directions, the slots, then the projection proper
-                directions_stopped(x, stopped, out)
-                return policy._finish(decision, out, slots)
+                return policy._finish(decision, directions(x, stopped), slots)
         if projection is None:
-            directions_stopped(x, stopped, out)
-            return out
-        robots = decision.robot_estimate[0]  # any layout: the dispatcher picks the kernel's version
+            return directions(x, stopped)
+        robots = decision.robot_estimate[0]  # any layout: numba's dispatcher picks the kernel's version
         if robots.__class__ is not ndarray or robots.dtype is not _F64:
             robots = np.asarray(robots, dtype=float)
-        done = decision_kernel(x, stopped, robots, out, *projection)
+        out, done = decision_of(x, stopped, robots, *projection)
         if not done:  # the controls need the projection proper
             moving = ~stopped & (np.linalg.norm(out, axis=1) > MIN_DIRECTION_NORM)
             out, done = feasible_directions(robots, out, moving, *projection[:3])
@@ -526,11 +551,21 @@ class SB3Policy(Policy):
                     return decide(decision)
                 warnings.warn(STALE_KERNELS, RuntimeWarning, stacklevel=3)
                 self._constants, self._kernel_kind = None, "generic"
-            kernels = (shared_directions, shared_decision) if shared else (central_directions, central_decision)
+            directions_of, decision_of = (
+                (shared_directions, shared_decision) if shared else (central_directions, central_decision)
+            )
             params, layout = self._kernel.params, self._kernel.layout
-            plan = (params, layout, projection, approach, *kernels)
-            self._plan = _Plan(cfg, partial(self._compiled, plan=plan), kernels[1])
-            return self._plan.decide(decision)
+            decide = _team_decision(
+                self,
+                k,
+                shared,
+                projection,
+                approach,
+                lambda x, stopped: directions_of(x, params, layout, stopped),
+                lambda x, stopped, robots, *args: decision_of(x, params, layout, stopped, robots, *args),
+            )
+            self._plan = _Plan(cfg, decide, decision_of)
+            return decide(decision)
         slots = self._slots(decision) if self.approach and cfg.num_robots > 1 else None
         k = cfg.num_robots
         if route == "central":
@@ -560,37 +595,6 @@ class SB3Policy(Policy):
         """The network's constant kernels when ``kernel`` chose them (None for a network
         :func:`policies.mlp_constants.constant_kernels` does not compile)."""
         return constant_kernels(self._kernel) if self._kernel_kind == "constants" else None
-
-    def _compiled(self, decision: Decision, plan: tuple) -> np.ndarray:
-        """The NumPy path of :meth:`_act` in one compiled call (a few microseconds): ``plan`` is
-        ``(params, layout, projection arguments or None, approach slots, directions kernel,
-        decision kernel)``; a central agent reads the observation, a shared one the (K, D)
-        per-robot observations."""
-        params, layout, projection, approach, directions_of, decision_of = plan
-        stopped = decision.stopped
-        if stopped.__class__ is not np.ndarray or stopped.dtype is not _BOOL:
-            stopped = np.asarray(stopped, dtype=bool)
-        if directions_of is shared_directions:
-            obs = np.array(decision.agent_observations)  # (K, D): a few microseconds less than np.stack
-            if obs.dtype is not _F32 or obs.ndim != 2:
-                obs = np.asarray(obs, dtype=np.float32).reshape(len(stopped), -1)
-        else:
-            obs = decision.observation
-            if obs.__class__ is not np.ndarray or obs.dtype is not _F32 or obs.ndim != 1:
-                obs = np.asarray(obs, dtype=np.float32).reshape(-1)
-        if approach:
-            slots = self._slots(decision)
-            if slots is not None:  # the kernel's directions, the slots, then the projection proper
-                return self._finish(decision, directions_of(obs, params, layout, stopped), slots)
-        if projection is None:
-            return directions_of(obs, params, layout, stopped)
-        robots = np.ascontiguousarray(decision.robot_estimate[0], dtype=float)
-        directions, done = decision_of(obs, params, layout, stopped, robots, *projection)
-        if not done:  # the controls need the projection proper
-            moving = ~stopped & (np.linalg.norm(directions, axis=1) > MIN_DIRECTION_NORM)
-            directions, done = feasible_directions(robots, directions, moving, *projection[:3])
-        self.last_feasible = done
-        return directions
 
     def _slots(self, decision: Decision) -> tuple | None:
         """(robot estimates, source estimate, its spread) when a moving robot may be in the
