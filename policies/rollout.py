@@ -115,6 +115,6 @@ def run_episode(
             progress()
     rec.success = bool(info["success"])
     rec.cycles = int(info["cycle"])
-    rec.filter_health = info["filter"]
+    rec.filter_health = env.unwrapped.belief.health.as_dict()
     env.close()
     return rec

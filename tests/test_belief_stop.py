@@ -196,7 +196,7 @@ def test_a_false_stop_ends_the_episode_as_a_failure():
         rewards.append(r)
     assert term and not trunc and info["stopped"].all()
     assert info["distances"][0] > u.config.stop_radius
-    assert info["success"] is False and info["is_success"] is False
+    assert not info["success"] and not info["is_success"]
     assert max(rewards) < u.config.reward_success  # no success bonus
     with pytest.raises(RuntimeError, match="episode is over"):
         env.step(seek(u))

@@ -207,10 +207,12 @@ def test_robot_starts_within_custom_stop_radius():
 
 
 def test_unknown_field_names_rejected():
-    with pytest.raises(ValueError, match="num_robot"):
+    with pytest.raises(TypeError, match="unexpected keyword argument 'num_robot'.*known fields.*num_robots"):
         SLASSConfig.from_kwargs(num_robot=2)  # typo of num_robots
-    with pytest.raises(ValueError, match="foo"):
-        SLASSConfig.from_kwargs(num_robots=2, foo=1, sigma_z2=0.1)
+    with pytest.raises(TypeError, match=r"argument 'foo' \(and 'bar'\)"):
+        SLASSConfig.from_kwargs(num_robots=2, foo=1, sigma_z2=0.1, bar=2)
+    with pytest.raises(ValueError, match="foo"):  # also a ValueError, as before 0.3
+        SLASSConfig.from_kwargs(foo=1)
 
 
 def test_every_field_has_a_name_and_valid_values_pass():

@@ -205,7 +205,7 @@ def test_time_limit_follows_max_cycles(max_cycles):
         assert not term
         assert trunc == (t == max_cycles), t
     assert info["cycle"] == max_cycles and obs[-1] == 0.0
-    assert info["is_success"] is False
+    assert not info["is_success"]
     with pytest.raises(RuntimeError, match="over"):
         env.step(stay)
     env.close()
@@ -246,7 +246,7 @@ def test_constructor_arguments():
     assert isinstance(env.unwrapped.belief, TwoStageFilter)
     with pytest.raises(ValueError, match="either config"):
         slass_env.SLASSEnv(config=cfg, num_robots=2)
-    with pytest.raises(ValueError, match="unknown SLASSConfig field"):
+    with pytest.raises(TypeError, match="unexpected keyword argument"):
         slass_env.SLASSEnv(num_robot=2)
     with pytest.raises(ValueError, match="render_mode"):
         slass_env.SLASSEnv(render_mode="ansi")
@@ -402,20 +402,21 @@ def test_info_contents(k):
             "separation_violations_total",
             "stopped",
             "success",
-            "filter",
+            "filter_gated_ranges",
+            "is_success",
         }
         assert keys <= set(info)
-        assert type(info["cycle"]) is int and info["cycle"] == t
+        assert type(info["cycle"]) is np.int64 and info["cycle"] == t
         pos, src = u.true_robot_positions, u.true_source_position
         assert info["distances"].shape == (k,)
         np.testing.assert_allclose(info["distances"], np.linalg.norm(pos - src, axis=1), rtol=1e-12)
         s_mean, _ = u.belief.source_estimate()
         r_mean, _ = u.belief.robot_estimate()
-        assert type(info["source_error"]) is float
+        assert type(info["source_error"]) is np.float64
         assert info["source_error"] == pytest.approx(np.linalg.norm(s_mean - src), rel=1e-12)
         assert info["robot_errors"].shape == (k,)
         np.testing.assert_allclose(info["robot_errors"], np.linalg.norm(r_mean - pos, axis=1), rtol=1e-9, atol=1e-12)
-        assert type(info["min_separation"]) is float
+        assert type(info["min_separation"]) is np.float64
         if k == 1:
             assert info["min_separation"] == float("inf")
             assert info["separation_violations"] == 0
@@ -423,11 +424,11 @@ def test_info_contents(k):
             pair = [np.linalg.norm(pos[i] - pos[j]) for i in range(k) for j in range(i + 1, k)]
             assert info["min_separation"] == pytest.approx(min(pair), rel=1e-12)
             assert info["separation_violations"] == sum(d < u.config.d_min for d in pair)
-        assert type(info["separation_violations"]) is int and type(info["separation_violations_total"]) is int
+        assert type(info["separation_violations"]) is np.int64 and type(info["separation_violations_total"]) is np.int64
         assert info["stopped"].shape == (k,) and info["stopped"].dtype == bool
-        assert type(info["success"]) is bool and info["success"] is False
-        assert isinstance(info["filter"], dict)
-        assert {"gated_ranges", "weight_resets", "robot_resamples", "source_resamples"} <= set(info["filter"])
+        assert info["success"].shape == () and info["success"].dtype == bool and not info["success"]
+        for key in ("gated_ranges", "weight_resets", "robot_resamples", "source_resamples"):
+            assert type(info[f"filter_{key}"]) is np.int64, key
         obs, r, term, trunc, info = env.step(env.action_space.sample())
     env.close()
 
@@ -565,7 +566,7 @@ def test_stopped_robot_keeps_measuring_and_episode_ends_when_all_stop():
     u = env.unwrapped
     s = block_slices(k)
     obs, r, term, trunc, info = _drive_until_stopped(env, 0, (-1.0, 0.0), k)
-    assert not term and not trunc and info["success"] is False
+    assert not term and not trunc and not info["success"]
     assert info["distances"][0] <= 5.0 and list(info["stopped"]) == [True, False]
     assert list(obs[s["stopped"]]) == [1.0, 0.0]
     frozen = u.true_robot_positions[0].copy()
@@ -579,7 +580,7 @@ def test_stopped_robot_keeps_measuring_and_episode_ends_when_all_stop():
     assert u.belief.health.robot_resamples > resamples, "the belief keeps being updated"
     info["distances"]
     obs, r, term, trunc, info = _drive_until_stopped(env, 1, (0.0, -1.0), k)
-    assert term is True and trunc is False and info["success"] is True
+    assert term is True and trunc is False and info["success"]
     assert list(obs[s["stopped"]]) == [1.0, 1.0]
     assert np.array_equal(u.true_robot_positions[0], frozen)
 

@@ -8,7 +8,7 @@ Floors, bottom first (the README's "How it is built" table shows the same):
 1     ``slass_env.belief``
 2     ``slass_env.task``
 3     ``slass_env.envs`` and the ``slass_env`` package itself (it registers the envs)
-4     ``policies``
+4     ``policies``, ``slass_env.integrations`` (adapters for other RL libraries; siblings)
 5     ``experiments``, ``train``, ``benchmarks`` (siblings: none imports another)
 6     ``slass_cli`` (the ``slass`` command)
 ====  =======================================================================
@@ -30,7 +30,7 @@ FLOORS: list[list[str]] = [
     ["slass_env.belief"],
     ["slass_env.task"],
     ["slass_env.envs", "slass_env"],
-    ["policies"],
+    ["policies", "slass_env.integrations"],
     ["experiments", "train", "benchmarks"],
     ["slass_cli"],
 ]

@@ -262,16 +262,17 @@ def test_infos_per_agent(k):
             "separation_violations_total",
             "stopped",
             "success",
-            "filter",
+            "filter_gated_ranges",
+            "is_success",
             "distance",
         } <= set(info)
         assert info["cycle"] == 3 and info["distances"].shape == (k,) and info["stopped"].shape == (k,)
         np.testing.assert_allclose(info["distances"], np.linalg.norm(pos - src, axis=1), rtol=1e-12)
-        assert type(info["distance"]) is float and info["distance"] == info["distances"][i]
+        assert type(info["distance"]) is np.float64 and info["distance"] == info["distances"][i]
         s_mean, _ = env.belief.source_estimate()
         assert info["source_error"] == pytest.approx(np.linalg.norm(s_mean - src), rel=1e-12)
         assert (info["min_separation"] == float("inf")) == (k == 1)
-        assert type(info["success"]) is bool
+        assert info["success"].shape == () and info["success"].dtype == bool
 
 
 def test_agent_infos_share_no_mutable_objects():
@@ -283,7 +284,6 @@ def test_agent_infos_share_no_mutable_objects():
     for key in a:
         if key in b and isinstance(a[key], (dict, list, np.ndarray)):
             assert a[key] is not b[key], key
-    assert a["filter"]["last_gated"] is not b["filter"]["last_gated"], "info['filter']['last_gated'] is shared"
 
 
 @pytest.mark.parametrize("k", KS)
@@ -307,7 +307,7 @@ def test_config_argument_and_validation():
     assert env.config is cfg and len(env.possible_agents) == 3
     with pytest.raises(ValueError, match="either config"):
         slass_env.parallel_env(config=cfg, num_robots=3)
-    with pytest.raises(ValueError, match="unknown SLASSConfig field"):
+    with pytest.raises(TypeError, match="unexpected keyword argument"):
         slass_env.parallel_env(robots=3)
     with pytest.raises(ValueError, match="render_mode"):
         slass_env.parallel_env(render_mode="ansi")

@@ -159,7 +159,7 @@ def test_single_env_equals_vector_env_with_recovery_firing():
         for x, y in zip(rb[:4], rs[:4]):
             np.testing.assert_array_equal(x, y)
         assert_info_equal(rb[4], rs[4])
-        fired = max(fired, int(rb[4]["filter"]["recoveries"].max()))
+        fired = max(fired, int(rb[4]["filter_recoveries"].max()))
     assert fired > 0
     batched.close()
     sync.close()
@@ -185,6 +185,6 @@ def test_single_env_seeded_episode_repeats_with_recovery():
             out.append(obs)
             if term or trunc:
                 break
-        runs.append((np.stack(out), info["filter"]["recoveries"]))
+        runs.append((np.stack(out), info["filter_recoveries"]))
     np.testing.assert_array_equal(runs[0][0], runs[1][0])
     assert runs[0][1] == runs[1][1] > 0

@@ -491,7 +491,7 @@ def test_gym_env_outlier_range_is_gated_reported_and_harmless(monkeypatch, estim
             7: lambda s, r: (np.full_like(s, -1e4), np.full_like(r, 1e8)),  # every range at once
         },
     )
-    assert info0["filter"]["gated_ranges"] == 0
+    assert info0["filter_gated_ranges"] == 0
     expected_gated = {3: ["source[0]"], 5: ["robot[0]"], 7: ["source[0]", "source[1]", "robot[0]"]}
     a = np.array([1.0, 0.2, 0.2, 1.0], np.float32)
     total = 0
@@ -502,9 +502,12 @@ def test_gym_env_outlier_range_is_gated_reported_and_harmless(monkeypatch, estim
         assert np.isfinite(r)
         last = expected_gated.get(cycle, [])
         total += len(last)
-        assert info["filter"]["last_gated"] == last, cycle
-        assert info["filter"]["gated_ranges"] == total, cycle
-        assert info["filter"]["weight_resets"] == 0
+        assert env.belief.health.last_gated == last, cycle  # the full record, names and all
+        source_flags = [f"source[{k}]" in last for k in range(2)]
+        np.testing.assert_array_equal(info["filter_gated_source"], source_flags)  # the info's fixed-shape form
+        np.testing.assert_array_equal(info["filter_gated_robot"], [int("robot[0]" in last)] * 2)
+        assert info["filter_gated_ranges"] == total, cycle
+        assert info["filter_weight_resets"] == 0
         assert np.isfinite(info["source_error"]) and np.all(np.isfinite(info["robot_errors"]))
         # the truth (and the reward, from the truth) does not depend on a bad reading
         np.testing.assert_array_equal(env.true_robot_positions, twin.true_robot_positions)
@@ -530,10 +533,12 @@ def test_parallel_env_outlier_and_zero_range_reported_per_agent(monkeypatch):
         for agent in env.possible_agents:
             assert_in_space(obs[agent], env.observation_space(agent))
             assert np.isfinite(rew[agent])
-            f = infos[agent]["filter"]
-            assert f["gated_ranges"] == (0 if cycle < 2 else 1)
-            assert f["last_gated"] == (["source[2]"] if cycle == 2 else [])
-            assert f["weight_resets"] == 0
+            f = infos[agent]
+            assert f["filter_gated_ranges"] == (0 if cycle < 2 else 1)
+            np.testing.assert_array_equal(f["filter_gated_source"], [False, False, cycle == 2])
+            assert not f["filter_gated_robot"].any()
+            assert f["filter_weight_resets"] == 0
+        assert env.belief.health.last_gated == (["source[2]"] if cycle == 2 else [])
     assert_healthy(env.belief)
 
 
@@ -560,7 +565,7 @@ def test_env_every_weight_underflowing_at_once(monkeypatch, env_kind):
             info = infos["robot_0"]
             for a, o in obs.items():
                 assert_in_space(o, env.observation_space(a))
-        assert info["filter"]["gated_ranges"] == 0 and info["filter"]["weight_resets"] == 0
+        assert info["filter_gated_ranges"] == 0 and info["filter_weight_resets"] == 0
         assert_healthy(env.belief)
 
 
@@ -569,7 +574,7 @@ def test_env_every_weight_underflowing_at_once(monkeypatch, env_kind):
 )
 def test_env_reports_weight_reset_when_every_likelihood_is_nan(monkeypatch, belief, module_name):
     """Fault injection below the gate: the likelihood pass returns NaN for one cycle. The
-    filter resets the level (documented), ``info["filter"]["weight_resets"]`` counts it, and
+    filter resets the level (documented), ``info["filter_weight_resets"]`` counts it, and
     the observation stays finite and in its space."""
     import importlib
 
@@ -582,15 +587,15 @@ def test_env_reports_weight_reset_when_every_likelihood_is_nan(monkeypatch, beli
     nan = lambda z, rp, pairs, keep, model, robust=None: np.full(rp.shape[0], np.nan)  # noqa: E731
     monkeypatch.setattr(module, "pair_log_likelihood", nan)
     obs, _r, *_, info = env.step(a)
-    assert info["filter"]["weight_resets"] >= 1
+    assert info["filter_weight_resets"] >= 1
     assert_in_space(obs, env.observation_space)
     assert_healthy(env.belief)
     monkeypatch.setattr(module, "pair_log_likelihood", real)
-    resets = info["filter"]["weight_resets"]
+    resets = info["filter_weight_resets"]
     for _ in range(3):
         obs, _r, *_, info = env.step(a)
         assert_in_space(obs, env.observation_space)
-    assert info["filter"]["weight_resets"] == resets  # recovered: no further resets
+    assert info["filter_weight_resets"] == resets  # recovered: no further resets
 
 
 @pytest.mark.parametrize("cls", FILTERS, ids=lambda c: c.__name__)
@@ -616,7 +621,7 @@ def test_robot_exactly_on_the_source_through_the_env(cls):
         saw_negative |= env.core.source_ranges[0] < 0
         assert_in_space(obs, env.observation_space)
         assert np.isfinite(r)
-        assert info["filter"]["weight_resets"] == 0
+        assert info["filter_weight_resets"] == 0
         assert_healthy(env.belief)
     assert saw_negative  # the premise: negative ranges went through the filter
 

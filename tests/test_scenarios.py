@@ -142,12 +142,13 @@ def test_is_success_at_the_end_of_every_episode(kind):
     if kind == "gym":
         env = gym_env(**near)
         _, info = env.reset(seed=0)
-        assert "is_success" not in info
+        assert not info["is_success"]  # on every step, reset included: False until success
         done, toward = False, np.array([1.0, 0.0, 0.0, 1.0], np.float32)
         while not done:
             _, _, term, trunc, info = env.step(toward)
             done = term or trunc
-        assert info["is_success"] is True and term
+            assert bool(info["is_success"]) is bool(term and info["success"])
+        assert info["is_success"] and term
     else:
         env = slass_env.parallel_env(num_robots=2, **SMALL, **near)
         env.reset(seed=0)
@@ -164,7 +165,7 @@ def test_sb3_monitor_reads_is_success():
     info = {}
     for _ in range(3):
         *_, info = env.step(np.zeros(4, np.float32))
-    assert info["episode"]["is_success"] is False
+    assert "is_success" in info["episode"] and not info["episode"]["is_success"]
 
 
 def test_parallel_state_is_the_centralised_observation():

@@ -315,15 +315,15 @@ def test_vector_env_prints_the_single_envs_observation_table():
 
 
 def test_filter_info_is_the_health_record():
-    """info["filter"] holds every field of the filter's FilterHealth record, in its order."""
+    """info's ``filter_*`` counters are every counter of the filter's FilterHealth record, in its order."""
     env = gym.make("SLASS-v0", num_robots=2, **SMALL)
     env.reset(seed=0)
     for _ in range(3):
         info = env.step(env.action_space.sample())[4]
-    assert list(info["filter"]) == [k for k in env.unwrapped.belief.health.as_dict() if k != "last_gated"] + [
-        "last_gated"
-    ]
-    assert info["filter"] == env.unwrapped.belief.health.as_dict()
+    record = env.unwrapped.belief.health.as_dict()
+    counters = [k for k in info if k.startswith("filter_") and k not in ("filter_gated_source", "filter_gated_robot")]
+    assert counters == [f"filter_{k}" for k in record if k != "last_gated"]
+    assert all(info[f"filter_{k}"] == v for k, v in record.items() if k != "last_gated")
 
 
 def test_bad_reset_arguments_are_value_errors_and_a_mistyped_option_warns():

@@ -10,6 +10,23 @@ import numpy as np
 COUNTS = ("gated_ranges", "weight_resets", "robot_resamples", "source_resamples", "recoveries", "recovery_streak")
 
 
+def gated_flags(last_gated: Sequence[str], pairs: tuple[np.ndarray, np.ndarray], num_robots: int) -> tuple:
+    """A ``last_gated`` list as fixed-shape arrays: ``(source (K,) bool, robot (K,) int64)``,
+    the robots whose source range was gated and, per robot, how many of its pair ranges
+    (``"robot[p]"``, pair p of ``pairs``) were gated on the latest update."""
+    source = np.zeros(num_robots, dtype=bool)
+    robot = np.zeros(num_robots, dtype=np.int64)
+    for name in last_gated:
+        level, index = name[:-1].split("[")
+        if level == "source":
+            source[int(index)] = True
+        else:
+            p = int(index)
+            robot[pairs[0][p]] += 1
+            robot[pairs[1][p]] += 1
+    return source, robot
+
+
 class HealthTable:
     """The records of N filters as arrays: ``counts (N, 6)`` (int64, columns :data:`COUNTS`)
     and ``last_gated`` (N lists). A batched belief counts into it with whole-array

@@ -105,21 +105,45 @@ class SLASSEnv(CoreAdapter, gym.Env):
 
     ## Info
 
-    ``cycle``, ``distances`` (K,) true distances to the source, ``source_error`` (m) of the
-    source estimate, ``robot_errors`` (K,), ``min_separation`` (m, inf for K = 1),
-    ``separation_violations`` (pairs closer than d_min this cycle),
-    ``separation_violations_total``, ``stopped`` (K,), ``success`` (every robot stopped
-    within ``stop_radius`` of the true source), ``source_position`` (2,) the true source,
-    ``filter`` (the belief's recovery record: gated outlier ranges, weight resets,
-    resampling counts); with ``stop_rule="belief"`` ``stop_probability`` (K,), each
-    robot's P_k after the latest update; on the last step of an episode also
-    ``is_success`` (what Stable-Baselines3's ``Monitor`` and ``EvalCallback`` read).
-    The unwrapped env exposes ``true_robot_positions`` (K, 2), ``true_source_position``
-    (2,) (read-only copies) and ``belief`` for evaluation and scripted policies.
+    The same keys on every step, reset included, every value with a dtype and a fixed
+    shape, so a tensor library (TorchRL, RLlib) can stack them: numbers are ``np.int64`` /
+    ``np.float64`` scalars, flags 0-d bool arrays (``bool(info["success"])``; Gymnasium's
+    ``SyncVectorEnv`` would batch an ``np.bool_`` scalar into an object array), the rest
+    arrays. Ground truth for evaluation, never in the observation:
+
+    | key                           | type       | meaning                                                 |
+    |-------------------------------|------------|---------------------------------------------------------|
+    | cycle                         | int        | control cycles run in this episode                      |
+    | distances                     | (K,) float | true distance of each robot to the source (m)           |
+    | source_error                  | float      | distance of the belief's source estimate from the truth |
+    | robot_errors                  | (K,) float | distance of each robot's estimate from its true position|
+    | min_separation                | float      | smallest true pair distance (m; inf for K = 1)          |
+    | separation_violations         | int        | pairs truly closer than ``d_min`` this cycle            |
+    | separation_violations_total   | int        | the same, summed over the episode                       |
+    | stopped                       | (K,) bool  | robots stopped by the stop rule                         |
+    | success                       | bool       | every robot stopped truly within ``stop_radius``        |
+    | is_success                    | bool       | = ``success``: False until the episode succeeds (SB3)   |
+    | source_position               | (2,) float | the true source                                         |
+    | filter_gated_ranges           | int        | ranges the filter dropped as outliers, in all           |
+    | filter_weight_resets          | int        | updates whose weights all vanished (update skipped)     |
+    | filter_robot_resamples        | int        | robot-level resampling events                           |
+    | filter_source_resamples       | int        | source rows resampled                                   |
+    | filter_recoveries             | int        | source re-injections (``source_recovery=True``)         |
+    | filter_recovery_streak        | int        | cycles in a row the source ranges went unexplained      |
+    | filter_gated_source           | (K,) bool  | robots whose source range was gated on this update      |
+    | filter_gated_robot            | (K,) int   | per robot, its pair ranges gated on this update         |
+    | stop_probability              | (K,) float | ``stop_rule="belief"`` only: each robot's P_k           |
+
+    The filter's counters are cumulative over the episode. The full record, with the names
+    of the gated ranges (``"source[k]"``, ``"robot[p]"``, a list whose length varies: not
+    tensor-friendly), is ``env.unwrapped.belief.health`` (``.as_dict()``). The unwrapped
+    env exposes ``true_robot_positions`` (K, 2), ``true_source_position`` (2,) (read-only
+    copies) and ``belief`` for evaluation and scripted policies.
 
     ## Arguments
 
-    Every :class:`slass_env.SLASSConfig` field is a keyword argument (``num_robots``,
+    Every :class:`slass_env.SLASSConfig` field is a keyword argument (an unknown one raises
+    ``TypeError``: "got an unexpected keyword argument ..."; a bad value ``ValueError``) (``num_robots``,
     ``d_min``, ``num_robot_particles``, ``num_source_particles``, ``belief``,
     ``source_position``, the reward weights, ...), or pass ``config=SLASSConfig(...)``;
     plus ``render_mode`` in ``{None, "rgb_array", "human"}``::
@@ -127,6 +151,11 @@ class SLASSEnv(CoreAdapter, gym.Env):
         env = gym.make("SLASS-v0", num_robots=3, belief="two_stage", source_position="random")
 
     ## Version history
+
+    * v0 (0.3.0): infos a tensor library can stack: the same keys on every step,
+      ``is_success`` on every step, the filter's record as ``filter_*`` entries (the nested
+      ``info["filter"]`` dict is gone); an unknown keyword argument raises ``TypeError``
+      (:class:`slass_env.model.UnknownFieldError`, also a ``ValueError``).
 
     * v0 (0.2.0): ``stop_rule="belief"`` (``stop_confidence``, ``info["stop_probability"]``);
       ``estimator`` renamed ``belief``; random sources and reset options;

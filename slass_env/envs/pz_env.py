@@ -92,11 +92,12 @@ class SLASSParallelEnv(CoreAdapter, ParallelEnv):
 
     ## Info (per agent)
 
-    The ground-truth metrics of :class:`slass_env.SLASSEnv` (one dict per agent, with
-    ``is_success`` on the last step, ``stop_probability`` under ``stop_rule="belief"``),
-    plus ``distance``, the agent's own true distance to
-    the source. The env exposes ``true_robot_positions``, ``true_source_position`` and
-    ``belief`` as the Gymnasium env.
+    The info table of :class:`slass_env.SLASSEnv` (ground truth; the same keys on every
+    step, reset included, every value with a dtype and a fixed shape;
+    ``is_success`` on every step; ``stop_probability`` under ``stop_rule="belief"``), one
+    dict per agent, plus ``distance`` (float), the agent's own true distance to the source.
+    The env exposes ``true_robot_positions``, ``true_source_position`` and ``belief`` as
+    the Gymnasium env.
 
     ## State
 
@@ -212,8 +213,7 @@ class SLASSParallelEnv(CoreAdapter, ParallelEnv):
         infos = {}
         for i, agent in enumerate(self.possible_agents):
             info = {key: (v.copy() if isinstance(v, np.ndarray) else v) for key, v in base.items()}
-            info["filter"] = {**base["filter"], "last_gated": list(base["filter"]["last_gated"])}
-            info["distance"] = float(base["distances"][i])
+            info["distance"] = base["distances"][i]
             infos[agent] = info
         return infos
 

@@ -101,16 +101,17 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
 
     ## Info
 
-    Gymnasium's vector convention: each key of ``SLASS-v0``'s info as an array with a
-    leading env axis and a boolean mask ``_key`` of the envs that have it: ``cycle``,
-    ``distances`` (N, K), ``source_error``, ``robot_errors`` (N, K), ``min_separation``,
-    ``separation_violations``, ``separation_violations_total``, ``stopped`` (N, K),
-    ``success``, ``source_position`` (N, 2), ``filter`` (a dict of such arrays,
-    ``last_gated`` an object array of lists), with ``stop_rule="belief"``
-    ``stop_probability`` (N, K), and ``is_success`` for the envs whose episode
-    ended on this step. ``true_robot_positions``, ``true_source_position``, ``stopped`` and
-    ``belief(i)`` (a read-only single-env view of env i's filter) serve evaluation and
-    scripted policies.
+    Gymnasium's vector convention: each key of ``SLASS-v0``'s info table
+    (:class:`slass_env.SLASSEnv`) as a fixed-shape numeric array with a leading env axis and
+    a boolean mask ``_key`` of the envs that have it, the same keys on every step, reset
+    included: ``cycle``, ``distances`` (N, K), ..., ``is_success`` (N,) (``success``: False
+    until an env's episode succeeds), the ``filter_*`` counters (N,) and flags (N, K), and
+    with ``stop_rule="belief"`` ``stop_probability`` (N, K). Under ``SAME_STEP`` the ended
+    envs' final info is ``info["final_info"]``, with the same keys. Episode statistics for
+    training scripts come from Gymnasium's ``RecordEpisodeStatistics`` wrapper
+    (``info["episode"]``, masked by ``info["_episode"]``). ``true_robot_positions``,
+    ``true_source_position``, ``stopped`` and ``belief(i)`` (a read-only single-env view of
+    env i's filter) serve evaluation and scripted policies.
 
     ## Bad input
 
@@ -126,7 +127,9 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
 
     ## Version history
 
-    * v0 (0.3.0): first release, the vector entry point of ``SLASS-v0``.
+    * v0 (0.3.0): first release, the vector entry point of ``SLASS-v0``; infos of
+      fixed-shape arrays only (TorchRL's ``GymWrapper`` stacks them under ``SAME_STEP`` or
+      ``DISABLED``).
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}

@@ -13,12 +13,13 @@ SCALAR_DTYPES = {
     "separation_violations": np.int64,
     "separation_violations_total": np.int64,
     "success": np.bool_,
+    "is_success": np.bool_,
 }
 
 
 def _masked(value: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """``value`` where ``mask`` (the env axis), the dtype's zero (None for objects) elsewhere."""
-    out = np.zeros_like(value) if value.dtype != object else np.full(value.shape, None, dtype=object)
+    """``value`` where ``mask`` (the env axis), the dtype's zero elsewhere."""
+    out = np.zeros_like(value)
     out[mask] = value[mask]
     return out
 
@@ -31,24 +32,13 @@ def _add(out: dict, key: str, value: np.ndarray, mask: np.ndarray, full: bool) -
 def vector_info(infos: dict, mask: np.ndarray) -> dict:
     """Gymnasium's vector info of the envs in ``mask`` from :meth:`BatchedCore.infos`.
 
-    Each key is an array with a leading env axis (zeros outside ``mask``) and a boolean
-    mask ``_key``, nested for ``filter``, exactly as ``SyncVectorEnv`` batches the single
-    envs' infos; ``is_success`` is present for the masked envs whose episode has ended.
+    Each key is a fixed-shape array with a leading env axis (zeros outside ``mask``) and a
+    boolean mask ``_key``, exactly as ``SyncVectorEnv`` batches the single envs' infos.
     """
     out: dict = {}
     full = bool(mask.all())
     for key, value in infos.items():
         if key == "done":
             continue
-        if key == "filter":
-            sub: dict = {}
-            for fkey, fvalue in value.items():
-                _add(sub, fkey, fvalue, mask, full)
-            out["filter"], out["_filter"] = sub, mask.copy()
-            continue
         _add(out, key, np.asarray(value, dtype=SCALAR_DTYPES.get(key)), mask, full)
-    ended = mask & infos["done"]
-    if ended.any():
-        out["is_success"] = np.where(ended, infos["success"], False)
-        out["_is_success"] = ended
     return out

@@ -4,7 +4,7 @@
 (eq. 3-5), the :class:`Scenario` of an episode and the ground-truth :class:`World`.
 """
 
-from .config import SLASSConfig, default_particles
+from .config import SLASSConfig, UnknownFieldError, default_particles
 from .episode import draw_scenario
 from .geometry import distances, num_pairs, pair_indices
 from .motion import motion_step, unit_controls
@@ -13,6 +13,7 @@ from .scenario import Scenario, default_starts
 from .world import World
 
 __all__ = [
+    "UnknownFieldError",
     "SLASSConfig",
     "RangeModel",
     "Scenario",

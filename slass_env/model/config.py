@@ -54,6 +54,21 @@ def default_particles(num_robots: int) -> tuple[int, int]:
     return PAPER_PARTICLES.get(num_robots, LARGE_TEAM_PARTICLES)
 
 
+class UnknownFieldError(TypeError, ValueError):
+    """An unknown keyword argument where :class:`SLASSConfig` fields are expected.
+
+    A ``TypeError`` in Python's words ("got an unexpected keyword argument 'name'"), which
+    libraries that probe a constructor's keywords (TorchRL's ``GymEnv`` passes ``frameskip``)
+    rely on; also a ``ValueError``, which this package used before 0.3, so existing
+    ``except ValueError`` handlers keep working. The message lists the known fields."""
+
+    @classmethod
+    def of(cls, unknown: list[str], known: tuple[str, ...]) -> UnknownFieldError:
+        """The error for the ``unknown`` names (the first in Python's words), listing ``known``."""
+        also = f" (and {', '.join(repr(u) for u in unknown[1:])})" if len(unknown) > 1 else ""
+        return cls(f"SLASSConfig got an unexpected keyword argument {unknown[0]!r}{also}; known fields: {list(known)}")
+
+
 @dataclass(frozen=True)
 class SLASSConfig:
     """The SLASS model and episode parameters (paper section IV defaults).
@@ -243,11 +258,12 @@ class SLASSConfig:
 
     @classmethod
     def from_kwargs(cls, **kwargs: Any) -> SLASSConfig:
-        """Build from keyword arguments, rejecting unknown names with a ``ValueError``."""
+        """Build from keyword arguments, rejecting unknown names with :class:`UnknownFieldError`
+        (a ``TypeError``, as Python's own for an unexpected keyword argument)."""
         names = cls.field_names()
-        unknown = sorted(set(kwargs) - set(names))
+        unknown = [name for name in kwargs if name not in names]
         if unknown:
-            raise ValueError(f"unknown SLASSConfig field(s): {unknown}; known fields: {list(names)}")
+            raise UnknownFieldError.of(unknown, names)
         return cls(**kwargs)
 
     @classmethod

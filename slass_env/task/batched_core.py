@@ -28,9 +28,11 @@ import numpy as np
 
 from ..belief.decentralised import BatchedDecentralisedRBPF
 from ..belief.health import COUNTS as HEALTH_COUNTS
+from ..belief.health import gated_flags
 from ..belief.registry import batched_belief_class
 from ..model.config import SLASSConfig
 from ..model.episode import check_options, draw_scenario
+from ..model.geometry import pair_indices
 from ..model.scenario import OPTION_NAMES
 from ..model.world import BatchedWorld
 from .observation import ObservationBuilder
@@ -281,12 +283,9 @@ class BatchedCore:
     def infos(self) -> dict:
         """Ground-truth metrics of every env as arrays with a leading env axis (never observed).
 
-        Keys as the single env's ``info``: ``cycle``, ``distances``, ``source_error``,
-        ``robot_errors``, ``min_separation``, ``separation_violations``,
-        ``separation_violations_total``, ``stopped``, ``success``, ``source_position``,
-        ``filter`` (a dict of arrays; ``last_gated`` an object array of lists), and with
-        ``stop_rule="belief"`` ``stop_probability`` (N, K); ``done`` marks the envs whose
-        episode has ended (their ``is_success`` is ``success``).
+        Keys as the single env's ``info`` (:data:`INFO_KEYS`, every value a fixed-shape
+        number array), and with ``stop_rule="belief"`` ``stop_probability`` (N, K); ``done``
+        marks the envs whose episode has ended.
         """
         w = self.world
         r_mean = self.belief.robot_estimates()[0]
@@ -297,10 +296,13 @@ class BatchedCore:
             healths = self.belief.healths
             counts = np.array([[getattr(h, key) for key in HEALTH_COUNTS] for h in healths], dtype=np.int64)
             gated_lists = [h.last_gated for h in healths]
-        filt = {key: counts[:, j] for j, key in enumerate(HEALTH_COUNTS)}  # FilterHealth.as_dict's, as arrays
-        gated = np.empty(self.num_envs, dtype=object)
-        gated[:] = [list(g) for g in gated_lists]
-        filt["last_gated"] = gated
+        k = self.config.num_robots
+        gated_source = np.zeros((self.num_envs, k), dtype=bool)
+        gated_robot = np.zeros((self.num_envs, k), dtype=np.int64)
+        for n, gated in enumerate(gated_lists):
+            if gated:  # rare: an outlier range was dropped on the latest update
+                gated_source[n], gated_robot[n] = gated_flags(gated, pair_indices(k), k)
+        success = w.success
         out = {
             "cycle": w.cycle.copy(),
             "distances": w.distances_to_source(),
@@ -310,9 +312,12 @@ class BatchedCore:
             "separation_violations": w.separation_violations(),
             "separation_violations_total": self.violations_total.copy(),
             "stopped": w.stopped.copy(),
-            "success": w.success,
+            "success": success,
+            "is_success": success.copy(),
             "source_position": w.source_position.copy(),
-            "filter": filt,
+            **{f"filter_{key}": counts[:, j] for j, key in enumerate(HEALTH_COUNTS)},
+            "filter_gated_source": gated_source,
+            "filter_gated_robot": gated_robot,
             "done": self.done,
         }
         if self.stop_probability is not None:

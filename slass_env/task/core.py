@@ -126,24 +126,26 @@ class SLASSCore:
         return env_info(self.batch.infos(), 0)
 
 
+#: The info keys of every env (``stop_probability`` too under ``stop_rule="belief"``), each a
+#: numpy int64 or float64 scalar, a 0-d bool array (a flag) or a fixed-shape array on every
+#: step, reset included.
+INFO_KEYS = (
+    "cycle", "distances", "source_error", "robot_errors", "min_separation", "separation_violations",
+    "separation_violations_total", "stopped", "success", "is_success", "source_position",
+    "filter_gated_ranges", "filter_weight_resets", "filter_robot_resamples", "filter_source_resamples",
+    "filter_recoveries", "filter_recovery_streak", "filter_gated_source", "filter_gated_robot",
+)  # fmt: skip
+
+
 def env_info(infos: dict, n: int) -> dict:
-    """Env ``n``'s info dict (Python scalars, fresh arrays) from :meth:`BatchedCore.infos`."""
-    filt = infos["filter"]
-    info = {
-        "cycle": int(infos["cycle"][n]),
-        "distances": infos["distances"][n].copy(),
-        "source_error": float(infos["source_error"][n]),
-        "robot_errors": infos["robot_errors"][n].copy(),
-        "min_separation": float(infos["min_separation"][n]),
-        "separation_violations": int(infos["separation_violations"][n]),
-        "separation_violations_total": int(infos["separation_violations_total"][n]),
-        "stopped": infos["stopped"][n].copy(),
-        "success": bool(infos["success"][n]),
-        "source_position": infos["source_position"][n].copy(),
-        "filter": {key: (list(v[n]) if key == "last_gated" else int(v[n])) for key, v in filt.items()},
-    }
-    if "stop_probability" in infos:  # stop_rule="belief"
-        info["stop_probability"] = infos["stop_probability"][n].copy()
-    if infos["done"][n]:
-        info["is_success"] = bool(infos["success"][n])  # what SB3's Monitor / EvalCallback read
-    return info
+    """Env ``n``'s info dict from :meth:`BatchedCore.infos`, every value with a dtype (which
+    TorchRL's info reader needs): numbers as ``np.int64`` / ``np.float64`` scalars, flags as
+    0-d bool arrays (Gymnasium's ``SyncVectorEnv`` batches an ``np.bool_`` scalar into an
+    object array, a 0-d array into a bool array), the rest as fresh arrays."""
+    return {key: _entry(value, n) for key, value in infos.items() if key != "done"}
+
+
+def _entry(value: np.ndarray, n: int) -> np.generic | np.ndarray:
+    if value.ndim > 1:
+        return value[n].copy()
+    return np.array(value[n]) if value.dtype == np.bool_ else value[n]
