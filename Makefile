@@ -5,12 +5,18 @@
 # make test-slow: the slow tests only (CI runs make test, then make test-slow)
 # make lint     : ruff check and ruff format --check
 # make bench    : print the filter / controller / env speed figures
+# make test-integrations: one venv per ecosystem extra (.venv-torchrl, .venv-benchmarl, .venv-rllib:
+#                 they conflict), each running its tests/integrations/ file and docs example
+# make test-lowest: a venv of the lowest allowed dependency versions (.ci/constraints-lowest.txt),
+#                 running the smoke subset
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: install demo lint test test-slow bench clean
+INTEGRATIONS := torchrl benchmarl rllib
+
+.PHONY: install demo lint test test-slow test-integrations test-lowest bench clean
 
 install: $(STAMP)
 
@@ -33,8 +39,25 @@ test: lint
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q -rs -m slow -n auto --dist worksteal
 
+# a venv per integration extra, pinned as tested (.ci/constraints-NAME.txt)
+.venv-%/.installed-stamp: pyproject.toml .ci/constraints-%.txt
+	test -x .venv-$*/bin/python || $(PY) -m venv .venv-$*
+	.venv-$*/bin/python -m pip install -q -c .ci/constraints-$*.txt -e ".[$*]" pytest
+	touch $@
+
+test-integrations: $(foreach x,$(INTEGRATIONS),.venv-$(x)/.installed-stamp)
+	for x in $(INTEGRATIONS); do .venv-$$x/bin/python -m pytest -q -rs -p no:cacheprovider tests/integrations/test_$$x.py || exit 1; done
+
+.venv-lowest/.installed-stamp: pyproject.toml .ci/constraints-lowest.txt
+	test -x .venv-lowest/bin/python || $(PY) -m venv .venv-lowest
+	.venv-lowest/bin/python -m pip install -q -c .ci/constraints-lowest.txt -e ".[rl]" pytest
+	touch $@
+
+test-lowest: .venv-lowest/.installed-stamp
+	.venv-lowest/bin/python -m pytest -q -rs -p no:cacheprovider tests/test_smoke.py tests/test_info_contract.py
+
 bench: $(STAMP)
 	$(BIN)/slass bench
 
 clean:
-	rm -rf $(VENV) results build *.egg-info
+	rm -rf $(VENV) .venv-* results build *.egg-info

@@ -31,13 +31,24 @@ def _random(**kw):
     return RandomPolicy(**kw)
 
 
+def _require_rl(name: str) -> None:
+    """An ``ImportError`` naming the extra when the learned agents' libraries are missing."""
+    try:
+        import stable_baselines3  # noqa: F401
+        import torch  # noqa: F401
+    except ImportError as e:
+        raise ImportError(f'policy {name!r} needs PyTorch and Stable-Baselines3: pip install "slass[rl]" ({e})') from e
+
+
 def _sb3(**kw):
+    _require_rl("sb3")
     from .sb3_policy import SB3Policy
 
     return SB3Policy(**kw)
 
 
 def _learned(num_robots: int | None = None, **kw):
+    _require_rl("learned")
     from .sb3_policy import SB3Policy, recommended_agent
 
     if num_robots is None:
