@@ -35,9 +35,9 @@ task = task.get_task(config={**task.default_config(), "max_cycles": args.max_cyc
 config = ExperimentConfig.get_from_yaml()  # BenchMARL's defaults, then a small CPU run
 config.max_n_frames = args.frames
 config.on_policy_collected_frames_per_batch = min(args.frames, 2000)
-config.on_policy_n_envs_per_worker = 4
+config.on_policy_n_envs_per_worker = 16  # episodes advanced as one batch
 config.off_policy_collected_frames_per_batch = min(args.frames, 1000)
-config.off_policy_n_envs_per_worker = 4
+config.off_policy_n_envs_per_worker = 16
 config.off_policy_init_random_frames = 0
 config.evaluation = False
 config.loggers = []  # ["csv"] or ["wandb"] to keep the curves

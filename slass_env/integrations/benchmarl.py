@@ -1,11 +1,13 @@
 """SLASS as BenchMARL tasks: MAPPO, IPPO, MASAC, ... with no task class of your own.
 
-The tasks run the PettingZoo parallel env (:func:`slass_env.parallel_env`, one agent per
-robot, agents ``robot_0 ... robot_{K-1}`` in one group ``"robot"``) through TorchRL's
-``PettingZooWrapper``, with the centralised observation as the ``state`` that centralised
-critics (MAPPO, MASAC) read. Continuous actions only (a direction per robot). The config of
-a task is a dict of :class:`slass_env.SLASSConfig` fields, plus ``reward_sharing``
-(``"team"`` or ``"individual"``)::
+The tasks run :class:`slass_env.integrations.torchrl.SLASSMultiAgentEnv`: the PettingZoo
+env's agents and observations (one agent per robot, ``robot_0 ... robot_{K-1}`` in one group
+``"robot"``), BenchMARL's ``n_envs_per_worker`` episodes advanced as one batch (as VMAS
+does, many times faster than ``PettingZooWrapper`` over single envs), with the centralised
+observation as the ``state`` that centralised critics (MAPPO, MASAC) read. Continuous
+actions only (a direction per robot). The config of a task is a dict of
+:class:`slass_env.SLASSConfig` fields, plus ``reward_sharing`` (``"team"`` or
+``"individual"``)::
 
     from benchmarl.algorithms import MappoConfig
     from benchmarl.experiment import Experiment, ExperimentConfig
@@ -38,10 +40,11 @@ import torch  # noqa: E402
 from benchmarl.environments.common import Task, TaskClass  # noqa: E402
 from tensordict import TensorDictBase  # noqa: E402
 from torchrl.data import Composite  # noqa: E402
-from torchrl.envs import EnvBase, PettingZooWrapper  # noqa: E402
+from torchrl.envs import EnvBase  # noqa: E402
 
-from ..envs.pz_env import REWARD_SHARING, parallel_env  # noqa: E402
+from ..envs.pz_env import REWARD_SHARING  # noqa: E402
 from ..model.config import SLASSConfig, UnknownFieldError  # noqa: E402
+from .torchrl import SLASSMultiAgentEnv  # noqa: E402
 
 #: (robot particles, source particles) of the training filter per K, as ``slass train``'s
 TRAIN_PARTICLES = {1: (30, 30), 2: (50, 50), 3: (60, 60), 4: (60, 60), 5: (60, 60), 6: (60, 60)}
@@ -68,10 +71,14 @@ class SLASSTaskClass(TaskClass):
         if not continuous_actions:
             raise ValueError("SLASS has continuous actions only (a direction per robot): use a continuous algorithm")
         config = copy.deepcopy(self.config)
-        return lambda: PettingZooWrapper(
-            parallel_env(**config), return_state=True, use_mask=False, categorical_actions=True, seed=seed,
-            device=device,
-        )  # fmt: skip
+
+        def make() -> EnvBase:
+            env = SLASSMultiAgentEnv(num_envs=num_envs, device=device, **config)
+            if seed is not None:
+                env.set_seed(seed)
+            return env
+
+        return make
 
     def supports_continuous_actions(self) -> bool:
         return True
@@ -89,7 +96,7 @@ class SLASSTaskClass(TaskClass):
         return env.group_map
 
     def _group_entries(self, env: EnvBase, keep: str) -> Composite:
-        spec = env.observation_spec.clone()
+        spec = env.full_observation_spec_unbatched.clone()  # BenchMARL wants the specs without the env axis
         for group in self.group_map(env):
             for key in list(spec[group].keys()):
                 if key != keep:
@@ -105,10 +112,10 @@ class SLASSTaskClass(TaskClass):
         return self._group_entries(env, "info")
 
     def state_spec(self, env: EnvBase) -> Composite | None:
-        return Composite({"state": env.observation_spec["state"].clone()})
+        return Composite({"state": env.full_observation_spec_unbatched["state"].clone()})
 
     def action_spec(self, env: EnvBase) -> Composite:
-        return env.full_action_spec
+        return env.full_action_spec_unbatched
 
     def action_mask_spec(self, env: EnvBase) -> Composite | None:
         return None

@@ -17,13 +17,14 @@ ROOT = Path(__file__).resolve().parents[2]
 def test_the_task_builds_the_pettingzoo_env_with_its_specs():
     task = SLASSTask.K3.get_task(config={**SLASSTask.K3.default_config(), "max_cycles": 5})
     assert isinstance(task, SLASSTaskClass) and task.max_steps(None) == 5
-    env = task.get_env_fun(num_envs=1, continuous_actions=True, seed=0, device="cpu")()
+    env = task.get_env_fun(num_envs=4, continuous_actions=True, seed=0, device="cpu")()
+    assert env.batch_size == (4,)  # BenchMARL's envs per worker as one batched env
     assert task.group_map(env) == {"robot": ["robot_0", "robot_1", "robot_2"]}
-    assert task.observation_spec(env)["robot", "observation"].shape[0] == 3
-    assert task.state_spec(env)["state"].shape == env.observation_spec["state"].shape
+    assert task.observation_spec(env)["robot", "observation"].shape[0] == 3  # unbatched, as BenchMARL wants
+    assert task.state_spec(env)["state"].shape == env.observation_spec["state"].shape[1:]
     assert task.action_mask_spec(env) is None and task.supports_continuous_actions()
     td = env.rollout(12, break_when_any_done=False)
-    assert int(td["next", "done"].sum()) == 2
+    assert int(td["next", "done"].sum()) == 2 * 4
     logged = SLASSTaskClass.log_info(td)
     assert logged["collection/slass/success"] == 0.0 and logged["collection/slass/source_error"] > 0
 

@@ -97,3 +97,43 @@ def test_the_documented_example_runs_as_written(capsys):
     runpy.run_path(str(ROOT / "examples" / "torchrl_envs.py"), run_name="__main__")
     out = capsys.readouterr().out
     assert "GymEnv" in out and "PettingZooWrapper" in out and out.count("collector") == 3
+
+
+def test_the_native_multi_agent_env_equals_single_pettingzoo_envs():
+    """SLASSMultiAgentEnv (N envs in one batched step): env i is the PettingZoo env seeded
+    seed + i, given the same actions, across episode ends and TorchRL's partial resets."""
+    from slass_env.integrations.torchrl import SLASSMultiAgentEnv
+
+    n, steps = 3, 14
+    env = SLASSMultiAgentEnv(num_envs=n, **SMALL)
+    check_env_specs(env)
+    env.set_seed(7)
+    td = env.rollout(steps, break_when_any_done=False)
+    assert td.batch_size == (n, steps) and td["next", "robot", "observation"].shape[-2] == 2
+    for i in range(n):
+        pz = slass_env.parallel_env(**SMALL)
+        obs, _ = pz.reset(seed=7 + i)
+        for t in range(steps):
+            np.testing.assert_array_equal(td["robot", "observation"][i, t].numpy(), np.stack(list(obs.values())))
+            np.testing.assert_array_equal(td["state"][i, t].numpy(), pz.state())
+            a = td["robot", "action"][i, t].numpy()
+            obs, rew, term, trunc, infos = pz.step({f"robot_{j}": a[j] for j in range(2)})
+            np.testing.assert_array_equal(
+                td["next", "robot", "observation"][i, t].numpy(), np.stack(list(obs.values()))
+            )
+            np.testing.assert_allclose(td["next", "robot", "reward"][i, t, :, 0].numpy(), list(rew.values()), rtol=1e-6)
+            done = term["robot_0"] or trunc["robot_0"]
+            assert bool(td["next", "done"][i, t]) == done
+            assert bool(td["next", "robot", "info", "is_success"][i, t, 0]) == bool(infos["robot_0"]["is_success"])
+            if done:
+                obs, _ = pz.reset()
+    assert int(td["next", "done"].sum()) == 2 * n
+
+
+def test_the_native_multi_agent_env_refuses_bad_arguments():
+    from slass_env.integrations.torchrl import SLASSMultiAgentEnv
+
+    with pytest.raises(TypeError, match="unexpected keyword argument 'robots'"):
+        SLASSMultiAgentEnv(num_envs=2, robots=2)
+    with pytest.raises(ValueError, match="reward_sharing"):
+        SLASSMultiAgentEnv(num_envs=2, reward_sharing="selfish")
