@@ -34,6 +34,18 @@ def test_readme_python_block_runs_as_written(index, tmp_path):
         [sys.executable, "-c", BLOCKS[index]], cwd=tmp_path, capture_output=True, text=True, timeout=300, env=env
     )
     assert res.returncode == 0, f"README block {index} failed:\n{BLOCKS[index]}\n{res.stderr[-3000:]}"
+    printed = res.stdout.splitlines()
+    for claim in claimed_outputs(BLOCKS[index]):  # "print(...)  # -> what it prints" is checked
+        assert claim in printed, f"README block {index} claims {claim!r}; it printed {printed}"
+
+
+def claimed_outputs(block: str) -> list[str]:
+    """The outputs a block claims, ``print(...)  # -> OUTPUT   (a remark)``: OUTPUT, one per line."""
+    return [m.group(1).strip() for m in re.finditer(r"print\(.*\)\s+# -> (.*?)(?:\s{3,}\(.*\))?$", block, re.M)]
+
+
+def test_the_readme_claims_outputs_and_they_are_checked():
+    assert "(64, 21) (64,)" in [c for block in BLOCKS for c in claimed_outputs(block)]
 
 
 @pytest.mark.parametrize("doc", ["README.md", "docs/model.md", "CHANGELOG.md"])
