@@ -22,7 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from slass_env.argtypes import int_at_least
+from slass_env.argtypes import csv_list, int_at_least, int_between
+from slass_env.model.config import MAX_ROBOTS
 
 from .sweep_log import in_trial_order, load_rows, output_dir, run_logged
 from .sweep_report import success_and_time_figure, success_text
@@ -118,25 +119,23 @@ def figure(rows: list[dict], path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--robots", default="2,3,5,10", help="comma-separated team sizes")
-    ap.add_argument("--modes", default=",".join(MODES), help=f"comma-separated modes of {list(MODES)}")
+    ap.add_argument(
+        "--robots", type=csv_list(int_between(1, MAX_ROBOTS)), default="2,3,5,10", help="comma-separated team sizes"
+    )
+    ap.add_argument(
+        "--modes", type=csv_list(str), default=",".join(MODES), help=f"comma-separated modes of {list(MODES)}"
+    )
     ap.add_argument("--trials", type=int_at_least(1), default=20)
     ap.add_argument("--out", default="results/decentralised")
     ap.add_argument(
         "--workers", type=int_at_least(1), default=1, help="worker processes (2 at most on a shared machine)"
     )
-    ap.add_argument("--base-seed", type=int, default=0)
+    ap.add_argument("--base-seed", type=int_at_least(0), default=0)
     args = ap.parse_args(argv)
-    try:
-        robots = [int(x) for x in args.robots.split(",")]
-    except ValueError:
-        ap.error(f"--robots: expected comma-separated integers, got {args.robots!r}")
-    modes = args.modes.split(",")
+    robots, modes = args.robots, args.modes
     unknown = [m for m in modes if m not in MODES]
     if unknown:
         ap.error(f"--modes: unknown {unknown}; known: {list(MODES)}")
-    if min(robots) < 1 or args.trials < 1:
-        ap.error("--robots and --trials must be positive")
     out = output_dir(ap, args.out)
     log = out / "trials.jsonl"
     rows = load_rows(log)

@@ -20,7 +20,8 @@ import argparse
 import numpy as np
 
 from slass_env import SLASSConfig
-from slass_env.argtypes import int_at_least
+from slass_env.argtypes import csv_list, finite_float, int_at_least, int_between
+from slass_env.model.config import MAX_ROBOTS
 
 from .summary import bootstrap_ci
 from .sweep_log import in_trial_order, load_rows, output_dir, run_logged
@@ -77,14 +78,13 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument(
         "--workers", type=int_at_least(1), default=1, help="worker processes (the sweep's brief: 2 at most)"
     )
-    ap.add_argument("--robots", type=int, default=2)
-    ap.add_argument("--probabilities", default="0,0.05,0.1,0.2")
-    ap.add_argument("--likelihoods", default="gaussian,robust")
-    ap.add_argument("--base-seed", type=int, default=0)
+    ap.add_argument("--robots", type=int_between(1, MAX_ROBOTS), default=2)
+    ap.add_argument("--probabilities", type=csv_list(finite_float), default="0,0.05,0.1,0.2")
+    ap.add_argument("--likelihoods", type=csv_list(str), default="gaussian,robust")
+    ap.add_argument("--base-seed", type=int_at_least(0), default=0)
     args = ap.parse_args(argv)
     try:  # every cell's config, checked before anything is written
-        probabilities = [float(x) for x in args.probabilities.split(",")]
-        likelihoods = args.likelihoods.split(",")
+        probabilities, likelihoods = args.probabilities, args.likelihoods
         for p in probabilities:
             for lik in likelihoods:
                 SLASSConfig.paper(args.robots, nlos_probability=p, likelihood=lik)

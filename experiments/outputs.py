@@ -9,8 +9,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from .identity import model_fingerprint
 from .storage import TrialStore, atomic_write_text, columns_for, rows_to_csv
-from .trials import TrialSpec
+from .trials import TrialSpec, model_of
 
 
 def collect(specs: list[TrialSpec], out: Path, store: TrialStore | None = None) -> tuple[dict, dict]:
@@ -35,6 +36,20 @@ def first_line(text: str, limit: int = 160) -> str:
     return line if len(line) <= limit else line[: limit - 3] + "..."
 
 
+def model_record(policy: str, robots: int) -> dict | None:
+    """The file a learned-agent cell loaded and its content hash (None for a scripted policy):
+    ``learned`` names which agent it was."""
+    from policies.sb3_policy import resolve_model_path
+
+    model = model_of(policy, robots)
+    if model is None:
+        return None
+    try:
+        return {"file": str(resolve_model_path(model)), "sha256": model_fingerprint(model)}
+    except OSError as e:  # replaced or removed since its trials ran: say so, keep the summary
+        return {"file": str(model), "sha256": None, "error": str(e)}
+
+
 def build_summary(cells: dict, errors: dict, cycles: int, meta: dict) -> dict:
     """summary.json's content: every cell, in the order (K, policy)."""
     from slass_env.model.config import SLASSConfig
@@ -56,6 +71,9 @@ def build_summary(cells: dict, errors: dict, cycles: int, meta: dict) -> dict:
                 "error_details": errs,
             }
         )
+        model = model_record(policy, k)
+        if model is not None:
+            summary["cells"][-1]["model"] = model
     return summary
 
 
@@ -89,6 +107,11 @@ def write_outputs(specs: list[TrialSpec], out: Path, cycles: int, meta: dict) ->
             "run the same command again to retry them.",
             "",
         ]
+    models = [c for c in summary["cells"] if "model" in c]
+    if models:
+        md += ["Learned agents (the file each cell loaded, and the SHA-256 of its files):", ""]
+        md += [f"- {c['policy']} (K = {c['robots']}): `{c['model']['file']}`, {c['model']['sha256']}" for c in models]
+        md += [""]
     md += [f"![{p.stem}]({p.name})" for p in figures]
     atomic_write_text(out / "summary.md", "\n".join(md) + "\n")
     return summary

@@ -24,7 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from slass_env.argtypes import int_at_least, source_arg
+from slass_env.argtypes import csv_list, int_at_least, int_between, source_arg
+from slass_env.model.config import MAX_ROBOTS
 
 from .grid import describe_source, trial_sources
 from .identity import model_fingerprint
@@ -165,9 +166,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument(
         "--workers", type=int_at_least(1), default=1, help="worker processes (2 at most on a shared machine)"
     )
-    ap.add_argument("--robots", type=int, default=2)
-    ap.add_argument("--policies", default="mi,flocking")
-    ap.add_argument("--base-seed", type=int, default=0)
+    ap.add_argument("--robots", type=int_between(1, MAX_ROBOTS), default=2)
+    ap.add_argument("--policies", type=csv_list(str), default="mi,flocking")
+    ap.add_argument("--base-seed", type=int_at_least(0), default=0)
     ap.add_argument(
         "--source",
         type=source_arg,
@@ -175,7 +176,7 @@ def main(argv: list[str] | None = None) -> None:
         help="X,Y (fixed) or 'random' (slass compare's trial sources); default: the paper's (100, 100)",
     )
     args = ap.parse_args(argv)
-    policies = list(dict.fromkeys(args.policies.split(",")))  # each policy once
+    policies = args.policies
     for policy in policies:  # a bad spec or a model that does not fit K: exit 2 before anything runs
         try:
             make_policy(policy, args.robots).check(trial_config(args.robots, CYCLES))

@@ -23,7 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from slass_env.argtypes import int_at_least
+from slass_env.argtypes import csv_list, int_at_least, int_between
+from slass_env.model.config import MAX_ROBOTS
 
 from .sweep_log import in_trial_order, load_rows, output_dir, run_logged
 from .sweep_report import success_and_time_figure, success_text
@@ -95,7 +96,12 @@ def figure(rows: list[dict], path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--robots", default="1,2,3,4,5,6,7,8,9,10", help="comma-separated team sizes")
+    ap.add_argument(
+        "--robots",
+        type=csv_list(int_between(1, MAX_ROBOTS)),
+        default="1,2,3,4,5,6,7,8,9,10",
+        help="comma-separated team sizes",
+    )
     ap.add_argument(
         "--trials", type=int_at_least(1), default=None, help="trials per K (default: 20 up to K = 5, 10 above)"
     )
@@ -103,14 +109,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument(
         "--workers", type=int_at_least(1), default=1, help="worker processes (2 at most on a shared machine)"
     )
-    ap.add_argument("--base-seed", type=int, default=0)
+    ap.add_argument("--base-seed", type=int_at_least(0), default=0)
     args = ap.parse_args(argv)
-    try:
-        robots = [int(x) for x in args.robots.split(",")]
-    except ValueError:
-        ap.error(f"--robots: expected comma-separated integers, got {args.robots!r}")
-    if min(robots) < 1 or (args.trials is not None and args.trials < 1):
-        ap.error("--robots and --trials must be positive")
+    robots = args.robots
     from .grid import trial_sources
 
     trials = {k: args.trials or DEFAULT_TRIALS.get(k, 10) for k in robots}

@@ -111,7 +111,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument(
         "--workers", type=int_at_least(1), default=1, help="worker processes (2 at most on a shared machine)"
     )
-    ap.add_argument("--base-seed", type=int, default=0)
+    ap.add_argument("--base-seed", type=int_at_least(0), default=0)
     args = ap.parse_args(argv)
     if args.trials < 1 or args.cycles < 1:
         ap.error("--trials and --cycles must be positive")

@@ -102,18 +102,20 @@ def recommended_model(num_robots: int) -> str:
 
 def resolve_model_path(path: str | Path) -> Path:
     """A model file from a path (``.pt``, its ``.json``, or a legacy ``.zip``) or a shipped-model
-    name (``NAME.pt`` before ``NAME.zip``); ``FileNotFoundError`` naming it."""
+    name (``NAME.pt`` before ``NAME.zip`` in :data:`MODELS_DIR`, never a file of that name in
+    the working directory: write ``./NAME.pt`` for that); ``FileNotFoundError`` naming it."""
     text = str(path)
     if not text:
         raise ValueError("SB3 model path is empty: pass a .pt or .zip path or a shipped model name")
     p = Path(text).expanduser()
     if p.suffix == ".json":  # an agent's JSON stands for its weights
         p = p.with_suffix(".pt")
-    candidates = [p]
-    if p.suffix not in (".pt", ".zip"):
-        candidates += [p.with_name(p.name + ".pt"), p.with_name(p.name + ".zip")]
-    if len(p.parts) == 1:
-        candidates += [MODELS_DIR / c.name for c in list(candidates)]
+    if len(p.parts) == 1 and p.suffix not in (".pt", ".zip"):  # a bare name: a shipped model, never ./NAME.pt
+        candidates = [MODELS_DIR / (p.name + ".pt"), MODELS_DIR / (p.name + ".zip")]
+    elif p.suffix not in (".pt", ".zip"):  # a path without its suffix
+        candidates = [p, p.with_name(p.name + ".pt"), p.with_name(p.name + ".zip")]
+    else:  # a path is a path
+        candidates = [p]
     for c in candidates:
         if c.is_file():
             return c

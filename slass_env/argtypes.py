@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Callable
+from typing import TypeVar
+
+T = TypeVar("T")
 
 
 def int_at_least(minimum: int) -> Callable[[str], int]:
@@ -20,6 +23,54 @@ def int_at_least(minimum: int) -> Callable[[str], int]:
         return v
 
     parse.__name__ = what.replace(" ", "_")
+    return parse
+
+
+def int_between(minimum: int, maximum: int) -> Callable[[str], int]:
+    """An argparse type: an integer in [``minimum``, ``maximum``]."""
+    at_least = int_at_least(minimum)
+
+    def parse(text: str) -> int:
+        v = at_least(text)
+        if v > maximum:
+            raise argparse.ArgumentTypeError(f"expected an integer from {minimum} to {maximum}, got {v}")
+        return v
+
+    parse.__name__ = f"integer_{minimum}_to_{maximum}"
+    return parse
+
+
+def finite_float(text: str) -> float:
+    """An argparse type: a finite number."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not abs(v) < float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return v
+
+
+def csv_list(item: Callable[[str], T]) -> Callable[[str], list[T]]:
+    """An argparse type: comma-separated values of type ``item``, each at most once (a value
+    listed twice would count its trials twice and narrow the CIs: refused)."""
+
+    def parse(text: str) -> list[T]:
+        parts = [p.strip() for p in text.split(",")]
+        if not text.strip() or any(not p for p in parts):
+            raise argparse.ArgumentTypeError(f"expected comma-separated values, got {text!r}")
+        values = []
+        for p in parts:
+            try:
+                values.append(item(p))
+            except (ValueError, argparse.ArgumentTypeError) as e:
+                raise argparse.ArgumentTypeError(f"{p!r} in {text!r}: {e}") from None
+        repeated = sorted({str(v) for v in values if values.count(v) > 1})
+        if repeated:
+            raise argparse.ArgumentTypeError(f"{text!r} repeats {repeated}: list each value once")
+        return values
+
+    parse.__name__ = f"list_of_{getattr(item, '__name__', 'values')}"
     return parse
 
 

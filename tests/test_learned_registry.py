@@ -62,6 +62,13 @@ def test_slass_compare_runs_learned_trials(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert code == 0 and summary["meta"]["errors"] == 0
     assert {(c["policy"], c["robots"]) for c in summary["cells"]} == {("learned", 1), ("learned", 2)}
+    from experiments.identity import model_fingerprint
+    from policies.sb3_policy import MODELS_DIR, recommended_model
+
+    for cell in summary["cells"]:  # which agent "learned" was: its file and its hash
+        name = recommended_model(cell["robots"])
+        assert cell["model"] == {"file": str(MODELS_DIR / f"{name}.pt"), "sha256": model_fingerprint(name)}
+        assert f"`{MODELS_DIR / name}.pt`" in (out / "summary.md").read_text()
 
 
 def test_sb3_spec_with_the_project_suffix_runs_the_projection(tmp_path, capsys):

@@ -200,6 +200,25 @@ def test_resolve_model_path_accepts_names_and_paths():
     assert name in shipped_models()
 
 
+def test_a_shipped_name_never_resolves_to_a_file_in_the_working_directory(tmp_path, monkeypatch):
+    """A model file ./dagger_K2.pt (some other agent) must not stand in for the shipped dagger_K2."""
+    name = shipped_name(2)
+    other = shipped_name(1)
+    monkeypatch.chdir(tmp_path)
+    for ext in (".pt", ".json"):
+        shutil.copy(MODELS_DIR / f"{other}{ext}", tmp_path / f"{name}{ext}")
+    assert resolve_model_path(name) == MODELS_DIR / f"{name}.pt"
+    assert resolve_model_path(f"./{name}.pt").resolve() == tmp_path / f"{name}.pt"  # a path is a path
+    assert resolve_model_path(f"{name}.pt").resolve() == tmp_path / f"{name}.pt"
+    import policies
+
+    recommended = recommended_agent(2)["model"]
+    for ext in (".pt", ".json"):  # the recommended agent's name in the working directory, too
+        shutil.copy(MODELS_DIR / f"{other}{ext}", tmp_path / f"{recommended}{ext}")
+    learned = policies.make("learned", num_robots=2)
+    assert Path(learned.path).resolve() == (MODELS_DIR / f"{recommended}.pt").resolve()
+
+
 def test_slass_run_with_a_shipped_model(tmp_path):
     from slass_cli.main import main
 

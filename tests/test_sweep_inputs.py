@@ -38,6 +38,23 @@ def test_a_cells_statistics_do_not_depend_on_the_order_the_trials_finished_in():
         ("experiments.team_size", ["--workers", "0"]),
         ("experiments.two_stage_budget", ["--cycles", "0"]),
         ("experiments.decentralised", ["--workers", "-1"]),
+        # a value listed twice would count its trials twice (and narrow the CIs): refused
+        ("experiments.team_size", ["--robots", "1,1"]),
+        ("experiments.nlos_sweep", ["--probabilities", "0,0"]),
+        ("experiments.nlos_sweep", ["--likelihoods", "robust,robust"]),
+        ("experiments.decentralised", ["--robots", "1,1"]),
+        ("experiments.decentralised", ["--modes", "central,central"]),
+        ("experiments.recovery_sweep", ["--policies", "mi,mi"]),
+        # seeds and sizes out of range, before --out is made
+        *[
+            (f"experiments.{m}", ["--base-seed", "-1"])
+            for m in ("team_size", "nlos_sweep", "decentralised", "recovery_sweep", "two_stage_budget")
+        ],
+        ("experiments.team_size", ["--robots", "1000000"]),
+        ("experiments.decentralised", ["--robots", "2,1000000"]),
+        ("experiments.nlos_sweep", ["--robots", "1000000"]),
+        ("experiments.recovery_sweep", ["--robots", "1000000"]),
+        ("experiments.nlos_sweep", ["--probabilities", "nan"]),
         ("benchmarks.bench_learned", ["--cycles", "0"]),
         ("benchmarks.bench_learned", ["--repeats", "0"]),
         ("benchmarks.bench_vector", ["--steps", "-1"]),
