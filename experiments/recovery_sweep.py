@@ -167,7 +167,7 @@ def main(argv: list[str] | None = None) -> None:
         "--workers", type=int_at_least(1), default=1, help="worker processes (2 at most on a shared machine)"
     )
     ap.add_argument("--robots", type=int_between(1, MAX_ROBOTS), default=2)
-    ap.add_argument("--policies", type=csv_list(str), default="mi,flocking")
+    ap.add_argument("--policies", type=csv_list(str, merge=True), default="mi,flocking")  # each policy once
     ap.add_argument("--base-seed", type=int_at_least(0), default=0)
     ap.add_argument(
         "--source",

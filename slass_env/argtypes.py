@@ -51,9 +51,10 @@ def finite_float(text: str) -> float:
     return v
 
 
-def csv_list(item: Callable[[str], T]) -> Callable[[str], list[T]]:
+def csv_list(item: Callable[[str], T], merge: bool = False) -> Callable[[str], list[T]]:
     """An argparse type: comma-separated values of type ``item``, each at most once (a value
-    listed twice would count its trials twice and narrow the CIs: refused)."""
+    listed twice would count its trials twice and narrow the CIs): refused, or with ``merge``
+    kept once, in the order given (as ``slass compare`` does)."""
 
     def parse(text: str) -> list[T]:
         parts = [p.strip() for p in text.split(",")]
@@ -66,6 +67,8 @@ def csv_list(item: Callable[[str], T]) -> Callable[[str], list[T]]:
             except (ValueError, argparse.ArgumentTypeError) as e:
                 raise argparse.ArgumentTypeError(f"{p!r} in {text!r}: {e}") from None
         repeated = sorted({str(v) for v in values if values.count(v) > 1})
+        if repeated and merge:
+            return list(dict.fromkeys(values))
         if repeated:
             raise argparse.ArgumentTypeError(f"{text!r} repeats {repeated}: list each value once")
         return values

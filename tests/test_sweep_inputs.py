@@ -44,7 +44,6 @@ def test_a_cells_statistics_do_not_depend_on_the_order_the_trials_finished_in():
         ("experiments.nlos_sweep", ["--likelihoods", "robust,robust"]),
         ("experiments.decentralised", ["--robots", "1,1"]),
         ("experiments.decentralised", ["--modes", "central,central"]),
-        ("experiments.recovery_sweep", ["--policies", "mi,mi"]),
         # seeds and sizes out of range, before --out is made
         *[
             (f"experiments.{m}", ["--base-seed", "-1"])
