@@ -19,13 +19,30 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=lambda args: cmd_calibrate(args, p))
 
 
+#: The largest CSV ``slass calibrate`` reads (a labelled range is a few dozen bytes).
+MAX_BYTES = 64 * 2**20
+
+
 def read_labelled_ranges(path: Path) -> tuple[list[float], list[float]]:
-    """The ``distance`` and ``range`` columns of a CSV file (``ValueError`` saying what is wrong)."""
+    """The ``distance`` and ``range`` columns of a CSV file (``ValueError`` saying what is wrong).
+
+    UTF-8, with or without a byte-order mark (Excel's "CSV UTF-8"); at most :data:`MAX_BYTES`
+    are read, so an endless file (``/dev/zero``) is refused, not read forever."""
     try:
-        text = path.read_text()
-    except (OSError, UnicodeDecodeError) as e:
-        raise ValueError(f"cannot read {path}: {e}") from None
-    rows = list(csv.DictReader(text.splitlines()))
+        with open(path, "rb") as f:
+            data = f.read(MAX_BYTES + 1)
+    except OSError as e:
+        raise ValueError(f"cannot read {path}: {e.strerror or e}") from None
+    if len(data) > MAX_BYTES:
+        raise ValueError(f"{path} is larger than {MAX_BYTES // 2**20} MiB: not a file of labelled ranges")
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        raise ValueError(f"cannot read {path}: not UTF-8 text ({e})") from None
+    try:
+        rows = list(csv.DictReader(text.splitlines()))
+    except csv.Error as e:  # a field beyond csv's limit, a NUL byte, ...
+        raise ValueError(f"{path} is not a CSV of labelled ranges: {e}") from None
     if not rows:
         raise ValueError(f"{path} has no data rows (a header naming 'distance' and 'range', then one row per range)")
     columns = {c.strip().lower(): c for c in rows[0] if c is not None}

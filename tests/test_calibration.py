@@ -108,3 +108,67 @@ def test_slass_calibrate_missing_file_exits_2(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         main(["calibrate", str(tmp_path / "nope.csv")])
     assert e.value.code == 2 and "cannot read" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_a_row_at_zero_does_not_throw_the_fit_off_its_maximum(seed):
+    """200 good ranges and one of 0 m at 0 m: the fit is the likelihood's maximum (a search
+    bracketed from residual / r once missed it by 5-150x), within a few % of the fit without it."""
+    rng = np.random.default_rng(seed)
+    truth = RangeModel(0.5, 1.02, 0.1, 0.01)
+    r = rng.uniform(1, 150, 200)
+    z = truth.sample(r, rng)
+    clean = calibrate_range_model(r, z)
+    fit = calibrate_range_model(np.append(r, 0.0), np.append(z, 0.0))
+    assert fit.model.sigma_z2 == pytest.approx(clean.model.sigma_z2, rel=0.1)
+    for s2 in np.geomspace(1e-4, 100, 61):  # no sigma_z2 (with its best alpha0, alpha) is more likely
+        other = calibrate_range_model.__globals__["_wls"](np.append(r, 0.0), np.append(z, 0.0),
+                                                          np.maximum(np.append(r, 0.0) * s2, 0.01))  # fmt: skip
+        ll = -calibrate_range_model.__globals__["_neg_log_likelihood"](
+            np.array([*other, s2]), np.append(r, 0.0), np.append(z, 0.0), 0.01
+        )
+        assert fit.log_likelihood >= ll - 1e-9
+
+
+def test_ranges_beyond_the_models_lengths_and_a_huge_floor_say_what_is_wrong():
+    r = np.linspace(1, 100, 50)
+    with pytest.raises(ValueError, match="ranges must be at most 1e\\+07 m"):
+        calibrate_range_model(r, r * 1e150)
+    with pytest.raises(ValueError, match="distances must be at most"):
+        calibrate_range_model(r * 1e150, r)
+    with pytest.raises(ValueError, match="variance_floor must be at most"):
+        calibrate_range_model(r, r, variance_floor=1e308)
+
+
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        (b"distance,range\n1," + b"9" * 300_000 + b"\n2,2\n3,3\n", "not a CSV of labelled ranges"),
+        (b"distance,range\n1,1\x00\n2,2\n3,3\n", "line 2"),
+        (b"\xff\xfe\x00d", "not UTF-8"),
+    ],
+)
+def test_slass_calibrate_refuses_what_csv_cannot_read(tmp_path, capsys, content, message):
+    path = tmp_path / "bad.csv"
+    path.write_bytes(content)
+    with pytest.raises(SystemExit) as e:
+        main(["calibrate", str(path)])
+    assert e.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_slass_calibrate_reads_a_bounded_amount_of_an_endless_file(capsys, monkeypatch):
+    import slass_cli.calibrate as cal
+
+    monkeypatch.setattr(cal, "MAX_BYTES", 1 << 20)  # /dev/zero never ends: refused after the bound
+    with pytest.raises(SystemExit) as e:
+        main(["calibrate", "/dev/zero"])
+    assert e.value.code == 2 and "larger than" in capsys.readouterr().err
+
+
+def test_slass_calibrate_reads_excels_utf8_csv_with_a_byte_order_mark(tmp_path, capsys):
+    rng = np.random.default_rng(1)
+    r = rng.uniform(1, 150, 100)
+    z = TRUE[0].sample(r, rng)
+    path = tmp_path / "excel.csv"
+    path.write_bytes(("\ufeffdistance,range\r\n" + "\r\n".join(f"{a},{b}" for a, b in zip(r, z))).encode())
+    assert main(["calibrate", str(path)]) == 0 and "alpha0" in capsys.readouterr().out

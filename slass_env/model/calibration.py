@@ -8,8 +8,13 @@ max(r_i sigma_z2, floor)) has the log-likelihood
 
 For a fixed sigma_z2 the variances v_i are fixed, so (alpha0, alpha) is the weighted least
 squares fit with weights 1 / v_i (closed form); sigma_z2 is then found by maximising the
-profile likelihood over log sigma_z2 (a bounded 1-D search). Standard errors come from the
-observed information: the inverse of the numerical Hessian of -l at the optimum.
+profile likelihood over log sigma_z2: first on a grid over every scale the data allow (from
+where every variance is at the floor to far beyond the largest residual), then by a bounded
+1-D search between the grid's best point and its neighbours. The profile may have several
+local maxima (a row at r = 0 has the floor's variance at every sigma_z2); the grid keeps the
+search from a wrong one, and the fit is checked to be at least as likely as every grid
+point. Standard errors come from the observed information: the inverse of the numerical
+Hessian of -l at the optimum.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from numpy.typing import ArrayLike
 from scipy.optimize import minimize_scalar
 
 from .range_model import LOG_2PI, RangeModel
+from .scenario import MAX_LENGTH
 
 #: Fewest labelled ranges a fit of three parameters accepts.
 MIN_POINTS = 3
@@ -67,6 +73,9 @@ def _check(distances: ArrayLike, ranges: ArrayLike, variance_floor: float) -> tu
         raise ValueError("ranges must be finite (got NaN or inf)")
     if np.any(r < 0):
         raise ValueError(f"distances must be >= 0, got {float(r.min())}")
+    for name, a in (("distances", r), ("ranges", z)):
+        if np.any(np.abs(a) > MAX_LENGTH):
+            raise ValueError(f"{name} must be at most {MAX_LENGTH:g} m in size, got {float(np.abs(a).max()):.4g}")
     if np.ptp(r) <= 0:
         raise ValueError("distances must not all be equal: alpha0 and alpha cannot be told apart")
     floor_ok = isinstance(variance_floor, (int, float, np.integer, np.floating)) and not isinstance(
@@ -74,6 +83,9 @@ def _check(distances: ArrayLike, ranges: ArrayLike, variance_floor: float) -> tu
     )
     if not (floor_ok and math.isfinite(variance_floor) and variance_floor > 0):
         raise ValueError(f"variance_floor must be a finite number > 0, got {variance_floor!r}")
+    if variance_floor > MAX_LENGTH**2:
+        raise ValueError(f"variance_floor must be at most {MAX_LENGTH**2:g} m^2 (ranges up to {MAX_LENGTH:g} m), "
+                         f"got {variance_floor!r}")  # fmt: skip
     return r, z, float(variance_floor)
 
 
@@ -110,13 +122,15 @@ def calibrate_range_model(distances: ArrayLike, ranges: ArrayLike, variance_floo
         a0, a = _wls(r, z, np.maximum(r * s2, floor))
         return _neg_log_likelihood(np.array([a0, a, s2]), r, z, floor)
 
-    # bracket sigma_z2 from the residual scale of an unweighted fit
-    a0, a = _wls(r, z, np.ones_like(r))
-    scale = max(float(np.mean((z - a0 - a * r) ** 2 / np.maximum(r, 1e-9))), 1e-12)
-    res = minimize_scalar(
-        profile, bounds=(math.log(scale) - 12, math.log(scale) + 12), method="bounded", options={"xatol": 1e-10}
-    )
-    s2 = math.exp(res.x)
+    grid = _log_s2_grid(r, z, floor)
+    values = np.array([profile(x) for x in grid])
+    best = int(np.argmin(values))
+    lo, hi = grid[max(best - 1, 0)], grid[min(best + 1, grid.size - 1)]
+    res = minimize_scalar(profile, bounds=(lo, hi), method="bounded", options={"xatol": 1e-10})
+    log_s2 = float(res.x) if res.fun <= values[best] else float(grid[best])
+    if profile(log_s2) > values.min() + 1e-9 * max(1.0, abs(values.min())):  # never reached: the check it claims
+        raise RuntimeError("calibrate_range_model: the fit is not the likelihood's maximum over sigma_z2")
+    s2 = math.exp(log_s2)
     a0, a = _wls(r, z, np.maximum(r * s2, floor))
     if not a > 0:
         raise ValueError(f"ranges: the fitted gain alpha = {a:.4g} is not positive; do the ranges grow with distance?")
@@ -128,6 +142,18 @@ def calibrate_range_model(distances: ArrayLike, ranges: ArrayLike, variance_floo
     theta = np.array([a0, a, s2])
     stderr = _standard_errors(theta, r, z, floor)
     return Calibration(RangeModel(a0, a, s2, floor), stderr, -_neg_log_likelihood(theta, r, z, floor), int(r.size))
+
+
+def _log_s2_grid(r: np.ndarray, z: np.ndarray, floor: float, points: int = 400) -> np.ndarray:
+    """log sigma_z2 from where every variance r_i sigma_z2 is below the floor (the profile is
+    flat below) to well above the largest squared residual per metre of the shortest positive
+    distance (the profile only falls beyond)."""
+    r_pos = r[r > 0]
+    a0, a = _wls(r, z, np.ones_like(r))
+    worst = float(np.max((z - a0 - a * r) ** 2)) + float(np.var(z)) + floor
+    lo = math.log(floor / float(r.max())) - 2.0
+    hi = math.log(worst / float(r_pos.min())) + 4.0
+    return np.linspace(lo, max(hi, lo + 1.0), points)
 
 
 def _standard_errors(theta: np.ndarray, r: np.ndarray, z: np.ndarray, floor: float) -> dict[str, float]:
