@@ -227,6 +227,18 @@ def test_a_random_source_setting_that_cannot_be_met_is_refused_at_construction()
         env.reset(seed=0, options={"source_position": "random"})
 
 
+def test_a_feasible_set_of_zero_area_is_refused_at_construction():
+    """A start 1e7 m below the area and source_min_distance 1e7 m: only the area's far edge is that
+    far (zero area), so no reset could ever draw a source; refused when the config is made."""
+    far = dict(num_robots=1, robot_starts=((75.0, 150.0 - 1e7),), source_position="random")
+    with pytest.raises(ValueError, match="source_min_distance"):
+        SLASSConfig(**far, source_min_distance=1e7)
+    cfg = SLASSConfig(**far, source_min_distance=1e7 - 100.0)  # the area's far two thirds: accepted, and it resets
+    env = SLASSEnv(config=cfg.replace(**SMALL))
+    env.reset(seed=0)
+    assert np.hypot(*(env.true_source_position - (75.0, 150.0 - 1e7))) >= 1e7 - 100.0
+
+
 def test_a_random_source_is_found_whenever_the_config_is_accepted():
     """At the smallest accepted feasible share, rejection sampling still finds a source."""
     cfg = SLASSConfig(num_robots=1, robot_starts=((75.0, 75.0),), source_position="random", source_min_distance=98.0)

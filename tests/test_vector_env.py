@@ -381,3 +381,31 @@ def test_a_bad_hook_source_under_same_step_raises_after_the_step_and_reset_goes_
     obs, _ = venv.reset(seed=1)
     assert obs.shape == (2, venv.single_observation_space.shape[0])
     assert list(venv.unwrapped.core.world.cycle) == [0, 0]
+
+
+@pytest.mark.parametrize("belief", ["rbpf", "two_stage"])
+def test_a_belief_view_of_the_vector_env_changes_nothing_in_it(belief):
+    """venv.belief(i) is read-only: setting its weights, writing into its arrays, filtering, and
+    drawing from its rng all leave env i's later observations as they would have been."""
+    kw = dict(num_robots=2, belief=belief, **SMALL)
+    touched = gym.make_vec("SLASS-v0", num_envs=3, vectorization_mode="vector_entry_point", **kw)
+    clean = gym.make_vec("SLASS-v0", num_envs=3, vectorization_mode="vector_entry_point", **kw)
+    touched.reset(seed=4)
+    clean.reset(seed=4)
+    view = touched.unwrapped.belief(1)
+    m = view.log_robot_weights.shape[0]
+    with pytest.raises(RuntimeError, match="read-only"):
+        view.log_robot_weights = np.full(m, -np.log(m))
+    with pytest.raises(ValueError, match="read-only"):
+        view.log_robot_weights[:] = 0.0
+    with pytest.raises(ValueError, match="read-only"):
+        view.log_source_weights[...] = 0.0
+    with pytest.raises(RuntimeError, match="read-only"):
+        view.predict(np.zeros((2, 2)))
+    view.rng.normal(size=1000)  # a copy: env 1's stream does not move
+    view.health.gated_ranges = 99
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        a = rng.uniform(-1, 1, (3, 4)).astype(np.float32)
+        np.testing.assert_array_equal(touched.step(a)[0], clean.step(a)[0])
+    assert touched.unwrapped.belief(1).health.gated_ranges == clean.unwrapped.belief(1).health.gated_ranges

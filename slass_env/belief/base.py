@@ -11,6 +11,7 @@ interface, for free) with its ``source_hypotheses``, and registers the latter wi
 
 from __future__ import annotations
 
+import copy
 from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
@@ -118,16 +119,23 @@ class ParticleBelief:
         self._bind(self.batched_class(config, [as_rng(rng)], robot_starts=starts, gate_sigma=gate_sigma), 0)
 
     @classmethod
-    def view(cls, batch: BatchedParticleBelief, index: int = 0) -> ParticleBelief:
-        """Env ``index`` of ``batch`` as a single-env belief (no copy: it follows the batch)."""
+    def view(cls, batch: BatchedParticleBelief, index: int = 0, readonly: bool = False) -> ParticleBelief:
+        """Env ``index`` of ``batch`` as a single-env belief (no copy: it follows the batch).
+
+        The view of one env of a batch of several (or any view made ``readonly``) changes
+        nothing in it: its weights are read-only arrays, setting them or filtering raises
+        ``RuntimeError``, and its ``rng`` and ``health`` are copies (draws from them do not
+        move the env's stream)."""
         self = cls.__new__(cls)
         self._bind(batch, index)
+        self._readonly = bool(readonly) or batch.num_envs != 1
         return self
 
     def _bind(self, batch: BatchedParticleBelief, index: int) -> None:
         if not 0 <= index < batch.num_envs:
             raise ValueError(f"index must be in [0, {batch.num_envs}), got {index!r}")
         self._batch, self._i = batch, int(index)
+        self._readonly = False
         self.config = batch.config
         self.range_model = batch.range_model
         self.gate_sigma = batch.gate_sigma
@@ -136,13 +144,27 @@ class ParticleBelief:
         self.num_source_particles = batch.num_source_particles
 
     def _mutable(self) -> BatchedParticleBelief:
-        if self._batch.num_envs != 1:
-            raise RuntimeError(f"env {self._i} of a batch of {self._batch.num_envs} is read-only: advance the batch")
+        if self._readonly or self._batch.num_envs != 1:
+            raise RuntimeError(
+                f"env {self._i} of a batch of {self._batch.num_envs} is a read-only view: advance the batch (the env)"
+            )
         return self._batch
 
     # ----------------------------------------------------------------- state views
-    rng = property(lambda self: self._batch.rngs[self._i], doc="the filter's generator")
-    health = property(lambda self: self._batch.healths[self._i], doc="the recovery record (FilterHealth)")
+    @property
+    def rng(self) -> np.random.Generator:
+        """The filter's generator (a copy in a read-only view: drawing from it changes nothing)."""
+        rng = self._batch.rngs[self._i]
+        return copy.deepcopy(rng) if self._readonly else rng
+
+    @property
+    def health(self) -> FilterHealth:
+        """The recovery record (:class:`~slass_env.belief.health.FilterHealth`; a copy in a read-only view)."""
+        record = self._batch.healths[self._i]
+        if self._readonly:
+            record = FilterHealth._view(record._table, record._row)
+            record._detach()
+        return record
 
     @property
     def robot_particles(self) -> np.ndarray:
@@ -156,11 +178,13 @@ class ParticleBelief:
 
     @property
     def log_robot_weights(self) -> np.ndarray:
-        """log w^(i), (M_r,), normalised (a view of the batch's row)."""
-        return self._batch.log_robot_weights[self._i]
+        """log w^(i), (M_r,), normalised (a view of the batch's row; read-only in a read-only view)."""
+        row = self._batch.log_robot_weights[self._i]
+        return readonly(row) if self._readonly else row
 
     @log_robot_weights.setter
     def log_robot_weights(self, value: ArrayLike) -> None:
+        self._mutable()
         self._batch.log_robot_weights[self._i] = normalised_log_weights(
             "log_robot_weights", value, self._batch.log_robot_weights.shape[1:]
         )
@@ -168,11 +192,14 @@ class ParticleBelief:
 
     @property
     def log_source_weights(self) -> np.ndarray:
-        """log source weights (R, S), each row normalised (a view of the batch's rows)."""
-        return self._batch.log_source_weights[self._i]
+        """log source weights (R, S), each row normalised (a view of the batch's rows; read-only in a
+        read-only view)."""
+        rows = self._batch.log_source_weights[self._i]
+        return readonly(rows) if self._readonly else rows
 
     @log_source_weights.setter
     def log_source_weights(self, value: ArrayLike) -> None:
+        self._mutable()
         self._batch.log_source_weights[self._i] = normalised_log_weights(
             "log_source_weights", value, self._batch.log_source_weights.shape[1:]
         )

@@ -60,12 +60,15 @@ def batched_belief_class(name: str) -> Callable[..., BatchedParticleBelief | Loo
     return batched if batched is not None else functools.partial(LoopedBatch, cls)
 
 
-def belief_view(name: str, batch: BatchedParticleBelief | LoopedBatch, index: int) -> Belief:
-    """Env ``index`` of a batch made by :func:`batched_belief_class` as a single-env belief."""
+def belief_view(name: str, batch: BatchedParticleBelief | LoopedBatch, index: int, readonly: bool = False) -> Belief:
+    """Env ``index`` of a batch made by :func:`batched_belief_class` as a single-env belief;
+    ``readonly``: one that changes nothing in the batch. (A registered belief without a batched
+    form runs as one object per env, which is returned as it is: its class decides what it
+    lets a caller change.)"""
     cls = belief_class(name)
     if isinstance(batch, LoopedBatch):
         return batch.beliefs[index]
-    return cls.view(batch, index)
+    return cls.view(batch, index, readonly=readonly)
 
 
 def available_beliefs() -> list[str]:

@@ -312,10 +312,12 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
         return self.core.agent_observations()
 
     def belief(self, i: int) -> Belief:
-        """Env ``i``'s belief as a read-only single-env view (:class:`slass_env.RBPF`, ...)."""
+        """Env ``i``'s belief as a read-only single-env view (:class:`slass_env.RBPF`, ...): its
+        arrays are read-only, setting its weights or filtering raises ``RuntimeError``, its
+        ``rng`` and ``health`` are copies, so nothing done to it changes env ``i``."""
         if self.config.decentralised:  # the team's view and each robot's own filter
             return DecentralisedBelief(self.core.belief, int(i))
-        return belief_view(self.config.belief, self.core.belief, int(i))
+        return belief_view(self.config.belief, self.core.belief, int(i), readonly=True)
 
     true_robot_positions = truth_view("robot_positions", "Ground truth (N, K, 2), a read-only copy (evaluation only).")
     true_source_position = truth_view("source_position", "Ground truth (N, 2), a read-only copy.")

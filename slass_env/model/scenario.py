@@ -168,14 +168,17 @@ def check_random_source_feasible(
 ) -> None:
     """Refuse a random-source setting that cannot be met: ``min_distance`` at most the
     stop radius, or less than :data:`MIN_FEASIBLE_SHARE` of ``area`` at least
-    ``min_distance`` from every start (estimated on a 65 x 65 grid)."""
+    ``min_distance`` from every start (estimated on the centres of a 65 x 65 grid of cells:
+    grid points on the area's edges would count a set of zero area, such as the far edge
+    alone, as feasible)."""
     if min_distance <= stop_radius:
         raise ValueError(
             f"source_min_distance ({min_distance:g}) must exceed stop_radius ({stop_radius:g}): "
             "a source that close would end the episode at the start"
         )
     x0, y0, x1, y1 = area
-    gx, gy = np.meshgrid(np.linspace(x0, x1, 65), np.linspace(y0, y1, 65))
+    centres = (np.arange(65) + 0.5) / 65
+    gx, gy = np.meshgrid(x0 + (x1 - x0) * centres, y0 + (y1 - y0) * centres)
     grid = np.stack([gx.ravel(), gy.ravel()], axis=1)
     share = float(np.mean(min_distance_to(grid, starts) >= min_distance))
     if share < MIN_FEASIBLE_SHARE:
