@@ -120,3 +120,85 @@ def test_a_killed_run_resumes_and_finishes(tmp_path):
     meta = json.loads((tmp_path / "run" / "metadata.json").read_text())
     assert meta["resumed_from"] == reached and meta["total_timesteps"] >= total
     assert np.isfinite(meta["wall_time_s"])
+
+
+class _FakeModel:
+    """Just what ResumableCheckpoint touches: each save writes a payload naming its timestep."""
+
+    def __init__(self):
+        self.num_timesteps = 0
+        self.replay_buffer = object()
+        self.fail_buffer_write = False
+
+    def save(self, path):
+        with open(path, "wb") as f:
+            f.write(b"model %d" % self.num_timesteps)
+
+    def save_replay_buffer(self, path):
+        with open(path, "wb") as f:
+            f.write(b"buffer %d " % self.num_timesteps)
+            if self.fail_buffer_write:  # killed mid-write: half a buffer on disk
+                raise KeyboardInterrupt
+            f.write(b"complete")
+
+
+def _checkpointer(tmp_path):
+    from train.resume import ResumableCheckpoint
+
+    cb = ResumableCheckpoint(1, tmp_path / "checkpoints", "sac")
+    cb.model = _FakeModel()
+    return cb
+
+
+def _named_files_are_whole(tmp_path, steps):
+    state = json.loads((tmp_path / "checkpoints" / "state.json").read_text())
+    assert state["timesteps"] == steps
+    assert (tmp_path / "checkpoints" / state["model"]).read_bytes() == b"model %d" % steps
+    assert (tmp_path / "checkpoints" / state["replay_buffer"]).read_bytes() == b"buffer %d complete" % steps
+
+
+def test_a_kill_during_the_replay_buffer_write_leaves_the_previous_checkpoint_whole(tmp_path):
+    cb = _checkpointer(tmp_path)
+    cb.model.num_timesteps = 100
+    cb.save()
+    cb.model.num_timesteps, cb.model.fail_buffer_write = 200, True
+    with pytest.raises(KeyboardInterrupt):
+        cb.save()
+    _named_files_are_whole(tmp_path, 100)  # state.json still names checkpoint 100, and its buffer is intact
+
+
+def test_a_kill_after_the_buffer_but_before_the_state_keeps_model_and_buffer_together(tmp_path, monkeypatch):
+    import train.resume as resume
+
+    cb = _checkpointer(tmp_path)
+    cb.model.num_timesteps = 100
+    cb.save()
+    cb.model.num_timesteps = 200
+    monkeypatch.setattr(resume, "write_json", lambda *a, **k: (_ for _ in ()).throw(KeyboardInterrupt))
+    with pytest.raises(KeyboardInterrupt):
+        cb.save()
+    _named_files_are_whole(tmp_path, 100)  # not the older weights with the newer buffer
+    monkeypatch.undo()
+    cb.model.num_timesteps = 300
+    cb.save()
+    _named_files_are_whole(tmp_path, 300)
+    assert len(list((tmp_path / "checkpoints").glob("*replay_buffer.pkl"))) == 1  # the older buffers are gone
+
+
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        ("[1, 2]", "must hold a JSON object"),
+        ('{"timesteps": 1024}', "'model'"),
+        ('{"timesteps": -1, "model": "a.zip"}', "'timesteps'"),
+        ('{"timesteps": 10, "model": "a.zip", "replay_buffer": 3}', "'replay_buffer'"),
+        ('{"timesteps": 10, "mod', "not a readable checkpoint state"),
+    ],
+)
+def test_a_malformed_state_json_is_refused_naming_the_file(tmp_path, content, message):
+    ckpt = tmp_path / "checkpoints"
+    ckpt.mkdir()
+    (ckpt / "state.json").write_text(content)
+    with pytest.raises(ValueError, match=message) as e:
+        restore(None, ckpt)
+    assert str(ckpt / "state.json") in str(e.value)

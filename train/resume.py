@@ -4,8 +4,10 @@ Every ``checkpoint_freq`` timesteps :class:`ResumableCheckpoint` writes, into
 ``run_dir/checkpoints/``, the SB3 model (``<algo>_<steps>_steps.zip``: weights and
 optimiser state), for an off-policy algorithm its replay buffer, and ``state.json``: the
 timesteps reached, the training wall time so far and the evaluation history (with the
-best score and its timestep). ``state.json`` is written last and atomically, so it always
-names a complete checkpoint.
+best score and its timestep). Each file is written under a temporary name and renamed,
+the replay buffer to a new file per checkpoint, and ``state.json`` last, atomically: it
+always names a complete checkpoint whose files are all its own, whatever instant a kill
+comes (the older buffers are deleted only after the switch).
 
 :func:`restore` loads the checkpoint that ``state.json`` names into a freshly built model
 and returns the saved state; :func:`train.run.run_training` then learns the remaining
@@ -58,11 +60,13 @@ class ResumableCheckpoint(BaseCallback):
         self.path.mkdir(parents=True, exist_ok=True)
         steps = int(self.model.num_timesteps)
         model_path = self.path / f"{self.prefix}_{steps}_steps.zip"
-        self.model.save(str(model_path))
+        _save_then_rename(self.model.save, model_path)
         buffer = None
         if getattr(self.model, "replay_buffer", None) is not None:
-            buffer = self.path / f"{self.prefix}_replay_buffer.pkl"  # one, overwritten: it can be large
-            self.model.save_replay_buffer(str(buffer))
+            # a new file per checkpoint, never the one state.json names: a kill mid-write leaves
+            # the previous checkpoint whole; the older buffers go once state.json names this one
+            buffer = self.path / f"{self.prefix}_{steps}_steps_replay_buffer.pkl"
+            _save_then_rename(self.model.save_replay_buffer, buffer)
         state = {
             "timesteps": steps,
             "model": model_path.name,
@@ -70,8 +74,42 @@ class ResumableCheckpoint(BaseCallback):
             "train_seconds": self.seconds_before + time.perf_counter() - self._t0,
             "eval": self.eval_cb.state() if self.eval_cb is not None else None,
         }
-        write_json(self.path / STATE, state, indent=1)
+        write_json(self.path / STATE, state, indent=1)  # atomic: the switch to the new checkpoint
+        if buffer is not None:
+            for old in self.path.glob(f"{self.prefix}_*replay_buffer.pkl"):
+                if old != buffer:
+                    old.unlink(missing_ok=True)
         return model_path
+
+
+def _save_then_rename(save: Any, path: Path) -> None:
+    """``save(tmp)`` then ``tmp -> path``: ``path`` is whole or absent, whenever a kill comes."""
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    save(str(tmp))
+    written = tmp if tmp.exists() else Path(str(tmp) + path.suffix)  # SB3 may append the suffix again
+    written.replace(path)
+
+
+def read_state(state_path: Path) -> dict:
+    """``state.json`` checked field by field: ``ValueError`` naming the file and what is wrong."""
+    try:
+        state = json.loads(state_path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise ValueError(f"--resume: {state_path} is not a readable checkpoint state ({e})") from None
+    if not isinstance(state, dict):
+        raise ValueError(f"--resume: {state_path} must hold a JSON object, got {type(state).__name__}")
+    problems = []
+    if not isinstance(state.get("model"), str) or not state["model"] or "/" in state["model"]:
+        problems.append("'model' (the checkpoint's file name)")
+    steps = state.get("timesteps")
+    if not isinstance(steps, int) or isinstance(steps, bool) or steps < 0:
+        problems.append("'timesteps' (an integer >= 0)")
+    buffer = state.get("replay_buffer")
+    if buffer is not None and (not isinstance(buffer, str) or "/" in buffer):
+        problems.append("'replay_buffer' (a file name or null)")
+    if problems:
+        raise ValueError(f"--resume: {state_path} lacks or has a bad {', '.join(problems)}")
+    return state
 
 
 def restore(model: Any, checkpoints: Path) -> dict | None:
@@ -84,7 +122,7 @@ def restore(model: Any, checkpoints: Path) -> dict | None:
     state_path = Path(checkpoints) / STATE
     if not state_path.exists():
         return None
-    state = json.loads(state_path.read_text())
+    state = read_state(state_path)
     model_path = state_path.parent / state["model"]
     if not model_path.exists():
         raise ValueError(f"--resume: {state_path} names {model_path.name}, which is missing")
@@ -97,6 +135,12 @@ def restore(model: Any, checkpoints: Path) -> dict | None:
         if value is not None:
             recursive_setattr(model, f"{name}.data", value.data)
     if state.get("replay_buffer"):
-        model.load_replay_buffer(str(state_path.parent / state["replay_buffer"]))
+        buffer = state_path.parent / state["replay_buffer"]
+        try:
+            model.load_replay_buffer(str(buffer))
+        except Exception as e:  # noqa: BLE001 - a missing or damaged buffer: name the file
+            raise ValueError(
+                f"--resume: {state_path} names the replay buffer {buffer.name}: unreadable ({e})"
+            ) from None
     model.num_timesteps = int(state["timesteps"])
     return state
