@@ -46,6 +46,12 @@ POLICY_KWARGS = {
     "share_features_extractor": bool,
 }
 
+#: Bounds a safe agent's JSON is held to before anything is allocated: a crafted JSON with
+#: a valid hash must not exhaust memory (a layer of 2**40 units, 10**12 critics).
+MAX_LAYER_WIDTH = 4096
+MAX_LAYERS = 16
+MAX_CRITICS = 10
+
 UNTRUSTED_ZIP = (
     "SB3 model {path} is a Stable-Baselines3 .zip: loading it unpickles Python objects, so a crafted "
     "file runs arbitrary code. Load only a file you trust, with trust=True "
@@ -231,6 +237,11 @@ def load_agent(path: str | Path) -> tuple[Any, dict]:
         for k, v in kwargs.items():
             if k not in POLICY_KWARGS or not isinstance(v, POLICY_KWARGS[k]):
                 raise ValueError(f"policy_kwargs {k!r}: {v!r}")
+        critics = kwargs.get("n_critics", 2)
+        if isinstance(critics, bool) or not 1 <= critics <= MAX_CRITICS:
+            raise ValueError(f"policy_kwargs 'n_critics' must be 1 to {MAX_CRITICS}, got {critics!r}")
+        if kwargs.get("squash_output") and not kwargs.get("use_sde"):
+            raise ValueError("policy_kwargs 'squash_output' needs 'use_sde' (SB3 squashes only gSDE actions)")
         policy = classes[spec["algorithm"]](
             _box_from_json(spec["observation_space"]),
             _box_from_json(spec["action_space"]),
@@ -241,7 +252,7 @@ def load_agent(path: str | Path) -> tuple[Any, dict]:
             features_extractor_kwargs={k: float(v) for k, v in dict(spec["features_extractor_kwargs"]).items()},
             **kwargs,
         )
-    except (KeyError, TypeError, ValueError) as e:
+    except (KeyError, TypeError, ValueError, AssertionError, RuntimeError) as e:  # SB3 asserts some options
         raise ValueError(
             f"SB3 agent metadata {meta_path} does not describe a network: {type(e).__name__}: {e}"
         ) from None
@@ -260,8 +271,10 @@ def load_agent(path: str | Path) -> tuple[Any, dict]:
 
 def _net_arch(arch: Any) -> list | dict:
     def sizes(v):
-        if not isinstance(v, list) or not all(isinstance(n, int) and n > 0 for n in v):
+        if not isinstance(v, list) or not all(isinstance(n, int) and not isinstance(n, bool) and n > 0 for n in v):
             raise ValueError(f"net_arch sizes must be a list of positive integers, got {v!r}")
+        if len(v) > MAX_LAYERS or any(n > MAX_LAYER_WIDTH for n in v):
+            raise ValueError(f"net_arch: at most {MAX_LAYERS} layers of at most {MAX_LAYER_WIDTH} units, got {v!r}")
         return v
 
     if isinstance(arch, dict):

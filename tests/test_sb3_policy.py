@@ -386,6 +386,26 @@ def test_crafted_weights_run_no_code_even_with_a_matching_hash(tmp_path):
     assert marker.exists()
 
 
+@pytest.mark.parametrize(
+    "algo, edit, field",
+    [
+        ("SAC", lambda a: a["policy_kwargs"].update(n_critics=10**12), "n_critics"),
+        ("PPO", lambda a: a.update(net_arch=[2**40]), "net_arch"),
+        ("PPO", lambda a: a.update(net_arch=[64] * 100), "net_arch"),
+        ("PPO", lambda a: a["policy_kwargs"].update(squash_output=True), "squash_output"),
+    ],
+)
+def test_a_json_with_a_valid_hash_but_absurd_sizes_is_refused_before_allocating(tmp_path, algo, edit, field):
+    """The attacker wrote both files (the hash matches): sizes and options are still bounded, so
+    nothing is allocated and the loader names the field (slass compare then exits 2)."""
+    path = save_agent(untrained("central", TINY, algo=algo), tmp_path / "m.pt")
+    meta = json.loads(path.with_suffix(".json").read_text())
+    edit(meta["agent"])
+    path.with_suffix(".json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match=field):
+        SB3Policy(path=path)
+
+
 def test_metadata_of_another_model_is_refused_or_ignored(tmp_path):
     a = save_agent(untrained("central", TINY), tmp_path / "a.pt", route="central")
     save_agent(untrained("shared", TINY), tmp_path / "b.pt", {"num_robots": 9}, route="shared")
