@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import fcntl
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 
 import pytest
 
 from train import campaign
-
-FINISHED = type("Finished", (), {"returncode": 0})()  # what subprocess.run returns for a run that ended well
 
 
 def test_plan_covers_every_algorithm_k_and_three_seeds():
@@ -33,7 +36,7 @@ def test_finished_and_locked_runs_are_skipped(tmp_path, capsys, monkeypatch):
     (tmp_path / "ppo_K1_s0").mkdir()
     (tmp_path / "ppo_K1_s0" / "metadata.json").write_text(json.dumps({}))
     ran = []
-    monkeypatch.setattr(campaign.subprocess, "run", lambda cmd: ran.append(cmd) or FINISHED)
+    monkeypatch.setattr(campaign, "_train", lambda cmd, lock_fd: ran.append(cmd) or 0)
     with open(tmp_path / "ppo_K1_s1.lock", "w") as held:  # another campaign trains this one
         fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
         assert campaign.main(["--out", str(tmp_path), "--only", "ppo_K1"]) == 0
@@ -75,3 +78,48 @@ def test_an_out_that_is_a_file_is_a_usage_error(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         campaign.main(["--out", str(afile), "--dry-run"])
     assert e.value.code == 2 and "--out" in capsys.readouterr().err and afile.read_text() == "keep\n"
+
+
+CAMPAIGN_WITH_A_SLEEPING_TRAINER = """
+import sys
+from pathlib import Path
+from train import campaign
+out = Path(sys.argv[1])
+def trainer(run, out):  # writes its pid, then trains for a long time
+    return [sys.executable, "-c", f"import os, time; open({str(out / 'child.pid')!r}, 'w').write(str(os.getpid())); "
+            "time.sleep(120)"]
+campaign.run_command = trainer
+sys.exit(campaign.main(["--out", str(out), "--only", "ppo_K2_s0"]))
+"""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    with open(f"/proc/{pid}/stat") as f:  # a zombie has exited
+        return f.read().split(") ")[1][0] != "Z"
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+def test_no_trainer_outlives_its_campaign_and_a_run_is_never_trained_twice(tmp_path, sig):
+    """The real faults: SIGTERM (the campaign stops its trainer) and SIGKILL (no handler runs:
+    the kernel's parent-death signal stops it). While the trainer lives, its lock holds."""
+    first = subprocess.Popen([sys.executable, "-c", CAMPAIGN_WITH_A_SLEEPING_TRAINER, str(tmp_path)],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    pid_file = tmp_path / "child.pid"
+    deadline = time.time() + 60
+    while not (pid_file.exists() and pid_file.read_text()):
+        assert first.poll() is None and time.time() < deadline, first.communicate()
+        time.sleep(0.1)
+    child = int(pid_file.read_text())
+    second = subprocess.run([sys.executable, "-c", CAMPAIGN_WITH_A_SLEEPING_TRAINER, str(tmp_path)],
+                            capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert "running in another campaign, skipped" in second.stdout  # the same run is not started twice
+    os.kill(first.pid, sig)
+    first.wait(timeout=60)
+    deadline = time.time() + 30
+    while _alive(child):
+        assert time.time() < deadline, f"the trainer {child} outlived its campaign"
+        time.sleep(0.1)

@@ -10,7 +10,9 @@ A run whose ``metadata.json`` exists is finished and skipped; any other is start
 from its latest checkpoint (:mod:`train.resume`). Runs go one after the other (each uses one
 core, torch on one thread); a second campaign on the same ``--out`` (the other core) takes
 the runs the first is not running: each run is locked (``<out>/<run>.lock``, ``fcntl``)
-while it trains.
+while it trains. The trainer holds the lock itself (it inherits the locked file) and dies with
+its campaign (``PR_SET_PDEATHSIG``; a SIGTERM or SIGINT of the campaign stops the trainer
+first): no trainer outlives its campaign, and no run is trained twice at once.
 
 The plan (:data:`PLAN`): centralised PPO and SAC for K = 1, 2, 3 and a shared-parameter PPO
 over agents with the ``"neighbours"`` per-robot observation (one network for any K), trained
@@ -26,9 +28,13 @@ seeds never used for training (:mod:`train.evaluation`).
 from __future__ import annotations
 
 import argparse
+import ctypes
 import fcntl
+import os
+import signal
 import subprocess
 import sys
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -156,6 +162,48 @@ PLAN: list[Run] = (
 )
 
 
+def run_command(run: Run, out: Path) -> list[str]:
+    """The command that trains (or resumes) ``run`` into ``out``."""
+    return [sys.executable, "-m", "slass_cli", "train", *run.argv(out), "--resume"]
+
+
+def _die_with_parent(parent: int) -> None:
+    """In the child, before it runs: SIGTERM when the campaign dies, however it dies (Linux)."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):  # not Linux: the campaign's own signal handler still stops it
+        pass
+    if os.getppid() != parent:  # the campaign died before prctl took effect
+        os._exit(143)
+
+
+def _train(cmd: list[str], lock_fd: int) -> int:
+    """Run the trainer, holding ``lock_fd``; a SIGTERM / SIGINT of the campaign stops it first."""
+    parent = os.getpid()
+    child = subprocess.Popen(cmd, pass_fds=(lock_fd,), preexec_fn=lambda: _die_with_parent(parent))
+
+    stopped: list[int] = []
+    killer = threading.Timer(60, child.kill)  # a trainer that ignores SIGTERM is killed
+    killer.daemon = True
+
+    def stop(signum, frame):  # no wait() here: the main thread is inside child.wait(), holding its lock
+        stopped.append(signum)
+        child.terminate()
+        if not killer.is_alive():
+            killer.start()
+
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        code = child.wait()
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    killer.cancel()
+    if stopped:
+        raise SystemExit(128 + stopped[0])
+    return code
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m train.campaign", description=__doc__.splitlines()[0])
     p.add_argument("--out", required=True, help="directory of the runs")
@@ -175,7 +223,7 @@ def main(argv: list[str] | None = None) -> int:
         if (out / run.name / "metadata.json").exists():
             print(f"{run.name}: done", flush=True)
             continue
-        cmd = [sys.executable, "-m", "slass_cli", "train", *run.argv(out), "--resume"]
+        cmd = run_command(run, out)
         print(" ".join(cmd[2:]), flush=True)
         if args.dry_run:
             continue
@@ -188,10 +236,10 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             if (out / run.name / "metadata.json").exists():  # finished while we waited
                 continue
-            res = subprocess.run(cmd)
-        if res.returncode != 0:
-            print(f"{run.name}: exit {res.returncode}", file=sys.stderr, flush=True)
-            return res.returncode
+            code = _train(cmd, lock.fileno())
+        if code != 0:
+            print(f"{run.name}: exit {code}", file=sys.stderr, flush=True)
+            return code
     return 0
 
 
