@@ -43,6 +43,7 @@ def import_run(run_dir: Path) -> Path:
     class _Spaces(gym.Env):  # SB3 builds its policy from an env's spaces; nothing steps it
         observation_space, action_space = obs_space, act_space
 
+    torch.manual_seed(0)  # the unused critic's initialisation: the same file for the same actor
     model = SAC(
         "MlpPolicy", _Spaces(), policy_kwargs={"net_arch": hidden, "activation_fn": torch.nn.Tanh}, device="cpu"
     )

@@ -192,7 +192,7 @@ def test_a_kill_after_the_buffer_but_before_the_state_keeps_model_and_buffer_tog
         ('{"timesteps": 1024}', "'model'"),
         ('{"timesteps": -1, "model": "a.zip"}', "'timesteps'"),
         ('{"timesteps": 10, "model": "a.zip", "replay_buffer": 3}', "'replay_buffer'"),
-        ('{"timesteps": 10, "mod', "not a readable checkpoint state"),
+        ('{"timesteps": 10, "mod', "is unreadable"),
     ],
 )
 def test_a_malformed_state_json_is_refused_naming_the_file(tmp_path, content, message):
@@ -202,3 +202,12 @@ def test_a_malformed_state_json_is_refused_naming_the_file(tmp_path, content, me
     with pytest.raises(ValueError, match=message) as e:
         restore(None, ckpt)
     assert str(ckpt / "state.json") in str(e.value)
+
+
+@pytest.mark.parametrize("content", ["[1]", '{"rounds": 2', "\xff"])
+def test_a_malformed_dagger_rounds_file_is_refused_naming_it(tmp_path, content):
+    from train import dagger_central
+
+    (tmp_path / "config.json").write_text(content, encoding="latin-1")
+    with pytest.raises(ValueError, match=r"rounds' settings .*config\.json"):
+        dagger_central._check_round_settings(tmp_path, None)

@@ -54,7 +54,7 @@ from train.imitation import (
     learner_options,
 )
 from train.ppo import ACTIVATIONS, activation_class
-from train.record import write_json
+from train.record import read_json_object, write_json
 
 PROG = "slass train dagger"
 
@@ -192,7 +192,7 @@ def _check_round_settings(rounds_dir: Path, args: Args) -> None:
     path = rounds_dir / "config.json"
     if not path.exists():
         return
-    before, now = json.loads(path.read_text()), _round_settings(args)
+    before, now = read_json_object(path, "--resume: the rounds' settings"), _round_settings(args)
     names = list(now) + [k for k in before if k not in now]  # a run of the other script has other fields
     changed = [
         f"--{k.replace('_', '-')} {before.get(k)!r} (now {now.get(k)!r})" for k in names if before.get(k) != now.get(k)
@@ -300,7 +300,7 @@ def train(
     for r in range(done):  # a resumed run: the finished rounds' data, evaluations and networks
         with np.load(rounds_dir / f"data_{r}.npz") as z:
             data.append({k: z[k] for k in z.files})
-        result = json.loads((rounds_dir / f"eval_{r}.json").read_text())
+        result = read_json_object(rounds_dir / f"eval_{r}.json", f"--resume: round {r}'s evaluation")
         model.policy.load_state_dict(torch.load(rounds_dir / f"policy_{r}.pt", weights_only=True))
         if result.get("eval_seeds") != eval_key:  # other evaluation settings now: that round's network again
             kept = {k: result[k] for k in ROUND_INFO if k in result}  # every set's old result goes

@@ -31,6 +31,18 @@ def write_json(path: Path, data: Any, indent: int = 2) -> None:
     os.replace(tmp, path)
 
 
+def read_json_object(path: Path, what: str) -> dict:
+    """A JSON object from ``path``, or a ``ValueError`` naming the file (``what`` says what it is):
+    unreadable, truncated, or not an object."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise ValueError(f"{what} {path} is unreadable ({e})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{what} {path} must hold a JSON object, got {type(data).__name__}")
+    return data
+
+
 def git_commit() -> dict:
     """``git rev-parse HEAD`` of the source tree, and whether the tree had changes."""
 

@@ -20,7 +20,6 @@ weights are not bit-identical to an uninterrupted run's, and its metadata says
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 from typing import Any
@@ -28,7 +27,7 @@ from typing import Any
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.save_util import load_from_zip_file, recursive_setattr
 
-from train.record import write_json
+from train.record import read_json_object, write_json
 
 STATE = "state.json"
 
@@ -92,12 +91,7 @@ def _save_then_rename(save: Any, path: Path) -> None:
 
 def read_state(state_path: Path) -> dict:
     """``state.json`` checked field by field: ``ValueError`` naming the file and what is wrong."""
-    try:
-        state = json.loads(state_path.read_text())
-    except (OSError, UnicodeDecodeError, ValueError) as e:
-        raise ValueError(f"--resume: {state_path} is not a readable checkpoint state ({e})") from None
-    if not isinstance(state, dict):
-        raise ValueError(f"--resume: {state_path} must hold a JSON object, got {type(state).__name__}")
+    state = read_json_object(state_path, "--resume: the checkpoint state")
     problems = []
     if not isinstance(state.get("model"), str) or not state["model"] or "/" in state["model"]:
         problems.append("'model' (the checkpoint's file name)")
