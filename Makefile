@@ -4,6 +4,7 @@
 #                 pytest-xdist runs the tests on every core (-n auto); -rs lists every skip and its reason
 # make test-slow: the slow tests only (CI runs make test, then make test-slow)
 # make lint     : ruff check and ruff format --check
+# make docs     : build the documentation site into site/ (mkdocs --strict: a broken link fails)
 # make bench    : print the filter / controller / env speed figures
 # make test-integrations: one venv per ecosystem extra (.venv-torchrl, .venv-benchmarl, .venv-rllib:
 #                 they conflict), each running its tests/integrations/ file and docs example
@@ -16,13 +17,13 @@ STAMP := $(VENV)/.installed-stamp
 
 INTEGRATIONS := torchrl benchmarl rllib
 
-.PHONY: install demo lint test test-slow test-integrations test-lowest bench clean
+.PHONY: install demo lint test test-slow test-integrations test-lowest docs bench clean
 
 install: $(STAMP)
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
-	$(BIN)/python -m pip install -q -c constraints.txt -e ".[rl,test,ray,video]"
+	$(BIN)/python -m pip install -q -c constraints.txt -e ".[rl,test,ray,video,docs]"
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -56,8 +57,11 @@ test-integrations: $(foreach x,$(INTEGRATIONS),.venv-$(x)/.installed-stamp)
 test-lowest: .venv-lowest/.installed-stamp
 	.venv-lowest/bin/python -m pytest -q -rs -p no:cacheprovider tests/test_smoke.py tests/test_info_contract.py
 
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet -d site
+
 bench: $(STAMP)
 	$(BIN)/slass bench
 
 clean:
-	rm -rf $(VENV) .venv-* results build *.egg-info
+	rm -rf $(VENV) .venv-* results build site *.egg-info

@@ -122,7 +122,7 @@ def test_stopped_robots_hold_the_slots_nearest_them():
 def test_mi_teams_beyond_the_paper_reach_the_source(k):
     """Teams of 7 and 10 reach the source with MI: the stop radius grows beyond K = 6 and the
     robots take approach slots (K >= 5 on the 5 m ring); before both, K = 8 and 10 jammed in
-    every trial (README, "Beyond the paper: teams of up to 10 robots")."""
+    every trial (docs/study-team-size.md)."""
     cfg = SLASSConfig(num_robots=k, num_robot_particles=100, num_source_particles=100)
     rec = run_episode(cfg, make("mi"), seed=3)
     assert rec.success

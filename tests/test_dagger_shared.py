@@ -234,7 +234,7 @@ def test_the_shipped_shared_imitation_agent_has_its_record_and_reaches_the_sourc
     # policy's own flag; 1e-9 m of slack for controls / step_length * step_length's rounding.
     # The true separation is not bounded per episode: it is the planned one less the
     # localisation errors (here up to 4.5 m: the robots truly come within 1.45 m on 12
-    # cycles), and README's figure for this agent at K = 4 (1.03 cycles < d_min per trial,
+    # cycles), and docs/learned-agents.md's figure for this agent at K = 4 (1.03 cycles < d_min per trial,
     # paper source) is a mean over 300 trials, not a bound on one.
     assert all(rec.planned_feasible)
     k1, k2 = np.triu_indices(4, 1)

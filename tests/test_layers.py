@@ -1,7 +1,7 @@
 """The floors of the house, enforced: no module imports a higher floor (function-level
 imports count), siblings on one floor do not import each other, and there are no cycles.
 
-Floors, bottom first (the README's "How it is built" table shows the same):
+Floors, bottom first (docs/architecture.md shows the same table):
 
 ====  =======================================================================
 0     ``slass_env.model`` (and the stdlib-only ``slass_env.argtypes``, ``slass_env._version``)
