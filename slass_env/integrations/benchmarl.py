@@ -19,9 +19,11 @@ actions only (a direction per robot). The config of a task is a dict of
     Experiment(task=task, algorithm_config=MappoConfig.get_from_yaml(), model_config=MlpConfig.get_from_yaml(),
                critic_model_config=MlpConfig.get_from_yaml(), seed=0, config=ExperimentConfig.get_from_yaml()).run()
 
-Tasks ``K1`` ... ``K6`` (K robots). Their default config (:meth:`SLASSTask.default_config`)
-is the training setting of the project's own agents: random sources at least 20 m from the
-starts, the training filter's particle counts (:data:`TRAIN_PARTICLES`), 500 cycles. BenchMARL's
+Tasks ``K1`` ... ``K6`` (K robots). Their default config (:meth:`SLASSTask.default_config`):
+random sources at least 20 m from the starts, the training filter's particle counts
+(:data:`TRAIN_PARTICLES`), 500 cycles and SLASS's default team reward (progress and the
+success bonus; no separation penalty: add ``"reward_separation": 1.0`` to the config for the
+penalty the project's own PPO agents trained with). BenchMARL's
 Hydra command line knows only its own tasks: use the Python API above
 (``examples/benchmarl_mappo_ippo.py``). Needs ``pip install "slass[benchmarl]"``.
 """
