@@ -24,7 +24,7 @@ from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
 
-from slass_env.argtypes import int_at_least, source_arg
+from slass_env.argtypes import MAX_TRIALS, int_at_least, int_between, source_arg
 
 from .grid import PAPER_CELLS, describe_source, parse_policies, parse_robots, trial_specs
 from .lock import SweepLock, SweepLocked
@@ -52,7 +52,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--robots", default=None, help=f"comma-separated numbers of robots K (default: {DEFAULTS['robots']})"
     )
-    p.add_argument("--trials", type=int_at_least(1), default=None, help="trials per cell (default: 100, the paper's)")
+    p.add_argument(
+        "--trials", type=int_between(1, MAX_TRIALS), default=None, help="trials per cell (default: 100, the paper's)"
+    )
     p.add_argument(
         "--cycles", type=int_at_least(1), default=None, help="max control cycles (default: 500, the paper's)"
     )

@@ -22,10 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
-from slass_env.argtypes import csv_list, int_at_least, int_between
+from slass_env.argtypes import MAX_TRIALS, csv_list, int_at_least, int_between
 from slass_env.model.config import MAX_ROBOTS
 
-from .sweep_log import in_trial_order, load_rows, output_dir, run_logged
+from .sweep_log import in_trial_order, load_rows, output_dir, run_logged, sweep_key
 from .sweep_report import success_and_time_figure, success_text
 from .trials import trial_seed
 
@@ -125,7 +125,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument(
         "--modes", type=csv_list(str), default=",".join(MODES), help=f"comma-separated modes of {list(MODES)}"
     )
-    ap.add_argument("--trials", type=int_at_least(1), default=20)
+    ap.add_argument("--trials", type=int_between(1, MAX_TRIALS), default=20)
     ap.add_argument("--out", default="results/decentralised")
     ap.add_argument(
         "--workers", type=int_at_least(1), default=1, help="worker processes (2 at most on a shared machine)"
@@ -138,7 +138,8 @@ def main(argv: list[str] | None = None) -> None:
         ap.error(f"--modes: unknown {unknown}; known: {list(MODES)}")
     out = output_dir(ap, args.out)
     log = out / "trials.jsonl"
-    rows = load_rows(log)
+    key = sweep_key(base_seed=args.base_seed)
+    rows = load_rows(log, key)
     done = {(r["robots"], r["mode"], r["trial"]) for r in rows}
     jobs = [
         (k, mode, i, args.base_seed)
@@ -147,7 +148,7 @@ def main(argv: list[str] | None = None) -> None:
         for mode in modes
         if (k, mode, i) not in done
     ]
-    rows = in_trial_order(rows + run_logged(run_one, jobs, log, args.workers))
+    rows = in_trial_order(rows + run_logged(run_one, jobs, log, args.workers, key))
     rows = [r for r in rows if r["robots"] in robots and r["mode"] in modes and r["trial"] < args.trials]
     md = table(rows)
     (out / "table.md").write_text(f"MI, default config per K, paper's source, trials 0..{args.trials - 1}\n\n" + md)

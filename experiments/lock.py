@@ -46,7 +46,7 @@ class SweepLock:
         except BlockingIOError:
             os.close(fd)
             raise SweepLocked(
-                f"--out {self.path.parent}: another slass compare is running on it ({self.holder()}); "
+                f"--out {self.path.parent}: another sweep is running on it ({self.holder()}); "
                 "wait for it to finish or use another --out"
             ) from None
         info = {"pid": os.getpid(), "started": time.strftime("%Y-%m-%d %H:%M:%S"), "command": self.command}

@@ -20,11 +20,11 @@ import argparse
 import numpy as np
 
 from slass_env import SLASSConfig
-from slass_env.argtypes import csv_list, finite_float, int_at_least, int_between
+from slass_env.argtypes import MAX_TRIALS, csv_list, finite_float, int_at_least, int_between
 from slass_env.model.config import MAX_ROBOTS
 
 from .summary import bootstrap_ci
-from .sweep_log import in_trial_order, load_rows, output_dir, run_logged
+from .sweep_log import in_trial_order, load_rows, output_dir, run_logged, sweep_key
 from .trials import trial_seed
 
 
@@ -73,7 +73,7 @@ def table(rows: list[dict], probabilities: list[float], likelihoods: list[str]) 
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--trials", type=int_at_least(1), default=50)
+    ap.add_argument("--trials", type=int_between(1, MAX_TRIALS), default=50)
     ap.add_argument("--out", default="results/nlos")
     ap.add_argument(
         "--workers", type=int_at_least(1), default=1, help="worker processes (the sweep's brief: 2 at most)"
@@ -92,7 +92,8 @@ def main(argv: list[str] | None = None) -> None:
         ap.error(f"--robots / --probabilities / --likelihoods: {e}")
     out = output_dir(ap, args.out)
     log = out / "trials.jsonl"
-    rows = load_rows(log)
+    key = sweep_key(base_seed=args.base_seed)
+    rows = load_rows(log, key)
     done = {(r["robots"], r["p"], r["likelihood"], r["trial"]) for r in rows}
     jobs = [
         (args.robots, p, lik, i, args.base_seed)
@@ -101,7 +102,7 @@ def main(argv: list[str] | None = None) -> None:
         for lik in likelihoods
         if (args.robots, p, lik, i) not in done
     ]
-    rows = in_trial_order(rows + run_logged(run_one, jobs, log, args.workers))
+    rows = in_trial_order(rows + run_logged(run_one, jobs, log, args.workers, key))
     rows = [r for r in rows if r["robots"] == args.robots and r["trial"] < args.trials]
     md = table(rows, probabilities, likelihoods)
     (out / "table.md").write_text(f"MI, K = {args.robots}, paper preset, trials 0..{args.trials - 1}\n\n" + md)

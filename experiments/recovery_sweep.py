@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from slass_env.argtypes import csv_list, int_at_least, int_between, source_arg
+from slass_env.argtypes import MAX_TRIALS, csv_list, int_at_least, int_between, source_arg
 from slass_env.model.config import MAX_ROBOTS
 
 from .grid import describe_source, trial_sources
@@ -32,7 +32,7 @@ from .identity import model_fingerprint
 from .learned_report import RUN_NAME, agent_of
 from .rl_stats import mean, seed_trial_bootstrap
 from .summary import bootstrap_ci
-from .sweep_log import in_trial_order, load_rows, output_dir, run_logged
+from .sweep_log import in_trial_order, load_rows, output_dir, run_logged, sweep_key
 from .trials import make_policy, model_of, split_sb3_option, trial_config, trial_seed
 
 #: Control cycles of a trial (the paper's 500, as ``slass compare``'s default).
@@ -161,7 +161,7 @@ def table(rows: list[dict], policies: list[str]) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--trials", type=int_at_least(1), default=100)
+    ap.add_argument("--trials", type=int_between(1, MAX_TRIALS), default=100)
     ap.add_argument("--out", default="results/recovery")
     ap.add_argument(
         "--workers", type=int_at_least(1), default=1, help="worker processes (2 at most on a shared machine)"
@@ -188,7 +188,8 @@ def main(argv: list[str] | None = None) -> None:
         ap.error(f"--source: {e}")
     out = output_dir(ap, args.out)
     log = out / "trials.jsonl"
-    rows = load_rows(log)
+    key = sweep_key(base_seed=args.base_seed)
+    rows = load_rows(log, key)
     hashes = {policy: _model_hash(policy, args.robots) for policy in policies}
     done = {_cell(r) for r in rows}
     jobs = [
@@ -198,7 +199,7 @@ def main(argv: list[str] | None = None) -> None:
         for recovery in (False, True)
         if (args.robots, policy, hashes[policy], recovery, i, trial_seed(args.base_seed, i), sources[i]) not in done
     ]
-    rows = in_trial_order(rows + run_logged(run_one, jobs, log, args.workers))
+    rows = in_trial_order(rows + run_logged(run_one, jobs, log, args.workers, key))
     # a log may hold other K, seeds, sources or model files: the table is this sweep's
     wanted = {
         (args.robots, policy, hashes[policy], recovery, i, trial_seed(args.base_seed, i), sources[i])

@@ -3,21 +3,37 @@
 JSONL file as they finish, so that a rerun skips the trials already done.
 
 A line cut by a kill mid-write (the last one, unparsable) is dropped and its trial rerun.
+Each row carries its sweep's key (:func:`sweep_key` of what decides the trials beyond the
+cell and the index: the base seed, the cycle count): a rerun with another base seed or cycle
+count runs its own trials instead of reusing the others'. One sweep at a time per ``--out``:
+:func:`output_dir` holds the folder's lock until the process exits (a second sweep there
+would log every trial twice).
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
+import sys
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
+#: The locks of the ``--out`` folders this process holds (released when it exits).
+_HELD: dict = {}
+
+
+def sweep_key(**identity: object) -> str:
+    """A short digest of what decides a sweep's trials beyond (cell, index)."""
+    return hashlib.sha256(json.dumps(identity, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
 
 def output_dir(parser: argparse.ArgumentParser, path: str | Path) -> Path:
-    """``--out`` made (with its parents) and writable, or the parser's usage error (exit 2)
-    naming it: a file in the way, a read-only or unwritable place."""
+    """``--out`` made (with its parents), writable and locked for this process, or the parser's
+    usage error (exit 2) naming it: a file in the way, a read-only or unwritable place, or
+    another sweep running there."""
     out = Path(path)
     if out.exists() and not out.is_dir():
         parser.error(f"--out {out}: is a file, not a folder")
@@ -27,6 +43,14 @@ def output_dir(parser: argparse.ArgumentParser, path: str | Path) -> Path:
         parser.error(f"--out {out}: {e.strerror or e}")
     if not os.access(out, os.W_OK):
         parser.error(f"--out {out}: the folder is not writable")
+    from .lock import SweepLock, SweepLocked
+
+    key = out.resolve()
+    if key not in _HELD:  # this process holds it already: a second sweep of its own, one after the other
+        try:
+            _HELD[key] = SweepLock(out, " ".join(sys.argv)).__enter__()
+        except SweepLocked as e:
+            parser.error(str(e))
     return out
 
 
@@ -35,14 +59,17 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
-def load_rows(log: Path) -> list[dict]:
-    """The finished trials of ``log`` (none if it does not exist)."""
+def load_rows(log: Path, key: str | None = None) -> list[dict]:
+    """The finished trials of ``log`` (none if it does not exist); with ``key``, only those of
+    that sweep (:func:`sweep_key`)."""
     rows = []
     for line in log.read_text().splitlines() if log.exists() else []:
         try:
-            rows.append(json.loads(line))
+            row = json.loads(line)
         except json.JSONDecodeError:  # a torn last line: that trial runs again
             continue
+        if key is None or (isinstance(row, dict) and row.get("sweep") == key):
+            rows.append(row)
     return rows
 
 
@@ -53,9 +80,11 @@ def in_trial_order(rows: list[dict]) -> list[dict]:
     return sorted(rows, key=lambda r: r["trial"])
 
 
-def run_logged(run_one: Callable[..., dict], jobs: Sequence[tuple], log: Path, workers: int) -> list[dict]:
+def run_logged(
+    run_one: Callable[..., dict], jobs: Sequence[tuple], log: Path, workers: int, key: str | None = None
+) -> list[dict]:
     """``run_one(*job)`` for every job in ``workers`` processes, each result appended to ``log``
-    as it finishes; returns the new results."""
+    as it finishes (stamped ``"sweep": key``); returns the new results."""
     print(f"{len(jobs)} trials to run, {workers} worker(s)", flush=True)
     new = []
     torn = log.exists() and log.stat().st_size > 0 and not log.read_bytes().endswith(b"\n")
@@ -65,6 +94,8 @@ def run_logged(run_one: Callable[..., dict], jobs: Sequence[tuple], log: Path, w
         futures = [pool.submit(run_one, *job) for job in jobs]
         for n, fut in enumerate(as_completed(futures), 1):
             row = fut.result()
+            if key is not None:
+                row = {**row, "sweep": key}
             new.append(row)
             f.write(json.dumps(row) + "\n")
             f.flush()

@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from slass_env.argtypes import csv_list, int_at_least, int_between
+from slass_env.argtypes import MAX_TRIALS, csv_list, int_at_least, int_between
 from slass_env.model.config import MAX_ROBOTS
 
-from .sweep_log import in_trial_order, load_rows, output_dir, run_logged
+from .sweep_log import in_trial_order, load_rows, output_dir, run_logged, sweep_key
 from .sweep_report import success_and_time_figure, success_text
 from .trials import trial_seed
 
@@ -103,7 +103,10 @@ def main(argv: list[str] | None = None) -> None:
         help="comma-separated team sizes",
     )
     ap.add_argument(
-        "--trials", type=int_at_least(1), default=None, help="trials per K (default: 20 up to K = 5, 10 above)"
+        "--trials",
+        type=int_between(1, MAX_TRIALS),
+        default=None,
+        help="trials per K (default: 20 up to K = 5, 10 above)",
     )
     ap.add_argument("--out", default="results/team_size")
     ap.add_argument(
@@ -118,7 +121,8 @@ def main(argv: list[str] | None = None) -> None:
     sources = trial_sources("random", args.base_seed, max(trials.values()), [max(robots)], 500)
     out = output_dir(ap, args.out)
     log = out / "trials.jsonl"
-    rows = load_rows(log)
+    key = sweep_key(base_seed=args.base_seed)
+    rows = load_rows(log, key)
     done = {(r["robots"], r["source"], r["trial"]) for r in rows}
     jobs = [
         (k, source, None if source == "paper" else sources[i], i, args.base_seed)
@@ -127,7 +131,7 @@ def main(argv: list[str] | None = None) -> None:
         for source in ("paper", "random")
         if i < trials[k] and (k, source, i) not in done
     ]
-    rows = in_trial_order(rows + run_logged(run_one, jobs, log, args.workers))
+    rows = in_trial_order(rows + run_logged(run_one, jobs, log, args.workers, key))
     rows = [r for r in rows if r["robots"] in trials and r["trial"] < trials[r["robots"]]]
     md = table(rows)
     head = f"MI, default config per K, trials per K {trials} (base seed {args.base_seed})"

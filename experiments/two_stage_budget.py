@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from slass_env.argtypes import int_at_least
+from slass_env.argtypes import MAX_TRIALS, int_at_least, int_between
 
-from .sweep_log import in_trial_order, load_rows, output_dir, run_logged
+from .sweep_log import in_trial_order, load_rows, output_dir, run_logged, sweep_key
 from .sweep_report import success_rate
 from .trials import trial_seed
 
@@ -105,7 +105,7 @@ def figure(rows: list[dict], max_cycles: int, path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--trials", type=int_at_least(1), default=100)
+    ap.add_argument("--trials", type=int_between(1, MAX_TRIALS), default=100)
     ap.add_argument("--cycles", type=int_at_least(1), default=500)
     ap.add_argument("--out", default="results/two_stage_budget")
     ap.add_argument(
@@ -117,12 +117,13 @@ def main(argv: list[str] | None = None) -> None:
         ap.error("--trials and --cycles must be positive")
     out = output_dir(ap, args.out)
     log = out / "trials.jsonl"
-    rows = load_rows(log)
+    key = sweep_key(base_seed=args.base_seed, cycles=args.cycles)
+    rows = load_rows(log, key)
     done = {(r["cell"], r["trial"]) for r in rows}
     jobs = [
         (cell, i, args.base_seed, args.cycles) for i in range(args.trials) for cell in CELLS if (cell, i) not in done
     ]
-    rows = in_trial_order(rows + run_logged(run_one, jobs, log, args.workers))
+    rows = in_trial_order(rows + run_logged(run_one, jobs, log, args.workers, key))
     rows = [r for r in rows if r["trial"] < args.trials]
     md = table(rows, args.cycles)
     (out / "table.md").write_text(f"K = 2, paper's preset and source, trials 0..{args.trials - 1}\n\n" + md)

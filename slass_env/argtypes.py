@@ -93,5 +93,8 @@ def source_arg(text: str) -> str | tuple[float, float]:
     return (x, y)
 
 
+#: The most trials per cell a sweep takes (its plan is built in memory before anything runs).
+MAX_TRIALS = 100_000
+
 positive_int = int_at_least(1)
 nonneg_int = int_at_least(0)

@@ -54,6 +54,10 @@ def test_a_cells_statistics_do_not_depend_on_the_order_the_trials_finished_in():
         ("experiments.nlos_sweep", ["--robots", "1000000"]),
         ("experiments.recovery_sweep", ["--robots", "1000000"]),
         ("experiments.nlos_sweep", ["--probabilities", "nan"]),
+        *[
+            (f"experiments.{m}", ["--trials", "1000000000"])
+            for m in ("team_size", "nlos_sweep", "decentralised", "recovery_sweep", "two_stage_budget")
+        ],
         ("benchmarks.bench_learned", ["--cycles", "0"]),
         ("benchmarks.bench_learned", ["--repeats", "0"]),
         ("benchmarks.bench_vector", ["--steps", "-1"]),
@@ -77,3 +81,27 @@ def test_an_out_that_is_a_file_is_a_usage_error(module, tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         importlib.import_module(f"experiments.{module}").main(["--out", str(afile)])
     assert e.value.code == 2 and "--out" in capsys.readouterr().err and afile.read_text() == "keep\n"
+
+
+def test_another_base_seed_or_cycle_count_runs_its_own_trials(tmp_path):
+    """A rerun on the same --out with another --base-seed (or --cycles) must not reuse the trials
+    of the first: its table is built from trials of its own seeds."""
+    from experiments import two_stage_budget
+    from experiments.sweep_log import load_rows
+
+    common = ["--out", str(tmp_path), "--trials", "1", "--cycles", "3"]
+    two_stage_budget.main(common)
+    first = load_rows(tmp_path / "trials.jsonl")
+    two_stage_budget.main([*common[:-1], "4", "--base-seed", "9"])
+    rows = load_rows(tmp_path / "trials.jsonl")
+    assert len(rows) == 2 * len(first)  # the second sweep ran its own trials
+    assert {r["sweep"] for r in rows} == {first[0]["sweep"], rows[-1]["sweep"]} and len({r["sweep"] for r in rows}) == 2
+
+
+def test_a_second_sweep_on_the_same_out_is_refused(tmp_path, capsys):
+    from experiments.lock import SweepLock
+
+    with SweepLock(tmp_path, "the first sweep"):
+        with pytest.raises(SystemExit) as e:
+            nlos_sweep.main(["--out", str(tmp_path), "--trials", "1"])
+    assert e.value.code == 2 and "another sweep is running" in capsys.readouterr().err
