@@ -51,6 +51,9 @@ POLICY_KWARGS = {
 MAX_LAYER_WIDTH = 4096
 MAX_LAYERS = 16
 MAX_CRITICS = 10
+#: The most parameters a safe agent's network may have (about 80 MB of float32), counted from
+#: its JSON before the network is built (layers, critics and target critics included).
+MAX_PARAMETERS = 20_000_000
 
 UNTRUSTED_ZIP = (
     "SB3 model {path} is a Stable-Baselines3 .zip: loading it unpickles Python objects, so a crafted "
@@ -143,7 +146,10 @@ def _box_to_json(space: Any) -> dict:
 def _box_from_json(spec: Any) -> Any:
     from gymnasium import spaces
 
-    shape = tuple(int(n) for n in spec["shape"])
+    shape = spec["shape"]
+    if not isinstance(shape, list) or not all(isinstance(n, int) and not isinstance(n, bool) and n > 0 for n in shape):
+        raise ValueError(f"space shape must be a list of positive integers, got {shape!r}")
+    shape = tuple(shape)
     if spec["dtype"] not in ("float32", "float64"):
         raise ValueError(f"space dtype must be float32 or float64, got {spec['dtype']!r}")
     low, high = (np.array([float(v) for v in spec[k]], dtype=spec["dtype"]).reshape(shape) for k in ("low", "high"))
@@ -242,6 +248,12 @@ def load_agent(path: str | Path) -> tuple[Any, dict]:
             raise ValueError(f"policy_kwargs 'n_critics' must be 1 to {MAX_CRITICS}, got {critics!r}")
         if kwargs.get("squash_output") and not kwargs.get("use_sde"):
             raise ValueError("policy_kwargs 'squash_output' needs 'use_sde' (SB3 squashes only gSDE actions)")
+        action_space = _box_from_json(spec["action_space"])
+        if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
+            raise ValueError("action_space bounds must be finite")
+        count = _parameter_count(spec["algorithm"], spec["observation_space"], action_space, spec["net_arch"], critics)
+        if count > MAX_PARAMETERS:
+            raise ValueError(f"net_arch: the network would have {count:,} parameters, at most {MAX_PARAMETERS:,}")
         policy = classes[spec["algorithm"]](
             _box_from_json(spec["observation_space"]),
             _box_from_json(spec["action_space"]),
@@ -267,6 +279,26 @@ def load_agent(path: str | Path) -> tuple[Any, dict]:
         ) from None
     policy.set_training_mode(False)
     return policy, meta
+
+
+def _parameter_count(algorithm: str, obs_spec: Any, action_space: Any, arch: Any, critics: int) -> int:
+    """The parameters of the network a JSON describes (an upper estimate: flattened features)."""
+    arch = _net_arch(arch)
+    obs = int(np.prod(obs_spec["shape"])) if isinstance(obs_spec, dict) else 0
+    act = int(np.prod(action_space.shape))
+    pi = arch.get("pi", []) if isinstance(arch, dict) else arch
+    vf = arch.get("vf", arch.get("qf", [])) if isinstance(arch, dict) else arch
+
+    def mlp(n_in: int, sizes: list, n_out: int) -> int:
+        total, prev = 0, n_in
+        for n in [*sizes, n_out]:
+            total += prev * n + n
+            prev = n
+        return total
+
+    if algorithm == "SAC":
+        return mlp(obs, pi, 2 * act) + 2 * critics * mlp(obs + act, vf, 1)
+    return mlp(obs, pi, act) + mlp(obs, vf, 1) + act
 
 
 def _net_arch(arch: Any) -> list | dict:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 from pathlib import Path
 
 
@@ -20,7 +21,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 #: The largest CSV ``slass calibrate`` reads (a labelled range is a few dozen bytes).
-MAX_BYTES = 64 * 2**20
+MAX_BYTES = 16 * 2**20
 
 
 def read_labelled_ranges(path: Path) -> tuple[list[float], list[float]]:
@@ -39,23 +40,28 @@ def read_labelled_ranges(path: Path) -> tuple[list[float], list[float]]:
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError as e:
         raise ValueError(f"cannot read {path}: not UTF-8 text ({e})") from None
+    reader = csv.reader(io.StringIO(text))  # row by row: a large file's rows are never all held as dicts
+    r: list[float] = []
+    z: list[float] = []
     try:
-        rows = list(csv.DictReader(text.splitlines()))
+        header = next(reader, None)
+        columns = {c.strip().lower(): i for i, c in enumerate(header or [])}
+        missing = [c for c in ("distance", "range") if c not in columns]
+        if header is not None and missing:
+            raise ValueError(f"{path} lacks the column(s) {missing}; it has {sorted(columns)}")
+        for row in reader:
+            if not row:
+                continue
+            try:
+                r.append(float(row[columns["distance"]]))
+                z.append(float(row[columns["range"]]))
+            except (IndexError, ValueError):
+                line = reader.line_num
+                raise ValueError(f"{path}, line {line}: distance and range must be numbers, got {row}") from None
     except csv.Error as e:  # a field beyond csv's limit, a NUL byte, ...
         raise ValueError(f"{path} is not a CSV of labelled ranges: {e}") from None
-    if not rows:
+    if not r:
         raise ValueError(f"{path} has no data rows (a header naming 'distance' and 'range', then one row per range)")
-    columns = {c.strip().lower(): c for c in rows[0] if c is not None}
-    missing = [c for c in ("distance", "range") if c not in columns]
-    if missing:
-        raise ValueError(f"{path} lacks the column(s) {missing}; it has {sorted(columns)}")
-    r, z = [], []
-    for n, row in enumerate(rows, start=2):
-        try:
-            r.append(float(row[columns["distance"]]))
-            z.append(float(row[columns["range"]]))
-        except (TypeError, ValueError):
-            raise ValueError(f"{path}, line {n}: distance and range must be numbers, got {row}") from None
     return r, z
 
 

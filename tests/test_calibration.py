@@ -172,3 +172,14 @@ def test_slass_calibrate_reads_excels_utf8_csv_with_a_byte_order_mark(tmp_path, 
     path = tmp_path / "excel.csv"
     path.write_bytes(("\ufeffdistance,range\r\n" + "\r\n".join(f"{a},{b}" for a, b in zip(r, z))).encode())
     assert main(["calibrate", str(path)]) == 0 and "alpha0" in capsys.readouterr().out
+
+
+def test_tiny_floors_and_distances_say_what_is_wrong_or_fit():
+    rng = np.random.default_rng(3)
+    r = rng.uniform(1, 150, 100)
+    z = TRUE[0].sample(r, rng)
+    for floor in (1e-300, 5e-324):
+        with pytest.raises(ValueError, match="variance_floor must be at least"):
+            calibrate_range_model(r, z, variance_floor=floor)
+    fit = calibrate_range_model(np.append(r, 1e-320), np.append(z, 0.0))  # a row at (practically) 0 m
+    assert fit.model.sigma_z2 == pytest.approx(calibrate_range_model(r, z).model.sigma_z2, rel=0.1)

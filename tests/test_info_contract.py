@@ -146,6 +146,15 @@ def test_an_unknown_keyword_is_a_type_error_in_pythons_words(make):
         make()
 
 
+def test_one_dict_of_fields_as_the_positional_argument_is_the_config():
+    """RLlib builds an env class as cls(env_config): a dict of fields in place of render_mode."""
+    env = slass_env.SLASSEnv({"num_robots": 3, "max_cycles": 7})
+    assert env.config.num_robots == 3 and env.config.max_cycles == 7 and env.render_mode is None
+    assert slass_env.SLASSEnv({"num_robots": 1, "render_mode": "rgb_array"}).render_mode == "rgb_array"
+    with pytest.raises(TypeError, match="unexpected keyword argument 'robots'"):
+        slass_env.SLASSEnv({"robots": 3})
+
+
 def test_a_bad_value_stays_a_value_error():
     with pytest.raises(ValueError, match="num_robots") as e:
         gym.make("SLASS-v0", num_robots=0)

@@ -393,6 +393,13 @@ def test_crafted_weights_run_no_code_even_with_a_matching_hash(tmp_path):
         ("PPO", lambda a: a.update(net_arch=[2**40]), "net_arch"),
         ("PPO", lambda a: a.update(net_arch=[64] * 100), "net_arch"),
         ("PPO", lambda a: a["policy_kwargs"].update(squash_output=True), "squash_output"),
+        ("SAC", lambda a: a.update(net_arch=[4096] * 16), "parameters"),  # within each bound, 20 GB in all
+        ("SAC", lambda a: a["action_space"].update(high=[float("inf")] * len(a["action_space"]["high"])), "finite"),
+        (
+            "PPO",
+            lambda a: a["observation_space"].update(shape=[float(a["observation_space"]["shape"][0]) + 0.7]),
+            "shape",
+        ),
     ],
 )
 def test_a_json_with_a_valid_hash_but_absurd_sizes_is_refused_before_allocating(tmp_path, algo, edit, field):

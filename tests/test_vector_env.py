@@ -403,6 +403,9 @@ def test_a_belief_view_of_the_vector_env_changes_nothing_in_it(belief):
     with pytest.raises(RuntimeError, match="read-only"):
         view.predict(np.zeros((2, 2)))
     view.rng.normal(size=1000)  # a copy: env 1's stream does not move
+    for arr in (view.log_robot_weights, view.robot_particles, view.source_particles, view.source_hypotheses()[2]):
+        arr.flags.writeable = True  # a copy's flag: turning it back on changes only the copy
+        arr[...] = 0.0
     view.health.gated_ranges = 99
     rng = np.random.default_rng(0)
     for _ in range(5):

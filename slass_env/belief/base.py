@@ -151,6 +151,15 @@ class ParticleBelief:
         return self._batch
 
     # ----------------------------------------------------------------- state views
+    def _shown(self, a: np.ndarray) -> np.ndarray:
+        """``a`` as this view hands it out: a read-only view, or in a read-only view a read-only
+        copy (a view's flag can be turned back on; a copy's only changes the copy)."""
+        if self._readonly:
+            a = np.array(a)
+            a.flags.writeable = False
+            return a
+        return readonly(a)
+
     @property
     def rng(self) -> np.random.Generator:
         """The filter's generator (a copy in a read-only view: drawing from it changes nothing)."""
@@ -169,18 +178,18 @@ class ParticleBelief:
     @property
     def robot_particles(self) -> np.ndarray:
         """(M_r, K, 2) joint hypotheses of the robot positions, read-only."""
-        return readonly(self._batch._robot_particles[self._i])
+        return self._shown(self._batch._robot_particles[self._i])
 
     @property
     def source_particles(self) -> np.ndarray:
         """(R, S, 2) source hypotheses, read-only."""
-        return readonly(self._batch.source_view(self._i))
+        return self._shown(self._batch.source_view(self._i))
 
     @property
     def log_robot_weights(self) -> np.ndarray:
         """log w^(i), (M_r,), normalised (a view of the batch's row; read-only in a read-only view)."""
         row = self._batch.log_robot_weights[self._i]
-        return readonly(row) if self._readonly else row
+        return self._shown(row) if self._readonly else row
 
     @log_robot_weights.setter
     def log_robot_weights(self, value: ArrayLike) -> None:
@@ -195,7 +204,7 @@ class ParticleBelief:
         """log source weights (R, S), each row normalised (a view of the batch's rows; read-only in a
         read-only view)."""
         rows = self._batch.log_source_weights[self._i]
-        return readonly(rows) if self._readonly else rows
+        return self._shown(rows) if self._readonly else rows
 
     @log_source_weights.setter
     def log_source_weights(self, value: ArrayLike) -> None:

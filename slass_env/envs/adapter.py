@@ -3,6 +3,8 @@ the read-only ground-truth views for evaluation, and pickling."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 
 from ..belief.base import Belief
@@ -15,7 +17,10 @@ from .truth import truth_view
 class CoreAdapter:
     """Mixin for an env class with ``metadata["render_modes"]`` and ``["render_fps"]``."""
 
-    def _setup(self, render_mode: str | None, config: SLASSConfig | None, config_fields: dict) -> None:
+    def _setup(self, render_mode: str | Mapping | None, config: SLASSConfig | None, config_fields: dict) -> None:
+        if isinstance(render_mode, Mapping):  # one dict of fields, as RLlib's env_config: cls(env_config)
+            config_fields = {**render_mode, **config_fields}
+            render_mode = config_fields.pop("render_mode", None)
         if config is not None and config_fields:
             raise ValueError(f"pass either config or SLASSConfig fields, not both (got {sorted(config_fields)})")
         modes = self.metadata["render_modes"]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -146,7 +147,8 @@ class SLASSEnv(CoreAdapter, gym.Env):
     ``TypeError``: "got an unexpected keyword argument ..."; a bad value ``ValueError``) (``num_robots``,
     ``d_min``, ``num_robot_particles``, ``num_source_particles``, ``belief``,
     ``source_position``, the reward weights, ...), or pass ``config=SLASSConfig(...)``;
-    plus ``render_mode`` in ``{None, "rgb_array", "human"}``::
+    plus ``render_mode`` in ``{None, "rgb_array", "human"}``. A dict as the one positional
+    argument is taken as the fields (RLlib builds an env class as ``cls(env_config)``)::
 
         env = gym.make("SLASS-v0", num_robots=3, belief="two_stage", source_position="random")
 
@@ -169,7 +171,9 @@ class SLASSEnv(CoreAdapter, gym.Env):
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
 
-    def __init__(self, render_mode: str | None = None, config: SLASSConfig | None = None, **config_fields: Any) -> None:
+    def __init__(
+        self, render_mode: str | Mapping | None = None, config: SLASSConfig | None = None, **config_fields: Any
+    ) -> None:
         self._setup(render_mode, config, config_fields)
         k = self.config.num_robots
         low, high = self.core.obs_builder.global_bounds

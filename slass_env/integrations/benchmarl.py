@@ -174,8 +174,12 @@ class SLASSTask(Task):
         }
 
     def get_task(self, config: dict[str, Any] | None = None) -> TaskClass:
-        """The task with ``config`` (SLASSConfig fields), or :meth:`default_config`."""
-        return self.associated_class()(name=self.name, config=self.default_config() if config is None else config)
+        """The task with :meth:`default_config` updated by ``config`` (SLASSConfig fields: a
+        partial dict keeps the task's team size and random sources); ``num_robots`` must be K."""
+        merged = {**self.default_config(), **(config or {})}
+        if merged["num_robots"] != self.num_robots:
+            raise ValueError(f"num_robots: task {self.name} has {self.num_robots} robots, got {merged['num_robots']!r}")
+        return self.associated_class()(name=self.name, config=merged)
 
     def get_from_yaml(self, path: str | None = None) -> TaskClass:
         """As BenchMARL's: ``path`` a YAML of the config; without one, :meth:`default_config`."""

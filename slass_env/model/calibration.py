@@ -31,6 +31,10 @@ from .scenario import MAX_LENGTH
 
 #: Fewest labelled ranges a fit of three parameters accepts.
 MIN_POINTS = 3
+#: The smallest variance floor (m^2) a fit accepts: below it the weights 1 / v overflow.
+MIN_FLOOR = 1e-12
+#: Distances below this (m) are as good as 0 for the search's bounds (the floor's variance there).
+MIN_DISTANCE = 1e-6
 
 
 @dataclass(frozen=True)
@@ -83,6 +87,10 @@ def _check(distances: ArrayLike, ranges: ArrayLike, variance_floor: float) -> tu
     )
     if not (floor_ok and math.isfinite(variance_floor) and variance_floor > 0):
         raise ValueError(f"variance_floor must be a finite number > 0, got {variance_floor!r}")
+    if variance_floor < MIN_FLOOR:
+        raise ValueError(
+            f"variance_floor must be at least {MIN_FLOOR:g} m^2 (a variance of a range), got {variance_floor!r}"
+        )
     if variance_floor > MAX_LENGTH**2:
         raise ValueError(f"variance_floor must be at most {MAX_LENGTH**2:g} m^2 (ranges up to {MAX_LENGTH:g} m), "
                          f"got {variance_floor!r}")  # fmt: skip
@@ -124,6 +132,9 @@ def calibrate_range_model(distances: ArrayLike, ranges: ArrayLike, variance_floo
 
     grid = _log_s2_grid(r, z, floor)
     values = np.array([profile(x) for x in grid])
+    values[~np.isfinite(values)] = np.inf  # an overflowing scale is no candidate
+    if not np.isfinite(values).any():
+        raise ValueError("ranges: the likelihood is not finite at any sigma_z2; check the ranges and distances")
     best = int(np.argmin(values))
     lo, hi = grid[max(best - 1, 0)], grid[min(best + 1, grid.size - 1)]
     res = minimize_scalar(profile, bounds=(lo, hi), method="bounded", options={"xatol": 1e-10})
@@ -148,7 +159,9 @@ def _log_s2_grid(r: np.ndarray, z: np.ndarray, floor: float, points: int = 400) 
     """log sigma_z2 from where every variance r_i sigma_z2 is below the floor (the profile is
     flat below) to well above the largest squared residual per metre of the shortest positive
     distance (the profile only falls beyond)."""
-    r_pos = r[r > 0]
+    r_pos = r[r > MIN_DISTANCE]
+    if r_pos.size == 0:
+        r_pos = np.array([MIN_DISTANCE])
     a0, a = _wls(r, z, np.ones_like(r))
     worst = float(np.max((z - a0 - a * r) ** 2)) + float(np.var(z)) + floor
     lo = math.log(floor / float(r.max())) - 2.0

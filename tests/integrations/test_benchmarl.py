@@ -29,6 +29,14 @@ def test_the_task_builds_the_pettingzoo_env_with_its_specs():
     assert logged["collection/slass/success"] == 0.0 and logged["collection/slass/source_error"] > 0
 
 
+def test_a_partial_config_keeps_the_tasks_team_and_sources():
+    task = SLASSTask.K3.get_task(config={"max_cycles": 50})
+    env = task.get_env_fun(num_envs=2, continuous_actions=True, seed=0, device="cpu")()
+    assert env.config.num_robots == 3 and env.config.source_position == "random" and env.config.max_cycles == 50
+    with pytest.raises(ValueError, match="num_robots: task K1 has 1 robots"):
+        SLASSTask.K1.get_task(config={"num_robots": 4})
+
+
 def test_bad_task_configs_are_refused_naming_the_field():
     with pytest.raises(TypeError, match="unexpected keyword argument 'robots'"):
         SLASSTask.K2.get_task(config={"robots": 2})
