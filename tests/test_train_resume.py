@@ -189,6 +189,8 @@ def test_a_kill_after_the_buffer_but_before_the_state_keeps_model_and_buffer_tog
     "content, message",
     [
         ("[1, 2]", "must hold a JSON object"),
+        ('{"timesteps": 10, "model": "a.zip", "train_seconds": "abc"}', "'train_seconds'"),
+        ('{"timesteps": 10, "model": "a.zip", "train_seconds": 1, "eval": {"history": 5}}', "'eval'"),
         ('{"timesteps": 1024}', "'model'"),
         ('{"timesteps": -1, "model": "a.zip"}', "'timesteps'"),
         ('{"timesteps": 10, "model": "a.zip", "replay_buffer": 3}', "'replay_buffer'"),
@@ -211,3 +213,28 @@ def test_a_malformed_dagger_rounds_file_is_refused_naming_it(tmp_path, content):
     (tmp_path / "config.json").write_text(content, encoding="latin-1")
     with pytest.raises(ValueError, match=r"rounds' settings .*config\.json"):
         dagger_central._check_round_settings(tmp_path, None)
+
+
+def test_a_checkpoint_holds_the_best_weights_of_its_best_score(tmp_path):
+    """The best weights go into the checkpoint beside the best score they earned (a resume no
+    longer reads best_model.zip, which a later evaluation may have replaced, or a kill cut)."""
+    from train.evaluation import SeededEvalCallback
+    from train.resume import ResumableCheckpoint, read_state
+
+    class _Eval:
+        best_state = {"w": torch.arange(3.0)}
+
+        def state(self):
+            return {"history": [{"score": 0.5}], "best_score": 0.5, "best_timestep": 100}
+
+    cb = ResumableCheckpoint(1, tmp_path / "checkpoints", "sac", eval_cb=_Eval())
+    cb.model = _FakeModel()
+    cb.model.num_timesteps = 100
+    cb.save()
+    state = read_state(tmp_path / "checkpoints" / "state.json")
+    assert state["best_weights"] == "sac_100_steps_best.pt"
+    (tmp_path / "best_model.zip").write_bytes(b"PK\x03\x04 cut")  # a best_model.zip cut by a kill
+    ev = SeededEvalCallback.__new__(SeededEvalCallback)
+    ev.eval_freq, ev.best_path = 50, tmp_path / "best_model.zip"
+    ev.restore(state["eval"], 100, tmp_path / "checkpoints" / state["best_weights"])
+    assert ev.best_score == 0.5 and torch.equal(ev.best_state["w"], torch.arange(3.0))

@@ -24,6 +24,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from slass_env.envs.gym_env import SLASSEnv
 from slass_env.model.config import SLASSConfig
 from train.envs import eval_config
+from train.record import save_atomically
 
 EVAL_SEED_BASE = 1_000_000
 RANDOM_SOURCE_EVAL_SEED_BASE = EVAL_SEED_BASE + 500_000
@@ -178,7 +179,7 @@ class SeededEvalCallback(BaseCallback):
             self.best_timestep = int(self.num_timesteps)
             self.best_state = {k: v.detach().clone() for k, v in self.model.policy.state_dict().items()}
             if self.best_path is not None:
-                self.model.save(str(self.best_path))
+                save_atomically(self.model.save, Path(self.best_path))  # whole or the previous one
         if self.verbose:
             print(f"[eval @ {self.num_timesteps}] " + json.dumps(res), file=sys.stderr)
         return res
@@ -187,15 +188,26 @@ class SeededEvalCallback(BaseCallback):
         """What a resumed run needs (:mod:`train.resume`): history, best score and timestep."""
         return {"history": self.history, "best_score": self.best_score, "best_timestep": self.best_timestep}
 
-    def restore(self, state: dict | None, timesteps: int) -> None:
-        """Continue from a checkpoint's :meth:`state` at ``timesteps``; the best weights are
-        read back from ``best_path``."""
+    def restore(self, state: dict | None, timesteps: int, best_weights: Path | None = None) -> None:
+        """Continue from a checkpoint's :meth:`state` at ``timesteps``; the best weights are the
+        checkpoint's own ``best_weights`` (the ones of its best score), or for a checkpoint
+        written before 0.3, read back from ``best_path``."""
+        import torch
         from stable_baselines3.common.save_util import load_from_zip_file
 
         if state:
             self.history = list(state["history"])
             self.best_score = float(state["best_score"])
             self.best_timestep = state["best_timestep"]
-            if self.best_timestep is not None and self.best_path is not None and Path(self.best_path).exists():
-                self.best_state = load_from_zip_file(str(self.best_path), device="cpu")[1]["policy"]
+            if self.best_timestep is None:
+                return
+            try:
+                if best_weights is not None:
+                    self.best_state = torch.load(best_weights, map_location="cpu", weights_only=True)
+                elif self.best_path is not None and Path(self.best_path).exists():
+                    self.best_state = load_from_zip_file(str(self.best_path), device="cpu")[1]["policy"]
+            except Exception as e:  # noqa: BLE001 - a missing or damaged file: name it
+                raise ValueError(
+                    f"--resume: the best weights {best_weights or self.best_path} are unreadable ({e})"
+                ) from None
         self._next = (int(timesteps) // self.eval_freq + 1) * self.eval_freq if self.eval_freq > 0 else 0

@@ -31,6 +31,15 @@ def write_json(path: Path, data: Any, indent: int = 2) -> None:
     os.replace(tmp, path)
 
 
+def save_atomically(save: Any, path: Path) -> None:
+    """``save(tmp)`` then ``tmp -> path``: ``path`` is whole or absent, whenever a kill comes."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    save(str(tmp))
+    written = tmp if tmp.exists() else Path(str(tmp) + path.suffix)  # SB3 may append the suffix again
+    written.replace(path)
+
+
 def read_json_object(path: Path, what: str) -> dict:
     """A JSON object from ``path``, or a ``ValueError`` naming the file (``what`` says what it is):
     unreadable, truncated, or not an object."""

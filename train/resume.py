@@ -27,7 +27,7 @@ from typing import Any
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.save_util import load_from_zip_file, recursive_setattr
 
-from train.record import read_json_object, write_json
+from train.record import read_json_object, save_atomically, write_json
 
 STATE = "state.json"
 
@@ -59,34 +59,35 @@ class ResumableCheckpoint(BaseCallback):
         self.path.mkdir(parents=True, exist_ok=True)
         steps = int(self.model.num_timesteps)
         model_path = self.path / f"{self.prefix}_{steps}_steps.zip"
-        _save_then_rename(self.model.save, model_path)
+        save_atomically(self.model.save, model_path)
         buffer = None
         if getattr(self.model, "replay_buffer", None) is not None:
             # a new file per checkpoint, never the one state.json names: a kill mid-write leaves
             # the previous checkpoint whole; the older buffers go once state.json names this one
             buffer = self.path / f"{self.prefix}_{steps}_steps_replay_buffer.pkl"
-            _save_then_rename(self.model.save_replay_buffer, buffer)
+            save_atomically(self.model.save_replay_buffer, buffer)
+        best = None
+        if self.eval_cb is not None and self.eval_cb.best_state is not None:
+            # the best weights as of this checkpoint, beside the best score it records
+            import torch
+
+            best = self.path / f"{self.prefix}_{steps}_steps_best.pt"
+            save_atomically(lambda p: torch.save(self.eval_cb.best_state, p), best)
         state = {
             "timesteps": steps,
             "model": model_path.name,
             "replay_buffer": buffer.name if buffer else None,
+            "best_weights": best.name if best else None,
             "train_seconds": self.seconds_before + time.perf_counter() - self._t0,
             "eval": self.eval_cb.state() if self.eval_cb is not None else None,
         }
         write_json(self.path / STATE, state, indent=1)  # atomic: the switch to the new checkpoint
-        if buffer is not None:
-            for old in self.path.glob(f"{self.prefix}_*replay_buffer.pkl"):
-                if old != buffer:
+        keep = {p for p in (model_path, buffer, best) if p is not None}
+        for pattern in (f"{self.prefix}_*replay_buffer.pkl", f"{self.prefix}_*_best.pt", f".{self.prefix}_*.tmp.*"):
+            for old in self.path.glob(pattern):  # older buffers and best weights, and a killed write's leftovers
+                if old not in keep:
                     old.unlink(missing_ok=True)
         return model_path
-
-
-def _save_then_rename(save: Any, path: Path) -> None:
-    """``save(tmp)`` then ``tmp -> path``: ``path`` is whole or absent, whenever a kill comes."""
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    save(str(tmp))
-    written = tmp if tmp.exists() else Path(str(tmp) + path.suffix)  # SB3 may append the suffix again
-    written.replace(path)
 
 
 def read_state(state_path: Path) -> dict:
@@ -98,9 +99,22 @@ def read_state(state_path: Path) -> dict:
     steps = state.get("timesteps")
     if not isinstance(steps, int) or isinstance(steps, bool) or steps < 0:
         problems.append("'timesteps' (an integer >= 0)")
-    buffer = state.get("replay_buffer")
-    if buffer is not None and (not isinstance(buffer, str) or "/" in buffer):
-        problems.append("'replay_buffer' (a file name or null)")
+    for name in ("replay_buffer", "best_weights"):
+        value = state.get(name)
+        if value is not None and (not isinstance(value, str) or not value or "/" in value):
+            problems.append(f"'{name}' (a file name or null)")
+    seconds = state.get("train_seconds")
+    if isinstance(seconds, bool) or not isinstance(seconds, (int, float)) or not seconds >= 0:
+        problems.append("'train_seconds' (a number >= 0)")
+    ev = state.get("eval")
+    if ev is not None and not (
+        isinstance(ev, dict)
+        and isinstance(ev.get("history"), list)
+        and isinstance(ev.get("best_score"), (int, float))
+        and not isinstance(ev.get("best_score"), bool)
+        and (ev.get("best_timestep") is None or isinstance(ev.get("best_timestep"), int))
+    ):
+        problems.append("'eval' (null, or history, best_score and best_timestep)")
     if problems:
         raise ValueError(f"--resume: {state_path} lacks or has a bad {', '.join(problems)}")
     return state

@@ -76,7 +76,8 @@ def run_training(
     if args.eval_freq > 0 and args.n_eval_episodes > 0:
         eval_cb = SeededEvalCallback(route, common_eval_sets(args), args.eval_freq, run_dir / "best_model.zip")
         if resumed:
-            eval_cb.restore(resumed["eval"], done)
+            best = resumed.get("best_weights")
+            eval_cb.restore(resumed["eval"], done, run_dir / "checkpoints" / best if best else None)
     callbacks = [TqdmCallback(disable=not args.progress, desc=run_name)]
     if eval_cb is not None:
         callbacks.append(eval_cb)  # before the checkpoint, so that a checkpoint holds the evaluation of its step
