@@ -85,9 +85,12 @@ import sys
 from pathlib import Path
 from train import campaign
 out = Path(sys.argv[1])
-def trainer(run, out):  # writes its pid, then trains for a long time
-    return [sys.executable, "-c", f"import os, time; open({str(out / 'child.pid')!r}, 'w').write(str(os.getpid())); "
-            "time.sleep(120)"]
+def trainer(run, out):  # as slass train: leads its group, starts a worker, writes both pids, trains long
+    return [sys.executable, "-c",
+            "import os, subprocess, sys, time; from train.cli import _stop_the_group_on_sigterm; "
+            "_stop_the_group_on_sigterm(); "
+            "w = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(120)']); "
+            f"open({str(out / 'child.pid')!r}, 'w').write(f'{{os.getpid()}} {{w.pid}}'); time.sleep(120)"]
 campaign.run_command = trainer
 sys.exit(campaign.main(["--out", str(out), "--only", "ppo_K2_s0"]))
 """
@@ -110,16 +113,16 @@ def test_no_trainer_outlives_its_campaign_and_a_run_is_never_trained_twice(tmp_p
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
     pid_file = tmp_path / "child.pid"
     deadline = time.time() + 60
-    while not (pid_file.exists() and pid_file.read_text()):
+    while not (pid_file.exists() and len(pid_file.read_text().split()) == 2):
         assert first.poll() is None and time.time() < deadline, first.communicate()
         time.sleep(0.1)
-    child = int(pid_file.read_text())
+    child, worker = (int(p) for p in pid_file.read_text().split())
     second = subprocess.run([sys.executable, "-c", CAMPAIGN_WITH_A_SLEEPING_TRAINER, str(tmp_path)],
                             capture_output=True, text=True, timeout=60)  # fmt: skip
     assert "running in another campaign, skipped" in second.stdout  # the same run is not started twice
     os.kill(first.pid, sig)
     first.wait(timeout=60)
     deadline = time.time() + 30
-    while _alive(child):
-        assert time.time() < deadline, f"the trainer {child} outlived its campaign"
+    while _alive(child) or _alive(worker):
+        assert time.time() < deadline, f"the trainer {child} or its worker {worker} outlived its campaign"
         time.sleep(0.1)

@@ -238,3 +238,20 @@ def test_a_checkpoint_holds_the_best_weights_of_its_best_score(tmp_path):
     ev.eval_freq, ev.best_path = 50, tmp_path / "best_model.zip"
     ev.restore(state["eval"], 100, tmp_path / "checkpoints" / state["best_weights"])
     assert ev.best_score == 0.5 and torch.equal(ev.best_state["w"], torch.arange(3.0))
+
+
+def test_a_run_is_never_trained_twice_at_once(tmp_path):
+    """A second trainer on a run that one is training (a campaign's, or a resume by hand) is
+    refused before it changes anything (slass train exits 2)."""
+    from train.record import RUN_LOCK, lock_run
+
+    held = lock_run(tmp_path / "run")
+    try:
+        with pytest.raises(ValueError, match="another slass train is training this run"):
+            sac_central.train(tiny_args(sac_central, tmp_path, run_name="run", num_envs=4))
+        with pytest.raises(ValueError, match="another slass train is training this run"):
+            lock_run(tmp_path / "run")
+    finally:
+        held.close()
+    sac_central.train(tiny_args(sac_central, tmp_path, run_name="run", num_envs=4))  # free again: it trains
+    assert (tmp_path / "run" / RUN_LOCK).exists() and (tmp_path / "run" / "metadata.json").exists()

@@ -177,18 +177,27 @@ def _die_with_parent(parent: int) -> None:
         os._exit(143)
 
 
+def _signal_group(pgid: int, sig: int) -> None:
+    try:
+        os.killpg(pgid, sig)
+    except ProcessLookupError:  # already gone
+        pass
+
+
 def _train(cmd: list[str], lock_fd: int) -> int:
     """Run the trainer, holding ``lock_fd``; a SIGTERM / SIGINT of the campaign stops it first."""
     parent = os.getpid()
-    child = subprocess.Popen(cmd, pass_fds=(lock_fd,), preexec_fn=lambda: _die_with_parent(parent))
+    child = subprocess.Popen(
+        cmd, pass_fds=(lock_fd,), start_new_session=True, preexec_fn=lambda: _die_with_parent(parent)
+    )  # its own process group: the trainer passes a SIGTERM on to its workers
 
     stopped: list[int] = []
-    killer = threading.Timer(60, child.kill)  # a trainer that ignores SIGTERM is killed
+    killer = threading.Timer(60, lambda: _signal_group(child.pid, signal.SIGKILL))  # one that ignores SIGTERM
     killer.daemon = True
 
     def stop(signum, frame):  # no wait() here: the main thread is inside child.wait(), holding its lock
         stopped.append(signum)
-        child.terminate()
+        _signal_group(child.pid, signal.SIGTERM)  # the trainer and its workers
         if not killer.is_alive():
             killer.start()
 

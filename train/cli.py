@@ -10,6 +10,8 @@ the script's config dataclass. Returns an exit code (2 for bad arguments).
 
 from __future__ import annotations
 
+import os
+import signal
 import sys
 
 ALGORITHMS = {
@@ -41,6 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     import importlib
 
     module = importlib.import_module(ALGORITHMS[algo][0])
+    previous = _stop_the_group_on_sigterm()
     try:
         return int(module.main(rest) or 0)
     except SystemExit as e:  # argparse: 2 on bad flags, 0 after --help
@@ -48,6 +51,23 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:  # invalid values (SLASSConfig validation, ...)
         print(f"slass train {algo}: error: {e}", file=sys.stderr)
         return 2
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _stop_the_group_on_sigterm() -> object:
+    """A trainer that leads its process group (a campaign starts it so, and so does a shell)
+    passes a SIGTERM on to the group: its collection workers stop with it, not orphaned.
+    Returns the previous handler (None when nothing was installed)."""
+    if os.getpgrp() != os.getpid():
+        return None
+
+    def stop(signum: int, frame: object) -> None:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        os.killpg(0, signal.SIGTERM)  # the workers, then this process (default action)
+
+    return signal.signal(signal.SIGTERM, stop)
 
 
 if __name__ == "__main__":

@@ -54,7 +54,7 @@ from train.imitation import (
     learner_options,
 )
 from train.ppo import ACTIVATIONS, activation_class
-from train.record import read_json_object, write_json
+from train.record import lock_run, read_json_object, write_json
 
 PROG = "slass train dagger"
 
@@ -273,6 +273,7 @@ def train(
     run_name = args.run_name or f"dagger_{route}_K{args.num_robots}_s{args.seed}"
     config = train_config(args)
     run_dir = Path(args.out) / run_name
+    run_lock = lock_run(run_dir)  # before anything in the run changes; held until this function returns
     rounds_dir = run_dir / "rounds"
     if args.resume:
         _check_round_settings(rounds_dir, args)
@@ -391,6 +392,7 @@ def train(
         f"{run_name}: {model.num_timesteps} labelled steps in {train_seconds:.0f} s; model {model_path}",
         file=sys.stderr,
     )
+    run_lock.close()
     return {"model": model, "run_dir": run_dir, "model_path": model_path, "metadata": metadata}
 
 

@@ -31,6 +31,29 @@ def write_json(path: Path, data: Any, indent: int = 2) -> None:
     os.replace(tmp, path)
 
 
+RUN_LOCK = ".train.lock"
+
+
+def lock_run(run_dir: Path) -> Any:
+    """Make ``run_dir`` and lock it for this trainer (an open file: the lock lasts until it is
+    closed or the process ends); ``ValueError`` when another trainer holds it, so that a run is
+    never trained twice at once (a campaign's, or one started by hand)."""
+    import fcntl
+
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    f = open(run_dir / RUN_LOCK, "w")  # noqa: SIM115 - held open on purpose
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        f.close()
+        raise ValueError(
+            f"{run_dir}: another slass train is training this run now (it holds {run_dir / RUN_LOCK}); "
+            "wait for it to finish or use another --run-name"
+        ) from None
+    return f
+
+
 def save_atomically(save: Any, path: Path) -> None:
     """``save(tmp)`` then ``tmp -> path``: ``path`` is whole or absent, whenever a kill comes."""
     path = Path(path)

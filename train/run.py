@@ -55,7 +55,7 @@ def run_training(
     from stable_baselines3.common.callbacks import CallbackList
 
     from train.evaluation import SeededEvalCallback, TqdmCallback, common_eval_sets
-    from train.record import run_metadata, write_record
+    from train.record import lock_run, run_metadata, write_record
     from train.resume import ResumableCheckpoint, restore
 
     seed_everything(args.seed, args.torch_deterministic)
@@ -64,7 +64,7 @@ def run_training(
         check(args)
     config = train_config(args)
     run_dir = Path(args.out) / run_name
-    run_dir.mkdir(parents=True, exist_ok=True)
+    run_lock = lock_run(run_dir)  # held until this function returns
     venv = make_venv(args, config)
     model = make_model(args, venv)
 
@@ -121,4 +121,5 @@ def run_training(
     metadata["resumed_from"] = int(resumed["timesteps"]) if resumed else None
     model_path = write_record(run_dir, model, metadata, best_state, args.ship_as)
     print(f"{run_name}: {model.num_timesteps} timesteps in {total_seconds:.0f} s; model {model_path}", file=sys.stderr)
+    run_lock.close()
     return {"model": model, "run_dir": run_dir, "model_path": model_path, "metadata": metadata}
