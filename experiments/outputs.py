@@ -37,17 +37,18 @@ def first_line(text: str, limit: int = 160) -> str:
 
 
 def model_record(policy: str, robots: int) -> dict | None:
-    """The file a learned-agent cell loaded and its content hash (None for a scripted policy):
-    ``learned`` names which agent it was."""
+    """The file a learned-agent cell loaded (absolute) and the fingerprint of its files (the
+    SHA-256 of the weights and the JSON together, :func:`experiments.identity.model_fingerprint`;
+    None for a scripted policy): ``learned`` names which agent it was."""
     from policies.sb3_policy import resolve_model_path
 
     model = model_of(policy, robots)
     if model is None:
         return None
     try:
-        return {"file": str(resolve_model_path(model)), "sha256": model_fingerprint(model)}
+        return {"file": str(resolve_model_path(model).resolve()), "fingerprint": model_fingerprint(model)}
     except OSError as e:  # replaced or removed since its trials ran: say so, keep the summary
-        return {"file": str(model), "sha256": None, "error": str(e)}
+        return {"file": str(model), "fingerprint": None, "error": str(e)}
 
 
 def build_summary(cells: dict, errors: dict, cycles: int, meta: dict) -> dict:
@@ -109,8 +110,13 @@ def write_outputs(specs: list[TrialSpec], out: Path, cycles: int, meta: dict) ->
         ]
     models = [c for c in summary["cells"] if "model" in c]
     if models:
-        md += ["Learned agents (the file each cell loaded, and the SHA-256 of its files):", ""]
-        md += [f"- {c['policy']} (K = {c['robots']}): `{c['model']['file']}`, {c['model']['sha256']}" for c in models]
+        md += [
+            "Learned agents (the file each cell loaded, and the SHA-256 fingerprint of its weights and JSON together):",
+            "",
+        ]
+        md += [
+            f"- {c['policy']} (K = {c['robots']}): `{c['model']['file']}`, {c['model']['fingerprint']}" for c in models
+        ]
         md += [""]
     md += [f"![{p.stem}]({p.name})" for p in figures]
     atomic_write_text(out / "summary.md", "\n".join(md) + "\n")

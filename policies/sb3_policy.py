@@ -110,7 +110,8 @@ def resolve_model_path(path: str | Path) -> Path:
     p = Path(text).expanduser()
     if p.suffix == ".json":  # an agent's JSON stands for its weights
         p = p.with_suffix(".pt")
-    if len(p.parts) == 1 and p.suffix not in (".pt", ".zip"):  # a bare name: a shipped model, never ./NAME.pt
+    bare = "/" not in text and not text.startswith(".") and not text.startswith("~")
+    if bare and p.suffix not in (".pt", ".zip"):  # a bare name: a shipped model, never ./NAME.pt
         candidates = [MODELS_DIR / (p.name + ".pt"), MODELS_DIR / (p.name + ".zip")]
     elif p.suffix not in (".pt", ".zip"):  # a path without its suffix
         candidates = [p, p.with_name(p.name + ".pt"), p.with_name(p.name + ".zip")]

@@ -67,7 +67,7 @@ def test_slass_compare_runs_learned_trials(tmp_path):
 
     for cell in summary["cells"]:  # which agent "learned" was: its file and its hash
         name = recommended_model(cell["robots"])
-        assert cell["model"] == {"file": str(MODELS_DIR / f"{name}.pt"), "sha256": model_fingerprint(name)}
+        assert cell["model"] == {"file": str(MODELS_DIR / f"{name}.pt"), "fingerprint": model_fingerprint(name)}
         assert f"`{MODELS_DIR / name}.pt`" in (out / "summary.md").read_text()
 
 

@@ -208,7 +208,8 @@ def test_a_shipped_name_never_resolves_to_a_file_in_the_working_directory(tmp_pa
     for ext in (".pt", ".json"):
         shutil.copy(MODELS_DIR / f"{other}{ext}", tmp_path / f"{name}{ext}")
     assert resolve_model_path(name) == MODELS_DIR / f"{name}.pt"
-    assert resolve_model_path(f"./{name}.pt").resolve() == tmp_path / f"{name}.pt"  # a path is a path
+    assert resolve_model_path(f"./{name}").resolve() == tmp_path / f"{name}.pt"  # a path is a path
+    assert resolve_model_path(f"./{name}.pt").resolve() == tmp_path / f"{name}.pt"
     assert resolve_model_path(f"{name}.pt").resolve() == tmp_path / f"{name}.pt"
     import policies
 
