@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import csv
 import io
+import sys
 from pathlib import Path
 
 
@@ -78,5 +79,12 @@ def cmd_calibrate(args: argparse.Namespace, parser: argparse.ArgumentParser) -> 
     for name in ("alpha0", "alpha", "sigma_z2"):
         print(f"  {name:<9} = {getattr(m, name):.6g}  (standard error {se[name]:.3g})")
     print(f"  log-likelihood = {fit.log_likelihood:.6g}")
+    if fit.outliers:
+        lines = ", ".join(str(i + 2) for i in fit.outliers[:10]) + (", ..." if len(fit.outliers) > 10 else "")
+        print(
+            f"warning: {len(fit.outliers)} row(s) lie more than 5 standard deviations from the fit (line(s) {lines}); "
+            "each pulls the fit: check them, or leave them out",
+            file=sys.stderr,
+        )
     print(f"use: {fit.config_line()}")
     return 0

@@ -183,3 +183,18 @@ def test_tiny_floors_and_distances_say_what_is_wrong_or_fit():
             calibrate_range_model(r, z, variance_floor=floor)
     fit = calibrate_range_model(np.append(r, 1e-320), np.append(z, 0.0))  # a row at (practically) 0 m
     assert fit.model.sigma_z2 == pytest.approx(calibrate_range_model(r, z).model.sigma_z2, rel=0.1)
+
+
+def test_an_outlying_row_is_flagged_and_clean_data_is_not(tmp_path, capsys):
+    """A fit is the likelihood's maximum with every row in, so one wild row (0 m measured as 3 m,
+    weight 1 / floor) pulls it: such rows are named, in the result and by slass calibrate."""
+    rng = np.random.default_rng(5)
+    r = rng.uniform(1, 150, 200)
+    z = TRUE[0].sample(r, rng)
+    assert calibrate_range_model(r, z).outliers == ()
+    fit = calibrate_range_model(np.append(r, 0.0), np.append(z, 3.0))
+    assert fit.outliers == (200,)
+    path = tmp_path / "ranges.csv"
+    path.write_text("distance,range\n" + "\n".join(f"{a},{b}" for a, b in zip([*r, 0.0], [*z, 3.0])))
+    assert main(["calibrate", str(path)]) == 0
+    assert "1 row(s) lie more than 5 standard deviations from the fit (line(s) 202)" in capsys.readouterr().err

@@ -125,7 +125,7 @@ class BatchedDecentralisedRBPF:
 
     def robot_view(self, env: int, robot: int) -> RBPF:
         """Robot ``robot``'s own filter in env ``env``, as a single-env (read-only) :class:`RBPF`."""
-        return RBPF.view(self.inner, env * self.num_robots + robot)
+        return RBPF.view(self.inner, env * self.num_robots + robot, readonly=True)
 
     @property
     def health_table(self) -> HealthTable:

@@ -31,6 +31,8 @@ from .scenario import MAX_LENGTH
 
 #: Fewest labelled ranges a fit of three parameters accepts.
 MIN_POINTS = 3
+#: A row this many standard deviations from the fit is flagged (a Gaussian row: 6e-7 each).
+OUTLIER_SIGMA = 5.0
 #: The smallest variance floor (m^2) a fit accepts: below it the weights 1 / v overflow.
 MIN_FLOOR = 1e-12
 #: Distances below this (m) are as good as 0 for the search's bounds (the floor's variance there).
@@ -45,6 +47,9 @@ class Calibration:
     stderr: dict[str, float]
     log_likelihood: float
     num_points: int
+    #: rows whose range lies more than :data:`OUTLIER_SIGMA` standard deviations from the fit:
+    #: the fit is the likelihood's maximum with them in, but such a row pulls it (check it)
+    outliers: tuple[int, ...] = ()
 
     def config_line(self) -> str:
         """The ``SLASSConfig`` keywords that use this model."""
@@ -152,7 +157,10 @@ def calibrate_range_model(distances: ArrayLike, ranges: ArrayLike, variance_floo
         )
     theta = np.array([a0, a, s2])
     stderr = _standard_errors(theta, r, z, floor)
-    return Calibration(RangeModel(a0, a, s2, floor), stderr, -_neg_log_likelihood(theta, r, z, floor), int(r.size))
+    standardised = np.abs(z - a0 - a * r) / np.sqrt(np.maximum(r * s2, floor))
+    outliers = tuple(int(i) for i in np.flatnonzero(standardised > OUTLIER_SIGMA))
+    ll = -_neg_log_likelihood(theta, r, z, floor)
+    return Calibration(RangeModel(a0, a, s2, floor), stderr, ll, int(r.size), outliers)
 
 
 def _log_s2_grid(r: np.ndarray, z: np.ndarray, floor: float, points: int = 400) -> np.ndarray:
