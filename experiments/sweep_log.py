@@ -30,10 +30,10 @@ def sweep_key(**identity: object) -> str:
     return hashlib.sha256(json.dumps(identity, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
-def output_dir(parser: argparse.ArgumentParser, path: str | Path) -> Path:
-    """``--out`` made (with its parents), writable and locked for this process, or the parser's
-    usage error (exit 2) naming it: a file in the way, a read-only or unwritable place, or
-    another sweep running there."""
+def output_dir(parser: argparse.ArgumentParser, path: str | Path, lock: bool = True) -> Path:
+    """``--out`` made (with its parents), writable and (``lock``) locked for this process, or the
+    parser's usage error (exit 2) naming it: a file in the way, a read-only or unwritable place,
+    or another sweep running there."""
     out = Path(path)
     if out.exists() and not out.is_dir():
         parser.error(f"--out {out}: is a file, not a folder")
@@ -46,7 +46,7 @@ def output_dir(parser: argparse.ArgumentParser, path: str | Path) -> Path:
     from .lock import SweepLock, SweepLocked
 
     key = out.resolve()
-    if key not in _HELD:  # this process holds it already: a second sweep of its own, one after the other
+    if lock and key not in _HELD:  # this process holds it already: a second sweep of its own, one after the other
         try:
             _HELD[key] = SweepLock(out, " ".join(sys.argv)).__enter__()
         except SweepLocked as e:

@@ -61,7 +61,7 @@ def cmd_run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         parser.error(str(e))
     out = Path(args.out)
     made = [p for p in (out, *out.parents) if not p.exists()]  # the folders this run makes
-    output_dir(parser, out)  # refuse an unusable --out before the episode runs
+    output_dir(parser, out, lock=False)  # refuse an unusable --out before the episode runs (one episode: no lock)
     try:
         with tqdm(
             total=config.max_cycles,
