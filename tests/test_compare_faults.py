@@ -126,7 +126,7 @@ def test_a_second_sweep_on_the_same_out_exits_2_naming_the_running_one(tmp_path,
         wait_for(lambda: trial_files(out), what="the first sweep's first trial")
         code, _, err = run(GRID + ["--trials", "40", "--workers", "1", "--out", str(out)], capsys)
         assert code == 2 and "usage: slass compare" in err
-        assert f"another slass compare is running on it (pid {first.pid}" in err.splitlines()[-1]
+        assert f"another sweep is running on it (pid {first.pid}" in err.splitlines()[-1]
     finally:
         os.killpg(first.pid, signal.SIGKILL)
         first.wait()
