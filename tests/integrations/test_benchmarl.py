@@ -48,11 +48,11 @@ def test_bad_task_configs_are_refused_naming_the_field():
 
 def test_the_documented_example_trains_mappo_and_ippo():
     out = subprocess.run(
-        [sys.executable, str(ROOT / "examples" / "benchmarl_mappo_ippo.py"), "--frames", "1000", "--max-cycles", "50"],
+        [sys.executable, str(ROOT / "examples" / "benchmarl_mappo_ippo.py"), "--frames", "1600", "--max-cycles", "50"],
         capture_output=True, text=True, timeout=900, cwd=ROOT,
     )  # fmt: skip
     assert out.returncode == 0, out.stderr[-3000:]
     lines = [line for line in out.stdout.splitlines() if "frames, mean return" in line]
     assert [line.split(":")[0] for line in lines] == ["mappo", "ippo"], out.stdout
-    assert all(line.split()[1] == "1000" for line in lines)
+    assert all(line.split()[1] == "1600" for line in lines)  # 16 envs x 100 steps
     assert torch.isfinite(torch.tensor([float(line.split()[-1]) for line in lines])).all()
