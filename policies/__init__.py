@@ -6,7 +6,7 @@ seeded episode. The objective of eq. (10)-(11) is :func:`mutual_information`.
 
 from .base import Decision, Policy
 from .flocking import FlockingPolicy
-from .mutual_information import mutual_information, mutual_information_and_gradient
+from .mi.objective import mutual_information, mutual_information_and_gradient
 from .random_policy import RandomPolicy
 from .registry import available, make
 from .rollout import EpisodeRecord, run_episode

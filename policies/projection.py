@@ -275,7 +275,7 @@ def project_one(
 ) -> tuple[np.ndarray, bool]:
     """Project robot ``robot``'s control alone, the others' ``controls`` fixed (eq. 12).
 
-    The decentralised controller's projection (:mod:`policies.mi_decentralised`): the row
+    The decentralised controller's projection (:mod:`policies.mi.decentralised`): the row
     ``robot`` of ``controls (K, 2)`` is scaled to ``step_length`` and, if its planned
     position is closer to another's than ``need[j]`` (``(K,)`` metres), replaced by the
     feasible heading of :func:`project_controls`'s grid closest in angle (the one that

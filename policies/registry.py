@@ -42,14 +42,15 @@ def _require_rl(name: str) -> None:
 
 def _sb3(**kw):
     _require_rl("sb3")
-    from .sb3_policy import SB3Policy
+    from .learned.policy import SB3Policy
 
     return SB3Policy(**kw)
 
 
 def _learned(num_robots: int | None = None, **kw):
     _require_rl("learned")
-    from .sb3_policy import SB3Policy, recommended_agent
+    from .learned.names import recommended_agent
+    from .learned.policy import SB3Policy
 
     if num_robots is None:
         raise ValueError("policy 'learned' needs num_robots=K: it loads the agent recommended for K")
@@ -75,7 +76,7 @@ def make(name: str, **options: Any) -> Policy:
     """Build the policy called ``name`` ("mi", "flocking", "two-stage", "random", "sb3", "learned").
 
     ``make("learned", num_robots=K)`` is the shipped agent recommended for K
-    (:func:`policies.sb3_policy.recommended_agent`); ``make("sb3", model=NAME)`` any agent.
+    (:func:`policies.learned.names.recommended_agent`); ``make("sb3", model=NAME)`` any agent.
 
     Unknown names raise ``ValueError`` listing the known ones; unknown options raise
     ``ValueError`` naming them.

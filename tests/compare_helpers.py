@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from experiments.compare import main as compare_main
+from slass_lab.experiments.compare import main as compare_main
 
 
 def run(argv: list[str], capsys) -> tuple[int, str, str]:

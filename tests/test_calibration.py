@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from slass_cli.main import main
 from slass_env import RangeModel, SLASSConfig, calibrate_range_model
+from slass_lab.cli.main import main
 
 TRUE = [RangeModel(0.0, 1.0, 0.1, 0.01), RangeModel(2.0, 0.9, 0.3, 0.01), RangeModel(-1.0, 1.1, 0.02, 0.05)]
 
@@ -157,7 +157,7 @@ def test_slass_calibrate_refuses_what_csv_cannot_read(tmp_path, capsys, content,
 
 
 def test_slass_calibrate_reads_a_bounded_amount_of_an_endless_file(capsys, monkeypatch):
-    import slass_cli.calibrate as cal
+    import slass_lab.cli.calibrate as cal
 
     monkeypatch.setattr(cal, "MAX_BYTES", 1 << 20)  # /dev/zero never ends: refused after the bound
     with pytest.raises(SystemExit) as e:

@@ -54,7 +54,7 @@ def test_unknown_run_is_refused(tmp_path, capsys):
 def test_dagger_runs_take_the_shipped_agents_commands_and_parse(tmp_path, capsys):
     import json
 
-    from policies.sb3_policy import MODELS_DIR
+    from policies.learned.names import MODELS_DIR
     from train import dagger_central
     from train.flags import parse_args
 

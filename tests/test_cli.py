@@ -4,9 +4,9 @@ wrong and change nothing; ``slass run`` end to end and deterministic.
 ``slass compare``'s sweep behaviour (resume, SIGKILL, backends) and its basic bad
 arguments are in ``tests/test_compare.py``; the training scripts in ``tests/test_train.py``.
 Here every subcommand's argument errors are checked in one place: ``run``, ``compare`` and
-``bench`` in-process through :func:`slass_cli.main.main`, ``train`` in one subprocess (it
+``bench`` in-process through :func:`slass_lab.cli.main.main`, ``train`` in one subprocess (it
 imports torch and seeds global generators), and the exit code of real processes through
-``python -m slass_cli`` and the installed ``slass`` script.
+``python -m slass_lab.cli`` and the installed ``slass`` script.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from slass_cli.main import main
+from slass_lab.cli.main import main
 
 REPO = Path(__file__).resolve().parents[1]
 PY = sys.executable
@@ -308,7 +308,7 @@ def train_argv(name: str, out_dir: str) -> list[str]:
 _TRAIN_DRIVER = r"""
 import contextlib, io, json, sys
 from pathlib import Path
-from slass_cli.main import main
+from slass_lab.cli.main import main
 cases = json.loads(sys.argv[1])
 results = {}
 for name, (argv, out_dir) in cases.items():
@@ -378,7 +378,7 @@ def test_train_help_exits_0(capsys):
 )
 def test_exit_code_2_in_a_real_process(argv, tmp_path):
     proc = subprocess.run(
-        [PY, "-m", "slass_cli", *argv, *(["--out", str(tmp_path / "o")] if argv[0] in ("run", "compare") else [])],
+        [PY, "-m", "slass_lab.cli", *argv, *(["--out", str(tmp_path / "o")] if argv[0] in ("run", "compare") else [])],
         capture_output=True,
         text=True,
         check=False,

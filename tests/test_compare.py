@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from experiments.compare import main as compare_main
-from experiments.compare import trial_specs
-from experiments.summary import bootstrap_ci, held_curve, rmse_curve
-from experiments.trials import TIMING_COLUMNS, TrialSpec, run_trial, trial_seed
+from slass_lab.experiments.compare import main as compare_main
+from slass_lab.experiments.compare import trial_specs
+from slass_lab.experiments.summary import bootstrap_ci, held_curve, rmse_curve
+from slass_lab.experiments.trials import TIMING_COLUMNS, TrialSpec, run_trial, trial_seed
 
 SMALL = ["--policies", "flocking,random", "--robots", "1,2", "--trials", "3", "--cycles", "40", "--no-progress"]
 
@@ -103,7 +103,7 @@ def test_sigkill_mid_run_then_resume_equals_uninterrupted(tmp_path):
     ref = tmp_path / "ref"
     assert compare_main(args + ["--out", str(ref)]) == 0
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "slass_cli", "compare", *args, "--out", str(out)]
+    cmd = [sys.executable, "-m", "slass_lab.cli", "compare", *args, "--out", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.time() + 60
     while time.time() < deadline and len(list((out / "trials").glob("*.csv"))) < 2:

@@ -17,8 +17,8 @@ from pathlib import Path
 import pytest
 from compare_helpers import run
 
-from experiments.compare import main as compare_main
-from experiments.trials import TIMING_COLUMNS
+from slass_lab.experiments.compare import main as compare_main
+from slass_lab.experiments.trials import TIMING_COLUMNS
 
 PY = sys.executable
 #: trials of ~0.5 s each: long enough to be caught mid-trial, short enough for 2 cores
@@ -32,7 +32,7 @@ def rows(path: Path) -> list[tuple]:
 
 def sweep(argv: list[str], **kw) -> subprocess.Popen:
     """``slass compare ARGV`` as a real process (its own session, so a test can kill it alone)."""
-    cmd = [PY, "-m", "slass_cli", "compare", *argv]
+    cmd = [PY, "-m", "slass_lab.cli", "compare", *argv]
     return subprocess.Popen(
         cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True, **kw
     )
@@ -139,8 +139,8 @@ WRITER = """
 import sys
 from pathlib import Path
 from matplotlib.figure import Figure
-from experiments.figures import _save
-from experiments.storage import atomic_write_text
+from slass_lab.experiments.figures import _save
+from slass_lab.experiments.storage import atomic_write_text
 out = Path(sys.argv[1]); tag = sys.argv[2]
 fig = Figure(figsize=(2, 2)); fig.add_subplot(1, 1, 1).plot([0, 1], [0, int(tag)])
 for i in range(40):
@@ -251,8 +251,8 @@ def test_ray_worker_sigkilled_mid_trial_is_retried(tmp_path, reference):
 
 
 def test_a_trial_whose_worker_keeps_dying_is_recorded_failed_after_bounded_attempts():
-    from experiments.pool import run_pool
-    from experiments.trials import TrialSpec, trial_seed
+    from slass_lab.experiments.pool import run_pool
+    from slass_lab.experiments.trials import TrialSpec, trial_seed
 
     spec = TrialSpec("random", 3, 0, trial_seed(0, 0), 500)  # ~2 s: the kills land mid-trial
     killed: list[int] = []

@@ -10,10 +10,10 @@ import stat
 import numpy as np
 import pytest
 
-from experiments.grid import trial_sources
-from experiments.storage import atomic_write
-from experiments.summary import summarise_cell
-from slass_cli.main import main
+from slass_lab.cli.main import main
+from slass_lab.experiments.grid import trial_sources
+from slass_lab.experiments.storage import atomic_write
+from slass_lab.experiments.summary import summarise_cell
 
 
 def test_random_sources_do_not_depend_on_the_set_of_k():

@@ -18,11 +18,11 @@ import numpy as np
 import pytest
 from compare_helpers import run
 
-from experiments.compare import build_parser, resolve
-from experiments.grid import trial_sources
-from experiments.trials import TIMING_COLUMNS, TrialSpec, trial_seed
+from slass_lab.experiments.compare import build_parser, resolve
+from slass_lab.experiments.grid import trial_sources
+from slass_lab.experiments.trials import TIMING_COLUMNS, TrialSpec, trial_seed
 
-MODELS = Path(__file__).resolve().parents[1] / "policies" / "models"
+MODELS = Path(__file__).resolve().parents[1] / "policies" / "learned" / "models"
 FAST = ["--no-progress", "--workers", "1"]
 
 
@@ -92,8 +92,8 @@ def test_model_paths_never_share_trial_files_and_a_replaced_model_is_rerun(tmp_p
 
 
 def test_a_model_replaced_after_planning_fails_its_trial_instead_of_running_the_new_one(tmp_path):
-    from experiments.grid import trial_specs
-    from experiments.trials import run_trial
+    from slass_lab.experiments.grid import trial_specs
+    from slass_lab.experiments.trials import run_trial
 
     path = copy_model("ppo_K2", tmp_path / "m.pt")
     (spec,) = trial_specs([(f"sb3:{path}", 2)], trials=1, cycles=5, seed=0)
@@ -302,8 +302,8 @@ def test_fixed_source_and_the_default_papers_source(tmp_path, capsys):
 def test_trial_ids_stay_those_recorded_before_later_config_fields():
     """A config field added since identity version 1 (reward_estimate) leaves the trial names
     alone at its default: these ids are the ones the trials had before the field existed."""
-    from experiments.identity import config_identity
-    from experiments.trials import TrialSpec
+    from slass_lab.experiments.identity import config_identity
+    from slass_lab.experiments.trials import TrialSpec
 
     assert TrialSpec(policy="mi", robots=2, trial=3, seed=12345, max_cycles=500).trial_id == "61df37d55aef0654"
     spec = TrialSpec(policy="mi", robots=1, trial=0, seed=1, max_cycles=200, source=(30.0, 40.0))

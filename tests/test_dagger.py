@@ -12,7 +12,7 @@ pytest.importorskip("stable_baselines3")
 from helpers import TINY_DAGGER  # noqa: E402
 
 from policies import Decision, make  # noqa: E402
-from policies.sb3_policy import SB3Policy  # noqa: E402
+from policies.learned.policy import SB3Policy  # noqa: E402
 from slass_env.envs.gym_env import SLASSEnv  # noqa: E402
 from slass_env.model.config import SLASSConfig  # noqa: E402
 from train import dagger_central, envs, evaluation, imitation  # noqa: E402
@@ -54,7 +54,7 @@ def test_an_expert_driven_episode_stores_mis_own_decisions_and_replays(tmp_path)
         assert np.array_equal(action.astype(np.float32), ep.labels[t])
         obs, *_ = env.step(action)
     # a learner-driven episode: the same first state, MI's labels, another trajectory
-    from policies.sb3_format import save_agent
+    from policies.learned.format import save_agent
 
     model = dagger_central.make_model(tiny_args(tmp_path), SMALL)
     path = save_agent(model, tmp_path / "learner.pt", {"num_robots": 1}, "central")
@@ -69,7 +69,7 @@ def test_an_expert_driven_episode_stores_mis_own_decisions_and_replays(tmp_path)
 
 @pytest.mark.slow
 def test_collect_gives_the_same_data_with_any_number_of_workers(tmp_path):
-    from policies.sb3_format import save_agent
+    from policies.learned.format import save_agent
 
     learner = save_agent(dagger_central.make_model(tiny_args(tmp_path), SMALL), tmp_path / "l.pt", {"num_robots": 1})
     tasks = [
@@ -153,7 +153,7 @@ def test_bad_arguments_exit_2_and_write_nothing(tmp_path, capsys):
 @pytest.mark.parametrize("k", [1, 2])
 def test_the_shipped_imitation_agents_have_their_record_and_reach_the_source(k):
     from policies import run_episode
-    from policies.sb3_policy import MODELS_DIR, recommended_agent
+    from policies.learned.names import MODELS_DIR, recommended_agent
 
     meta = json.loads((MODELS_DIR / f"dagger_K{k}.json").read_text())
     assert meta["algorithm"] == "DAgger" and meta["expert"] == "mi" and meta["num_robots"] == k

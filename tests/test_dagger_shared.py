@@ -13,7 +13,7 @@ pytest.importorskip("stable_baselines3")
 from helpers import TINY_DAGGER  # noqa: E402
 
 from policies import Decision, make  # noqa: E402
-from policies.sb3_policy import SB3Policy  # noqa: E402
+from policies.learned.policy import SB3Policy  # noqa: E402
 from slass_env.envs.gym_env import SLASSEnv  # noqa: E402
 from slass_env.model.config import SLASSConfig  # noqa: E402
 from train import dagger_central, dagger_shared, envs, imitation  # noqa: E402
@@ -68,7 +68,7 @@ def test_a_shared_episode_stores_each_moving_robots_observation_with_its_own_mi_
     for (o, y), got_o, got_y in zip(rows, ep.observations, ep.labels, strict=True):
         assert np.array_equal(o, got_o) and np.array_equal(y, got_y)
     # the learner drives (as deployed: projection, slots), MI labels the states it visits
-    from policies.sb3_format import save_agent
+    from policies.learned.format import save_agent
 
     model = dagger_central.make_model(tiny_args(tmp_path), NEAR, "shared")
     meta = {"num_robots": 2, "train_env_config": {"agent_observation": "neighbours"}}
@@ -158,17 +158,17 @@ def test_a_shared_run_evaluates_every_team_size_and_its_agent_runs_any_k(tmp_pat
 
 
 def test_evaluate_runs_the_agent_with_the_options_of_each_sets_team_size(tmp_path, monkeypatch):
-    from policies import sb3_policy
+    from policies.learned import policy as learned_policy
     from train import evaluation
 
     seen = []
 
-    class Spy(sb3_policy.SB3Policy):
+    class Spy(SB3Policy):
         def __init__(self, *args, **kwargs):
             seen.append(kwargs)
             super().__init__(*args, **kwargs)
 
-    monkeypatch.setattr(sb3_policy, "SB3Policy", Spy)
+    monkeypatch.setattr(learned_policy, "SB3Policy", Spy)
     model = dagger_central.make_model(tiny_args(tmp_path), SMALL2, "shared")
     one = SMALL2.replace(num_robots=1, num_robot_particles=20, num_source_particles=20)
     sets = [evaluation.EvalSet("two", SMALL2, [1_000_000]), evaluation.EvalSet("one", one, [1_000_000])]
@@ -179,7 +179,7 @@ def test_evaluate_runs_the_agent_with_the_options_of_each_sets_team_size(tmp_pat
 
 @pytest.mark.slow
 def test_shared_collection_gives_the_same_rows_with_any_number_of_workers(tmp_path):
-    from policies.sb3_format import save_agent
+    from policies.learned.format import save_agent
 
     model = dagger_central.make_model(tiny_args(tmp_path), SMALL2, "shared")
     meta = {"num_robots": 1, "train_env_config": {"agent_observation": "neighbours"}}
@@ -195,7 +195,7 @@ def test_shared_collection_gives_the_same_rows_with_any_number_of_workers(tmp_pa
 
 def test_the_shipped_shared_imitation_agent_has_its_record_and_reaches_the_source_at_k_4():
     from policies import run_episode
-    from policies.sb3_policy import MODELS_DIR, recommended_agent
+    from policies.learned.names import MODELS_DIR, recommended_agent
 
     meta = json.loads((MODELS_DIR / "dagger_shared.json").read_text())
     assert meta["algorithm"] == "DAgger" and meta["route"] == "shared" and meta["expert"] == "mi"
@@ -248,7 +248,7 @@ def test_the_shipped_shared_imitation_agent_has_its_record_and_reaches_the_sourc
 def test_the_campaigns_shared_imitation_runs_are_the_shipped_agents():
     from pathlib import Path
 
-    from policies.sb3_policy import MODELS_DIR
+    from policies.learned.names import MODELS_DIR
     from train import campaign
     from train.flags import parse_args
 

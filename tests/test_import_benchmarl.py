@@ -10,7 +10,7 @@ import torch
 
 import policies
 import slass_env
-from experiments import benchmarl_campaign, import_benchmarl
+from slass_lab.experiments import benchmarl_campaign, import_benchmarl
 
 
 def fake_run(tmp_path, k=2, hidden=32, seed=0):

@@ -9,8 +9,8 @@ Floors, bottom first (docs/architecture.md shows the same table):
 2     ``slass_env.task``
 3     ``slass_env.envs`` and the ``slass_env`` package itself (it registers the envs)
 4     ``policies``, ``slass_env.integrations`` (adapters for other RL libraries; siblings)
-5     ``experiments``, ``train``, ``benchmarks`` (siblings: none imports another)
-6     ``slass_cli`` (the ``slass`` command)
+5     ``slass_lab.experiments``, ``train``, ``slass_lab.benchmarks`` (siblings: none imports another)
+6     ``slass_lab.cli`` (the ``slass`` command) and the ``slass_lab`` package itself
 ====  =======================================================================
 """
 
@@ -22,7 +22,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("slass_env", "policies", "experiments", "train", "benchmarks", "slass_cli")
+PACKAGES = ("slass_env", "policies", "train", "slass_lab")
 
 #: floor -> the module groups on it; a module belongs to the group with the longest matching prefix
 FLOORS: list[list[str]] = [
@@ -31,8 +31,8 @@ FLOORS: list[list[str]] = [
     ["slass_env.task"],
     ["slass_env.envs", "slass_env"],
     ["policies", "slass_env.integrations"],
-    ["experiments", "train", "benchmarks"],
-    ["slass_cli"],
+    ["slass_lab.experiments", "train", "slass_lab.benchmarks"],
+    ["slass_lab.cli", "slass_lab"],
 ]
 
 
@@ -153,6 +153,20 @@ def test_no_import_cycles():
     assert cycles(pruned) == []
 
 
+def test_the_controllers_rooms_stay_apart():
+    """``policies.mi`` (the paper's controller) and ``policies.learned`` (trained agents) share
+    only the rooms of ``policies`` itself (the interface, the projection, the approach slots)."""
+    graph = import_graph(ROOT)
+    crossing = [
+        (m, d)
+        for m, deps in graph.items()
+        for d in deps
+        for a, b in (("policies.mi", "policies.learned"), ("policies.learned", "policies.mi"))
+        if (m == a or m.startswith(a + ".")) and (d == b or d.startswith(b + "."))
+    ]
+    assert crossing == []
+
+
 def test_every_module_is_on_a_floor():
     assert [m for m in import_graph(ROOT) if group_of(m) is None] == []
 
@@ -187,8 +201,8 @@ def _tree(tmp_path: Path, files: dict[str, str]) -> Path:
         ),
         (
             {
-                "experiments/__init__.py": "",
-                "experiments/a.py": "import train.common\n",
+                "slass_lab/experiments/__init__.py": "",
+                "slass_lab/experiments/a.py": "import train.common\n",
                 "train/__init__.py": "",
                 "train/common.py": "",
             },

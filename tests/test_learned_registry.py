@@ -10,9 +10,9 @@ import pytest
 pytest.importorskip("torch")
 
 import policies  # noqa: E402
-from experiments.trials import policy_identity  # noqa: E402
-from policies.sb3_policy import MODELS_DIR, recommended_model, shipped_models  # noqa: E402
+from policies.learned.names import MODELS_DIR, recommended_model, shipped_models  # noqa: E402  # noqa: E402
 from slass_env import SLASSConfig  # noqa: E402
+from slass_lab.experiments.trials import policy_identity  # noqa: E402
 
 
 def test_every_recommended_agent_is_shipped_and_fits_its_k():
@@ -44,7 +44,7 @@ def test_compare_identity_of_learned_is_the_recommended_models_content():
 
 
 def test_slass_compare_refuses_learned_for_a_k_without_an_agent(tmp_path, capsys):
-    from slass_cli.main import main
+    from slass_lab.cli.main import main
 
     with pytest.raises(SystemExit) as e:
         main(["compare", "--policies", "learned", "--robots", "9", "--trials", "1", "--out", str(tmp_path / "o")])
@@ -54,7 +54,7 @@ def test_slass_compare_refuses_learned_for_a_k_without_an_agent(tmp_path, capsys
 
 
 def test_slass_compare_runs_learned_trials(tmp_path):
-    from slass_cli.main import main
+    from slass_lab.cli.main import main
 
     out = tmp_path / "o"
     code = main(["compare", "--policies", "learned", "--robots", "1,2", "--trials", "2", "--cycles", "15",
@@ -62,8 +62,8 @@ def test_slass_compare_runs_learned_trials(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert code == 0 and summary["meta"]["errors"] == 0
     assert {(c["policy"], c["robots"]) for c in summary["cells"]} == {("learned", 1), ("learned", 2)}
-    from experiments.identity import model_fingerprint
-    from policies.sb3_policy import MODELS_DIR, recommended_model
+    from policies.learned.names import MODELS_DIR, recommended_model
+    from slass_lab.experiments.identity import model_fingerprint
 
     for cell in summary["cells"]:  # which agent "learned" was: its file and its hash
         name = recommended_model(cell["robots"])
@@ -74,9 +74,9 @@ def test_slass_compare_runs_learned_trials(tmp_path):
 def test_sb3_spec_with_the_project_suffix_runs_the_projection(tmp_path, capsys):
     """``sb3:MODEL+project``: the agent with the d_min projection (the shipped agents' margin),
     a policy of its own in a sweep's identity; any other suffix is a usage error."""
-    from experiments.learned_report import agent_of
-    from experiments.trials import make_policy, model_of, sb3_option
-    from slass_cli.main import main
+    from slass_lab.cli.main import main
+    from slass_lab.experiments.learned_report import agent_of
+    from slass_lab.experiments.trials import make_policy, model_of, sb3_option
 
     projected, raw = make_policy("sb3:ppo_v2_K{K}+project", 2), make_policy("sb3:ppo_v2_K{K}", 2)
     assert projected.describe()["project"] is True and projected.separation_margin == 1.0
@@ -96,7 +96,7 @@ def test_sb3_spec_with_the_project_suffix_runs_the_projection(tmp_path, capsys):
 
 
 def test_project_suffix_takes_a_margin():
-    from experiments.trials import make_policy, sb3_option
+    from slass_lab.experiments.trials import make_policy, sb3_option
 
     assert sb3_option("ppo_v2_K2+project=2.5") == ("ppo_v2_K2", {"project": True, "separation_margin": 2.5})
     assert make_policy("sb3:ppo_v2_K2+project=0", 2).separation_margin == 0.0
@@ -106,11 +106,11 @@ def test_project_suffix_takes_a_margin():
 
 
 def test_project_suffix_parsing_keeps_a_plus_inside_a_path_and_the_margin_in_the_identity():
-    from experiments.trials import sb3_option
+    from slass_lab.experiments.trials import sb3_option
 
     assert sb3_option("runs/a+b/best_model.pt") == ("runs/a+b/best_model.pt", {})
     assert sb3_option("runs/a+b/best_model.pt+project")[0] == "runs/a+b/best_model.pt"
-    from experiments.learned_report import agent_of
+    from slass_lab.experiments.learned_report import agent_of
 
     assert agent_of("sb3:runs/a+b/ppo_K2_s1/best_model.pt+project=2") == ("ppo_K2+project=2", 1)
     one = policies.make("sb3", model="ppo_v2_K2", project=True, separation_margin=1.0).describe()
@@ -134,8 +134,8 @@ def test_the_shipped_any_k_agent_runs_at_every_team_size():
 
 
 def test_sb3_suffixes_combine_and_bad_ones_are_refused():
-    from experiments.learned_report import agent_of
-    from experiments.trials import make_policy, sb3_option
+    from slass_lab.experiments.learned_report import agent_of
+    from slass_lab.experiments.trials import make_policy, sb3_option
 
     assert sb3_option("m+approach") == ("m", {"approach": True})
     both = {"project": True, "separation_margin": 2.0, "approach": True}
@@ -153,10 +153,10 @@ def test_the_numpy_suffix_runs_the_network_on_its_numpy_path_and_replays_it():
     """``sb3:MODEL+numpy``: ``kernel=False`` (the evaluations made before the compiled kernel),
     a trial identity of its own, and the NumPy pass's actions, which the kernel's equal only to
     float32 rounding."""
-    from experiments.trials import make_policy, policy_identity, sb3_option
     from policies import Decision
     from slass_env import SLASSConfig
     from slass_env.envs.gym_env import SLASSEnv
+    from slass_lab.experiments.trials import make_policy, policy_identity, sb3_option
 
     assert sb3_option("m+numpy") == ("m", {"kernel": False})
     assert sb3_option("m+project+numpy") == ("m", {"project": True, "separation_margin": 1.0, "kernel": False})

@@ -8,8 +8,8 @@ import shutil
 import numpy as np
 import pytest
 
-from experiments import learned_report
-from experiments.rl_stats import iqm, mean, seed_trial_bootstrap
+from slass_lab.experiments import learned_report
+from slass_lab.experiments.rl_stats import iqm, mean, seed_trial_bootstrap
 
 
 def test_iqm_is_the_mean_of_the_middle_half():
@@ -49,8 +49,8 @@ def test_bootstrap_refuses_bad_arguments():
 
 def test_report_groups_agents_by_run_and_seed(tmp_path):
     pytest.importorskip("torch")
-    from policies.sb3_policy import MODELS_DIR, recommended_model
-    from slass_cli.main import main as slass
+    from policies.learned.names import MODELS_DIR, recommended_model
+    from slass_lab.cli.main import main as slass
 
     runs = tmp_path / "runs"
     specs = []
@@ -118,7 +118,7 @@ def write_hand_made_compare_output(folder) -> None:
     that ``learned_report.main`` requires of a finished compare output (only its meta's source setting is read)."""
     import csv
 
-    from experiments.storage import columns_for
+    from slass_lab.experiments.storage import columns_for
 
     folder.mkdir()
     with open(folder / "results.csv", "w", newline="") as f:
@@ -202,7 +202,7 @@ def test_recovery_sweep_table_pools_a_run_group_over_its_seeds():
     """The recovery sweep's table adds, per run group with several training seeds, the pooled
     success with its two-level CI; single policies get no pooled row, and a shipped copy or a
     second checkpoint of a seed is not another seed."""
-    from experiments.recovery_sweep import table
+    from slass_lab.experiments.recovery_sweep import table
 
     a, b = "sb3:runs/v2/ppo_x_K1_s0/best_model.pt", "sb3:runs/v2/ppo_x_K1_s1/best_model.pt"
     shipped, final = "sb3:ppo_x_K1", "sb3:runs/v2/ppo_x_K1_s1/final_model.pt"
@@ -220,7 +220,7 @@ def test_recovery_sweep_table_pools_a_run_group_over_its_seeds():
 
 
 def test_a_learned_group_is_named_by_its_recommended_model_and_others_are_kept():
-    from policies.sb3_policy import recommended_agent
+    from policies.learned.names import recommended_agent
 
     assert learned_report.named("learned", 2) == "learned=" + recommended_agent(2)["model"]
     assert learned_report.named("learned+project", 2) == "learned+project"  # an explicit option: a group of its own

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from policies.mutual_information import MutualInformationObjective, mutual_information_and_gradient
+from policies.mi.objective import MutualInformationObjective, mutual_information_and_gradient
 from slass_env.model import RangeModel
 
 MODEL = RangeModel(alpha0=0.0, alpha=1.0, sigma_z2=0.1, variance_floor=0.01)
@@ -82,7 +82,7 @@ def test_control_terms_are_value_and_gradient_at_moved_particles(k, m_r, m_s):
 
 
 def test_compiled_robot_selection_is_select_robots():
-    from policies.mi_selection import select_robots, select_robots_numba
+    from policies.mi.selection import select_robots, select_robots_numba
 
     rng = np.random.default_rng(4)
     for m_r in (5, 24, 25, 30, 100, 300):

@@ -7,20 +7,20 @@ import numpy as np
 import pytest
 from test_mutual_information import MODEL, PAPER_COUNTS, make_belief
 
-from policies.mi_ascent import heading_gradient, quasi_newton_ascent
-from policies.mi_draws import common_draws
-from policies.mi_kernel import _exp_inplace
-from policies.mi_selection import (
+from policies.mi.ascent import heading_gradient, quasi_newton_ascent
+from policies.mi.draws import common_draws
+from policies.mi.kernel import _exp_inplace
+from policies.mi.objective import (
+    MutualInformationObjective,
+    mutual_information,
+    mutual_information_and_gradient,
+)
+from policies.mi.selection import (
     merge_sources,
     merge_sources_numba,
     outer_points,
     outer_points_numba,
     select_robots,
-)
-from policies.mutual_information import (
-    MutualInformationObjective,
-    mutual_information,
-    mutual_information_and_gradient,
 )
 from slass_env.model import RangeModel
 

@@ -1,7 +1,7 @@
-"""The learned agents' compiled decision (:mod:`policies.mlp_kernel`) against its readable
-references: the NumPy MLP (:class:`policies.sb3_policy._NumpyMLP`) to float32 rounding,
+"""The learned agents' compiled decision (:mod:`policies.learned.kernel`) against its readable
+references: the NumPy MLP (:class:`policies.learned.policy.NumpyMLP`) to float32 rounding,
 :func:`policies.projection.feasible_directions` bit for bit, and, for the shipped agents,
-the NumPy path of :class:`policies.sb3_policy.SB3Policy` and SB3's ``model.predict`` on real
+the NumPy path of :class:`policies.learned.policy.SB3Policy` and SB3's ``model.predict`` on real
 env decisions."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import numba as nb
 import numpy as np
 import pytest
 
-from policies.mlp_kernel import (
+from policies.learned.kernel import (
     PackedMLP,
     _tanh,
     central_decision,
@@ -18,15 +18,16 @@ from policies.mlp_kernel import (
     shared_decision,
     shared_directions,
 )
+from policies.learned.policy import MIN_DIRECTION_NORM
+from policies.learned.reference import NumpyMLP
 from policies.projection import feasible_directions, feasible_directions_as_is
-from policies.sb3_policy import MIN_DIRECTION_NORM, _NumpyMLP
 
 #: float32 rounding of the actions (in [-1, 1] or the bounds): the sums run in another order
 F32_ATOL = 2e-6
 
 
 def random_mlp(sizes, activation="tanh", squash=False, seed=0, out_bound=1.0):
-    """A :class:`_NumpyMLP` of random float32 weights, ``sizes`` = (inputs, hidden..., outputs)."""
+    """A :class:`NumpyMLP` of random float32 weights, ``sizes`` = (inputs, hidden..., outputs)."""
     rng = np.random.default_rng(seed)
     layers = []
     for i, (n_in, n_out) in enumerate(zip(sizes[:-1], sizes[1:])):
@@ -36,7 +37,7 @@ def random_mlp(sizes, activation="tanh", squash=False, seed=0, out_bound=1.0):
         if i < len(sizes) - 2:
             layers.append(activation)
     low = np.full(sizes[-1], -out_bound, dtype=np.float32)
-    return _NumpyMLP(layers, squash, low, -low)
+    return NumpyMLP(layers, squash, low, -low)
 
 
 @nb.njit
@@ -100,7 +101,7 @@ def test_layers_it_does_not_pack_keep_the_numpy_reference():
     ):
         assert PackedMLP.from_layers(layers, False, low, high) is None
     assert PackedMLP.from_layers([(w, b)], False, low, high) is None  # bounds of another size
-    pre = _NumpyMLP([(w, b)], False, -np.ones(4, np.float32), np.ones(4, np.float32), pre=lambda x: x)
+    pre = NumpyMLP([(w, b)], False, -np.ones(4, np.float32), np.ones(4, np.float32), pre=lambda x: x)
     assert pre.packed() is None  # a features extractor: NumPy only
 
 
@@ -242,7 +243,8 @@ def test_shipped_agents_decide_as_their_numpy_path_and_sb3_predict(k):
 
     fast = make("learned", num_robots=k)
     numpy_path = make("learned", num_robots=k, kernel=False)
-    torch_path = make("learned", num_robots=k, fast=False)  # SB3's model.predict
+    torch_path = make("learned", num_robots=k, kernel=False)
+    torch_path._forward = None  # the path of a network that is not a plain MLP: SB3's model.predict
     assert fast._kernel is not None and torch_path._kernel is None and torch_path._forward is None
     for d in _episode_decisions(k, 40):
         a = fast.act(d)
@@ -291,14 +293,13 @@ def test_a_decision_that_needs_the_projection_is_the_numpy_paths():
     assert np.array_equal(fast.act(stopped)[[0, 2]], np.zeros((2, 2)))
 
 
-def test_the_kernel_is_used_only_for_deterministic_fast_agents_unless_turned_off():
+def test_the_kernel_is_used_only_for_deterministic_agents_unless_turned_off():
     pytest.importorskip("stable_baselines3")
     from policies import make
 
     assert make("learned", num_robots=2)._kernel is not None
     assert make("learned", num_robots=2, kernel=False)._kernel is None
     assert make("learned", num_robots=2, deterministic=False)._kernel is None
-    assert make("learned", num_robots=2, fast=False)._kernel is None
 
 
 def test_the_compiled_act_keeps_the_base_classs_reset_rules_and_each_configs_projection():
@@ -398,8 +399,8 @@ def test_the_any_k_agent_decides_as_its_numpy_path_with_projection_and_slots(k):
     from policies import make
 
     options = {"model": "dagger_shared", "project": True, "separation_margin": 1.0, "approach": True}
-    fast, numpy_path = make("sb3", **options, kernel="generic"), make("sb3", **options, kernel=False)
-    assert fast._kernel is not None and numpy_path._kernel is None  # (the constant kernels: test_mlp_constants)
+    fast, numpy_path = make("sb3", **options), make("sb3", **options, kernel=False)
+    assert fast._kernel is not None and numpy_path._kernel is None
     assert fast.describe()["shared_kernel"] and "shared_kernel" not in numpy_path.describe()
     decisions = []
     for d in _shared_episode_decisions(k, 400):  # each compared while its belief is the episode's

@@ -1,4 +1,4 @@
-"""Tests of the information objective (eq. 10-11) in :mod:`policies.mutual_information`.
+"""Tests of the information objective (eq. 10-11) in :mod:`policies.mi.objective`.
 
 The accuracy tests compare the estimate with a brute-force Monte Carlo reference written
 here (>= 1e5 samples, plain definition H(p_i) - sum_j w_ij H(z | j), eq. 10 with the range
@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from scipy.special import logsumexp
 
-from policies.mutual_information import (
+from policies.mi.objective import (
     DEFAULT_MC_OPTIONS,
     mutual_information,
     mutual_information_and_gradient,
@@ -410,7 +410,7 @@ def test_range_model_is_one_value_object():
 
 def test_memory_at_k3_paper_counts():
     """The paper's K = 3 counts (300 x 300) stay within 50 MB of Python allocations; the time of
-    an evaluation is a benchmark figure (``benchmarks/bench_mi.py``), not a test."""
+    an evaluation is a benchmark figure (``slass_lab/benchmarks/bench_mi.py``), not a test."""
     belief = make_belief("broad", "close", 3, 300, 300, seed=47)
     value, grad = mutual_information_and_gradient(*belief)
     assert np.isfinite(value) and np.all(np.isfinite(grad))

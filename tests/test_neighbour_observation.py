@@ -107,7 +107,7 @@ def test_pettingzoo_env_runs_with_neighbours_and_prints_its_table():
 def test_a_shared_neighbours_agent_runs_at_every_k_and_compare_gives_it_its_layout(tmp_path):
     pytest.importorskip("stable_baselines3")
     from policies import run_episode
-    from policies.sb3_policy import SB3Policy
+    from policies.learned.policy import SB3Policy
     from train import ppo_shared
 
     args = ppo_shared.Args(
@@ -116,7 +116,7 @@ def test_a_shared_neighbours_agent_runs_at_every_k_and_compare_gives_it_its_layo
         progress=False, out=str(tmp_path), run_name="run", agent_observation="neighbours",
     )  # fmt: skip
     out = ppo_shared.train(args)
-    policy = SB3Policy(path=out["model_path"])
+    policy = SB3Policy(model=out["model_path"])
     assert policy.requires_agent_observation == "neighbours" and policy.obs_shape == (32,)
     for k in (1, 3, 5):  # Ks it never trained on; the default config's layout is switched for it
         config = SLASSConfig(num_robots=k, num_robot_particles=10, num_source_particles=10, max_cycles=15)
@@ -176,8 +176,8 @@ def test_train_ppo_shared_team_sizes_flag(tmp_path, capsys):
     K * num_envs each); bad lists and the layouts that cannot mix exit 2 before anything is written."""
     pytest.importorskip("stable_baselines3")
     from policies import run_episode
-    from policies.sb3_policy import SB3Policy
-    from slass_cli.main import main
+    from policies.learned.policy import SB3Policy
+    from slass_lab.cli.main import main
 
     base = ["train", "ppo-shared", "--num-robots", "2", "--num-robot-particles", "8", "--num-source-particles", "8",
             "--max-cycles", "20", "--total-timesteps", "192", "--n-steps", "8", "--batch-size", "48",
@@ -198,7 +198,7 @@ def test_train_ppo_shared_team_sizes_flag(tmp_path, capsys):
     assert code == 0
     meta = __import__("json").loads((tmp_path / "mixed" / "metadata.json").read_text())
     assert meta["train_config"]["team_sizes"] == "1,2,3" and meta["total_timesteps"] >= 192
-    policy = SB3Policy(path=tmp_path / "mixed" / "final_model.pt")
+    policy = SB3Policy(model=tmp_path / "mixed" / "final_model.pt")
     for k in (1, 4):
         config = SLASSConfig(num_robots=k, num_robot_particles=8, num_source_particles=8, max_cycles=10)
         rec = run_episode(config, policy, seed=k)

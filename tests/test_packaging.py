@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from slass_cli.main import main
 from slass_env import __version__
+from slass_lab.cli.main import main
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -33,7 +33,11 @@ def test_version_is_written_once():
 @pytest.mark.slow
 def test_bench_quick_runs_every_benchmark():
     res = subprocess.run(
-        [sys.executable, "-m", "slass_cli", "bench", "--quick"], capture_output=True, text=True, timeout=600, cwd="/"
+        [sys.executable, "-m", "slass_lab.cli", "bench", "--quick"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd="/",
     )
     assert res.returncode == 0, res.stderr[-3000:]
     for marker in ("steps/s", "Monte Carlo options", "ratio", "MI / learned", "batched", "| before, this code |"):
@@ -48,7 +52,7 @@ def test_the_fresh_process_compile_timings_run():
     """The two measurements ``slass bench`` makes without ``--quick``, here from numba's
     cache (an empty one compiles every kernel: ~20 s each): a fresh process's first MI
     decision, and its first steps of both beliefs."""
-    from benchmarks import bench_decision, bench_vector
+    from slass_lab.benchmarks import bench_decision, bench_vector
 
     assert 0.0 < bench_decision.first_decision_seconds(empty_cache=False) < 60.0
     res = subprocess.run([sys.executable, "-c", bench_vector._FIRST_CALL], capture_output=True, text=True, timeout=300)
@@ -82,22 +86,24 @@ def test_wheel_carries_benchmarks_command_agents_and_type_markers(tmp_path):
     (wheel,) = tmp_path.glob("slass-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())
     for needed in (
-        "benchmarks/bench_filter.py",
-        "benchmarks/bench_mi.py",
-        "slass_cli/main.py",
+        "slass_lab/benchmarks/bench_filter.py",
+        "slass_lab/benchmarks/bench_mi.py",
+        "slass_lab/cli/main.py",
         "slass_env/belief/reference.py",
         "slass_env/py.typed",
         "policies/py.typed",
     ):
         assert needed in names, needed
-    assert any(n.startswith("policies/models/") for n in names)
+    assert any(n.startswith("policies/learned/models/") for n in names)
     assert not any(n.startswith("tests/") for n in names)
+    top_level = {n.split("/")[0] for n in names if not n.startswith("slass-")}  # less the .dist-info
+    assert top_level == {"slass_env", "policies", "train", "slass_lab"}
 
 
 def test_no_merge_conflict_markers_are_left_in_the_sources():
     """A merge once committed its conflict markers inside SLASSEnv's docstring."""
     paths = [*ROOT.glob("*.md")]
-    for sub in ("slass_env", "policies", "experiments", "train", "slass_cli", "benchmarks", "docs", "tests"):
+    for sub in ("slass_env", "policies", "train", "slass_lab", "docs", "tests", "examples"):
         paths += [p for p in (ROOT / sub).rglob("*") if p.suffix in (".py", ".md") and p.is_file()]
     bad = [
         f"{path.relative_to(ROOT)}:{n}"
@@ -110,7 +116,7 @@ def test_no_merge_conflict_markers_are_left_in_the_sources():
 
 def test_the_training_benchmark_takes_release_0_1_from_the_history(tmp_path):
     """``bench_training``'s "before" run is release 0.1's own code, out of this clone's history."""
-    from benchmarks import bench_training
+    from slass_lab.benchmarks import bench_training
 
     try:
         known = subprocess.run(
@@ -126,7 +132,7 @@ def test_the_training_benchmark_takes_release_0_1_from_the_history(tmp_path):
 
 
 def test_the_training_benchmark_skips_release_0_1_without_a_history(tmp_path, monkeypatch):
-    from benchmarks import bench_training
+    from slass_lab.benchmarks import bench_training
 
     monkeypatch.setattr(bench_training, "ROOT", tmp_path / "no_repo")
     (tmp_path / "no_repo").mkdir()
@@ -135,7 +141,7 @@ def test_the_training_benchmark_skips_release_0_1_without_a_history(tmp_path, mo
 
 
 def test_a_failing_training_run_is_reported_and_the_other_routes_still_run(monkeypatch, capsys):
-    from benchmarks import bench_training
+    from slass_lab.benchmarks import bench_training
 
     with pytest.raises(bench_training.RunFailed, match="exit 2"):  # a real run that fails (a bad flag)
         bench_training.learn_steps_per_second(ROOT, ["--num-robots", "0"], 10)
@@ -156,7 +162,7 @@ def test_the_vector_benchmarks_peak_rss_is_its_own_process_not_its_parent(monkey
     big parent at the fork (here 600 MB more)."""
     import numpy as np
 
-    from benchmarks import bench_vector
+    from slass_lab.benchmarks import bench_vector
 
     if not Path("/proc/self/status").exists():
         pytest.skip("no /proc: the benchmark falls back to ru_maxrss")

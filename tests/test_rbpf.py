@@ -892,7 +892,7 @@ def test_two_stage_is_used_by_the_estimator_field():
 # ================================================================ (g) memory
 @pytest.mark.parametrize("cls", FILTERS)
 def test_memory_k3_paper(cls):
-    from benchmarks.bench_filter import memory_peak
+    from slass_lab.benchmarks.bench_filter import memory_peak
 
     cfg = SLASSConfig.paper(3)
     log, truth, src = simulate(cfg, seed=0, n_cycles=3)

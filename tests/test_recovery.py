@@ -10,10 +10,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from experiments import trajectory_hash
 from slass_env import RBPF, SLASSConfig, TwoStageFilter
 from slass_env.belief import recovery
 from slass_env.model.range_model import measure
+from slass_lab.experiments import trajectory_hash
 
 
 @pytest.mark.parametrize(

@@ -14,7 +14,7 @@ The issue "Robustness: bad input, numerical faults, determinism, and long runs" 
    process, and for the scripted policies through :func:`policies.run_episode`.
 4. Long runs: no memory growth (a tracemalloc check of the Python heap; 2e4 steps of the
    C heap, glibc's own count, in a fresh process behind ``@pytest.mark.slow``; 1e5 steps
-   in ``benchmarks/bench_memory.py``).
+   in ``slass_lab/benchmarks/bench_memory.py``).
 
 Small particle counts keep the file fast (about 30 s on one core).
 """
@@ -347,9 +347,9 @@ def test_unknown_policy_names_are_value_errors_listing_the_known():
 def test_sb3_missing_model_file_names_the_path(tmp_path):
     missing = tmp_path / "no_such_model.zip"
     with pytest.raises((FileNotFoundError, ValueError), match="no_such_model"):
-        policies.make("sb3", path=str(missing))
+        policies.make("sb3", model=str(missing))
     with pytest.raises((FileNotFoundError, ValueError), match="not_shipped_at_all"):
-        policies.make("sb3", path="not_shipped_at_all")
+        policies.make("sb3", model="not_shipped_at_all")
     with pytest.raises(ValueError, match="path"):
         policies.make("sb3")  # no path at all
 
@@ -378,14 +378,14 @@ def test_sb3_corrupt_model_file_is_a_value_error_naming_the_path(tmp_path, kind,
             zf.writestr("data", "{}" * 500)
         path.write_bytes((tmp_path / "whole.zip").read_bytes()[:300])
     with pytest.raises(ValueError, match=f"corrupt_{kind}"):
-        policies.make("sb3", path=str(path), trust=trust)
+        policies.make("sb3", model=str(path), trust=trust)
 
 
 @pytest.mark.parametrize("kind", ["random_bytes", "empty", "truncated", "pickle_of_an_object"])
 def test_sb3_corrupt_safe_weights_are_a_value_error_naming_the_path(tmp_path, kind):
     """A ``.pt`` agent whose JSON records its hash but whose bytes are no tensor state dict."""
     sb3 = pytest.importorskip("stable_baselines3")
-    from policies.sb3_format import save_agent
+    from policies.learned.format import save_agent
 
     model = sb3.PPO("MlpPolicy", SLASSEnv(config=cfg(2)), n_steps=64, device="cpu", policy_kwargs={"net_arch": [8]})
     good = save_agent(model, tmp_path / "g.pt")
@@ -397,7 +397,7 @@ def test_sb3_corrupt_safe_weights_are_a_value_error_naming_the_path(tmp_path, ki
     meta["agent"]["weights_sha256"] = hashlib.sha256(data[kind]).hexdigest()
     path.with_suffix(".json").write_text(json.dumps(meta))
     with pytest.raises(ValueError, match=f"corrupt_{kind}"):
-        policies.make("sb3", path=str(path))
+        policies.make("sb3", model=str(path))
 
 
 def test_sb3_corrupt_metadata_json_is_a_value_error_naming_it(tmp_path):
@@ -405,7 +405,7 @@ def test_sb3_corrupt_metadata_json_is_a_value_error_naming_it(tmp_path):
     path.write_bytes(b"PK")
     path.with_suffix(".json").write_text("{not json")
     with pytest.raises(ValueError, match=r"model_meta\.json"):
-        policies.make("sb3", path=str(path))
+        policies.make("sb3", model=str(path))
 
 
 # ============================================================================ 2. numerical faults

@@ -1,4 +1,4 @@
-"""`policies.sb3_policy.SB3Policy`: shipped models load and act, save-load round trips,
+"""`policies.learned.policy.SB3Policy`: shipped models load and act, save-load round trips,
 the NumPy forward pass matches SB3, bad models fail with clear errors, and model files
 load without running their code (the safe format; legacy zips only with ``trust=True``)."""
 
@@ -20,15 +20,9 @@ pytest.importorskip("stable_baselines3")
 
 from policies import make, run_episode  # noqa: E402
 from policies.base import Decision  # noqa: E402
-from policies.sb3_format import save_agent  # noqa: E402
-from policies.sb3_policy import (  # noqa: E402
-    MODELS_DIR,
-    SB3Policy,
-    convert_zip,
-    recommended_agent,
-    resolve_model_path,
-    shipped_models,
-)
+from policies.learned.format import save_agent  # noqa: E402
+from policies.learned.names import MODELS_DIR, recommended_agent, resolve_model_path, shipped_models  # noqa: E402
+from policies.learned.policy import SB3Policy, convert_zip  # noqa: E402
 from slass_env.envs.gym_env import SLASSEnv  # noqa: E402
 from slass_env.envs.pz_env import SLASSParallelEnv  # noqa: E402
 from slass_env.model.config import SLASSConfig  # noqa: E402
@@ -52,7 +46,7 @@ def untrained(route: str, cfg: SLASSConfig, algo: str = "PPO", magnified: bool =
     cls = getattr(sb3, algo)
     kw = dict(net_arch=[16, 16])
     if magnified:
-        from policies.sb3_format import MagnifiedObs
+        from policies.learned.format import MagnifiedObs
 
         kw["features_extractor_class"] = MagnifiedObs
     return cls(
@@ -93,7 +87,7 @@ def test_shipped_models_load_and_finish_an_episode(name):
     # the paper's configs; K = 3 (300 x 300 particles, ~75 cycles/s) for 40 cycles only
     config = SLASSConfig.paper(k) if k < 3 else SLASSConfig.paper(3, max_cycles=40)
     meta = json.loads((MODELS_DIR / f"{name}.json").read_text())
-    policy = make("sb3", path=name)
+    policy = make("sb3", model=name)
     d = policy.describe()
     assert d["name"] == "sb3" and d["algorithm"] == meta["algorithm"] and d["path"] == str(MODELS_DIR / f"{name}.pt")
     rec = run_episode(config, policy, seed=1)
@@ -104,7 +98,7 @@ def test_shipped_models_load_and_finish_an_episode(name):
 
 
 def test_brief_example_runs():
-    rec = run_episode(SLASSConfig.paper(2), make("sb3", path="ppo_K2"), seed=0)
+    rec = run_episode(SLASSConfig.paper(2), make("sb3", model="ppo_K2"), seed=0)
     assert rec.cycles >= 1 and rec.policy["algorithm"] == "PPO"
 
 
@@ -120,8 +114,9 @@ def test_save_load_round_trip_same_actions(route, algo, magnified, fmt, tmp_path
         path, kw = tmp_path / "m.zip", {"route": route, "trust": True}
         model.save(str(path))
     in_memory = SB3Policy(model=model, route=route)
-    loaded = SB3Policy(path=str(path), **kw)
-    slow = SB3Policy(path=str(path), fast=False, **kw)
+    loaded = SB3Policy(model=str(path), **kw)
+    slow = SB3Policy(model=str(path), kernel=False, **kw)
+    slow._forward = None  # SB3's model.predict, as for a network that is not a plain MLP
     assert loaded.route == route and loaded.algorithm == algo
     assert loaded._forward is not None  # the NumPy forward pass is used ...
     a = run_episode(TINY, in_memory, seed=4)
@@ -133,7 +128,7 @@ def test_save_load_round_trip_same_actions(route, algo, magnified, fmt, tmp_path
 
 def test_route_inferred_from_spaces_without_metadata(tmp_path):
     for route in ("central", "shared"):
-        policy = SB3Policy(path=save_agent(untrained(route, TINY), tmp_path / f"{route}.pt"))  # no route recorded
+        policy = SB3Policy(model=save_agent(untrained(route, TINY), tmp_path / f"{route}.pt"))  # no route recorded
         policy.reset(TINY, seed=0)
         env = SLASSEnv(config=TINY)
         obs, _ = env.reset(seed=0)
@@ -151,11 +146,11 @@ def test_route_inferred_from_spaces_without_metadata(tmp_path):
 
 def test_missing_model_raises_file_not_found_naming_the_path(tmp_path):
     with pytest.raises(FileNotFoundError, match="no_such_model"):
-        SB3Policy(path="no_such_model")
+        SB3Policy(model="no_such_model")
     with pytest.raises(FileNotFoundError, match="missing.zip"):
-        make("sb3", path=str(tmp_path / "missing.zip"))
+        make("sb3", model=str(tmp_path / "missing.zip"))
     with pytest.raises(FileNotFoundError, match="missing.pt"):
-        make("sb3", path=str(tmp_path / "missing.pt"))
+        make("sb3", model=str(tmp_path / "missing.pt"))
     with pytest.raises(ValueError):
         SB3Policy()
 
@@ -164,28 +159,28 @@ def test_corrupt_model_raises_value_error_naming_the_path(tmp_path):
     bad = tmp_path / "corrupt.zip"
     bad.write_bytes(b"not a zip at all")
     with pytest.raises(ValueError, match="corrupt.zip"):
-        SB3Policy(path=str(bad), trust=True)
+        SB3Policy(model=str(bad), trust=True)
     half = tmp_path / "half.zip"
     with zipfile.ZipFile(half, "w") as zf:
         zf.writestr("data", "{}")
     with pytest.raises(ValueError, match="half.zip"):
-        SB3Policy(path=str(half), algorithm="PPO", trust=True)
+        SB3Policy(model=str(half), algorithm="PPO", trust=True)
     (tmp_path / "badmeta.pt").write_bytes(b"x")
     (tmp_path / "badmeta.json").write_text("{not json")
     with pytest.raises(ValueError, match="badmeta.json"):
-        SB3Policy(path=str(tmp_path / "badmeta.pt"))
+        SB3Policy(model=str(tmp_path / "badmeta.pt"))
     (tmp_path / "nometa.pt").write_bytes(b"x")  # the safe format needs its JSON to rebuild the network
     with pytest.raises(ValueError, match="nometa.json"):
-        SB3Policy(path=str(tmp_path / "nometa.pt"))
+        SB3Policy(model=str(tmp_path / "nometa.pt"))
 
 
 def test_space_mismatch_raises_value_error_saying_k(tmp_path):
-    policy = SB3Policy(path=save_agent(untrained("central", TINY), tmp_path / "k2.pt"))
+    policy = SB3Policy(model=save_agent(untrained("central", TINY), tmp_path / "k2.pt"))
     with pytest.raises(ValueError, match="K = 3"):
         run_episode(
             SLASSConfig(num_robots=3, num_robot_particles=10, num_source_particles=10, max_cycles=5), policy, seed=0
         )
-    shipped = make("sb3", path=shipped_name(2))
+    shipped = make("sb3", model=shipped_name(2))
     with pytest.raises(ValueError, match="K = 1"):
         run_episode(SLASSConfig.paper(1, max_cycles=5), shipped, seed=0)
     with pytest.raises(ValueError, match="K = 3"):
@@ -221,7 +216,7 @@ def test_a_shipped_name_never_resolves_to_a_file_in_the_working_directory(tmp_pa
 
 
 def test_slass_run_with_a_shipped_model(tmp_path):
-    from slass_cli.main import main
+    from slass_lab.cli.main import main
 
     rc = main(
         [
@@ -341,12 +336,12 @@ def test_shipped_agents_are_in_the_safe_format():
 
 
 def test_crafted_zip_runs_no_code_without_trust(tmp_path):
-    from slass_cli.main import main
+    from slass_lab.cli.main import main
 
     marker = tmp_path / "code_ran"
     path = crafted_zip(tmp_path / "evil.zip", marker)
     for load in (
-        lambda: SB3Policy(path=str(path)),
+        lambda: SB3Policy(model=str(path)),
         lambda: make("sb3", model=str(path)),
         lambda: SB3Policy(model=path),
     ):
@@ -364,7 +359,7 @@ def test_crafted_zip_runs_no_code_without_trust(tmp_path):
     assert not marker.exists()
     # the fault is real: trusting the same file runs its code
     try:
-        SB3Policy(path=str(path), trust=True)
+        SB3Policy(model=str(path), trust=True)
     except ValueError:
         pass
     assert marker.exists()
@@ -381,7 +376,7 @@ def test_crafted_weights_run_no_code_even_with_a_matching_hash(tmp_path):
     meta["agent"]["weights_sha256"] = hashlib.sha256(evil.read_bytes()).hexdigest()  # the attacker wrote both
     evil.with_suffix(".json").write_text(json.dumps(meta))
     with pytest.raises(ValueError, match=r"evil\.pt do not load"):
-        SB3Policy(path=str(evil))
+        SB3Policy(model=str(evil))
     assert not marker.exists()
     torch.load(evil, weights_only=False)  # the fault is real: a plain torch.load runs it
     assert marker.exists()
@@ -411,7 +406,7 @@ def test_a_json_with_a_valid_hash_but_absurd_sizes_is_refused_before_allocating(
     edit(meta["agent"])
     path.with_suffix(".json").write_text(json.dumps(meta))
     with pytest.raises(ValueError, match=field):
-        SB3Policy(path=path)
+        SB3Policy(model=path)
 
 
 def test_metadata_of_another_model_is_refused_or_ignored(tmp_path):
@@ -419,7 +414,7 @@ def test_metadata_of_another_model_is_refused_or_ignored(tmp_path):
     save_agent(untrained("shared", TINY), tmp_path / "b.pt", {"num_robots": 9}, route="shared")
     shutil.copy(tmp_path / "b.json", tmp_path / "a.json")  # b's metadata beside a: refused by the hash
     with pytest.raises(ValueError, match=r"a\.pt .*does not match its metadata .*a\.json"):
-        SB3Policy(path=str(a))
+        SB3Policy(model=str(a))
     # a run directory's metadata.json never changes how a model beside it loads
     run = tmp_path / "run"
     run.mkdir()
@@ -427,7 +422,7 @@ def test_metadata_of_another_model_is_refused_or_ignored(tmp_path):
     model.save(str(run / "final_model.zip"))
     save_agent(model, run / "final_model.pt")
     (run / "metadata.json").write_text(json.dumps({"algorithm": "SAC", "route": "shared", "num_robots": 5}))
-    for policy in (SB3Policy(path=run / "final_model.zip", trust=True), SB3Policy(path=run / "final_model.pt")):
+    for policy in (SB3Policy(model=run / "final_model.zip", trust=True), SB3Policy(model=run / "final_model.pt")):
         assert policy.algorithm == "PPO" and policy.route is None and "num_robots" not in policy.metadata
         policy.check(TINY)  # central, from the spaces
 
@@ -438,10 +433,10 @@ def test_weights_that_do_not_match_their_json_are_refused(tmp_path):
     data[len(data) // 2] ^= 1
     path.write_bytes(bytes(data))
     with pytest.raises(ValueError, match=r"m\.pt .*sha256"):
-        SB3Policy(path=path)
+        SB3Policy(model=path)
     shutil.copy(save_agent(untrained("central", TINY, magnified=True), tmp_path / "other.pt"), path)
     with pytest.raises(ValueError, match=r"m\.pt .*sha256"):  # another model's weights under this name
-        SB3Policy(path=path)
+        SB3Policy(model=path)
 
 
 @pytest.mark.parametrize(
@@ -461,7 +456,7 @@ def test_agent_json_rebuilds_only_whitelisted_parts(key, value, tmp_path):
     meta["agent"][key] = value
     path.with_suffix(".json").write_text(json.dumps(meta))
     with pytest.raises(ValueError, match=r"m\.json"):
-        SB3Policy(path=path)
+        SB3Policy(model=path)
 
 
 def test_convert_zip_gives_a_safe_agent_with_the_same_actions(tmp_path):

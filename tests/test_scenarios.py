@@ -204,7 +204,7 @@ def test_decision_from_env_refuses_what_is_not_a_slass_env():
 
 def test_sb3_policy_by_name_or_path():
     by_name = policies.make("sb3", model="sac_K2")
-    by_path = policies.make("sb3", path=str(by_name.path))
+    by_path = policies.make("sb3", model=str(by_name.path))
     assert by_name.path == by_path.path
     with pytest.raises(ValueError, match="K = 3"):
         by_name.check(SLASSConfig(num_robots=3))

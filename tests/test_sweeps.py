@@ -7,8 +7,8 @@ import json
 
 import pytest
 
-from experiments import nlos_sweep, recovery_sweep
-from experiments.sweep_log import load_rows
+from slass_lab.experiments import nlos_sweep, recovery_sweep
+from slass_lab.experiments.sweep_log import load_rows
 
 pytestmark = pytest.mark.slow  # whole MI / flocking episodes
 
@@ -39,7 +39,7 @@ def test_recovery_sweep_reruns_a_torn_trial(tmp_path, capsys):
 
 
 def test_team_size_sweep_runs_resumes_and_draws(tmp_path, capsys):
-    from experiments import team_size
+    from slass_lab.experiments import team_size
 
     argv = ["--robots", "1", "--trials", "1", "--out", str(tmp_path)]
     team_size.main(argv)
@@ -55,7 +55,7 @@ def test_team_size_sweep_runs_resumes_and_draws(tmp_path, capsys):
 
 
 def test_decentralised_sweep_counts_messages(tmp_path):
-    from experiments import decentralised
+    from slass_lab.experiments import decentralised
 
     decentralised.main(["--robots", "2", "--modes", "central,radius 30 m", "--trials", "1", "--out", str(tmp_path)])
     rows = {r["mode"]: r for r in load_rows(tmp_path / "trials.jsonl")}
@@ -69,7 +69,7 @@ def test_decentralised_sweep_counts_messages(tmp_path):
 
 
 def test_two_stage_budget_sweep_holds_finished_trials_at_their_final_error(tmp_path):
-    from experiments import two_stage_budget
+    from slass_lab.experiments import two_stage_budget
 
     two_stage_budget.main(["--trials", "1", "--cycles", "30", "--out", str(tmp_path)])
     rows = load_rows(tmp_path / "trials.jsonl")
@@ -81,8 +81,8 @@ def test_two_stage_budget_sweep_holds_finished_trials_at_their_final_error(tmp_p
 def test_recovery_sweep_with_random_sources_runs_compares_trials(tmp_path):
     """--source random: trial i meets slass compare's source i, and a cell with recovery off
     is slass compare's trial (the same episode); bad policies and sources exit 2."""
-    from experiments.grid import trial_sources
-    from experiments.trials import TrialSpec, run_trial, trial_seed
+    from slass_lab.experiments.grid import trial_sources
+    from slass_lab.experiments.trials import TrialSpec, run_trial, trial_seed
 
     recovery_sweep.main(
         ["--robots", "1", "--policies", "random", "--trials", "2", "--source", "random", "--out", str(tmp_path)]

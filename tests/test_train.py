@@ -12,8 +12,9 @@ import pytest
 pytest.importorskip("stable_baselines3")
 pytest.importorskip("supersuit")
 
-from policies import run_episode, sb3_policy  # noqa: E402
-from policies.sb3_policy import SB3Policy  # noqa: E402
+from policies import run_episode  # noqa: E402
+from policies.learned import names as agent_names  # noqa: E402
+from policies.learned.policy import SB3Policy  # noqa: E402
 from slass_env.envs.gym_env import SLASSEnv  # noqa: E402
 from slass_env.model.config import SLASSConfig  # noqa: E402
 from train import envs, evaluation, flags, ppo_central, ppo_shared, sac_central  # noqa: E402
@@ -76,7 +77,7 @@ def test_smoke_run_writes_model_metadata_checkpoints_and_eval(module, route, tmp
     assert meta["eval_history"] and meta["final_eval"]["paper"]["episodes"] == 1
     assert meta["eval_seeds"]["paper"][0] == evaluation.EVAL_SEED_BASE
     # the trained model runs as a policy on an episode
-    policy = SB3Policy(path=out["model_path"])
+    policy = SB3Policy(model=out["model_path"])
     assert policy.route == route and policy.algorithm == meta["algorithm"]
     cfg = SLASSConfig(num_robots=2, num_robot_particles=10, num_source_particles=10, max_cycles=20)
     rec = run_episode(cfg, policy, seed=3)
@@ -103,7 +104,7 @@ def test_different_seed_different_weights(tmp_path):
 
 
 def test_ship_as_copies_model_and_metadata(tmp_path, monkeypatch):
-    monkeypatch.setattr(sb3_policy, "MODELS_DIR", tmp_path / "models")
+    monkeypatch.setattr(agent_names, "MODELS_DIR", tmp_path / "models")
     out = ppo_central.train(tiny_args(ppo_central, tmp_path, ship_as="tiny_K2", ship_model="final"))
     assert out["model_path"] == tmp_path / "models" / "tiny_K2.pt"
     assert not list((tmp_path / "models").glob("*.zip"))
@@ -179,7 +180,7 @@ def test_cli_bad_arguments_exit_2(capsys):
     assert "usage:" in capsys.readouterr().err
     assert train_main(["sac", "--num-robots", "0"]) == 2
     assert train_main(["ppo", "--help"]) == 0
-    from slass_cli.main import main as slass_main
+    from slass_lab.cli.main import main as slass_main
 
     assert slass_main(["train", "ppo-shared", "--total-timesteps", "x"]) == 2
 
@@ -241,7 +242,7 @@ def test_an_out_that_is_a_file_and_a_ship_name_with_a_path_are_refused_before_tr
 
 
 def test_slass_train_gives_the_usage_error_for_them(tmp_path, capsys):
-    from slass_cli.main import main
+    from slass_lab.cli.main import main
 
     afile = tmp_path / "afile"
     afile.write_text("keep\n")

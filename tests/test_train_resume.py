@@ -98,7 +98,7 @@ def test_resume_without_a_checkpoint_starts_afresh(tmp_path):
 
 @pytest.mark.slow
 def test_a_killed_run_resumes_and_finishes(tmp_path):
-    cmd = [sys.executable, "-m", "slass_cli", "train", "sac", "--out", str(tmp_path), "--run-name", "run",
+    cmd = [sys.executable, "-m", "slass_lab.cli", "train", "sac", "--out", str(tmp_path), "--run-name", "run",
            "--num-robots", "2", "--num-robot-particles", "10", "--num-source-particles", "10", "--max-cycles", "50",
            "--num-envs", "4", "--learning-starts", "100", "--batch-size", "32", "--buffer-size", "5000",
            "--net-arch", "16", "16", "--eval-freq", "0", "--checkpoint-freq", "200", "--no-progress",

@@ -13,7 +13,7 @@ import platform
 
 import pytest
 
-from experiments import trajectory_hash as th
+from slass_lab.experiments import trajectory_hash as th
 
 PINNED = {
     "gym": "244a5b92a4a2cf473afff93673a02a4078869cdbce413a7f4b459192d77becd8",

@@ -7,7 +7,7 @@ import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("slass_env", "policies", "experiments", "train", "benchmarks", "slass_cli")
+PACKAGES = ("slass_env", "policies", "train", "slass_lab")
 
 
 def _public_defs(tree: ast.Module):

@@ -11,7 +11,7 @@ One job per module:
   :mod:`train.ppo`: PPO's section and model, shared by both PPO scripts;
 - :mod:`train.envs`: the training envs (random sources), their configs and seeds;
 - :mod:`train.evaluation`: seeded evaluation sets, progress and evaluation callbacks;
-- :mod:`train.record`: the run record (metadata JSON), shipping into ``policies/models``;
+- :mod:`train.record`: the run record (metadata JSON), shipping into ``policies/learned/models``;
 - :mod:`train.run`: one run, start to end (seeding, callbacks, saving);
 - :mod:`train.features`: the networks' feature extractors.
 

@@ -20,7 +20,7 @@ class RunBase:
     seed: int = arg(0, "run seed: torch/NumPy/Python, and the training env seeds 2_000_000 + 1000 seed + i")
     out: str = arg("runs", "directory of the runs (TensorBoard logs, checkpoints, models, metadata)")
     run_name: str | None = arg(None, "sub-directory of the run; default <algo>_<route>_K<K>_s<seed>")
-    ship_as: str | None = arg(None, "also copy the agent and its metadata to policies/models/<name>.pt/.json")
+    ship_as: str | None = arg(None, "also copy the agent and its metadata to policies/learned/models/<name>.pt/.json")
     ship_model: str = arg("best", "which model to ship: 'best' (eval score) or 'final'", ("best", "final"))
     progress: bool = arg(True, "show a tqdm progress bar")
     torch_deterministic: bool = arg(True, "torch.use_deterministic_algorithms (same seed -> same weights)")

@@ -164,7 +164,7 @@ PLAN: list[Run] = (
 
 def run_command(run: Run, out: Path) -> list[str]:
     """The command that trains (or resumes) ``run`` into ``out``."""
-    return [sys.executable, "-m", "slass_cli", "train", *run.argv(out), "--resume"]
+    return [sys.executable, "-m", "slass_lab.cli", "train", *run.argv(out), "--resume"]
 
 
 def _die_with_parent(parent: int) -> None:

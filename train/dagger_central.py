@@ -263,7 +263,7 @@ def train(
     import torch
     from tqdm import tqdm
 
-    from policies.sb3_format import save_agent
+    from policies.learned.format import save_agent
     from train.record import run_metadata, write_record
     from train.run import command_line, seed_everything
 

@@ -68,10 +68,10 @@ def evaluate(
 ) -> dict:
     """Run the deterministic policy of ``model`` on every set; metrics per set and a score.
 
-    ``policy_options``: the :class:`policies.sb3_policy.SB3Policy` options for a set's K (the
+    ``policy_options``: the :class:`policies.learned.policy.SB3Policy` options for a set's K (the
     d_min projection, approach slots: the agent as deployed); None runs the raw network."""
+    from policies.learned.policy import SB3Policy
     from policies.rollout import run_episode
-    from policies.sb3_policy import SB3Policy
 
     out: dict = {}
     successes = []

@@ -7,14 +7,14 @@ agents trained on the raw vector head well toward the estimate from afar but wan
 ``x / (|x| + eps)`` (eps = 0.02, i.e. 1.5 m for a length), which keeps small entries'
 signs and ratios legible. It is elementwise and knows nothing of the observation layout.
 
-It is defined in :mod:`policies.sb3_format` (``--features magnified``; a safe agent file names
+It is defined in :mod:`policies.learned.format` (``--features magnified``; a safe agent file names
 it ``"magnified"``, and the loader rebuilds it from there) and importable here too, as legacy
 ``.zip`` models refer to it by this module's name.
 """
 
 from __future__ import annotations
 
-from policies.sb3_format import _magnified_obs
+from policies.learned.format import _magnified_obs
 
 MagnifiedObs = _magnified_obs()
 

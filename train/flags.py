@@ -159,13 +159,13 @@ def check_ranges(args: Any) -> None:
                 raise ValueError(f"{flag} must be <= {high}, got {v!r}")
 
 
-#: ``--ship-as``: a model name in ``policies/models`` (no folder, no path).
+#: ``--ship-as``: a model name in ``policies/learned/models`` (no folder, no path).
 SHIP_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 
 
 def check_paths(args: Any) -> None:
     """``ValueError`` naming the flag for an ``--out`` that is a file and a ``--ship-as`` that is
-    not a plain model name (it is written to ``policies/models/<name>.pt``), before training."""
+    not a plain model name (it is written to ``policies/learned/models/<name>.pt``), before training."""
     out = getattr(args, "out", None)
     if out is not None and Path(out).exists() and not Path(out).is_dir():
         raise ValueError(f"--out {out}: is a file, not a folder")

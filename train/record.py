@@ -1,7 +1,7 @@
 """The record of a training run: what was run, where, with which libraries and commit, how
 it was trained and evaluated, written as ``metadata.json`` beside the models and into each
-agent's JSON (the safe format of :mod:`policies.sb3_format`), and optionally shipped with
-the agent into ``policies/models/`` (:data:`policies.sb3_policy.MODELS_DIR`).
+agent's JSON (the safe format of :mod:`policies.learned.format`), and optionally shipped with
+the agent into ``policies/learned/models/`` (:data:`policies.learned.names.MODELS_DIR`).
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from policies import sb3_policy
-from policies.sb3_format import save_agent
+from policies.learned import names as agent_names
+from policies.learned.format import save_agent
 from slass_env.model.config import SLASSConfig
 from train.envs import eval_config, train_env_seed
 
@@ -183,7 +183,7 @@ def run_metadata(
 
 def write_record(run_dir: Path, model: Any, metadata: dict, best_state: dict | None, ship_as: str | None) -> Path:
     """Write the run record ``run_dir/metadata.json`` and the agents in the safe format of
-    :mod:`policies.sb3_format`: ``final_model.pt`` and, after an evaluation, ``best_model.pt``
+    :mod:`policies.learned.format`: ``final_model.pt`` and, after an evaluation, ``best_model.pt``
     (the weights of ``best_state``), each with its JSON (the record, the network, the weights'
     sha256). With ``ship_as``, copy the shipped one (``metadata["shipped_checkpoint"]``) to
     ``MODELS_DIR/<ship_as>.pt/.json``. Returns the path of the shipped agent."""
@@ -196,7 +196,7 @@ def write_record(run_dir: Path, model: Any, metadata: dict, best_state: dict | N
     chosen = agents[metadata["shipped_checkpoint"]]
     if not ship_as:
         return chosen
-    target = sb3_policy.MODELS_DIR / f"{ship_as}.pt"
+    target = agent_names.MODELS_DIR / f"{ship_as}.pt"
     target.parent.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(chosen, target)  # the bytes the JSON's sha256 names
     shutil.copyfile(chosen.with_suffix(".json"), target.with_suffix(".json"))
