@@ -47,3 +47,12 @@ def assert_same(a, b, path="value"):
     else:
         assert type(a) is type(b), f"{path}: type {type(a)} != {type(b)}"
         assert a == b, f"{path}: {a!r} != {b!r}"
+
+
+#: Trained agents the docs report on that do not ship in the wheel (``agents/`` of the repository).
+ARCHIVE = __import__("pathlib").Path(__file__).resolve().parents[1] / "agents"
+
+
+def archived(name: str) -> str:
+    """The path of the archived agent ``name`` (``"sac_K2"``), as ``model=`` or ``sb3:`` takes it."""
+    return str(ARCHIVE / f"{name}.pt")

@@ -65,7 +65,7 @@ def test_dagger_runs_take_the_shipped_agents_commands_and_parse(tmp_path, capsys
         args = parse_args(dagger_central.Args, run.argv(tmp_path)[1:], "x", check=dagger_central.check_args)
         assert (args.num_robots, args.seed, args.run_name) == (run.k, run.seed, run.name)
     for k in (1, 2):  # the shipped agent's run is the plan's, with the same settings
-        meta = json.loads((MODELS_DIR / f"dagger_K{k}.json").read_text())
+        meta = json.loads((MODELS_DIR / f"mi_imitation_K{k}.json").read_text())
         run = next(r for r in campaign.PLAN if r.name == meta["selected"]["run"])
         shipped = parse_args(dagger_central.Args, meta["argv"], "x")
         planned = parse_args(dagger_central.Args, run.argv(tmp_path)[1:], "x")

@@ -17,12 +17,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 from compare_helpers import run
+from helpers import ARCHIVE, archived
 
 from slass_lab.experiments.compare import build_parser, resolve
 from slass_lab.experiments.grid import trial_sources
 from slass_lab.experiments.trials import TIMING_COLUMNS, TrialSpec, trial_seed
 
-MODELS = Path(__file__).resolve().parents[1] / "policies" / "learned" / "models"
+MODELS = ARCHIVE
 FAST = ["--no-progress", "--workers", "1"]
 
 
@@ -198,7 +199,7 @@ def test_missing_or_unreadable_model_is_refused_before_any_trial(which, tmp_path
 
 def test_an_agent_trained_for_another_k_is_refused_before_any_trial(tmp_path, capsys):
     out = tmp_path / "out"
-    argv = ["--policies", "flocking,sb3:ppo_K2", "--robots", "2,3", "--trials", "1", "--cycles", "5"]
+    argv = ["--policies", f"flocking,sb3:{archived('ppo_K2')}", "--robots", "2,3", "--trials", "1", "--cycles", "5"]
     code, _, err = run(argv + FAST + ["--out", str(out)], capsys)
     assert code == 2 and "usage: slass compare" in err
     assert "does not fit this episode's K = 3" in err.splitlines()[-1]

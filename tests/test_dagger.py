@@ -155,12 +155,12 @@ def test_the_shipped_imitation_agents_have_their_record_and_reach_the_source(k):
     from policies import run_episode
     from policies.learned.names import MODELS_DIR, recommended_agent
 
-    meta = json.loads((MODELS_DIR / f"dagger_K{k}.json").read_text())
+    meta = json.loads((MODELS_DIR / f"mi_imitation_K{k}.json").read_text())
     assert meta["algorithm"] == "DAgger" and meta["expert"] == "mi" and meta["num_robots"] == k
     assert meta["command"].startswith("slass train dagger")
     assert meta["selected"]["run"] in meta["selected"]["candidates"]
     assert {"paper", "random"} <= set(meta["evaluation"])
-    assert recommended_agent(k) == {"model": f"dagger_K{k}", "project": True, "separation_margin": 1.0}
+    assert recommended_agent(k) == {"model": f"mi_imitation_K{k}", "project": True, "separation_margin": 1.0}
     policy = make("learned", num_robots=k)
     rec = run_episode(SLASSConfig.paper(k), policy, seed=1)
     assert rec.success and rec.cycles < 500

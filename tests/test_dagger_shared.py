@@ -197,14 +197,14 @@ def test_the_shipped_shared_imitation_agent_has_its_record_and_reaches_the_sourc
     from policies import run_episode
     from policies.learned.names import MODELS_DIR, recommended_agent
 
-    meta = json.loads((MODELS_DIR / "dagger_shared.json").read_text())
+    meta = json.loads((MODELS_DIR / "mi_imitation_any_K.json").read_text())
     assert meta["algorithm"] == "DAgger" and meta["route"] == "shared" and meta["expert"] == "mi"
     assert meta["command"].startswith("slass train dagger-shared") and meta["team_sizes"] == [1, 1, 2, 3, 4, 5]
     assert meta["selected"]["run"] in meta["selected"]["candidates"]
     assert set(meta["evaluation"]["paper"]["by_K"]) == {"1", "2", "3", "4", "5", "6"}
     for k in (4, 5):
         assert recommended_agent(k) == {
-            "model": "dagger_shared",
+            "model": "mi_imitation_any_K",
             "project": True,
             "separation_margin": 1.0,
             "approach": True,
@@ -252,7 +252,7 @@ def test_the_campaigns_shared_imitation_runs_are_the_shipped_agents():
     from train import campaign
     from train.flags import parse_args
 
-    meta = json.loads((MODELS_DIR / "dagger_shared.json").read_text())
+    meta = json.loads((MODELS_DIR / "mi_imitation_any_K.json").read_text())
     runs = [r for r in campaign.PLAN if isinstance(r, campaign.DaggerSharedRun)]
     assert sorted(r.seed for r in runs) == [0, 1, 2] and set(meta["selected"]["candidates"]) == {r.name for r in runs}
     run = next(r for r in runs if r.name == meta["selected"]["run"])

@@ -78,17 +78,17 @@ def test_sb3_spec_with_the_project_suffix_runs_the_projection(tmp_path, capsys):
     from slass_lab.experiments.learned_report import agent_of
     from slass_lab.experiments.trials import make_policy, model_of, sb3_option
 
-    projected, raw = make_policy("sb3:ppo_v2_K{K}+project", 2), make_policy("sb3:ppo_v2_K{K}", 2)
+    projected, raw = make_policy("sb3:mi_imitation_K{K}+project", 2), make_policy("sb3:mi_imitation_K{K}", 2)
     assert projected.describe()["project"] is True and projected.separation_margin == 1.0
     assert raw.describe()["project"] is False
-    assert model_of("sb3:ppo_v2_K{K}+project", 2) == "ppo_v2_K2"
-    assert policy_identity("sb3:ppo_v2_K2+project", 2) != policy_identity("sb3:ppo_v2_K2", 2)
+    assert model_of("sb3:mi_imitation_K{K}+project", 2) == "mi_imitation_K2"
+    assert policy_identity("sb3:mi_imitation_K2+project", 2) != policy_identity("sb3:mi_imitation_K2", 2)
     assert agent_of("sb3:runs/v2/ppo_shared_K3_s1/best_model.pt+project") == ("ppo_shared_K3+project", 1)
     assert agent_of("sb3:runs/v2/ppo_shared_K3_s1/best_model.pt") == ("ppo_shared_K3", 1)
     with pytest.raises(ValueError, match="suffix"):
-        sb3_option("ppo_v2_K2+fast")
+        sb3_option("mi_imitation_K2+fast")
     with pytest.raises(SystemExit) as e:
-        main(["compare", "--policies", "sb3:ppo_v2_K2+fast", "--robots", "2", "--trials", "1",
+        main(["compare", "--policies", "sb3:mi_imitation_K2+fast", "--robots", "2", "--trials", "1",
               "--out", str(tmp_path / "o")])  # fmt: skip
     assert e.value.code == 2
     assert "+project" in capsys.readouterr().err
@@ -98,9 +98,10 @@ def test_sb3_spec_with_the_project_suffix_runs_the_projection(tmp_path, capsys):
 def test_project_suffix_takes_a_margin():
     from slass_lab.experiments.trials import make_policy, sb3_option
 
-    assert sb3_option("ppo_v2_K2+project=2.5") == ("ppo_v2_K2", {"project": True, "separation_margin": 2.5})
-    assert make_policy("sb3:ppo_v2_K2+project=0", 2).separation_margin == 0.0
-    for bad in ("ppo_v2_K2+project=", "ppo_v2_K2+project=-1", "ppo_v2_K2+project=x", "ppo_v2_K2+project=nan"):
+    assert sb3_option("mi_imitation_K2+project=2.5") == ("mi_imitation_K2", {"project": True, "separation_margin": 2.5})
+    assert make_policy("sb3:mi_imitation_K2+project=0", 2).separation_margin == 0.0
+    for bad in ("+project=", "+project=-1", "+project=x", "+project=nan"):
+        bad = "mi_imitation_K2" + bad
         with pytest.raises(ValueError, match="suffix|margin"):
             sb3_option(bad)
 
@@ -113,19 +114,19 @@ def test_project_suffix_parsing_keeps_a_plus_inside_a_path_and_the_margin_in_the
     from slass_lab.experiments.learned_report import agent_of
 
     assert agent_of("sb3:runs/a+b/ppo_K2_s1/best_model.pt+project=2") == ("ppo_K2+project=2", 1)
-    one = policies.make("sb3", model="ppo_v2_K2", project=True, separation_margin=1.0).describe()
-    two = policies.make("sb3", model="ppo_v2_K2", project=True, separation_margin=2.0).describe()
-    raw = policies.make("sb3", model="ppo_v2_K2", separation_margin=2.0).describe()
+    one = policies.make("sb3", model="mi_imitation_K2", project=True, separation_margin=1.0).describe()
+    two = policies.make("sb3", model="mi_imitation_K2", project=True, separation_margin=2.0).describe()
+    raw = policies.make("sb3", model="mi_imitation_K2", separation_margin=2.0).describe()
     assert one != two and one["separation_margin"] == 1.0 and raw["separation_margin"] is None
 
 
 def test_the_shipped_any_k_agent_runs_at_every_team_size():
-    """``ppo_shared_mix``: one network for K = 1..5 (the neighbours observation), loadable by name."""
+    """``mi_imitation_any_K``: one network for any K (the neighbours observation), loadable by name."""
     from policies import run_episode
 
-    policy = policies.make("sb3", model="ppo_shared_mix", project=True)
+    policy = policies.make("sb3", model="mi_imitation_any_K", project=True)
     assert policy.route == "shared" and policy.requires_agent_observation == "neighbours"
-    assert policy.metadata["train_config"]["team_sizes"] == "1,2,3,4,5"
+    assert policy.metadata["train_config"]["team_sizes"] == "1,1,2,3,4,5"
     for k in (1, 2, 5):
         config = SLASSConfig(num_robots=k, num_robot_particles=10, num_source_particles=10, max_cycles=8)
         rec = run_episode(config, policy, seed=k)
@@ -140,7 +141,7 @@ def test_sb3_suffixes_combine_and_bad_ones_are_refused():
     assert sb3_option("m+approach") == ("m", {"approach": True})
     both = {"project": True, "separation_margin": 2.0, "approach": True}
     assert sb3_option("m+project=2+approach") == ("m", both) == sb3_option("m+approach+project=2")
-    assert make_policy("sb3:ppo_v2_K2+project+approach", 2).approach is True
+    assert make_policy("sb3:mi_imitation_K2+project+approach", 2).approach is True
     group = ("ppo_K2+approach+project", 1)  # one group whatever the suffixes' order
     assert agent_of("sb3:runs/v2/ppo_K2_s1/best_model.pt+project+approach") == group
     assert agent_of("sb3:runs/v2/ppo_K2_s1/best_model.pt+approach+project") == group
@@ -163,9 +164,9 @@ def test_the_numpy_suffix_runs_the_network_on_its_numpy_path_and_replays_it():
     for bad in ("m+numpy+numpy", "m+numpy=1"):
         with pytest.raises(ValueError, match="suffix"):
             sb3_option(bad)
-    numpy_path, kernel = make_policy("sb3:sac_K2+numpy", 2), make_policy("sb3:sac_K2", 2)
+    numpy_path, kernel = make_policy("sb3:mi_imitation_K2+numpy", 2), make_policy("sb3:mi_imitation_K2", 2)
     assert numpy_path.describe()["kernel"] is False and kernel.describe()["kernel"] is True
-    assert policy_identity("sb3:sac_K2+numpy", 2)[1] != policy_identity("sb3:sac_K2", 2)[1]
+    assert policy_identity("sb3:mi_imitation_K2+numpy", 2)[1] != policy_identity("sb3:mi_imitation_K2", 2)[1]
     config = SLASSConfig.paper(2)
     env = SLASSEnv(config=config)
     obs, _ = env.reset(seed=3)

@@ -49,7 +49,9 @@ def test_bootstrap_refuses_bad_arguments():
 
 def test_report_groups_agents_by_run_and_seed(tmp_path):
     pytest.importorskip("torch")
-    from policies.learned.names import MODELS_DIR, recommended_model
+    from helpers import ARCHIVE
+
+    from policies.learned.names import recommended_model
     from slass_lab.cli.main import main as slass
 
     runs = tmp_path / "runs"
@@ -58,7 +60,7 @@ def test_report_groups_agents_by_run_and_seed(tmp_path):
         run = runs / f"sac_K1_s{seed}"
         run.mkdir(parents=True)
         for ext in (".pt", ".json"):
-            shutil.copy(MODELS_DIR / f"sac_K1{ext}", run / f"best_model{ext}")
+            shutil.copy(ARCHIVE / f"sac_K1{ext}", run / f"best_model{ext}")
         history = [{"timestep": t, "paper": {"success_rate": 0.1 * t / 1000 + 0.1 * seed},
                     "random_source": {"success_rate": 0.05 * t / 1000}} for t in (1000, 2000, 3000)]  # fmt: skip
         (run / "metadata.json").write_text(json.dumps({"eval_history": history}))

@@ -377,8 +377,8 @@ def test_a_decisions_estimates_are_its_beliefs_read_once_and_only_when_needed():
     assert counting.reads == 2  # once each
     # a policy that reads only the observation needs no belief at all
     no_belief = Decision(d.observation, d.agent_observations, None, d.stopped, d.cycle, d.config)
-    raw = make("sb3", model="dagger_K2")
-    np.testing.assert_array_equal(raw.act(no_belief), make("sb3", model="dagger_K2").act(d))
+    raw = make("sb3", model="mi_imitation_K2")
+    np.testing.assert_array_equal(raw.act(no_belief), make("sb3", model="mi_imitation_K2").act(d))
 
 
 def _shared_episode_decisions(k: int, cycles: int, seed: int = 0):
@@ -386,7 +386,7 @@ def _shared_episode_decisions(k: int, cycles: int, seed: int = 0):
     from policies import make
     from slass_env import SLASSConfig
 
-    driver = make("sb3", model="dagger_shared", project=True, separation_margin=1.0, approach=True, kernel=False)
+    driver = make("sb3", model="mi_imitation_any_K", project=True, separation_margin=1.0, approach=True, kernel=False)
     config = SLASSConfig(num_robots=k, num_robot_particles=40, num_source_particles=40)
     yield from _decisions_of(driver, config, cycles, seed)
 
@@ -398,7 +398,7 @@ def test_the_any_k_agent_decides_as_its_numpy_path_with_projection_and_slots(k):
 
     from policies import make
 
-    options = {"model": "dagger_shared", "project": True, "separation_margin": 1.0, "approach": True}
+    options = {"model": "mi_imitation_any_K", "project": True, "separation_margin": 1.0, "approach": True}
     fast, numpy_path = make("sb3", **options), make("sb3", **options, kernel=False)
     assert fast._kernel is not None and numpy_path._kernel is None
     assert fast.describe()["shared_kernel"] and "shared_kernel" not in numpy_path.describe()

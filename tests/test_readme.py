@@ -84,7 +84,7 @@ def test_docs_point_at_nothing_outside_the_repository(doc):
 @pytest.mark.parametrize("doc", PAGES)
 def test_every_path_a_page_names_exists(doc):
     text = (ROOT / doc).read_text()
-    pattern = r"`((?:slass_env|policies|slass_lab|train|docs|tests|examples)/[\w./-]*)`"
+    pattern = r"`((?:slass_env|policies|slass_lab|train|docs|tests|examples|agents)/[\w./-]*)`"
     for path in set(re.findall(pattern, text)):
         if "*" in path:
             continue

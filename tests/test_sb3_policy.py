@@ -18,6 +18,8 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
+from helpers import ARCHIVE, archived  # noqa: E402
+
 from policies import make, run_episode  # noqa: E402
 from policies.base import Decision  # noqa: E402
 from policies.learned.format import save_agent  # noqa: E402
@@ -29,8 +31,11 @@ from slass_env.model.config import SLASSConfig  # noqa: E402
 
 TINY = SLASSConfig(num_robots=2, num_robot_particles=10, num_source_particles=10, max_cycles=30)
 
-#: the shipped models and the K they were trained for
-SHIPPED = {"sac_K1": 1, "ppo_K2": 2, "sac_K2": 2, "ppo_K3": 3}
+#: the shipped models and the K they were trained for (the any-K agent: test_learned_registry)
+SHIPPED = {"mi_imitation_K1": 1, "mi_imitation_K2": 2, "ppo_campaign_K3": 3}
+
+#: archived agents of every algorithm and route (agents/, not in the wheel) and their K
+ARCHIVED = {"sac_K1": 1, "ppo_K2": 2, "sac_K2": 2, "ppo_K3": 3}
 
 
 def shipped_name(k: int) -> str:
@@ -73,23 +78,25 @@ def _single_agent_env(cfg):
 
 
 def test_every_shipped_model_has_metadata():
-    assert set(SHIPPED) <= set(shipped_models())
-    for name, k in SHIPPED.items():
-        meta = json.loads((MODELS_DIR / f"{name}.json").read_text())
+    assert set(shipped_models()) == {*SHIPPED, "mi_imitation_any_K"}  # only the recommended agents ship
+    for name, k in {**SHIPPED, **ARCHIVED}.items():
+        meta = json.loads(((MODELS_DIR if name in SHIPPED else ARCHIVE) / f"{name}.json").read_text())
         for key in ("command", "total_timesteps", "wall_time_s", "libraries", "git_commit", "algorithm", "route"):
             assert meta.get(key) is not None, (name, key)
         assert meta["num_robots"] == k and meta["command"].startswith("slass train ")
 
 
-@pytest.mark.parametrize("name", sorted(SHIPPED))
-def test_shipped_models_load_and_finish_an_episode(name):
-    k = SHIPPED[name]
+@pytest.mark.parametrize("name", sorted({**SHIPPED, **ARCHIVED}))
+def test_shipped_and_archived_models_load_and_finish_an_episode(name):
+    k = {**SHIPPED, **ARCHIVED}[name]
+    folder = MODELS_DIR if name in SHIPPED else ARCHIVE
     # the paper's configs; K = 3 (300 x 300 particles, ~75 cycles/s) for 40 cycles only
     config = SLASSConfig.paper(k) if k < 3 else SLASSConfig.paper(3, max_cycles=40)
-    meta = json.loads((MODELS_DIR / f"{name}.json").read_text())
-    policy = make("sb3", model=name)
+    meta = json.loads((folder / f"{name}.json").read_text())
+    policy = make("sb3", model=name if name in SHIPPED else archived(name))
     d = policy.describe()
-    assert d["name"] == "sb3" and d["algorithm"] == meta["algorithm"] and d["path"] == str(MODELS_DIR / f"{name}.pt")
+    assert d["name"] == "sb3" and d["algorithm"] == meta["agent"]["algorithm"]
+    assert d["path"] == str(folder / f"{name}.pt")
     rec = run_episode(config, policy, seed=1)
     if k < 3:  # seed 1 of the paper's config: every shipped agent reaches the source
         assert rec.success, (name, rec.cycles)
@@ -98,7 +105,7 @@ def test_shipped_models_load_and_finish_an_episode(name):
 
 
 def test_brief_example_runs():
-    rec = run_episode(SLASSConfig.paper(2), make("sb3", model="ppo_K2"), seed=0)
+    rec = run_episode(SLASSConfig.paper(2), make("sb3", model=archived("ppo_K2")), seed=0)
     assert rec.cycles >= 1 and rec.policy["algorithm"] == "PPO"
 
 
@@ -196,7 +203,7 @@ def test_resolve_model_path_accepts_names_and_paths():
 
 
 def test_a_shipped_name_never_resolves_to_a_file_in_the_working_directory(tmp_path, monkeypatch):
-    """A model file ./dagger_K2.pt (some other agent) must not stand in for the shipped dagger_K2."""
+    """A model file ./NAME.pt (some other agent) must not stand in for the shipped agent NAME."""
     name = shipped_name(2)
     other = shipped_name(1)
     monkeypatch.chdir(tmp_path)
@@ -329,10 +336,12 @@ def crafted_zip(path: Path, marker: Path) -> Path:
 
 def test_shipped_agents_are_in_the_safe_format():
     assert not list(MODELS_DIR.glob("*.zip"))
-    for name in SHIPPED:
+    for name in [*SHIPPED, "mi_imitation_any_K"]:
         meta = json.loads((MODELS_DIR / f"{name}.json").read_text())
         assert meta["agent"]["weights_sha256"] == hashlib.sha256((MODELS_DIR / f"{name}.pt").read_bytes()).hexdigest()
-        assert meta["agent"]["algorithm"] == meta["algorithm"] and meta["agent"]["route"] == meta["route"]
+        # an imitation of MI (DAgger) is a PPO actor network trained by supervised rounds
+        expected = "PPO" if meta["algorithm"] == "DAgger" else meta["algorithm"]
+        assert meta["agent"]["algorithm"] == expected and meta["agent"]["route"] == meta["route"]
 
 
 def test_crafted_zip_runs_no_code_without_trust(tmp_path):

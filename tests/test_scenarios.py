@@ -6,7 +6,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
-from helpers import SMALL
+from helpers import SMALL, archived
 
 import policies
 import slass_env
@@ -203,7 +203,7 @@ def test_decision_from_env_refuses_what_is_not_a_slass_env():
 
 
 def test_sb3_policy_by_name_or_path():
-    by_name = policies.make("sb3", model="sac_K2")
+    by_name = policies.make("sb3", model=archived("sac_K2"))
     by_path = policies.make("sb3", model=str(by_name.path))
     assert by_name.path == by_path.path
     with pytest.raises(ValueError, match="K = 3"):

@@ -118,7 +118,7 @@ def test_recovery_sweep_with_random_sources_runs_compares_trials(tmp_path):
     assert len(rows) == 8 and len({r["seed"] for r in rows}) == 4
     table_md = (tmp_path / "table.md").read_text()
     assert table_md.count("| random |") == 2 and "| random | off | 2 |" in table_md  # this sweep's trials only
-    for bad in (["--policies", "nope"], ["--policies", "sb3:ppo_v2_K2"], ["--source", "500,500"]):
+    for bad in (["--policies", "nope"], ["--policies", "sb3:mi_imitation_K2"], ["--source", "500,500"]):
         with pytest.raises(SystemExit) as e:
             recovery_sweep.main(["--robots", "1", "--trials", "1", "--out", str(tmp_path / "bad"), *bad])
         assert e.value.code == 2

@@ -6,7 +6,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
-from helpers import SMALL
+from helpers import SMALL, archived
 
 import policies
 import slass_env  # noqa: F401
@@ -42,7 +42,7 @@ def test_an_unseeded_first_act_gives_the_same_episode_for_the_same_seed(name):
 
 
 def test_a_learned_agent_reads_any_belief():
-    policy = policies.make("sb3", model="sac_K2")
+    policy = policies.make("sb3", model=archived("sac_K2"))
     policy.check(slass_env.SLASSConfig(num_robots=2, belief="two_stage"))  # no error
     with pytest.raises(ValueError, match="model"):
         policies.make("sb3", model=3)

@@ -1,6 +1,6 @@
 """DAgger, centralised: one network learns to act as the paper's MI controller does.
 
-    slass train dagger --num-robots 1 --seed 0 --ship-as dagger_K1
+    slass train dagger --num-robots 1 --seed 0 --ship-as mi_imitation_K1
     python -m train.dagger_central --help
 
 Imitation by DAgger (Ross, Gordon, Bagnell, AISTATS 2011). Round 0: the expert, the

@@ -2,7 +2,7 @@
 
 Agents ship as files of the safe format (:mod:`policies.learned.format`) in :data:`MODELS_DIR`;
 ``models/recommended.json`` names the agent :func:`policies.make` loads as ``"learned"`` for
-each K, with its :class:`policies.learned.policy.SB3Policy` options. A bare name (``"ppo_K3"``)
+each K, with its :class:`policies.learned.policy.SB3Policy` options. A bare name (``"ppo_campaign_K3"``)
 is a shipped agent; anything with a ``/``, a leading ``.`` or ``~`` is a path.
 """
 
@@ -16,7 +16,7 @@ MODELS_DIR = Path(__file__).resolve().parent / "models"
 
 
 def shipped_models() -> list[str]:
-    """Names of the models shipped in :data:`MODELS_DIR` (``"ppo_K2"``, ...)."""
+    """Names of the models shipped in :data:`MODELS_DIR` (``"mi_imitation_K2"``, ...)."""
     if not MODELS_DIR.is_dir():
         return []
     return sorted({p.stem for p in MODELS_DIR.iterdir() if p.suffix in (".pt", ".zip")})

@@ -126,7 +126,7 @@ def _team_decision(
 class SB3Policy(Policy):
     """A trained SB3 agent acting through the :class:`Policy` interface.
 
-    model: a shipped agent's name (``"ppo_K3"``), a path (a safe ``.pt`` agent, or a legacy
+    model: a shipped agent's name (``"ppo_campaign_K3"``), a path (a safe ``.pt`` agent, or a legacy
         ``.zip`` with ``trust=True``), or an SB3 model in memory (evaluation during training).
     deterministic: the mean action (default) or a sample of the stochastic policy (seeded
         through torch's global generator in :meth:`reset`).

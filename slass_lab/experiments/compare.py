@@ -46,7 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--policies",
         default=None,
         help="comma-separated policy specs: mi, flocking, two-stage, random, learned (the agent "
-        "recommended for each K), sb3:MODEL (MODEL may contain {K}, e.g. sb3:ppo_K{K}; suffixes "
+        "recommended for each K), sb3:MODEL (MODEL may contain {K}, e.g. sb3:mi_imitation_K{K}; suffixes "
         f"{SB3_SUFFIXES}) (default: {DEFAULTS['policies']})",
     )
     p.add_argument(

@@ -51,7 +51,7 @@ TIMING_COLUMNS = ("decision_ms", "trial_wall_s", "trial_cpu_s")
 @dataclass(frozen=True, order=True)
 class TrialSpec:
     """One trial of the grid. ``policy`` is a spec string: ``name`` or ``name:option``
-    (``sb3:ppo_K{K}``: the model name with K substituted; ``sb3:MODEL+project``: with the
+    (``sb3:mi_imitation_K{K}``: the model name with K substituted; ``sb3:MODEL+project``: with the
     d_min projection). ``source`` is the trial's fixed
     source (``None``: the config's, the paper's (100, 100)); ``policy_id`` the canonical
     JSON of the policy's identity (:func:`policy_identity`), with a learned agent's model
@@ -154,7 +154,7 @@ def sb3_option(option: str) -> tuple[str, dict]:
     ``+numpy`` (``kernel=False``)."""
     model, suffix = split_sb3_option(option)
     if not model:
-        raise ValueError("policy spec 'sb3' needs a model: sb3:PATH_OR_NAME (e.g. sb3:ppo_K{K})")
+        raise ValueError("policy spec 'sb3' needs a model: sb3:PATH_OR_NAME (e.g. sb3:mi_imitation_K{K})")
     options: dict = {}
     seen: set[str] = set()
     for part in suffix.split("+")[1:]:
