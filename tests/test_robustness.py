@@ -458,18 +458,20 @@ def test_every_weight_underflowing_at_once_is_exact_in_log_domain(cls):
     assert_healthy(f)
 
 
-def _inject_measurements(monkeypatch, world, faults: dict):
-    """Make ``world.measure`` return a faulty reading on the cycles in ``faults``
-    (cycle -> function(z_src, z_rr) -> (z_src, z_rr)). The true draw happens anyway, so
-    the world's random streams are those of an unpatched twin."""
-    real = world.measure
+def _inject_measurements(monkeypatch, env, faults: dict):
+    """Make ``env``'s measurements faulty on the cycles in ``faults`` (cycle -> function(z_src,
+    z_rr) -> (z_src, z_rr)), through the public seam every env measures by: its batched
+    world's ``measure`` (``env.core.batch.world``). The true draw happens anyway, so the
+    world's random streams are those of an unpatched twin."""
+    batch, world = env.core.batch.world, env.core.world
+    real = batch.measure
 
-    def measure():
-        z_src, z_rr = real()
+    def measure(envs=None):
+        z_src, z_rr = real(envs)
         fault = faults.get(world.cycle)
-        return fault(z_src.copy(), z_rr.copy()) if fault else (z_src, z_rr)
+        return fault(z_src[0].copy(), z_rr[0].copy()) if fault else (z_src[0], z_rr[0])
 
-    monkeypatch.setattr(world, "measure", measure)
+    monkeypatch.setattr(batch, "measure", lambda envs=None: tuple(z[None] for z in measure(envs)))
 
 
 def _set(arr, i, v):
@@ -484,7 +486,7 @@ def test_gym_env_outlier_range_is_gated_reported_and_harmless(monkeypatch, estim
     twin.reset(seed=11)
     _inject_measurements(
         monkeypatch,
-        env.core.world,
+        env,
         {
             3: lambda s, r: (_set(s, 0, 1e4), r),  # a source range outlier
             5: lambda s, r: (s, _set(r, 0, 1e4)),  # a robot range outlier
@@ -520,7 +522,7 @@ def test_parallel_env_outlier_and_zero_range_reported_per_agent(monkeypatch):
     env.reset(seed=12)
     _inject_measurements(
         monkeypatch,
-        env.core.world,
+        env,
         {
             2: lambda s, r: (_set(s, 2, 1e4), r),
             4: lambda s, r: (_set(s, 1, 0.0), r),  # robot 1 "on the source" though it is not
@@ -546,7 +548,6 @@ def test_parallel_env_outlier_and_zero_range_reported_per_agent(monkeypatch):
 def test_env_every_weight_underflowing_at_once(monkeypatch, env_kind):
     env = gym_env(2) if env_kind == "gym" else par_env(2)
     env.reset(seed=13)
-    world = env.core.world
 
     def far_pair(s, r):
         rp = np.array(env.belief.robot_particles)
@@ -555,7 +556,7 @@ def test_env_every_weight_underflowing_at_once(monkeypatch, env_kind):
         assert np.exp(ll).max() == 0.0  # the premise: every robot particle underflows
         return s, np.array([z])
 
-    _inject_measurements(monkeypatch, world, {4: far_pair})
+    _inject_measurements(monkeypatch, env, {4: far_pair})
     for _ in range(6):
         if env_kind == "gym":
             obs, _r, *_, info = env.step(np.array([1.0, 0.0, 0.0, 1.0], np.float32))

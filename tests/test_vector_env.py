@@ -242,7 +242,7 @@ def test_stepping_an_ended_env_raises_when_autoreset_is_disabled():
     for _ in range(2):
         *_, trunc, _ = venv.step(np.zeros((2, 2), np.float32))
     assert trunc.all()
-    with pytest.raises(RuntimeError, match="env 0: the episode is over"):
+    with pytest.raises(RuntimeError, match=r"the episode is over \(env 0\)"):
         venv.step(np.zeros((2, 2), np.float32))
     with pytest.raises(RuntimeError, match="reset"):
         SLASSVectorEnv(2, num_robots=1).step(np.zeros((2, 2)))

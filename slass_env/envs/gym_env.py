@@ -182,7 +182,7 @@ class SLASSEnv(CoreAdapter, gym.Env):
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
-        check_options(self.config, options, warn=True)  # a bad option changes nothing, not even the generator
+        options = check_options(self.config, options, warn=True)  # a bad option changes nothing, not even the generator
         super().reset(seed=check_seed("seed", seed))  # a numpy integer as an int: Gymnasium's seeding wants one
         self.core.reset(self.np_random, options)
         if self.render_mode == "human":
@@ -190,10 +190,6 @@ class SLASSEnv(CoreAdapter, gym.Env):
         return self.core.centralised_observation(), self.core.info()
 
     def step(self, action: ArrayLike) -> tuple[np.ndarray, float, bool, bool, dict]:
-        if self.core.world is None:
-            raise RuntimeError("call reset() before step()")
-        if self.core.done:
-            raise RuntimeError("the episode is over (terminated or truncated): call reset()")
         directions = self._check_action(action)
         out = self.core.step(directions)
         if self.render_mode == "human":

@@ -159,7 +159,7 @@ class SLASSParallelEnv(CoreAdapter, ParallelEnv):
 
     # ------------------------------------------------------------------ API
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
-        check_options(self.config, options, warn=True)  # a bad option changes nothing
+        options = check_options(self.config, options, warn=True)  # a bad option changes nothing
         if seed is not None or self.np_random is None:
             self.np_random, _ = seeding.np_random(seed)
         self.core.reset(self.np_random, options)
@@ -169,9 +169,7 @@ class SLASSParallelEnv(CoreAdapter, ParallelEnv):
         return self._observations(), self._infos()
 
     def step(self, actions: dict) -> tuple[dict, dict, dict, dict, dict]:
-        if not self.agents:
-            raise RuntimeError("the episode is over (or reset() was never called): call reset()")
-        directions = self._check_actions(actions)
+        directions = self._check_actions(actions)  # the core refuses a step before reset or after the end
         out = self.core.step(directions)
         if self.reward_sharing == "team":
             rewards = {a: out.team_reward for a in self.agents}

@@ -17,7 +17,8 @@ from ..belief.decentralised import DecentralisedBelief
 from ..belief.registry import belief_view
 from ..model.checks import check_array, check_seed
 from ..model.config import SLASSConfig
-from ..task.batched_core import BatchedCore, check_env_options
+from ..model.episode import check_env_options
+from ..task.batched_core import BatchedCore
 from .truth import truth_view
 from .vector_info import vector_info
 
@@ -192,7 +193,7 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
         seeds = self._seeds(seed)
         envs, per_env = self._reset_options(options)
         opts = [self._hook(i, seeds[i], per_env[j]) for j, i in enumerate(envs)]
-        check_env_options(self.config, opts, envs, warn=True)
+        opts = check_env_options(self.config, opts, envs, warn=True)
         if len(envs) < n and self.core.world is None:
             raise RuntimeError("call reset() without a reset_mask first")
         for i in envs:
@@ -210,13 +211,11 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
         return self.core.centralised_observations(), vector_info(self.core.infos(), mask)
 
     def step(self, actions: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
-        if self.core.world is None:
-            raise RuntimeError("call reset() before step()")
         n = self.num_envs
         resets = list(np.flatnonzero(self._autoreset)) if self.autoreset_mode == AutoresetMode.NEXT_STEP else []
         directions = self._check_actions(actions, resets)
         opts = [self._hook(i, None, None) for i in resets]
-        check_env_options(self.config, opts, resets)
+        opts = check_env_options(self.config, opts, resets)
         out = self.core.step(directions, reset=resets, rngs=[self._rng(i) for i in resets], options=opts)
         self.last_robot_rewards = out.robot_rewards
         done = out.terminated | out.truncated
@@ -241,7 +240,7 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
             self.final_agent_observations = self.core.agent_observations()
         envs = [int(i) for i in ended]
         opts = [self._hook(i, None, None) for i in envs]
-        check_env_options(self.config, opts, envs)
+        opts = check_env_options(self.config, opts, envs)
         self.core.reset_envs(envs, [self._rng(i) for i in envs], opts)
         after = vector_info(self.core.infos(), np.ones(n, dtype=bool))
         return {**after, "final_obs": final_obs, "_final_obs": mask, "final_info": final_info, "_final_info": mask}

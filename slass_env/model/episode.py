@@ -9,6 +9,7 @@ other.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -24,7 +25,7 @@ from .scenario import (
     draw_random_source,
 )
 
-__all__ = ["check_options", "draw_scenario"]
+__all__ = ["check_env_options", "check_options", "draw_scenario"]
 
 
 def check_options(config: SLASSConfig, options: dict | None, *, warn: bool = False) -> dict:
@@ -59,17 +60,36 @@ def check_options(config: SLASSConfig, options: dict | None, *, warn: bool = Fal
     return out
 
 
+def check_env_options(
+    config: SLASSConfig, options: Sequence[dict | None], envs: Sequence[int], *, warn: bool = False
+) -> list[dict]:
+    """:func:`check_options` of each ``options[j]`` (env ``envs[j]``): the resolved options, or a
+    ``ValueError`` naming the env and the option for the first bad one; ``warn``: warn once
+    about unknown keys (a mistyped option would be ignored), as the single env's reset does."""
+    resolved = []
+    for n, opts in zip(envs, options):
+        try:
+            resolved.append(check_options(config, opts))
+        except ValueError as e:
+            raise ValueError(f"env {n}: {e}") from None
+    unknown = sorted({key for opts in options if opts for key in opts} - set(OPTION_NAMES)) if warn else []
+    if unknown:
+        warnings.warn(f"ignoring unknown reset option(s) {unknown}; SLASS reads {list(OPTION_NAMES)}", stacklevel=3)
+    return resolved
+
+
 def draw_scenario(config: SLASSConfig, rng: np.random.Generator, options: dict | None = None) -> Scenario:
     """The scenario of one episode of ``config``.
 
-    ``options`` may hold ``source_position`` (an (x, y) pair inside the area, or
-    ``"random"``) and ``robot_starts`` (K distinct pairs), validated by
-    :func:`check_options`; whatever it leaves out comes from the config. A random source
-    is drawn from ``rng`` (:func:`draw_random_source`); a fixed one draws nothing.
+    ``options`` are reset options as :func:`check_options` resolved them (``source_position``:
+    an (x, y) pair or ``"random"``; ``robot_starts``: K pairs); whatever they leave out comes
+    from the config. They are not checked again here: the env adapters check them once, at
+    ``reset``, before anything changes. A random source is drawn from ``rng``
+    (:func:`draw_random_source`); a fixed one draws nothing.
     """
-    opts = check_options(config, options)
+    opts = options or {}
     starts = opts.get("robot_starts", np.array(config.robot_starts, dtype=float))
-    source = opts["source_position"]
+    source = opts.get("source_position", config.source_position)
     if isinstance(source, str):
         source = draw_random_source(config.area, starts, config.source_min_distance, rng)
     return Scenario(np.array(starts, dtype=float), np.array(source, dtype=float))

@@ -20,8 +20,7 @@ errors, the filter and the scenario their own child streams: exactly the single 
 
 from __future__ import annotations
 
-import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,9 +30,8 @@ from ..belief.health import COUNTS as HEALTH_COUNTS
 from ..belief.health import gated_flags
 from ..belief.registry import batched_belief_class
 from ..model.config import SLASSConfig
-from ..model.episode import check_options, draw_scenario
+from ..model.episode import draw_scenario
 from ..model.geometry import pair_indices
-from ..model.scenario import OPTION_NAMES
 from ..model.world import BatchedWorld
 from .observation import ObservationBuilder
 
@@ -49,22 +47,6 @@ class BatchedOutcome:
     truncated: np.ndarray
 
 
-def check_env_options(
-    config: SLASSConfig, options: Sequence[dict | None], envs: Sequence[int], *, warn: bool = False
-) -> None:
-    """``ValueError`` naming the env and the option for the first bad one of ``options[j]`` (env
-    ``envs[j]``); ``warn``: warn once about unknown keys (a mistyped option would be ignored), as
-    the single env's reset does."""
-    for n, opts in zip(envs, options):
-        try:
-            check_options(config, opts)
-        except ValueError as e:
-            raise ValueError(f"env {n}: {e}") from None
-    unknown = sorted({key for opts in options if opts for key in opts} - set(OPTION_NAMES)) if warn else []
-    if unknown:
-        warnings.warn(f"ignoring unknown reset option(s) {unknown}; SLASS reads {list(OPTION_NAMES)}", stacklevel=3)
-
-
 class BatchedCore:
     """Worlds, beliefs and task bookkeeping of N envs, one episode at a time each.
 
@@ -72,8 +54,12 @@ class BatchedCore:
     latest readings), ``violations_total (N,)``, and with ``stop_rule="belief"``
     ``stop_probability (N, K)`` (P_k after the latest update, ``None`` under the true rule);
     ``world`` (:class:`BatchedWorld`) and ``belief`` (the config's batched belief) hold the
-    rest. ``measure`` may replace the world's measurement (the single env routes it
-    through its :class:`World` view).
+    rest.
+
+    Its inputs are checked once, by the env adapters, before anything changes: the
+    directions (finite, (N, K, 2)) and the reset options (resolved by
+    :func:`slass_env.model.episode.check_env_options`); the core checks only its own
+    state (reset first, no step of an ended episode).
 
     Episode end and success: an env terminates when every robot has stopped; it succeeds
     when, in addition, every robot is truly within ``stop_radius`` (the same under the
@@ -81,7 +67,7 @@ class BatchedCore:
     once all have stopped, as a failure: ``success`` False, no ``reward_success``).
     """
 
-    def __init__(self, config: SLASSConfig, num_envs: int, measure: Callable | None = None):
+    def __init__(self, config: SLASSConfig, num_envs: int):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         self.config = config
@@ -92,7 +78,6 @@ class BatchedCore:
         self.belief = None
         self.stop_probability: np.ndarray | None = None
         self._belief_stop = config.stop_rule == "belief"
-        self._measure_hook = measure
         self._source_errors: np.ndarray | None = None  # with reward_estimate: e(n) of each env
 
     # ------------------------------------------------------------------ episodes
@@ -111,13 +96,12 @@ class BatchedCore:
         """Start an episode in every env; env n's streams come from one draw of ``rngs[n]``.
 
         ``options[n]`` (``source_position``, ``robot_starts``) override the config's scenario
-        for env n's episode; all are validated before anything changes.
+        for env n's episode (resolved by :func:`~slass_env.model.episode.check_env_options`).
         """
         n = self.num_envs
         options = [None] * n if options is None else list(options)
         if len(rngs) != n or len(options) != n:
             raise ValueError(f"reset needs {n} generators and {n} options, got {len(rngs)} and {len(options)}")
-        check_env_options(self.config, options, range(n))
         meas, motion, filt, scenarios = self._episode_streams(rngs, options)
         self.world = BatchedWorld(self.config, meas, motion, scenarios)
         starts = np.stack([s.robot_starts for s in scenarios])
@@ -125,7 +109,7 @@ class BatchedCore:
         if self.config.decentralised:  # the messages of the cycle: the world's links, the robots' stopped flags
             self.belief.heard, self.belief.stopped = self.world.heard, self.world.stopped
         self.violations_total = np.zeros(n, dtype=np.int64)
-        self.source_ranges, self.robot_ranges = self._measure(None)
+        self.source_ranges, self.robot_ranges = self.world.measure()
         self.belief._update(self.source_ranges, self.robot_ranges)
         self._distances = self.world.distances_to_source()
         self._source_errors = self._estimate_errors() if self.config.reward_estimate else None
@@ -141,9 +125,8 @@ class BatchedCore:
         """Start a new episode in the listed envs only (the others are left as they are)."""
         envs = list(envs)
         options = [None] * len(envs) if options is None else list(options)
-        check_env_options(self.config, options, envs)
         self._start(envs, rngs, options)
-        z_src, z_rr = self._measure(envs)
+        z_src, z_rr = self.world.measure(envs)
         self.source_ranges[envs], self.robot_ranges[envs] = z_src, z_rr
         self.belief._update(z_src, z_rr, envs)
         self._distances[envs] = self.world.distances_to_source()[envs]
@@ -158,11 +141,6 @@ class BatchedCore:
         self.world.reset_envs(envs, meas, motion, scenarios)
         self.belief.reinit(envs, filt, [s.robot_starts for s in scenarios])
         self.violations_total[envs] = 0
-
-    def _measure(self, envs):
-        if self._measure_hook is not None:
-            return self._measure_hook(envs)
-        return self.world.measure(envs)
 
     @property
     def done(self) -> np.ndarray:
@@ -188,12 +166,12 @@ class BatchedCore:
             raise RuntimeError("call reset() before step()")
         reset = list(reset)
         options = [None] * len(reset) if options is None else list(options)
-        check_env_options(cfg, options, reset)
         stepping = np.ones(self.num_envs, dtype=bool)
         stepping[reset] = False
         ended = np.flatnonzero(self.done & stepping)
         if ended.size:
-            raise RuntimeError(f"env {int(ended[0])}: the episode is over (terminated or truncated): reset it")
+            which = f" (env {int(ended[0])})" if self.num_envs > 1 else ""
+            raise RuntimeError(f"the episode is over{which} (terminated or truncated): call reset()")
         moving = None if not reset else list(np.flatnonzero(stepping))
         was_stopped = world.stopped.copy()
         if reset:
@@ -201,7 +179,7 @@ class BatchedCore:
         controls = world.controls_from_directions(directions)
         world.move(controls, moving)
         self.belief._predict(controls, moving)
-        self.source_ranges, self.robot_ranges = self._measure(None)
+        self.source_ranges, self.robot_ranges = self.world.measure()
         self.belief._update(self.source_ranges, self.robot_ranges)
         if self._belief_stop:
             self._stop_from_belief(stepping)

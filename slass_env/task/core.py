@@ -22,9 +22,7 @@ import numpy as np
 from ..belief.base import Belief
 from ..belief.decentralised import DecentralisedBelief
 from ..belief.registry import belief_class, belief_view
-from ..model.checks import check_array
 from ..model.config import SLASSConfig
-from ..model.episode import check_options
 from ..model.scenario import Scenario
 from ..model.world import World
 from .batched_core import BatchedCore
@@ -50,23 +48,18 @@ class SLASSCore:
     It is env 0 of a :class:`~slass_env.task.batched_core.BatchedCore` of one env
     (``self.batch``): ``world`` and ``belief`` are the single-env views of the batch's
     world and belief, so a single env and the batched env run the same code on the same
-    random numbers. The cycle's measurement goes through ``world.measure()``.
+    random numbers. Its inputs (directions, reset options) are checked by the env
+    adapters, once, before anything changes; the batch checks the episode's state.
     """
 
     def __init__(self, config: SLASSConfig):
         self.config = config
         self.belief_class = belief_class(config.belief)
-        self.batch = BatchedCore(config, 1, measure=self._measure)
+        self.batch = BatchedCore(config, 1)
         self.obs_builder: ObservationBuilder = self.batch.obs_builder
         self.world: World | None = None
         self.belief: Belief | None = None
         self.scenario: Scenario | None = None
-
-    def _measure(self, envs):
-        if self.world is None or self.world._batch is not self.batch.world:
-            self.world = World.view(self.batch.world, 0)
-        z_src, z_rr = self.world.measure()
-        return z_src[None], z_rr[None]
 
     # ------------------------------------------------------------------ episode
     def reset(self, rng: np.random.Generator, options: dict | None = None) -> None:
@@ -76,22 +69,17 @@ class SLASSCore:
         (a random source) get independent child generators of ``SeedSequence(entropy)``,
         so the world's noise does not depend on how much randomness the filter (or the
         policy) consumes, nor on where the source is. ``options`` (``source_position``,
-        ``robot_starts``) override the config's scenario for this episode only; they are
-        validated before anything changes.
+        ``robot_starts``, resolved by :func:`~slass_env.model.episode.check_options`) override
+        the config's scenario for this episode only.
         """
-        check_options(self.config, options)  # refuse bad options before any state changes
-        self.world = None  # the reset's measurement makes the new episode's World view
         self.batch.reset([rng], [options])
+        self.world = World.view(self.batch.world, 0)
         if self.config.decentralised:
             self.belief = DecentralisedBelief(self.batch.belief, 0)
         else:
             self.belief = belief_view(self.config.belief, self.batch.belief, 0)
         self.scenario = self.world.scenario
         self.trails = [self.world.robot_positions.copy()]  # for rendering, bounded by max_cycles
-
-    def check_options(self, options: dict | None) -> None:
-        """``ValueError`` naming the bad reset option, before anything is changed."""
-        check_options(self.config, options)
 
     @property
     def done(self) -> bool:
@@ -103,13 +91,9 @@ class SLASSCore:
     violations_total = property(lambda self: int(self.batch.violations_total[0]), doc="pairs closer than d_min, summed")
 
     def step(self, directions: np.ndarray) -> StepOutcome:
-        """One control cycle with the robots heading along ``directions (K, 2)``."""
-        if self.world is None:
-            raise RuntimeError("call reset() before step()")
-        if self.done:
-            raise RuntimeError("the episode is over (terminated or truncated): call reset()")
-        directions = check_array("directions", directions, (self.config.num_robots, 2))
-        out = self.batch.step(directions[None])
+        """One control cycle with the robots heading along ``directions (K, 2)`` (finite, as the
+        adapter checked them)."""
+        out = self.batch.step(np.asarray(directions, dtype=float)[None])
         self.trails.append(self.world.robot_positions.copy())
         team, robots = float(out.team_reward[0]), out.robot_rewards[0]
         return StepOutcome(team, robots, bool(out.terminated[0]), bool(out.truncated[0]))
