@@ -10,6 +10,7 @@ import numba as nb
 import numpy as np
 import pytest
 
+from policies.learned.decision import MIN_DIRECTION_NORM
 from policies.learned.kernel import (
     PackedMLP,
     _tanh,
@@ -18,7 +19,6 @@ from policies.learned.kernel import (
     shared_decision,
     shared_directions,
 )
-from policies.learned.policy import MIN_DIRECTION_NORM
 from policies.learned.reference import NumpyMLP
 from policies.projection import feasible_directions, feasible_directions_as_is
 

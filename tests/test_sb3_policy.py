@@ -22,9 +22,10 @@ from helpers import ARCHIVE, archived  # noqa: E402
 
 from policies import make, run_episode  # noqa: E402
 from policies.base import Decision  # noqa: E402
+from policies.learned.convert import convert_zip  # noqa: E402
 from policies.learned.format import save_agent  # noqa: E402
 from policies.learned.names import MODELS_DIR, recommended_agent, resolve_model_path, shipped_models  # noqa: E402
-from policies.learned.policy import SB3Policy, convert_zip  # noqa: E402
+from policies.learned.policy import SB3Policy  # noqa: E402
 from slass_env.envs.gym_env import SLASSEnv  # noqa: E402
 from slass_env.envs.pz_env import SLASSParallelEnv  # noqa: E402
 from slass_env.model.config import SLASSConfig  # noqa: E402

@@ -3,7 +3,7 @@
 Model files are code unless they are data. An SB3 ``.zip`` unpickles Python objects when
 loaded, so a crafted one runs arbitrary code: :func:`load_zip` is only called with the
 caller's explicit trust. The safe format (written by ``slass train``, :func:`save_agent`
-and :func:`policies.learned.policy.convert_zip`) is a pair of files:
+and :func:`policies.learned.convert.convert_zip`) is a pair of files:
 
 - ``NAME.pt``: the SB3 policy network's ``state_dict`` (tensors only), read with
   ``torch.load(weights_only=True)``, which refuses anything but tensors and plain containers;
@@ -59,7 +59,7 @@ UNTRUSTED_ZIP = (
     "SB3 model {path} is a Stable-Baselines3 .zip: loading it unpickles Python objects, so a crafted "
     "file runs arbitrary code. Load only a file you trust, with trust=True "
     "(policies.make('sb3', model=..., trust=True)), or convert it once with "
-    "policies.learned.policy.convert_zip(path) to the safe .pt + .json format written by `slass train`"
+    "policies.learned.convert.convert_zip(path) to the safe .pt + .json format written by `slass train`"
 )
 
 

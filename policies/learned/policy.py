@@ -12,7 +12,7 @@ spaces):
 ``model`` is the name of a shipped agent (:mod:`policies.learned.names`), a path, or an SB3
 model in memory. Agent files are of the safe format of :mod:`policies.learned.format`
 (loading runs no code from them); a legacy SB3 ``.zip`` unpickles code, so it loads only with
-``trust=True``, and :func:`convert_zip` turns a trusted one into the safe format.
+``trust=True``, and :func:`policies.learned.convert.convert_zip` turns a trusted one into the safe format.
 
 How a decision is computed (deterministic agents): a plain MLP's weights are copied at load
 time into the NumPy reference (:mod:`policies.learned.reference`, checked against SB3's
@@ -26,9 +26,8 @@ agent, runs through SB3's ``predict``.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
@@ -38,89 +37,13 @@ from ..approach import approach_directions, near_the_zone
 from ..base import Decision, Policy
 from ..options import real_option
 from ..projection import feasible_directions
-from .format import UNTRUSTED_ZIP, load_agent, load_zip, read_metadata, save_agent
+from .decision import MIN_DIRECTION_NORM, Plan, team_decision
+from .format import UNTRUSTED_ZIP, load_agent, load_zip
 from .kernel import central_decision, central_directions, shared_decision, shared_directions
 from .names import resolve_model_path
 from .reference import NumpyMLP, sample_observations
 
 ROUTES = ("central", "shared")
-
-#: A direction shorter than this is no move (the projection leaves the robot in place).
-MIN_DIRECTION_NORM = 1e-8
-
-_F32, _F64 = np.dtype(np.float32), np.dtype(np.float64)
-
-
-def convert_zip(zip_path: str | Path, out: str | Path | None = None, route: str | None = None) -> Path:
-    """Convert a *trusted* SB3 ``.zip`` (it is unpickled) to the safe format: ``out`` (default:
-    the zip's path with ``.pt``) and its JSON, keeping the metadata of the JSON beside the
-    zip. Checks that the converted agent gives identical actions; returns ``out``."""
-    zip_path = Path(zip_path)
-    model = load_zip(zip_path)
-    meta = read_metadata(zip_path)
-    out = save_agent(model, out or zip_path.with_suffix(".pt"), meta, route or meta.get("route"))
-    converted = SB3Policy(model=out)
-    obs = sample_observations(model.observation_space, 256)
-    before, after = model.predict(obs, deterministic=True)[0], converted.model.predict(obs, deterministic=True)[0]
-    fast = NumpyMLP.from_policy(model.policy)
-    same_fast = fast is None or (converted._forward is not None and np.array_equal(fast(obs), converted._forward(obs)))
-    if not (np.array_equal(before, after) and same_fast):
-        raise ValueError(f"converted agent {out} does not give the actions of {zip_path}")
-    return out
-
-
-class _Plan(NamedTuple):
-    """A compiled decision planned for one config object (:meth:`SB3Policy._act`; ``reset``
-    and the options' setters clear it): ``decide(decision)`` and the kernel that decides."""
-
-    config: SLASSConfig
-    decide: Callable[[Decision], np.ndarray]
-    kernel: object
-
-
-def _team_decision(
-    policy: SB3Policy,
-    k: int,
-    shared: bool,
-    projection: tuple | None,
-    approach: bool,
-    directions: Callable[..., np.ndarray],
-    decision_of: Callable[..., tuple],
-) -> Callable[[Decision], np.ndarray]:
-    """The NumPy path of :meth:`SB3Policy._act` for a team in compiled calls, as a closure:
-    ``directions(x, stopped)`` the network's (K, 2) directions (stopped robots zero),
-    ``decision_of(x, stopped, robots, *projection)`` ``(directions, done)`` with the d_min
-    projection's usual case (the compiled kernels). A central agent
-    reads the observation, a shared one the (K, D) per-robot observations."""
-    ndarray, f32 = np.ndarray, _F32
-
-    def decide(decision: Decision) -> np.ndarray:
-        if shared:
-            x = np.array(decision.agent_observations)  # (K, D): a few microseconds less than np.stack
-            if x.dtype is not f32 or x.ndim != 2:
-                x = np.asarray(x, dtype=np.float32).reshape(k, -1)
-        else:
-            x = decision.observation
-            if x.__class__ is not ndarray or x.dtype is not f32 or x.ndim != 1:
-                x = np.asarray(x, dtype=np.float32).reshape(-1)
-        stopped = decision.stopped  # a bool (K,) array (Decision checks it)
-        if approach:
-            slots = policy._slots(decision)
-            if slots is not None:  # the kernel's directions, the slots, then the projection proper
-                return policy._finish(decision, directions(x, stopped), slots)
-        if projection is None:
-            return directions(x, stopped)
-        robots = decision.robot_estimate[0]  # any layout: numba's dispatcher picks the kernel's version
-        if robots.__class__ is not ndarray or robots.dtype is not _F64:
-            robots = np.asarray(robots, dtype=float)
-        out, done = decision_of(x, stopped, robots, *projection)
-        if not done:  # the controls need the projection proper
-            moving = ~stopped & (np.linalg.norm(out, axis=1) > MIN_DIRECTION_NORM)
-            out, done = feasible_directions(robots, out, moving, *projection[:3])
-        policy.last_feasible = done
-        return out
-
-    return decide
 
 
 class SB3Policy(Policy):
@@ -295,7 +218,7 @@ class SB3Policy(Policy):
                 (shared_directions, shared_decision) if shared else (central_directions, central_decision)
             )
             params, layout = self._kernel.params, self._kernel.layout
-            decide = _team_decision(
+            decide = team_decision(
                 self,
                 k,
                 shared,
@@ -304,7 +227,7 @@ class SB3Policy(Policy):
                 lambda x, stopped: directions_of(x, params, layout, stopped),
                 lambda x, stopped, robots, *args: decision_of(x, params, layout, stopped, robots, *args),
             )
-            self._plan = _Plan(cfg, decide, decision_of)
+            self._plan = Plan(cfg, decide, decision_of)
             return decide(decision)
         slots = self._slots(decision) if self.approach and cfg.num_robots > 1 else None
         k = cfg.num_robots
