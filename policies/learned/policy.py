@@ -25,7 +25,6 @@ agent, runs through SB3's ``predict``.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 
@@ -33,11 +32,9 @@ import numpy as np
 
 from slass_env.model.config import SLASSConfig
 
-from ..approach import approach_directions, near_the_zone
 from ..base import Decision, Policy
 from ..options import real_option
-from ..projection import feasible_directions
-from .decision import MIN_DIRECTION_NORM, Plan, team_decision
+from .decision import MIN_DIRECTION_NORM, Plan, approach_slots, finish, team_decision
 from .format import UNTRUSTED_ZIP, load_agent, load_zip
 from .kernel import central_decision, central_directions, shared_decision, shared_directions
 from .names import resolve_model_path
@@ -219,7 +216,7 @@ class SB3Policy(Policy):
             )
             params, layout = self._kernel.params, self._kernel.layout
             decide = team_decision(
-                self,
+                self._report,
                 k,
                 shared,
                 projection,
@@ -229,7 +226,7 @@ class SB3Policy(Policy):
             )
             self._plan = Plan(cfg, decide, decision_of)
             return decide(decision)
-        slots = self._slots(decision) if self.approach and cfg.num_robots > 1 else None
+        slots = approach_slots(decision) if self.approach and cfg.num_robots > 1 else None
         k = cfg.num_robots
         if route == "central":
             obs = np.asarray(decision.observation, dtype=np.float32).reshape(1, -1)
@@ -239,7 +236,11 @@ class SB3Policy(Policy):
             directions = self._predict(obs).reshape(k, 2)
         directions = np.array(directions, dtype=float)
         directions[np.asarray(decision.stopped, dtype=bool)] = 0.0
-        return self._finish(decision, directions, slots)
+        margin = self.separation_margin if self.project and cfg.num_robots > 1 else None
+        directions, feasible = finish(decision, directions, slots, margin)
+        if feasible is not None:
+            self.last_feasible = feasible
+        return directions
 
     # ------------------------------------------------------------------ internals
     def __getstate__(self) -> dict:
@@ -249,41 +250,9 @@ class SB3Policy(Policy):
         state["_plan"] = None
         return state
 
-    def _slots(self, decision: Decision) -> tuple | None:
-        """(robot estimates, source estimate, its spread) when a moving robot may be in the
-        approach zone (:func:`policies.approach.near_the_zone`), else None: the slots cost
-        only near the source (and the robot estimates only once the source is known well)."""
-        cfg = decision.config
-        source, source_cov = decision.source_estimate
-        spread = math.sqrt(float(source_cov[0, 0]) + float(source_cov[1, 1]))  # sqrt(trace), np.trace's bits
-        if not spread < cfg.d_min:
-            return None
-        robots = decision.robot_estimate[0]
-        if near_the_zone(robots, source, spread, decision.stopped, cfg.stop_radius, cfg.d_min, cfg.step_length):
-            return robots, source, spread
-        return None
-
-    def _finish(self, decision: Decision, directions: np.ndarray, slots: tuple | None) -> np.ndarray:
-        """The network's ``directions (K, 2)`` (stopped robots zero): the robots in the approach
-        zone head for their slots (``slots``: the estimates of :meth:`_slots`), then the d_min
-        projection (``project``)."""
-        cfg, k = decision.config, decision.config.num_robots
-        stopped = np.asarray(decision.stopped, dtype=bool)
-        robots = None
-        if slots is not None:  # policies.approach
-            robots, source, spread = slots
-            slot_dirs, in_zone = approach_directions(
-                robots, source, spread, stopped, cfg.stop_radius, cfg.d_min, cfg.step_length
-            )
-            directions = np.where(in_zone[:, None], slot_dirs, directions)
-        if self.project and k > 1:
-            moving = ~stopped & (np.linalg.norm(directions, axis=1) > MIN_DIRECTION_NORM)
-            if robots is None:
-                robots = decision.robot_estimate[0]
-            directions, self.last_feasible = feasible_directions(
-                robots, directions, moving, cfg.d_min, cfg.step_length, margin=self.separation_margin
-            )
-        return directions
+    def _report(self, feasible: bool) -> None:
+        """The compiled decision's word on whether the projection kept d_min (``last_feasible``)."""
+        self.last_feasible = feasible
 
     def _predict(self, obs: np.ndarray) -> np.ndarray:
         if self._forward is not None:
