@@ -4,7 +4,7 @@ imports count), siblings on one floor do not import each other, and there are no
 Floors, bottom first (docs/architecture.md shows the same table):
 
 ====  =======================================================================
-0     ``slass_env.model`` (and the stdlib-only ``slass_env.argtypes``, ``slass_env._version``)
+0     ``slass_env.model`` (and the stdlib-only ``slass_env.argtypes``, ``slass_env.parallel``, ``slass_env._version``)
 1     ``slass_env.belief``
 2     ``slass_env.task``
 3     ``slass_env.envs`` and the ``slass_env`` package itself (it registers the envs)
@@ -26,7 +26,7 @@ PACKAGES = ("slass_env", "policies", "train", "slass_lab")
 
 #: floor -> the module groups on it; a module belongs to the group with the longest matching prefix
 FLOORS: list[list[str]] = [
-    ["slass_env.model", "slass_env.argtypes", "slass_env._version"],
+    ["slass_env.model", "slass_env.argtypes", "slass_env.parallel", "slass_env._version"],
     ["slass_env.belief"],
     ["slass_env.task"],
     ["slass_env.envs", "slass_env"],

@@ -1,18 +1,28 @@
-"""The training campaign behind the shipped agents: every (algorithm, K, seed) run, in order,
-resumable.
+"""The training campaign behind the shipped agents: every (algorithm, K, seed) run,
+resumable, on this machine or a Ray cluster.
 
-    python -m train.campaign --out runs/v2            # run (or continue) every run of the plan
-    python -m train.campaign --out runs/v2 --dry-run  # print the commands only
+    python -m train.campaign --out runs/v2                         # every run of the plan, in order
+    python -m train.campaign --out runs/v2 --workers 2             # two runs at once (local pool)
+    python -m train.campaign --out runs/v2 --backend ray --address HEAD:6379   # on a Ray cluster
+    python -m train.campaign --out runs/v2 --dry-run               # print the commands only
     python -m train.campaign --out runs/v2 --only ppo_central_K2
 
-A run whose ``metadata.json`` exists is finished and skipped; any other is started with
-``--resume``, so after a kill (or the end of a session) the same command continues each run
-from its latest checkpoint (:mod:`train.resume`). Runs go one after the other (each uses one
-core, torch on one thread); a second campaign on the same ``--out`` (the other core) takes
-the runs the first is not running: each run is locked (``<out>/<run>.lock``, ``fcntl``)
-while it trains. The trainer holds the lock itself (it inherits the locked file) and dies with
-its campaign (``PR_SET_PDEATHSIG``; a SIGTERM or SIGINT of the campaign stops the trainer
-first): no trainer outlives its campaign, and no run is trained twice at once.
+A run whose ``metadata.json`` exists is finished and skipped; every other is a job
+(:mod:`train.sweep`) that runs ``slass train ... --resume`` in a process of its own, so it
+continues from its latest checkpoint (:mod:`train.resume`): after a kill of the campaign the
+same command continues each run, and a run whose worker dies (SIGKILL, a lost Ray node) is
+run again on another worker (up to :data:`slass_env.parallel.MAX_ATTEMPTS` times), losing
+only the steps since its checkpoint. ``--backend local`` is a pool of ``--workers``
+processes (1: the runs in order); ``--backend ray`` makes each run a Ray task of one CPU,
+on a local Ray or the cluster at ``--address`` (whose nodes must all see ``--out`` at the
+same path: a shared file system). A line per finished run, a summary table at the end;
+exit 1 when a run failed.
+
+No run is trained twice at once: a trainer holds its run's lock (``<run>/.train.lock``,
+:func:`train.record.lock_run`), so a second campaign on the same ``--out`` waits
+``--lock-wait`` seconds for a run the first is training, then reports it failed (the first
+run is untouched). A pool worker exits within half a second of its campaign's death, its
+run with it (kill -9 included): no trainer outlives its campaign.
 
 The plan (:data:`PLAN`): centralised PPO and SAC for K = 1, 2, 3 and a shared-parameter PPO
 over agents with the ``"neighbours"`` per-robot observation (one network for any K), trained
@@ -28,15 +38,13 @@ seeds never used for training (:mod:`train.evaluation`).
 from __future__ import annotations
 
 import argparse
-import ctypes
-import fcntl
-import os
-import signal
-import subprocess
 import sys
-import threading
 from dataclasses import dataclass
 from pathlib import Path
+
+from slass_env.argtypes import finite_float, int_at_least
+from slass_env.parallel import BACKENDS
+from train.sweep import LOCK_WAIT_S, RunJob, run_jobs, summary_table
 
 #: Flags shared by every run of the plan.
 COMMON = [
@@ -163,62 +171,35 @@ PLAN: list[Run] = (
 
 
 def run_command(run: Run, out: Path) -> list[str]:
-    """The command that trains (or resumes) ``run`` into ``out``."""
+    """The command that trains (or resumes) ``run`` into ``out``: what its job runs."""
     return [sys.executable, "-m", "slass_lab.cli", "train", *run.argv(out), "--resume"]
 
 
-def _die_with_parent(parent: int) -> None:
-    """In the child, before it runs: SIGTERM when the campaign dies, however it dies (Linux)."""
-    try:
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG = 1
-    except (OSError, AttributeError):  # not Linux: the campaign's own signal handler still stops it
-        pass
-    if os.getppid() != parent:  # the campaign died before prctl took effect
-        os._exit(143)
-
-
-def _signal_group(pgid: int, sig: int) -> None:
-    try:
-        os.killpg(pgid, sig)
-    except ProcessLookupError:  # already gone
-        pass
-
-
-def _train(cmd: list[str], lock_fd: int) -> int:
-    """Run the trainer, holding ``lock_fd``; a SIGTERM / SIGINT of the campaign stops it first."""
-    parent = os.getpid()
-    child = subprocess.Popen(
-        cmd, pass_fds=(lock_fd,), start_new_session=True, preexec_fn=lambda: _die_with_parent(parent)
-    )  # its own process group: the trainer passes a SIGTERM on to its workers
-
-    stopped: list[int] = []
-    killer = threading.Timer(60, lambda: _signal_group(child.pid, signal.SIGKILL))  # one that ignores SIGTERM
-    killer.daemon = True
-
-    def stop(signum, frame):  # no wait() here: the main thread is inside child.wait(), holding its lock
-        stopped.append(signum)
-        _signal_group(child.pid, signal.SIGTERM)  # the trainer and its workers
-        if not killer.is_alive():
-            killer.start()
-
-    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGTERM, signal.SIGINT)}
-    try:
-        code = child.wait()
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-    killer.cancel()
-    if stopped:
-        raise SystemExit(128 + stopped[0])
-    return code
+def job(run: Run, out: Path, lock_wait_s: float = LOCK_WAIT_S) -> RunJob:
+    """``run`` as a job of :mod:`train.sweep`."""
+    return RunJob(run.name, tuple(run.argv(out)), str(out), lock_wait_s)
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m train.campaign", description=__doc__.splitlines()[0])
-    p.add_argument("--out", required=True, help="directory of the runs")
+    p.add_argument("--out", required=True, help="directory of the runs (on a cluster: a path every node sees)")
     p.add_argument("--only", default="", help="comma-separated run groups or names (e.g. ppo_K2,sac_K1_s0)")
     p.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
+    p.add_argument("--backend", choices=BACKENDS, default="local", help="local: a process pool; ray: Ray tasks")
+    p.add_argument(
+        "--workers", type=int_at_least(1), default=1,
+        help="runs at once: local pool processes (1: in order), or the CPUs of a local Ray",
+    )  # fmt: skip
+    p.add_argument("--address", default=None, help="with --backend ray: the cluster to join (else a local Ray)")
+    p.add_argument(
+        "--lock-wait", type=finite_float, default=LOCK_WAIT_S,
+        help="seconds to wait for a run another trainer holds before failing it",
+    )  # fmt: skip
     args = p.parse_args(argv)
+    if args.address and args.backend != "ray":
+        p.error("--address joins a Ray cluster: it needs --backend ray")
+    if args.lock_wait < 0:
+        p.error(f"--lock-wait: expected seconds >= 0, got {args.lock_wait}")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         p.error(f"--out {out}: is a file, not a folder")
@@ -226,30 +207,24 @@ def main(argv: list[str] | None = None) -> int:
     known = {r.group for r in PLAN} | {r.name for r in PLAN}
     if only - known:
         p.error(f"--only: unknown run(s) {sorted(only - known)}; known groups: {sorted({r.group for r in PLAN})}")
+    jobs = []
     for run in PLAN:
         if only and run.group not in only and run.name not in only:
             continue
         if (out / run.name / "metadata.json").exists():
             print(f"{run.name}: done", flush=True)
             continue
-        cmd = run_command(run, out)
-        print(" ".join(cmd[2:]), flush=True)
-        if args.dry_run:
-            continue
-        out.mkdir(parents=True, exist_ok=True)
-        with open(out / f"{run.name}.lock", "w") as lock:
-            try:
-                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                print(f"{run.name}: running in another campaign, skipped", flush=True)
-                continue
-            if (out / run.name / "metadata.json").exists():  # finished while we waited
-                continue
-            code = _train(cmd, lock.fileno())
-        if code != 0:
-            print(f"{run.name}: exit {code}", file=sys.stderr, flush=True)
-            return code
-    return 0
+        print(" ".join(run_command(run, out)[2:]), flush=True)
+        jobs.append(job(run, out, args.lock_wait))
+    if args.dry_run or not jobs:
+        return 0
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        summaries = run_jobs(jobs, args.backend, args.workers, args.address)
+    except ValueError as e:  # Ray missing
+        p.error(str(e))
+    print(summary_table(summaries), flush=True)
+    return 1 if any(s["status"] == "failed" for s in summaries) else 0
 
 
 if __name__ == "__main__":

@@ -396,8 +396,13 @@ def train(
     return {"model": model, "run_dir": run_dir, "model_path": model_path, "metadata": metadata}
 
 
+def parse(argv: list[str] | None = None) -> Args:
+    """The run's config from its flags; exit 2 with the usage line on bad ones."""
+    return parse_args(Args, argv, prog=PROG, description=__doc__, check=check_args)
+
+
 def main(argv: list[str] | None = None) -> int:
-    train(parse_args(Args, argv, prog=PROG, description=__doc__, check=check_args), argv)
+    train(parse(argv), argv)
     return 0
 
 

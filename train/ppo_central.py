@@ -52,8 +52,13 @@ def train(args: Args, argv: list[str] | None = None) -> dict:
     )
 
 
+def parse(argv: list[str] | None = None) -> Args:
+    """The run's config from its flags; exit 2 with the usage line on bad ones."""
+    return parse_args(Args, argv, prog=PROG, description=__doc__, check=check_configs)
+
+
 def main(argv: list[str] | None = None) -> int:
-    train(parse_args(Args, argv, prog=PROG, description=__doc__, check=check_configs), argv)
+    train(parse(argv), argv)
     return 0
 
 
