@@ -1,14 +1,13 @@
-"""``python -m train.campaign``: the plan's commands, finished runs skipped, a locked run left to its owner."""
+"""``python -m train.campaign``: the plan's commands, its flags, and its runs as jobs on the
+local pool (finished runs skipped, a run another trainer holds reported and left alone, the
+summary table). The faults (a worker killed mid-run, on the pool and on Ray) are in
+``test_train_sweep.py``."""
 
 from __future__ import annotations
 
-import fcntl
 import json
-import os
-import signal
-import subprocess
-import sys
-import time
+from dataclasses import dataclass
+from pathlib import Path
 
 import pytest
 
@@ -30,19 +29,6 @@ def test_dry_run_prints_resumable_commands(tmp_path, capsys):
     lines = capsys.readouterr().out.strip().splitlines()
     assert len(lines) == 3 and all(line.endswith("--resume") and "--reward-separation 1.0 " in line for line in lines)
     assert not list(tmp_path.iterdir())  # nothing written
-
-
-def test_finished_and_locked_runs_are_skipped(tmp_path, capsys, monkeypatch):
-    (tmp_path / "ppo_K1_s0").mkdir()
-    (tmp_path / "ppo_K1_s0" / "metadata.json").write_text(json.dumps({}))
-    ran = []
-    monkeypatch.setattr(campaign, "_train", lambda cmd, lock_fd: ran.append(cmd) or 0)
-    with open(tmp_path / "ppo_K1_s1.lock", "w") as held:  # another campaign trains this one
-        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        assert campaign.main(["--out", str(tmp_path), "--only", "ppo_K1"]) == 0
-    out = capsys.readouterr().out
-    assert "ppo_K1_s0: done" in out and "ppo_K1_s1: running in another campaign, skipped" in out
-    assert len(ran) == 1 and "ppo_K1_s2" in ran[0]
 
 
 def test_unknown_run_is_refused(tmp_path, capsys):
@@ -80,49 +66,72 @@ def test_an_out_that_is_a_file_is_a_usage_error(tmp_path, capsys):
     assert e.value.code == 2 and "--out" in capsys.readouterr().err and afile.read_text() == "keep\n"
 
 
-CAMPAIGN_WITH_A_SLEEPING_TRAINER = """
-import sys
-from pathlib import Path
-from train import campaign
-out = Path(sys.argv[1])
-def trainer(run, out):  # as slass train: leads its group, starts a worker, writes both pids, trains long
-    return [sys.executable, "-c",
-            "import os, subprocess, sys, time; from train.cli import _stop_the_group_on_sigterm; "
-            "_stop_the_group_on_sigterm(); "
-            "w = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(120)']); "
-            f"open({str(out / 'child.pid')!r}, 'w').write(f'{{os.getpid()}} {{w.pid}}'); time.sleep(120)"]
-campaign.run_command = trainer
-sys.exit(campaign.main(["--out", str(out), "--only", "ppo_K2_s0"]))
-"""
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--address", "127.0.0.1:6379"], "--address joins a Ray cluster: it needs --backend ray"),
+        (["--workers", "0"], "--workers: expected a positive integer"),
+        (["--backend", "dask"], "--backend: invalid choice"),
+        (["--lock-wait", "-1"], "--lock-wait: expected seconds >= 0"),
+    ],
+)
+def test_bad_backend_flags_are_usage_errors(tmp_path, capsys, argv, message):
+    with pytest.raises(SystemExit) as e:
+        campaign.main(["--out", str(tmp_path / "out"), "--only", "ppo_K1_s0", *argv])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and err.startswith("usage: python -m train.campaign") and message in err
+    assert not (tmp_path / "out").exists()  # nothing written
 
 
-def _alive(pid: int) -> bool:
+#: A training run of a few seconds (K = 1, a 10 x 10 filter, 16-unit networks).
+TINY_FLAGS = [
+    "--num-robots", "1", "--num-robot-particles", "10", "--num-source-particles", "10", "--max-cycles", "50",
+    "--eval-num-robot-particles", "10", "--eval-num-source-particles", "10",
+    "--n-eval-episodes", "1", "--n-eval-random-source", "1", "--eval-freq", "256",
+    "--n-steps", "64", "--num-envs", "4", "--batch-size", "64", "--n-epochs", "2", "--net-arch", "16", "16",
+    "--checkpoint-freq", "256", "--no-progress",
+]  # fmt: skip
+
+
+@dataclass(frozen=True)
+class TinyRun(campaign.Run):
+    """A plan's run on the tiny settings: the campaign's machinery, seconds of training."""
+
+    def argv(self, out: Path) -> list[str]:
+        return [self.algo, *TINY_FLAGS, "--seed", str(self.seed), "--total-timesteps", str(self.steps),
+                "--out", str(out), "--run-name", self.name]  # fmt: skip
+
+
+def test_a_campaign_skips_finished_runs_trains_the_rest_and_fails_a_held_run_untouched(tmp_path, capsys, monkeypatch):
+    from train.record import lock_run
+
+    plan = [TinyRun("ppo", 1, s, 512) for s in (0, 1, 2)]
+    monkeypatch.setattr(campaign, "PLAN", plan)
+    out = tmp_path / "runs"
+    (out / "ppo_K1_s0").mkdir(parents=True)
+    (out / "ppo_K1_s0" / "metadata.json").write_text(json.dumps({"total_timesteps": 7}))
+    held = lock_run(out / "ppo_K1_s2")  # another campaign's trainer holds this run
     try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    with open(f"/proc/{pid}/stat") as f:  # a zombie has exited
-        return f.read().split(") ")[1][0] != "Z"
-
-
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
-def test_no_trainer_outlives_its_campaign_and_a_run_is_never_trained_twice(tmp_path, sig):
-    """The real faults: SIGTERM (the campaign stops its trainer) and SIGKILL (no handler runs:
-    the kernel's parent-death signal stops it). While the trainer lives, its lock holds."""
-    first = subprocess.Popen([sys.executable, "-c", CAMPAIGN_WITH_A_SLEEPING_TRAINER, str(tmp_path)],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
-    pid_file = tmp_path / "child.pid"
-    deadline = time.time() + 60
-    while not (pid_file.exists() and len(pid_file.read_text().split()) == 2):
-        assert first.poll() is None and time.time() < deadline, first.communicate()
-        time.sleep(0.1)
-    child, worker = (int(p) for p in pid_file.read_text().split())
-    second = subprocess.run([sys.executable, "-c", CAMPAIGN_WITH_A_SLEEPING_TRAINER, str(tmp_path)],
-                            capture_output=True, text=True, timeout=60)  # fmt: skip
-    assert "running in another campaign, skipped" in second.stdout  # the same run is not started twice
-    os.kill(first.pid, sig)
-    first.wait(timeout=60)
-    deadline = time.time() + 30
-    while _alive(child) or _alive(worker):
-        assert time.time() < deadline, f"the trainer {child} or its worker {worker} outlived its campaign"
-        time.sleep(0.1)
+        code = campaign.main(["--out", str(out), "--workers", "1", "--lock-wait", "0"])
+    finally:
+        held.close()
+    lines = capsys.readouterr().out.splitlines()
+    assert code == 1  # a run failed
+    assert "ppo_K1_s0: done" in lines
+    assert any(line.startswith("[") and "ppo_K1_s1: trained (512 steps" in line for line in lines)
+    failed = next(line for line in lines if "ppo_K1_s2: failed" in line)
+    assert "another slass train is training this run now" in failed and ".train.lock" in failed
+    assert sorted(p.name for p in (out / "ppo_K1_s2").iterdir()) == [".train.lock"]  # untouched
+    table = lines[lines.index(next(line for line in lines if line.startswith("run "))):]
+    assert table[0].split() == ["run", "status", "steps", "final", "eval", "(success)", "wall", "time"]
+    rows = {line.split()[0]: line.split() for line in table[2:]}
+    assert set(rows) == {"ppo_K1_s1", "ppo_K1_s2"} and rows["ppo_K1_s1"][1:3] == ["trained", "512"]
+    meta = json.loads((out / "ppo_K1_s1" / "metadata.json").read_text())
+    assert meta["total_timesteps"] == 512 and meta["resumed_from"] is None
+    assert meta["final_eval"] is not None and rows["ppo_K1_s1"][3] == next(iter(meta["final_eval"]))
+    # the held run, once free, trains on the next campaign; the finished ones are skipped
+    assert campaign.main(["--out", str(out)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert {"ppo_K1_s0: done", "ppo_K1_s1: done"} <= set(lines)
+    assert json.loads((out / "ppo_K1_s2" / "metadata.json").read_text())["total_timesteps"] == 512
