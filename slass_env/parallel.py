@@ -12,7 +12,8 @@ finish, in any order. Two backends:
     A worker that dies mid-job (SIGKILL by the OOM killer, a crash of native code) costs only
     that job: it runs again in a fresh worker, up to :data:`MAX_ATTEMPTS` times in all, then
     ``failed(item, reason)`` stands for its result. A worker whose parent is gone notices
-    within :data:`PARENT_POLL_S` seconds and exits, so no worker outlives its pool.
+    at once (:func:`die_with_parent`; within :data:`PARENT_POLL_S` seconds where that is not
+    available) and exits, so no worker outlives its pool.
 ``ray``
     Ray tasks of one CPU each (:func:`run_ray`): a local Ray, or a cluster joined at
     ``address``. A task whose worker (or node) dies is retried by Ray on any live worker, up
@@ -82,6 +83,19 @@ def describe_exit(code: int | None) -> str:
     return f"exited with code {code}"
 
 
+def die_with_parent(parent_pid: int) -> None:
+    """In a child process: SIGTERM when its parent dies, however it dies (Linux's
+    ``PR_SET_PDEATHSIG``; elsewhere nothing); exits now if ``parent_pid`` is already gone."""
+    import ctypes
+
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):  # not Linux: the pool's parent watch still ends its workers
+        pass
+    if os.getppid() != parent_pid:  # the parent died before prctl took effect
+        os._exit(70)
+
+
 def _watch_parent(parent_pid: int) -> None:
     while True:
         time.sleep(PARENT_POLL_S)
@@ -91,6 +105,7 @@ def _watch_parent(parent_pid: int) -> None:
 
 def _worker(conn: Any, parent_pid: int, fn: Callable[[Any], Any]) -> None:
     """A worker's loop: receive an item, send back ``fn(item)``; ``None`` or EOF ends it."""
+    die_with_parent(parent_pid)
     threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True).start()
     while True:
         try:

@@ -66,7 +66,6 @@ def test_an_out_that_is_a_file_is_a_usage_error(tmp_path, capsys):
     assert e.value.code == 2 and "--out" in capsys.readouterr().err and afile.read_text() == "keep\n"
 
 
-
 @pytest.mark.parametrize(
     "argv, message",
     [
@@ -123,7 +122,7 @@ def test_a_campaign_skips_finished_runs_trains_the_rest_and_fails_a_held_run_unt
     failed = next(line for line in lines if "ppo_K1_s2: failed" in line)
     assert "another slass train is training this run now" in failed and ".train.lock" in failed
     assert sorted(p.name for p in (out / "ppo_K1_s2").iterdir()) == [".train.lock"]  # untouched
-    table = lines[lines.index(next(line for line in lines if line.startswith("run "))):]
+    table = lines[lines.index(next(line for line in lines if line.startswith("run "))) :]
     assert table[0].split() == ["run", "status", "steps", "final", "eval", "(success)", "wall", "time"]
     rows = {line.split()[0]: line.split() for line in table[2:]}
     assert set(rows) == {"ppo_K1_s1", "ppo_K1_s2"} and rows["ppo_K1_s1"][1:3] == ["trained", "512"]

@@ -195,3 +195,63 @@ def test_a_resumed_run_is_a_function_of_its_checkpoint(tmp_path, capsys):
     assert json.loads((tmp_path / "b" / "run" / "metadata.json").read_text())["resumed_from"] == 256
     assert same_weights(a, b)
     assert not same_weights(a, c)  # the uninterrupted run's differ
+
+
+def _descendants(pid: int) -> list[int]:
+    parents = {}
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                parents[int(d.name)] = int((d / "stat").read_text().rpartition(")")[2].split()[1])
+            except (OSError, ValueError, IndexError):
+                pass
+    out, frontier = [], [pid]
+    while frontier:
+        children = [c for c, p in parents.items() if p in frontier]
+        out += children
+        frontier = children
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[0] not in ("Z", "X")
+    except OSError:
+        return False
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+def test_no_trainer_or_collector_outlives_its_sweep(tmp_path, sig):
+    """The sweep alone killed (SIGKILL: no handler runs) while a DAgger run collects with two
+    processes: its worker and both collectors die with it, and the run's lock is free again."""
+    out = tmp_path / "out"
+    flags = ["dagger", "--seeds", "0", "--out", str(out), "--num-robots", "1", "--max-cycles", "500",
+             "--num-robot-particles", "20", "--num-source-particles", "20", "--demo-episodes", "400",
+             "--workers", "2", "--no-progress"]  # fmt: skip
+    proc = subprocess.Popen([PY, "-m", "slass_cli", "train", *flags], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)  # fmt: skip
+    family: list[int] = []
+    try:
+        deadline = time.time() + 120
+        while len(family) < 4:  # the pool worker, its two collectors and the resource tracker
+            assert proc.poll() is None and time.time() < deadline, "no collecting processes in time"
+            family = [p for p in _descendants(proc.pid) if _alive(p)]
+            time.sleep(0.1)
+        time.sleep(5.0)  # the collectors' imports done: collecting
+        family = [p for p in _descendants(proc.pid) if _alive(p)]
+        os.kill(proc.pid, sig)  # the sweep alone, not its process group
+        proc.wait(timeout=30)
+        deadline = time.time() + 15
+        while any(_alive(p) for p in family):
+            assert time.time() < deadline, f"{[p for p in family if _alive(p)]} outlived the sweep"
+            time.sleep(0.1)
+    finally:
+        for p in family:
+            if _alive(p):
+                os.kill(p, signal.SIGKILL)
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    from train.record import lock_run
+
+    lock_run(out / "dagger_K1_s0").close()  # nobody holds the run

@@ -136,8 +136,14 @@ def labelled_episode(task: EpisodeTask) -> Labelled:
             return Labelled(np.stack(observations), np.stack(labels), bool(info.get("is_success", False)))
 
 
-def _init_worker() -> None:
+def _init_worker(parent_pid: int) -> None:
+    """A collecting process: one torch thread, and it dies with its trainer (a trainer SIGKILLed,
+    or whose campaign worker died, leaves no collector behind)."""
     import torch
+
+    from slass_env.parallel import die_with_parent
+
+    die_with_parent(parent_pid)
 
     torch.set_num_threads(1)
 
@@ -156,7 +162,9 @@ def collect(tasks: list[EpisodeTask], workers: int, progress: Any = None) -> lis
     before = {k: os.environ.get(k) for k in env}
     os.environ.update(env)  # before the workers import numpy
     try:
-        with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_worker) as pool:
+        with ProcessPoolExecutor(
+            workers, mp_context=mp.get_context("spawn"), initializer=_init_worker, initargs=(os.getpid(),)
+        ) as pool:
             out = []
             for episode in pool.map(labelled_episode, tasks, chunksize=1):
                 out.append(episode)
