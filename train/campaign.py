@@ -5,7 +5,7 @@ resumable, on this machine or a Ray cluster.
     python -m train.campaign --out runs/v2 --workers 2             # two runs at once (local pool)
     python -m train.campaign --out runs/v2 --backend ray --address HEAD:6379   # on a Ray cluster
     python -m train.campaign --out runs/v2 --dry-run               # print the commands only
-    python -m train.campaign --out runs/v2 --only ppo_central_K2
+    python -m train.campaign --out runs/v2 --only ppo_K2,sac_K1_s0
 
 A run whose ``metadata.json`` exists is finished and skipped; every other is a job
 (:mod:`train.sweep`) that runs ``slass train ... --resume`` in a process of its own, so it
