@@ -215,10 +215,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{run.name}: done", flush=True)
             continue
         print(" ".join(run_command(run, out)[2:]), flush=True)
-        jobs.append(job(run, out, args.lock_wait))
+        jobs.append(job(run, out.resolve(), args.lock_wait))  # absolute: a Ray worker's folder is not ours
     if args.dry_run or not jobs:
         return 0
-    out.mkdir(parents=True, exist_ok=True)
     try:
         summaries = run_jobs(jobs, args.backend, args.workers, args.address)
     except ValueError as e:  # Ray missing

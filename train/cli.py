@@ -20,6 +20,7 @@ import argparse
 import os
 import signal
 import sys
+from pathlib import Path
 
 from train.algorithms import ALGORITHMS, run, script
 
@@ -100,19 +101,21 @@ def _sweep(algo: str, rest: list[str]) -> int:
     flags = [a for a in flags if a not in ("--resume", "--no-resume")]  # every run of a sweep resumes
     first = module.parse([*flags, "--seed", str(sweep.seeds[0])])  # bad flags: exit 2 before any run
     base = first.run_name or f"{algo.replace('-', '_')}_K{first.num_robots}"
+    out = str(Path(first.out).resolve())  # absolute: a Ray worker's folder is not ours
     jobs = []
     for seed in sweep.seeds:
-        argv = [*flags, "--seed", str(seed), "--run-name", f"{base}_s{seed}"]
+        argv = [*flags, "--seed", str(seed), "--run-name", f"{base}_s{seed}", "--out", out]
         module.parse(argv)
-        jobs.append(RunJob(f"{base}_s{seed}", (algo, *argv), first.out, sweep.lock_wait))
+        jobs.append(RunJob(f"{base}_s{seed}", (algo, *argv), out, sweep.lock_wait))
     summaries = run_jobs(jobs, sweep.backend, sweep.parallel, sweep.address)
     print(summary_table(summaries), flush=True)
     return 1 if any(s["status"] == "failed" for s in summaries) else 0
 
 
 def _stop_the_group_on_sigterm() -> object:
-    """A trainer that leads its process group (a campaign starts it so, and so does a shell)
-    passes a SIGTERM on to the group: its collection workers stop with it, not orphaned.
+    """A trainer that leads its process group (as a shell starts it) passes a SIGTERM on to
+    the group: its collection workers stop with it, not orphaned (a SIGKILL too: they die with
+    their parent, :func:`slass_env.parallel.die_with_parent`).
     Returns the previous handler (None when nothing was installed)."""
     if os.getpgrp() != os.getpid():
         return None
