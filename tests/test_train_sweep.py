@@ -220,6 +220,20 @@ def _alive(pid: int) -> bool:
         return False
 
 
+def _maps_torch(pid: int) -> bool:
+    try:
+        return "libtorch" in Path(f"/proc/{pid}/maps").read_text()
+    except OSError:
+        return False
+
+
+def _parent(pid: int) -> int:
+    try:
+        return int(Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[1])
+    except (OSError, ValueError, IndexError):
+        return -1
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
 def test_no_trainer_or_collector_outlives_its_sweep(tmp_path, sig):
@@ -234,15 +248,18 @@ def test_no_trainer_or_collector_outlives_its_sweep(tmp_path, sig):
     family: list[int] = []
     try:
         deadline = time.time() + 120
-        while len(family) < 4:  # the pool worker, its two collectors and the resource tracker
+        collecting: list[int] = []
+        while len(collecting) < 2:  # both collectors past their set-up (torch is imported after it)
             assert proc.poll() is None and time.time() < deadline, "no collecting processes in time"
             family = [p for p in _descendants(proc.pid) if _alive(p)]
+            collecting = [p for p in family if _maps_torch(p) and _parent(p) in family]
             time.sleep(0.1)
-        time.sleep(5.0)  # the collectors' imports done: collecting
+        time.sleep(1.0)
         family = [p for p in _descendants(proc.pid) if _alive(p)]
+        assert len(family) >= 4  # the pool worker, its two collectors and their resource tracker
         os.kill(proc.pid, sig)  # the sweep alone, not its process group
         proc.wait(timeout=30)
-        deadline = time.time() + 15
+        deadline = time.time() + 20
         while any(_alive(p) for p in family):
             assert time.time() < deadline, f"{[p for p in family if _alive(p)]} outlived the sweep"
             time.sleep(0.1)

@@ -139,11 +139,10 @@ def labelled_episode(task: EpisodeTask) -> Labelled:
 def _init_worker(parent_pid: int) -> None:
     """A collecting process: one torch thread, and it dies with its trainer (a trainer SIGKILLed,
     or whose campaign worker died, leaves no collector behind)."""
-    import torch
-
     from slass_env.parallel import die_with_parent
 
     die_with_parent(parent_pid)
+    import torch
 
     torch.set_num_threads(1)
 

@@ -27,7 +27,7 @@ import socket
 import sys
 import time
 import traceback
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Generator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -152,13 +152,16 @@ def run_jobs(
 
     say = progress or (lambda line: print(line, flush=True))
     by_name: dict[str, dict] = {}
-    results: Iterator[dict] = run_on_backend(
+    results: Generator[dict, None, None] = run_on_backend(
         train_run, jobs, backend=backend, workers=workers, address=address, failed=failed_run,
         label=lambda job: f"run {job.name}", warn=_warn, fresh=True, daemon=False,
     )  # fmt: skip
-    for result in results:
-        by_name[result["run"]] = result
-        say(f"[{len(by_name)}/{len(jobs)}] {progress_line(result)}")
+    try:
+        for result in results:
+            by_name[result["run"]] = result
+            say(f"[{len(by_name)}/{len(jobs)}] {progress_line(result)}")
+    finally:  # an interrupt stops the workers now, not when the generator is collected
+        results.close()
     return [by_name[job.name] for job in jobs]
 
 
