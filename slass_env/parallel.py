@@ -2,7 +2,7 @@
 (stdlib only; Ray is imported when asked for).
 
 A job is ``fn(item)`` for a picklable module-level ``fn``: the trials of ``slass compare``
-(:mod:`experiments.backends`) and the training runs of a campaign or a seed sweep
+(:mod:`slass_lab.experiments.backends`) and the training runs of a campaign or a seed sweep
 (:mod:`train.sweep`) both run through :func:`run_jobs`. The results come as the jobs
 finish, in any order. Two backends:
 

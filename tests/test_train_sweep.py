@@ -125,7 +125,7 @@ FAULT_STEPS = 6144
 def test_a_local_worker_sigkilled_mid_run_is_retried_and_the_run_resumes(tmp_path):
     out = tmp_path / "out"
     proc = subprocess.Popen(
-        [PY, "-m", "slass_cli", "train", *sweep_argv(out, "0", FAULT_STEPS)],
+        [PY, "-m", "slass_lab.cli", "train", *sweep_argv(out, "0", FAULT_STEPS)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
     )  # fmt: skip
     try:
@@ -147,7 +147,7 @@ def test_a_ray_worker_sigkilled_mid_run_is_retried_and_the_run_resumes(tmp_path)
     pytest.importorskip("ray", reason="Ray is an optional extra (pip install 'slass[ray]')")
     out = tmp_path / "out"
     proc = subprocess.Popen(
-        [PY, "-m", "slass_cli", "train", *sweep_argv(out, "0", FAULT_STEPS, "--backend", "ray", "--parallel", "2")],
+        [PY, "-m", "slass_lab.cli", "train", *sweep_argv(out, "0", FAULT_STEPS, "--backend", "ray", "--parallel", "2")],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
     )  # fmt: skip
     try:
@@ -243,7 +243,7 @@ def test_no_trainer_or_collector_outlives_its_sweep(tmp_path, sig):
     flags = ["dagger", "--seeds", "0", "--out", str(out), "--num-robots", "1", "--max-cycles", "500",
              "--num-robot-particles", "20", "--num-source-particles", "20", "--demo-episodes", "400",
              "--workers", "2", "--no-progress"]  # fmt: skip
-    proc = subprocess.Popen([PY, "-m", "slass_cli", "train", *flags], stdout=subprocess.DEVNULL,
+    proc = subprocess.Popen([PY, "-m", "slass_lab.cli", "train", *flags], stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)  # fmt: skip
     family: list[int] = []
     try:
