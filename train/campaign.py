@@ -1,5 +1,6 @@
-"""The training campaign behind the shipped agents: every (algorithm, K, seed) run,
-resumable, on this machine or a Ray cluster.
+"""The training campaign behind the shipped agents: resumable, here or on Ray.
+
+Every (algorithm, K, seed) run of the plan:
 
     python -m train.campaign --out runs/v2                         # every run of the plan, in order
     python -m train.campaign --out runs/v2 --workers 2             # two runs at once (local pool)

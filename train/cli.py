@@ -75,7 +75,8 @@ def _sweep_parser(algo: str) -> argparse.ArgumentParser:
     from slass_env.parallel import BACKENDS
     from train.sweep import LOCK_WAIT_S
 
-    p = argparse.ArgumentParser(prog=f"slass train {algo}", usage=SWEEP_USAGE, allow_abbrev=False, add_help=False)
+    usage = SWEEP_USAGE.removeprefix("usage: ")
+    p = argparse.ArgumentParser(prog=f"slass train {algo}", usage=usage, allow_abbrev=False, add_help=False)
     p.add_argument("--seeds", type=csv_list(int_at_least(0)), required=True)
     p.add_argument("--backend", choices=BACKENDS, default="local")
     p.add_argument("--address", default=None)
