@@ -117,15 +117,17 @@ def _assert_resumed(run_dir: Path, victim: int, reached: int, total: int) -> Non
     assert meta["resumed_from"] % 256 == 0 and meta["total_timesteps"] == total
 
 
-#: Long enough (~5-10 s of training) that the kill lands mid-run, after the first checkpoint.
+#: Long enough (seconds of training) that the kill lands mid-run, after the first checkpoint.
 FAULT_STEPS = 6144
+#: No evaluations during the fault tests' runs (the later flag wins): only the training counts.
+NO_EVAL = ("--eval-freq", "0")
 
 
 @pytest.mark.slow
 def test_a_local_worker_sigkilled_mid_run_is_retried_and_the_run_resumes(tmp_path):
     out = tmp_path / "out"
     proc = subprocess.Popen(
-        [PY, "-m", "slass_lab.cli", "train", *sweep_argv(out, "0", FAULT_STEPS)],
+        [PY, "-m", "slass_lab.cli", "train", *sweep_argv(out, "0", FAULT_STEPS, *NO_EVAL)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
     )  # fmt: skip
     try:
@@ -147,7 +149,7 @@ def test_a_ray_worker_sigkilled_mid_run_is_retried_and_the_run_resumes(tmp_path)
     pytest.importorskip("ray", reason="Ray is an optional extra (pip install 'slass[ray]')")
     out = tmp_path / "out"
     proc = subprocess.Popen(
-        [PY, "-m", "slass_lab.cli", "train", *sweep_argv(out, "0", FAULT_STEPS, "--backend", "ray", "--parallel", "2")],
+        [PY, "-m", "slass_lab.cli", "train", *sweep_argv(out, "0", FAULT_STEPS, *NO_EVAL, "--backend", "ray")],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
     )  # fmt: skip
     try:
