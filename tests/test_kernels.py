@@ -14,7 +14,7 @@ from slass_env.belief.kernels_numpy import _Fixed
 from slass_env.belief.likelihood import RobustLikelihood, accumulate_range_loglik
 from slass_env.belief.resampling import systematic_resample, systematic_resample_rows
 from slass_env.model import RangeModel
-from slass_env.model.bitgen import Generators, address, pcg64_inline_ok, stream_address
+from slass_env.model.bitgen import Generators, stream
 from slass_env.model.geometry import pair_indices
 
 RTOL = 1e-12
@@ -350,18 +350,22 @@ def test_vectorised_exp_and_log_within_one_ulp_of_numpy():
     assert np.max(np.abs(got - ref)[nz] / np.spacing(np.abs(ref[nz]))) <= 1.0 and got[-3] == 0.0
 
 
-def test_generator_table_keeps_addresses_in_step_and_pickles():
-    """A :class:`Generators` table's addresses follow every replacement; the batch kernels draw
-    from the generator now in the slot (numpy's numbers); a pickled table draws on where it was."""
+def test_generator_table_keeps_streams_in_step_and_pickles():
+    """A :class:`Generators` table's streams (numpy's ``ctypes`` addresses) follow every
+    replacement; the batch kernels draw from the generator now in the slot (numpy's
+    numbers); a pickled table draws on where it was."""
+    import ctypes
     import pickle
 
     table = Generators([np.random.default_rng(s) for s in range(3)])
-    assert pcg64_inline_ok()  # numpy's PCG64 is served inline here: the low bit of its addresses
-    assert list(table.addresses) == [address(g) | 1 for g in table]
+    c = table[2].bit_generator.ctypes
+    assert list(table.streams[2]) == [c.state_address] + [
+        ctypes.cast(f, ctypes.c_void_p).value for f in (c.next_uint64, c.next_double)
+    ]
     table[1] = np.random.default_rng(11)
-    assert table.addresses[1] == address(table[1]) | 1
-    table[1] = np.random.Generator(np.random.MT19937(11))  # through the function pointers
-    assert table.addresses[1] == address(table[1])
+    assert list(table.streams[1]) == list(stream(table[1]))
+    table[1] = np.random.Generator(np.random.MT19937(11))  # another bit generator: its own functions
+    assert list(table.streams[1]) == list(stream(table[1])) and table.streams[1, 1] != table.streams[0, 1]
     table[1] = np.random.default_rng(11)
     u = np.zeros((3, 5))
     kernels.draw_uniforms(table, np.array([5, 0, 2]), u)
@@ -371,7 +375,7 @@ def test_generator_table_keeps_addresses_in_step_and_pickles():
     assert not u[1].any() and not u[2, 2:].any()
     again = pickle.loads(pickle.dumps(table))
     assert [g.bit_generator.state for g in again] == [g.bit_generator.state for g in table]
-    assert list(again.addresses) == [stream_address(g) for g in again] != list(table.addresses)
+    assert again.streams.tolist() == [list(stream(g)) for g in again] != table.streams.tolist()
     out1, out2 = np.empty((3, 4)), np.empty((3, 4))
     kernels.normals_batch(again, [0, 1, 2], out1)
     kernels.normals_batch(table, [0, 1, 2], out2)
@@ -382,7 +386,7 @@ def test_generator_table_keeps_addresses_in_step_and_pickles():
 
 def test_fresh_generators_through_the_kernels_keep_no_memory():
     """numba 0.68 keeps ~55 bytes for every ``Generator`` object it unboxes; the kernels take
-    ``bitgen_t`` addresses instead, so 3000 fresh generators (one per episode of a long
+    streams (numpy's ``ctypes`` addresses) instead, so 3000 fresh generators (one per episode of a long
     run) through them leave nothing behind."""
     import gc
     import tracemalloc

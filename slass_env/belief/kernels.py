@@ -33,16 +33,7 @@ from collections.abc import Sequence
 import numpy as np
 from numba import njit
 
-from ..model.bitgen import (
-    addresses,
-    check_rows,
-    close_stream,
-    draw_double,
-    is_pcg64,
-    open_pcg64,
-    open_stream,
-    stream_address,
-)
+from ..model.bitgen import check_rows, draw_double, open_stream, stream, streams
 from ..model.normals import _standard_normal, normals_batch, standard_normals
 from .kernels_likelihood import source_loglik, source_loglik_robust
 from .vmath import vexp
@@ -394,30 +385,10 @@ def gate_bounds(
             r_rr[n, p] = top
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _jitter(st, robots, controls, moving, sigma_c, source, sigma_s):  # pragma: no cover
-    """:func:`predict_particles` on an open stream (either kind: compiled for each); returns the stream."""
-    m_r, n_rob, _ = robots.shape
-    for i in range(m_r):
-        for k in range(n_rob):
-            for d in range(2):
-                x, st = _standard_normal(st)
-                noise = x * sigma_c
-                noise *= moving[k]
-                robots[i, k, d] = (robots[i, k, d] + controls[k, d]) + noise
-    if sigma_s > 0:
-        n0, n1, n2 = source.shape
-        for i in range(n0):
-            for j in range(n1):
-                for c in range(n2):
-                    x, st = _standard_normal(st)
-                    source[i, j, c] += x * sigma_s
-    return st
-
-
 @njit(cache=True, error_model="numpy")
 def _predict_particles(
-    stream: int,
+    streams: np.ndarray,
+    n: int,
     robots: np.ndarray,
     controls: np.ndarray,
     moving: np.ndarray,
@@ -425,10 +396,21 @@ def _predict_particles(
     source: np.ndarray,
     sigma_s: float,
 ) -> None:  # pragma: no cover
-    if is_pcg64(stream):  # the inline PCG64 stream's own loop (no branch on the path a draw)
-        close_stream(_jitter(open_pcg64(stream), robots, controls, moving, sigma_c, source, sigma_s))
-    else:
-        close_stream(_jitter(open_stream(stream), robots, controls, moving, sigma_c, source, sigma_s))
+    """:func:`predict_particles` with row ``n`` of a stream table (:mod:`~slass_env.model.bitgen`)."""
+    st = open_stream(streams, n)
+    m_r, n_rob, _ = robots.shape
+    for i in range(m_r):
+        for k in range(n_rob):
+            for d in range(2):
+                noise = _standard_normal(st) * sigma_c
+                noise *= moving[k]
+                robots[i, k, d] = (robots[i, k, d] + controls[k, d]) + noise
+    if sigma_s > 0:
+        n0, n1, n2 = source.shape
+        for i in range(n0):
+            for j in range(n1):
+                for c in range(n2):
+                    source[i, j, c] += _standard_normal(st) * sigma_s
 
 
 @njit(cache=True, error_model="numpy")
@@ -444,7 +426,7 @@ def _predict_batch(
 ) -> None:  # pragma: no cover
     check_rows(streams, envs)
     for n in envs:
-        _predict_particles(streams[n], robots[n], controls[n], moving[n], sigma_c, sources[n], sigma_s)
+        _predict_particles(streams, n, robots[n], controls[n], moving[n], sigma_c, sources[n], sigma_s)
 
 
 @njit(cache=True, error_model="numpy")
@@ -455,20 +437,9 @@ def _draw_uniforms(streams: np.ndarray, counts: np.ndarray, out: np.ndarray) -> 
         if counts[n] > out.shape[1]:
             raise IndexError("a count beyond the output's width")
     for n in range(counts.shape[0]):
-        if counts[n] == 0:
-            continue
-        if is_pcg64(streams[n]):
-            close_stream(_fill_uniforms(open_pcg64(streams[n]), out[n, : counts[n]]))
-        else:
-            close_stream(_fill_uniforms(open_stream(streams[n]), out[n, : counts[n]]))
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _fill_uniforms(st, row):  # pragma: no cover
-    """``row[:]`` = the stream's next uniforms (either kind of stream: compiled for each); returns the stream."""
-    for i in range(row.shape[0]):
-        row[i], st = draw_double(st)
-    return st
+        st = open_stream(streams, n)
+        for i in range(counts[n]):
+            out[n, i] = draw_double(st)
 
 
 def predict_particles(
@@ -487,7 +458,7 @@ def predict_particles(
     ``source (A, B, C) += sigma_s * n`` in C order of its logical shape. The normals are
     numpy's from the same state (:func:`_standard_normal`), and advance it.
     """
-    _predict_particles(stream_address(rng), robots, controls, moving, sigma_c, source, sigma_s)
+    _predict_particles(stream(rng)[None], 0, robots, controls, moving, sigma_c, source, sigma_s)
 
 
 def predict_batch(
@@ -503,13 +474,13 @@ def predict_batch(
     """:func:`predict_particles` for each env n in ``envs`` with generator ``rngs[n]``, in one
     compiled call (``rngs`` best a :class:`~slass_env.model.bitgen.Generators`)."""
     _predict_batch(
-        addresses(rngs), np.asarray(envs, dtype=np.intp), robots, controls, moving, sigma_c, sources, sigma_s
+        streams(rngs), np.asarray(envs, dtype=np.intp), robots, controls, moving, sigma_c, sources, sigma_s
     )
 
 
 def draw_uniforms(rngs: Sequence[np.random.Generator], counts: np.ndarray, out: np.ndarray) -> None:
     """``out[n, :counts[n]]`` = the next ``counts[n]`` uniforms of ``rngs[n]`` (``Generator.random``)."""
-    _draw_uniforms(addresses(rngs), np.asarray(counts, dtype=np.intp), out)
+    _draw_uniforms(streams(rngs), np.asarray(counts, dtype=np.intp), out)
 
 
 __all__ = [

@@ -7,10 +7,10 @@ control errors and range noise and the filters' prediction (``slass_env.belief.k
 draw with them; the numpy twins are in ``slass_env.belief.kernels_numpy`` and
 ``tests/test_kernels.py`` compares both with numpy for several bit generators.
 
-The algorithm is numpy's ``random_standard_normal`` (the 256-layer ziggurat) as numba has
-it (``numba.np.random.distributions``), on the bit generator's own ``next_uint64`` and
-``next_double``, called through its ``bitgen_t`` address (:mod:`~slass_env.model.bitgen`:
-the compiled code never unboxes a ``Generator``): no state is read or written besides
+The algorithm is numpy's ``random_standard_normal`` (the 256-layer ziggurat, its tables
+computed in :mod:`~slass_env.model.ziggurat`), on the bit generator's own ``next_uint64``
+and ``next_double``, called through its stream (:mod:`~slass_env.model.bitgen`: the
+compiled code never unboxes a ``Generator``): no state is read or written besides
 through them.
 """
 
@@ -20,26 +20,17 @@ from collections.abc import Sequence
 
 import numpy as np
 from numba import njit
-from numba.np.random._constants import fi_double, ki_double, wi_double, ziggurat_nor_inv_r, ziggurat_nor_r
 
-from .bitgen import (
-    addresses,
-    check_rows,
-    close_stream,
-    draw_double,
-    draw_uint64,
-    is_pcg64,
-    open_pcg64,
-    open_stream,
-    stream_address,
-)
+from .bitgen import check_rows, draw_double, draw_uint64, open_stream, stream, streams
 from .bits import SIGN_BIT, as_float, as_int
+from .ziggurat import FI_DOUBLE, KI_DOUBLE, WI_DOUBLE, ZIGGURAT_NOR_INV_R, ZIGGURAT_NOR_R
 
-#: The ziggurat's acceptance bounds ``ki_double`` as int64 (every one below 2**53): ``rabs`` is
+#: The ziggurat's acceptance bounds ``ki`` as int64 (every one below 2**53): ``rabs`` is
 #: an int64, and an int64 against a uint64 compares as two floats in numba (two conversions,
 #: the unsigned one a sequence of instructions on this CPU): the same outcome, about 15 %
 #: less a normal.
-KI = ki_double.astype(np.int64)
+KI = KI_DOUBLE.astype(np.int64)
+WI, FI = np.array(WI_DOUBLE), np.array(FI_DOUBLE)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -52,60 +43,46 @@ def _zig_layer(r: int) -> tuple[int, int, float]:  # pragma: no cover
     r >>= 8
     rabs = (r >> 1) & 0x000FFFFFFFFFFFFF
     sign = np.int64(r & 0x1) * SIGN_BIT
-    return idx, rabs, as_float(as_int(rabs * wi_double[idx]) ^ sign)
+    return idx, rabs, as_float(as_int(rabs * WI[idx]) ^ sign)
 
 
 @njit(cache=True, error_model="numpy")
-def _zig_slow(st: tuple, idx: int, rabs: int, x: float) -> tuple:  # pragma: no cover
+def _zig_slow(st: tuple, idx: int, rabs: int, x: float) -> float:  # pragma: no cover
     """The ziggurat's rare branch (about 1 draw in 70), out of line: the tail beyond r
     (layer 0) or the wedge test of layer ``idx``, and fresh draws until one is accepted;
-    exactly numpy's (and numba's) steps. Returns (the normal, the stream after it)."""
+    exactly numpy's steps."""
     while True:
         if idx == 0:
             while True:
-                u, st = draw_double(st)
-                xx = -ziggurat_nor_inv_r * np.log1p(-u)
-                u, st = draw_double(st)
-                yy = -np.log1p(-u)
+                xx = -ZIGGURAT_NOR_INV_R * np.log1p(-draw_double(st))
+                yy = -np.log1p(-draw_double(st))
                 if yy + yy > xx * xx:
                     break
-            return (-(ziggurat_nor_r + xx) if (rabs >> 8) & 0x1 else ziggurat_nor_r + xx), st
-        u, st = draw_double(st)
-        if (fi_double[idx - 1] - fi_double[idx]) * u + fi_double[idx] < np.exp(-0.5 * x * x):
-            return x, st
-        r, st = draw_uint64(st)
-        idx, rabs, x = _zig_layer(r)
+            return -(ZIGGURAT_NOR_R + xx) if (rabs >> 8) & 0x1 else ZIGGURAT_NOR_R + xx
+        if (FI[idx - 1] - FI[idx]) * draw_double(st) + FI[idx] < np.exp(-0.5 * x * x):
+            return x
+        idx, rabs, x = _zig_layer(draw_uint64(st))
         if rabs < KI[idx]:
-            return x, st
+            return x
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _standard_normal(st: tuple) -> tuple:  # pragma: no cover
+def _standard_normal(st: tuple) -> float:  # pragma: no cover
     """One ``Generator.standard_normal()`` from an open stream (:mod:`~slass_env.model.bitgen`):
-    numpy's ziggurat (``random_standard_normal``, as numba's ``Generator.standard_normal``
-    has it), the same 64-bit draws and the same numbers; the fast path inline, the rest in
-    :func:`_zig_slow`. Returns (the normal, the stream after it)."""
-    r, st = draw_uint64(st)
-    idx, rabs, x = _zig_layer(r)
+    numpy's ziggurat (``random_standard_normal``), the same 64-bit draws and the same
+    numbers; the fast path inline, the rest in :func:`_zig_slow`."""
+    idx, rabs, x = _zig_layer(draw_uint64(st))
     if rabs < KI[idx]:
-        return x, st
+        return x
     return _zig_slow(st, idx, rabs, x)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def _fill(st: tuple, flat: np.ndarray) -> tuple:  # pragma: no cover
-    for i in range(flat.shape[0]):
-        flat[i], st = _standard_normal(st)
-    return st
-
-
 @njit(cache=True, error_model="numpy")
-def _standard_normals(stream: int, out: np.ndarray) -> None:  # pragma: no cover
+def _standard_normals(streams: np.ndarray, n: int, out: np.ndarray) -> None:  # pragma: no cover
+    st = open_stream(streams, n)
     flat = out.reshape(-1)
-    if is_pcg64(stream):  # the loop compiled for the inline PCG64 stream: no branch on the path a draw
-        close_stream(_fill(open_pcg64(stream), flat))
-    else:
-        close_stream(_fill(open_stream(stream), flat))
+    for i in range(flat.shape[0]):
+        flat[i] = _standard_normal(st)
 
 
 @njit(cache=True, error_model="numpy")
@@ -114,16 +91,16 @@ def _normals_batch(streams: np.ndarray, envs: np.ndarray, out: np.ndarray) -> No
     if out.shape[0] < envs.shape[0]:
         raise IndexError("fewer output rows than envs")
     for j in range(envs.shape[0]):
-        _standard_normals(streams[envs[j]], out[j])
+        _standard_normals(streams, envs[j], out[j])
 
 
 def standard_normals(rng: np.random.Generator, out: np.ndarray) -> None:
     """``out[...] = rng.standard_normal(out.shape)`` (C order of a C-contiguous ``out``): the
     very numbers and generator state numpy leaves, see :func:`_standard_normal`."""
-    _standard_normals(stream_address(rng), out)
+    _standard_normals(stream(rng)[None], 0, out)
 
 
 def normals_batch(rngs: Sequence[np.random.Generator], envs: np.ndarray, out: np.ndarray) -> None:
     """``out[j] = rngs[envs[j]].standard_normal(out[j].shape)`` for every j, in one compiled
-    call (``rngs`` best a :class:`~slass_env.model.bitgen.Generators`, whose addresses are kept)."""
-    _normals_batch(addresses(rngs), np.asarray(envs, dtype=np.intp), out)
+    call (``rngs`` best a :class:`~slass_env.model.bitgen.Generators`, whose streams are kept)."""
+    _normals_batch(streams(rngs), np.asarray(envs, dtype=np.intp), out)
