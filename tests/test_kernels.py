@@ -449,3 +449,32 @@ def test_kernels_refuse_arrays_they_cannot_run_over_in_one_pass():
     a = rng.normal(size=(4, 6))
     with pytest.raises(ValueError, match="out_lin must be C-contiguous"):
         kernels.normalise_rows(a, a, 1.0, np.empty_like(a), np.empty((4, 12))[:, ::2])
+
+
+def test_normals_compile_once_for_every_shape_and_refuse_what_they_cannot_fill():
+    """The normals' kernels see their output flat (or as rows): one compiled specialisation
+    serves outputs of every shape (each more would be another compilation on a first run);
+    an output they cannot fill in place is a ValueError, with nothing drawn."""
+    from slass_env.model import normals
+
+    table = Generators([np.random.default_rng(s) for s in range(2)])
+    for shape in [(2, 3), (2, 3, 2), (2, 1, 2, 2)]:
+        got = np.empty(shape)
+        kernels.normals_batch(table, [0, 1], got)
+        ref = [np.random.default_rng(s).standard_normal(shape[1:]) for s in range(2)]
+        np.testing.assert_array_equal(got, np.stack(ref))
+        table = Generators([np.random.default_rng(s) for s in range(2)])
+    for shape in [(4,), (2, 2), (1, 2, 3)]:
+        got = np.empty(shape)
+        kernels.standard_normals(np.random.default_rng(5), got)
+        np.testing.assert_array_equal(got, np.random.default_rng(5).standard_normal(shape))
+    assert len(normals._normals_batch.signatures) == 1
+    assert len(normals._standard_normals.signatures) == 1
+    rng = np.random.default_rng(1)
+    before = rng.bit_generator.state
+    for bad in [np.empty((3, 4))[:, ::2], np.empty(4, dtype=np.float32), np.broadcast_to(np.empty(1), (4,))]:
+        with pytest.raises(ValueError, match="writeable C-contiguous float64"):
+            kernels.standard_normals(rng, bad)
+        with pytest.raises(ValueError, match="writeable C-contiguous float64"):
+            kernels.normals_batch([rng], [0], bad.reshape(1, -1) if bad.flags.c_contiguous else bad)
+    assert rng.bit_generator.state == before

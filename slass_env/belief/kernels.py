@@ -43,6 +43,8 @@ def normalise_rows(a: np.ndarray, b: np.ndarray, scale: float, out_log: np.ndarr
     """:func:`_normalise_rows` (its docstring); ``ValueError`` unless ``out_lin`` is C-contiguous."""
     if not out_lin.flags.c_contiguous:
         raise ValueError("normalise_rows: out_lin must be C-contiguous (its exps run in one flat pass)")
+    # a read-only input is another type to numba (a second compilation): copy it instead
+    a, b = (x if x.flags.writeable else x.copy() for x in (a, b))
     return _normalise_rows(a, b, scale, out_log, out_lin)
 
 
@@ -473,9 +475,7 @@ def predict_batch(
 ) -> None:
     """:func:`predict_particles` for each env n in ``envs`` with generator ``rngs[n]``, in one
     compiled call (``rngs`` best a :class:`~slass_env.model.bitgen.Generators`)."""
-    _predict_batch(
-        streams(rngs), np.asarray(envs, dtype=np.intp), robots, controls, moving, sigma_c, sources, sigma_s
-    )
+    _predict_batch(streams(rngs), np.asarray(envs, dtype=np.intp), robots, controls, moving, sigma_c, sources, sigma_s)
 
 
 def draw_uniforms(rngs: Sequence[np.random.Generator], counts: np.ndarray, out: np.ndarray) -> None:

@@ -14,7 +14,6 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
-from scipy.special import erf, erfc
 
 from ..model.geometry import distances
 from ..model.range_model import RangeModel
@@ -76,6 +75,8 @@ def robust_range_terms(z: np.ndarray, r: np.ndarray, model: RangeModel, robust: 
 
 def _log_erfc(x: np.ndarray) -> np.ndarray:
     """log erfc(x) for x >= 0 (:func:`slass_env.belief.kernels_likelihood._log_erfc`)."""
+    from scipy.special import erfc  # not at import: scipy.special takes 0.3 s to load
+
     x = np.asarray(x, dtype=float)
     near = x < kernels_likelihood.LOG_ERFC_SERIES_FROM
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -87,6 +88,8 @@ def _log_erfc(x: np.ndarray) -> np.ndarray:
 
 def _log_uniform_noise(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """log(erfc(lo) - erfc(hi)) (:func:`slass_env.belief.kernels_likelihood._log_uniform_noise`), lo < hi."""
+    from scipy.special import erf  # not at import: scipy.special takes 0.3 s to load
+
     lo, hi = np.broadcast_arrays(np.asarray(lo, dtype=float), np.asarray(hi, dtype=float))
     upper, lower = lo >= 0.0, hi <= 0.0
     a = np.where(upper, lo, np.where(lower, -hi, 0.0))

@@ -24,7 +24,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.optimize import minimize_scalar
 
 from .range_model import LOG_2PI, RangeModel
 from .scenario import MAX_LENGTH
@@ -142,6 +141,8 @@ def calibrate_range_model(distances: ArrayLike, ranges: ArrayLike, variance_floo
         raise ValueError("ranges: the likelihood is not finite at any sigma_z2; check the ranges and distances")
     best = int(np.argmin(values))
     lo, hi = grid[max(best - 1, 0)], grid[min(best + 1, grid.size - 1)]
+    from scipy.optimize import minimize_scalar  # not at import: scipy.optimize takes 0.4 s to load
+
     res = minimize_scalar(profile, bounds=(lo, hi), method="bounded", options={"xatol": 1e-10})
     log_s2 = float(res.x) if res.fun <= values[best] else float(grid[best])
     if profile(log_s2) > values.min() + 1e-9 * max(1.0, abs(values.min())):  # never reached: the check it claims

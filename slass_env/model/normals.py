@@ -16,6 +16,7 @@ through them.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -79,10 +80,10 @@ def _standard_normal(st: tuple) -> float:  # pragma: no cover
 
 @njit(cache=True, error_model="numpy")
 def _standard_normals(streams: np.ndarray, n: int, out: np.ndarray) -> None:  # pragma: no cover
+    """``out (L,)`` = the next L standard normals of row ``n``'s stream."""
     st = open_stream(streams, n)
-    flat = out.reshape(-1)
-    for i in range(flat.shape[0]):
-        flat[i] = _standard_normal(st)
+    for i in range(out.shape[0]):
+        out[i] = _standard_normal(st)
 
 
 @njit(cache=True, error_model="numpy")
@@ -94,13 +95,23 @@ def _normals_batch(streams: np.ndarray, envs: np.ndarray, out: np.ndarray) -> No
         _standard_normals(streams, envs[j], out[j])
 
 
+def _c_contiguous(out: np.ndarray, name: str) -> None:
+    if not (isinstance(out, np.ndarray) and out.dtype == np.float64 and out.flags.c_contiguous and out.flags.writeable):
+        raise ValueError(f"{name}: out must be a writeable C-contiguous float64 array")
+
+
 def standard_normals(rng: np.random.Generator, out: np.ndarray) -> None:
-    """``out[...] = rng.standard_normal(out.shape)`` (C order of a C-contiguous ``out``): the
-    very numbers and generator state numpy leaves, see :func:`_standard_normal`."""
-    _standard_normals(stream(rng)[None], 0, out)
+    """``out[...] = rng.standard_normal(out.shape)`` (C order; ``out`` a writeable
+    C-contiguous float64 array, else ``ValueError``): the very numbers and generator state
+    numpy leaves, see :func:`_standard_normal`. The kernel sees ``out`` flat, so that one
+    compiled specialisation serves every shape."""
+    _c_contiguous(out, "standard_normals")
+    _standard_normals(stream(rng)[None], 0, out.reshape(-1))
 
 
 def normals_batch(rngs: Sequence[np.random.Generator], envs: np.ndarray, out: np.ndarray) -> None:
     """``out[j] = rngs[envs[j]].standard_normal(out[j].shape)`` for every j, in one compiled
-    call (``rngs`` best a :class:`~slass_env.model.bitgen.Generators`, whose streams are kept)."""
-    _normals_batch(streams(rngs), np.asarray(envs, dtype=np.intp), out)
+    call (``rngs`` best a :class:`~slass_env.model.bitgen.Generators`, whose streams are kept;
+    ``out`` as for :func:`standard_normals`, seen as rows: one specialisation for every shape)."""
+    _c_contiguous(out, "normals_batch")
+    _normals_batch(streams(rngs), np.asarray(envs, dtype=np.intp), out.reshape(out.shape[0], math.prod(out.shape[1:])))

@@ -10,9 +10,9 @@ import sys
 
 from slass_env import __version__
 
-from . import bench, calibrate, run
+from . import bench, calibrate, run, warmup
 
-COMMANDS = ("run", "compare", "train", "bench", "calibrate")
+COMMANDS = ("run", "compare", "train", "bench", "calibrate", "warmup")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -30,6 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("train", help="train an RL baseline; see slass train --help", add_help=False)
     bench.add_parser(sub)
     calibrate.add_parser(sub)
+    warmup.add_parser(sub)
     return parser
 
 
