@@ -274,3 +274,20 @@ def test_mi_monte_carlo_options_are_refused_at_construction(options, field):
     for name in ("mi", "two-stage"):
         with pytest.raises(ValueError, match=field):
             policies.make(name, **options)
+
+
+def test_merge_bounds_are_ndarray_min_and_max_nan_included():
+    """The merge's bounding box (a plain loop, see ``_bounds``) is ``min`` / ``max`` of the
+    points' coordinates, NaN wherever a coordinate is NaN, as numpy's reductions give."""
+    from policies.mi.selection import _bounds
+
+    rng = np.random.default_rng(4)
+    for m in (1, 2, 7, 50):
+        p = rng.normal(0.0, 30.0, (m, 2))
+        for nan_at in (None, 0, m - 1):
+            q = p.copy()
+            if nan_at is not None:
+                q[nan_at, nan_at % 2] = np.nan
+            got = _bounds(q)
+            ref = (q[:, 0].min(), q[:, 0].max(), q[:, 1].min(), q[:, 1].max())
+            np.testing.assert_array_equal(np.array(got), np.array(ref))

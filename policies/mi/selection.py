@@ -156,6 +156,26 @@ def merge_sources(s: np.ndarray, ws: np.ndarray, merge: bool) -> tuple[np.ndarra
 
 
 @nb.njit(cache=True, nogil=True)
+def _bounds(p):  # pragma: no cover - compiled
+    """``(min x, max x, min y, max y)`` of the points ``p (M, 2)``, NaN where a coordinate is NaN
+    (as ``ndarray.min`` / ``max``): plain loops, not numba's ``min`` / ``max`` of a strided
+    view (each of those another compilation on a first run, together 1-2 s)."""
+    lo_x = lo_y = np.inf
+    hi_x = hi_y = -np.inf
+    for j in range(p.shape[0]):
+        x, y = p[j, 0], p[j, 1]
+        if lo_x == lo_x and not x >= lo_x:
+            lo_x = x
+        if hi_x == hi_x and not x <= hi_x:
+            hi_x = x
+        if lo_y == lo_y and not y >= lo_y:
+            lo_y = y
+        if hi_y == hi_y and not y <= hi_y:
+            hi_y = y
+    return lo_x, hi_x, lo_y, hi_y
+
+
+@nb.njit(cache=True, nogil=True)
 def _merge_rows(s, wn, merge, spread):  # pragma: no cover - compiled
     """:func:`merge_sources` after the weight normalisation, one row at a time (same keys, same order, same sums)."""
     b, m = wn.shape
@@ -165,8 +185,7 @@ def _merge_rows(s, wn, merge, spread):  # pragma: no cover - compiled
     bits = s.view(np.uint64)
     key = np.empty(m, dtype=np.int64)
     for r in range(b):
-        lo_x, hi_x = s[r, :, 0].min(), s[r, :, 0].max()
-        lo_y, hi_y = s[r, :, 1].min(), s[r, :, 1].max()
+        lo_x, hi_x, lo_y, hi_y = _bounds(s[r])
         sc_x = _MORTON_CELLS / max(hi_x - lo_x, 1e-300)
         sc_y = _MORTON_CELLS / max(hi_y - lo_y, 1e-300)
         for j in range(m):
@@ -192,8 +211,16 @@ def _merge_rows(s, wn, merge, spread):  # pragma: no cover - compiled
         for gg in range(g + 1, m):  # padding repeats the first component
             comp[r, gg, 0] = comp[r, 0, 0]
             comp[r, gg, 1] = comp[r, 0, 1]
-    u = counts.max()
-    return np.ascontiguousarray(comp[:, :u]), np.ascontiguousarray(cw[:, :u]), counts
+    u = 0
+    for r in range(b):
+        u = max(u, counts[r])
+    comp_u, cw_u = np.empty((b, u, 2)), np.empty((b, u))  # comp[:, :u], cw[:, :u], C-contiguous
+    for r in range(b):
+        for j in range(u):
+            comp_u[r, j, 0] = comp[r, j, 0]
+            comp_u[r, j, 1] = comp[r, j, 1]
+            cw_u[r, j] = cw[r, j]
+    return comp_u, cw_u, counts
 
 
 def merge_sources_numba(s: np.ndarray, ws: np.ndarray, merge: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
