@@ -27,7 +27,7 @@ import json, sys
 import gymnasium as gym
 import numpy as np
 import slass_env
-from numba.core.registry import CPUDispatcher
+from numba.extending import is_jitted
 env = gym.make("SLASS-v0", num_robots=2)
 obs, _ = env.reset(seed=0)
 env.step(np.zeros(env.action_space.shape, env.action_space.dtype))
@@ -39,7 +39,7 @@ misses, hits = [], 0
 for name, module in list(sys.modules.items()):
     if name.split(".")[0] in ("slass_env", "policies"):
         for obj in vars(module).values():
-            if isinstance(obj, CPUDispatcher):
+            if is_jitted(obj):
                 hits += sum(obj.stats.cache_hits.values())
                 if sum(obj.stats.cache_misses.values()):
                     misses.append(name + "." + obj.py_func.__name__)
@@ -65,7 +65,12 @@ def test_warmup_compiles_what_a_first_step_and_decision_use(tmp_path):
     cache = tmp_path / "numba"
     env = _clean_env(NUMBA_CACHE_DIR=str(cache))
     out = subprocess.run(
-        [sys.executable, "-m", "slass_lab.cli", "warmup"], env=env, cwd=REPO, capture_output=True, text=True, timeout=1800
+        [sys.executable, "-m", "slass_lab.cli", "warmup"],
+        env=env,
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=1800,
     )
     assert out.returncode == 0, out.stderr[-3000:]
     assert f"numba cache: {cache} (NUMBA_CACHE_DIR)" in out.stdout and "MI decision" in out.stdout
