@@ -1,9 +1,10 @@
 # make demo     : install into .venv (created when missing) and run the main job
-# make test     : install into .venv; lint (ruff check + format check), then the test suite
+# make test     : install into .venv; lint (ruff check + format check), typecheck (mypy), then the test suite
 #                 (the import-layer check tests/test_layers.py included), slow tests deselected;
 #                 pytest-xdist runs the tests on every core (-n auto); -rs lists every skip and its reason
 # make test-slow: the slow tests only (CI runs make test, then make test-slow)
 # make lint     : ruff check and ruff format --check
+# make typecheck: mypy on the packages ([tool.mypy] in pyproject.toml)
 # make docs     : build the documentation site into site/ (mkdocs --strict: a broken link fails)
 # make bench    : print the filter / controller / env speed figures
 # make test-integrations: one venv per ecosystem extra (.venv-torchrl, .venv-benchmarl, .venv-rllib:
@@ -17,7 +18,7 @@ STAMP := $(VENV)/.installed-stamp
 
 INTEGRATIONS := torchrl benchmarl rllib
 
-.PHONY: install demo lint test test-slow test-integrations test-lowest docs bench clean
+.PHONY: install demo lint typecheck test test-slow test-integrations test-lowest docs bench clean
 
 install: $(STAMP)
 
@@ -34,7 +35,10 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 
-test: lint
+typecheck: $(STAMP)
+	$(BIN)/mypy
+
+test: lint typecheck
 	$(BIN)/python -m pytest -q -rs -n auto --dist worksteal
 
 test-slow: $(STAMP)

@@ -153,7 +153,7 @@ class FilterHealth:
     def __eq__(self, other: object) -> bool:
         return isinstance(other, FilterHealth) and self.as_dict() == other.as_dict()
 
-    __hash__ = None  # type: ignore[assignment]  (mutable, as the dataclass it replaces)
+    __hash__ = None  # type: ignore[assignment]  # mutable, as the dataclass it replaces
 
     def __repr__(self) -> str:
         return "FilterHealth(" + ", ".join(f"{k}={v!r}" for k, v in self.as_dict().items()) + ")"

@@ -199,7 +199,9 @@ class SLASSConfig:
 
     # model
     num_robots: int = 2
-    robot_starts: tuple[tuple[float, float], ...] | None = None
+    # None: resolved by __post_init__ (the default starts, the stop radius, the particle preset);
+    # a built config always holds the value, hence the annotation without None
+    robot_starts: tuple[tuple[float, float], ...] = None  # type: ignore[assignment]
     source_position: tuple[float, float] | str = (100.0, 100.0)
     area: tuple[float, float, float, float] = (0.0, 0.0, 150.0, 150.0)
     alpha0: float = 0.0
@@ -214,7 +216,7 @@ class SLASSConfig:
     communication_radius: float | None = None
     message_dropout: float = 0.0
     # task
-    stop_radius: float | None = None
+    stop_radius: float = None  # type: ignore[assignment]  # None: resolved by __post_init__
     d_min: float = 4.0
     max_cycles: int = 500
     source_min_distance: float = 20.0
@@ -222,8 +224,8 @@ class SLASSConfig:
     stop_rule: str = "true"
     stop_confidence: float = 0.9
     # belief
-    num_robot_particles: int | None = None
-    num_source_particles: int | None = None
+    num_robot_particles: int = None  # type: ignore[assignment]  # None: resolved by __post_init__
+    num_source_particles: int = None  # type: ignore[assignment]  # None: resolved by __post_init__
     belief: str = "rbpf"
     two_stage_budget: str = "total"
     sigma_s2: float = 0.1
