@@ -12,7 +12,7 @@ interface, for free) with its ``source_hypotheses``, and registers the latter wi
 from __future__ import annotations
 
 import copy
-from typing import ClassVar, Protocol, runtime_checkable
+from typing import ClassVar, Protocol, Self, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -41,7 +41,9 @@ class Belief(Protocol):
 
     config: SLASSConfig
     num_robots: int
-    health: FilterHealth
+
+    @property
+    def health(self) -> FilterHealth: ...
 
     @property
     def robot_particles(self) -> np.ndarray: ...
@@ -119,7 +121,7 @@ class ParticleBelief:
         self._bind(self.batched_class(config, [as_rng(rng)], robot_starts=starts, gate_sigma=gate_sigma), 0)
 
     @classmethod
-    def view(cls, batch: BatchedParticleBelief, index: int = 0, readonly: bool = False) -> ParticleBelief:
+    def view(cls, batch: BatchedParticleBelief, index: int = 0, readonly: bool = False) -> Self:
         """Env ``index`` of ``batch`` as a single-env belief (no copy: it follows the batch).
 
         The view of one env of a batch of several (or any view made ``readonly``) changes

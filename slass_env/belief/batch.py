@@ -139,7 +139,7 @@ class BatchedParticleBelief(ABC):
 
     # ----------------------------------------------------------------- episodes
     def reinit(
-        self, envs: Sequence[int], rngs: Sequence[np.random.Generator], robot_starts: Sequence[ArrayLike]
+        self, envs: Sequence[int], rngs: Sequence[np.random.Generator], robot_starts: Sequence[ArrayLike] | np.ndarray
     ) -> None:
         """Start the listed envs afresh: generator ``rngs[j]`` and starts ``robot_starts[j]``
         for env ``envs[j]`` (the prior is drawn from it, as a new single filter would)."""
@@ -170,7 +170,9 @@ class BatchedParticleBelief(ABC):
             raise ValueError(f"controls must be at most {MAX_COORDINATE:g} m per component")
         self._predict(c, envs)
 
-    def _predict(self, c: np.ndarray, envs: Sequence[int] | None = None, noise_scale: np.ndarray | None = None) -> None:
+    def _predict(
+        self, c: np.ndarray, envs: Sequence[int] | np.ndarray | None = None, noise_scale: np.ndarray | None = None
+    ) -> None:
         """``noise_scale (N, K)`` (default: 1 for a moving robot, 0 for a zero control)
         multiplies each robot's control-error standard deviation."""
         cfg = self.config

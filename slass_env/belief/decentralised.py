@@ -118,7 +118,7 @@ class BatchedDecentralisedRBPF:
         self._unheard_scale = unheard_sigma(config) / np.sqrt(config.sigma_c2) if config.sigma_c2 > 0 else 0.0
 
     # ------------------------------------------------------------------ rows
-    def rows(self, envs: Sequence[int] | None) -> np.ndarray:
+    def rows(self, envs: Sequence[int] | np.ndarray | None) -> np.ndarray:
         """The inner rows of the listed envs (all by default), env-major."""
         envs = np.arange(self.num_envs) if envs is None else np.asarray(envs, dtype=np.intp)
         return (envs[:, None] * self.num_robots + np.arange(self.num_robots)[None, :]).reshape(-1)

@@ -68,7 +68,7 @@ def source_loglik(
     flat_prod = prod.reshape(-1)
     for i in range(flat.shape[0]):
         flat[i] -= vlog(flat_prod[i])
-    for r in np.flatnonzero(fallback):  # a product near over- or underflow: one log per variance
+    for r in np.flatnonzero(fallback):  # type: ignore[assignment]  # r: an integer either way; a product near over- or underflow: one log per variance
         e = r // rows_per_env
         for k in range(n_rob):
             if keep[e, k]:

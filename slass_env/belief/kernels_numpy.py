@@ -91,7 +91,7 @@ def normalise_rows(a: np.ndarray, b: np.ndarray, scale: float, out_log: np.ndarr
 
 def systematic_rows(w: np.ndarray, u: np.ndarray, out: np.ndarray) -> None:
     """``out[r]`` = systematic indices of ``w[r]`` with the uniform ``u[r]`` (:func:`systematic_resample_rows`)."""
-    out[...] = systematic_resample_rows(w, _Fixed(u))
+    out[...] = systematic_resample_rows(w, _Fixed(u))  # type: ignore[arg-type]  # _Fixed: a Generator's random()
 
 
 def rbpf_resample(

@@ -228,7 +228,7 @@ def gate_ranges(
     keep_src = plausible_ranges(z_src, r_src, model, gate_sigma)
     keep_rr = plausible_ranges(z_rr, r_rr + float(np.hypot(x1 - x0, y1 - y0)), model, gate_sigma)
     if healths is not None:
-        for n in np.flatnonzero(~(keep_src.all(axis=1) & keep_rr.all(axis=1))):
+        for n in np.flatnonzero(~(keep_src.all(axis=1) & keep_rr.all(axis=1))).tolist():
             healths[n].record_gated("source", keep_src[n])
             healths[n].record_gated("robot", keep_rr[n])
     return keep_src, keep_rr

@@ -60,5 +60,6 @@ class LoopedBatch:
             if hasattr(b, "stop_probability"):
                 rows.append(np.asarray(b.stop_probability(r), dtype=float))
             else:
-                rows.append(stop_probability(*(np.asarray(a)[None] for a in b.source_hypotheses()), r)[0])
+                robots, robot_w, sources, source_w = (np.asarray(a)[None] for a in b.source_hypotheses())
+                rows.append(stop_probability(robots, robot_w, sources, source_w, r)[0])
         return np.stack(rows)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -68,7 +68,7 @@ def belief_view(name: str, batch: BatchedParticleBelief | LoopedBatch, index: in
     cls = belief_class(name)
     if isinstance(batch, LoopedBatch):
         return batch.beliefs[index]
-    return cls.view(batch, index, readonly=readonly)
+    return cast(type[ParticleBelief], cls).view(batch, index, readonly=readonly)
 
 
 def available_beliefs() -> list[str]:

@@ -67,7 +67,7 @@ def vexp(x: float) -> float:  # pragma: no cover - compiled
     p = exp_taylor(r)
     k1 = np.floor(k * 0.5)  # k >> 1
     k2 = k - k1
-    e1 = (as_int(k1 + MAGIC) - MAGIC_BITS + 1023) << 52
+    e1 = (as_int(k1 + MAGIC) - MAGIC_BITS + 1023) << 52  # type: ignore[call-arg]  # a numba intrinsic
     e2 = (as_int(k2 + MAGIC) - MAGIC_BITS + 1023) << 52
     y = p * as_float(e1) * as_float(e2)
     return 0.0 if zero else y
@@ -77,7 +77,7 @@ def vexp(x: float) -> float:  # pragma: no cover - compiled
 def vlog(x: float) -> float:  # pragma: no cover - compiled
     """log x for normal x > 0: x = 2**e m, m in [sqrt(1/2), sqrt(2)), log m = 2 atanh(s),
     s = (m - 1) / (m + 1), by its series to s**21."""
-    bits = as_int(x)
+    bits = as_int(x)  # type: ignore[call-arg,var-annotated]  # a numba intrinsic
     m = as_float((bits & 0x000FFFFFFFFFFFFF) | 0x3FF0000000000000)
     big = m > SQRT2
     m = m * 0.5 if big else m

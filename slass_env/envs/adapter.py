@@ -4,6 +4,7 @@ the read-only ground-truth views for evaluation, and pickling."""
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import Any, cast
 
 import numpy as np
 
@@ -17,10 +18,14 @@ from .truth import truth_view
 class CoreAdapter:
     """Mixin for an env class with ``metadata["render_modes"]`` and ``["render_fps"]``."""
 
+    metadata: dict[str, Any]  # the env class's
+    render_mode: str | None
+
     def _setup(self, render_mode: str | Mapping | None, config: SLASSConfig | None, config_fields: dict) -> None:
         if isinstance(render_mode, Mapping):  # one dict of fields, as RLlib's env_config: cls(env_config)
             config_fields = {**render_mode, **config_fields}
             render_mode = config_fields.pop("render_mode", None)
+        render_mode = cast("str | None", render_mode)  # a mapping's is checked below as any other
         if config is not None and config_fields:
             raise ValueError(f"pass either config or SLASSConfig fields, not both (got {sorted(config_fields)})")
         modes = self.metadata["render_modes"]
@@ -36,6 +41,7 @@ class CoreAdapter:
     def _draw(self) -> np.ndarray | None:
         if self.core.world is None:
             raise RuntimeError("call reset() before render()")
+        assert self._renderer is not None  # render() calls it with a render_mode only
         return self._renderer.draw(self.core)
 
     def close(self) -> None:
@@ -57,5 +63,5 @@ class CoreAdapter:
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
         if self._renderer is not None:  # a matplotlib figure does not pickle: the copy draws anew
-            state["_renderer"] = Renderer(self.render_mode, self.metadata["render_fps"])
+            state["_renderer"] = Renderer(cast(str, self.render_mode), self.metadata["render_fps"])
         return state

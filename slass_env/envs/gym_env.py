@@ -209,3 +209,8 @@ class SLASSEnv(CoreAdapter, gym.Env):
 
     def observation_table(self) -> str:
         return self.core.obs_builder.table(self.core.obs_builder.global_blocks)
+
+    @property
+    def unwrapped(self) -> SLASSEnv:
+        """The env itself (as ``gym.Env.unwrapped``), typed as a :class:`SLASSEnv`."""
+        return self

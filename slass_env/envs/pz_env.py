@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from gymnasium import spaces
@@ -139,7 +139,7 @@ class SLASSParallelEnv(CoreAdapter, ParallelEnv):
         self.state_space = spaces.Box(low, high, dtype=np.float32)
         # created at the first reset, as gymnasium.Env does: copies of a fresh env (SuperSuit
         # clones one with cloudpickle) then draw independent episodes
-        self.np_random = None
+        self.np_random: np.random.Generator | None = None
 
     def observation_space(self, agent: str) -> spaces.Box:
         return self._observation_spaces[agent]
@@ -162,7 +162,7 @@ class SLASSParallelEnv(CoreAdapter, ParallelEnv):
         options = check_options(self.config, options, warn=True)  # a bad option changes nothing
         if seed is not None or self.np_random is None:
             self.np_random, _ = seeding.np_random(seed)
-        self.core.reset(self.np_random, options)
+        self.core.reset(cast(np.random.Generator, self.np_random), options)
         self.agents = list(self.possible_agents)
         if self.render_mode == "human":
             self.render()

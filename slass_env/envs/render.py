@@ -28,8 +28,8 @@ class Renderer:
         self.render_mode = render_mode
         self.fps = fps
         self.size_px = size_px
-        self.fig = None
-        self._plt = None
+        self.fig: Any = None  # a matplotlib Figure, made on the first draw
+        self._plt: Any = None  # matplotlib.pyplot in human mode
 
     def _figure(self) -> Any:
         if self.fig is not None:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -175,15 +175,16 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
         self.final_agent_observations: np.ndarray | None = None
 
     # ------------------------------------------------------------------ generators
-    @property
-    def np_random(self) -> tuple[np.random.Generator, ...]:
+    # one generator per env, read-only, as SyncVectorEnv.np_random (VectorEnv's is one, settable)
+    @property  # type: ignore[misc]
+    def np_random(self) -> tuple[np.random.Generator, ...]:  # type: ignore[override]
         """The envs' generators (as ``SyncVectorEnv.np_random``)."""
         return tuple(self._rng(i) for i in range(self.num_envs))
 
     def _rng(self, i: int) -> np.random.Generator:
         if self._np_randoms[i] is None:
             self._np_randoms[i], _ = seeding.np_random()
-        return self._np_randoms[i]
+        return cast(np.random.Generator, self._np_randoms[i])
 
     # ------------------------------------------------------------------ gym API
     def reset(
@@ -212,7 +213,9 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
 
     def step(self, actions: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
         n = self.num_envs
-        resets = list(np.flatnonzero(self._autoreset)) if self.autoreset_mode == AutoresetMode.NEXT_STEP else []
+        resets = (
+            [int(i) for i in np.flatnonzero(self._autoreset)] if self.autoreset_mode == AutoresetMode.NEXT_STEP else []
+        )
         directions = self._check_actions(actions, resets)
         opts = [self._hook(i, None, None) for i in resets]
         opts = check_env_options(self.config, opts, resets)
@@ -265,7 +268,7 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
     def _seeds(self, seed) -> list[int | None]:
         n = self.num_envs
         if seed is None:
-            seeds = [None] * n
+            seeds: list[int | None] = [None] * n
         elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
             seeds = [int(seed) + i for i in range(n)]
         elif isinstance(seed, (list, tuple, np.ndarray)):
@@ -315,7 +318,7 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
         arrays are read-only, setting its weights or filtering raises ``RuntimeError``, its
         ``rng`` and ``health`` are copies, so nothing done to it changes env ``i``."""
         if self.config.decentralised:  # the team's view and each robot's own filter
-            return DecentralisedBelief(self.core.belief, int(i))
+            return DecentralisedBelief(self.core.belief, int(i))  # type: ignore[return-value]  # no source_hypotheses
         return belief_view(self.config.belief, self.core.belief, int(i), readonly=True)
 
     true_robot_positions = truth_view("robot_positions", "Ground truth (N, K, 2), a read-only copy (evaluation only).")

@@ -130,7 +130,7 @@ class Generators(Sequence):
         return {"rngs": self._rngs}
 
     def __setstate__(self, state: dict) -> None:
-        self.__init__(state["rngs"])
+        self.__init__(state["rngs"])  # type: ignore[misc]  # unpickling: this class's own __init__
 
 
 def streams(rngs: Sequence[np.random.Generator]) -> np.ndarray:

@@ -16,7 +16,7 @@ from .geometry import num_pairs
 MAX_COORDINATE = 1e150
 
 
-def check_array(name: str, value: ArrayLike, shape: tuple, hint: str = "", *, finite: bool = True) -> np.ndarray:
+def check_array(name: str, value: ArrayLike | None, shape: tuple, hint: str = "", *, finite: bool = True) -> np.ndarray:
     """``value`` as a finite float array of ``shape``, or a ``ValueError`` naming ``name``.
 
     Only real numbers pass: integers and floats; booleans, complex, datetime, timedelta,

@@ -109,7 +109,7 @@ def standard_normals(rng: np.random.Generator, out: np.ndarray) -> None:
     _standard_normals(stream(rng)[None], 0, out.reshape(-1))
 
 
-def normals_batch(rngs: Sequence[np.random.Generator], envs: np.ndarray, out: np.ndarray) -> None:
+def normals_batch(rngs: Sequence[np.random.Generator], envs: Sequence[int] | np.ndarray, out: np.ndarray) -> None:
     """``out[j] = rngs[envs[j]].standard_normal(out[j].shape)`` for every j, in one compiled
     call (``rngs`` best a :class:`~slass_env.model.bitgen.Generators`, whose streams are kept;
     ``out`` as for :func:`standard_normals`, seen as rows: one specialisation for every shape)."""

@@ -48,7 +48,7 @@ class RangeModel:
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
 
-    def mean_variance(self, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def mean_variance(self, r: np.ndarray | np.floating) -> tuple[np.ndarray, np.ndarray]:
         """Mean and variance of a range given the true distance ``r`` (eq. 1)."""
         return self.alpha0 + self.alpha * r, np.maximum(r * self.sigma_z2, self.variance_floor)
 

@@ -7,6 +7,7 @@ is one env of it (env 0 of a batch of one, or a view of env i of a batch).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import cast
 
 import numpy as np
 
@@ -89,7 +90,8 @@ class BatchedWorld:
         cfg = self.config
         envs = list(envs)
         for j, n in enumerate(envs):
-            sc = scenarios[j] if scenarios[j] is not None else Scenario(cfg.starts_array, cfg.source_array)
+            given = scenarios[j]
+            sc = given if given is not None else Scenario(cfg.starts_array, cfg.source_array)
             self.scenarios[n] = sc
             self.measurement_rngs[n] = measurement_rngs[j]
             self.motion_rngs[n] = motion_rngs[j]
@@ -122,7 +124,7 @@ class BatchedWorld:
         if cfg.message_dropout > 0:
             u = np.empty((len(order), k, k))
             for j, n in enumerate(order):
-                self.link_rngs[n].random(out=u[j])
+                cast(np.random.Generator, self.link_rngs[n]).random(out=u[j])
         self.heard[idx] = heard_links(self.robot_positions[idx], cfg.communication_radius, cfg.message_dropout, u)
 
     def controls_from_directions(self, directions: np.ndarray) -> np.ndarray:
@@ -190,7 +192,7 @@ class BatchedWorld:
         cfg = self.config
         u = np.empty((len(order), 2, self.nlos_bias.shape[1]))
         for j, n in enumerate(order):
-            self.nlos_rngs[n].random(out=u[j])
+            cast(np.random.Generator, self.nlos_rngs[n]).random(out=u[j])
         bias = np.where(u[:, 0] < cfg.nlos_probability, cfg.nlos_bias_max * u[:, 1], 0.0)
         self.nlos_bias[idx] = bias
         return bias
@@ -234,7 +236,7 @@ class BatchedWorld:
     @property
     def all_stopped(self) -> np.ndarray:
         """(N,) every robot of the env has stopped: the episode ends (terminated)."""
-        return self.stopped.all(axis=1)
+        return self.stopped.all(axis=1)  # type: ignore[return-value]  # numpy's stubs: a 2-D array's all(axis=1) is an array
 
     @property
     def success(self) -> np.ndarray:
@@ -287,7 +289,7 @@ class World:
         self.config = batch.config
         self.range_model = batch.range_model
 
-    def _row(name: str, doc: str):  # a property factory, used in the class body only
+    def _row(name: str, doc: str):  # type: ignore[misc]  # a property factory, used in the class body only
         def get(self):
             return getattr(self._batch, name)[self._i]
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -74,8 +75,10 @@ class BatchedCore:
         self.num_envs = int(num_envs)
         self.belief_class = BatchedDecentralisedRBPF if config.decentralised else batched_belief_class(config.belief)
         self.obs_builder = ObservationBuilder(config)
-        self.world: BatchedWorld | None = None
-        self.belief = None
+        self.world: BatchedWorld = None  # type: ignore[assignment]  # set by reset()
+        # the batched belief (BatchedParticleBelief, LoopedBatch or BatchedDecentralisedRBPF: one
+        # duck-typed interface), set by reset()
+        self.belief: Any = None
         self.stop_probability: np.ndarray | None = None
         self._belief_stop = config.stop_rule == "belief"
         self._source_errors: np.ndarray | None = None  # with reward_estimate: e(n) of each env
@@ -133,6 +136,7 @@ class BatchedCore:
         if self._source_errors is not None:
             self._source_errors[envs] = self._estimate_errors()[envs]
         if self._belief_stop:
+            assert self.stop_probability is not None  # set by reset() under the belief rule
             self.stop_probability[envs] = self.belief.stop_probabilities(self.config.stop_radius)[envs]
 
     def _start(self, envs: list[int], rngs, options) -> None:
@@ -172,7 +176,7 @@ class BatchedCore:
         if ended.size:
             which = f" (env {int(ended[0])})" if self.num_envs > 1 else ""
             raise RuntimeError(f"the episode is over{which} (terminated or truncated): call reset()")
-        moving = None if not reset else list(np.flatnonzero(stepping))
+        moving = None if not reset else [int(i) for i in np.flatnonzero(stepping)]
         was_stopped = world.stopped.copy()
         if reset:
             self._start(reset, rngs, options)

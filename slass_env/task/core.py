@@ -58,8 +58,8 @@ class SLASSCore:
         self.batch = BatchedCore(config, 1)
         self.obs_builder: ObservationBuilder = self.batch.obs_builder
         self.world: World | None = None
-        self.belief: Belief | None = None
-        self.scenario: Scenario | None = None
+        self.belief: Belief = None  # type: ignore[assignment]  # set by reset()
+        self.scenario: Scenario = None  # type: ignore[assignment]  # set by reset()
 
     # ------------------------------------------------------------------ episode
     def reset(self, rng: np.random.Generator, options: dict | None = None) -> None:
@@ -75,7 +75,8 @@ class SLASSCore:
         self.batch.reset([rng], [options])
         self.world = World.view(self.batch.world, 0)
         if self.config.decentralised:
-            self.belief = DecentralisedBelief(self.batch.belief, 0)
+            # the team's view: the Belief estimates, no central source_hypotheses
+            self.belief = DecentralisedBelief(self.batch.belief, 0)  # type: ignore[assignment]
         else:
             self.belief = belief_view(self.config.belief, self.batch.belief, 0)
         self.scenario = self.world.scenario
