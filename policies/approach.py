@@ -24,6 +24,7 @@ then straight in. The d_min projection (eq. 12) still applies to the result.
 from __future__ import annotations
 
 import math
+from typing import cast
 
 import numpy as np
 
@@ -123,7 +124,10 @@ def approach_directions(
     in_zone = ~stopped & (dist < _zone_radius(stop_radius, d_min, step_length)) & (source_spread < d_min)
     if not in_zone.any():
         return directions, in_zone
-    slots = _wrap(slot_phase(bearing, stopped, np.where(in_zone, dist, np.inf), k) + 2.0 * np.pi * np.arange(k) / k)
+    slots = cast(
+        np.ndarray,
+        _wrap(slot_phase(bearing, stopped, np.where(in_zone, dist, np.inf), k) + 2.0 * np.pi * np.arange(k) / k),
+    )
     taken = np.zeros(k, dtype=bool)
     for r in np.flatnonzero(stopped):
         gap = np.abs(_wrap(slots - bearing[r]))

@@ -70,12 +70,14 @@ class Decision:
     @cached_property
     def robot_estimate(self) -> tuple[np.ndarray, np.ndarray]:
         """The belief's robot estimate (mean (K, 2), cov (K, 2, 2)), read once."""
-        return tuple(self.belief.robot_estimate())
+        mean, cov = self.belief.robot_estimate()
+        return mean, cov
 
     @cached_property
     def source_estimate(self) -> tuple[np.ndarray, np.ndarray]:
         """The belief's source estimate (mean (2,), cov (2, 2)), read once."""
-        return tuple(self.belief.source_estimate())
+        mean, cov = self.belief.source_estimate()
+        return mean, cov
 
     @classmethod
     def from_env(cls, env: Any, observation: np.ndarray | None = None) -> Decision:

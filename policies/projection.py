@@ -9,6 +9,7 @@ central robot does not know the true ones) plus the controls.
 from __future__ import annotations
 
 from functools import lru_cache
+from typing import cast
 
 import numba as nb
 import numpy as np
@@ -24,7 +25,7 @@ def separation_ok(positions: np.ndarray, d_min: float | np.ndarray) -> bool:
     if k < 2:
         return True
     i, j = np.triu_indices(k, 1)
-    need = d_min[i, j] if np.ndim(d_min) else d_min
+    need = cast(np.ndarray, d_min)[i, j] if np.ndim(d_min) else d_min
     return bool(np.all(np.hypot(*(positions[i] - positions[j]).T) >= need))
 
 

@@ -33,7 +33,7 @@ import numpy as np
 #: The ``"format"`` of a safe agent's JSON ``"agent"`` section.
 AGENT_FORMAT = "slass-sb3-agent/1"
 #: Scalar constructor arguments of the SB3 policies that a safe agent's JSON may set, and their types.
-POLICY_KWARGS = {
+POLICY_KWARGS: dict[str, type | tuple[type, ...]] = {
     "normalize_images": bool,
     "use_sde": bool,
     "log_std_init": (int, float),
@@ -283,11 +283,11 @@ def load_agent(path: str | Path) -> tuple[Any, dict]:
 
 def _parameter_count(algorithm: str, obs_spec: Any, action_space: Any, arch: Any, critics: int) -> int:
     """The parameters of the network a JSON describes (an upper estimate: flattened features)."""
-    arch = _net_arch(arch)
+    layers = _net_arch(arch)
     obs = int(np.prod(obs_spec["shape"])) if isinstance(obs_spec, dict) else 0
     act = int(np.prod(action_space.shape))
-    pi = arch.get("pi", []) if isinstance(arch, dict) else arch
-    vf = arch.get("vf", arch.get("qf", [])) if isinstance(arch, dict) else arch
+    pi = layers.get("pi", []) if isinstance(layers, dict) else layers
+    vf = layers.get("vf", layers.get("qf", [])) if isinstance(layers, dict) else layers
 
     def mlp(n_in: int, sizes: list, n_out: int) -> int:
         total, prev = 0, n_in
@@ -301,8 +301,8 @@ def _parameter_count(algorithm: str, obs_spec: Any, action_space: Any, arch: Any
     return mlp(obs, pi, act) + mlp(obs, vf, 1) + act
 
 
-def _net_arch(arch: Any) -> list | dict:
-    def sizes(v):
+def _net_arch(arch: Any) -> list[int] | dict[str, list[int]]:
+    def sizes(v: Any) -> list[int]:
         if not isinstance(v, list) or not all(isinstance(n, int) and not isinstance(n, bool) and n > 0 for n in v):
             raise ValueError(f"net_arch sizes must be a list of positive integers, got {v!r}")
         if len(v) > MAX_LAYERS or any(n > MAX_LAYER_WIDTH for n in v):
@@ -333,7 +333,7 @@ def load_zip(path: Path, algorithm: str | None = None) -> Any:
     """The SB3 model of a trusted zip (this unpickles it: call only with the caller's trust)."""
     import stable_baselines3 as sb3
 
-    classes = {"PPO": sb3.PPO, "SAC": sb3.SAC, "A2C": sb3.A2C, "TD3": sb3.TD3, "DDPG": sb3.DDPG}
+    classes: dict[str, Any] = {"PPO": sb3.PPO, "SAC": sb3.SAC, "A2C": sb3.A2C, "TD3": sb3.TD3, "DDPG": sb3.DDPG}
     key = str(algorithm or _sniff_algorithm(path)).upper()
     if key not in classes:
         raise ValueError(f"unknown SB3 algorithm {algorithm!r}; known: {sorted(classes)}")

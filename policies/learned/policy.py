@@ -26,7 +26,7 @@ agent, runs through SB3's ``predict``.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -88,7 +88,7 @@ class SB3Policy(Policy):
                 f"kernel must be True (the compiled kernel) or False (its NumPy reference), got {kernel!r}"
             )
         self.deterministic = bool(deterministic)
-        self._plan = None  # a compiled decision's (config, decide), see _act
+        self._plan: Plan | None = None  # a compiled decision's (config, decide), see _act
         self.project = project
         self.separation_margin = separation_margin
         self.approach = approach
@@ -106,7 +106,7 @@ class SB3Policy(Policy):
             self.model, self.algorithm = model, type(model).__name__
             net = model.policy
         else:
-            net, self.metadata = load_agent(self.path)
+            net, self.metadata = load_agent(cast(Path, self.path))  # no model: a path was given
             self.model, self.algorithm = net, self.metadata["agent"]["algorithm"]
             if algorithm is not None and str(algorithm).upper() != self.algorithm:
                 raise ValueError(f"SB3 agent {self.path} is {self.algorithm}, not {algorithm}")
@@ -129,8 +129,10 @@ class SB3Policy(Policy):
         if self._kernel is not None and not self._kernel_matches():
             self._kernel = None
         self._checked: dict = {}
-        self._route_config, self._route = None, None  # the last config's route (_route_of)
-        self.config = None
+        # the last config's route (_route_of)
+        self._route_config: SLASSConfig | None = None
+        self._route: str | None = None
+        self.config = None  # type: ignore[assignment]  # set by reset()
 
     # ------------------------------------------------------------------ options
     # the compiled decision's plan holds them: setting one plans the next decision again
@@ -263,11 +265,13 @@ class SB3Policy(Policy):
     def _forward_matches(self) -> bool:
         obs = sample_observations(self._space[0], 8)
         expected, _ = self.model.predict(obs, deterministic=True)
+        assert self._forward is not None  # called once it is built
         return bool(np.allclose(self._forward(obs), expected, atol=1e-4))
 
     def _kernel_matches(self) -> bool:
         """The kernel gives the NumPy pass's actions (to float32 rounding) on sample observations."""
         obs = sample_observations(self._space[0], 8)
+        assert self._forward is not None and self._kernel is not None  # called once they are built
         one = np.stack([self._kernel.forward(o) for o in obs])
         return bool(np.allclose(one, self._forward(obs), rtol=1e-5, atol=1e-5))
 

@@ -63,7 +63,7 @@ class NumpyMLP:
             return (fn is not None), fn
 
         def convert(modules) -> list | None:
-            out = []
+            out: list[Any] = []  # (weights, bias) per layer, an activation's name between
             for m in modules:
                 if isinstance(m, nn.Linear):
                     out.append(

@@ -24,6 +24,7 @@ below the tolerance) cannot freeze the headings.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import cast
 
 import numpy as np
 
@@ -90,7 +91,11 @@ def quasi_newton_ascent(
     grad = heading_gradient(cur_g, cur_c)[idx]
     if not np.all(np.isfinite(grad)) or not np.any(grad):
         return best, curvature
-    b = curvature if _usable(curvature, idx.size) else np.eye(idx.size) * (np.max(np.abs(grad)) / trust)
+    b = (
+        cast(np.ndarray, curvature)
+        if _usable(curvature, idx.size)
+        else np.eye(idx.size) * (np.max(np.abs(grad)) / trust)
+    )
     updated = False
     for _ in range(iterations):
         s = grad / b[0, 0] if idx.size == 1 else np.linalg.solve(b, grad)  # the same bits for n = 1

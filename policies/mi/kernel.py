@@ -29,6 +29,7 @@ this 2-core machine, ``slass_lab/benchmarks/bench_decision.py``); later ones loa
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numba as nb
 import numpy as np
@@ -48,8 +49,10 @@ _SHIFTER = 6755399441055744.0 + 1023.0  # 1.5 * 2^52 + the exponent bias: n + _S
 
 # No reassociation where the order of operations matters (the exp's range reduction);
 # reassociation only in the reductions, so that LLVM vectorises them.
-_EXACT = dict(cache=True, fastmath={"nsz", "arcp", "contract"}, nogil=True, error_model="numpy", boundscheck=False)
-_REASSOC = dict(_EXACT, fastmath={"nsz", "arcp", "contract", "reassoc"})
+_EXACT: dict[str, Any] = dict(
+    cache=True, fastmath={"nsz", "arcp", "contract"}, nogil=True, error_model="numpy", boundscheck=False
+)
+_REASSOC: dict[str, Any] = dict(_EXACT, fastmath={"nsz", "arcp", "contract", "reassoc"})
 _F_BLOCKS = 13  # (K, U) blocks of the workspace of _row
 
 

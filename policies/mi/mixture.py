@@ -14,6 +14,8 @@ the fused kernel :func:`policies.mi.kernel.row_terms_numba`, which computes the 
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from slass_env.model.range_model import LOG_2PI, RangeModel
@@ -129,7 +131,8 @@ def row_terms(
         c = Components(x[sl], comp[sl, :nb], cw[sl, :nb], model)
         block = max(1, chunk_elements // (pidx.shape[1] * nb))
         t = np.zeros(c.h_w.shape)
-        dt_mu = dt_var = 0.0
+        dt_mu: Any = 0.0  # the sums of the blocks' gradient terms (arrays) when want_grad
+        dt_var: Any = 0.0
         for p0 in range(0, pidx.shape[1], block):
             pb = slice(p0, p0 + block)
             t_b, dm, dv = point_terms(c, pidx[sl, pb], pw[sl, pb], eps[sl, pb], want_grad)
@@ -138,6 +141,6 @@ def row_terms(
                 dt_mu = dt_mu + dm
                 dt_var = dt_var + dv
         values[sl] = c.h_w - t
-        if want_grad:
+        if grad is not None:  # want_grad
             grad[sl] = position_gradient(c, dt_mu, dt_var, model)
     return values, grad
