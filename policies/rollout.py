@@ -5,7 +5,9 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import cast
 
+import gymnasium as gym
 import numpy as np
 
 from slass_env.envs.gym_env import SLASSEnv
@@ -35,8 +37,8 @@ class EpisodeRecord:
     cycles: int = 0
     filter_health: dict = field(default_factory=dict)
 
-    def _record(self, env: SLASSEnv, info: dict) -> None:
-        env = env.unwrapped
+    def _record(self, env: gym.Env, info: dict) -> None:
+        env = cast(SLASSEnv, env.unwrapped)
         self.true_positions.append(np.array(env.true_robot_positions))
         r_mean, _ = env.belief.robot_estimate()
         s_mean, _ = env.belief.source_estimate()
@@ -76,7 +78,7 @@ def run_episode(
     seed: int,
     *,
     progress: Callable[[], object] | None = None,
-    env: SLASSEnv | None = None,
+    env: gym.Env | None = None,
 ) -> EpisodeRecord:
     """One episode of ``policy`` on ``config`` with world seed ``seed``.
 
@@ -87,7 +89,8 @@ def run_episode(
     first decision once untimed, then resets the policy (:func:`_first_decision`).
     """
     env = env if env is not None else make_env(config, policy)
-    config = env.unwrapped.config
+    base = cast(SLASSEnv, env.unwrapped)  # a SLASS-v0 env, wrapped or not
+    config = base.config
     obs, info = env.reset(seed=int(seed))
     policy_seed = np.random.SeedSequence([int(seed), 1]).generate_state(1)[0]
     policy.reset(config, seed=policy_seed)
@@ -95,7 +98,7 @@ def run_episode(
         seed=int(seed),
         config=config,
         policy=policy.describe(),
-        source_position=np.array(env.unwrapped.true_source_position),
+        source_position=np.array(base.true_source_position),
     )
     rec._record(env, info)
     done = False
@@ -115,6 +118,6 @@ def run_episode(
             progress()
     rec.success = bool(info["success"])
     rec.cycles = int(info["cycle"])
-    rec.filter_health = env.unwrapped.belief.health.as_dict()
+    rec.filter_health = base.belief.health.as_dict()
     env.close()
     return rec

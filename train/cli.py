@@ -21,6 +21,7 @@ import os
 import signal
 import sys
 from pathlib import Path
+from typing import Any
 
 from train.algorithms import ALGORITHMS, run, script
 
@@ -113,7 +114,7 @@ def _sweep(algo: str, rest: list[str]) -> int:
     return 1 if any(s["status"] == "failed" for s in summaries) else 0
 
 
-def _stop_the_group_on_sigterm() -> object:
+def _stop_the_group_on_sigterm() -> Any:
     """A trainer that leads its process group (as a shell starts it) passes a SIGTERM on to
     the group: its collection workers stop with it, not orphaned (a SIGKILL too: they die with
     their parent, :func:`slass_env.parallel.die_with_parent`).

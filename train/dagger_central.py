@@ -127,7 +127,7 @@ def make_model(args: Args, config: Any, route: str = "central") -> Any:
     act = activation_class(args.activation)
     kwargs = dict(**features_kwargs(args), net_arch=list(args.net_arch), activation_fn=act, log_std_init=-0.5)
     if route == "central":
-        env = SLASSEnv(config=config)
+        env: gym.Env = SLASSEnv(config=config)
     else:  # the spaces of one robot (the model is fitted, never stepped: no env to run)
         robot = SLASSParallelEnv(config=config)
         env = SpacesOnly(robot.observation_space("robot_0"), robot.action_space("robot_0"))

@@ -53,7 +53,7 @@ def train_config(args: Any) -> SLASSConfig:
 def eval_config(args: Any) -> SLASSConfig:
     """The evaluation episodes' config: the paper's (particle counts overridable), with the
     training's ``source_recovery``."""
-    over = {
+    over: dict[str, Any] = {
         "agent_observation": getattr(args, "agent_observation", "indexed"),
         "source_recovery": getattr(args, "source_recovery", False),
     }

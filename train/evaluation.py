@@ -12,10 +12,11 @@ from __future__ import annotations
 import json
 import sys
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -108,7 +109,7 @@ class TqdmCallback(BaseCallback):
         super().__init__()
         self.disable = disable
         self.desc = desc
-        self.bar = None
+        self.bar: Any = None  # a tqdm bar, made when training starts
         self._last_postfix = 0
 
     def _on_training_start(self) -> None:
@@ -121,11 +122,12 @@ class TqdmCallback(BaseCallback):
 
     def _on_step(self) -> bool:
         self.bar.update(self.training_env.num_envs)
-        if self.num_timesteps - self._last_postfix >= 2000 and len(self.model.ep_info_buffer):
+        episodes = cast(deque, self.model.ep_info_buffer)  # SB3 makes it before the first step
+        if self.num_timesteps - self._last_postfix >= 2000 and len(episodes):
             self._last_postfix = self.num_timesteps
             self.bar.set_postfix(
-                ep_return=f"{np.mean([e['r'] for e in self.model.ep_info_buffer]):.1f}",
-                ep_len=f"{np.mean([e['l'] for e in self.model.ep_info_buffer]):.0f}",
+                ep_return=f"{np.mean([e['r'] for e in episodes]):.1f}",
+                ep_len=f"{np.mean([e['l'] for e in episodes]):.0f}",
                 refresh=False,
             )
         return True
@@ -149,7 +151,7 @@ class SeededEvalCallback(BaseCallback):
         self.eval_freq = int(eval_freq)
         self.best_path = best_path
         self.best_score = -np.inf
-        self.best_timestep = None
+        self.best_timestep: int | None = None
         self.best_state: dict | None = None  # the best policy's weights (saved as a safe agent at the end)
         self.history: list[dict] = []
         self._next = self.eval_freq
@@ -205,7 +207,8 @@ class SeededEvalCallback(BaseCallback):
                 if best_weights is not None:
                     self.best_state = torch.load(best_weights, map_location="cpu", weights_only=True)
                 elif self.best_path is not None and Path(self.best_path).exists():
-                    self.best_state = load_from_zip_file(str(self.best_path), device="cpu")[1]["policy"]
+                    # SB3 types the params as tensors: "policy" is the policy's state dict
+                    self.best_state = load_from_zip_file(str(self.best_path), device="cpu")[1]["policy"]  # type: ignore[assignment]
             except Exception as e:  # noqa: BLE001 - a missing or damaged file: name it
                 raise ValueError(
                     f"--resume: the best weights {best_weights or self.best_path} are unreadable ({e})"

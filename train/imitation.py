@@ -23,7 +23,7 @@ import multiprocessing as mp
 import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -113,9 +113,10 @@ def labelled_episode(task: EpisodeTask) -> Labelled:
     config = expert.episode_config(task.config)
     env = RandomSourceEnv(config, task.paper_source_fraction) if task.randomize_source else SLASSEnv(config=config)
     obs, _ = env.reset(seed=task.seed)
-    expert.reset(env.unwrapped.config, seed=task.seed)
+    episode_config = cast(SLASSEnv, env.unwrapped).config
+    expert.reset(episode_config, seed=task.seed)
     if learner is not None:
-        learner.reset(env.unwrapped.config, seed=task.seed)
+        learner.reset(episode_config, seed=task.seed)
     observations, labels = [], []
     while True:
         decision = Decision.from_env(env.unwrapped, obs)

@@ -103,7 +103,8 @@ def _sb3_wrapper_class():
             return obs
 
         def reset_with_seed(self, seed: int):
-            obs, self.reset_infos = self.venv.reset(seed=seed)  # agent-env i of PZ env p: seed + p
+            # self.venv: SuperSuit's vector env (reset(seed) -> obs, infos), not SB3's VecEnv
+            obs, self.reset_infos = self.venv.reset(seed=seed)  # type: ignore[call-arg,assignment]  # seed + p: env p
             return obs
 
         def step_async(self, actions) -> None:

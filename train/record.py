@@ -93,7 +93,7 @@ def library_versions() -> dict:
     """Versions of Python and of the libraries a model depends on (None: not installed)."""
     import importlib.metadata as md
 
-    out = {"python": platform.python_version()}
+    out: dict[str, str | None] = {"python": platform.python_version()}
     for pkg in ("numpy", "torch", "stable_baselines3", "gymnasium", "pettingzoo", "supersuit", "scipy"):
         try:
             out[pkg] = md.version(pkg.replace("_", "-"))

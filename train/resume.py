@@ -65,7 +65,7 @@ class ResumableCheckpoint(BaseCallback):
             # a new file per checkpoint, never the one state.json names: a kill mid-write leaves
             # the previous checkpoint whole; the older buffers go once state.json names this one
             buffer = self.path / f"{self.prefix}_{steps}_steps_replay_buffer.pkl"
-            save_atomically(self.model.save_replay_buffer, buffer)
+            save_atomically(self.model.save_replay_buffer, buffer)  # type: ignore[attr-defined]  # off-policy only
         best = None
         if self.eval_cb is not None and self.eval_cb.best_state is not None:
             # the best weights as of this checkpoint, beside the best score it records

@@ -52,7 +52,7 @@ def run_training(
     Returns ``{"model", "run_dir", "model_path", "metadata"}`` (``model_path``: the shipped
     agent's ``.pt``, e.g. ``run_dir/best_model.pt``).
     """
-    from stable_baselines3.common.callbacks import CallbackList
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
     from train.evaluation import SeededEvalCallback, TqdmCallback, common_eval_sets
     from train.record import lock_run, run_metadata, write_record
@@ -78,7 +78,7 @@ def run_training(
         if resumed:
             best = resumed.get("best_weights")
             eval_cb.restore(resumed["eval"], done, run_dir / "checkpoints" / best if best else None)
-    callbacks = [TqdmCallback(disable=not args.progress, desc=run_name)]
+    callbacks: list[BaseCallback] = [TqdmCallback(disable=not args.progress, desc=run_name)]
     if eval_cb is not None:
         callbacks.append(eval_cb)  # before the checkpoint, so that a checkpoint holds the evaluation of its step
     if args.checkpoint_freq > 0:

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -137,7 +137,7 @@ def _classes():
             self.venv = venv
             self.render_mode = None
             super().__init__(num_envs, observation_space, action_space)
-            self._actions = None
+            self._actions: np.ndarray | None = None
 
         def _reset_batched(self, per: int) -> None:
             n = self.venv.num_envs
@@ -216,7 +216,7 @@ def _classes():
         def seed(self, seed: int | None = None) -> list[int | None]:
             """Env n (its K agent-envs) is seeded ``seed + n`` at the next reset."""
             super().seed(seed)
-            base = self._seeds[0]
+            base = cast(int, self._seeds[0])  # super().seed(None) draws one
             self._seeds = [base + i // self.k for i in range(self.num_envs)]
             return self._seeds
 
