@@ -15,6 +15,8 @@ then the ``slass`` command in ``slass_cli``):
    arrays) and :func:`parallel_env` / :func:`env` (PettingZoo, one agent per robot).
 """
 
+from typing import Any
+
 from gymnasium.envs.registration import register, registry
 
 from ._version import __version__
@@ -31,7 +33,7 @@ if "SLASS-v0" not in registry:
     )
 
 
-def __getattr__(name: str) -> object:  # the env adapters import gymnasium/pettingzoo only when asked for
+def __getattr__(name: str) -> Any:  # the env adapters import gymnasium/pettingzoo only when asked for
     if name == "SLASSEnv":
         from .envs.gym_env import SLASSEnv
 

@@ -23,6 +23,7 @@ import argparse
 import sys
 import time
 import tracemalloc
+from typing import cast
 
 import numpy as np
 
@@ -41,7 +42,7 @@ def simulate_episode(cfg: SLASSConfig, seed: int, n_cycles: int, spread: int = 2
     k = cfg.num_robots
     ang = np.radians(np.linspace(80.0, 10.0, k)) if k > 1 else np.radians([45.0])
     fan = np.stack([np.cos(ang), np.sin(ang)], axis=1)
-    log = [(None, *world.measure())]
+    log: list[tuple] = [(None, *world.measure())]  # (controls, source ranges, robot ranges) per cycle
     for n in range(n_cycles):
         d = fan if n < spread else world.source_position - world.robot_positions
         c = world.controls_from_directions(d)
@@ -92,12 +93,15 @@ def env_steps_per_second(k: int, n_steps: int, seed: int = 0) -> tuple[float, in
     under the policy "every robot heads for the estimated source"; also the episode count."""
     import gymnasium as gym
 
+    from slass_env.envs.gym_env import SLASSEnv
+
     env = gym.make("SLASS-v0", num_robots=k)
     env.reset(seed=seed)
-    belief = env.unwrapped.belief
+    unwrapped = cast(SLASSEnv, env.unwrapped)
+    belief = unwrapped.belief
     elapsed, episodes, done = 0.0, 1, 0
     while done < n_steps:
-        belief = env.unwrapped.belief
+        belief = unwrapped.belief
         src, _ = belief.source_estimate()
         robots, _ = belief.robot_estimate()
         action = (src[None, :] - robots).astype(np.float32).ravel()

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from typing import Any
 
 import numpy as np
 
@@ -41,7 +42,7 @@ def measure(k: int, cycles: int, block: int = 10, seed: int = 0) -> dict:
         ("numpy", numpy_path),
         ("any_k", any_k),
     )
-    runs = {}
+    runs: dict[str, dict[str, Any]] = {}
     for name, policy in policies:
         config = policy.episode_config(SLASSConfig.paper(k))
         env = SLASSEnv(config=config)

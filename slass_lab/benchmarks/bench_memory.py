@@ -29,6 +29,7 @@ import sys
 import time
 import tracemalloc
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -49,13 +50,14 @@ def rss_bytes() -> int:
         return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
 
-def make_stepper(kind: str, config: SLASSConfig, seed: int) -> Callable[[], None]:
-    """A function ``step()`` doing one random env step (and the reset at an episode end)."""
+def make_stepper(kind: str, config: SLASSConfig, seed: int) -> tuple[Any, Callable[[], None]]:
+    """``(env, step)``: the env and a function ``step()`` doing one random env step (and the
+    reset at an episode end)."""
     rng = np.random.default_rng(seed + 1)
     if kind == "gym":
         from slass_env.envs.gym_env import SLASSEnv
 
-        env = SLASSEnv(config=config)
+        env: Any = SLASSEnv(config=config)
         env.reset(seed=seed)
         n = env.action_space.shape[0]
 
@@ -130,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
     if trace:
         tracemalloc.start()
     t0 = time.perf_counter()
-    base = None
+    base: tuple[int, int, int] = None  # type: ignore[assignment]  # the first interval's, below
     samples = []
     done = 0
     while done < steps:

@@ -92,7 +92,8 @@ def bench(belief: Belief, options: dict[str, Any], repeats: int = 15) -> tuple[f
     mutual_information_and_gradient(*belief, **options)  # warm-up (tables of draws, numba cache, imports)
     for objective in prepared.values():
         objective.value_and_gradient(x)
-    calls, evals = [], {b: [] for b in prepared}
+    calls: list[float] = []
+    evals: dict[str, list[float]] = {b: [] for b in prepared}
     for _ in range(repeats):
         t0 = time.perf_counter()
         value, _ = mutual_information_and_gradient(*belief, **options)

@@ -39,6 +39,7 @@ import sys
 import tarfile
 import tempfile
 from pathlib import Path
+from typing import Any
 
 from slass_env.argtypes import int_at_least
 
@@ -93,7 +94,7 @@ def release_code(into: Path) -> Path | None:
         return None
     tar = into / "release.tar"
     tar.write_bytes(data.stdout)
-    safe = {"filter": "data"} if hasattr(tarfile, "data_filter") else {}  # Python 3.11.4 and later
+    safe: dict[str, Any] = {"filter": "data"} if hasattr(tarfile, "data_filter") else {}  # Python 3.11.4 and later
     with tarfile.open(tar) as t:
         t.extractall(into / "release_0_1", **safe)
     return into / "release_0_1"

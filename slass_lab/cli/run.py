@@ -84,7 +84,7 @@ def cmd_run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         "seed": args.seed,
         "success": rec.success,
         "cycles": rec.cycles,
-        "source_position_m": [round(float(v), 3) for v in rec.source_position],
+        "source_position_m": [round(float(v), 3) for v in np.asarray(rec.source_position)],
         "final_distances_m": [round(float(d), 3) for d in rec.distances[-1]],
         "final_source_error_m": round(float(rec.source_error[-1]), 3),
         "min_true_separation_m": round(float(np.min(rec.min_separation)), 3) if args.robots > 1 else None,

@@ -10,7 +10,7 @@ costs only that trial, which runs again in a fresh worker (at most
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Generator
 
 from slass_env import parallel
 
@@ -20,7 +20,7 @@ from .trials import TrialSpec, error_result, run_trial
 __all__ = ["SINGLE_THREAD_ENV", "run_local", "run_ray"]
 
 
-def run_local(specs: list[TrialSpec], workers: int) -> Iterator[dict]:
+def run_local(specs: list[TrialSpec], workers: int) -> Generator[dict, None, None]:
     """In this process for ``workers == 1``, else the fault-tolerant pool of :mod:`.pool`."""
     if workers <= 1:
         for spec in specs:
@@ -29,7 +29,7 @@ def run_local(specs: list[TrialSpec], workers: int) -> Iterator[dict]:
     yield from run_pool(specs, workers)
 
 
-def run_ray(specs: list[TrialSpec], workers: int, address: str | None) -> Iterator[dict]:
+def run_ray(specs: list[TrialSpec], workers: int, address: str | None) -> Generator[dict, None, None]:
     """Ray tasks (``pip install 'slass[ray]'``); ``address`` joins a cluster, else a local Ray.
 
     A task whose worker dies is retried by Ray (``max_retries``); one that still fails is

@@ -23,6 +23,7 @@ import time
 from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from slass_env.argtypes import MAX_TRIALS, int_at_least, int_between, source_arg
 
@@ -31,7 +32,7 @@ from .lock import SweepLock, SweepLocked
 from .storage import TrialStore
 from .trials import SB3_SUFFIXES, TrialSpec
 
-DEFAULTS = {"policies": "mi,flocking,two-stage", "robots": "1,2,3", "trials": 100, "cycles": 500}
+DEFAULTS: dict[str, Any] = {"policies": "mi,flocking,two-stage", "robots": "1,2,3", "trials": 100, "cycles": 500}
 QUICK_TRIALS = 5
 
 

@@ -8,6 +8,8 @@ the area), so a bad command exits 2 having started nothing.
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 
 from .trials import TrialSpec, paper_config, policy_identity, sb3_option, trial_config, trial_seed
@@ -80,7 +82,7 @@ def trial_sources(
     config = paper_config(max(robots), cycles)
     starts = np.array(default_starts(k_ref), dtype=float)
     check_random_source_feasible(config.area, starts, config.source_min_distance, config.stop_radius)
-    out = []
+    out: list[tuple[float, float] | None] = []
     for i in range(trials):
         rng = np.random.default_rng(np.random.SeedSequence([int(base_seed), int(i), SOURCE_STREAM]))
         x, y = draw_random_source(config.area, starts, config.source_min_distance, rng)
@@ -114,7 +116,7 @@ def trial_specs(
 def describe_source(setting: str | tuple[float, float] | None) -> str:
     """The source setting in words, for the summary."""
     if setting is None:
-        x, y = paper_config(2, 1).source_position
+        x, y = cast(tuple[float, float], paper_config(2, 1).source_position)  # the paper's: a pair
         return f"the paper's fixed source ({x:g}, {y:g})"
     if isinstance(setting, str):
         return (

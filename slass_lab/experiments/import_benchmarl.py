@@ -19,6 +19,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -48,7 +49,7 @@ def import_run(run_dir: Path) -> Path:
         "MlpPolicy", _Spaces(), policy_kwargs={"net_arch": hidden, "activation_fn": torch.nn.Tanh}, device="cpu"
     )
     actor = model.policy.actor
-    linears = [m for m in actor.latent_pi if isinstance(m, torch.nn.Linear)] + [actor.mu]
+    linears: list[Any] = [m for m in actor.latent_pi if isinstance(m, torch.nn.Linear)] + [actor.mu]
     act_dim = act_space.shape[0]
     with torch.no_grad():
         for lin, i in zip(linears, indices):

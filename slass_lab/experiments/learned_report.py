@@ -149,8 +149,8 @@ def plot_curves(curves: dict[str, dict], out: Path) -> list[Path]:
 
     by_k: dict[int, list[str]] = defaultdict(list)
     for group in curves:
-        k = re.search(r"_K(\d+)$", group)
-        by_k[int(k[1]) if k else 0].append(group)
+        m = re.search(r"_K(\d+)$", group)
+        by_k[int(m[1]) if m else 0].append(group)
     written = []
     for k, groups in sorted(by_k.items()):
         fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)

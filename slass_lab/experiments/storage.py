@@ -42,7 +42,7 @@ def _umask() -> int:
 _UMASK = _umask()
 
 
-def atomic_write(path: Path, write: Callable[[IO[bytes]], None]) -> Path:
+def atomic_write(path: Path, write: Callable[[IO[bytes]], object]) -> Path:
     """Call ``write(f)`` on a temp file unique to this process beside ``path``, then
     rename it to ``path``; on any failure the temp file is removed and the error raised."""
     path = Path(path)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -40,7 +41,7 @@ def run_one(robots: int, source: str, position: tuple[float, float] | None, tria
     from policies.rollout import run_episode
     from slass_env import SLASSConfig
 
-    fields = {} if position is None else {"source_position": position}
+    fields: dict[str, Any] = {} if position is None else {"source_position": position}
     cfg = SLASSConfig(num_robots=robots, **fields)
     seed = trial_seed(base_seed, trial)
     rec = run_episode(cfg, make("mi"), seed)

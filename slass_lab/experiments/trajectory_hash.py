@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -37,9 +38,11 @@ def _actions(pos, src, rng):
 def gym_route(extra: dict) -> str:
     h = hashlib.sha256()
     for k, belief in [(1, "rbpf"), (2, "rbpf"), (3, "rbpf"), (2, "two_stage")]:
-        cfg = dict(num_robots=k, belief=belief, num_robot_particles=20, num_source_particles=15, max_cycles=40)
+        cfg: dict[str, Any] = dict(
+            num_robots=k, belief=belief, num_robot_particles=20, num_source_particles=15, max_cycles=40
+        )
         env = gym.make("SLASS-v0", **{**cfg, **extra})
-        u = env.unwrapped
+        u: Any = env.unwrapped  # a SLASSEnv
         rng = np.random.default_rng(k)
         for seed in (0, 1, 7):
             obs, _ = env.reset(seed=seed)
@@ -56,10 +59,10 @@ def gym_route(extra: dict) -> str:
 
 def vector_route(extra: dict) -> str:
     h = hashlib.sha256()
-    cfg = dict(num_robots=2, num_robot_particles=12, num_source_particles=10, max_cycles=14)
+    cfg: dict[str, Any] = dict(num_robots=2, num_robot_particles=12, num_source_particles=10, max_cycles=14)
     cfg.update(source_position=(20.0, 20.0), stop_radius=8.0)
     venv = gym.make_vec("SLASS-v0", num_envs=3, vectorization_mode="vector_entry_point", **{**cfg, **extra})
-    u = venv.unwrapped
+    u: Any = venv.unwrapped  # a SLASSVectorEnv
     obs, _ = venv.reset(seed=3)
     rng = np.random.default_rng(0)
     _feed(h, obs)

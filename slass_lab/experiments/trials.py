@@ -11,7 +11,7 @@ import time
 import traceback
 from dataclasses import asdict, dataclass
 from functools import cached_property
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -238,7 +238,7 @@ def _check_model_unchanged(spec: TrialSpec) -> None:
     planned = json.loads(spec.policy_id).get("options", {}).get("model_sha256") if spec.policy_id else None
     if planned is None:
         return
-    if model_fingerprint(model_of(spec.policy, spec.robots)) != planned:
+    if model_fingerprint(cast(str, model_of(spec.policy, spec.robots))) != planned:  # a learned agent's
         raise ValueError(f"the model file of {spec.policy!r} changed after the sweep was planned")
 
 
