@@ -99,7 +99,7 @@ def _sb3_wrapper_class():
             self.reset_infos = []
 
         def reset(self):
-            obs, self.reset_infos = self.venv.reset()
+            obs, self.reset_infos = self.venv.reset()  # type: ignore[assignment]  # SuperSuit's: obs, infos
             return obs
 
         def reset_with_seed(self, seed: int):
@@ -111,7 +111,7 @@ def _sb3_wrapper_class():
             self.venv.step_async(actions)
 
         def step_wait(self):
-            obs, rews, terms, truncs, infos = self.venv.step_wait()
+            obs, rews, terms, truncs, infos = self.venv.step_wait()  # type: ignore[misc]  # SuperSuit's: 5 values
             dones = np.logical_or(terms, truncs)
             infos = list(infos)
             for i in np.flatnonzero(dones):

@@ -189,12 +189,12 @@ def _classes():
             return self.venv.core.centralised_observations()
 
         def step_wait(self):
-            obs, reward, terminated, truncated, vinfo = self.venv.step(self._actions)
+            obs, reward, terminated, truncated, vinfo = self.venv.step(cast(np.ndarray, self._actions))
             done = terminated | truncated
             infos = env_infos(vinfo, self.num_envs)
             if done.any():
                 final = env_infos(vinfo["final_info"], self.num_envs)
-                for i in np.flatnonzero(done):
+                for i in np.flatnonzero(done).tolist():
                     infos[i] = {**final[i], "terminal_observation": vinfo["final_obs"][i]}
             for i in range(self.num_envs):
                 infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
@@ -226,7 +226,7 @@ def _classes():
 
         def step_wait(self):
             n, k = self.venv.num_envs, self.k
-            _, team, terminated, truncated, vinfo = self.venv.step(self._actions.reshape(n, 2 * k))
+            _, team, terminated, truncated, vinfo = self.venv.step(cast(np.ndarray, self._actions).reshape(n, 2 * k))
             done = terminated | truncated
             obs = self.venv.agent_observations().reshape(n * k, -1)
             if self.reward_sharing == "team":
@@ -239,11 +239,11 @@ def _classes():
             agent_infos = []
             for i in range(n * k):
                 e, r = divmod(i, k)
-                info = dict(final[e] if done[e] else infos[e])
+                info = dict(cast(list, final)[e] if done[e] else infos[e])  # final: when an env is done
                 info["distance"] = float(info["distances"][r])
                 info["TimeLimit.truncated"] = bool(truncated[e] and not terminated[e])
                 if done[e]:
-                    info["terminal_observation"] = final_obs[e, r].copy()
+                    info["terminal_observation"] = cast(np.ndarray, final_obs)[e, r].copy()
                 agent_infos.append(info)
             return obs, rewards.astype(np.float32), np.repeat(done, k), agent_infos
 

@@ -112,7 +112,7 @@ def _tanh(v):  # pragma: no cover - compiled
     (where the subtraction would cancel); rounded to float32 it is the correctly rounded
     tanh but for values within 1e-13 of a rounding boundary (NaN stays NaN)."""
     a = abs(np.float64(v))
-    a = a if not a > 20.0 else 20.0  # tanh(20) is 1 to double precision
+    a = a if not a > 20.0 else 20.0  # type: ignore[assignment]  # a float either way; tanh(20) is 1 to double precision
     e = exp_taylor(a * (-2.0 / 128.0))
     e = e * e  # 7 squarings, written out (a loop here would keep the caller's loop scalar)
     e = e * e

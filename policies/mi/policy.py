@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -153,6 +153,7 @@ class MIGradientPolicy(Policy):
 
         def objective(c):
             value, g = mi.control_terms(hyp_robots, c)
+            g = cast(np.ndarray, g)  # the gradient, asked for by default
             g[~moving] = 0.0
             return value, g
 
