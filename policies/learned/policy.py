@@ -238,8 +238,8 @@ class SB3Policy(Policy):
             directions = self._predict(obs).reshape(k, 2)
         directions = np.array(directions, dtype=float)
         directions[np.asarray(decision.stopped, dtype=bool)] = 0.0
-        margin = self.separation_margin if self.project and cfg.num_robots > 1 else None
-        directions, feasible = finish(decision, directions, slots, margin)
+        margin_or_none = self.separation_margin if self.project and cfg.num_robots > 1 else None
+        directions, feasible = finish(decision, directions, slots, margin_or_none)
         if feasible is not None:
             self.last_feasible = feasible
         return directions

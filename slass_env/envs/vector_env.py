@@ -193,7 +193,7 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
         n = self.num_envs
         seeds = self._seeds(seed)
         envs, per_env = self._reset_options(options)
-        opts = [self._hook(i, seeds[i], per_env[j]) for j, i in enumerate(envs)]
+        opts: Sequence[dict | None] = [self._hook(i, seeds[i], per_env[j]) for j, i in enumerate(envs)]
         opts = check_env_options(self.config, opts, envs, warn=True)
         if len(envs) < n and self.core.world is None:
             raise RuntimeError("call reset() without a reset_mask first")
@@ -217,7 +217,7 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
             [int(i) for i in np.flatnonzero(self._autoreset)] if self.autoreset_mode == AutoresetMode.NEXT_STEP else []
         )
         directions = self._check_actions(actions, resets)
-        opts = [self._hook(i, None, None) for i in resets]
+        opts: Sequence[dict | None] = [self._hook(i, None, None) for i in resets]
         opts = check_env_options(self.config, opts, resets)
         out = self.core.step(directions, reset=resets, rngs=[self._rng(i) for i in resets], options=opts)
         self.last_robot_rewards = out.robot_rewards
@@ -242,7 +242,7 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
         if self.record_final_agent_observations:
             self.final_agent_observations = self.core.agent_observations()
         envs = [int(i) for i in ended]
-        opts = [self._hook(i, None, None) for i in envs]
+        opts: Sequence[dict | None] = [self._hook(i, None, None) for i in envs]
         opts = check_env_options(self.config, opts, envs)
         self.core.reset_envs(envs, [self._rng(i) for i in envs], opts)
         after = vector_info(self.core.infos(), np.ones(n, dtype=bool))

@@ -57,7 +57,7 @@ class SLASSCore:
         self.belief_class = belief_class(config.belief)
         self.batch = BatchedCore(config, 1)
         self.obs_builder: ObservationBuilder = self.batch.obs_builder
-        self.world: World | None = None
+        self.world: World = None  # type: ignore[assignment]  # set by reset()
         self.belief: Belief = None  # type: ignore[assignment]  # set by reset()
         self.scenario: Scenario = None  # type: ignore[assignment]  # set by reset()
 
