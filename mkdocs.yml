@@ -17,6 +17,12 @@ markdown_extensions:
       check_paths: true
 plugins:
   - search
+  - mkdocs-jupyter:
+      include: ["tutorial.ipynb"]
+      execute: true  # the notebook is stored without outputs: every build runs it (about 20 s)
+      cache: false
+      allow_errors: false
+      include_source: true
   - mkdocstrings:
       handlers:
         python:
@@ -33,6 +39,7 @@ not_in_nav: |
 nav:
   - Home: index.md
   - Getting started: getting-started.md
+  - "Tutorial: MI vs a learned agent": tutorial.ipynb
   - The model: model.md
   - Environments: envs.md
   - Training: training.md
