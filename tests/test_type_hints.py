@@ -47,3 +47,41 @@ def test_every_public_function_has_type_hints():
 
 def test_every_package_ships_py_typed():
     assert all((ROOT / pkg / "py.typed").is_file() for pkg in PACKAGES)
+
+
+def _mypy_config() -> dict:
+    import tomllib
+
+    return tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["mypy"]
+
+
+def test_mypy_checks_these_packages_and_ignores_only_third_party_imports():
+    """``make typecheck`` (part of ``make test``) runs mypy on the same packages; only
+    third-party modules without types are let off, by name, and no module's errors are."""
+    config = _mypy_config()
+    assert sorted(config["files"]) == sorted(PACKAGES)
+    assert config["check_untyped_defs"] is True and not config.get("ignore_errors", False)
+    assert not config.get("ignore_missing_imports", False)  # per module only
+    for override in config.get("overrides", []):
+        assert set(override) == {"module", "ignore_missing_imports"}, override
+        for module in override["module"]:
+            assert module.split(".")[0] not in PACKAGES, module
+    makefile = (ROOT / "Makefile").read_text()
+    assert "test: lint typecheck" in makefile
+    assert "typecheck: $(STAMP)\n\t$(BIN)/mypy\n" in makefile
+
+
+def test_every_type_ignore_names_its_code_and_why():
+    """A ``# type: ignore[code]`` says why, after it or in a comment line above it."""
+    found = []
+    for pkg in PACKAGES:
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            lines = path.read_text().splitlines()
+            for n, line in enumerate(lines):
+                if "# type: ignore" not in line:
+                    continue
+                rest = line.split("# type: ignore", 1)[1]
+                said = "#" in rest or (n > 0 and lines[n - 1].strip().startswith("#"))
+                if not rest.startswith("[") or not said:
+                    found.append(f"{path.relative_to(ROOT)}:{n + 1}")
+    assert found == [], found

@@ -175,9 +175,8 @@ class SLASSVectorEnv(gym.vector.VectorEnv):
         self.final_agent_observations: np.ndarray | None = None
 
     # ------------------------------------------------------------------ generators
-    # one generator per env, read-only, as SyncVectorEnv.np_random (VectorEnv's is one, settable)
-    @property  # type: ignore[misc]
-    def np_random(self) -> tuple[np.random.Generator, ...]:  # type: ignore[override]
+    @property  # type: ignore[misc]  # read-only: VectorEnv's np_random is settable
+    def np_random(self) -> tuple[np.random.Generator, ...]:  # type: ignore[override]  # one per env, as SyncVectorEnv's
         """The envs' generators (as ``SyncVectorEnv.np_random``)."""
         return tuple(self._rng(i) for i in range(self.num_envs))
 

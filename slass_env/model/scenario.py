@@ -134,14 +134,14 @@ def check_area(area: Any) -> tuple[float, float, float, float]:
     a = as_float_tuple("area", area, 4)
     if not (a[2] > a[0] and a[3] > a[1]):
         raise ValueError(f"area must be (x_min, y_min, x_max, y_max) with x_max > x_min and y_max > y_min, got {a}")
-    return a  # type: ignore[return-value]
+    return a  # type: ignore[return-value]  # as_float_tuple checked its length
 
 
 def check_source(name: str, source: Any, area: tuple[float, ...]) -> tuple[float, float]:
     src = as_float_tuple(name, source, 2)
     if not (area[0] <= src[0] <= area[2] and area[1] <= src[1] <= area[3]):
         raise ValueError(f"{name} {src} lies outside area {area}: the source prior is uniform on the area")
-    return src  # type: ignore[return-value]
+    return src  # type: ignore[return-value]  # as_float_tuple checked its length
 
 
 def check_starts(name: str, starts: Any, num_robots: int) -> tuple[tuple[float, float], ...]:

@@ -67,7 +67,7 @@ class BatchedWorld:
         self.motion_rngs = Generators(motion_rngs)
         self.nlos_rngs: list[np.random.Generator | None] = [None] * n
         self.nlos_bias = np.zeros((n, k + num_pairs(k)))
-        self.scenarios: list[Scenario] = [None] * n  # type: ignore[list-item]
+        self.scenarios: list[Scenario] = [None] * n  # type: ignore[list-item]  # each set by reset_envs
         self.robot_positions = np.empty((n, k, 2))
         self.source_position = np.empty((n, 2))
         self.stopped = np.zeros((n, k), dtype=bool)
