@@ -105,9 +105,8 @@ class MIGradientPolicy(Policy):
         self._decentralised = DecentralisedState(config.num_robots)
         self._slots = slots_needed(config.num_robots, config.stop_radius, config.d_min, config.step_length)
         self._previous: np.ndarray | None = None
-        self._curvature: np.ndarray | None = (
-            None  # the ascent's estimate of -d2I/dtheta2, the next decision's warm start
-        )
+        # the ascent's estimate of -d2I/dtheta2, the next decision's warm start
+        self._curvature: np.ndarray | None = None
         self._curvature_moving: np.ndarray | None = None
 
     def describe(self) -> dict:
