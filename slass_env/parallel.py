@@ -33,7 +33,7 @@ import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Generator, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from multiprocessing import connection
@@ -313,7 +313,7 @@ def run_jobs(
     fresh: bool = False,
     inline: bool = False,
     daemon: bool = True,
-) -> Iterator[Any]:
+) -> Generator[Any, None, None]:
     """``fn(item)`` for every item on ``backend`` (:data:`BACKENDS`), as they finish.
 
     ``inline=True`` runs a local backend of one worker in this process, in order (no retries:
