@@ -33,7 +33,7 @@ _U64 = types.uint64
 
 
 def _function_address(fn) -> int:
-    return int(ctypes.cast(fn, ctypes.c_void_p).value)
+    return int(ctypes.cast(fn, ctypes.c_void_p).value)  # type: ignore[arg-type]  # a function's address: not NULL
 
 
 def stream(rng: np.random.Generator) -> np.ndarray:

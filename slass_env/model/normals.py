@@ -44,7 +44,7 @@ def _zig_layer(r: int) -> tuple[int, int, float]:  # pragma: no cover
     r >>= 8
     rabs = (r >> 1) & 0x000FFFFFFFFFFFFF
     sign = np.int64(r & 0x1) * SIGN_BIT
-    return idx, rabs, as_float(as_int(rabs * WI[idx]) ^ sign)
+    return idx, rabs, as_float(as_int(rabs * WI[idx]) ^ sign)  # type: ignore[call-arg]  # numba intrinsics
 
 
 @njit(cache=True, error_model="numpy")

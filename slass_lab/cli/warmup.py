@@ -15,6 +15,7 @@ import os
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -29,7 +30,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=cmd_warmup)
 
 
-def _env_steps(**config: object) -> None:
+def _env_steps(**config: Any) -> None:
     import gymnasium as gym
 
     import slass_env  # noqa: F401  (registers SLASS-v0)
