@@ -36,6 +36,8 @@ class EpisodeRecord:
     success: bool = False
     cycles: int = 0
     filter_health: dict = field(default_factory=dict)
+    safety_adjusted: int = 0  # robot-cycles whose control the safety filter changed (separation="chance")
+    safety_held: int = 0  # robot-cycles it held in place
 
     def _record(self, env: gym.Env, info: dict) -> None:
         env = cast(SLASSEnv, env.unwrapped)
@@ -47,6 +49,8 @@ class EpisodeRecord:
         self.source_error.append(info["source_error"])
         self.distances.append(np.array(info["distances"]))
         self.min_separation.append(info["min_separation"])
+        self.safety_adjusted += int(info["safety_adjusted"])
+        self.safety_held += int(info["safety_held"])
 
 
 def make_env(config: SLASSConfig, policy: Policy, render_mode: str | None = None) -> SLASSEnv:

@@ -9,6 +9,7 @@ import numpy as np
 from slass_env.belief.rbpf import RBPF
 from slass_env.belief.resampling import systematic_select
 from slass_env.model.config import SLASSConfig
+from slass_env.model.scenario import slot_slack
 
 from ..approach import approach_directions, slots_needed
 from ..base import Decision, Policy
@@ -104,6 +105,11 @@ class MIGradientPolicy(Policy):
         self._range_model = config.range_model  # built once (a property that validates a new object)
         self._decentralised = DecentralisedState(config.num_robots)
         self._slots = slots_needed(config.num_robots, config.stop_radius, config.d_min, config.step_length)
+        if config.separation == "chance":  # robots park only with room for their errors: the ring holds fewer
+            room = config.d_min + slot_slack(config.separation)
+            self._slots = config.num_robots >= 3 or slots_needed(
+                config.num_robots, config.stop_radius, room, config.step_length
+            )
         self._previous: np.ndarray | None = None
         # the ascent's estimate of -d2I/dtheta2, the next decision's warm start
         self._curvature: np.ndarray | None = None

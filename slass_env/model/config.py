@@ -25,6 +25,7 @@ from .scenario import (
     check_starts,
     check_starts_clear_of_source,
     default_starts,
+    slot_slack,
     default_stop_radius,
 )
 
@@ -107,7 +108,8 @@ class SLASSConfig:
         stop_radius: a robot this close to the source stops moving (m). ``None``:
             :func:`slass_env.model.scenario.default_stop_radius`, the paper's 5 m up to
             K = 6 (with d_min = 4), the smallest radius whose stop ring holds K robots
-            d_min + 0.5 m apart for larger teams (K = 7: 5.69, 8: 6.38, 10: 7.78 m).
+            d_min + 0.5 m apart for larger teams (K = 7: 5.69, 8: 6.38, 10: 7.78 m);
+            with ``separation="chance"`` d_min + 1 m apart (K = 6: 5.5, 7: 6.26, 10: 8.59 m).
         d_min: minimum tolerated distance between two robots (eq. 12), 4 m.
         max_cycles: episode length limit, 500 control cycles.
         source_min_distance: with ``source_position="random"``, the least distance (m)
@@ -129,6 +131,19 @@ class SLASSConfig:
             ``stop_radius`` of the true source at the end): a robot the belief stopped
             outside the radius makes the episode a failure, and ends it once all stopped.
         stop_confidence: the confidence of ``stop_rule="belief"``, in (0, 1); 0.9.
+        separation: how eq. (12)'s d_min is kept. ``"paper"`` (the default, bit for bit the
+            paper's): each policy plans on the estimated positions (MI's projection, with its
+            1 m margin between moving robots); the env applies the controls as they come.
+            ``"chance"`` (beyond the paper): the env's safety filter
+            (:mod:`slass_env.task.safety`) changes any policy's controls so that for every
+            pair, stopped robots included, P(true distance < d_min after the move) <=
+            ``separation_risk``, taken from the robot belief's particles (decentralised:
+            each robot's own belief); ``info["safety_*"]`` report what it changed.
+        separation_risk: delta of ``separation="chance"``, in (0, 1); 0.01.
+        separation_margin: metres added to d_min in the chance constraint's risk (>= 0;
+            0.5): the RBPF's robot particles are narrower than their true error (on
+            development seeds its 1 % lower quantile of a pair's distance was missed on
+            6-8 % of the samples; with 0.5 m, on 0.2-0.3 %; ``docs/study-safety.md``).
 
     Belief (eq. 6-9)
         num_robot_particles: M_r; ``None`` follows the paper's preset for ``num_robots``.
@@ -223,6 +238,9 @@ class SLASSConfig:
     agent_observation: str = "indexed"
     stop_rule: str = "true"
     stop_confidence: float = 0.9
+    separation: str = "paper"
+    separation_risk: float = 0.01
+    separation_margin: float = 0.5
     # belief
     num_robot_particles: int = None  # type: ignore[assignment]  # None: resolved by __post_init__
     num_source_particles: int = None  # type: ignore[assignment]  # None: resolved by __post_init__
@@ -285,8 +303,10 @@ class SLASSConfig:
         if k_new != self.num_robots:
             derived["robot_starts"] = tuple(default_starts(self.num_robots))
             derived["num_robot_particles"], derived["num_source_particles"] = default_particles(self.num_robots)
-        if k_new != self.num_robots or "d_min" in changes or "step_length" in changes:
-            derived["stop_radius"] = default_stop_radius(self.num_robots, self.d_min, self.step_length)
+        if k_new != self.num_robots or any(name in changes for name in ("d_min", "step_length", "separation")):
+            derived["stop_radius"] = default_stop_radius(
+                self.num_robots, self.d_min, self.step_length, slot_slack(self.separation)
+            )
         for name, value in derived.items():
             if name not in changes and getattr(self, name) == value:
                 fields[name] = None
@@ -339,6 +359,9 @@ AGENT_OBSERVATIONS = ("indexed", "neighbours")
 
 #: The stop rules (``SLASSConfig.stop_rule``): the true distance (the paper's), or the belief's.
 STOP_RULES = ("true", "belief")
+
+#: How eq. (12)'s d_min is kept (``SLASSConfig.separation``): planned on the estimates, or a chance constraint.
+SEPARATIONS = ("paper", "chance")
 
 #: The two-stage belief's source budgets.
 TWO_STAGE_BUDGETS = ("total", "per_hypothesis")
@@ -423,8 +446,11 @@ def _validate_task(cfg: SLASSConfig) -> None:
     """The stop radius, d_min, the episode length, and the scenario's feasibility."""
     for name in ("d_min", "source_min_distance"):
         _number(cfg, name, low=0.0)
+    if not isinstance(cfg.separation, str) or cfg.separation not in SEPARATIONS:
+        raise ValueError(f"separation must be one of {SEPARATIONS}, got {cfg.separation!r}")
     if cfg.stop_radius is None:
-        _set(cfg, "stop_radius", default_stop_radius(cfg.num_robots, cfg.d_min, cfg.step_length))
+        slack = slot_slack(cfg.separation)
+        _set(cfg, "stop_radius", default_stop_radius(cfg.num_robots, cfg.d_min, cfg.step_length, slack))
     _number(cfg, "stop_radius", low=0.0)
     _count(cfg, "max_cycles")
     if not isinstance(cfg.agent_observation, str) or cfg.agent_observation not in AGENT_OBSERVATIONS:
@@ -434,6 +460,10 @@ def _validate_task(cfg: SLASSConfig) -> None:
     _number(cfg, "stop_confidence", low=0.0, strict=True)
     if cfg.stop_confidence >= 1.0:
         raise ValueError(f"stop_confidence must be in (0, 1), got {cfg.stop_confidence!r}")
+    _number(cfg, "separation_risk", low=0.0, strict=True)
+    if cfg.separation_risk >= 1.0:
+        raise ValueError(f"separation_risk must be in (0, 1), got {cfg.separation_risk!r}")
+    _number(cfg, "separation_margin", low=0.0)
     if cfg.random_source:
         check_random_source_feasible(cfg.area, cfg.starts_array, cfg.source_min_distance, cfg.stop_radius)
     else:

@@ -62,6 +62,17 @@ PAPER_STOP_RADIUS = 5.0
 #: Room (m) beyond d_min between two neighbouring approach slots on the stop ring.
 SLOT_SLACK = 0.5
 
+#: The same room under ``separation="chance"``: the safety filter parks a robot only where
+#: its belief puts it d_min from every stopped one with probability 1 - delta, so a slot
+#: needs room for the robots' relative localisation error and the control error too.
+CHANCE_SLOT_SLACK = 1.5
+
+
+def slot_slack(separation: str) -> float:
+    """The slots' room beyond d_min for ``SLASSConfig.separation``: :data:`SLOT_SLACK`, or
+    :data:`CHANCE_SLOT_SLACK` for ``"chance"``."""
+    return CHANCE_SLOT_SLACK if separation == "chance" else SLOT_SLACK
+
 
 def slot_ring_radius(stop_radius: float, step_length: float) -> float:
     """Radius of the ring on which robots stop: ``stop_radius - step_length / 2``.
@@ -73,7 +84,9 @@ def slot_ring_radius(stop_radius: float, step_length: float) -> float:
     return max(float(stop_radius) - 0.5 * float(step_length), 0.0)
 
 
-def default_stop_radius(num_robots: int, d_min: float = 4.0, step_length: float = 1.0) -> float:
+def default_stop_radius(
+    num_robots: int, d_min: float = 4.0, step_length: float = 1.0, slack: float = SLOT_SLACK
+) -> float:
     """The stop radius of a team of ``num_robots``: the paper's 5 m while it can hold them.
 
     Robots stop where they enter the stop disc, on the ring of :func:`slot_ring_radius`,
@@ -82,12 +95,14 @@ def default_stop_radius(num_robots: int, d_min: float = 4.0, step_length: float 
     With the paper's 5 m and d_min = 4 that holds up to K = 6; a larger team gets the
     smallest radius whose ring holds it (K = 7: 5.69 m, 8: 6.38 m, 10: 7.78 m), otherwise
     success (every robot within the radius) would be impossible without violating d_min
-    (at most 8 points 4 m apart fit in a 5 m disc at all).
+    (at most 8 points 4 m apart fit in a 5 m disc at all). ``slack``: the room beyond d_min
+    (:data:`CHANCE_SLOT_SLACK` under ``separation="chance"``: K = 6: 5.5 m, 7: 6.26, 8: 7.03,
+    10: 8.59).
     """
     k = int(num_robots)
     if k < 2:
         return PAPER_STOP_RADIUS
-    needed = (float(d_min) + SLOT_SLACK) / (2.0 * np.sin(np.pi / k)) + 0.5 * float(step_length)
+    needed = (float(d_min) + float(slack)) / (2.0 * np.sin(np.pi / k)) + 0.5 * float(step_length)
     return max(PAPER_STOP_RADIUS, round(float(needed), 2))
 
 

@@ -2,7 +2,9 @@
 
 :class:`BatchedCore` is THE implementation of the task; :class:`~slass_env.task.core.SLASSCore`
 (both single envs run on it) is the case N = 1. One control cycle (Algorithm 1):
-    1. the directions become unit-norm controls (zero for stopped robots);
+    1. the directions become unit-norm controls (zero for stopped robots); with
+       ``separation="chance"`` the safety filter (:mod:`slass_env.task.safety`) makes them
+       meet the separation chance constraint on the belief, whatever policy proposed them;
     2. the robots move with control error (eq. 3), the belief predicts (lines 6-8);
     3. the robots measure all ranges (eq. 2), the belief weights and resamples (lines 1-4);
     4. the stop rule (the truth's, applied by the world in step 2, or with
@@ -35,6 +37,16 @@ from ..model.episode import draw_scenario
 from ..model.geometry import pair_indices
 from ..model.world import BatchedWorld
 from .observation import ObservationBuilder
+from .safety import SafetyFilter
+
+#: The safety filter's info entries (:class:`~slass_env.task.safety.SafetyReport`'s fields) and their dtypes.
+SAFETY_INFO = {
+    "safety_adjusted": np.int64,
+    "safety_held": np.int64,
+    "safety_risk_proposed": np.float64,
+    "safety_risk": np.float64,
+    "safety_feasible": np.bool_,
+}
 
 
 @dataclass
@@ -82,6 +94,14 @@ class BatchedCore:
         self.stop_probability: np.ndarray | None = None
         self._belief_stop = config.stop_rule == "belief"
         self._source_errors: np.ndarray | None = None  # with reward_estimate: e(n) of each env
+        self.safety_filter = (
+            SafetyFilter(
+                config.d_min, config.step_length, config.separation_risk, config.sigma_c2, config.separation_margin
+            )
+            if config.separation == "chance"
+            else None
+        )
+        self.safety = {key: np.zeros(self.num_envs, dtype=dt) for key, dt in SAFETY_INFO.items()}
 
     # ------------------------------------------------------------------ episodes
     def _episode_streams(self, rngs: Sequence[np.random.Generator], options: Sequence[dict | None]):
@@ -112,6 +132,7 @@ class BatchedCore:
         if self.config.decentralised:  # the messages of the cycle: the world's links, the robots' stopped flags
             self.belief.heard, self.belief.stopped = self.world.heard, self.world.stopped
         self.violations_total = np.zeros(n, dtype=np.int64)
+        self._clear_safety(range(n))
         self.source_ranges, self.robot_ranges = self.world.measure()
         self.belief._update(self.source_ranges, self.robot_ranges)
         self._distances = self.world.distances_to_source()
@@ -145,6 +166,13 @@ class BatchedCore:
         self.world.reset_envs(envs, meas, motion, scenarios)
         self.belief.reinit(envs, filt, [s.robot_starts for s in scenarios])
         self.violations_total[envs] = 0
+        self._clear_safety(envs)
+
+    def _clear_safety(self, envs) -> None:
+        """The safety entries of a new episode: nothing changed, no risk, feasible."""
+        envs = list(envs)
+        for key, value in self.safety.items():
+            value[envs] = key == "safety_feasible"
 
     @property
     def done(self) -> np.ndarray:
@@ -181,6 +209,8 @@ class BatchedCore:
         if reset:
             self._start(reset, rngs, options)
         controls = world.controls_from_directions(directions)
+        if self.safety_filter is not None:
+            controls = self._filter_controls(controls, stepping)
         world.move(controls, moving)
         self.belief._predict(controls, moving)
         self.source_ranges, self.robot_ranges = self.world.measure()
@@ -218,6 +248,38 @@ class BatchedCore:
         team[~stepping] = 0.0
         individual[~stepping] = 0.0
         return BatchedOutcome(team, individual, terminated, truncated)
+
+    def _filter_controls(self, controls: np.ndarray, stepping: np.ndarray) -> np.ndarray:
+        """``separation="chance"``: the stepping envs' controls through the safety filter, on
+        each env's robot belief (decentralised: each robot's own); the reports into
+        :attr:`safety`. The one place every policy's decision passes through."""
+        out = controls.copy()
+        stopped = self.world.stopped
+        for n in np.flatnonzero(stepping):
+            if self.config.decentralised:
+                b, k = self.belief, self.config.num_robots
+                rows = slice(n * k, (n + 1) * k)
+                particles = b.inner._robot_particles[rows]
+                weights = _weights(b.inner.log_robot_weights[rows])
+                out[n], report = self.safety_filter.filter_own(
+                    particles, weights, controls[n], stopped[n], b.heard[n], b.known_stopped[n]
+                )
+            else:
+                particles, weights = self._robot_cloud(n)
+                out[n], report = self.safety_filter.filter(particles, weights, controls[n], stopped[n])
+            for key, value in zip(SAFETY_INFO, (report.adjusted, report.held, report.risk_proposed, report.risk,
+                                                report.feasible)):  # fmt: skip
+                self.safety[key][n] = value
+        return out
+
+    def _robot_cloud(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """Env ``n``'s joint robot particles (M, K, 2) and normalised weights (M,)."""
+        b = self.belief
+        if hasattr(b, "_robot_particles"):
+            return b._robot_particles[n], _weights(b.log_robot_weights[n])
+        one = b.beliefs[n]  # a looped third-party belief
+        w = np.asarray(one.robot_weights, dtype=float)
+        return np.asarray(one.robot_particles, dtype=float), w / w.sum()
 
     def _estimate_errors(self) -> np.ndarray:
         """(N,) distance of the belief's source estimate from the true source (m): ``info["source_error"]``, and
@@ -300,8 +362,15 @@ class BatchedCore:
             **{f"filter_{key}": counts[:, j] for j, key in enumerate(HEALTH_COUNTS)},
             "filter_gated_source": gated_source,
             "filter_gated_robot": gated_robot,
+            **{key: value.copy() for key, value in self.safety.items()},
             "done": self.done,
         }
         if self.stop_probability is not None:
             out["stop_probability"] = self.stop_probability.copy()
         return out
+
+
+def _weights(log_w: np.ndarray) -> np.ndarray:
+    """Normalised weights from log weights (rows of ``log_w``)."""
+    w = np.exp(log_w - np.max(log_w, axis=-1, keepdims=True))
+    return w / w.sum(axis=-1, keepdims=True)

@@ -119,6 +119,7 @@ INFO_KEYS = (
     "separation_violations_total", "stopped", "success", "is_success", "source_position",
     "filter_gated_ranges", "filter_weight_resets", "filter_robot_resamples", "filter_source_resamples",
     "filter_recoveries", "filter_recovery_streak", "filter_gated_source", "filter_gated_robot",
+    "safety_adjusted", "safety_held", "safety_risk_proposed", "safety_risk", "safety_feasible",
 )  # fmt: skip
 
 
