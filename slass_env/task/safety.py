@@ -68,8 +68,9 @@ class SafetyReport:
 
     adjusted: robots whose control it changed (a new heading, or a hold).
     held: robots it held in place (zero control, while their policy moved them).
-    risk_proposed: the largest pair risk of the proposed controls.
-    risk: the largest pair risk of the returned controls.
+    risk_proposed: the largest pair risk of the proposed controls (pairs of two stopped
+        robots left out: no control changes them).
+    risk: the largest pair risk of the returned controls (the same pairs).
     feasible: every pair's risk is at most delta after the filter.
     """
 
@@ -183,7 +184,7 @@ class SafetyFilter:
         proposed = np.where(stopped[:, None], 0.0, np.asarray(controls, dtype=float))
         if k < 2:
             return proposed, SafetyReport()
-        risk0 = self._risks(views, weights, proposed, heard, need)
+        risk0 = self._risks(views, weights, proposed, heard, need, stopped)
         worst0 = float(risk0.max())
         if worst0 <= self.delta:
             return proposed, SafetyReport(0, 0, worst0, worst0, True)
@@ -193,25 +194,28 @@ class SafetyFilter:
         for _ in range(self.sweeps):
             for r in movers:
                 c[r] = self._choose(views[r], weights[r], c, r, heard[r], need[r], proposed[r], desired[r])
-            risk = self._risks(views, weights, c, heard, need)
+            risk = self._risks(views, weights, c, heard, need, stopped)
             if risk.max() <= self.delta:
                 break
-        risk = self._risks(views, weights, c, heard, need)
+        risk = self._risks(views, weights, c, heard, need, stopped)
         worst = float(risk.max())
         changed = np.any(c != proposed, axis=1)
         held = changed & ~np.any(c != 0.0, axis=1) & np.any(proposed != 0.0, axis=1)
         return c, SafetyReport(int(changed.sum()), int(held.sum()), worst0, worst, worst <= self.delta)
 
-    def _risks(self, views, weights, c, heard, need):
-        """(K, K): row k the risks of robot k's pairs on robot k's belief (its known controls)."""
+    def _risks(self, views, weights, c, heard, need, stopped):
+        """(K, K): row k the risks of robot k's pairs on robot k's belief (its known controls);
+        0 for a pair of stopped robots (nothing can change it: not the filter's to report)."""
         k = c.shape[0]
-        out = np.zeros((k, k))
         if views.strides[0] == 0 and heard.all():  # one shared belief: one evaluation
-            return pair_risks(views[0], weights[0], c, need, self.sigma_c2)
-        for r in range(k):
-            known = np.where(heard[r][:, None], c, 0.0)
-            known[r] = c[r]
-            out[r] = pair_risks(views[r], weights[r], known, need, self.sigma_c2)[r]
+            out = pair_risks(views[0], weights[0], c, need, self.sigma_c2)
+        else:
+            out = np.zeros((k, k))
+            for r in range(k):
+                known = np.where(heard[r][:, None], c, 0.0)
+                known[r] = c[r]
+                out[r] = pair_risks(views[r], weights[r], known, need, self.sigma_c2)[r]
+        out[stopped[:, None] & stopped[None, :]] = 0.0
         return out
 
     def _choose(self, particles, weights, c, r, heard_r, need_r, proposed_r, desired_r):
