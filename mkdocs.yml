@@ -53,6 +53,7 @@ nav:
       - Recovery: study-recovery.md
       - Team size: study-team-size.md
       - Decentralised: study-decentralised.md
+      - Safety (true separation): study-safety.md
   - Performance: performance.md
   - Robustness and security: robustness.md
   - How it is built: architecture.md

@@ -38,16 +38,21 @@ def seek(pos, src, rng):
     return d.astype(np.float32)
 
 
-@pytest.mark.parametrize("stop_rule", ["true", "belief"])
+@pytest.mark.parametrize(
+    "stop_rule, separation", [("true", "paper"), ("belief", "paper"), ("true", "chance"), ("belief", "chance")]
+)
 @pytest.mark.parametrize("k", [1, 2, 3])
-def test_single_env_info_is_fixed_over_episode_ends(k, stop_rule):
+def test_single_env_info_is_fixed_over_episode_ends(k, stop_rule, separation):
     rule = {"stop_rule": "belief", "stop_confidence": 0.5} if stop_rule == "belief" else {}
-    env = gym.make("SLASS-v0", num_robots=k, **rule, **SMALL, **NEAR)
+    env = gym.make("SLASS-v0", num_robots=k, separation=separation, **rule, **SMALL, **NEAR)
     rng = np.random.default_rng(k)
     _, info = env.reset(seed=k)
     first = signature(info)
     assert set(INFO_KEYS) <= set(first) and ("stop_probability" in first) == (stop_rule == "belief")
     assert first["filter_gated_source"] == ("array", (k,), "b") and first["filter_gated_robot"][1] == (k,)
+    assert first["safety_feasible"] == ("array", (), "b") and first["safety_adjusted"][0] == "int64"
+    assert first["safety_risk"][0] == "float64" and first["safety_held"][0] == "int64"
+    adjusted = 0
     successes = ends = 0
     for _ in range(60):
         u = env.unwrapped
@@ -55,20 +60,25 @@ def test_single_env_info_is_fixed_over_episode_ends(k, stop_rule):
         assert signature(info) == first
         assert info["is_success"] == info["success"]
         assert not info["is_success"] or term  # success ends the episode
+        adjusted += info["safety_adjusted"]
+        assert 0.0 <= info["safety_risk"] <= 1.0
         if term or trunc:
             successes += info["is_success"]
             ends += 1
             _, info = env.reset()
             assert signature(info) == first and not info["is_success"]
-    assert ends >= 3 and (successes >= 1 or stop_rule == "belief"), (ends, successes)
+    # (the chance constraint holds robots that all seek one point: no success needed in 12 cycles)
+    assert ends >= 3 and (successes >= 1 or stop_rule == "belief" or separation == "chance"), (ends, successes)
+    assert (adjusted > 0) == (separation == "chance" and k > 1)  # the robots seek one point: the filter acts
 
 
+@pytest.mark.parametrize("separation", ["paper", "chance"])
 @pytest.mark.parametrize("mode", list(AutoresetMode))
-def test_vector_env_info_is_fixed_in_every_autoreset_mode(mode):
+def test_vector_env_info_is_fixed_in_every_autoreset_mode(mode, separation):
     n, k = 3, 2
     venv = gym.make_vec(
         "SLASS-v0", num_envs=n, vectorization_mode="vector_entry_point", autoreset_mode=mode, num_robots=k,
-        **SMALL, **NEAR,
+        separation=separation, **SMALL, **NEAR,
     )  # fmt: skip
     rng = np.random.default_rng(0)
     _, info = venv.reset(seed=0)
@@ -103,23 +113,24 @@ def test_vector_env_info_is_fixed_in_every_autoreset_mode(mode):
     assert ends >= 3
 
 
+@pytest.mark.parametrize("separation", ["paper", "chance"])
 @pytest.mark.parametrize("aec", [False, True])
-def test_pettingzoo_infos_are_fixed_per_agent(aec):
+def test_pettingzoo_infos_are_fixed_per_agent(aec, separation):
     k = 3
     if not aec:
-        env = slass_env.parallel_env(num_robots=k, **SMALL, **NEAR)
+        env = slass_env.parallel_env(num_robots=k, separation=separation, **SMALL, **NEAR)
         rng = np.random.default_rng(1)
         for episode in range(2):
             _, infos = env.reset(seed=episode)
             first = signature(infos["robot_0"])
-            assert "distance" in first and "is_success" in first
+            assert "distance" in first and "is_success" in first and set(INFO_KEYS) <= set(first)
             while env.agents:
                 pos, src = env.true_robot_positions, env.true_source_position
                 a = seek(pos, src, rng)
                 _, _, _, _, infos = env.step({agent: a[i] for i, agent in enumerate(env.agents)})
                 assert all(signature(i) == first for i in infos.values())
         return
-    env = slass_env.env(num_robots=k, **SMALL, **NEAR)
+    env = slass_env.env(num_robots=k, separation=separation, **SMALL, **NEAR)
     env.reset(seed=0)
     first = signature(env.infos["robot_0"])
     for _agent in env.agent_iter(max_iter=3 * 40):

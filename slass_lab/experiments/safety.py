@@ -108,6 +108,10 @@ def main(argv: list[str] | None = None) -> None:
         "--secondary-trials", type=int_between(1, MAX_TRIALS), default=None,
         help=f"trials per K of {', '.join(SECONDARY)} at most (default: as the others)",
     )  # fmt: skip
+    ap.add_argument(
+        "--secondary-robots", type=csv_list(int_between(1, MAX_ROBOTS)), default=None,
+        help=f"the team sizes of {', '.join(SECONDARY)} (default: --robots)",
+    )  # fmt: skip
     ap.add_argument("--out", default="results/safety")
     ap.add_argument("--workers", type=int_at_least(1), default=1)
     ap.add_argument("--base-seed", type=int_at_least(0), default=HELD_OUT_SEED)
@@ -137,6 +141,7 @@ def main(argv: list[str] | None = None) -> None:
         for source in ("paper", "random")
         if i < trials[k] and (p, k, mode, source, i) not in done
         and not (p in SECONDARY and args.secondary_trials is not None and i >= args.secondary_trials)
+        and not (p in SECONDARY and args.secondary_robots is not None and k not in args.secondary_robots)
     ]
     rows = in_trial_order(rows + run_logged(run_one, jobs, log, args.workers, key))
     from .safety_report import write_report  # read when the trials are done
