@@ -102,6 +102,30 @@ def test_a_robot_that_cannot_pass_a_stopped_one_holds():
     assert np.array_equal(c[1], [0.0, 0.0]) and report.held == 1 and report.feasible
 
 
+@pytest.mark.parametrize("seed", range(10))
+def test_the_chunked_search_makes_the_reference_choices(seed):
+    """SafetyFilter's search by chunks of headings against its exhaustive reference, on crowded
+    clouds with noise and margin, centralised and decentralised (unheard robots)."""
+    rng = np.random.default_rng(100 + seed)
+    k = int(rng.integers(3, 7))
+    centres = rng.uniform(0, 9, (k, 2))
+    p, w = cloud(rng, centres, rng.uniform(0.05, 0.4))
+    stopped = rng.random(k) < 0.3
+    proposed = toward(centres, rng.uniform(0, 9, 2) + 0.01)
+    proposed[rng.random(k) < 0.15] = 0.0
+    fast, ref = (SafetyFilter(4.0, 1.0, 0.02, 0.025, 0.5, exhaustive=e) for e in (False, True))
+    a, ra = fast.filter(p, w, proposed, stopped)
+    b, rb = ref.filter(p, w, proposed, stopped)
+    assert np.array_equal(a, b) and ra == rb
+    views = np.stack([cloud(rng, centres, 0.3)[0] for _ in range(k)])
+    ws = np.full((k, views.shape[1]), 1.0 / views.shape[1])
+    heard = rng.random((k, k)) < 0.6
+    known = rng.random((k, k)) < 0.2
+    a, ra = fast.filter_own(views, ws, proposed, stopped, heard, known)
+    b, rb = ref.filter_own(views, ws, proposed, stopped, heard, known)
+    assert np.array_equal(a, b) and ra == rb
+
+
 @pytest.mark.parametrize("seed", range(12))
 def test_eq_12_projection_is_the_special_case_of_a_point_mass_belief(seed):
     """One particle at the estimate, no control noise, no margin, delta = 0, no hold:
@@ -229,11 +253,20 @@ def test_the_stop_radius_follows_the_separation_mode():
     assert SLASSConfig(num_robots=6, separation="chance", stop_radius=5.0).stop_radius == 5.0
 
 
+def test_d_min_zero_keeps_every_control():
+    """d_min = 0 and no margin (a config the paper's mode accepts): no pair can end closer, nothing changes."""
+    cfg = SLASSConfig(num_robots=3, d_min=0.0, separation="chance", separation_margin=0.0, **SMALL)
+    rec = run_episode(cfg, policies.make("flocking"), seed=0)
+    assert rec.safety_adjusted == 0
+
+
 def test_the_filter_refuses_bad_arguments():
     with pytest.raises(ValueError, match="delta"):
         SafetyFilter(4.0, 1.0, 1.5)
     with pytest.raises(ValueError, match="d_min"):
-        SafetyFilter(0.0, 1.0, 0.01)
+        SafetyFilter(-1.0, 1.0, 0.01)
+    with pytest.raises(ValueError, match="step_length"):
+        SafetyFilter(4.0, 0.0, 0.01)
     with pytest.raises(ValueError, match="margin"):
         SafetyFilter(4.0, 1.0, 0.01, margin=-1.0)
 

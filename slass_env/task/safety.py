@@ -61,6 +61,9 @@ HOLD_ANGLE = 0.5 * math.pi
 #: Gauss-Seidel sweeps over the moving robots.
 SWEEPS = 3
 
+#: Headings evaluated at a time by :meth:`SafetyFilter._choose`, nearest the proposed one first.
+CHUNK = 12
+
 
 @dataclass(frozen=True)
 class SafetyReport:
@@ -112,7 +115,8 @@ class SafetyFilter:
     sigma_c2: the motion noise variance per axis (eq. 4; 0: none); margin: metres added to
     d_min in the risk (the belief margin, ``SLASSConfig.separation_margin``: the RBPF's robot
     cloud is narrower than its true error); allow_hold: a robot may be held (False, with
-    sigma_c2 = 0, margin 0 and a point-mass belief: eq. (12)'s projection).
+    sigma_c2 = 0, margin 0 and a point-mass belief: eq. (12)'s projection); exhaustive: the
+    readable reference search (:meth:`_choose_reference`), the same choices.
     """
 
     def __init__(
@@ -126,10 +130,13 @@ class SafetyFilter:
         allow_hold: bool = True,
         sweeps: int = SWEEPS,
         num_headings: int = NUM_HEADINGS,
+        exhaustive: bool = False,
     ) -> None:
-        for name, value, low in (("d_min", d_min, 0.0), ("step_length", step_length, 0.0)):
-            if not (isinstance(value, (int, float, np.number)) and math.isfinite(value) and value > low):
-                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+        for name, value, strict in (("d_min", d_min, False), ("step_length", step_length, True)):
+            if not (isinstance(value, (int, float, np.number)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+            if strict and value == 0:
+                raise ValueError(f"{name} must be > 0, got {value!r}")
         if not (isinstance(delta, (int, float, np.number)) and 0.0 <= delta < 1.0):
             raise ValueError(f"delta must be in [0, 1), got {delta!r}")
         if not (isinstance(sigma_c2, (int, float, np.number)) and math.isfinite(sigma_c2) and sigma_c2 >= 0):
@@ -141,6 +148,7 @@ class SafetyFilter:
         self.margin = float(margin)
         self.allow_hold = bool(allow_hold)
         self.sweeps = int(sweeps)
+        self.exhaustive = bool(exhaustive)  # every candidate evaluated at once (the reference)
         angles = 2 * np.pi * np.arange(num_headings) / num_headings
         self._angles = angles
         self._ring = self.step_length * np.stack([np.cos(angles), np.sin(angles)], axis=1)  # (H, 2)
@@ -218,35 +226,82 @@ class SafetyFilter:
         out[stopped[:, None] & stopped[None, :]] = 0.0
         return out
 
-    def _choose(self, particles, weights, c, r, heard_r, need_r, proposed_r, desired_r):
-        """Robot r's control given the others' current ``c`` (rule 1-3 of the module doc)."""
-        k = c.shape[0]
-        others = np.delete(np.arange(k), r)
+    def _setup(self, particles, c, r, heard_r, need_r):
+        """Robot r's view of its pairs: the particles' offsets to the others' planned positions
+        (M, K-1, 2), whether each other moves, and each pair's distance."""
+        others = np.delete(np.arange(c.shape[0]), r)
         known = np.where(heard_r[others][:, None], c[others], 0.0)  # (K-1, 2)
         base = particles[:, r][:, None, :] - (particles[:, others] + known[None])  # (M, K-1, 2)
-        other_moves = np.any(known != 0.0, axis=1).astype(float)
-        need = need_r[others]
-        cand = np.vstack([c[r][None], self._ring, np.zeros((1, 2))])  # current, the grid, hold
-        rel = base[None] + cand[:, None, None, :]  # (H+2, M, K-1, 2)
+        return base, np.any(known != 0.0, axis=1).astype(float), need_r[others]
+
+    def _candidate_risks(self, base, weights, other_moves, need, cand):
+        """(risk (C, K-1), weighted mean distance (C, K-1)) of robot r's pairs for each of its
+        candidate controls ``cand (C, 2)``."""
+        rel = base[None] + cand[:, None, None, :]  # (C, M, K-1, 2)
         dist = np.hypot(rel[..., 0], rel[..., 1])
         moves = np.any(cand != 0.0, axis=1).astype(float)
-        sd = np.sqrt(self.sigma_c2 * (moves[:, None] + other_moves[None, :]))[:, None, :]  # (H+2, 1, K-1)
-        risk = np.einsum("m,hmo->ho", weights, _closer(dist, need[None, None, :], sd))  # (H+2, K-1)
+        sd = np.sqrt(self.sigma_c2 * (moves[:, None] + other_moves[None, :]))[:, None, :]  # (C, 1, K-1)
+        risk = np.einsum("m,hmo->ho", weights, _closer(dist, need[None, None, :], sd))
+        return risk, np.einsum("m,hmo->ho", weights, dist)
+
+    def _gaps(self, proposed_r, desired_r):
+        """The grid's angular distances to the proposed heading (all 0 for a proposed hold)."""
+        if np.any(proposed_r != 0.0):
+            return np.abs(np.angle(np.exp(1j * (self._angles - desired_r))))
+        return np.zeros(len(self._angles))  # a robot its policy holds: any safe heading, the first
+
+    def _fallback(self, base, weights, other_moves, need):
+        """Rule 3: the grid's heading (or the hold) with the smallest largest risk, then the largest margin."""
+        cand = np.vstack([self._ring, np.zeros((1, 2))]) if self.allow_hold else self._ring
+        risk, mean_dist = self._candidate_risks(base, weights, other_moves, need, cand)
+        worst = risk.max(axis=1)
+        margin = (mean_dist - need[None, :]).min(axis=1)
+        best = min(range(len(cand)), key=lambda h: (worst[h], -margin[h]))
+        return cand[best]
+
+    def _choose(self, particles, weights, c, r, heard_r, need_r, proposed_r, desired_r):
+        """Robot r's control given the others' current ``c`` (rule 1-3 of the module doc).
+
+        The grid is evaluated in chunks of :data:`CHUNK` headings, nearest the proposed one
+        first (ties: the lower index), and the search stops at the first chunk with a safe
+        heading: the choice of :meth:`_choose_reference`, which evaluates every candidate
+        (compared in the tests), at a fraction of its cost when a small turn suffices.
+        """
+        if self.exhaustive:
+            return self._choose_reference(particles, weights, c, r, heard_r, need_r, proposed_r, desired_r)
+        base, other_moves, need = self._setup(particles, c, r, heard_r, need_r)
+        risk, _ = self._candidate_risks(base, weights, other_moves, need, c[r][None])
+        if np.all(risk <= self.delta):
+            return c[r]
+        gap = self._gaps(proposed_r, desired_r)
+        order = np.lexsort((np.arange(len(gap)), gap))
+        if self.allow_hold:
+            order = order[gap[order] <= HOLD_ANGLE + 1e-12]
+        for lo in range(0, len(order), CHUNK):
+            idx = order[lo : lo + CHUNK]
+            risk, _ = self._candidate_risks(base, weights, other_moves, need, self._ring[idx])
+            ok = np.all(risk <= self.delta, axis=1)
+            if ok.any():
+                return self._ring[idx[int(np.argmax(ok))]]
+        if self.allow_hold:
+            risk, _ = self._candidate_risks(base, weights, other_moves, need, np.zeros((1, 2)))
+            if np.all(risk <= self.delta):
+                return np.zeros(2)
+        return self._fallback(base, weights, other_moves, need)
+
+    def _choose_reference(self, particles, weights, c, r, heard_r, need_r, proposed_r, desired_r):
+        """:meth:`_choose` evaluating every candidate at once (the readable reference)."""
+        base, other_moves, need = self._setup(particles, c, r, heard_r, need_r)
+        cand = np.vstack([c[r][None], self._ring, np.zeros((1, 2))])  # current, the grid, hold
+        risk, _ = self._candidate_risks(base, weights, other_moves, need, cand)
         ok = np.all(risk <= self.delta, axis=1)
         if ok[0]:
             return c[r]
+        gap = self._gaps(proposed_r, desired_r)
         ring_ok = ok[1:-1]
-        if np.any(proposed_r != 0.0):
-            gap = np.abs(np.angle(np.exp(1j * (self._angles - desired_r))))
-        else:  # a robot its policy holds: any safe heading, the first
-            gap = np.zeros(len(self._angles))
         usable = ring_ok & (gap <= HOLD_ANGLE + 1e-12) if self.allow_hold else ring_ok
         if usable.any():
             return self._ring[int(np.argmin(np.where(usable, gap, np.inf)))]
         if self.allow_hold and ok[-1]:
             return np.zeros(2)
-        worst = risk.max(axis=1)
-        margin = (np.einsum("m,hmo->ho", weights, dist) - need[None, :]).min(axis=1)
-        pool = np.arange(1, len(cand) - (0 if self.allow_hold else 1))  # the grid (and the hold)
-        best = min(pool, key=lambda h: (worst[h], -margin[h]))
-        return cand[best]
+        return self._fallback(base, weights, other_moves, need)
