@@ -278,3 +278,10 @@ def test_the_vector_env_filters_every_env(monkeypatch):
     for _ in range(4):
         _, _, _, _, info = venv.step(np.ones((3, 4), dtype=np.float32))
     assert counter.calls == 12 and info["safety_feasible"].dtype == np.bool_ and info["safety_risk"].shape == (3,)
+
+
+def test_one_robot_has_no_pair_and_the_same_episode():
+    """K = 1: nothing to keep apart; the chance mode's episode is the paper's, bit for bit."""
+    a = run_episode(SLASSConfig(num_robots=1, **SMALL), policies.make("mi"), seed=3)
+    b = run_episode(SLASSConfig(num_robots=1, separation="chance", **SMALL), policies.make("mi"), seed=3)
+    assert np.array_equal(np.array(a.true_positions), np.array(b.true_positions)) and b.safety_adjusted == 0
