@@ -25,8 +25,8 @@ from .scenario import (
     check_starts,
     check_starts_clear_of_source,
     default_starts,
-    slot_slack,
     default_stop_radius,
+    slot_slack,
 )
 
 #: The paper's particle counts (M_r, M_s) for K = 1, 2, 3 (section IV).

@@ -19,7 +19,12 @@ IDENTITY_VERSION = 1
 #: :class:`SLASSConfig` fields added since version 1, with their defaults: a config holding
 #: the default leaves the field out of the identity (it cannot change the result), so the
 #: trials recorded before the field existed keep their names.
-LATER_CONFIG_DEFAULTS: dict[str, Any] = {"reward_estimate": 0.0, "separation": "paper", "separation_risk": 0.01, "separation_margin": 0.5}
+LATER_CONFIG_DEFAULTS: dict[str, Any] = {
+    "reward_estimate": 0.0,
+    "separation": "paper",
+    "separation_risk": 0.01,
+    "separation_margin": 0.5,
+}
 
 
 def config_identity(config: dict) -> dict:

@@ -1,22 +1,22 @@
 """True separation of K = 1..10 robots under the paper's rule and under the chance constraint.
 
 Beyond the paper. Each trial runs one policy (``mi``, ``learned``, ``flocking``,
-``two-stage``) on the default config for K (:mod:`experiments.team_size`'s), with either
+``two-stage``) on the default config for K (:mod:`slass_lab.experiments.team_size`'s), with either
 ``separation="paper"`` (eq. 12 planned on the estimates, the policy's own projection: the
 reproduction's behaviour) or ``separation="chance"`` (the env's safety filter,
 :mod:`slass_env.task.safety`, over the same policy), on the paper's source and on random
 sources (trial i's source the same for every K, policy and mode), trial i with world seed
-:func:`experiments.trials.trial_seed` ``(base_seed, i)``. The default base seed, 3100, is
+:func:`slass_lab.experiments.trials.trial_seed` ``(base_seed, i)``. The default base seed, 3100, is
 held out: the filter was developed on seeds of base 0::
 
-    nice python -m experiments.safety --workers 2 --out results/safety
+    nice python -m slass_lab.experiments.safety --workers 2 --out results/safety
 
 Trials are appended to ``OUT/trials.jsonl`` as they finish (a rerun skips those done), in
 trial-major order (every cell fills up at the same pace, so a sweep stopped early leaves a
 balanced grid); ``OUT/table.md`` gets the table and ``OUT/separation.png`` the figure
-(:mod:`experiments.safety_report`). ``learned`` is the agent recommended for K
+(:mod:`slass_lab.experiments.safety_report`). ``learned`` is the agent recommended for K
 (``policies.make("learned", num_robots=K)``) up to K = 5 and the K = 4-5 recipe (the shared
-per-robot network ``dagger_shared`` with the projection and approach slots, which runs any
+per-robot network ``mi_imitation_any_K`` with the projection and approach slots, which runs any
 K) above.
 """
 
@@ -57,7 +57,7 @@ def make_study_policy(name: str, robots: int):
         return make(name)
     if robots <= 5:
         return make("learned", num_robots=robots)
-    from policies.sb3_policy import recommended_agent
+    from policies.learned.names import recommended_agent
 
     return make("sb3", **recommended_agent(5))
 
@@ -139,7 +139,8 @@ def main(argv: list[str] | None = None) -> None:
         for p in args.policies
         for mode in args.modes
         for source in ("paper", "random")
-        if i < trials[k] and (p, k, mode, source, i) not in done
+        if i < trials[k]
+        and (p, k, mode, source, i) not in done
         and not (p in SECONDARY and args.secondary_trials is not None and i >= args.secondary_trials)
         and not (p in SECONDARY and args.secondary_robots is not None and k not in args.secondary_robots)
     ]

@@ -1,4 +1,4 @@
-"""The table and the figure of :mod:`experiments.safety`: the paper's separation rule against
+"""The table and the figure of :mod:`slass_lab.experiments.safety`: the paper's separation rule against
 the chance constraint, per policy, K and source setting, on the same (paired) trials.
 
 Per cell: the true violation rate (the share of all the cell's cycles with some pair closer
