@@ -23,11 +23,15 @@ K) above.
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from slass_env.argtypes import MAX_TRIALS, csv_list, int_at_least, int_between
 from slass_env.model.config import MAX_ROBOTS
+
+if TYPE_CHECKING:
+    from policies.base import Policy
 
 from .sweep_log import in_trial_order, load_rows, output_dir, run_logged, sweep_key
 from .trials import trial_seed
@@ -49,7 +53,7 @@ HELD_OUT_SEED = 3100
 SERIES_K = (4, 10)
 
 
-def make_study_policy(name: str, robots: int):
+def make_study_policy(name: str, robots: int) -> Policy:
     """The study's policy ``name`` for K = ``robots`` (see the module doc for ``learned``)."""
     from policies import make
 

@@ -115,7 +115,9 @@ def goals(rows: Sequence[dict]) -> str:
     return "\n".join(out) + "\n"
 
 
-def figure(rows: Sequence[dict], path: Path, policies: Sequence[str] = ("mi", "learned"), ks=(4, 10)) -> None:
+def figure(
+    rows: Sequence[dict], path: Path, policies: Sequence[str] = ("mi", "learned"), ks: Sequence[int] = (4, 10)
+) -> None:
     """True smallest separation against the cycle at K = 4 and 10: the median over trials and
     the smallest, paper's rule against the chance constraint; d_min dashed."""
     import matplotlib
