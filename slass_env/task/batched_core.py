@@ -101,7 +101,7 @@ class BatchedCore:
             if config.separation == "chance"
             else None
         )
-        self.safety = {key: np.zeros(self.num_envs, dtype=dt) for key, dt in SAFETY_INFO.items()}
+        self.safety: dict[str, np.ndarray] = {key: np.zeros(self.num_envs, dtype=dt) for key, dt in SAFETY_INFO.items()}
 
     # ------------------------------------------------------------------ episodes
     def _episode_streams(self, rngs: Sequence[np.random.Generator], options: Sequence[dict | None]):
@@ -253,20 +253,22 @@ class BatchedCore:
         """``separation="chance"``: the stepping envs' controls through the safety filter, on
         each env's robot belief (decentralised: each robot's own); the reports into
         :attr:`safety`. The one place every policy's decision passes through."""
+        safety = self.safety_filter
+        assert safety is not None  # called only with separation="chance"
         out = controls.copy()
         stopped = self.world.stopped
-        for n in np.flatnonzero(stepping):
+        for n in map(int, np.flatnonzero(stepping)):
             if self.config.decentralised:
                 b, k = self.belief, self.config.num_robots
                 rows = slice(n * k, (n + 1) * k)
                 particles = b.inner._robot_particles[rows]
                 weights = _weights(b.inner.log_robot_weights[rows])
-                out[n], report = self.safety_filter.filter_own(
+                out[n], report = safety.filter_own(
                     particles, weights, controls[n], stopped[n], b.heard[n], b.known_stopped[n]
                 )
             else:
                 particles, weights = self._robot_cloud(n)
-                out[n], report = self.safety_filter.filter(particles, weights, controls[n], stopped[n])
+                out[n], report = safety.filter(particles, weights, controls[n], stopped[n])
             for key, value in zip(SAFETY_INFO, (report.adjusted, report.held, report.risk_proposed, report.risk,
                                                 report.feasible)):  # fmt: skip
                 self.safety[key][n] = value

@@ -130,7 +130,7 @@ def figure(
     for i, k in enumerate(ks):
         for j, p in enumerate(policies):
             ax = axes[i][j]
-            trials = {mode: [] for mode in (BEFORE, AFTER)}
+            trials: dict[str, list[dict]] = {mode: [] for mode in (BEFORE, AFTER)}
             for (pp, kk, _), cell in cells.items():
                 if pp == p and kk == k:
                     for mode in (BEFORE, AFTER):
