@@ -1,4 +1,4 @@
-"""The ``slass`` command: ``run``, ``compare``, ``train``, ``bench``, ``calibrate``.
+"""The ``slass`` command: ``run``, ``compare``, ``study``, ``train``, ``bench``, ``calibrate``.
 
 Bad arguments exit with code 2 and a usage line (argparse); every subcommand has ``--help``.
 """
@@ -12,7 +12,7 @@ from slass_env import __version__
 
 from . import bench, calibrate, run, warmup
 
-COMMANDS = ("run", "compare", "train", "bench", "calibrate", "warmup")
+COMMANDS = ("run", "compare", "study", "train", "bench", "calibrate", "warmup")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -25,6 +25,12 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser(
         "compare",
         help="seeded policy x robots x trials grid (the paper's Fig. 1-2); see slass compare --help",
+        add_help=False,
+    )
+    sub.add_parser(
+        "study",
+        help="a study beyond the paper's grid (team size, NLOS, recovery, ...) on compare's machinery; "
+        "see slass study --list",
         add_help=False,
     )
     sub.add_parser("train", help="train an RL baseline; see slass train --help", add_help=False)
@@ -41,6 +47,10 @@ def main(argv: list[str] | None = None) -> int:
         from slass_lab.experiments.compare import main as compare_main
 
         return compare_main(argv[1:])
+    if argv and argv[0] == "study":
+        from slass_lab.experiments.studies.runner import main as study_main
+
+        return study_main(argv[1:])
     if argv and argv[0] == "train":
         from train.cli import main as train_main
 

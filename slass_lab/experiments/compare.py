@@ -151,7 +151,7 @@ def prepare_out(out: Path) -> Path:
 def _cost_rank(spec: TrialSpec) -> tuple:
     """Expensive trials first, so the pool's last minutes are not spent on one long trial."""
     heavy = {"mi": 2, "two-stage": 2, "flocking": 0, "random": 0}.get(spec.policy.partition(":")[0], 1)
-    return (-heavy * spec.robots, spec)
+    return (-heavy * spec.robots, spec.policy, spec.robots, spec.trial, spec.key)  # keys: a study mixes sources
 
 
 def run_sweep(

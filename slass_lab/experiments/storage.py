@@ -78,6 +78,15 @@ def columns_for(robots: int) -> list[str]:
     return cols
 
 
+def spec_columns(spec: TrialSpec) -> list[str]:
+    """The columns of a trial's file: :func:`columns_for` its K, then its measure's."""
+    if not spec.measure:
+        return columns_for(spec.robots)
+    from .measures import MEASURES
+
+    return columns_for(spec.robots) + list(MEASURES[spec.measure].columns)
+
+
 def rows_to_csv(rows: list[dict], columns: list[str]) -> str:
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=columns, extrasaction="ignore", lineterminator="\n")
@@ -119,7 +128,7 @@ class TrialStore:
         rejected and counts as none)."""
         path = self.csv_path(spec)
         try:
-            return parse_trial_csv(path.read_bytes(), spec, columns_for(spec.robots))
+            return parse_trial_csv(path.read_bytes(), spec, spec_columns(spec))
         except FileNotFoundError:
             return None
         except (OSError, BadTrialFile) as e:
@@ -139,7 +148,7 @@ class TrialStore:
             record = {**result, "spec": spec.to_dict(), "trial_id": spec.trial_id}
             atomic_write_text(self.error_path(spec), json.dumps(record, indent=2))
         else:
-            atomic_write_text(self.csv_path(spec), rows_to_csv(result["rows"], columns_for(spec.robots)))
+            atomic_write_text(self.csv_path(spec), rows_to_csv(result["rows"], spec_columns(spec)))
             self.error_path(spec).unlink(missing_ok=True)
 
     def load_error(self, spec: TrialSpec) -> dict | None:

@@ -64,16 +64,36 @@ class TrialSpec:
     max_cycles: int
     source: tuple[float, float] | None = None
     policy_id: str = ""
+    #: The config the fields start from: ``""`` :func:`paper_config` (``slass compare``'s),
+    #: ``"default"`` ``SLASSConfig(num_robots=K)`` (the documented defaults for every K).
+    preset: str = ""
+    #: Config fields set on the preset, as sorted ``(name, value)`` pairs (a study's cell:
+    #: ``(("nlos_probability", 0.1),)``).
+    fields: tuple[tuple[str, Any], ...] = ()
+    #: The name of a trial measure of :data:`slass_lab.experiments.measures.MEASURES`: what
+    #: the trial records beyond the rows of :data:`BASE_COLUMNS` (``""``: nothing more).
+    measure: str = ""
+
+    def __post_init__(self) -> None:
+        if self.preset not in PRESETS:
+            raise ValueError(f"preset must be one of {PRESETS}, got {self.preset!r}")
+        if self.measure:
+            from .measures import MEASURES
+
+            if self.measure not in MEASURES:
+                raise ValueError(f"measure must be one of {sorted(MEASURES)} (or ''), got {self.measure!r}")
+        object.__setattr__(self, "fields", tuple(sorted((str(k), v) for k, v in dict(self.fields).items())))
 
     @classmethod
     def from_dict(cls, d: dict) -> TrialSpec:
         src = d.get("source")
-        return cls(**{**d, "source": None if src is None else (float(src[0]), float(src[1]))})
+        fields = tuple((k, v) for k, v in d.get("fields", ()))
+        return cls(**{**d, "source": None if src is None else (float(src[0]), float(src[1])), "fields": fields})
 
     @property
     def config(self) -> SLASSConfig:
         """The trial's full configuration."""
-        return trial_config(self.robots, self.max_cycles, self.source)
+        return trial_config(self.robots, self.max_cycles, self.source, preset=self.preset, fields=dict(self.fields))
 
     @cached_property
     def identity(self) -> dict:
@@ -86,6 +106,9 @@ class TrialSpec:
             "seed": self.seed,
             "max_cycles": self.max_cycles,
             "trial": self.trial,
+            # the preset and fields are in the config; what the trial records beyond the base
+            # rows only when there is more (a compare trial's identity is as it always was)
+            **({"measure": self.measure} if self.measure else {}),
         }
 
     @cached_property
@@ -220,6 +243,10 @@ def policy_identity(spec: str, robots: int) -> tuple[Policy, str]:
     return policy, json.dumps({"name": name, "options": options, "describe": described}, sort_keys=True, default=str)
 
 
+#: The presets a trial's config starts from (:attr:`TrialSpec.preset`).
+PRESETS = ("", "default")
+
+
 def paper_config(robots: int, max_cycles: int) -> SLASSConfig:
     """The paper's preset for K <= 3, the documented defaults beyond."""
     if robots in (1, 2, 3):
@@ -227,9 +254,21 @@ def paper_config(robots: int, max_cycles: int) -> SLASSConfig:
     return SLASSConfig(num_robots=robots, max_cycles=max_cycles)
 
 
-def trial_config(robots: int, max_cycles: int, source: tuple[float, float] | None = None) -> SLASSConfig:
-    """:func:`paper_config`, with the trial's fixed source when it has one."""
-    config = paper_config(robots, max_cycles)
+def trial_config(
+    robots: int,
+    max_cycles: int,
+    source: tuple[float, float] | None = None,
+    *,
+    preset: str = "",
+    fields: dict | None = None,
+) -> SLASSConfig:
+    """:func:`paper_config` (``preset="default"``: ``SLASSConfig(num_robots=robots)``), with
+    the config ``fields`` given and the trial's fixed source when it has one."""
+    if preset not in PRESETS:
+        raise ValueError(f"preset must be one of {PRESETS}, got {preset!r}")
+    config = paper_config(robots, max_cycles) if preset == "" else SLASSConfig(num_robots=robots, max_cycles=max_cycles)
+    if fields:
+        config = config.replace(**fields)
     return config if source is None else config.replace(source_position=tuple(source))
 
 
@@ -251,10 +290,23 @@ def run_trial(spec: TrialSpec) -> dict:
         config = spec.config
         policy = make_policy(spec.policy, spec.robots)
         _check_model_unchanged(spec)
+        measure = None
+        env = None
+        if spec.measure:
+            from policies.rollout import make_env
+
+            from .measures import MEASURES
+
+            measure = MEASURES[spec.measure]
+            env = make_env(config, policy)  # the measure reads the episode's env (its belief)
         wall, cpu = time.perf_counter(), time.process_time()
-        rec = run_episode(config, policy, spec.seed)
+        rec = run_episode(config, policy, spec.seed, env=env)
         timing = {"trial_wall_s": time.perf_counter() - wall, "trial_cpu_s": time.process_time() - cpu}
-        return {"spec": spec, "rows": episode_rows(spec, rec, timing)}
+        rows = episode_rows(spec, rec, timing)
+        if measure is not None:
+            extra = measure.record(config, env, rec)
+            rows = [{**row, **extra} for row in rows]
+        return {"spec": spec, "rows": rows}
     except Exception as e:  # a failing trial is recorded, the sweep goes on
         return error_result(spec, f"{type(e).__name__}: {e}", traceback.format_exc())
 
