@@ -200,11 +200,11 @@ def test_report_refuses_a_folder_that_is_not_a_compare_output(tmp_path, capsys):
     assert e.value.code == 2 and "not a finished slass compare output" in capsys.readouterr().err
 
 
-def test_recovery_sweep_table_pools_a_run_group_over_its_seeds():
-    """The recovery sweep's table adds, per run group with several training seeds, the pooled
+def test_the_recovery_studys_table_pools_a_run_group_over_its_seeds():
+    """The recovery study's table adds, per run group with several training seeds, the pooled
     success with its two-level CI; single policies get no pooled row, and a shipped copy or a
     second checkpoint of a seed is not another seed."""
-    from slass_lab.experiments.recovery_sweep import table
+    from slass_lab.experiments.studies.recovery import table
 
     a, b = "sb3:runs/v2/ppo_x_K1_s0/best_model.pt", "sb3:runs/v2/ppo_x_K1_s1/best_model.pt"
     shipped, final = "sb3:ppo_x_K1", "sb3:runs/v2/ppo_x_K1_s1/final_model.pt"

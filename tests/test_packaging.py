@@ -169,3 +169,21 @@ def test_the_vector_benchmarks_peak_rss_is_its_own_process_not_its_parent(monkey
     ballast = np.ones(75_000_000)  # 600 MB, touched
     _, rss = bench_vector.memory(n=1, k=2, particles=10)
     assert ballast[-1] == 1.0 and 0 < rss < 500
+
+
+@pytest.mark.parametrize(
+    "module, argv",
+    [
+        ("slass_lab.benchmarks.bench_learned", ["--cycles", "0"]),
+        ("slass_lab.benchmarks.bench_learned", ["--repeats", "0"]),
+        ("slass_lab.benchmarks.bench_vector", ["--steps", "-1"]),
+        ("slass_lab.benchmarks.bench_training", ["--repeats", "0"]),
+    ],
+)
+def test_a_bad_benchmark_flag_is_a_usage_error(module, argv, capsys):
+    import importlib
+
+    with pytest.raises(SystemExit) as e:
+        importlib.import_module(module).main(argv)
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "usage:" in err and argv[0] in err

@@ -11,6 +11,7 @@ import csv
 import io
 import json
 import re
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -18,10 +19,10 @@ import pytest
 
 from slass_lab.experiments.lock import SweepLock
 from slass_lab.experiments.storage import TrialStore
-from slass_lab.experiments.trials import TIMING_COLUMNS
 from slass_lab.experiments.studies import STUDIES
 from slass_lab.experiments.studies.base import in_trial_order
 from slass_lab.experiments.studies.runner import main
+from slass_lab.experiments.trials import TIMING_COLUMNS
 
 GOLDEN = Path(__file__).parent / "data" / "studies"
 
@@ -112,7 +113,7 @@ def test_a_cells_statistics_do_not_depend_on_the_order_the_trials_finished_in():
         ["decentralised", "--modes", "central,central"],
         ["decentralised", "--modes", "nope"],
         ["recovery", "--policies", "nope"],
-        ["recovery", "--robots", "1", "--policies", "sb3:ppo_v2_K2"],  # an agent of another K
+        ["recovery", "--robots", "1", "--policies", "sb3:mi_imitation_K2"],  # an agent of another K
         ["recovery", "--source", "500,500"],
         ["team-size", "--robots", "x"],
         # seeds and sizes out of range, before --out is made
@@ -171,7 +172,7 @@ def test_a_studys_trials_are_compare_trials_named_by_their_cell_and_measure():
         with pytest.raises(ValueError, match=match):
             TrialSpec("mi", 2, 0, 1, 500, **bad)
     with pytest.raises(ValueError, match="nlos_probability"):
-        TrialSpec("mi", 2, 0, 1, 500, fields=(("nlos_probability", 2.0),)).config
+        _ = TrialSpec("mi", 2, 0, 1, 500, fields=(("nlos_probability", 2.0),)).config
 
 
 def test_a_study_runs_resumes_and_reruns_a_torn_trial_file(tmp_path, capsys):
@@ -292,3 +293,42 @@ def test_a_trial_that_fails_is_recorded_and_the_study_exits_1_then_resumes(tmp_p
     assert not list((tmp_path / "trials").glob("*.error.json"))
     store = TrialStore(tmp_path)
     assert len(list(store.dir.glob("*.csv"))) == 4
+
+
+# a study's trials of ~0.5 s (flocking at K = 2): long enough to be caught mid-trial
+FAULT_GRID = ["recovery", "--policies", "flocking", "--trials", "4", "--no-progress"]
+
+
+@pytest.mark.slow
+def test_a_worker_sigkilled_mid_trial_costs_a_study_only_that_trial(tmp_path):
+    """The compare pool's guarantee, for a study: its worker killed (the OOM killer), the
+    trial runs again in a fresh worker and the table is the uninterrupted run's."""
+    import os
+    import signal
+
+    from test_compare_faults import PY, pool_workers, trial_files, wait_for
+
+    assert main([*FAULT_GRID, "--out", str(tmp_path / "ref")]) == 0
+    out = tmp_path / "out"
+    cmd = [PY, "-m", "slass_lab.cli", "study", *FAULT_GRID, "--workers", "2", "--out", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        wait_for(lambda: trial_files(out), timeout=120, what="a first finished trial")
+        victim = wait_for(lambda: pool_workers(proc.pid), what="a worker")[0]
+        os.kill(victim, signal.SIGKILL)
+        _, err = proc.communicate(timeout=180)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 0, err
+    assert f"worker pid {victim} was killed by signal 9 (SIGKILL)" in err and "retrying it in a fresh worker" in err
+    assert (out / "table.md").read_text() == (tmp_path / "ref" / "table.md").read_text()
+
+
+@pytest.mark.slow
+def test_a_study_on_ray_writes_the_table_the_local_pool_writes(tmp_path, one_ray_cluster_at_a_time):
+    pytest.importorskip("ray")
+    argv = ["two-stage-budget", "--trials", "1", "--cycles", "30", "--workers", "2", "--no-progress"]
+    assert main([*argv, "--out", str(tmp_path / "local")]) == 0
+    assert main([*argv, "--backend", "ray", "--out", str(tmp_path / "ray")]) == 0
+    assert (tmp_path / "ray" / "table.md").read_text() == (tmp_path / "local" / "table.md").read_text()

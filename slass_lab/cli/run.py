@@ -41,7 +41,7 @@ def cmd_run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     from policies import make, run_episode
     from slass_env import SLASSConfig
     from slass_lab.experiments.figures import trajectory_figure
-    from slass_lab.experiments.sweep_log import output_dir
+    from slass_lab.experiments.folders import output_dir
 
     if args.policy == "sb3" and not args.model:
         parser.error("--policy sb3 needs --model PATH_OR_NAME")

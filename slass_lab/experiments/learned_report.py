@@ -33,8 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .folders import output_dir
 from .rl_stats import iqm, mean, seed_trial_bootstrap
-from .sweep_log import output_dir
 from .trials import split_sb3_option
 
 RUN_NAME = re.compile(r"(?P<group>[A-Za-z0-9_\-]+)_s(?P<seed>\d+)$")
