@@ -126,6 +126,9 @@ def test_a_cells_statistics_do_not_depend_on_the_order_the_trials_finished_in():
         ["nlos", "--probabilities", "nan"],
         ["nlos", "--address", "localhost:6379"],  # a Ray address without --backend ray
         ["nlos", "--backend", "dask"],
+        ["learned", "--settings", "nope"],
+        ["learned", "--runs", "no-such-folder"],
+        ["learned", "--robots", "9"],
     ],
 )
 def test_a_bad_study_flag_is_a_usage_error_that_writes_nothing(argv, tmp_path, capsys):
@@ -332,3 +335,32 @@ def test_a_study_on_ray_writes_the_table_the_local_pool_writes(tmp_path, one_ray
     assert main([*argv, "--out", str(tmp_path / "local")]) == 0
     assert main([*argv, "--backend", "ray", "--out", str(tmp_path / "ray")]) == 0
     assert (tmp_path / "ray" / "table.md").read_text() == (tmp_path / "local" / "table.md").read_text()
+
+
+@pytest.mark.slow
+def test_the_learned_study_is_the_learned_report_of_the_same_compare_trials(tmp_path, capsys):
+    """The learned study's trials are ``slass compare``'s very trials (compare, given the
+    study's trial files, has nothing left to run), and its table is the learned report's
+    (``python -m slass_lab.experiments.learned_report``) of those compare outputs."""
+    import shutil
+
+    from slass_lab.experiments import learned_report
+    from slass_lab.experiments.compare import main as compare_main
+    from slass_lab.experiments.studies.learned import policies_for
+
+    study = tmp_path / "study"
+    assert main(["learned", "--robots", "1", "--trials", "2", "--out", str(study), "--no-progress"]) == 0
+    doc = json.loads((study / "table.json").read_text())
+    assert doc["failed_trials"] == 0 and len(doc["records"]) == 2 * 2 * len(policies_for(1))
+    assert (study / "success_map_K1.png").stat().st_size > 0
+    folders = []
+    for setting, extra in (("paper", []), ("random", ["--source", "random"])):
+        folders.append(str(tmp_path / setting))
+        shutil.copytree(study / "trials", tmp_path / setting / "trials")
+        argv = ["--policies", ",".join(policies_for(1)), "--robots", "1", "--trials", "2", *extra]
+        capsys.readouterr()
+        assert compare_main([*argv, "--workers", "1", "--no-progress", "--out", folders[-1]]) == 0
+        assert "\n0 trials run (0 retried after failing), 10 already done" in capsys.readouterr().out
+    assert learned_report.main(["--results", *folders, "--out", str(tmp_path / "report")]) == 0
+    report = (tmp_path / "report" / "report.md").read_text()
+    assert doc["table"] == report and "| random | 1 | learned=mi_imitation_K1 |" in report

@@ -5,12 +5,13 @@ from __future__ import annotations
 
 from .base import Study
 from .decentralised import STUDY as DECENTRALISED
+from .learned import STUDY as LEARNED
 from .nlos import STUDY as NLOS
 from .recovery import STUDY as RECOVERY
 from .team_size import STUDY as TEAM_SIZE
 from .two_stage_budget import STUDY as TWO_STAGE_BUDGET
 
 #: Every study, by its name on the command line.
-STUDIES: dict[str, Study] = {s.name: s for s in (TEAM_SIZE, NLOS, RECOVERY, TWO_STAGE_BUDGET, DECENTRALISED)}
+STUDIES: dict[str, Study] = {s.name: s for s in (TEAM_SIZE, NLOS, RECOVERY, TWO_STAGE_BUDGET, DECENTRALISED, LEARNED)}
 
 __all__ = ["STUDIES", "Study"]

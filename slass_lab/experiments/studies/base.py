@@ -43,8 +43,8 @@ class Study:
     specs (``ValueError`` naming the flag for a bad one: exit 2 before anything runs);
     ``record(spec, rows)`` makes one finished trial's record from its validated rows;
     ``table(records, plan)`` the markdown table of the records (in trial order);
-    ``head(plan)`` the line above it in ``table.md``; ``figure(records, plan, path)`` its
-    figure, written to ``OUT/<figure_name>``.
+    ``head(plan)`` the line above it in ``table.md``; ``figure(records, plan, out)`` writes
+    its figure(s) into the folder ``out`` and returns their paths.
     """
 
     name: str
@@ -55,8 +55,7 @@ class Study:
     record: Callable[[TrialSpec, list[dict]], dict]
     table: Callable[[list[dict], StudyPlan], str]
     head: Callable[[StudyPlan], str]
-    figure: Callable[[list[dict], StudyPlan, Path], None] | None = None
-    figure_name: str | None = None
+    figure: Callable[[list[dict], StudyPlan, Path], list[Path]] | None = None
 
 
 def cell_specs(

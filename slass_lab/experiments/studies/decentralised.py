@@ -121,7 +121,7 @@ def table(rows: list[dict]) -> str:
     return "\n".join(out) + "\n"
 
 
-def figure(rows: list[dict], path: Path) -> None:
+def figure(rows: list[dict], path: Path) -> Path:
     """Success (with CIs) and per-robot decision time vs K, one line per mode."""
     series = {
         mode: [
@@ -131,6 +131,7 @@ def figure(rows: list[dict], path: Path) -> None:
         for mode in MODES
     }
     success_and_time_figure(series, "decision_ms_per_robot", "decision time per robot", path)
+    return path
 
 
 STUDY = Study(
@@ -142,6 +143,5 @@ STUDY = Study(
     record=record,
     table=lambda rows, p: table(rows),
     head=lambda p: f"MI, default config per K, paper's source, trials 0..{p.context['trials'] - 1}",
-    figure=lambda rows, p, path: figure(rows, path),
-    figure_name="decentralised.png",
+    figure=lambda rows, p, out: [figure(rows, out / "decentralised.png")],
 )

@@ -85,8 +85,9 @@ def records_of(study: Study, plan: StudyPlan, store: TrialStore) -> tuple[list[d
     return in_trial_order(records), missing
 
 
-def write_outputs(study: Study, plan: StudyPlan, out: Path, command: str) -> tuple[str, int]:
-    """``table.md``, ``table.json`` and the figure from the trial files; (the markdown, failed trials)."""
+def write_outputs(study: Study, plan: StudyPlan, out: Path, command: str) -> tuple[str, int, list[Path]]:
+    """``table.md``, ``table.json`` and the figures from the trial files; (the markdown, failed
+    trials, the figures)."""
     records, missing = records_of(study, plan, TrialStore(out))
     body = study.table(records, plan)
     md = study.head(plan) + "\n\n" + body
@@ -94,9 +95,8 @@ def write_outputs(study: Study, plan: StudyPlan, out: Path, command: str) -> tup
     doc = {"study": study.name, "command": command, "head": study.head(plan), "table": body}
     doc |= {"trials": len(plan.specs), "failed_trials": missing, "records": records}
     atomic_write_text(out / "table.json", json.dumps(doc, indent=1, default=float) + "\n")
-    if study.figure is not None and records:
-        study.figure(records, plan, out / study.figure_name)
-    return md, missing
+    figures = study.figure(records, plan, out) if study.figure is not None and records else []
+    return md, missing, figures
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -131,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
                 address=args.address,
                 progress=not args.no_progress,
             )
-            md, failed = write_outputs(study, plan, out, command)
+            md, failed, figures = write_outputs(study, plan, out, command)
     except SweepLocked as e:
         sub.error(str(e))
     except OSError as e:
@@ -145,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"{counts['ran']} trials run ({counts['retried_failed']} retried after failing), {counts['skipped']} already "
         f"done, {failed} failed, {counts['rejected']} trial file(s) rejected; results in {out}{os.sep} "
-        f"(table.md, table.json{', ' + study.figure_name if study.figure_name else ''})"
+        f"(table.md, table.json{''.join(', ' + f.name for f in figures)})"
     )
     if failed:
         print(f"{failed} trial(s) failed (records in {out}/trials/*.error.json): run the same command again to retry")

@@ -101,7 +101,7 @@ def table(rows: list[dict]) -> str:
     return "\n".join(out) + "\n"
 
 
-def figure(rows: list[dict], path: Path) -> None:
+def figure(rows: list[dict], path: Path) -> Path:
     """Success rate and mean decision time vs K, one line per source setting."""
     series = {
         f"{source} source": [
@@ -111,6 +111,7 @@ def figure(rows: list[dict], path: Path) -> None:
         for source in SOURCES
     }
     success_and_time_figure(series, "decision_ms", "MI: mean decision time", path)
+    return path
 
 
 STUDY = Study(
@@ -122,6 +123,5 @@ STUDY = Study(
     record=record,
     table=lambda rows, p: table(rows),
     head=lambda p: f"MI, default config per K, trials per K {p.context['trials']} (base seed {p.context['seed']})",
-    figure=lambda rows, p, path: figure(rows, path),
-    figure_name="team_size.png",
+    figure=lambda rows, p, out: [figure(rows, out / "team_size.png")],
 )

@@ -91,7 +91,7 @@ def table(rows: list[dict], max_cycles: int) -> str:
     return "\n".join(out) + "\n"
 
 
-def figure(rows: list[dict], max_cycles: int, path: Path) -> None:
+def figure(rows: list[dict], max_cycles: int, path: Path) -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -108,6 +108,7 @@ def figure(rows: list[dict], max_cycles: int, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+    return path
 
 
 STUDY = Study(
@@ -119,6 +120,5 @@ STUDY = Study(
     record=record,
     table=lambda rows, p: table(rows, p.context["cycles"]),
     head=lambda p: f"K = 2, paper's preset and source, trials 0..{p.context['trials'] - 1}",
-    figure=lambda rows, p, path: figure(rows, p.context["cycles"], path),
-    figure_name="fig2b.png",
+    figure=lambda rows, p, out: [figure(rows, p.context["cycles"], out / "fig2b.png")],
 )
