@@ -262,7 +262,8 @@ def test_recovery_with_random_sources_runs_compares_trials(tmp_path, capsys):
         last = run_trial(spec)["rows"][-1]
         assert (bool(last["success"]), last["cycle"]) == (r["success"], r["cycles"])
     assert "a random source per trial" in (tmp_path / "table.md").read_text()
-    twice = [a if a != "random" else "random,random" for a in argv]
+    twice = [*argv[:4], "random,random", *argv[5:]]  # --policies random,random
+    assert argv[3:5] == ["--policies", "random"]
     capsys.readouterr()
     assert main(twice) == 0 and "0 trials run" in capsys.readouterr().out
     assert main([*argv, "--seed", "1"]) == 0

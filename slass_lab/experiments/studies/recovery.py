@@ -39,7 +39,10 @@ DEFAULT_TRIALS = 100
 def arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--robots", type=int_between(1, MAX_ROBOTS), default=2, help="team size K (default: 2)")
     ap.add_argument(
-        "--policies", type=csv_list(str, merge=True), default="mi,flocking", help="compare's policy specs, each once"
+        "--policies",
+        type=csv_list(str, merge=True),
+        default="mi,flocking",
+        help="compare's policy specs, each once (default: mi,flocking)",
     )
     ap.add_argument(
         "--source",

@@ -36,7 +36,8 @@ PROG = "slass study"
 
 def add_common(p: argparse.ArgumentParser, study: Study) -> None:
     """The runner's flags, the same for every study."""
-    p.add_argument("--out", default=f"results/{study.name.replace('-', '_')}", help="output directory")
+    out = f"results/{study.name.replace('-', '_')}"
+    p.add_argument("--out", default=out, help=f"output directory (default: {out})")
     p.add_argument("--trials", type=int_between(1, MAX_TRIALS), default=None, help=study.trials_help)
     p.add_argument(
         "--seed", type=int_at_least(0), default=0, help="base seed; trial i's world seed derives from it (default: 0)"
