@@ -88,6 +88,17 @@ def test_collect_gives_the_same_data_with_any_number_of_workers(tmp_path):
         assert a.success == b.success
 
 
+def test_an_episode_that_raises_in_a_collector_stops_the_collection_naming_it(tmp_path):
+    """The collectors run on the local pool of slass_env.parallel: an exception in one is raised
+    in the trainer with the episode, its seed and the worker's traceback (never a silent gap)."""
+    ok = imitation.EpisodeTask(config=SMALL, seed=3_000_001, randomize_source=False, paper_source_fraction=0.0)
+    bad = imitation.EpisodeTask(
+        config=SMALL, seed=3_000_002, randomize_source=False, paper_source_fraction=0.0, learner=str(tmp_path / "no.pt")
+    )
+    with pytest.raises(RuntimeError, match=r"episode 1 \(seed 3000002\) failed:[\s\S]*FileNotFoundError"):
+        imitation.collect([ok, bad], 2)
+
+
 def test_fit_actor_learns_the_labels_and_leaves_the_value_net_alone():
     import torch
 

@@ -6,7 +6,8 @@ being trained (the learner) and stores, for every cycle, the observation and the
 directions for it (DAgger: Ross, Gordon, Bagnell, AISTATS 2011): a central network's
 observation with every robot's directions, or (``route="shared"``) each moving robot's own
 observation with its own direction, one row per robot and cycle; :func:`collect` runs many
-in worker processes, in the order of their seeds whatever the number of workers;
+in worker processes (the local pool of :mod:`slass_env.parallel`), in the order of their
+seeds whatever the number of workers;
 :func:`fit_actor` fits the actor of an SB3
 ``MlpPolicy`` (its mean action) to the labels by mean squared error.
 
@@ -19,9 +20,7 @@ reports' (0 .. N-1).
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any, cast
 
@@ -137,20 +136,36 @@ def labelled_episode(task: EpisodeTask) -> Labelled:
             return Labelled(np.stack(observations), np.stack(labels), bool(info.get("is_success", False)))
 
 
-def _init_worker(parent_pid: int) -> None:
-    """A collecting process: one torch thread, and it dies with its trainer (a trainer SIGKILLed,
-    or whose campaign worker died, leaves no collector behind)."""
-    from slass_env.parallel import die_with_parent
+_SET_UP: list = []  # per process: the collector's one torch thread, set once
 
-    die_with_parent(parent_pid)
-    import torch
 
-    torch.set_num_threads(1)
+def _collect_one(job: tuple[int, EpisodeTask]) -> tuple[int, Labelled | None, str]:
+    """A collecting worker's job (on :func:`slass_env.parallel.run_pool`, whose workers die
+    with their trainer): episode ``i``'s labels, or what it raised (its traceback), by index."""
+    import traceback
+
+    if not _SET_UP:
+        import torch
+
+        torch.set_num_threads(1)
+        _SET_UP.append(True)
+    i, task = job
+    try:
+        return i, labelled_episode(task), ""
+    except Exception:  # raised again in the trainer, with this traceback
+        return i, None, traceback.format_exc()
+
+
+def _worker_died(job: tuple[int, EpisodeTask], reason: str) -> tuple[int, None, str]:
+    return job[0], None, reason
 
 
 def collect(tasks: list[EpisodeTask], workers: int, progress: Any = None) -> list[Labelled]:
     """The labelled episodes of ``tasks``, in their order, from ``workers`` spawn-started
-    processes (1: in this process). ``progress``: called with 1 after each episode."""
+    processes (1: in this process) of the local pool of :func:`slass_env.parallel.run_pool`
+    (one BLAS / torch thread each; a worker that dies mid-episode costs only that episode, run
+    again in a fresh worker). An episode that raises, or whose worker keeps dying, stops the
+    collection with a ``RuntimeError`` naming it. ``progress``: called with 1 after each episode."""
     if workers <= 1:
         out = []
         for t in tasks:
@@ -158,25 +173,18 @@ def collect(tasks: list[EpisodeTask], workers: int, progress: Any = None) -> lis
             if progress is not None:
                 progress(1)
         return out
-    env = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-    before = {k: os.environ.get(k) for k in env}
-    os.environ.update(env)  # before the workers import numpy
-    try:
-        with ProcessPoolExecutor(
-            workers, mp_context=mp.get_context("spawn"), initializer=_init_worker, initargs=(os.getpid(),)
-        ) as pool:
-            out = []
-            for episode in pool.map(labelled_episode, tasks, chunksize=1):
-                out.append(episode)
-                if progress is not None:
-                    progress(1)
-            return out
-    finally:
-        for k, v in before.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+    from slass_env.parallel import run_pool
+
+    episodes: list[Labelled | None] = [None] * len(tasks)
+    jobs = list(enumerate(tasks))
+    label = lambda job: f"episode {job[0]} (seed {job[1].seed})"  # noqa: E731
+    for i, episode, error in run_pool(_collect_one, jobs, workers, failed=_worker_died, label=label):
+        if episode is None:
+            raise RuntimeError(f"collecting episode {i} (seed {tasks[i].seed}) failed:\n{error}")
+        episodes[i] = episode
+        if progress is not None:
+            progress(1)
+    return episodes  # type: ignore[return-value]
 
 
 def actor_mean(policy: Any, observations: Any) -> Any:
