@@ -1,4 +1,4 @@
-"""The ``slass`` command: ``run``, ``compare``, ``study``, ``train``, ``bench``, ``calibrate``.
+"""The ``slass`` command: ``run``, ``compare``, ``study``, ``train``, ``bench``, ``calibrate``, ``warmup``.
 
 Bad arguments exit with code 2 and a usage line (argparse); every subcommand has ``--help``.
 """
