@@ -93,7 +93,7 @@ def write_outputs(study: Study, plan: StudyPlan, out: Path, command: str) -> tup
     body = study.table(records, plan)
     md = study.head(plan) + "\n\n" + body
     atomic_write_text(out / "table.md", md)
-    doc = {"study": study.name, "command": command, "head": study.head(plan), "table": body}
+    doc: dict[str, object] = {"study": study.name, "command": command, "head": study.head(plan), "table": body}
     doc |= {"trials": len(plan.specs), "failed_trials": missing, "records": records}
     atomic_write_text(out / "table.json", json.dumps(doc, indent=1, default=float) + "\n")
     figures = study.figure(records, plan, out) if study.figure is not None and records else []
