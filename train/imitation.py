@@ -184,7 +184,7 @@ def collect(tasks: list[EpisodeTask], workers: int, progress: Any = None) -> lis
         episodes[i] = episode
         if progress is not None:
             progress(1)
-    return episodes  # type: ignore[return-value]
+    return episodes  # type: ignore[return-value]  # every slot filled: a failed episode raised above
 
 
 def actor_mean(policy: Any, observations: Any) -> Any:
