@@ -32,6 +32,12 @@ def recoveries(config: SLASSConfig, env: Any, rec: Any) -> dict:
     return {"recoveries": int(rec.filter_health["recoveries"])}
 
 
+def safety(config: SLASSConfig, env: Any, rec: Any) -> dict:
+    """What the env's safety filter did (``separation="chance"``, :mod:`slass_env.task.safety`):
+    robot-cycles whose control it changed, and those it held in place (0 and 0 otherwise)."""
+    return {"safety_adjusted": int(rec.safety_adjusted), "safety_held": int(rec.safety_held)}
+
+
 def _belief_bytes(batch: Any) -> int:
     """Bytes of a batched filter's state arrays (particles and weights)."""
     names = ("_robot_particles", "_source", "log_robot_weights", "log_source_weights", "_lin_robot", "_lin_source")
@@ -65,6 +71,7 @@ def messages(config: SLASSConfig, env: Any, rec: Any) -> dict:
 #: The trial measures, by the name a :class:`TrialSpec` gives.
 MEASURES: dict[str, Measure] = {
     "recoveries": Measure(("recoveries",), recoveries),
+    "safety": Measure(("safety_adjusted", "safety_held"), safety),
     "messages": Measure(
         ("bytes_per_robot_cycle", "received_per_robot_cycle", "adoptions", "belief_mib_per_robot"), messages
     ),

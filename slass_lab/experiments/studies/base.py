@@ -44,7 +44,8 @@ class Study:
     ``record(spec, rows)`` makes one finished trial's record from its validated rows;
     ``table(records, plan)`` the markdown table of the records (in trial order);
     ``head(plan)`` the line above it in ``table.md``; ``figure(records, plan, out)`` writes
-    its figure(s) into the folder ``out`` and returns their paths.
+    its figure(s) into the folder ``out`` and returns their paths; ``seed`` is ``--seed``'s
+    default.
     """
 
     name: str
@@ -56,6 +57,8 @@ class Study:
     table: Callable[[list[dict], StudyPlan], str]
     head: Callable[[StudyPlan], str]
     figure: Callable[[list[dict], StudyPlan, Path], list[Path]] | None = None
+    #: The default of ``--seed`` (a study reported on held-out seeds gives its own).
+    seed: int = 0
 
 
 def cell_specs(

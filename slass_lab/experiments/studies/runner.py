@@ -40,7 +40,10 @@ def add_common(p: argparse.ArgumentParser, study: Study) -> None:
     p.add_argument("--out", default=out, help=f"output directory (default: {out})")
     p.add_argument("--trials", type=int_between(1, MAX_TRIALS), default=None, help=study.trials_help)
     p.add_argument(
-        "--seed", type=int_at_least(0), default=0, help="base seed; trial i's world seed derives from it (default: 0)"
+        "--seed",
+        type=int_at_least(0),
+        default=study.seed,
+        help=f"base seed; trial i's world seed derives from it (default: {study.seed})",
     )
     p.add_argument(
         "--workers",
