@@ -8,10 +8,13 @@ from .decentralised import STUDY as DECENTRALISED
 from .learned import STUDY as LEARNED
 from .nlos import STUDY as NLOS
 from .recovery import STUDY as RECOVERY
+from .safety import STUDY as SAFETY
 from .team_size import STUDY as TEAM_SIZE
 from .two_stage_budget import STUDY as TWO_STAGE_BUDGET
 
 #: Every study, by its name on the command line.
-STUDIES: dict[str, Study] = {s.name: s for s in (TEAM_SIZE, NLOS, RECOVERY, TWO_STAGE_BUDGET, DECENTRALISED, LEARNED)}
+STUDIES: dict[str, Study] = {
+    s.name: s for s in (TEAM_SIZE, NLOS, RECOVERY, TWO_STAGE_BUDGET, DECENTRALISED, LEARNED, SAFETY)
+}
 
 __all__ = ["STUDIES", "Study"]

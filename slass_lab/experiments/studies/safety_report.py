@@ -1,4 +1,4 @@
-"""The table and the figure of :mod:`slass_lab.experiments.safety`: the paper's separation rule against
+"""The table and the figure of the safety study (:mod:`.safety`): the paper's separation rule against
 the chance constraint, per policy, K and source setting, on the same (paired) trials.
 
 Per cell: the true violation rate (the share of all the cell's cycles with some pair closer
@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .summary import bootstrap_ci
-from .sweep_report import success_rate
+from ..summary import bootstrap_ci
+from .base import success_rate
 
 #: The study's modes in the table's order.
 BEFORE, AFTER = "paper", "chance"
@@ -158,10 +158,6 @@ def figure(
     plt.close(fig)
 
 
-def write_report(rows: Sequence[dict], out: Path) -> None:
-    """``out/table.md`` (the goals, then every cell) and ``out/separation.png``."""
-    out = Path(out)
-    text = "## Goals per policy and K (both sources)\n\n" + goals(rows) + "\n## Every cell\n\n" + table(rows)
-    (out / "table.md").write_text(text)
-    figure(rows, out / "separation.png")
-    print(text)
+def report(rows: Sequence[dict]) -> str:
+    """The study's table: the goals, then every cell."""
+    return "## Goals per policy and K (both sources)\n\n" + goals(rows) + "\n## Every cell\n\n" + table(rows)
