@@ -29,7 +29,7 @@ from slass_env.argtypes import MAX_TRIALS, int_at_least, int_between, source_arg
 
 from .grid import PAPER_CELLS, describe_source, parse_policies, parse_robots, trial_specs
 from .lock import SweepLock, SweepLocked
-from .storage import TrialStore
+from .storage import TrialStore, report_io_error
 from .trials import SB3_SUFFIXES, TrialSpec
 
 DEFAULTS: dict[str, Any] = {"policies": "mi,flocking,two-stage", "robots": "1,2,3", "trials": 100, "cycles": 500}
@@ -206,12 +206,7 @@ def main(argv: list[str] | None = None) -> int:
     except SweepLocked as e:
         parser.error(str(e))
     except OSError as e:
-        print(
-            f"slass compare: error: {e}\nslass compare: no temporary file is left behind; finished trials are "
-            f"kept in {out}/trials: fix the cause and run the same command again to resume",
-            file=sys.stderr,
-        )
-        return 1
+        return report_io_error("slass compare", e, out)
     from .summary import markdown_table
 
     print(markdown_table(summary))

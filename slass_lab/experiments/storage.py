@@ -96,6 +96,17 @@ def rows_to_csv(rows: list[dict], columns: list[str]) -> str:
     return buf.getvalue()
 
 
+def report_io_error(prog: str, error: OSError, out: Path) -> int:
+    """Say that an I/O error (disk full, ...) stopped the sweep writing to ``out`` and that a rerun
+    resumes it; the exit code 1 of ``slass compare`` and ``slass study``."""
+    print(
+        f"{prog}: error: {error}\n{prog}: no temporary file is left behind; finished trials are kept in "
+        f"{out}/trials: fix the cause and run the same command again to resume",
+        file=sys.stderr,
+    )
+    return 1
+
+
 def warn(message: str) -> None:
     print(f"slass compare: {message}", file=sys.stderr, flush=True)
 

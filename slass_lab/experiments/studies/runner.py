@@ -27,7 +27,7 @@ from slass_env.argtypes import MAX_TRIALS, int_at_least, int_between
 
 from ..compare import prepare_out, run_sweep
 from ..lock import SweepLock, SweepLocked
-from ..storage import TrialStore, atomic_write_text
+from ..storage import TrialStore, atomic_write_text, report_io_error
 from . import STUDIES
 from .base import Study, StudyPlan, in_trial_order
 
@@ -139,12 +139,7 @@ def main(argv: list[str] | None = None) -> int:
     except SweepLocked as e:
         sub.error(str(e))
     except OSError as e:
-        print(
-            f"{PROG}: error: {e}\n{PROG}: no temporary file is left behind; finished trials are kept in "
-            f"{out}/trials: fix the cause and run the same command again to resume",
-            file=sys.stderr,
-        )
-        return 1
+        return report_io_error(PROG, e, out)
     print(md)
     print(
         f"{counts['ran']} trials run ({counts['retried_failed']} retried after failing), {counts['skipped']} already "
